@@ -1,0 +1,39 @@
+//! The environments, rapier3d re-creations of the study's PyBullet environments
+//! (`shared/specs/ENVS.md`). Gymnasium conventions: `reset` writes the first observation,
+//! `step` writes the next one and returns the reward and the two end flags.
+
+pub mod pendulum;
+pub mod physics;
+
+use crate::rng::Rng;
+use protocol::EnvId;
+
+/// What one `step` returns besides the observation.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StepResult {
+    /// Raw (unnormalized) reward of this step.
+    pub reward: f32,
+    /// The episode ended inside the MDP (a fall): its value is zero, no bootstrap.
+    pub terminated: bool,
+    /// The episode was cut by the time limit: bootstrap from V(final observation).
+    pub truncated: bool,
+    /// The simulator produced a non-finite state; the episode was ended as terminated.
+    pub non_finite: bool,
+}
+
+/// One simulated environment. Each actor owns one.
+pub trait Env: Send {
+    fn id(&self) -> EnvId;
+    /// Start a new episode; writes the first observation into `obs` (length `obs_dim`).
+    fn reset(&mut self, rng: &mut Rng, obs: &mut [f32]);
+    /// Apply `action` (length `act_dim`, clipped to [-1, 1] inside) and advance one env step.
+    fn step(&mut self, action: &[f32], obs: &mut [f32]) -> StepResult;
+}
+
+/// Build the environment named by `id`.
+pub fn make(id: EnvId) -> Box<dyn Env> {
+    match id {
+        EnvId::PendulumSwingup => Box::new(pendulum::PendulumSwingup::new()),
+        EnvId::Ant => unimplemented!("the Ant environment is not built yet"),
+    }
+}

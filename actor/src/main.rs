@@ -1,0 +1,103 @@
+//! `actor`: one actor process. Parses arguments, sets up logging, calls [`actor::run::run`].
+
+use actor::run::{run, ActorExit, ActorOptions};
+use clap::Parser;
+use protocol::EnvId;
+use std::process::ExitCode;
+use std::time::Duration;
+
+/// An actor of a PPO run: steps its own simulator with the learner's current policy.
+#[derive(Debug, Parser)]
+#[command(name = "actor", version)]
+struct Args {
+    /// The run to join (the learner's `--run-id`).
+    #[arg(long)]
+    run_id: String,
+    /// This actor's id, 0..N.
+    #[arg(long)]
+    actor_id: u32,
+    /// Environment: pendulum-swingup or ant.
+    #[arg(long, value_parser = parse_env)]
+    env: EnvId,
+    /// Base seed of the run; the actor's stream is derived from it, its id and incarnation.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// How many times this actor id was started before (set by the learner on restarts).
+    #[arg(long, default_value_t = 0)]
+    incarnation: u32,
+    /// Seconds to wait for the learner's services to appear.
+    #[arg(long, default_value_t = 30.0)]
+    connect_timeout_s: f64,
+    /// Log JSON lines instead of human-readable text.
+    #[arg(long)]
+    log_json: bool,
+}
+
+fn parse_env(name: &str) -> Result<EnvId, String> {
+    EnvId::from_name(name).ok_or_else(|| {
+        let allowed: Vec<&str> = EnvId::ALL.iter().map(|e| e.name()).collect();
+        format!(
+            "unknown environment {name:?}; allowed: {}",
+            allowed.join(", ")
+        )
+    })
+}
+
+fn main() -> ExitCode {
+    // NOTE: each actor runs candle single-threaded: a batch-1 forward is ~5 µs on one thread and
+    // ~50 µs with a thread pool, and N actors already use the cores. Set before any candle call.
+    std::env::set_var("RAYON_NUM_THREADS", "1");
+    let args = Args::parse();
+    actor::transport::quiet_iceoryx_logs();
+    init_tracing(args.log_json);
+    if !(args.connect_timeout_s.is_finite() && args.connect_timeout_s >= 0.0) {
+        tracing::error!(
+            "--connect-timeout-s must be a finite number >= 0, got {}",
+            args.connect_timeout_s
+        );
+        return ExitCode::from(2);
+    }
+    let opts = ActorOptions {
+        run_id: args.run_id,
+        actor_id: args.actor_id,
+        incarnation: args.incarnation,
+        env: args.env,
+        seed: args.seed,
+        connect_timeout: Duration::from_secs_f64(args.connect_timeout_s),
+        liveness_interval: Duration::from_millis(500),
+    };
+    match run(&opts) {
+        Ok(exit) => {
+            match exit {
+                ActorExit::Stopped => {
+                    tracing::info!(actor = opts.actor_id, "stopped by the learner")
+                }
+                ActorExit::Signal => tracing::info!(actor = opts.actor_id, "stopped by a signal"),
+                ActorExit::LearnerGone => {
+                    tracing::warn!(
+                        actor = opts.actor_id,
+                        "the learner vanished; exiting cleanly"
+                    )
+                }
+            }
+            ExitCode::SUCCESS
+        }
+        Err(e) => {
+            tracing::error!(actor = opts.actor_id, "actor failed: {e}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+fn init_tracing(json: bool) {
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
+    let builder = tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr);
+    if json {
+        builder.json().init();
+    } else {
+        builder.init();
+    }
+}

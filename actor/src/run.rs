@@ -1,0 +1,334 @@
+//! The actor process: say hello, then wait for weights → collect T steps → publish, until the
+//! learner says stop or disappears.
+
+use crate::env;
+use crate::policy::{ActorCritic, PolicyRunner};
+use crate::rng::Rng;
+use crate::rollout::{Collector, ObsNormalization};
+use crate::transport::{self, *};
+use candle_core::Device;
+use iceoryx2::prelude::*;
+use iceoryx2::waitset::WaitSetRunResult;
+use protocol::weights::WeightsLayout;
+use protocol::{
+    ActorHello, ActorMessage, Command, EnvId, EventKind, GoodbyeReason, ProtocolError,
+    RolloutHeader, RolloutLayout, RunNames, PROTOCOL_VERSION,
+};
+use std::time::{Duration, Instant};
+use thiserror::Error;
+use tracing::{debug, info, info_span, warn};
+
+/// Everything an actor needs to know at start; the rest arrives with the weights.
+#[derive(Debug, Clone)]
+pub struct ActorOptions {
+    pub run_id: String,
+    pub actor_id: u32,
+    /// How many times this actor id was started before (0 for the first start).
+    pub incarnation: u32,
+    pub env: EnvId,
+    pub seed: u64,
+    /// How long to wait for the learner's services to appear.
+    pub connect_timeout: Duration,
+    /// How often to check, while waiting for weights, that the learner is still alive.
+    pub liveness_interval: Duration,
+}
+
+/// Why the actor stopped (all are clean exits).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ActorExit {
+    Stopped,
+    LearnerGone,
+    Signal,
+}
+
+#[derive(Debug, Error)]
+pub enum ActorError {
+    #[error(transparent)]
+    Transport(#[from] TransportError),
+    /// The learner sent something this actor cannot act on.
+    #[error("weights from the learner rejected: {0}")]
+    Protocol(#[from] ProtocolError),
+    #[error("policy: {0}")]
+    Model(#[from] candle_core::Error),
+}
+
+enum Next {
+    Collect {
+        header: protocol::WeightsHeader,
+        runner: PolicyRunner,
+        norm: ObsNormalization,
+    },
+    Exit(ActorExit),
+}
+
+struct Ports {
+    weights: WeightsSubscriber,
+    control: ControlPublisher,
+    notifier: EventNotifier,
+    listener: EventListener,
+}
+
+/// Run one actor until it is told to stop. `Ok` is a clean exit.
+pub fn run(opts: &ActorOptions) -> Result<ActorExit, ActorError> {
+    let names = RunNames::new(&opts.run_id)?;
+    let config = iceoryx_config(&names)?;
+    let node = create_node(&config, &names.actor_node(opts.actor_id))?;
+    let services = RunServices::open_with_retry(&node, &names, opts.connect_timeout)?;
+    let ports = Ports {
+        weights: services
+            .weights
+            .subscriber_builder()
+            .buffer_size(2)
+            .create()
+            .map_err(|e| TransportError::new("weights subscriber", e))?,
+        control: services
+            .control
+            .publisher_builder()
+            .initial_max_slice_len(protocol::control::MAX_CONTROL_BYTES)
+            .create()
+            .map_err(|e| TransportError::new("control publisher", e))?,
+        notifier: services
+            .to_learner
+            .notifier_builder()
+            .create()
+            .map_err(|e| TransportError::new("to-learner notifier", e))?,
+        listener: services
+            .to_actors
+            .listener_builder()
+            .create()
+            .map_err(|e| TransportError::new("to-actors listener", e))?,
+    };
+    let hello = ActorMessage::Hello(ActorHello {
+        protocol_version: PROTOCOL_VERSION,
+        run_id: opts.run_id.clone(),
+        actor_id: opts.actor_id,
+        incarnation: opts.incarnation,
+        env: opts.env,
+        obs_dim: opts.env.obs_dim() as u32,
+        act_dim: opts.env.act_dim() as u32,
+        pid: std::process::id(),
+    });
+    send_control(&ports, &hello)?;
+    info!(actor = opts.actor_id, run_id = %opts.run_id, env = %opts.env, "actor connected");
+
+    let rng = Rng::derive(
+        opts.seed,
+        u64::from(opts.actor_id) << 32 | u64::from(opts.incarnation),
+    );
+    let mut collector = Collector::new(env::make(opts.env), rng);
+    let mut publisher: Option<(RolloutPublisher, RolloutLayout)> = None;
+    let mut batch_seq = 0u64;
+    let mut last_version: Option<u64> = None;
+
+    let exit = loop {
+        let (header, runner, norm) =
+            match wait_for_weights(opts, &names, &config, &ports, last_version)? {
+                Next::Exit(exit) => break exit,
+                Next::Collect {
+                    header,
+                    runner,
+                    norm,
+                } => (header, runner, norm),
+            };
+        let steps = header.steps_per_actor as usize;
+        if publisher
+            .as_ref()
+            .is_none_or(|(_, layout)| layout.steps != steps)
+        {
+            let layout = RolloutLayout::new(opts.env, steps);
+            let port = services
+                .rollouts
+                .publisher_builder()
+                .initial_max_slice_len(layout.len())
+                .max_loaned_samples(1)
+                .backpressure_strategy(BackpressureStrategy::RetryUntilDelivered)
+                .create()
+                .map_err(|e| TransportError::new("rollout publisher", e))?;
+            publisher = Some((port, layout));
+        }
+        let Some((port, layout)) = publisher.as_ref() else {
+            unreachable!("publisher was just created")
+        };
+        let span = info_span!(
+            "collect",
+            actor = opts.actor_id,
+            policy_version = header.policy_version,
+            steps
+        );
+        let _enter = span.enter();
+        let started = Instant::now();
+        let mut sample = port
+            .loan_slice(layout.len())
+            .map_err(|e| TransportError::new("rollout loan", e))?;
+        let summary = collector.collect(&runner, &norm, layout.view_mut(sample.payload_mut())?)?;
+        let collect_seconds = started.elapsed().as_secs_f32();
+        *sample.user_header_mut() = RolloutHeader {
+            protocol_version: PROTOCOL_VERSION,
+            run_tag: names.tag(),
+            actor_id: opts.actor_id,
+            incarnation: opts.incarnation,
+            policy_version: header.policy_version,
+            batch_seq,
+            env_code: opts.env as u32,
+            obs_dim: opts.env.obs_dim() as u32,
+            act_dim: opts.env.act_dim() as u32,
+            steps: steps as u32,
+            episodes_finished: summary.episodes_finished,
+            non_finite_steps: summary.non_finite_steps,
+            collect_seconds,
+        };
+        sample
+            .send()
+            .map_err(|e| TransportError::new("rollout send", e))?;
+        ports
+            .notifier
+            .notify_with_custom_event_id(event_id(EventKind::RolloutReady))
+            .map_err(|e| TransportError::new("rollout notify", e))?;
+        if summary.non_finite_steps > 0 {
+            warn!(
+                actor = opts.actor_id,
+                steps = summary.non_finite_steps,
+                "simulator went non-finite; episodes ended"
+            );
+        }
+        debug!(
+            actor = opts.actor_id,
+            batch_seq,
+            steps_per_s = steps as f32 / collect_seconds.max(1e-9),
+            episodes = summary.episodes_finished,
+            "batch published"
+        );
+        batch_seq += 1;
+        last_version = Some(header.policy_version);
+    };
+
+    let reason = match exit {
+        ActorExit::Stopped => GoodbyeReason::Stopped,
+        ActorExit::Signal => GoodbyeReason::Signal,
+        ActorExit::LearnerGone => GoodbyeReason::Error("learner gone".into()),
+    };
+    if exit != ActorExit::LearnerGone {
+        let goodbye = ActorMessage::Goodbye {
+            actor_id: opts.actor_id,
+            incarnation: opts.incarnation,
+            reason,
+        };
+        send_control(&ports, &goodbye)?;
+    }
+    Ok(exit)
+}
+
+fn send_control(ports: &Ports, message: &ActorMessage) -> Result<(), TransportError> {
+    let bytes = message.encode();
+    let mut sample = ports
+        .control
+        .loan_slice(bytes.len())
+        .map_err(|e| TransportError::new("control loan", e))?;
+    sample.payload_mut().copy_from_slice(&bytes);
+    sample
+        .send()
+        .map_err(|e| TransportError::new("control send", e))?;
+    ports
+        .notifier
+        .notify_with_custom_event_id(event_id(EventKind::Control))
+        .map_err(|e| TransportError::new("control notify", e))?;
+    Ok(())
+}
+
+/// Block (WaitSet) until weights arrive, a stop, a signal, or the learner's death.
+fn wait_for_weights(
+    opts: &ActorOptions,
+    names: &RunNames,
+    config: &Config,
+    ports: &Ports,
+    last_version: Option<u64>,
+) -> Result<Next, ActorError> {
+    let waitset = WaitSetBuilder::new()
+        .create::<Ipc>()
+        .map_err(|e| TransportError::new("waitset", e))?;
+    let listener_guard = waitset
+        .attach_notification(&ports.listener)
+        .map_err(|e| TransportError::new("waitset attach", e))?;
+    let tick_guard = waitset
+        .attach_interval(opts.liveness_interval)
+        .map_err(|e| TransportError::new("waitset interval", e))?;
+    loop {
+        if let Some(next) = receive_latest_weights(opts, names, ports, last_version)? {
+            return Ok(next);
+        }
+        let mut tick = false;
+        let mut drained = Ok(0);
+        let result = waitset
+            .wait_and_process_once(|attachment| {
+                if attachment.has_event_from(&listener_guard) {
+                    // Drain every pending notification, or the WaitSet wakes again at once.
+                    drained = ports.listener.try_wait(|_| {});
+                }
+                if attachment.has_event_from(&tick_guard) {
+                    tick = true;
+                }
+                CallbackProgression::Continue
+            })
+            .map_err(|e| TransportError::new("waitset wait", e))?;
+        drained.map_err(|e| TransportError::new("to-actors listener", e))?;
+        if matches!(
+            result,
+            WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt
+        ) {
+            return Ok(Next::Exit(ActorExit::Signal));
+        }
+        if tick && !transport::node_alive(config, &names.learner_node()) {
+            warn!(actor = opts.actor_id, "the learner is gone; exiting");
+            return Ok(Next::Exit(ActorExit::LearnerGone));
+        }
+    }
+}
+
+/// Take the newest weights sample, if any; older unread ones are superseded.
+fn receive_latest_weights(
+    opts: &ActorOptions,
+    names: &RunNames,
+    ports: &Ports,
+    last_version: Option<u64>,
+) -> Result<Option<Next>, ActorError> {
+    let mut latest = None;
+    while let Some(sample) = ports
+        .weights
+        .receive()
+        .map_err(|e| TransportError::new("weights receive", e))?
+    {
+        latest = Some(sample);
+    }
+    let Some(sample) = latest else {
+        return Ok(None);
+    };
+    let header = *sample.user_header();
+    header.validate(names.tag(), opts.env)?;
+    if header.command()? == Command::Stop {
+        return Ok(Some(Next::Exit(ActorExit::Stopped)));
+    }
+    if last_version.is_some_and(|last| header.policy_version <= last) {
+        // A re-broadcast of a version this actor already collected (for a newly joined peer).
+        return Ok(None);
+    }
+    let layout = WeightsLayout::new(header.param_layout()?);
+    let view = layout.view(sample.payload())?;
+    let mut params = Vec::with_capacity(layout.params.total_len());
+    params.extend_from_slice(view.policy);
+    params.extend_from_slice(view.value);
+    let model =
+        ActorCritic::from_flat(&layout.params, &params, header.tanh_mean == 1, &Device::Cpu)?;
+    let runner = PolicyRunner::new(model, layout.params.obs_dim)?;
+    let norm = ObsNormalization {
+        enabled: header.normalize_obs == 1,
+        mean: view.obs_mean.to_vec(),
+        var: view.obs_var.to_vec(),
+        eps: header.norm_eps,
+        clip: header.obs_clip,
+    };
+    Ok(Some(Next::Collect {
+        header,
+        runner,
+        norm,
+    }))
+}

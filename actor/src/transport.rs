@@ -1,0 +1,310 @@
+//! The iceoryx2 ports of a run, as both sides open them. The learner creates every service
+//! (it knows N); an actor only opens them, so its settings cannot diverge from the learner's.
+//!
+//! Settings that matter:
+//! - rollouts: safe overflow OFF and `RetryUntilDelivered`, so an unread batch is never
+//!   overwritten; N publishers.
+//! - weights: safe overflow ON and history 1: a newer version supersedes an unread older one
+//!   (an actor only ever acts with the newest), and an actor that joins late still receives the
+//!   current version.
+//! - control: safe overflow OFF, so no hello or goodbye is lost.
+
+use iceoryx2::node::NodeView;
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::*;
+use iceoryx2::service::port_factory::{event, publish_subscribe};
+use protocol::{EventKind, RolloutHeader, RunNames, WeightsHeader};
+use std::time::Duration;
+use thiserror::Error;
+
+pub type Ipc = ipc::Service;
+pub type RolloutService = publish_subscribe::PortFactory<Ipc, [f32], RolloutHeader>;
+pub type WeightsService = publish_subscribe::PortFactory<Ipc, [f32], WeightsHeader>;
+pub type ControlService = publish_subscribe::PortFactory<Ipc, [u8], ()>;
+pub type EventService = event::PortFactory<Ipc>;
+pub type RolloutPublisher = Publisher<Ipc, [f32], RolloutHeader>;
+pub type RolloutSubscriber = Subscriber<Ipc, [f32], RolloutHeader>;
+pub type WeightsPublisher = Publisher<Ipc, [f32], WeightsHeader>;
+pub type WeightsSubscriber = Subscriber<Ipc, [f32], WeightsHeader>;
+pub type ControlPublisher = Publisher<Ipc, [u8], ()>;
+pub type ControlSubscriber = Subscriber<Ipc, [u8], ()>;
+pub type EventNotifier = Notifier<Ipc>;
+pub type EventListener = Listener<Ipc>;
+
+/// An iceoryx2 call failed; the string says which resource and why.
+#[derive(Debug, Error)]
+#[error("shared memory ({what}): {detail}")]
+pub struct TransportError {
+    pub what: String,
+    pub detail: String,
+}
+
+impl TransportError {
+    pub fn new(what: impl Into<String>, detail: impl std::fmt::Debug) -> Self {
+        Self {
+            what: what.into(),
+            detail: format!("{detail:?}"),
+        }
+    }
+}
+
+/// The iceoryx2 configuration of a run: its own file prefix, so its files are easy to find.
+pub fn iceoryx_config(names: &RunNames) -> Result<Config, TransportError> {
+    let mut config = Config::global_config().clone();
+    config.global.prefix = FileName::new(names.file_prefix().as_bytes())
+        .map_err(|e| TransportError::new("file prefix", e))?;
+    Ok(config)
+}
+
+pub fn service_name(name: &str) -> Result<ServiceName, TransportError> {
+    ServiceName::new(name).map_err(|e| TransportError::new(name, e))
+}
+
+pub fn event_id(kind: EventKind) -> EventId {
+    EventId::new(kind as usize)
+}
+
+/// Capacities derived from the number of actors. Replacements of crashed actors may briefly
+/// coexist with the dead one's ports until those are cleaned, hence the headroom.
+#[derive(Debug, Clone, Copy)]
+pub struct Capacity {
+    pub actors: usize,
+}
+
+impl Capacity {
+    fn ports(&self) -> usize {
+        2 * self.actors + 2
+    }
+    fn nodes(&self) -> usize {
+        2 * self.actors + 4
+    }
+}
+
+/// Every service of a run, created (learner) or opened (actor).
+pub struct RunServices {
+    pub rollouts: RolloutService,
+    pub weights: WeightsService,
+    pub control: ControlService,
+    pub to_learner: EventService,
+    pub to_actors: EventService,
+}
+
+impl RunServices {
+    /// Learner side: create the services (fails if a live run with this id exists).
+    pub fn create(
+        node: &Node<Ipc>,
+        names: &RunNames,
+        cap: Capacity,
+    ) -> Result<Self, TransportError> {
+        let rollouts = node
+            .service_builder(&service_name(&names.rollouts())?)
+            .publish_subscribe::<[f32]>()
+            .user_header::<RolloutHeader>()
+            .enable_safe_overflow(false)
+            .max_publishers(cap.ports())
+            .max_subscribers(2)
+            .max_nodes(cap.nodes())
+            .subscriber_max_buffer_size(2)
+            .subscriber_max_borrowed_samples(2)
+            .history_size(0)
+            .create()
+            .map_err(|e| TransportError::new(names.rollouts(), e))?;
+        let weights = node
+            .service_builder(&service_name(&names.weights())?)
+            .publish_subscribe::<[f32]>()
+            .user_header::<WeightsHeader>()
+            .enable_safe_overflow(true)
+            .max_publishers(2)
+            .max_subscribers(cap.ports())
+            .max_nodes(cap.nodes())
+            .subscriber_max_buffer_size(2)
+            .subscriber_max_borrowed_samples(2)
+            .history_size(1)
+            .create()
+            .map_err(|e| TransportError::new(names.weights(), e))?;
+        let control = node
+            .service_builder(&service_name(&names.control())?)
+            .publish_subscribe::<[u8]>()
+            .enable_safe_overflow(false)
+            .max_publishers(cap.ports())
+            .max_subscribers(2)
+            .max_nodes(cap.nodes())
+            .subscriber_max_buffer_size(8)
+            .history_size(0)
+            .create()
+            .map_err(|e| TransportError::new(names.control(), e))?;
+        let to_learner = node
+            .service_builder(&service_name(&names.to_learner())?)
+            .event()
+            .max_notifiers(cap.ports())
+            .max_listeners(2)
+            .max_nodes(cap.nodes())
+            .create()
+            .map_err(|e| TransportError::new(names.to_learner(), e))?;
+        let to_actors = node
+            .service_builder(&service_name(&names.to_actors())?)
+            .event()
+            .max_notifiers(2)
+            .max_listeners(cap.ports())
+            .max_nodes(cap.nodes())
+            .create()
+            .map_err(|e| TransportError::new(names.to_actors(), e))?;
+        Ok(Self {
+            rollouts,
+            weights,
+            control,
+            to_learner,
+            to_actors,
+        })
+    }
+
+    /// Actor side: open the learner's services. Fails while they do not exist yet.
+    pub fn open(node: &Node<Ipc>, names: &RunNames) -> Result<Self, TransportError> {
+        let rollouts = node
+            .service_builder(&service_name(&names.rollouts())?)
+            .publish_subscribe::<[f32]>()
+            .user_header::<RolloutHeader>()
+            .enable_safe_overflow(false)
+            .open()
+            .map_err(|e| TransportError::new(names.rollouts(), e))?;
+        let weights = node
+            .service_builder(&service_name(&names.weights())?)
+            .publish_subscribe::<[f32]>()
+            .user_header::<WeightsHeader>()
+            .open()
+            .map_err(|e| TransportError::new(names.weights(), e))?;
+        let control = node
+            .service_builder(&service_name(&names.control())?)
+            .publish_subscribe::<[u8]>()
+            .enable_safe_overflow(false)
+            .open()
+            .map_err(|e| TransportError::new(names.control(), e))?;
+        let to_learner = node
+            .service_builder(&service_name(&names.to_learner())?)
+            .event()
+            .open()
+            .map_err(|e| TransportError::new(names.to_learner(), e))?;
+        let to_actors = node
+            .service_builder(&service_name(&names.to_actors())?)
+            .event()
+            .open()
+            .map_err(|e| TransportError::new(names.to_actors(), e))?;
+        Ok(Self {
+            rollouts,
+            weights,
+            control,
+            to_learner,
+            to_actors,
+        })
+    }
+
+    /// Actor side: keep trying to open until `timeout`, for actors started before their learner.
+    pub fn open_with_retry(
+        node: &Node<Ipc>,
+        names: &RunNames,
+        timeout: Duration,
+    ) -> Result<Self, TransportError> {
+        let start = std::time::Instant::now();
+        loop {
+            match Self::open(node, names) {
+                Ok(services) => return Ok(services),
+                Err(e) if start.elapsed() >= timeout => return Err(e),
+                // No event exists to await before the services do: poll at a slow pace.
+                Err(_) => std::thread::sleep(Duration::from_millis(100)),
+            }
+        }
+    }
+}
+
+/// Is a node with this name alive in this run's iceoryx2 domain? Dead ones are reported as not
+/// alive (their process is gone even if their files remain).
+pub fn node_alive(config: &Config, name: &str) -> bool {
+    let mut alive = false;
+    let _ = Node::<Ipc>::list(config, |state| {
+        if let NodeState::Alive(view) = &state {
+            if view
+                .details()
+                .as_ref()
+                .is_some_and(|d| d.name().as_str() == name)
+            {
+                alive = true;
+                return CallbackProgression::Stop;
+            }
+        }
+        CallbackProgression::Continue
+    });
+    alive
+}
+
+pub fn create_node(config: &Config, name: &str) -> Result<Node<Ipc>, TransportError> {
+    let node_name = NodeName::new(name).map_err(|e| TransportError::new(name, e))?;
+    NodeBuilder::new()
+        .name(&node_name)
+        .config(config)
+        .signal_handling_mode(SignalHandlingMode::HandleTerminationRequests)
+        .create::<Ipc>()
+        .map_err(|e| TransportError::new(format!("node {name}"), e))
+}
+
+/// Remove what iceoryx2 leaves behind for a run once no process of it is alive: the global
+/// management segment under `/dev/shm` and any file of the run's prefix. Returns how many
+/// files were removed.
+pub fn remove_run_files(names: &RunNames) -> usize {
+    let prefix = names.file_prefix();
+    let mut removed = 0;
+    for dir in [
+        "/dev/shm",
+        "/tmp/iceoryx2",
+        "/tmp/iceoryx2/nodes",
+        "/tmp/iceoryx2/services",
+    ] {
+        let Ok(entries) = std::fs::read_dir(dir) else {
+            continue;
+        };
+        for entry in entries.flatten() {
+            let is_run_file = entry
+                .file_name()
+                .to_str()
+                .is_some_and(|n| n.starts_with(&prefix));
+            if is_run_file && std::fs::remove_file(entry.path()).is_ok() {
+                removed += 1;
+            }
+        }
+    }
+    removed
+}
+
+/// Names of files of this run still present (for tests and the shutdown check).
+pub fn run_files(names: &RunNames) -> Vec<std::path::PathBuf> {
+    let prefix = names.file_prefix();
+    let mut found = Vec::new();
+    for dir in [
+        "/dev/shm",
+        "/tmp/iceoryx2",
+        "/tmp/iceoryx2/nodes",
+        "/tmp/iceoryx2/services",
+    ] {
+        let Ok(entries) = std::fs::read_dir(dir) else {
+            continue;
+        };
+        for entry in entries.flatten() {
+            if entry
+                .file_name()
+                .to_str()
+                .is_some_and(|n| n.starts_with(&prefix))
+            {
+                found.push(entry.path());
+            }
+        }
+    }
+    found
+}
+
+/// Quiet iceoryx2's own logger (it warns about a missing config file on every start); our
+/// errors carry its messages.
+pub fn quiet_iceoryx_logs() {
+    iceoryx2::prelude::set_log_level(iceoryx2::prelude::LogLevel::Error);
+}

@@ -1,0 +1,158 @@
+//! Checkpoints: safetensors files holding both networks and the normalizer statistics,
+//! written atomically (write to a temporary file, fsync, rename), so a crash mid-write never
+//! leaves a corrupt checkpoint under the final name.
+
+use actor::normalize::RunningMeanStd;
+use candle_core::{DType, Device, Tensor, Var};
+use protocol::ParamLayout;
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+use thiserror::Error;
+
+#[derive(Debug, Error)]
+pub enum CheckpointError {
+    /// The file could not be written or read.
+    #[error("checkpoint {path}: {source}")]
+    Io {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    /// The file is not a valid checkpoint of this layout.
+    #[error("checkpoint {path} is invalid: {detail}")]
+    Invalid { path: PathBuf, detail: String },
+}
+
+/// What a checkpoint holds beyond the parameters.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CheckpointStats {
+    pub obs: RunningMeanStd,
+    pub reward_var: f64,
+    pub policy_version: u64,
+    pub global_step: u64,
+}
+
+const OBS_MEAN: &str = "obs_norm.mean";
+const OBS_VAR: &str = "obs_norm.var";
+const OBS_COUNT: &str = "obs_norm.count";
+const REWARD_VAR: &str = "reward_norm.var";
+const COUNTERS: &str = "counters.policy_version_global_step";
+
+fn invalid(path: &Path, detail: impl std::fmt::Display) -> CheckpointError {
+    CheckpointError::Invalid {
+        path: path.to_owned(),
+        detail: detail.to_string(),
+    }
+}
+
+/// Write `path` atomically with the parameters (named as the layout names them) and `stats`.
+pub fn save(
+    path: &Path,
+    layout: &ParamLayout,
+    vars: &[Var],
+    stats: &CheckpointStats,
+) -> Result<(), CheckpointError> {
+    let io = |source| CheckpointError::Io {
+        path: path.to_owned(),
+        source,
+    };
+    let mut tensors: HashMap<String, Tensor> = HashMap::new();
+    for (spec, var) in layout.specs().iter().zip(vars) {
+        tensors.insert(spec.name.clone(), var.as_tensor().clone());
+    }
+    let cpu = Device::Cpu;
+    let f64s = |v: &[f64]| Tensor::from_slice(v, v.len(), &cpu);
+    let put =
+        |tensors: &mut HashMap<String, Tensor>, name: &str, t: candle_core::Result<Tensor>| {
+            t.map(|t| tensors.insert(name.to_owned(), t))
+                .map_err(|e| invalid(path, e))
+        };
+    put(&mut tensors, OBS_MEAN, f64s(&stats.obs.mean))?;
+    put(&mut tensors, OBS_VAR, f64s(&stats.obs.var))?;
+    put(&mut tensors, OBS_COUNT, f64s(&[stats.obs.count]))?;
+    put(&mut tensors, REWARD_VAR, f64s(&[stats.reward_var]))?;
+    let counters = [stats.policy_version as i64, stats.global_step as i64];
+    put(
+        &mut tensors,
+        COUNTERS,
+        Tensor::from_slice(&counters, 2, &cpu),
+    )?;
+    let tmp = path.with_extension("safetensors.tmp");
+    candle_core::safetensors::save(&tensors, &tmp).map_err(|e| invalid(path, e))?;
+    std::fs::File::open(&tmp)
+        .and_then(|f| f.sync_all())
+        .map_err(io)?;
+    std::fs::rename(&tmp, path).map_err(io)?;
+    if let Some(dir) = path.parent() {
+        // Persist the rename itself.
+        std::fs::File::open(dir)
+            .and_then(|d| d.sync_all())
+            .map_err(io)?;
+    }
+    Ok(())
+}
+
+/// Load a checkpoint written by [`save`] for `layout`: the parameter tensors (layout order) and
+/// the statistics.
+pub fn load(
+    path: &Path,
+    layout: &ParamLayout,
+) -> Result<(Vec<Tensor>, CheckpointStats), CheckpointError> {
+    if !path.exists() {
+        return Err(CheckpointError::Io {
+            path: path.to_owned(),
+            source: std::io::Error::new(std::io::ErrorKind::NotFound, "no such file"),
+        });
+    }
+    let tensors =
+        candle_core::safetensors::load(path, &Device::Cpu).map_err(|e| invalid(path, e))?;
+    let get = |name: &str| {
+        tensors
+            .get(name)
+            .ok_or_else(|| invalid(path, format!("missing tensor {name}")))
+    };
+    let mut params = Vec::new();
+    for spec in layout.specs() {
+        let t = get(&spec.name)?;
+        if t.dims() != spec.shape.as_slice() {
+            return Err(invalid(
+                path,
+                format!(
+                    "{} has shape {:?}, expected {:?}",
+                    spec.name,
+                    t.dims(),
+                    spec.shape
+                ),
+            ));
+        }
+        params.push(t.to_dtype(DType::F32).map_err(|e| invalid(path, e))?);
+    }
+    let f64s = |name: &str| -> Result<Vec<f64>, CheckpointError> {
+        get(name)?
+            .to_dtype(DType::F64)
+            .and_then(|t| t.to_vec1::<f64>())
+            .map_err(|e| invalid(path, e))
+    };
+    let mean = f64s(OBS_MEAN)?;
+    let var = f64s(OBS_VAR)?;
+    if mean.len() != layout.obs_dim || var.len() != layout.obs_dim {
+        return Err(invalid(
+            path,
+            "observation statistics do not match the observation dimension",
+        ));
+    }
+    let count = f64s(OBS_COUNT)?[0];
+    let reward_var = f64s(REWARD_VAR)?[0];
+    let counters = get(COUNTERS)?
+        .to_vec1::<i64>()
+        .map_err(|e| invalid(path, e))?;
+    if counters.len() != 2 || counters.iter().any(|c| *c < 0) {
+        return Err(invalid(path, "counters must be two non-negative integers"));
+    }
+    let stats = CheckpointStats {
+        obs: RunningMeanStd { mean, var, count },
+        reward_var,
+        policy_version: counters[0] as u64,
+        global_step: counters[1] as u64,
+    };
+    Ok((params, stats))
+}

@@ -1,0 +1,141 @@
+//! `learner`: parses arguments, sets up logging and signals, calls [`learner::run::train`].
+
+use clap::Parser;
+use learner::cli::{Cli, Command};
+use learner::config::{LogFormat, Progress};
+use learner::run::{actor_binary, train, RunContext};
+use std::io::IsTerminal;
+use std::process::ExitCode;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    actor::transport::quiet_iceoryx_logs();
+    match cli.command {
+        Some(Command::Names) => {
+            let mut out = std::io::stdout().lock();
+            match learner::config::print_names(&mut out) {
+                Ok(()) => ExitCode::SUCCESS,
+                Err(e) => fail(&format!("cannot print the names: {e}")),
+            }
+        }
+        Some(Command::Bench(args)) => match learner::bench::run(&args) {
+            Ok(report) if args.json => {
+                println!("{}", report.to_json());
+                ExitCode::SUCCESS
+            }
+            Ok(report) => {
+                print!("{report}");
+                ExitCode::SUCCESS
+            }
+            Err(e) => fail(&format!("bench failed: {e}")),
+        },
+        Some(Command::Eval(_)) => fail("the eval command is not built yet"),
+        None => train_command(&cli),
+    }
+}
+
+fn fail(message: &str) -> ExitCode {
+    eprintln!("error: {message}");
+    ExitCode::FAILURE
+}
+
+fn train_command(cli: &Cli) -> ExitCode {
+    let config = match cli.train.resolve() {
+        Ok(config) => config,
+        Err(e) => {
+            eprintln!("error: {e}");
+            return ExitCode::from(2);
+        }
+    };
+    let json = config.system().log_format == LogFormat::Json;
+    init_tracing(json);
+    if config.system().learner_threads > 0 {
+        std::env::set_var(
+            "RAYON_NUM_THREADS",
+            config.system().learner_threads.to_string(),
+        );
+    }
+    let progress = match config.system().progress {
+        Progress::Always => true,
+        Progress::Never => false,
+        Progress::Auto => std::io::stderr().is_terminal() && !json,
+    };
+    let actor_binary = match actor_binary() {
+        Ok(path) => path,
+        Err(e) => return fail(&e),
+    };
+    let runtime = match tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(1)
+        .enable_all()
+        .build()
+    {
+        Ok(rt) => rt,
+        Err(e) => return fail(&format!("cannot start the runtime: {e}")),
+    };
+    let stop = Arc::new(AtomicBool::new(false));
+    let ctx = RunContext {
+        actor_binary,
+        log_json: json,
+        progress,
+    };
+    let result = runtime.block_on(async {
+        let signal_stop = stop.clone();
+        tokio::spawn(async move {
+            wait_for_termination().await;
+            tracing::warn!("termination requested: finishing the current step, then checkpointing");
+            signal_stop.store(true, Ordering::SeqCst);
+        });
+        let handle = tokio::runtime::Handle::current();
+        let train_stop = stop.clone();
+        tokio::task::spawn_blocking(move || train(config, ctx, handle, train_stop)).await
+    });
+    runtime.shutdown_background();
+    match result {
+        Ok(Ok(summary)) => {
+            tracing::info!(
+                run_dir = %summary.run_dir.display(),
+                iterations = summary.iterations,
+                global_step = summary.global_step,
+                last_return = ?summary.last_return,
+                interrupted = summary.interrupted,
+                "run finished"
+            );
+            ExitCode::SUCCESS
+        }
+        Ok(Err(e)) => {
+            tracing::error!("{e}");
+            ExitCode::FAILURE
+        }
+        Err(e) => fail(&format!("the training thread failed: {e}")),
+    }
+}
+
+async fn wait_for_termination() {
+    use tokio::signal::unix::{signal, SignalKind};
+    match signal(SignalKind::terminate()) {
+        Ok(mut term) => {
+            tokio::select! {
+                _ = tokio::signal::ctrl_c() => {}
+                _ = term.recv() => {}
+            }
+        }
+        Err(_) => {
+            let _ = tokio::signal::ctrl_c().await;
+        }
+    }
+}
+
+fn init_tracing(json: bool) {
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
+    let builder = tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr);
+    if json {
+        builder.json().init();
+    } else {
+        builder.init();
+    }
+}

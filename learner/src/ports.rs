@@ -1,0 +1,166 @@
+//! The learner's iceoryx2 ports: it creates every service of the run, subscribes to rollouts
+//! and control messages, and publishes weights.
+
+use actor::transport::*;
+use iceoryx2::prelude::*;
+use protocol::{ActorMessage, EventKind, ProtocolError, RolloutHeader, RunNames, WeightsHeader};
+use std::time::Duration;
+
+pub struct LearnerPorts {
+    pub config: Config,
+    // Field order is drop order: ports before their services, services before the node.
+    rollouts: RolloutSubscriber,
+    weights: WeightsPublisher,
+    control: ControlSubscriber,
+    notifier: EventNotifier,
+    listener: EventListener,
+    _services: RunServices,
+    node: Node<Ipc>,
+}
+
+/// What woke the learner up.
+#[derive(Debug, Default, Clone, Copy)]
+pub struct Wakeup {
+    pub rollouts: bool,
+    pub control: bool,
+}
+
+impl LearnerPorts {
+    /// Create the run's services. `weights_len` is the weights payload length in floats.
+    pub fn create(
+        names: &RunNames,
+        actors: usize,
+        weights_len: usize,
+    ) -> Result<Self, TransportError> {
+        let config = iceoryx_config(names)?;
+        let node_name = NodeName::new(&names.learner_node())
+            .map_err(|e| TransportError::new("node name", e))?;
+        let node = NodeBuilder::new()
+            .name(&node_name)
+            .config(&config)
+            // Signals belong to tokio in the learner; iceoryx2 must not install its own handlers.
+            .signal_handling_mode(SignalHandlingMode::Disabled)
+            .create::<Ipc>()
+            .map_err(|e| TransportError::new("learner node", e))?;
+        // Resources of crashed earlier processes of this run id (a killed learner before a resume).
+        node.try_cleanup_dead_nodes();
+        let services = RunServices::create(&node, names, Capacity { actors })?;
+        let rollouts = services
+            .rollouts
+            .subscriber_builder()
+            .buffer_size(2)
+            .create()
+            .map_err(|e| TransportError::new("rollout subscriber", e))?;
+        let weights = services
+            .weights
+            .publisher_builder()
+            .initial_max_slice_len(weights_len)
+            .max_loaned_samples(1)
+            .create()
+            .map_err(|e| TransportError::new("weights publisher", e))?;
+        let control = services
+            .control
+            .subscriber_builder()
+            .buffer_size(8)
+            .create()
+            .map_err(|e| TransportError::new("control subscriber", e))?;
+        let notifier = services
+            .to_actors
+            .notifier_builder()
+            .create()
+            .map_err(|e| TransportError::new("to-actors notifier", e))?;
+        let listener = services
+            .to_learner
+            .listener_builder()
+            .create()
+            .map_err(|e| TransportError::new("to-learner listener", e))?;
+        Ok(Self {
+            config,
+            rollouts,
+            weights,
+            control,
+            notifier,
+            listener,
+            _services: services,
+            node,
+        })
+    }
+
+    /// Publish a weights message; `fill` writes the payload (`len` floats) in place.
+    pub fn publish_weights(
+        &self,
+        header: WeightsHeader,
+        len: usize,
+        fill: impl FnOnce(&mut [f32]) -> Result<(), ProtocolError>,
+    ) -> Result<(), TransportError> {
+        let mut sample = self
+            .weights
+            .loan_slice(len)
+            .map_err(|e| TransportError::new("weights loan", e))?;
+        *sample.user_header_mut() = header;
+        fill(sample.payload_mut()).map_err(|e| TransportError::new("weights payload", e))?;
+        sample
+            .send()
+            .map_err(|e| TransportError::new("weights send", e))?;
+        self.notifier
+            .notify_with_custom_event_id(event_id(EventKind::WeightsReady))
+            .map_err(|e| TransportError::new("weights notify", e))?;
+        Ok(())
+    }
+
+    /// Block until an actor notifies or `timeout` passes; drains every pending notification.
+    pub fn wait(&self, timeout: Duration) -> Result<Wakeup, TransportError> {
+        let mut wakeup = Wakeup::default();
+        let mut record =
+            |activation: EventActivation| match EventKind::from_id(activation.id.as_value()) {
+                Some(EventKind::RolloutReady) => wakeup.rollouts = true,
+                Some(EventKind::Control) => wakeup.control = true,
+                _ => {}
+            };
+        self.listener
+            .timed_wait(&mut record, timeout)
+            .map_err(|e| TransportError::new("to-learner wait", e))?;
+        self.listener
+            .try_wait(&mut record)
+            .map_err(|e| TransportError::new("to-learner drain", e))?;
+        Ok(wakeup)
+    }
+
+    /// Hand every pending rollout to `on_batch`; the sample is released when it returns.
+    pub fn receive_rollouts(
+        &self,
+        mut on_batch: impl FnMut(&RolloutHeader, &[f32]),
+    ) -> Result<usize, TransportError> {
+        let mut count = 0;
+        while let Some(sample) = self
+            .rollouts
+            .receive()
+            .map_err(|e| TransportError::new("rollout receive", e))?
+        {
+            on_batch(sample.user_header(), sample.payload());
+            count += 1;
+        }
+        Ok(count)
+    }
+
+    /// Every pending control message, decoded (or the reason it could not be).
+    pub fn receive_control(
+        &self,
+    ) -> Result<Vec<Result<ActorMessage, ProtocolError>>, TransportError> {
+        let mut messages = Vec::new();
+        while let Some(sample) = self
+            .control
+            .receive()
+            .map_err(|e| TransportError::new("control receive", e))?
+        {
+            messages.push(ActorMessage::decode(sample.payload()));
+        }
+        Ok(messages)
+    }
+
+    /// Remove the ports and files of dead actor processes (call after reaping them), so a
+    /// replacement can take their place.
+    pub fn cleanup_dead_nodes(&self) {
+        self.node.try_cleanup_dead_nodes();
+    }
+}

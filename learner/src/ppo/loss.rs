@@ -1,0 +1,559 @@
+//! PPO's objectives and the diagonal-Gaussian policy's densities, as differentiable candle
+//! tensor functions (used inside the training step), plus plain-number diagnostics.
+//!
+//! Shapes: `[batch, act_dim]` for means and actions, `[act_dim]` for a state-independent
+//! log-std (a `[batch, act_dim]` one broadcasts too), `[batch]` for ratios, advantages, values
+//! and returns. Element-wise pairs must have the same shape: a `[batch, 1]` against a `[batch]`
+//! is an error rather than a silent `[batch, batch]` broadcast. Every loss is a scalar to
+//! minimise.
+
+use candle_core::{DType, Result, Tensor, D};
+
+/// ln(2π), the Gaussian normalising constant's logarithm.
+const LN_2PI: f64 = 1.837_877_066_409_345_5;
+
+/// Log-density of `actions` under N(mean, diag(exp(log_std)²)), summed over action dimensions:
+/// `Σ_i −½((a_i − μ_i)/σ_i)² − log σ_i − ½ ln 2π`. Shape `[batch]`.
+pub fn log_prob(mean: &Tensor, log_std: &Tensor, actions: &Tensor) -> Result<Tensor> {
+    let standardized = actions.sub(mean)?.broadcast_div(&log_std.exp()?)?;
+    standardized
+        .sqr()?
+        .affine(-0.5, -0.5 * LN_2PI)?
+        .broadcast_sub(log_std)?
+        .sum(D::Minus1)
+}
+
+/// Entropy of the diagonal Gaussian with the state-independent `log_std` (`[act_dim]`),
+/// `Σ_i ½ + ½ ln 2π + log σ_i`, repeated for each of the `batch` samples. Shape `[batch]`.
+pub fn entropy(log_std: &Tensor, batch: usize) -> Result<Tensor> {
+    let act_dim = log_std.dims1()?;
+    log_std
+        .sum_all()?
+        .affine(1.0, act_dim as f64 * 0.5 * (1.0 + LN_2PI))?
+        .broadcast_as(batch)
+}
+
+/// KL(π_old ‖ π_new) of two diagonal Gaussians, in closed form, summed over action dimensions:
+/// `Σ_i log σ_new − log σ_old + (σ_old² + (μ_old − μ_new)²) / (2σ_new²) − ½`. Shape `[batch]`.
+///
+/// This is the direction of the PPO paper's L_KLPEN (expectation under the old policy).
+/// Detach the old policy's tensors; gradients flow into the new one.
+pub fn diag_gaussian_kl(
+    mean_old: &Tensor,
+    log_std_old: &Tensor,
+    mean_new: &Tensor,
+    log_std_new: &Tensor,
+) -> Result<Tensor> {
+    let variance_old = log_std_old.affine(2.0, 0.0)?.exp()?;
+    let twice_variance_new = log_std_new.affine(2.0, 0.0)?.exp()?.affine(2.0, 0.0)?;
+    let spread = mean_old
+        .sub(mean_new)?
+        .sqr()?
+        .broadcast_add(&variance_old)?
+        .broadcast_div(&twice_variance_new)?;
+    spread
+        .broadcast_add(&log_std_new.broadcast_sub(log_std_old)?)?
+        .affine(1.0, -0.5)?
+        .sum(D::Minus1)
+}
+
+/// PPO's clipped surrogate L_CLIP (eq. 7 of the paper), negated to be minimised:
+/// `−mean(min(r·A, clip(r, 1 − ε, 1 + ε)·A))`.
+pub fn clipped_surrogate_loss(ratio: &Tensor, advantages: &Tensor, clip: f64) -> Result<Tensor> {
+    let unclipped = ratio.mul(advantages)?;
+    let clipped = ratio.clamp(1.0 - clip, 1.0 + clip)?.mul(advantages)?;
+    unclipped.minimum(&clipped)?.mean_all()?.neg()
+}
+
+/// The unclipped conservative-policy-iteration surrogate L_CPI (eq. 6), negated:
+/// `−mean(r·A)`. The paper's "no clipping or penalty" baseline.
+pub fn cpi_loss(ratio: &Tensor, advantages: &Tensor) -> Result<Tensor> {
+    ratio.mul(advantages)?.mean_all()?.neg()
+}
+
+/// The KL-penalised surrogate L_KLPEN (eq. 8), negated: `−mean(r·A − β·KL)` where `kl` is the
+/// per-sample KL(π_old ‖ π_new) from [`diag_gaussian_kl`]. Adapt `beta` between iterations with
+/// [`adapt_kl_beta`].
+pub fn kl_penalty_loss(
+    ratio: &Tensor,
+    advantages: &Tensor,
+    kl: &Tensor,
+    beta: f64,
+) -> Result<Tensor> {
+    let surrogate = ratio.mul(advantages)?.mean_all()?;
+    let penalty = kl.mean_all()?.affine(beta, 0.0)?;
+    penalty.sub(&surrogate)
+}
+
+/// The PPO paper's adaptive-β rule (§4): after an iteration with mean KL `kl`, halve β when the
+/// policy moved too little (`kl < d_targ / 1.5`), double it when it moved too much
+/// (`kl > 1.5·d_targ`), keep it otherwise.
+pub fn adapt_kl_beta(beta: f64, kl: f64, d_targ: f64) -> f64 {
+    if kl < d_targ / 1.5 {
+        beta / 2.0
+    } else if kl > d_targ * 1.5 {
+        beta * 2.0
+    } else {
+        beta
+    }
+}
+
+/// Mean squared error `mean((pred − target)²)`, without a ½ (torch's `mse_loss`, as SB3 uses).
+pub fn mse_value_loss(pred: &Tensor, target: &Tensor) -> Result<Tensor> {
+    pred.sub(target)?.sqr()?.mean_all()
+}
+
+/// Mean Huber loss: `½e²` where `|e| ≤ δ`, `δ(|e| − ½δ)` beyond (torch's `HuberLoss(delta)`).
+/// At δ = 1, the study's setting, it equals torch's `smooth_l1_loss`; for other δ smooth L1 is
+/// this divided by δ.
+pub fn huber_value_loss(pred: &Tensor, target: &Tensor, delta: f64) -> Result<Tensor> {
+    huber_elementwise(&pred.sub(target)?, delta)?.mean_all()
+}
+
+/// Element-wise Huber written as `½q² + δ(|e| − q)` with `q = min(|e|, δ)`, which is smooth
+/// and needs no branch-selecting mask.
+fn huber_elementwise(error: &Tensor, delta: f64) -> Result<Tensor> {
+    let magnitude = error.abs()?;
+    let quadratic = magnitude.minimum(delta)?;
+    let linear = magnitude.sub(&quadratic)?;
+    quadratic
+        .sqr()?
+        .affine(0.5, 0.0)?
+        .add(&linear.affine(delta, 0.0)?)
+}
+
+/// The element-wise error a value loss applies.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum ValueLossKind {
+    /// Squared error.
+    Mse,
+    /// Huber with threshold `delta`.
+    Huber { delta: f64 },
+}
+
+/// Value loss with CleanRL's value clipping: the prediction may move at most `clip` from the
+/// value recorded at collection time, and the loss is the element-wise maximum of the clipped
+/// and unclipped errors (pessimistic, like L_CLIP), averaged.
+///
+/// For `Mse` the error is `½(v − target)²`, CleanRL's ½ factor (so it is half of
+/// [`mse_value_loss`] when nothing is clipped; with CleanRL's `vf_coef` 0.5 the squared error is
+/// weighted by 0.25). For `Huber` the error is the Huber loss, whose quadratic branch already
+/// carries that ½.
+pub fn clipped_value_loss(
+    pred: &Tensor,
+    old_values: &Tensor,
+    target: &Tensor,
+    clip: f64,
+    kind: ValueLossKind,
+) -> Result<Tensor> {
+    let clipped_pred = old_values.add(&pred.sub(old_values)?.clamp(-clip, clip)?)?;
+    let error = |prediction: &Tensor| -> Result<Tensor> {
+        let residual = prediction.sub(target)?;
+        match kind {
+            ValueLossKind::Mse => residual.sqr()?.affine(0.5, 0.0),
+            ValueLossKind::Huber { delta } => huber_elementwise(&residual, delta),
+        }
+    };
+    error(pred)?.maximum(&error(&clipped_pred)?)?.mean_all()
+}
+
+/// The "k3" estimator of KL(π_old ‖ π_new) from `log_ratio = log π_new − log π_old` of samples
+/// drawn from π_old: `mean((r − 1) − log r)`. Non-negative, unbiased; CleanRL's `approx_kl`.
+/// A diagnostic (not differentiated); computed in f64.
+pub fn approx_kl(log_ratio: &Tensor) -> Result<f32> {
+    let log_ratio = to_f64_vec(log_ratio)?;
+    let sum: f64 = log_ratio.iter().map(|&x| x.exp_m1() - x).sum();
+    Ok((sum / log_ratio.len() as f64) as f32)
+}
+
+/// Fraction of samples whose ratio lies outside `[1 − ε, 1 + ε]`, i.e. `|r − 1| > ε`.
+/// A diagnostic (not differentiated).
+pub fn clip_fraction(ratio: &Tensor, clip: f64) -> Result<f32> {
+    let ratio = to_f64_vec(ratio)?;
+    let clipped = ratio.iter().filter(|&&r| (r - 1.0).abs() > clip).count();
+    Ok((clipped as f64 / ratio.len() as f64) as f32)
+}
+
+fn to_f64_vec(tensor: &Tensor) -> Result<Vec<f64>> {
+    tensor.flatten_all()?.to_dtype(DType::F64)?.to_vec1::<f64>()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::ppo::math::{normalize_advantages, StdEstimator};
+    use candle_core::{Device, Var};
+    use serde_json::Value;
+
+    fn golden() -> Value {
+        let path = concat!(env!("CARGO_MANIFEST_DIR"), "/testdata/ppo_golden.json");
+        let text = std::fs::read_to_string(path).expect("read golden file");
+        serde_json::from_str(&text).expect("parse golden file")
+    }
+
+    fn f64s(value: &Value) -> Vec<f64> {
+        value
+            .as_array()
+            .expect("array")
+            .iter()
+            .map(|x| x.as_f64().expect("number"))
+            .collect()
+    }
+
+    /// A tensor of the golden numbers in `dtype`, shaped `shape`.
+    fn tensor(values: &[f64], shape: &[usize], dtype: DType) -> Tensor {
+        Tensor::from_slice(values, shape, &Device::Cpu)
+            .unwrap()
+            .to_dtype(dtype)
+            .unwrap()
+    }
+
+    fn scalar(t: &Tensor) -> f64 {
+        t.to_dtype(DType::F64).unwrap().to_scalar::<f64>().unwrap()
+    }
+
+    fn assert_close(actual: f64, expected: f64, tol: f64, what: &str) {
+        let err = (actual - expected).abs();
+        assert!(
+            err <= tol * expected.abs().max(1e-3),
+            "{what}: got {actual}, expected {expected} (error {err:e})"
+        );
+    }
+
+    /// In f32 (what training uses) within 1e-5, and in f64 to near machine precision, which
+    /// shows the formulas, not just the rounding, agree with the reference.
+    const PRECISIONS: [(DType, f64); 2] = [(DType::F32, 1e-5), (DType::F64, 1e-10)];
+
+    /// Diagonal-Gaussian log-prob and entropy match torch's `Normal(...).log_prob/entropy`
+    /// summed over action dimensions.
+    #[test]
+    fn diag_gaussian_matches_golden() {
+        let golden = golden();
+        let block = &golden["diag_gaussian"];
+        let batch = block["batch"].as_u64().unwrap() as usize;
+        let act_dim = block["act_dim"].as_u64().unwrap() as usize;
+        for (dtype, tol) in PRECISIONS {
+            let mean = tensor(&f64s(&block["mean"]), &[batch, act_dim], dtype);
+            let log_std = tensor(&f64s(&block["log_std"]), &[act_dim], dtype);
+            let actions = tensor(&f64s(&block["actions"]), &[batch, act_dim], dtype);
+
+            let log_probs = to_f64_vec(&log_prob(&mean, &log_std, &actions).unwrap()).unwrap();
+            let entropies = to_f64_vec(&entropy(&log_std, batch).unwrap()).unwrap();
+            for (i, (got, want)) in log_probs.iter().zip(f64s(&block["log_prob"])).enumerate() {
+                assert_close(*got, want, tol, &format!("log_prob[{i}] {dtype:?}"));
+            }
+            for (i, (got, want)) in entropies.iter().zip(f64s(&block["entropy"])).enumerate() {
+                assert_close(*got, want, tol, &format!("entropy[{i}] {dtype:?}"));
+            }
+        }
+    }
+
+    struct LossInputs {
+        ratio: Tensor,
+        log_ratio: Tensor,
+        raw_advantages: Tensor,
+        sb3_advantages: Tensor,
+        returns: Tensor,
+        values: Tensor,
+    }
+
+    fn loss_inputs(block: &Value, dtype: DType) -> LossInputs {
+        let old = f64s(&block["old_log_prob"]);
+        let new = f64s(&block["new_log_prob"]);
+        let n = old.len();
+        let log_ratio: Vec<f64> = new.iter().zip(&old).map(|(n, o)| n - o).collect();
+        let raw = f64s(&block["advantages"]);
+        let mut sb3: Vec<f32> = raw.iter().map(|&a| a as f32).collect();
+        normalize_advantages(&mut sb3, StdEstimator::Unbiased, 1e-8);
+        let sb3_advantages = if dtype == DType::F64 {
+            tensor(&f64s(&block["adv_normalized_sb3"]), &[n], dtype)
+        } else {
+            Tensor::from_slice(&sb3, n, &Device::Cpu).unwrap()
+        };
+        let log_ratio = tensor(&log_ratio, &[n], dtype);
+        LossInputs {
+            ratio: log_ratio.exp().unwrap(),
+            log_ratio,
+            raw_advantages: tensor(&raw, &[n], dtype),
+            sb3_advantages,
+            returns: tensor(&f64s(&block["returns"]), &[n], dtype),
+            values: tensor(&f64s(&block["values_pred"]), &[n], dtype),
+        }
+    }
+
+    /// The policy losses (clipped with SB3-normalized and with raw advantages, CPI) and the
+    /// value losses (MSE, Huber δ = 1) match SB3/torch.
+    #[test]
+    fn ppo_losses_match_golden() {
+        let golden = golden();
+        let block = &golden["ppo_losses"];
+        let clip = block["clip"].as_f64().unwrap();
+        for (dtype, tol) in PRECISIONS {
+            let x = loss_inputs(block, dtype);
+            let expect = |got: Result<Tensor>, key: &str| {
+                let want = block[key].as_f64().unwrap();
+                assert_close(
+                    scalar(&got.unwrap()),
+                    want,
+                    tol,
+                    &format!("{key} {dtype:?}"),
+                );
+            };
+            expect(
+                clipped_surrogate_loss(&x.ratio, &x.sb3_advantages, clip),
+                "clip_loss_with_sb3_normalization",
+            );
+            expect(
+                clipped_surrogate_loss(&x.ratio, &x.raw_advantages, clip),
+                "clip_loss_raw_advantages",
+            );
+            expect(
+                cpi_loss(&x.ratio, &x.raw_advantages),
+                "cpi_loss_raw_advantages",
+            );
+            expect(mse_value_loss(&x.values, &x.returns), "value_loss_mse");
+            expect(
+                huber_value_loss(&x.values, &x.returns, 1.0),
+                "value_loss_huber_delta1",
+            );
+        }
+    }
+
+    /// approx_kl ((r − 1) − log r) and the clip fraction (|r − 1| > ε) match CleanRL's.
+    #[test]
+    fn diagnostics_match_golden() {
+        let golden = golden();
+        let block = &golden["ppo_losses"];
+        let clip = block["clip"].as_f64().unwrap();
+        for (dtype, tol) in PRECISIONS {
+            let x = loss_inputs(block, dtype);
+            let kl = f64::from(approx_kl(&x.log_ratio).unwrap());
+            // The diagnostics are reported as f32.
+            assert_close(
+                kl,
+                block["approx_kl"].as_f64().unwrap(),
+                tol.max(1e-6),
+                "kl",
+            );
+            let fraction = f64::from(clip_fraction(&x.ratio, clip).unwrap());
+            assert_eq!(fraction, block["clip_fraction"].as_f64().unwrap());
+        }
+    }
+
+    /// Autograd gradient of `f` at `x0` (a `[n]` f64 tensor) against central differences.
+    fn check_gradient(x0: &[f64], f: impl Fn(&Tensor) -> Tensor) -> Vec<f64> {
+        let var = Var::from_slice(x0, x0.len(), &Device::Cpu).unwrap();
+        let grads = f(var.as_tensor()).backward().unwrap();
+        let autograd = to_f64_vec(grads.get(var.as_tensor()).unwrap()).unwrap();
+        let h = 1e-6;
+        for i in 0..x0.len() {
+            let mut plus = x0.to_vec();
+            let mut minus = x0.to_vec();
+            plus[i] += h;
+            minus[i] -= h;
+            let at = |x: &[f64]| scalar(&f(&Tensor::from_slice(x, x.len(), &Device::Cpu).unwrap()));
+            let numeric = (at(&plus) - at(&minus)) / (2.0 * h);
+            assert!(
+                (numeric - autograd[i]).abs() < 1e-6 * numeric.abs().max(1.0),
+                "component {i}: autograd {} vs finite difference {numeric}",
+                autograd[i]
+            );
+        }
+        autograd
+    }
+
+    fn f64_tensor(values: &[f64]) -> Tensor {
+        Tensor::from_slice(values, values.len(), &Device::Cpu).unwrap()
+    }
+
+    /// Minimising the clipped surrogate raises the ratio of a positive-advantage sample and
+    /// lowers that of a negative one, and gives no gradient once the ratio is past the clip on
+    /// the side the advantage favours; autograd agrees with finite differences.
+    #[test]
+    fn clipped_surrogate_gradient_signs() {
+        let advantages = f64_tensor(&[2.0, -1.5, 2.0, -1.5, 2.0, -1.5]);
+        // In range, in range, above 1 + ε with A > 0, below 1 − ε with A < 0,
+        // below 1 − ε with A > 0, above 1 + ε with A < 0.
+        let ratio = [1.05, 0.95, 1.3, 0.7, 0.7, 1.3];
+        let grad = check_gradient(&ratio, |r| {
+            clipped_surrogate_loss(r, &advantages, 0.2).unwrap()
+        });
+        assert!(grad[0] < 0.0, "positive advantage: raise the ratio");
+        assert!(grad[1] > 0.0, "negative advantage: lower the ratio");
+        assert_eq!(grad[2], 0.0, "already raised past 1 + ε");
+        assert_eq!(grad[3], 0.0, "already lowered past 1 − ε");
+        assert!(
+            grad[4] < 0.0,
+            "clipping never hides a move the advantage opposes"
+        );
+        assert!(
+            grad[5] > 0.0,
+            "clipping never hides a move the advantage opposes"
+        );
+    }
+
+    /// The CPI and KL-penalty losses push the ratio along the advantage; the penalty pushes the
+    /// new policy's mean back towards the old one.
+    #[test]
+    fn cpi_and_kl_penalty_gradient_signs() {
+        let advantages = f64_tensor(&[1.0, -1.0]);
+        let cpi = check_gradient(&[1.5, 0.5], |r| cpi_loss(r, &advantages).unwrap());
+        assert!(cpi[0] < 0.0 && cpi[1] > 0.0);
+
+        let mean_old = Tensor::from_slice(&[0.0f64, 0.0], (2, 1), &Device::Cpu).unwrap();
+        let log_std = f64_tensor(&[0.0]);
+        let ratio = f64_tensor(&[1.0, 1.0]);
+        let toward_old = check_gradient(&[0.4, -0.3], |mean_new| {
+            let kl = diag_gaussian_kl(
+                &mean_old,
+                &log_std,
+                &mean_new.reshape((2, 1)).unwrap(),
+                &log_std,
+            )
+            .unwrap();
+            kl_penalty_loss(&ratio, &advantages, &kl, 3.0).unwrap()
+        });
+        assert!(toward_old[0] > 0.0 && toward_old[1] < 0.0);
+    }
+
+    /// The value losses pull the prediction towards the target (gradient sign of pred − target)
+    /// and Huber's gradient is capped at δ/n.
+    #[test]
+    fn value_loss_gradient_signs() {
+        let target = f64_tensor(&[1.0, 1.0, 1.0]);
+        let pred = [3.0, 0.5, 1.2];
+        let mse = check_gradient(&pred, |p| mse_value_loss(p, &target).unwrap());
+        let huber = check_gradient(&pred, |p| huber_value_loss(p, &target, 1.0).unwrap());
+        for grad in [&mse, &huber] {
+            assert!(grad[0] > 0.0 && grad[1] < 0.0 && grad[2] > 0.0);
+        }
+        assert!((huber[0] - 1.0 / 3.0).abs() < 1e-12, "linear branch: δ/n");
+        assert!(
+            (huber[1] + 0.5 / 3.0).abs() < 1e-12,
+            "quadratic branch: e/n"
+        );
+    }
+
+    /// log_prob's and the KL's gradients with respect to the mean and the log-std match finite
+    /// differences (they carry the policy gradient through the ratio).
+    #[test]
+    fn log_prob_and_kl_gradients() {
+        let actions = Tensor::from_slice(&[0.3f64, -1.0], (1, 2), &Device::Cpu).unwrap();
+        let log_std = f64_tensor(&[-0.2, 0.4]);
+        let toward_action = check_gradient(&[0.0, 0.0], |mean| {
+            log_prob(&mean.reshape((1, 2)).unwrap(), &log_std, &actions)
+                .unwrap()
+                .sum_all()
+                .unwrap()
+        });
+        assert!(toward_action[0] > 0.0 && toward_action[1] < 0.0);
+
+        let mean = Tensor::from_slice(&[0.1f64, 0.2], (1, 2), &Device::Cpu).unwrap();
+        check_gradient(&[-0.2, 0.4], |log_std| {
+            log_prob(&mean, log_std, &actions)
+                .unwrap()
+                .sum_all()
+                .unwrap()
+        });
+        check_gradient(&[-0.2, 0.4], |log_std| {
+            diag_gaussian_kl(&mean, &f64_tensor(&[0.1, 0.1]), &actions, log_std)
+                .unwrap()
+                .sum_all()
+                .unwrap()
+        });
+        let grad = check_gradient(&[0.5, -0.5], |log_std| {
+            entropy(log_std, 4).unwrap().sum_all().unwrap()
+        });
+        assert_eq!(grad, vec![4.0, 4.0]);
+    }
+
+    /// The closed-form KL is zero between equal policies, ½Δ² for a unit-variance mean shift,
+    /// and log(σ_new/σ_old) + σ_old²/(2σ_new²) − ½ for a pure change of scale; it sums over
+    /// dimensions.
+    #[test]
+    fn diag_gaussian_kl_reference_values() {
+        let kl = |mean_old: &[f64], ls_old: &[f64], mean_new: &[f64], ls_new: &[f64]| {
+            let d = mean_old.len();
+            let shaped = |v: &[f64]| Tensor::from_slice(v, (1, d), &Device::Cpu).unwrap();
+            scalar(
+                &diag_gaussian_kl(
+                    &shaped(mean_old),
+                    &f64_tensor(ls_old),
+                    &shaped(mean_new),
+                    &f64_tensor(ls_new),
+                )
+                .unwrap()
+                .sum_all()
+                .unwrap(),
+            )
+        };
+        assert!(kl(&[0.3, -0.2], &[0.1, -0.4], &[0.3, -0.2], &[0.1, -0.4]).abs() < 1e-15);
+        assert!((kl(&[0.0], &[0.0], &[1.5], &[0.0]) - 0.5 * 1.5 * 1.5).abs() < 1e-12);
+        let (s_old, s_new) = (0.5f64, 2.0f64);
+        let scale_only = (s_new / s_old).ln() + s_old * s_old / (2.0 * s_new * s_new) - 0.5;
+        assert!((kl(&[0.0], &[s_old.ln()], &[0.0], &[s_new.ln()]) - scale_only).abs() < 1e-12);
+        let both = kl(
+            &[0.0, 0.0],
+            &[0.0, s_old.ln()],
+            &[1.5, 0.0],
+            &[0.0, s_new.ln()],
+        );
+        assert!((both - (0.5 * 1.5 * 1.5 + scale_only)).abs() < 1e-12);
+    }
+
+    /// Value clipping: without movement beyond the clip, Mse is ½ of the MSE and Huber is the
+    /// Huber loss; once the prediction moves past the clip in the direction that helps, the
+    /// clipped (larger) error is used and its gradient vanishes.
+    #[test]
+    fn clipped_value_loss_behaviour() {
+        let target = f64_tensor(&[2.0, -1.0]);
+        let old = f64_tensor(&[1.0, 0.0]);
+        let within = f64_tensor(&[1.1, -0.1]);
+        let mse = scalar(&mse_value_loss(&within, &target).unwrap());
+        let clipped_mse =
+            scalar(&clipped_value_loss(&within, &old, &target, 0.2, ValueLossKind::Mse).unwrap());
+        assert!((clipped_mse - 0.5 * mse).abs() < 1e-12);
+        let huber = scalar(&huber_value_loss(&within, &target, 1.0).unwrap());
+        let kind = ValueLossKind::Huber { delta: 1.0 };
+        let clipped_huber = scalar(&clipped_value_loss(&within, &old, &target, 0.2, kind).unwrap());
+        assert!((clipped_huber - huber).abs() < 1e-12);
+
+        let grad = check_gradient(&[1.5, -0.5], |pred| {
+            clipped_value_loss(pred, &old, &target, 0.2, ValueLossKind::Mse).unwrap()
+        });
+        assert_eq!(grad, vec![0.0, 0.0]);
+        let expected = 0.5 * ((1.2f64 - 2.0).powi(2) + (-0.2f64 + 1.0).powi(2)) / 2.0;
+        let got = scalar(
+            &clipped_value_loss(
+                &f64_tensor(&[1.5, -0.5]),
+                &old,
+                &target,
+                0.2,
+                ValueLossKind::Mse,
+            )
+            .unwrap(),
+        );
+        assert!((got - expected).abs() < 1e-12);
+    }
+
+    /// Huber at δ ≠ 1 is `½e²` inside and `δ(|e| − ½δ)` outside.
+    #[test]
+    fn huber_branches() {
+        let pred = f64_tensor(&[0.5, 4.0]);
+        let target = f64_tensor(&[0.0, 0.0]);
+        let got = scalar(&huber_value_loss(&pred, &target, 2.0).unwrap());
+        let expected = (0.5 * 0.25 + 2.0 * (4.0 - 1.0)) / 2.0;
+        assert!((got - expected).abs() < 1e-12);
+    }
+
+    /// Adaptive β: halve below d_targ/1.5, double above 1.5·d_targ, keep in between.
+    #[test]
+    fn adapt_kl_beta_rule() {
+        let d_targ = 0.01;
+        assert_eq!(adapt_kl_beta(1.0, 0.005, d_targ), 0.5);
+        assert_eq!(adapt_kl_beta(1.0, 0.016, d_targ), 2.0);
+        assert_eq!(adapt_kl_beta(1.0, 0.01, d_targ), 1.0);
+        assert_eq!(adapt_kl_beta(1.0, 0.007, d_targ), 1.0);
+        assert_eq!(adapt_kl_beta(1.0, 0.0149, d_targ), 1.0);
+    }
+}

@@ -1,0 +1,803 @@
+//! The learner process, Algorithm 2 of the PPO paper: broadcast θ_old (version v), wait for the
+//! N batches of version v, run K epochs of PPO, v ← v + 1; until the step budget is spent.
+//!
+//! All wiring happens here, once, at start-up. Shutdown is injected (`stop`), so tests can drive
+//! it; iceoryx2 and candle live on this (blocking) thread, tokio owns children and signals.
+
+use crate::batch::{self, AdvantageEstimator, Normalizers};
+use crate::checkpoint::{self, CheckpointStats};
+use crate::config::{self, ValidConfig};
+use crate::init::initial_params;
+use crate::metrics::{IterationMetrics, MetricsWriter};
+use crate::optim::{Adam, AdamConfig};
+use crate::ports::LearnerPorts;
+use crate::ppo::loss::ValueLossKind;
+use crate::supervisor::{ActorLaunch, Supervisor};
+use crate::update::{AdvantageNorm, Learner, Objective, UpdateSettings};
+use actor::normalize::{RewardScaler, RunningMeanStd};
+use actor::rng::Rng;
+use candle_core::{Device, Tensor, Var};
+use protocol::weights::WeightsLayout;
+use protocol::{
+    ActorMessage, Command, EnvId, ParamLayout, RolloutLayout, RunNames, WeightsHeader,
+    MAX_HIDDEN_LAYERS, PROTOCOL_VERSION,
+};
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+use thiserror::Error;
+use tracing::{error, info, info_span, warn};
+
+#[derive(Debug, Error)]
+pub enum LearnerError {
+    #[error(transparent)]
+    Config(#[from] config::ConfigError),
+    #[error(transparent)]
+    Transport(#[from] actor::transport::TransportError),
+    #[error(transparent)]
+    Protocol(#[from] protocol::ProtocolError),
+    #[error(transparent)]
+    Checkpoint(#[from] checkpoint::CheckpointError),
+    #[error("model: {0}")]
+    Model(#[from] candle_core::Error),
+    /// The run directory cannot be created or written.
+    #[error("run directory {path}: {source}")]
+    RunDir {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    /// An actor could not be started.
+    #[error("cannot start actor {actor_id} ({binary}): {source}")]
+    Spawn {
+        actor_id: u32,
+        binary: PathBuf,
+        source: std::io::Error,
+    },
+    /// An actor died and the restart budget is spent (or restarts are impossible).
+    #[error("actor {actor_id} died ({status}) and cannot be replaced: {why}")]
+    ActorDied {
+        actor_id: u32,
+        status: String,
+        why: String,
+    },
+    /// Actors did not connect or deliver in time.
+    #[error("timed out after {seconds:.0} s waiting for {what}")]
+    Timeout { what: String, seconds: f64 },
+}
+
+/// What a finished run reports.
+#[derive(Debug, Clone)]
+pub struct RunSummary {
+    pub run_id: String,
+    pub run_dir: PathBuf,
+    pub iterations: u64,
+    pub global_step: u64,
+    pub last_return: Option<f64>,
+    /// The run ended because `stop` was raised, not because the budget was spent.
+    pub interrupted: bool,
+}
+
+/// Process-level inputs besides the config.
+#[derive(Debug, Clone)]
+pub struct RunContext {
+    pub actor_binary: PathBuf,
+    pub log_json: bool,
+    pub progress: bool,
+}
+
+/// The default run id: environment, UTC time and pid, so concurrent runs never collide.
+pub fn default_run_id(env: EnvId) -> String {
+    let secs = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_secs());
+    format!("{}-{}-{}", env.name(), secs, std::process::id())
+}
+
+/// Train until the budget is spent or `stop` is raised. Blocking; call from a blocking thread.
+pub fn train(
+    config: ValidConfig,
+    ctx: RunContext,
+    handle: tokio::runtime::Handle,
+    stop: Arc<AtomicBool>,
+) -> Result<RunSummary, LearnerError> {
+    let env = config.run().env;
+    let run_id = config
+        .run()
+        .run_id
+        .clone()
+        .unwrap_or_else(|| default_run_id(env));
+    let run_dir = config
+        .run()
+        .run_dir
+        .clone()
+        .unwrap_or_else(|| PathBuf::from("runs").join(&run_id));
+    let config = config.with_run_location(run_id.clone(), run_dir.clone())?;
+    let names = RunNames::new(&run_id)?;
+    prepare_run_dir(&run_dir, &config)?;
+    info!(run_id = %run_id, run_dir = %run_dir.display(), config = %config.to_toml_string()?.replace('\n', "; "), "starting run");
+
+    let ppo = config.ppo();
+    let derived = config.derived();
+    let actors = config.system().actors;
+    let steps = derived.steps_per_actor;
+    let layout = ParamLayout::new(env.obs_dim(), env.act_dim(), &ppo.hidden_sizes);
+    let weights_layout = WeightsLayout::new(layout.clone());
+    let mut rng = Rng::new(config.run().seed);
+    let mut learner = fresh_learner(&config, &layout, &mut rng)?;
+    let mut norms = Normalizers {
+        normalize_obs: ppo.normalize_obs,
+        normalize_reward: ppo.normalize_reward,
+        obs_clip: ppo.obs_clip as f32,
+        eps: ppo.norm_eps as f32,
+        obs: RunningMeanStd::new(env.obs_dim()),
+        reward: RewardScaler::new(actors, ppo.gamma, ppo.norm_eps, ppo.reward_clip),
+    };
+    let settings = update_settings(&config);
+    let estimator = match ppo.advantage {
+        config::AdvantageKind::Gae => AdvantageEstimator::Gae {
+            lambda: ppo.gae_lambda as f32,
+        },
+        config::AdvantageKind::RewardsToGo => AdvantageEstimator::RewardsToGo,
+    };
+
+    let ports = LearnerPorts::create(&names, actors, weights_layout.len())?;
+    let mut supervisor = Supervisor::new(
+        handle,
+        ActorLaunch {
+            binary: ctx.actor_binary.clone(),
+            run_id: run_id.clone(),
+            env,
+            seed: config.run().seed,
+            log_json: ctx.log_json,
+        },
+    );
+    let mut fleet = Fleet::new(
+        actors,
+        config.system().external,
+        config.system().max_actor_restarts,
+    );
+    let timeout = Duration::from_secs_f64(config.system().batch_timeout_s);
+    let outcome = (|| -> Result<RunSummary, LearnerError> {
+        if !config.system().external {
+            for id in 0..actors as u32 {
+                let pid = supervisor
+                    .spawn(id, 0)
+                    .map_err(|source| LearnerError::Spawn {
+                        actor_id: id,
+                        binary: ctx.actor_binary.clone(),
+                        source,
+                    })?;
+                info!(actor = id, pid, "actor spawned");
+            }
+        }
+        fleet.await_hellos(&ports, &mut supervisor, env, &run_id, timeout, &stop)?;
+        let mut metrics_out =
+            MetricsWriter::open(&run_dir.join("metrics.jsonl")).map_err(|source| {
+                LearnerError::RunDir {
+                    path: run_dir.clone(),
+                    source,
+                }
+            })?;
+        let progress = progress_bar(ctx.progress, config.run().total_steps);
+        let mut global_step = 0u64;
+        let mut version = 0u64;
+        let mut last_return = None;
+        let mut interrupted = false;
+        let mut counters = Counters::default();
+        let iterations = derived.iterations;
+        let started = Instant::now();
+        for iteration in 0..iterations {
+            let span = info_span!("iteration", iteration, policy_version = version);
+            let _enter = span.enter();
+            let iter_start = Instant::now();
+            publish_weights(&ports, &learner, &norms, &config, &names, version, steps)?;
+            let republish =
+                || publish_weights(&ports, &learner, &norms, &config, &names, version, steps);
+            let Some(rollouts) = fleet.collect(
+                &ports,
+                &mut supervisor,
+                &names,
+                env,
+                steps,
+                version,
+                timeout,
+                &stop,
+                &mut counters,
+                &republish,
+            )?
+            else {
+                interrupted = true;
+                break;
+            };
+            let collect_s = iter_start.elapsed().as_secs_f64();
+            let episodes: Vec<(f32, f32)> = rollouts
+                .iter()
+                .flat_map(|r| r.episodes.iter().copied())
+                .collect();
+            let actor_collect_s = rollouts
+                .iter()
+                .map(|r| f64::from(r.collect_seconds))
+                .fold(0.0, f64::max);
+
+            let update_start = Instant::now();
+            let lr = if ppo.anneal_lr {
+                ppo.learning_rate * (1.0 - iteration as f64 / iterations as f64)
+            } else {
+                ppo.learning_rate
+            };
+            let model = learner.model(ppo.tanh_mean)?;
+            let payloads: Vec<(RolloutLayout, Vec<f32>)> = rollouts
+                .into_iter()
+                .map(|r| (RolloutLayout::new(env, steps), r.payload))
+                .collect();
+            let batch =
+                batch::assemble(&payloads, &model, &mut norms, ppo.gamma as f32, estimator)?;
+            let stats = learner.update(&batch, &settings, lr, &mut rng)?;
+            let update_s = update_start.elapsed().as_secs_f64();
+
+            global_step += (actors * steps) as u64;
+            version += 1;
+            let episodic_return = mean(episodes.iter().map(|e| f64::from(e.0)));
+            if episodic_return.is_some() {
+                last_return = episodic_return;
+            }
+            let metrics = IterationMetrics {
+                iteration,
+                global_step,
+                policy_version: version,
+                episodic_return,
+                episodic_length: mean(episodes.iter().map(|e| f64::from(e.1))),
+                episodes: episodes.len(),
+                sps: global_step as f64 / started.elapsed().as_secs_f64(),
+                collect_s,
+                update_s,
+                policy_lag: 0.0,
+                learning_rate: lr,
+                stats,
+                batches_consumed: counters.consumed,
+                batches_discarded: counters.discarded,
+                non_finite_steps: counters.non_finite_steps,
+                actor_restarts: counters.restarts,
+            };
+            metrics_out
+                .write(&metrics)
+                .map_err(|source| LearnerError::RunDir {
+                    path: run_dir.clone(),
+                    source,
+                })?;
+            match &progress {
+                Some(bar) => {
+                    bar.set_position(global_step.min(config.run().total_steps));
+                    bar.set_message(format!(
+                        "return {}",
+                        episodic_return.map_or("-".into(), |r| format!("{r:.1}"))
+                    ));
+                    bar.suspend(|| metrics.log());
+                }
+                None => metrics.log(),
+            }
+            tracing::debug!(actor_collect_s, "slowest actor's collection time");
+            let every = config.system().checkpoint_every;
+            if every > 0 && (iteration + 1) % every == 0 {
+                save_checkpoint(&run_dir, &learner, &norms, version, global_step)?;
+            }
+            if stop.load(Ordering::SeqCst) {
+                interrupted = true;
+                break;
+            }
+        }
+        if let Some(bar) = progress {
+            bar.finish_and_clear();
+        }
+        save_checkpoint(&run_dir, &learner, &norms, version, global_step)?;
+        Ok(RunSummary {
+            run_id: run_id.clone(),
+            run_dir: run_dir.clone(),
+            iterations: version,
+            global_step,
+            last_return,
+            interrupted,
+        })
+    })();
+
+    // Whatever happened, stop the actors and reap them before the services go away.
+    if let Err(e) = publish_stop(&ports, &names, &config, steps) {
+        warn!("could not broadcast stop: {e}");
+    }
+    for exit in supervisor.shutdown(Duration::from_secs(10)) {
+        info!(actor = exit.actor_id, pid = exit.pid, status = %exit.status, "actor exited");
+    }
+    ports.cleanup_dead_nodes();
+    drop(ports);
+    if supervisor.running() == 0 {
+        actor::transport::remove_run_files(&names);
+    }
+    if let Err(e) = &outcome {
+        error!("run failed: {e}");
+    }
+    outcome
+}
+
+/// A learner with freshly initialised parameters and optimizer, as a run starts.
+pub fn fresh_learner(
+    config: &ValidConfig,
+    layout: &ParamLayout,
+    rng: &mut Rng,
+) -> candle_core::Result<Learner> {
+    let ppo = config.ppo();
+    let flat = initial_params(layout, ppo.ortho_init, config.derived().init_log_std, rng);
+    let vars = actor::policy::split_flat(layout, &flat, &Device::Cpu)?
+        .iter()
+        .map(Var::from_tensor)
+        .collect::<candle_core::Result<Vec<_>>>()?;
+    let adam = Adam::new(
+        vars.clone(),
+        AdamConfig {
+            beta1: ppo.adam_beta1,
+            beta2: ppo.adam_beta2,
+            eps: ppo.adam_eps,
+        },
+    )?;
+    Ok(Learner {
+        layout: layout.clone(),
+        vars,
+        adam,
+        kl_beta: ppo.kl_beta_init,
+    })
+}
+
+/// The `actor` binary beside this one (cargo builds both into the same directory), unless
+/// `PPO_ACTOR_BIN` names another.
+pub fn actor_binary() -> Result<PathBuf, String> {
+    if let Some(path) = std::env::var_os("PPO_ACTOR_BIN") {
+        return Ok(path.into());
+    }
+    let exe = std::env::current_exe().map_err(|e| format!("cannot locate this executable: {e}"))?;
+    let path = exe.with_file_name("actor");
+    if path.exists() {
+        Ok(path)
+    } else {
+        Err(format!(
+            "the actor binary is missing at {}; build it with `cargo build --release --bins` or set PPO_ACTOR_BIN",
+            path.display()
+        ))
+    }
+}
+
+fn prepare_run_dir(run_dir: &Path, config: &ValidConfig) -> Result<(), LearnerError> {
+    let err = |source| LearnerError::RunDir {
+        path: run_dir.to_owned(),
+        source,
+    };
+    std::fs::create_dir_all(run_dir).map_err(err)?;
+    let toml = config.to_toml_string()?;
+    std::fs::write(run_dir.join("config.toml"), toml).map_err(err)?;
+    Ok(())
+}
+
+/// The update's settings, resolved once from the config.
+pub fn update_settings(config: &ValidConfig) -> UpdateSettings {
+    let ppo = config.ppo();
+    UpdateSettings {
+        epochs: ppo.epochs,
+        minibatch_size: config.derived().minibatch_size,
+        objective: match ppo.objective {
+            config::Objective::Clip => Objective::Clip { epsilon: ppo.clip },
+            config::Objective::Cpi => Objective::Cpi,
+            config::Objective::KlPenalty => Objective::KlPenalty {
+                d_targ: ppo.kl_target,
+            },
+        },
+        value_loss: match ppo.value_loss {
+            config::ValueLoss::Huber => ValueLossKind::Huber {
+                delta: ppo.huber_delta,
+            },
+            config::ValueLoss::Mse => ValueLossKind::Mse,
+        },
+        value_clip: ppo.value_clip,
+        vf_coef: ppo.vf_coef,
+        ent_coef: ppo.ent_coef,
+        max_grad_norm: ppo.max_grad_norm,
+        advantage_norm: match (ppo.normalize_advantage, ppo.advantage_norm_scope) {
+            (false, _) => AdvantageNorm::Off,
+            (true, config::AdvantageNormScope::Minibatch) => AdvantageNorm::Minibatch {
+                eps: ppo.advantage_norm_eps,
+            },
+            (true, config::AdvantageNormScope::Batch) => AdvantageNorm::Batch {
+                eps: ppo.advantage_norm_eps,
+            },
+        },
+        target_kl: ppo.target_kl,
+        fixed_log_std: ppo.log_std_mode == config::LogStdMode::Fixed,
+        tanh_mean: ppo.tanh_mean,
+    }
+}
+
+fn weights_header(
+    config: &ValidConfig,
+    names: &RunNames,
+    version: u64,
+    command: Command,
+    steps: usize,
+) -> WeightsHeader {
+    let ppo = config.ppo();
+    let env = config.run().env;
+    let mut hidden = [0u32; MAX_HIDDEN_LAYERS];
+    for (slot, h) in hidden.iter_mut().zip(&ppo.hidden_sizes) {
+        *slot = *h as u32;
+    }
+    WeightsHeader {
+        protocol_version: PROTOCOL_VERSION,
+        run_tag: names.tag(),
+        policy_version: version,
+        command: command as u32,
+        env_code: env as u32,
+        obs_dim: env.obs_dim() as u32,
+        act_dim: env.act_dim() as u32,
+        steps_per_actor: steps as u32,
+        hidden_layers: ppo.hidden_sizes.len() as u32,
+        hidden,
+        tanh_mean: u32::from(ppo.tanh_mean),
+        normalize_obs: u32::from(ppo.normalize_obs),
+        obs_clip: ppo.obs_clip as f32,
+        norm_eps: ppo.norm_eps as f32,
+    }
+}
+
+fn publish_weights(
+    ports: &LearnerPorts,
+    learner: &Learner,
+    norms: &Normalizers,
+    config: &ValidConfig,
+    names: &RunNames,
+    version: u64,
+    steps: usize,
+) -> Result<(), LearnerError> {
+    let tensors: Vec<Tensor> = learner.vars.iter().map(|v| v.as_tensor().clone()).collect();
+    let params = actor::policy::flatten(&tensors)?;
+    let (mean, var) = norms.obs_mean_var();
+    let reward_var = norms.reward.return_stats.var[0] as f32;
+    let layout = WeightsLayout::new(learner.layout.clone());
+    let header = weights_header(config, names, version, Command::Collect, steps);
+    ports.publish_weights(header, layout.len(), |payload| {
+        layout.write(payload, &params, &mean, &var, reward_var)
+    })?;
+    Ok(())
+}
+
+fn publish_stop(
+    ports: &LearnerPorts,
+    names: &RunNames,
+    config: &ValidConfig,
+    steps: usize,
+) -> Result<(), LearnerError> {
+    let header = weights_header(config, names, u64::MAX, Command::Stop, steps);
+    ports.publish_weights(header, 0, |_| Ok(()))?;
+    Ok(())
+}
+
+fn save_checkpoint(
+    run_dir: &Path,
+    learner: &Learner,
+    norms: &Normalizers,
+    version: u64,
+    global_step: u64,
+) -> Result<(), LearnerError> {
+    let stats = CheckpointStats {
+        obs: norms.obs.clone(),
+        reward_var: norms.reward.return_stats.var[0],
+        policy_version: version,
+        global_step,
+    };
+    checkpoint::save(
+        &run_dir.join("checkpoint.safetensors"),
+        &learner.layout,
+        &learner.vars,
+        &stats,
+    )?;
+    Ok(())
+}
+
+fn mean(values: impl Iterator<Item = f64>) -> Option<f64> {
+    let (sum, n) = values.fold((0.0, 0usize), |(s, n), v| (s + v, n + 1));
+    (n > 0).then(|| sum / n as f64)
+}
+
+fn progress_bar(enabled: bool, total: u64) -> Option<indicatif::ProgressBar> {
+    enabled.then(|| {
+        let bar = indicatif::ProgressBar::new(total);
+        bar.set_style(
+            indicatif::ProgressStyle::with_template(
+                "{bar:40} {pos}/{len} steps {per_sec} eta {eta} {msg}",
+            )
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+        );
+        bar
+    })
+}
+
+/// Batch bookkeeping: every batch consumed or discarded is counted.
+#[derive(Debug, Default)]
+struct Counters {
+    consumed: u64,
+    discarded: u64,
+    non_finite_steps: u64,
+    restarts: u64,
+}
+
+/// One received batch, copied out of shared memory.
+struct Received {
+    payload: Vec<f32>,
+    episodes: Vec<(f32, f32)>,
+    collect_seconds: f32,
+}
+
+/// The actors of the run and what the learner knows of them.
+struct Fleet {
+    actors: usize,
+    /// Actors are started elsewhere (systemd, compose): the learner cannot respawn them.
+    external: bool,
+    max_restarts: u32,
+    /// Admitted actors: id → incarnation.
+    connected: BTreeMap<u32, u32>,
+    /// Current incarnation of each actor id the learner spawned.
+    incarnations: Vec<u32>,
+    restarts: Vec<u32>,
+    /// An actor (re)connected since the weights were last published.
+    joined: bool,
+}
+
+impl Fleet {
+    fn new(actors: usize, external: bool, max_restarts: u32) -> Self {
+        Self {
+            actors,
+            external,
+            max_restarts,
+            connected: BTreeMap::new(),
+            incarnations: vec![0; actors],
+            restarts: vec![0; actors],
+            joined: false,
+        }
+    }
+
+    fn handle_control(
+        &mut self,
+        ports: &LearnerPorts,
+        env: EnvId,
+        run_id: &str,
+    ) -> Result<(), LearnerError> {
+        for message in ports.receive_control()? {
+            match message {
+                Ok(ActorMessage::Hello(hello)) => {
+                    let reject = if hello.protocol_version != PROTOCOL_VERSION {
+                        Some(format!(
+                            "protocol version {} (expected {PROTOCOL_VERSION})",
+                            hello.protocol_version
+                        ))
+                    } else if hello.run_id != run_id {
+                        Some(format!("run id {:?}", hello.run_id))
+                    } else if hello.env != env
+                        || hello.obs_dim as usize != env.obs_dim()
+                        || hello.act_dim as usize != env.act_dim()
+                    {
+                        Some(format!(
+                            "environment {} with obs_dim {} act_dim {} (the run has {env}, {}, {})",
+                            hello.env,
+                            hello.obs_dim,
+                            hello.act_dim,
+                            env.obs_dim(),
+                            env.act_dim()
+                        ))
+                    } else if hello.actor_id as usize >= self.actors {
+                        Some(format!(
+                            "actor id {} (the run has {} actors)",
+                            hello.actor_id, self.actors
+                        ))
+                    } else {
+                        None
+                    };
+                    match reject {
+                        Some(why) => warn!(
+                            actor = hello.actor_id,
+                            pid = hello.pid,
+                            "actor refused: {why}"
+                        ),
+                        None if self.connected.contains_key(&hello.actor_id) => warn!(
+                            actor = hello.actor_id,
+                            pid = hello.pid,
+                            "actor refused: actor id {} is already connected",
+                            hello.actor_id
+                        ),
+                        None => {
+                            info!(
+                                actor = hello.actor_id,
+                                pid = hello.pid,
+                                incarnation = hello.incarnation,
+                                "actor admitted"
+                            );
+                            self.connected.insert(hello.actor_id, hello.incarnation);
+                            self.joined = true;
+                        }
+                    }
+                }
+                Ok(ActorMessage::Goodbye {
+                    actor_id, reason, ..
+                }) => {
+                    info!(actor = actor_id, ?reason, "actor said goodbye");
+                    self.connected.remove(&actor_id);
+                }
+                Err(e) => warn!("control message rejected: {e}"),
+            }
+        }
+        Ok(())
+    }
+
+    /// Reap-and-replace: every child that exited is cleaned up (its iceoryx2 ports and files)
+    /// and restarted with the same id, a new incarnation and so a fresh seed, within budget.
+    fn check_children(
+        &mut self,
+        supervisor: &mut Supervisor,
+        ports: &LearnerPorts,
+        counters: &mut Counters,
+    ) -> Result<(), LearnerError> {
+        let exits = supervisor.poll_exits();
+        if exits.is_empty() {
+            return Ok(());
+        }
+        ports.cleanup_dead_nodes();
+        for exit in exits {
+            let id = exit.actor_id;
+            if exit.incarnation != self.incarnations[id as usize] {
+                continue;
+            }
+            self.connected.remove(&id);
+            warn!(actor = id, pid = exit.pid, status = %exit.status, "actor exited during the run");
+            if self.restarts[id as usize] >= self.max_restarts {
+                return Err(LearnerError::ActorDied {
+                    actor_id: id,
+                    status: exit.status,
+                    why: format!(
+                        "it already restarted {} times (system.max_actor_restarts)",
+                        self.max_restarts
+                    ),
+                });
+            }
+            self.restarts[id as usize] += 1;
+            self.incarnations[id as usize] += 1;
+            counters.restarts += 1;
+            let incarnation = self.incarnations[id as usize];
+            let pid = supervisor
+                .spawn(id, incarnation)
+                .map_err(|e| LearnerError::ActorDied {
+                    actor_id: id,
+                    status: exit.status.clone(),
+                    why: format!("the replacement could not be started: {e}"),
+                })?;
+            info!(actor = id, pid, incarnation, "replacement actor spawned");
+        }
+        Ok(())
+    }
+
+    fn await_hellos(
+        &mut self,
+        ports: &LearnerPorts,
+        supervisor: &mut Supervisor,
+        env: EnvId,
+        run_id: &str,
+        timeout: Duration,
+        stop: &AtomicBool,
+    ) -> Result<(), LearnerError> {
+        let start = Instant::now();
+        while self.connected.len() < self.actors {
+            if stop.load(Ordering::SeqCst) {
+                return Ok(());
+            }
+            if start.elapsed() > timeout {
+                return Err(LearnerError::Timeout {
+                    what: format!(
+                        "{} actors to connect ({} did)",
+                        self.actors,
+                        self.connected.len()
+                    ),
+                    seconds: timeout.as_secs_f64(),
+                });
+            }
+            ports.wait(Duration::from_millis(100))?;
+            self.handle_control(ports, env, run_id)?;
+            self.check_children(supervisor, ports, &mut Counters::default())?;
+        }
+        info!(actors = self.actors, "all actors connected");
+        Ok(())
+    }
+
+    /// Wait for one batch of `version` from every actor. `None` when `stop` was raised.
+    /// `republish` re-sends the current weights (to an actor that joined mid-iteration; the
+    /// others ignore a version they already collected).
+    #[allow(clippy::too_many_arguments)]
+    fn collect(
+        &mut self,
+        ports: &LearnerPorts,
+        supervisor: &mut Supervisor,
+        names: &RunNames,
+        env: EnvId,
+        steps: usize,
+        version: u64,
+        timeout: Duration,
+        stop: &AtomicBool,
+        counters: &mut Counters,
+        republish: &dyn Fn() -> Result<(), LearnerError>,
+    ) -> Result<Option<Vec<Received>>, LearnerError> {
+        self.joined = false;
+        let layout = RolloutLayout::new(env, steps);
+        let mut received: BTreeMap<u32, Received> = BTreeMap::new();
+        let mut last_progress = Instant::now();
+        while received.len() < self.actors {
+            if stop.load(Ordering::SeqCst) {
+                return Ok(None);
+            }
+            let wakeup = ports.wait(Duration::from_millis(100))?;
+            if wakeup.control {
+                self.handle_control(ports, env, names.run_id())?;
+            }
+            ports.receive_rollouts(|header, payload| {
+                let verdict = header
+                    .validate(names.tag(), env, steps as u32, version)
+                    .and_then(|()| layout.view(payload))
+                    .and_then(|view| view.validate(&layout, header.episodes_finished as usize).map(|()| view));
+                match verdict {
+                    Ok(view) if !received.contains_key(&header.actor_id) && (header.actor_id as usize) < self.actors => {
+                        counters.consumed += 1;
+                        counters.non_finite_steps += u64::from(header.non_finite_steps);
+                        let k = header.episodes_finished as usize;
+                        let episodes =
+                            view.episode_returns[..k].iter().copied().zip(view.episode_lengths[..k].iter().copied()).collect();
+                        received.insert(
+                            header.actor_id,
+                            Received { payload: payload.to_vec(), episodes, collect_seconds: header.collect_seconds },
+                        );
+                        last_progress = Instant::now();
+                    }
+                    Ok(_) => {
+                        counters.discarded += 1;
+                        warn!(actor = header.actor_id, "batch discarded: a second batch for this version or an unknown actor id");
+                    }
+                    Err(e) => {
+                        counters.discarded += 1;
+                        warn!(actor = header.actor_id, batch_seq = header.batch_seq, "batch discarded: {e}");
+                    }
+                }
+            })?;
+            self.check_children(supervisor, ports, counters)?;
+            if self.joined {
+                self.joined = false;
+                republish()?;
+            }
+            if last_progress.elapsed() > timeout {
+                let missing: Vec<u32> = (0..self.actors as u32)
+                    .filter(|id| !received.contains_key(id))
+                    .collect();
+                if self.external {
+                    return Err(LearnerError::Timeout {
+                        what: format!(
+                            "batches of policy version {version} from actors {missing:?}"
+                        ),
+                        seconds: timeout.as_secs_f64(),
+                    });
+                }
+                for id in missing {
+                    warn!(
+                        actor = id,
+                        version,
+                        "no batch within {:.0} s: killing the actor as hung",
+                        timeout.as_secs_f64()
+                    );
+                    supervisor.kill(id);
+                }
+                last_progress = Instant::now();
+            }
+        }
+        Ok(Some(received.into_values().collect()))
+    }
+}

@@ -1,0 +1,435 @@
+//! The PPO update of one iteration: K epochs over shuffled minibatches of the N·T samples,
+//! in the order of the math (PPO paper §3–5, cleanrl's ppo_continuous_action).
+
+use crate::batch::TrainingBatch;
+use crate::optim::{clip_grad_norm, Adam};
+use crate::ppo::loss::{self, ValueLossKind};
+use crate::ppo::math::{explained_variance, normalize_advantages, StdEstimator};
+use actor::policy::ActorCritic;
+use actor::rng::Rng;
+use candle_core::{Device, Result, Tensor, Var};
+use protocol::ParamLayout;
+
+/// Which surrogate objective the policy climbs.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Objective {
+    /// L_CLIP, eq. (7) of the PPO paper.
+    Clip { epsilon: f64 },
+    /// L_CPI, eq. (6): the unclipped ratio times the advantage.
+    Cpi,
+    /// L_KLPEN, eq. (8): CPI minus β·KL[π_old, π], β adapted after each update.
+    KlPenalty { d_targ: f64 },
+}
+
+/// Where advantages are normalized.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum AdvantageNorm {
+    Off,
+    /// Per minibatch, unbiased std + eps (SB3, CleanRL).
+    Minibatch {
+        eps: f64,
+    },
+    /// Once over the whole batch, population std + eps (the study).
+    Batch {
+        eps: f64,
+    },
+}
+
+/// Everything the update needs from the config, resolved once.
+#[derive(Debug, Clone, PartialEq)]
+pub struct UpdateSettings {
+    pub epochs: usize,
+    pub minibatch_size: usize,
+    pub objective: Objective,
+    pub value_loss: ValueLossKind,
+    /// CleanRL-style value clipping range around the old values.
+    pub value_clip: Option<f64>,
+    pub vf_coef: f64,
+    pub ent_coef: f64,
+    pub max_grad_norm: Option<f64>,
+    pub advantage_norm: AdvantageNorm,
+    /// Stop the epochs early once the approximate KL exceeds this.
+    pub target_kl: Option<f64>,
+    /// The log-std is a constant rather than trained.
+    pub fixed_log_std: bool,
+    pub tanh_mean: bool,
+}
+
+/// Diagnostics of one update, averaged over its minibatch steps (PPO.md's names).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct UpdateStats {
+    pub policy_loss: f64,
+    pub value_loss: f64,
+    pub entropy: f64,
+    pub approx_kl: f64,
+    pub clipfrac: f64,
+    pub explained_variance: f64,
+    pub grad_norm: f64,
+    pub kl_beta: f64,
+    pub minibatch_steps: usize,
+    pub epochs_run: usize,
+    /// Steps skipped because the gradient norm was not finite.
+    pub skipped_steps: usize,
+}
+
+/// The trainable state: parameters in [`ParamLayout::specs`] order and their optimizer.
+pub struct Learner {
+    pub layout: ParamLayout,
+    pub vars: Vec<Var>,
+    pub adam: Adam,
+    pub kl_beta: f64,
+}
+
+impl Learner {
+    pub fn model(&self, tanh_mean: bool) -> Result<ActorCritic> {
+        let tensors: Vec<Tensor> = self.vars.iter().map(|v| v.as_tensor().clone()).collect();
+        ActorCritic::from_tensors(&self.layout, &tensors, tanh_mean)
+    }
+
+    /// Run the K epochs on `batch`. `lr` is this iteration's learning rate.
+    pub fn update(
+        &mut self,
+        batch: &TrainingBatch,
+        settings: &UpdateSettings,
+        lr: f64,
+        rng: &mut Rng,
+    ) -> Result<UpdateStats> {
+        let device = Device::Cpu;
+        let rows = batch.rows;
+        let obs_dim = self.layout.obs_dim;
+        let act_dim = self.layout.act_dim;
+
+        // Advantages: normalized once here, or per minibatch below.
+        let mut advantages = batch.advantages.clone();
+        if let AdvantageNorm::Batch { eps } = settings.advantage_norm {
+            normalize_advantages(&mut advantages, StdEstimator::Population, eps);
+        }
+        let obs = Tensor::from_slice(&batch.obs, (rows, obs_dim), &device)?;
+        let actions = Tensor::from_slice(&batch.actions, (rows, act_dim), &device)?;
+        let old_log_probs = Tensor::from_slice(&batch.old_log_probs, rows, &device)?;
+        let old_values = Tensor::from_slice(&batch.old_values, rows, &device)?;
+        let returns = Tensor::from_slice(&batch.returns, rows, &device)?;
+
+        // θ_old's distribution, needed by the KL penalty.
+        let old_model = self.model(settings.tanh_mean)?;
+        let old_means = old_model.mean(&obs)?.detach();
+        let old_log_std = old_model.log_std.detach();
+
+        let log_std_index = 2 * (self.layout.hidden.len() + 1);
+        let trained: Vec<Var> = if settings.fixed_log_std {
+            self.vars
+                .iter()
+                .enumerate()
+                .filter(|(i, _)| *i != log_std_index)
+                .map(|(_, v)| v.clone())
+                .collect()
+        } else {
+            self.vars.clone()
+        };
+
+        let mut stats = UpdateStats {
+            kl_beta: self.kl_beta,
+            ..Default::default()
+        };
+        let mut indices: Vec<u32> = (0..rows as u32).collect();
+        let mut epoch_kl_sum;
+        let mut epoch_kl_count;
+        for epoch in 0..settings.epochs {
+            stats.epochs_run += 1;
+            epoch_kl_sum = 0.0;
+            epoch_kl_count = 0usize;
+            rng.shuffle(&mut indices);
+            for chunk in indices.chunks(settings.minibatch_size) {
+                let idx = Tensor::from_slice(chunk, chunk.len(), &device)?;
+                let mb_obs = obs.index_select(&idx, 0)?;
+                let mb_actions = actions.index_select(&idx, 0)?;
+                let mb_old_log_probs = old_log_probs.index_select(&idx, 0)?;
+                let mb_returns = returns.index_select(&idx, 0)?;
+                let mut mb_adv: Vec<f32> = chunk.iter().map(|&i| advantages[i as usize]).collect();
+                if let AdvantageNorm::Minibatch { eps } = settings.advantage_norm {
+                    normalize_advantages(&mut mb_adv, StdEstimator::Unbiased, eps);
+                }
+                let mb_adv = Tensor::from_vec(mb_adv, chunk.len(), &device)?;
+
+                // Policy: probability ratio r_t(θ) = π_θ(a|s) / π_θold(a|s).
+                let model = self.model(settings.tanh_mean)?;
+                let mean = model.mean(&mb_obs)?;
+                let log_probs = loss::log_prob(&mean, &model.log_std, &mb_actions)?;
+                let log_ratio = log_probs.sub(&mb_old_log_probs)?;
+                let ratio = log_ratio.exp()?;
+                let policy_loss = match settings.objective {
+                    Objective::Clip { epsilon } => {
+                        loss::clipped_surrogate_loss(&ratio, &mb_adv, epsilon)?
+                    }
+                    Objective::Cpi => loss::cpi_loss(&ratio, &mb_adv)?,
+                    Objective::KlPenalty { .. } => {
+                        let mb_old_means = old_means.index_select(&idx, 0)?;
+                        let kl = loss::diag_gaussian_kl(
+                            &mb_old_means,
+                            &old_log_std,
+                            &mean,
+                            &model.log_std,
+                        )?;
+                        loss::kl_penalty_loss(&ratio, &mb_adv, &kl, self.kl_beta)?
+                    }
+                };
+
+                // Value: regression on the returns, optionally clipped around V_old.
+                let values = model.value(&mb_obs)?;
+                let value_loss = match settings.value_clip {
+                    Some(clip) => {
+                        let mb_old_values = old_values.index_select(&idx, 0)?;
+                        loss::clipped_value_loss(
+                            &values,
+                            &mb_old_values,
+                            &mb_returns,
+                            clip,
+                            settings.value_loss,
+                        )?
+                    }
+                    None => match settings.value_loss {
+                        ValueLossKind::Mse => loss::mse_value_loss(&values, &mb_returns)?,
+                        ValueLossKind::Huber { delta } => {
+                            loss::huber_value_loss(&values, &mb_returns, delta)?
+                        }
+                    },
+                };
+
+                // Entropy bonus (c2) and the combined loss L = −L_policy + c1·L_VF − c2·S.
+                let entropy = loss::entropy(&model.log_std, chunk.len())?.mean_all()?;
+                let total = policy_loss
+                    .add(&value_loss.affine(settings.vf_coef, 0.0)?)?
+                    .sub(&entropy.affine(settings.ent_coef, 0.0)?)?;
+
+                let mut grads = total.backward()?;
+                if settings.fixed_log_std {
+                    grads.remove(self.vars[log_std_index].as_tensor());
+                }
+                let grad_norm = match settings.max_grad_norm {
+                    Some(max) => clip_grad_norm(&mut grads, &trained, max)?,
+                    None => clip_grad_norm(&mut grads, &trained, f64::INFINITY)?,
+                };
+                if !grad_norm.is_finite() {
+                    stats.skipped_steps += 1;
+                    continue;
+                }
+                self.adam.step(&grads, lr)?;
+
+                let kl = f64::from(loss::approx_kl(&log_ratio)?);
+                epoch_kl_sum += kl;
+                epoch_kl_count += 1;
+                stats.policy_loss += f64::from(policy_loss.to_scalar::<f32>()?);
+                stats.value_loss += f64::from(value_loss.to_scalar::<f32>()?);
+                stats.entropy += f64::from(entropy.to_scalar::<f32>()?);
+                stats.approx_kl += kl;
+                stats.clipfrac += match settings.objective {
+                    Objective::Clip { epsilon } => f64::from(loss::clip_fraction(&ratio, epsilon)?),
+                    _ => f64::from(loss::clip_fraction(&ratio, 0.2)?),
+                };
+                stats.grad_norm += grad_norm;
+                stats.minibatch_steps += 1;
+            }
+            let epoch_kl = epoch_kl_sum / epoch_kl_count.max(1) as f64;
+            if settings.target_kl.is_some_and(|target| epoch_kl > target) {
+                break;
+            }
+            if let Objective::KlPenalty { d_targ } = settings.objective {
+                if epoch + 1 == settings.epochs {
+                    self.kl_beta = loss::adapt_kl_beta(self.kl_beta, epoch_kl, d_targ);
+                }
+            }
+        }
+        let steps = stats.minibatch_steps.max(1) as f64;
+        stats.policy_loss /= steps;
+        stats.value_loss /= steps;
+        stats.entropy /= steps;
+        stats.approx_kl /= steps;
+        stats.clipfrac /= steps;
+        stats.grad_norm /= steps;
+        stats.explained_variance = f64::from(explained_variance(&batch.old_values, &batch.returns));
+        Ok(stats)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::init::initial_params;
+    use actor::policy::{gaussian_log_prob, PolicyRunner};
+
+    fn learner_vars(layout: &ParamLayout, seed: u64) -> (Vec<f32>, Vec<Var>) {
+        let flat = initial_params(layout, false, -0.35, &mut Rng::new(seed));
+        let vars = actor::policy::split_flat(layout, &flat, &Device::Cpu)
+            .unwrap()
+            .iter()
+            .map(|t| Var::from_tensor(t).unwrap())
+            .collect();
+        (flat, vars)
+    }
+
+    /// Invariant: the actor's batch-1 forward (built from the flat weights message) and the
+    /// learner's batched forward (built from its `Var`s) agree on means, values and log-probs.
+    #[test]
+    fn actor_forward_equals_learner_forward() {
+        let layout = ParamLayout::new(5, 1, &[64, 64]);
+        let (flat, vars) = learner_vars(&layout, 3);
+        let tensors: Vec<Tensor> = vars.iter().map(|v| v.as_tensor().clone()).collect();
+        let learner_model = ActorCritic::from_tensors(&layout, &tensors, true).unwrap();
+        let actor_model = ActorCritic::from_flat(&layout, &flat, true, &Device::Cpu).unwrap();
+        let runner = PolicyRunner::new(actor_model, 5).unwrap();
+
+        let mut rng = Rng::new(11);
+        let rows = 16;
+        let obs: Vec<f32> = (0..rows * 5).map(|_| rng.normal() as f32).collect();
+        let obs_t = Tensor::from_slice(&obs, (rows, 5), &Device::Cpu).unwrap();
+        let means = learner_model
+            .mean(&obs_t)
+            .unwrap()
+            .flatten_all()
+            .unwrap()
+            .to_vec1::<f32>()
+            .unwrap();
+        let values = learner_model
+            .value(&obs_t)
+            .unwrap()
+            .to_vec1::<f32>()
+            .unwrap();
+        let log_std = learner_model.log_std.to_vec1::<f32>().unwrap();
+        let actions: Vec<f32> = (0..rows).map(|_| rng.normal() as f32).collect();
+        let actions_t = Tensor::from_slice(&actions, (rows, 1), &Device::Cpu).unwrap();
+        let mean_t = learner_model.mean(&obs_t).unwrap();
+        let learner_logp = loss::log_prob(&mean_t, &learner_model.log_std, &actions_t)
+            .unwrap()
+            .to_vec1::<f32>()
+            .unwrap();
+        for r in 0..rows {
+            let row = &obs[r * 5..(r + 1) * 5];
+            let mut action = [0.0f32];
+            runner.mean_action(row, &mut action).unwrap();
+            assert!(
+                (action[0] - means[r]).abs() < 1e-5,
+                "mean row {r}: {} vs {}",
+                action[0],
+                means[r]
+            );
+            let value = runner.value(row).unwrap();
+            assert!(
+                (value - values[r]).abs() < 1e-5,
+                "value row {r}: {value} vs {}",
+                values[r]
+            );
+            let actor_logp = gaussian_log_prob(&[means[r]], &log_std, &actions[r..r + 1]);
+            assert!(
+                (actor_logp - learner_logp[r]).abs() < 1e-4,
+                "log-prob row {r}"
+            );
+        }
+    }
+
+    fn synthetic_batch(rows: usize, rng: &mut Rng) -> TrainingBatch {
+        TrainingBatch {
+            obs: (0..rows * 5).map(|_| rng.normal() as f32).collect(),
+            actions: (0..rows).map(|_| rng.normal() as f32).collect(),
+            old_log_probs: vec![-1.0; rows],
+            old_values: vec![0.0; rows],
+            advantages: (0..rows).map(|_| rng.normal() as f32).collect(),
+            returns: (0..rows).map(|_| rng.normal() as f32).collect(),
+            rows,
+        }
+    }
+
+    fn settings() -> UpdateSettings {
+        UpdateSettings {
+            epochs: 2,
+            minibatch_size: 32,
+            objective: Objective::Clip { epsilon: 0.2 },
+            value_loss: ValueLossKind::Huber { delta: 1.0 },
+            value_clip: None,
+            vf_coef: 0.5,
+            ent_coef: 0.0,
+            max_grad_norm: Some(0.5),
+            advantage_norm: AdvantageNorm::Minibatch { eps: 1e-8 },
+            target_kl: None,
+            fixed_log_std: false,
+            tanh_mean: true,
+        }
+    }
+
+    fn learner(seed: u64) -> Learner {
+        let layout = ParamLayout::new(5, 1, &[16, 16]);
+        let (_, vars) = learner_vars(&layout, seed);
+        let adam = Adam::new(vars.clone(), crate::optim::AdamConfig::default()).unwrap();
+        Learner {
+            layout,
+            vars,
+            adam,
+            kl_beta: 1.0,
+        }
+    }
+
+    /// Invariant: an update runs K·(N·T/M) minibatch steps, changes the parameters, and the
+    /// same seed gives bit-identical parameters.
+    #[test]
+    fn update_is_deterministic_and_moves_parameters() {
+        let run = || {
+            let mut l = learner(1);
+            let batch = synthetic_batch(128, &mut Rng::new(2));
+            let stats = l
+                .update(&batch, &settings(), 1e-3, &mut Rng::new(3))
+                .unwrap();
+            let flat = actor::policy::flatten(
+                &l.vars
+                    .iter()
+                    .map(|v| v.as_tensor().clone())
+                    .collect::<Vec<_>>(),
+            )
+            .unwrap();
+            (stats, flat)
+        };
+        let (stats, a) = run();
+        let (_, b) = run();
+        assert_eq!(stats.minibatch_steps, 2 * 128 / 32);
+        assert_eq!(a, b);
+        let before = actor::policy::flatten(
+            &learner(1)
+                .vars
+                .iter()
+                .map(|v| v.as_tensor().clone())
+                .collect::<Vec<_>>(),
+        )
+        .unwrap();
+        assert_ne!(a, before);
+        assert!(stats.grad_norm.is_finite() && stats.grad_norm > 0.0);
+    }
+
+    /// Invariant: with a fixed log-std, the update leaves the log-std untouched.
+    #[test]
+    fn fixed_log_std_stays_fixed() {
+        let mut l = learner(4);
+        let log_std_before = l.model(true).unwrap().log_std.to_vec1::<f32>().unwrap();
+        let batch = synthetic_batch(64, &mut Rng::new(5));
+        let s = UpdateSettings {
+            fixed_log_std: true,
+            ..settings()
+        };
+        l.update(&batch, &s, 1e-2, &mut Rng::new(6)).unwrap();
+        assert_eq!(
+            l.model(true).unwrap().log_std.to_vec1::<f32>().unwrap(),
+            log_std_before
+        );
+    }
+
+    /// Invariant: the KL-penalty objective adapts β after the update (halved when the policy
+    /// barely moved).
+    #[test]
+    fn kl_penalty_adapts_beta() {
+        let mut l = learner(7);
+        let batch = synthetic_batch(64, &mut Rng::new(8));
+        let s = UpdateSettings {
+            objective: Objective::KlPenalty { d_targ: 10.0 },
+            ..settings()
+        };
+        l.update(&batch, &s, 1e-5, &mut Rng::new(9)).unwrap();
+        assert_eq!(l.kl_beta, 0.5);
+    }
+}

@@ -1,0 +1,129 @@
+//! Control messages from actors to the learner, bincode-encoded on a `[u8]` channel.
+//!
+//! These are rare (one hello per actor start, one goodbye per exit), so a self-describing,
+//! versionable encoding is worth more here than zero-copy.
+
+use crate::{EnvId, ProtocolError};
+use serde::{Deserialize, Serialize};
+
+/// Largest encoded control message accepted; anything bigger is malformed.
+pub const MAX_CONTROL_BYTES: usize = 4096;
+
+/// An actor introduces itself; the learner admits it only if everything matches the run.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ActorHello {
+    pub protocol_version: u32,
+    pub run_id: String,
+    pub actor_id: u32,
+    pub incarnation: u32,
+    pub env: EnvId,
+    pub obs_dim: u32,
+    pub act_dim: u32,
+    pub pid: u32,
+}
+
+/// Why an actor leaves.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub enum GoodbyeReason {
+    /// The learner sent `Stop`.
+    Stopped,
+    /// A termination signal arrived.
+    Signal,
+    /// The actor hit an error it cannot recover from.
+    Error(String),
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub enum ActorMessage {
+    Hello(ActorHello),
+    Goodbye {
+        actor_id: u32,
+        incarnation: u32,
+        reason: GoodbyeReason,
+    },
+}
+
+fn bincode_config() -> impl bincode::config::Config {
+    bincode::config::standard().with_limit::<MAX_CONTROL_BYTES>()
+}
+
+impl ActorMessage {
+    pub fn encode(&self) -> Vec<u8> {
+        // Encoding a value of this type into a Vec cannot fail below the size limit.
+        bincode::serde::encode_to_vec(self, bincode_config()).unwrap_or_default()
+    }
+
+    pub fn decode(bytes: &[u8]) -> Result<Self, ProtocolError> {
+        let (message, read) = bincode::serde::decode_from_slice(bytes, bincode_config())
+            .map_err(|e| ProtocolError::Malformed(e.to_string()))?;
+        if read != bytes.len() {
+            return Err(ProtocolError::Malformed(format!(
+                "{} trailing bytes after the message",
+                bytes.len() - read
+            )));
+        }
+        Ok(message)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn hello() -> ActorMessage {
+        ActorMessage::Hello(ActorHello {
+            protocol_version: crate::PROTOCOL_VERSION,
+            run_id: "run-1".into(),
+            actor_id: 3,
+            incarnation: 1,
+            env: EnvId::Ant,
+            obs_dim: 28,
+            act_dim: 8,
+            pid: 1234,
+        })
+    }
+
+    /// Invariant: every control message decodes to what was encoded.
+    #[test]
+    fn messages_round_trip() {
+        for message in [
+            hello(),
+            ActorMessage::Goodbye {
+                actor_id: 1,
+                incarnation: 0,
+                reason: GoodbyeReason::Error("boom".into()),
+            },
+            ActorMessage::Goodbye {
+                actor_id: 0,
+                incarnation: 2,
+                reason: GoodbyeReason::Stopped,
+            },
+        ] {
+            assert_eq!(ActorMessage::decode(&message.encode()).unwrap(), message);
+        }
+    }
+
+    /// Invariant: truncated, padded or garbage bytes are a `Malformed` error, never a panic.
+    #[test]
+    fn malformed_bytes_are_rejected() {
+        let bytes = hello().encode();
+        assert!(matches!(
+            ActorMessage::decode(&bytes[..bytes.len() - 2]),
+            Err(ProtocolError::Malformed(_))
+        ));
+        let mut padded = bytes.clone();
+        padded.push(0);
+        assert!(matches!(
+            ActorMessage::decode(&padded),
+            Err(ProtocolError::Malformed(_))
+        ));
+        assert!(matches!(
+            ActorMessage::decode(&[0xff; 16]),
+            Err(ProtocolError::Malformed(_))
+        ));
+        assert!(matches!(
+            ActorMessage::decode(&[]),
+            Err(ProtocolError::Malformed(_))
+        ));
+    }
+}

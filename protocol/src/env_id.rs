@@ -1,0 +1,60 @@
+//! Environment identities shared by both sides, so a batch can be checked against the run.
+
+use serde::{Deserialize, Serialize};
+
+/// Which environment a run trains on. The discriminant travels in message headers.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[repr(u32)]
+pub enum EnvId {
+    /// InvertedPendulumSwingupBulletEnv-v0 re-created in rapier3d.
+    #[serde(rename = "pendulum-swingup")]
+    PendulumSwingup = 1,
+    /// AntBulletEnv-v0 re-created in rapier3d.
+    #[serde(rename = "ant")]
+    Ant = 2,
+}
+
+impl EnvId {
+    pub const ALL: [EnvId; 2] = [EnvId::PendulumSwingup, EnvId::Ant];
+
+    /// The `--env` name.
+    pub fn name(self) -> &'static str {
+        match self {
+            EnvId::PendulumSwingup => "pendulum-swingup",
+            EnvId::Ant => "ant",
+        }
+    }
+
+    pub fn from_name(name: &str) -> Option<Self> {
+        Self::ALL.into_iter().find(|id| id.name() == name)
+    }
+
+    pub fn from_code(code: u32) -> Option<Self> {
+        Self::ALL.into_iter().find(|id| *id as u32 == code)
+    }
+
+    pub fn obs_dim(self) -> usize {
+        match self {
+            EnvId::PendulumSwingup => 5,
+            EnvId::Ant => 28,
+        }
+    }
+
+    pub fn act_dim(self) -> usize {
+        match self {
+            EnvId::PendulumSwingup => 1,
+            EnvId::Ant => 8,
+        }
+    }
+
+    /// Steps after which an episode is truncated.
+    pub fn max_episode_steps(self) -> u32 {
+        1000
+    }
+}
+
+impl std::fmt::Display for EnvId {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}

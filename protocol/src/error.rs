@@ -1,0 +1,59 @@
+//! Why a message is rejected. Each variant names the field that differs.
+
+use thiserror::Error;
+
+#[derive(Debug, Clone, PartialEq, Error)]
+pub enum ProtocolError {
+    /// The peer speaks another protocol version.
+    #[error("protocol version mismatch: expected {expected}, got {got}")]
+    Version { expected: u32, got: u32 },
+    /// The message belongs to another run on this host.
+    #[error("run mismatch: expected run tag {expected:#x}, got {got:#x}")]
+    Run { expected: u64, got: u64 },
+    /// The message was made for another environment.
+    #[error("environment mismatch: expected {expected}, got code {got}")]
+    Env { expected: crate::EnvId, got: u32 },
+    /// A dimension (observation, action, steps, parameter count) differs from the run's.
+    #[error("{field} mismatch: expected {expected}, got {got}")]
+    Dimension {
+        field: &'static str,
+        expected: u64,
+        got: u64,
+    },
+    /// The batch was collected with another policy version than the one asked for.
+    #[error("policy version mismatch: expected {expected}, got {got}")]
+    PolicyVersion { expected: u64, got: u64 },
+    /// The payload slice is not as long as the header's dimensions imply.
+    #[error("payload length mismatch: header implies {expected} floats, got {got}")]
+    PayloadLength { expected: usize, got: usize },
+    /// A value that must be finite is NaN or infinite.
+    #[error("non-finite value in {section} at index {index}")]
+    NonFinite { section: &'static str, index: usize },
+    /// A flag or count holds a value outside its range.
+    #[error("invalid {field}: {detail}")]
+    Invalid { field: &'static str, detail: String },
+    /// A control message could not be decoded.
+    #[error("malformed control message: {0}")]
+    Malformed(String),
+}
+
+/// Compare one header field against the expected value.
+pub(crate) fn expect_eq(field: &'static str, expected: u64, got: u64) -> Result<(), ProtocolError> {
+    if expected == got {
+        Ok(())
+    } else {
+        Err(ProtocolError::Dimension {
+            field,
+            expected,
+            got,
+        })
+    }
+}
+
+/// Reject the first non-finite value of a section.
+pub(crate) fn expect_finite(section: &'static str, values: &[f32]) -> Result<(), ProtocolError> {
+    match values.iter().position(|v| !v.is_finite()) {
+        None => Ok(()),
+        Some(index) => Err(ProtocolError::NonFinite { section, index }),
+    }
+}

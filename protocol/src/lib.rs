@@ -1,0 +1,34 @@
+//! The contract between the `actor` and `learner` processes.
+//!
+//! Everything that crosses a process boundary is defined here, so both sides agree by
+//! construction:
+//!
+//! - [`rollout`]: the zero-copy rollout batch an actor publishes (a `#[repr(C)]` header and a
+//!   flat `[f32]` payload whose sections [`RolloutLayout`] locates), and its validation.
+//! - [`weights`]: the policy broadcast (header, flattened parameters, normalizer statistics).
+//! - [`params`]: the parameter layout of the policy and value networks.
+//! - [`control`]: bincode-encoded control messages (an actor's hello and goodbye).
+//! - [`services`]: iceoryx2 service names and the per-run file prefix, all derived from a run id.
+//! - [`env_id`]: the environments and their dimensions.
+//! - [`error`]: [`ProtocolError`], the typed reason a message is rejected.
+//!
+//! Bump [`PROTOCOL_VERSION`] whenever a layout or meaning here changes.
+
+pub mod control;
+pub mod env_id;
+pub mod error;
+pub mod params;
+pub mod rollout;
+pub mod services;
+pub mod weights;
+
+pub use control::{ActorHello, ActorMessage, GoodbyeReason};
+pub use env_id::EnvId;
+pub use error::ProtocolError;
+pub use params::{NetKind, ParamLayout, ParamSpec};
+pub use rollout::{RolloutHeader, RolloutLayout, RolloutView, RolloutViewMut};
+pub use services::{EventKind, RunNames};
+pub use weights::{Command, WeightsHeader, WeightsLayout, MAX_HIDDEN_LAYERS};
+
+/// Version of every layout in this crate; a peer with another version is refused.
+pub const PROTOCOL_VERSION: u32 = 1;

@@ -1,0 +1,121 @@
+//! The parameter layout of the policy and value networks.
+//!
+//! Both networks are MLPs `obs_dim → hidden[0] → … → out` with a Tanh after every hidden layer
+//! (the study's Fig. 2.2). The policy's output is the mean of a diagonal Gaussian and carries a
+//! state-independent `log_std`; the value network outputs a scalar. Parameters are flattened in
+//! the order [`ParamLayout::specs`] lists them; weights are `[out, in]`, row-major.
+
+/// Which network a parameter belongs to.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum NetKind {
+    Policy,
+    Value,
+}
+
+/// One named tensor of the layout.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct ParamSpec {
+    /// Stable name, used as the safetensors key in checkpoints.
+    pub name: String,
+    pub net: NetKind,
+    pub shape: Vec<usize>,
+}
+
+impl ParamSpec {
+    pub fn len(&self) -> usize {
+        self.shape.iter().product()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct ParamLayout {
+    pub obs_dim: usize,
+    pub act_dim: usize,
+    pub hidden: Vec<usize>,
+}
+
+impl ParamLayout {
+    pub fn new(obs_dim: usize, act_dim: usize, hidden: &[usize]) -> Self {
+        Self {
+            obs_dim,
+            act_dim,
+            hidden: hidden.to_vec(),
+        }
+    }
+
+    fn mlp_specs(&self, net: NetKind, prefix: &str, out_dim: usize) -> Vec<ParamSpec> {
+        let mut sizes = vec![self.obs_dim];
+        sizes.extend(&self.hidden);
+        sizes.push(out_dim);
+        let mut specs = Vec::new();
+        for (layer, pair) in sizes.windows(2).enumerate() {
+            let (fan_in, fan_out) = (pair[0], pair[1]);
+            specs.push(ParamSpec {
+                name: format!("{prefix}.{layer}.weight"),
+                net,
+                shape: vec![fan_out, fan_in],
+            });
+            specs.push(ParamSpec {
+                name: format!("{prefix}.{layer}.bias"),
+                net,
+                shape: vec![fan_out],
+            });
+        }
+        specs
+    }
+
+    /// The policy's tensors: its MLP layers, then `policy.log_std`.
+    pub fn policy_specs(&self) -> Vec<ParamSpec> {
+        let mut specs = self.mlp_specs(NetKind::Policy, "policy", self.act_dim);
+        specs.push(ParamSpec {
+            name: "policy.log_std".into(),
+            net: NetKind::Policy,
+            shape: vec![self.act_dim],
+        });
+        specs
+    }
+
+    pub fn value_specs(&self) -> Vec<ParamSpec> {
+        self.mlp_specs(NetKind::Value, "value", 1)
+    }
+
+    /// All tensors in flattening order: policy first, then value.
+    pub fn specs(&self) -> Vec<ParamSpec> {
+        let mut specs = self.policy_specs();
+        specs.extend(self.value_specs());
+        specs
+    }
+
+    pub fn policy_len(&self) -> usize {
+        self.policy_specs().iter().map(ParamSpec::len).sum()
+    }
+
+    pub fn value_len(&self) -> usize {
+        self.value_specs().iter().map(ParamSpec::len).sum()
+    }
+
+    pub fn total_len(&self) -> usize {
+        self.policy_len() + self.value_len()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Invariant: the layout counts each layer's weights and biases, plus the policy's log-std.
+    #[test]
+    fn counts_match_the_architecture() {
+        let layout = ParamLayout::new(5, 1, &[64, 64]);
+        let mlp = |out: usize| 5 * 64 + 64 + 64 * 64 + 64 + 64 * out + out;
+        assert_eq!(layout.policy_len(), mlp(1) + 1);
+        assert_eq!(layout.value_len(), mlp(1));
+        assert_eq!(layout.specs().len(), 6 + 1 + 6);
+        assert_eq!(layout.specs()[0].shape, vec![64, 5]);
+        assert_eq!(layout.specs()[6].name, "policy.log_std");
+    }
+}

@@ -1,0 +1,145 @@
+//! Names of every iceoryx2 resource of a run, derived from the run id, so two runs on one host
+//! never see each other's data. Nothing else spells a service name.
+
+use crate::ProtocolError;
+
+/// Event ids; one enum so both sides agree on their meaning.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[repr(usize)]
+pub enum EventKind {
+    /// An actor published a rollout batch.
+    RolloutReady = 1,
+    /// An actor published a control message.
+    Control = 2,
+    /// The learner published weights (or a stop command).
+    WeightsReady = 3,
+}
+
+impl EventKind {
+    pub fn from_id(id: usize) -> Option<Self> {
+        [Self::RolloutReady, Self::Control, Self::WeightsReady]
+            .into_iter()
+            .find(|k| *k as usize == id)
+    }
+}
+
+/// Longest run id accepted (it becomes part of file names).
+pub const MAX_RUN_ID_LEN: usize = 64;
+
+/// Every name of one run.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct RunNames {
+    run_id: String,
+}
+
+/// FNV-1a of the run id: a compact tag for headers.
+pub fn run_tag(run_id: &str) -> u64 {
+    run_id.bytes().fold(0xcbf2_9ce4_8422_2325u64, |hash, byte| {
+        (hash ^ byte as u64).wrapping_mul(0x0000_0100_0000_01b3)
+    })
+}
+
+impl RunNames {
+    /// Accepts ids of 1..=64 characters from `[A-Za-z0-9_-]`, so they are safe in file names.
+    pub fn new(run_id: &str) -> Result<Self, ProtocolError> {
+        let valid_chars = run_id
+            .chars()
+            .all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_');
+        if run_id.is_empty() || run_id.len() > MAX_RUN_ID_LEN || !valid_chars {
+            return Err(ProtocolError::Invalid {
+                field: "run_id",
+                detail: format!(
+                    "{run_id:?} must be 1 to {MAX_RUN_ID_LEN} characters of letters, digits, '-' or '_'"
+                ),
+            });
+        }
+        Ok(Self {
+            run_id: run_id.to_owned(),
+        })
+    }
+
+    pub fn run_id(&self) -> &str {
+        &self.run_id
+    }
+
+    pub fn tag(&self) -> u64 {
+        run_tag(&self.run_id)
+    }
+
+    /// Prefix of every shared-memory and lock file iceoryx2 creates for this run, so leftovers
+    /// of one run can be found (and cleaned) without touching another's.
+    pub fn file_prefix(&self) -> String {
+        format!("iox2_ppo_{}_", self.run_id)
+    }
+
+    fn service(&self, what: &str) -> String {
+        format!("ppo/{}/{what}", self.run_id)
+    }
+
+    /// Pub-sub, actors → learner: rollout batches.
+    pub fn rollouts(&self) -> String {
+        self.service("rollouts")
+    }
+
+    /// Pub-sub, learner → actors: weights and commands.
+    pub fn weights(&self) -> String {
+        self.service("weights")
+    }
+
+    /// Pub-sub, actors → learner: bincode control messages.
+    pub fn control(&self) -> String {
+        self.service("control")
+    }
+
+    /// Event, actors → learner.
+    pub fn to_learner(&self) -> String {
+        self.service("to-learner")
+    }
+
+    /// Event, learner → actors.
+    pub fn to_actors(&self) -> String {
+        self.service("to-actors")
+    }
+
+    /// iceoryx2 node name of an actor.
+    pub fn actor_node(&self, actor_id: u32) -> String {
+        format!("ppo-actor-{actor_id}")
+    }
+
+    pub fn learner_node(&self) -> String {
+        "ppo-learner".to_owned()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Invariant: two run ids give disjoint service names, prefixes and tags.
+    #[test]
+    fn runs_are_namespaced() {
+        let a = RunNames::new("run-a").unwrap();
+        let b = RunNames::new("run-b").unwrap();
+        for (x, y) in [
+            (a.rollouts(), b.rollouts()),
+            (a.weights(), b.weights()),
+            (a.control(), b.control()),
+            (a.to_learner(), b.to_learner()),
+            (a.to_actors(), b.to_actors()),
+            (a.file_prefix(), b.file_prefix()),
+        ] {
+            assert_ne!(x, y);
+            assert!(x.contains("run-a"));
+        }
+        assert_ne!(a.tag(), b.tag());
+    }
+
+    /// Invariant: ids unsafe in file names, empty or too long are refused with the field named.
+    #[test]
+    fn bad_run_ids_are_refused() {
+        for bad in ["", "a/b", "a b", "..", &"x".repeat(65)] {
+            let err = RunNames::new(bad).unwrap_err();
+            assert!(err.to_string().contains("run_id"), "{err}");
+        }
+    }
+}

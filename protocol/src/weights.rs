@@ -1,0 +1,312 @@
+//! The weights broadcast: everything an actor needs to act as policy version v.
+//!
+//! Payload: the flattened policy parameters, the value parameters (the actor reports V_old(s_t)
+//! with each step), then the observation normalizer's mean and variance and the reward
+//! normalizer's variance, all of version v.
+
+use crate::error::{expect_eq, expect_finite};
+use crate::{EnvId, ParamLayout, ProtocolError, PROTOCOL_VERSION};
+use iceoryx2::prelude::ZeroCopySend;
+
+/// Deepest MLP the header can describe.
+pub const MAX_HIDDEN_LAYERS: usize = 4;
+
+/// What the learner asks the actors to do.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[repr(u32)]
+pub enum Command {
+    /// Collect T steps with these weights and publish them.
+    Collect = 0,
+    /// The run is over: exit cleanly. The payload is empty.
+    Stop = 1,
+}
+
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("ppo_weights_header_v1")]
+pub struct WeightsHeader {
+    pub protocol_version: u32,
+    pub run_tag: u64,
+    pub policy_version: u64,
+    /// `Command as u32`.
+    pub command: u32,
+    pub env_code: u32,
+    pub obs_dim: u32,
+    pub act_dim: u32,
+    /// T: steps each actor collects with this version.
+    pub steps_per_actor: u32,
+    pub hidden_layers: u32,
+    pub hidden: [u32; MAX_HIDDEN_LAYERS],
+    /// 1 when the policy mean goes through a final Tanh.
+    pub tanh_mean: u32,
+    /// 1 when observations are normalized with the statistics in the payload.
+    pub normalize_obs: u32,
+    pub obs_clip: f32,
+    pub norm_eps: f32,
+}
+
+impl WeightsHeader {
+    pub fn command(&self) -> Result<Command, ProtocolError> {
+        match self.command {
+            0 => Ok(Command::Collect),
+            1 => Ok(Command::Stop),
+            other => Err(ProtocolError::Invalid {
+                field: "command",
+                detail: format!("unknown command {other}"),
+            }),
+        }
+    }
+
+    /// The network layout this header describes.
+    pub fn param_layout(&self) -> Result<ParamLayout, ProtocolError> {
+        let layers = self.hidden_layers as usize;
+        if layers == 0 || layers > MAX_HIDDEN_LAYERS {
+            return Err(ProtocolError::Invalid {
+                field: "hidden_layers",
+                detail: format!("{layers} is outside 1..={MAX_HIDDEN_LAYERS}"),
+            });
+        }
+        let hidden: Vec<usize> = self.hidden[..layers].iter().map(|h| *h as usize).collect();
+        if hidden.contains(&0) {
+            return Err(ProtocolError::Invalid {
+                field: "hidden",
+                detail: "a hidden layer has size 0".into(),
+            });
+        }
+        Ok(ParamLayout::new(
+            self.obs_dim as usize,
+            self.act_dim as usize,
+            &hidden,
+        ))
+    }
+
+    /// Check the header against the actor's own run, environment and protocol.
+    pub fn validate(&self, run_tag: u64, env: EnvId) -> Result<(), ProtocolError> {
+        if self.protocol_version != PROTOCOL_VERSION {
+            return Err(ProtocolError::Version {
+                expected: PROTOCOL_VERSION,
+                got: self.protocol_version,
+            });
+        }
+        if self.run_tag != run_tag {
+            return Err(ProtocolError::Run {
+                expected: run_tag,
+                got: self.run_tag,
+            });
+        }
+        self.command()?;
+        if self.env_code != env as u32 {
+            return Err(ProtocolError::Env {
+                expected: env,
+                got: self.env_code,
+            });
+        }
+        expect_eq("obs_dim", env.obs_dim() as u64, self.obs_dim as u64)?;
+        expect_eq("act_dim", env.act_dim() as u64, self.act_dim as u64)?;
+        if self.steps_per_actor == 0 {
+            return Err(ProtocolError::Invalid {
+                field: "steps_per_actor",
+                detail: "must be at least 1".into(),
+            });
+        }
+        self.param_layout()?;
+        Ok(())
+    }
+}
+
+/// Where each section of the weights payload lies.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct WeightsLayout {
+    pub params: ParamLayout,
+}
+
+/// Read-only sections of a weights payload.
+#[derive(Debug, Clone, Copy)]
+pub struct WeightsView<'a> {
+    pub policy: &'a [f32],
+    pub value: &'a [f32],
+    pub obs_mean: &'a [f32],
+    pub obs_var: &'a [f32],
+    pub reward_var: f32,
+}
+
+impl WeightsLayout {
+    pub fn new(params: ParamLayout) -> Self {
+        Self { params }
+    }
+
+    pub fn len(&self) -> usize {
+        self.params.total_len() + 2 * self.params.obs_dim + 1
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// Fill `payload` (length [`Self::len`]) from the parts.
+    pub fn write(
+        &self,
+        payload: &mut [f32],
+        params: &[f32],
+        obs_mean: &[f32],
+        obs_var: &[f32],
+        reward_var: f32,
+    ) -> Result<(), ProtocolError> {
+        expect_eq("payload", self.len() as u64, payload.len() as u64)?;
+        expect_eq(
+            "params",
+            self.params.total_len() as u64,
+            params.len() as u64,
+        )?;
+        expect_eq(
+            "obs_mean",
+            self.params.obs_dim as u64,
+            obs_mean.len() as u64,
+        )?;
+        expect_eq("obs_var", self.params.obs_dim as u64, obs_var.len() as u64)?;
+        let (p, rest) = payload.split_at_mut(params.len());
+        p.copy_from_slice(params);
+        let (m, rest) = rest.split_at_mut(obs_mean.len());
+        m.copy_from_slice(obs_mean);
+        let (v, rest) = rest.split_at_mut(obs_var.len());
+        v.copy_from_slice(obs_var);
+        rest[0] = reward_var;
+        Ok(())
+    }
+
+    /// Split and check a received payload: right length, finite, variances positive.
+    pub fn view<'a>(&self, payload: &'a [f32]) -> Result<WeightsView<'a>, ProtocolError> {
+        if payload.len() != self.len() {
+            return Err(ProtocolError::PayloadLength {
+                expected: self.len(),
+                got: payload.len(),
+            });
+        }
+        expect_finite("weights", payload)?;
+        let (policy, rest) = payload.split_at(self.params.policy_len());
+        let (value, rest) = rest.split_at(self.params.value_len());
+        let (obs_mean, rest) = rest.split_at(self.params.obs_dim);
+        let (obs_var, rest) = rest.split_at(self.params.obs_dim);
+        if let Some(i) = obs_var.iter().position(|v| *v < 0.0) {
+            return Err(ProtocolError::Invalid {
+                field: "obs_var",
+                detail: format!("entry {i} is negative"),
+            });
+        }
+        Ok(WeightsView {
+            policy,
+            value,
+            obs_mean,
+            obs_var,
+            reward_var: rest[0],
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn header() -> WeightsHeader {
+        WeightsHeader {
+            protocol_version: PROTOCOL_VERSION,
+            run_tag: 9,
+            policy_version: 0,
+            command: Command::Collect as u32,
+            env_code: EnvId::PendulumSwingup as u32,
+            obs_dim: 5,
+            act_dim: 1,
+            steps_per_actor: 1024,
+            hidden_layers: 2,
+            hidden: [64, 64, 0, 0],
+            tanh_mean: 1,
+            normalize_obs: 1,
+            obs_clip: 10.0,
+            norm_eps: 1e-8,
+        }
+    }
+
+    /// Invariant: parameters and statistics written into a payload read back unchanged.
+    #[test]
+    fn payload_round_trips() {
+        let h = header();
+        let layout = WeightsLayout::new(h.param_layout().unwrap());
+        let params: Vec<f32> = (0..layout.params.total_len())
+            .map(|i| i as f32 * 1e-3)
+            .collect();
+        let mut payload = vec![0.0; layout.len()];
+        layout
+            .write(&mut payload, &params, &[1.0; 5], &[2.0; 5], 3.0)
+            .unwrap();
+        let v = layout.view(&payload).unwrap();
+        assert_eq!(v.policy, &params[..layout.params.policy_len()]);
+        assert_eq!(v.value, &params[layout.params.policy_len()..]);
+        assert_eq!(v.obs_mean, &[1.0; 5]);
+        assert_eq!(v.obs_var, &[2.0; 5]);
+        assert_eq!(v.reward_var, 3.0);
+    }
+
+    /// Invariant: another protocol version, environment or dimension is refused, naming the field.
+    #[test]
+    fn mismatches_are_rejected() {
+        header().validate(9, EnvId::PendulumSwingup).unwrap();
+        let mut h = header();
+        h.protocol_version = 0;
+        assert!(matches!(
+            h.validate(9, EnvId::PendulumSwingup),
+            Err(ProtocolError::Version { .. })
+        ));
+        assert!(matches!(
+            header().validate(9, EnvId::Ant),
+            Err(ProtocolError::Env { .. })
+        ));
+        let mut h = header();
+        h.act_dim = 8;
+        let err = h.validate(9, EnvId::PendulumSwingup).unwrap_err();
+        assert_eq!(
+            err,
+            ProtocolError::Dimension {
+                field: "act_dim",
+                expected: 1,
+                got: 8
+            }
+        );
+        let mut h = header();
+        h.command = 7;
+        assert!(matches!(
+            h.validate(9, EnvId::PendulumSwingup),
+            Err(ProtocolError::Invalid {
+                field: "command",
+                ..
+            })
+        ));
+        let mut h = header();
+        h.hidden_layers = 9;
+        assert!(matches!(
+            h.param_layout(),
+            Err(ProtocolError::Invalid {
+                field: "hidden_layers",
+                ..
+            })
+        ));
+    }
+
+    /// Invariant: a short or non-finite weights payload is refused.
+    #[test]
+    fn bad_payloads_are_rejected() {
+        let layout = WeightsLayout::new(header().param_layout().unwrap());
+        assert!(matches!(
+            layout.view(&[0.0; 4]),
+            Err(ProtocolError::PayloadLength { .. })
+        ));
+        let mut payload = vec![0.0; layout.len()];
+        payload[10] = f32::NAN;
+        assert_eq!(
+            layout.view(&payload).unwrap_err(),
+            ProtocolError::NonFinite {
+                section: "weights",
+                index: 10
+            }
+        );
+    }
+}

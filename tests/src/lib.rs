@@ -1,0 +1,220 @@
+//! Support for the end-to-end tests: build the real binaries once, give every test its own run
+//! id and directory, run with a hard timeout, and find leftovers (processes, shared memory).
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::sync::OnceLock;
+use std::time::{Duration, Instant};
+
+/// The workspace root (this crate lives in `tests/`).
+pub fn workspace_root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .expect("tests/ has a parent")
+        .to_path_buf()
+}
+
+/// Build `learner` and `actor` in release once per test binary; returns the directory holding
+/// them. Training in debug candle is far too slow, so the tests always use release binaries.
+pub fn binaries() -> &'static Path {
+    static DIR: OnceLock<PathBuf> = OnceLock::new();
+    DIR.get_or_init(|| {
+        let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
+        let status = Command::new(cargo)
+            .current_dir(workspace_root())
+            .args([
+                "build",
+                "--release",
+                "--bins",
+                "-p",
+                "actor",
+                "-p",
+                "learner",
+            ])
+            .status()
+            .expect("cargo runs");
+        assert!(status.success(), "building the binaries failed");
+        let target = std::env::var_os("CARGO_TARGET_DIR")
+            .map(PathBuf::from)
+            .unwrap_or_else(|| workspace_root().join("target"));
+        target.join("release")
+    })
+}
+
+pub fn learner_bin() -> PathBuf {
+    binaries().join("learner")
+}
+
+pub fn actor_bin() -> PathBuf {
+    binaries().join("actor")
+}
+
+/// A unique run id for one test.
+pub fn run_id(test: &str) -> String {
+    let nanos = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.subsec_nanos());
+    format!("t-{test}-{}-{nanos}", std::process::id())
+}
+
+/// What a finished process printed, and how it ended.
+#[derive(Debug)]
+pub struct Finished {
+    pub status: std::process::ExitStatus,
+    pub stdout: String,
+    pub stderr: String,
+}
+
+/// Start `program` with its output going to files (a pipe nobody reads would block a chatty
+/// process once its buffer fills).
+pub fn spawn_logged(program: &Path, args: &[&str], log_dir: &Path, name: &str) -> (Child, PathBuf, PathBuf) {
+    let out_path = log_dir.join(format!("{name}.stdout"));
+    let err_path = log_dir.join(format!("{name}.stderr"));
+    let child = Command::new(program)
+        .args(args)
+        .env("RUST_LOG", "info")
+        .stdin(Stdio::null())
+        .stdout(std::fs::File::create(&out_path).expect("stdout file"))
+        .stderr(std::fs::File::create(&err_path).expect("stderr file"))
+        .spawn()
+        .expect("process starts");
+    (child, out_path, err_path)
+}
+
+/// Wait for a child with a hard timeout; kill it (and fail) if it runs over.
+pub fn wait_with_timeout(mut child: Child, limit: Duration, out: &Path, err: &Path) -> Finished {
+    let start = Instant::now();
+    let status = loop {
+        match child.try_wait().expect("try_wait") {
+            Some(status) => break status,
+            None if start.elapsed() > limit => {
+                let _ = child.kill();
+                let _ = child.wait();
+                panic!(
+                    "process ran over {limit:?}; stderr:\n{}",
+                    std::fs::read_to_string(err).unwrap_or_default()
+                );
+            }
+            // std has no timed wait on a child; a short poll keeps the test's hard limit.
+            None => std::thread::sleep(Duration::from_millis(20)),
+        }
+    };
+    Finished {
+        status,
+        stdout: std::fs::read_to_string(out).unwrap_or_default(),
+        stderr: std::fs::read_to_string(err).unwrap_or_default(),
+    }
+}
+
+/// Run the learner with `args` to completion (hard timeout), capturing its output.
+pub fn run_learner(args: &[&str], limit: Duration) -> Finished {
+    let logs = tempfile_dir();
+    let (child, out, err) = spawn_logged(&learner_bin(), args, &logs, "learner");
+    let finished = wait_with_timeout(child, limit, &out, &err);
+    let _ = std::fs::remove_dir_all(&logs);
+    finished
+}
+
+fn tempfile_dir() -> PathBuf {
+    let dir = std::env::temp_dir().join(format!(
+        "e2e-logs-{}-{}",
+        std::process::id(),
+        std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_nanos())
+    ));
+    std::fs::create_dir_all(&dir).expect("log dir");
+    dir
+}
+
+/// Pids of live processes whose command line mentions `needle` (zombies excluded).
+pub fn processes_mentioning(needle: &str) -> Vec<u32> {
+    let mut pids = Vec::new();
+    let Ok(entries) = std::fs::read_dir("/proc") else {
+        return pids;
+    };
+    for entry in entries.flatten() {
+        let Some(pid) = entry
+            .file_name()
+            .to_str()
+            .and_then(|s| s.parse::<u32>().ok())
+        else {
+            continue;
+        };
+        if pid == std::process::id() {
+            continue;
+        }
+        let Ok(cmdline) = std::fs::read(entry.path().join("cmdline")) else {
+            continue;
+        };
+        let cmdline = String::from_utf8_lossy(&cmdline).replace('\0', " ");
+        let zombie = std::fs::read_to_string(entry.path().join("stat"))
+            .map(|s| {
+                s.rsplit(')')
+                    .next()
+                    .is_some_and(|rest| rest.trim_start().starts_with('Z'))
+            })
+            .unwrap_or(false);
+        if cmdline.contains(needle) && !zombie {
+            pids.push(pid);
+        }
+    }
+    pids
+}
+
+/// Files iceoryx2 created for this run that still exist.
+pub fn shared_memory_files(run_id: &str) -> Vec<PathBuf> {
+    let prefix = format!("iox2_ppo_{run_id}_");
+    let mut found = Vec::new();
+    for dir in [
+        "/dev/shm",
+        "/tmp/iceoryx2",
+        "/tmp/iceoryx2/nodes",
+        "/tmp/iceoryx2/services",
+    ] {
+        let Ok(entries) = std::fs::read_dir(dir) else {
+            continue;
+        };
+        for entry in entries.flatten() {
+            if entry
+                .file_name()
+                .to_str()
+                .is_some_and(|n| n.starts_with(&prefix))
+            {
+                found.push(entry.path());
+            }
+        }
+    }
+    found
+}
+
+/// Assert that nothing of the run is left: no process, no shared-memory file.
+pub fn assert_no_leftovers(run_id: &str) {
+    let processes = processes_mentioning(run_id);
+    assert!(
+        processes.is_empty(),
+        "processes of run {run_id} remain: {processes:?}"
+    );
+    let files = shared_memory_files(run_id);
+    assert!(
+        files.is_empty(),
+        "shared-memory files of run {run_id} remain: {files:?}"
+    );
+}
+
+/// Parse `metrics.jsonl` into JSON objects.
+pub fn read_metrics(run_dir: &Path) -> Vec<serde_json::Value> {
+    let text =
+        std::fs::read_to_string(run_dir.join("metrics.jsonl")).expect("metrics.jsonl exists");
+    text.lines()
+        .map(|l| serde_json::from_str(l).expect("each line is JSON"))
+        .collect()
+}
+
+/// Mean of `charts/episodic_return` over the last `n` iterations that finished episodes.
+pub fn mean_recent_return(metrics: &[serde_json::Value], n: usize) -> Option<f64> {
+    let returns: Vec<f64> = metrics
+        .iter()
+        .filter_map(|m| m["charts/episodic_return"].as_f64())
+        .collect();
+    let recent = &returns[returns.len().saturating_sub(n)..];
+    (!recent.is_empty()).then(|| recent.iter().sum::<f64>() / recent.len() as f64)
+}

@@ -1,0 +1,6 @@
+//! End-to-end tests: the real `learner` and `actor` binaries, real shared memory, real physics.
+//! Each test has its own run id and directory and a hard timeout, and checks that nothing of
+//! its run is left behind.
+
+mod bad_input;
+mod train;

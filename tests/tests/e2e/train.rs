@@ -1,0 +1,51 @@
+//! Training end to end.
+
+use e2e::*;
+use std::time::Duration;
+
+/// `learner --actors 2` with real actor processes learns the swing-up: the mean return of the
+/// last iterations rises far above a random policy's (about −900), and nothing of the run
+/// (processes, shared memory) remains afterwards.
+#[test]
+fn pendulum_learns_over_shared_memory() {
+    let run_id = run_id("learn");
+    let dir = tempfile::tempdir().unwrap();
+    let run_dir = dir.path().join("run");
+    let output = run_learner(
+        &[
+            "--actors",
+            "2",
+            "--env",
+            "pendulum-swingup",
+            "--seed",
+            "1",
+            "--total-steps",
+            "200000",
+            "--run-id",
+            &run_id,
+            "--run-dir",
+            run_dir.to_str().unwrap(),
+        ],
+        Duration::from_secs(600),
+    );
+    let stderr = &output.stderr;
+    assert!(output.status.success(), "learner failed:\n{stderr}");
+    let metrics = read_metrics(&run_dir);
+    assert!(
+        metrics.len() >= 90,
+        "expected ~97 iterations, got {}",
+        metrics.len()
+    );
+    let last = mean_recent_return(&metrics, 10).expect("episodes finished");
+    let first = mean_recent_return(&metrics[..5], 5).expect("early episodes finished");
+    assert!(last > -500.0, "mean return of the last iterations is {last:.1} (first {first:.1}); a random policy gets about -900");
+    assert!(
+        last > first + 200.0,
+        "return did not improve: {first:.1} -> {last:.1}"
+    );
+    assert!(run_dir.join("checkpoint.safetensors").exists());
+    assert!(run_dir.join("config.toml").exists());
+    // Both actors were separate processes that connected over iceoryx2.
+    assert_eq!(stderr.matches("actor admitted").count(), 2, "{stderr}");
+    assert_no_leftovers(&run_id);
+}
