@@ -45,6 +45,9 @@ pub enum ActorExit {
 pub enum ActorError {
     #[error(transparent)]
     Transport(#[from] TransportError),
+    /// The learner admitted another process under this actor id.
+    #[error("actor id {actor_id} is already taken by process {pid}; start this actor with a free --actor-id")]
+    DuplicateId { actor_id: u32, pid: u32 },
     /// The learner sent something this actor cannot act on.
     #[error("weights from the learner rejected: {0}")]
     Protocol(#[from] ProtocolError),
@@ -176,6 +179,7 @@ pub fn run(opts: &ActorOptions) -> Result<ActorExit, ActorError> {
             episodes_finished: summary.episodes_finished,
             non_finite_steps: summary.non_finite_steps,
             collect_seconds,
+            pid: std::process::id(),
         };
         sample
             .send()
@@ -306,6 +310,14 @@ fn receive_latest_weights(
     header.validate(names.tag(), opts.env)?;
     if header.command()? == Command::Stop {
         return Ok(Some(Next::Exit(ActorExit::Stopped)));
+    }
+    if let Some(pid) = header.admitted_pid(opts.actor_id) {
+        if pid != std::process::id() {
+            return Err(ActorError::DuplicateId {
+                actor_id: opts.actor_id,
+                pid,
+            });
+        }
     }
     if last_version.is_some_and(|last| header.policy_version <= last) {
         // A re-broadcast of a version this actor already collected (for a newly joined peer).

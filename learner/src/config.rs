@@ -1078,7 +1078,12 @@ impl SystemConfig {
     }
 
     fn check(&self) -> Result<(), ConfigError> {
-        require(self.actors >= 1, "system.actors", self.actors, ">= 1")?;
+        require(
+            (1..=protocol::MAX_ACTORS).contains(&self.actors),
+            "system.actors",
+            self.actors,
+            &format!("between 1 and {}", protocol::MAX_ACTORS),
+        )?;
         require(
             self.checkpoint_every <= TOML_INT_MAX,
             "system.checkpoint_every",

@@ -26,6 +26,8 @@ pub struct IterationMetrics {
     pub batches_discarded: u64,
     pub non_finite_steps: u64,
     pub actor_restarts: u64,
+    /// The process behind each trained batch, in actor order.
+    pub actor_pids: Vec<u32>,
 }
 
 impl IterationMetrics {
@@ -68,6 +70,7 @@ impl IterationMetrics {
         put("system/batches_discarded", self.batches_discarded.into());
         put("system/non_finite_steps", self.non_finite_steps.into());
         put("system/actor_restarts", self.actor_restarts.into());
+        put("system/actor_pids", self.actor_pids.clone().into());
         m
     }
 

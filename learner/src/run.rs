@@ -19,7 +19,7 @@ use actor::rng::Rng;
 use candle_core::{Device, Tensor, Var};
 use protocol::weights::WeightsLayout;
 use protocol::{
-    ActorMessage, Command, EnvId, ParamLayout, RolloutLayout, RunNames, WeightsHeader,
+    ActorMessage, Command, EnvId, ParamLayout, RolloutLayout, RunNames, WeightsHeader, MAX_ACTORS,
     MAX_HIDDEN_LAYERS, PROTOCOL_VERSION,
 };
 use std::collections::BTreeMap;
@@ -192,9 +192,15 @@ pub fn train(
             let span = info_span!("iteration", iteration, policy_version = version);
             let _enter = span.enter();
             let iter_start = Instant::now();
-            publish_weights(&ports, &learner, &norms, &config, &names, version, steps)?;
-            let republish =
-                || publish_weights(&ports, &learner, &norms, &config, &names, version, steps);
+            let admitted = fleet.admitted_pids();
+            publish_weights(
+                &ports, &learner, &norms, &config, &names, version, steps, &admitted,
+            )?;
+            let republish = |admitted: &[u32; MAX_ACTORS]| {
+                publish_weights(
+                    &ports, &learner, &norms, &config, &names, version, steps, admitted,
+                )
+            };
             let Some(rollouts) = fleet.collect(
                 &ports,
                 &mut supervisor,
@@ -216,6 +222,7 @@ pub fn train(
                 .iter()
                 .flat_map(|r| r.episodes.iter().copied())
                 .collect();
+            let actor_pids: Vec<u32> = rollouts.iter().map(|r| r.pid).collect();
             let actor_collect_s = rollouts
                 .iter()
                 .map(|r| f64::from(r.collect_seconds))
@@ -260,6 +267,7 @@ pub fn train(
                 batches_discarded: counters.discarded,
                 non_finite_steps: counters.non_finite_steps,
                 actor_restarts: counters.restarts,
+                actor_pids,
             };
             metrics_out
                 .write(&metrics)
@@ -443,6 +451,7 @@ fn weights_header(
         normalize_obs: u32::from(ppo.normalize_obs),
         obs_clip: ppo.obs_clip as f32,
         norm_eps: ppo.norm_eps as f32,
+        admitted_pids: [0; MAX_ACTORS],
     }
 }
 
@@ -454,13 +463,15 @@ fn publish_weights(
     names: &RunNames,
     version: u64,
     steps: usize,
+    admitted: &[u32; MAX_ACTORS],
 ) -> Result<(), LearnerError> {
     let tensors: Vec<Tensor> = learner.vars.iter().map(|v| v.as_tensor().clone()).collect();
     let params = actor::policy::flatten(&tensors)?;
     let (mean, var) = norms.obs_mean_var();
     let reward_var = norms.reward.return_stats.var[0] as f32;
     let layout = WeightsLayout::new(learner.layout.clone());
-    let header = weights_header(config, names, version, Command::Collect, steps);
+    let mut header = weights_header(config, names, version, Command::Collect, steps);
+    header.admitted_pids = *admitted;
     ports.publish_weights(header, layout.len(), |payload| {
         layout.write(payload, &params, &mean, &var, reward_var)
     })?;
@@ -532,6 +543,15 @@ struct Received {
     payload: Vec<f32>,
     episodes: Vec<(f32, f32)>,
     collect_seconds: f32,
+    /// The process that produced the batch.
+    pid: u32,
+}
+
+/// The process admitted for one actor id.
+#[derive(Debug, Clone, Copy)]
+struct Admitted {
+    incarnation: u32,
+    pid: u32,
 }
 
 /// The actors of the run and what the learner knows of them.
@@ -541,7 +561,7 @@ struct Fleet {
     external: bool,
     max_restarts: u32,
     /// Admitted actors: id → incarnation.
-    connected: BTreeMap<u32, u32>,
+    connected: BTreeMap<u32, Admitted>,
     /// Current incarnation of each actor id the learner spawned.
     incarnations: Vec<u32>,
     restarts: Vec<u32>,
@@ -550,6 +570,15 @@ struct Fleet {
 }
 
 impl Fleet {
+    /// The pid admitted for each actor id, as the weights header carries them.
+    fn admitted_pids(&self) -> [u32; MAX_ACTORS] {
+        let mut pids = [0; MAX_ACTORS];
+        for (id, admitted) in &self.connected {
+            pids[*id as usize] = admitted.pid;
+        }
+        pids
+    }
+
     fn new(actors: usize, external: bool, max_restarts: u32) -> Self {
         Self {
             actors,
@@ -617,16 +646,30 @@ impl Fleet {
                                 incarnation = hello.incarnation,
                                 "actor admitted"
                             );
-                            self.connected.insert(hello.actor_id, hello.incarnation);
+                            self.connected.insert(
+                                hello.actor_id,
+                                Admitted {
+                                    incarnation: hello.incarnation,
+                                    pid: hello.pid,
+                                },
+                            );
                             self.joined = true;
                         }
                     }
                 }
                 Ok(ActorMessage::Goodbye {
-                    actor_id, reason, ..
+                    actor_id,
+                    incarnation,
+                    reason,
                 }) => {
                     info!(actor = actor_id, ?reason, "actor said goodbye");
-                    self.connected.remove(&actor_id);
+                    if self
+                        .connected
+                        .get(&actor_id)
+                        .is_some_and(|a| a.incarnation == incarnation)
+                    {
+                        self.connected.remove(&actor_id);
+                    }
                 }
                 Err(e) => warn!("control message rejected: {e}"),
             }
@@ -727,7 +770,7 @@ impl Fleet {
         timeout: Duration,
         stop: &AtomicBool,
         counters: &mut Counters,
-        republish: &dyn Fn() -> Result<(), LearnerError>,
+        republish: &dyn Fn(&[u32; MAX_ACTORS]) -> Result<(), LearnerError>,
     ) -> Result<Option<Vec<Received>>, LearnerError> {
         self.joined = false;
         let layout = RolloutLayout::new(env, steps);
@@ -747,7 +790,10 @@ impl Fleet {
                     .and_then(|()| layout.view(payload))
                     .and_then(|view| view.validate(&layout, header.episodes_finished as usize).map(|()| view));
                 match verdict {
-                    Ok(view) if !received.contains_key(&header.actor_id) && (header.actor_id as usize) < self.actors => {
+                    Ok(view)
+                        if !received.contains_key(&header.actor_id)
+                            && self.connected.get(&header.actor_id).is_some_and(|a| a.pid == header.pid) =>
+                    {
                         counters.consumed += 1;
                         counters.non_finite_steps += u64::from(header.non_finite_steps);
                         let k = header.episodes_finished as usize;
@@ -755,13 +801,22 @@ impl Fleet {
                             view.episode_returns[..k].iter().copied().zip(view.episode_lengths[..k].iter().copied()).collect();
                         received.insert(
                             header.actor_id,
-                            Received { payload: payload.to_vec(), episodes, collect_seconds: header.collect_seconds },
+                            Received {
+                                payload: payload.to_vec(),
+                                episodes,
+                                collect_seconds: header.collect_seconds,
+                                pid: header.pid,
+                            },
                         );
                         last_progress = Instant::now();
                     }
                     Ok(_) => {
                         counters.discarded += 1;
-                        warn!(actor = header.actor_id, "batch discarded: a second batch for this version or an unknown actor id");
+                        warn!(
+                            actor = header.actor_id,
+                            pid = header.pid,
+                            "batch discarded: a second batch for this version, or not from the admitted process"
+                        );
                     }
                     Err(e) => {
                         counters.discarded += 1;
@@ -772,7 +827,7 @@ impl Fleet {
             self.check_children(supervisor, ports, counters)?;
             if self.joined {
                 self.joined = false;
-                republish()?;
+                republish(&self.admitted_pids())?;
             }
             if last_progress.elapsed() > timeout {
                 let missing: Vec<u32> = (0..self.actors as u32)

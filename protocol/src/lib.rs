@@ -28,7 +28,7 @@ pub use error::ProtocolError;
 pub use params::{NetKind, ParamLayout, ParamSpec};
 pub use rollout::{RolloutHeader, RolloutLayout, RolloutView, RolloutViewMut};
 pub use services::{EventKind, RunNames};
-pub use weights::{Command, WeightsHeader, WeightsLayout, MAX_HIDDEN_LAYERS};
+pub use weights::{Command, WeightsHeader, WeightsLayout, MAX_ACTORS, MAX_HIDDEN_LAYERS};
 
 /// Version of every layout in this crate; a peer with another version is refused.
-pub const PROTOCOL_VERSION: u32 = 1;
+pub const PROTOCOL_VERSION: u32 = 2;

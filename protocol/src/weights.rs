@@ -11,6 +11,9 @@ use iceoryx2::prelude::ZeroCopySend;
 /// Deepest MLP the header can describe.
 pub const MAX_HIDDEN_LAYERS: usize = 4;
 
+/// Most actors one run can have (the header lists each one's admitted pid).
+pub const MAX_ACTORS: usize = 64;
+
 /// What the learner asks the actors to do.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 #[repr(u32)]
@@ -21,9 +24,9 @@ pub enum Command {
     Stop = 1,
 }
 
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("ppo_weights_header_v1")]
+#[type_name("ppo_weights_header_v2")]
 pub struct WeightsHeader {
     pub protocol_version: u32,
     pub run_tag: u64,
@@ -43,9 +46,43 @@ pub struct WeightsHeader {
     pub normalize_obs: u32,
     pub obs_clip: f32,
     pub norm_eps: f32,
+    /// For each actor id, the pid the learner admitted (0 = none yet). An actor that finds
+    /// another pid in its slot was refused (a duplicate id) and must exit.
+    pub admitted_pids: [u32; MAX_ACTORS],
+}
+
+// Arrays over 32 have no derived Default.
+impl Default for WeightsHeader {
+    fn default() -> Self {
+        Self {
+            protocol_version: 0,
+            run_tag: 0,
+            policy_version: 0,
+            command: 0,
+            env_code: 0,
+            obs_dim: 0,
+            act_dim: 0,
+            steps_per_actor: 0,
+            hidden_layers: 0,
+            hidden: [0; MAX_HIDDEN_LAYERS],
+            tanh_mean: 0,
+            normalize_obs: 0,
+            obs_clip: 0.0,
+            norm_eps: 0.0,
+            admitted_pids: [0; MAX_ACTORS],
+        }
+    }
 }
 
 impl WeightsHeader {
+    /// The pid admitted for `actor_id`, if any.
+    pub fn admitted_pid(&self, actor_id: u32) -> Option<u32> {
+        self.admitted_pids
+            .get(actor_id as usize)
+            .copied()
+            .filter(|pid| *pid != 0)
+    }
+
     pub fn command(&self) -> Result<Command, ProtocolError> {
         match self.command {
             0 => Ok(Command::Collect),
@@ -223,6 +260,7 @@ mod tests {
             normalize_obs: 1,
             obs_clip: 10.0,
             norm_eps: 1e-8,
+            admitted_pids: [0; MAX_ACTORS],
         }
     }
 

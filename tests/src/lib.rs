@@ -67,7 +67,12 @@ pub struct Finished {
 
 /// Start `program` with its output going to files (a pipe nobody reads would block a chatty
 /// process once its buffer fills).
-pub fn spawn_logged(program: &Path, args: &[&str], log_dir: &Path, name: &str) -> (Child, PathBuf, PathBuf) {
+pub fn spawn_logged(
+    program: &Path,
+    args: &[&str],
+    log_dir: &Path,
+    name: &str,
+) -> (Child, PathBuf, PathBuf) {
     let out_path = log_dir.join(format!("{name}.stdout"));
     let err_path = log_dir.join(format!("{name}.stderr"));
     let child = Command::new(program)
@@ -119,7 +124,9 @@ fn tempfile_dir() -> PathBuf {
     let dir = std::env::temp_dir().join(format!(
         "e2e-logs-{}-{}",
         std::process::id(),
-        std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_nanos())
+        std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map_or(0, |d| d.as_nanos())
     ));
     std::fs::create_dir_all(&dir).expect("log dir");
     dir
@@ -217,4 +224,46 @@ pub fn mean_recent_return(metrics: &[serde_json::Value], n: usize) -> Option<f64
         .collect();
     let recent = &returns[returns.len().saturating_sub(n)..];
     (!recent.is_empty()).then(|| recent.iter().sum::<f64>() / recent.len() as f64)
+}
+
+/// Poll `path` until it contains `needle` (a log line the test waits for), up to `limit`.
+pub fn wait_for_line(path: &Path, needle: &str, limit: Duration) -> String {
+    let start = Instant::now();
+    loop {
+        let text = std::fs::read_to_string(path).unwrap_or_default();
+        if text.contains(needle) {
+            return text;
+        }
+        assert!(
+            start.elapsed() < limit,
+            "{needle:?} did not appear in {} within {limit:?}:\n{text}",
+            path.display()
+        );
+        // The log is a file; there is no event to wait on.
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+/// The pid of the running actor `actor_id` of `run_id`.
+pub fn actor_pid(run_id: &str, actor_id: u32) -> Option<u32> {
+    processes_mentioning(&format!("--run-id {run_id} --actor-id {actor_id} "))
+        .into_iter()
+        .next()
+}
+
+/// The scheduler state letter of a process (`R` running, `S` sleeping, `T` stopped, …).
+pub fn process_state(pid: u32) -> Option<char> {
+    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
+    stat.rsplit(')').next()?.trim_start().chars().next()
+}
+
+pub fn signal(pid: u32, signal: i32) {
+    // SAFETY: kill(2) on a pid the test found itself; no memory is involved.
+    let rc = unsafe { libc::kill(pid as i32, signal) };
+    assert_eq!(rc, 0, "kill({pid}, {signal}) failed");
+}
+
+/// A temporary directory for one test's run directory and logs.
+pub fn scratch_dir() -> PathBuf {
+    tempfile_dir()
 }

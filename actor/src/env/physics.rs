@@ -3,9 +3,12 @@
 //! engine facts").
 //!
 //! The environments build their bodies and joints into a [`World`], register the bodies that
-//! feel drag with [`World::add_drag_body`], and advance with [`World::step`], which per substep
-//! clears the user forces, applies the drag, lets the environment add its (held) control forces
-//! and steps rapier once.
+//! feel drag with [`World::add_drag_body`] (or [`World::add_drag_body_with_parts`] for a body
+//! standing for several welded Bullet links), and advance with [`World::step`] (or
+//! [`World::step_with`], whose hook also gets the multibody joints), which per substep clears the
+//! user forces, applies the drag, lets the environment add its (held) control forces and steps
+//! rapier once. [`erp_softness`] and [`bullet_limit_softness`] express Bullet's constraint ERPs
+//! and its joint-limit rows in rapier's softness terms.
 
 use rapier3d::prelude::*;
 

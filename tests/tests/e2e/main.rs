@@ -3,4 +3,5 @@
 //! its run is left behind.
 
 mod bad_input;
+mod resilience;
 mod train;

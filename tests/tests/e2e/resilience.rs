@@ -1,0 +1,259 @@
+//! Crashes, hangs, signals and separately started actors.
+
+use e2e::*;
+use std::path::Path;
+use std::time::{Duration, Instant};
+
+fn learner_args<'a>(run_id: &'a str, run_dir: &'a str, steps: &'a str) -> Vec<&'a str> {
+    vec![
+        "--actors",
+        "2",
+        "--env",
+        "pendulum-swingup",
+        "--seed",
+        "3",
+        "--total-steps",
+        steps,
+        "--run-id",
+        run_id,
+        "--run-dir",
+        run_dir,
+        "--progress",
+        "never",
+    ]
+}
+
+fn last_metrics(run_dir: &Path) -> serde_json::Value {
+    read_metrics(run_dir).pop().expect("at least one iteration")
+}
+
+/// SIGKILL on an actor while it is collecting: the run still completes its step budget, the
+/// replacement is a new process, and every iteration trained on exactly one complete batch per
+/// actor, none of them from the killed process after its death.
+#[test]
+fn actor_killed_mid_rollout_is_replaced() {
+    let run_id = run_id("kill");
+    let dir = scratch_dir();
+    let run_dir = dir.join("run");
+    let args = learner_args(&run_id, run_dir.to_str().unwrap(), "61440");
+    let (child, out, err) = spawn_logged(&learner_bin(), &args, &dir, "learner");
+    wait_for_line(&err, "iteration=3 ", Duration::from_secs(60));
+    let victim = actor_pid(&run_id, 1).expect("actor 1 runs");
+    // Mid-rollout: the actor only uses the CPU while it collects; it sleeps while it waits.
+    let start = Instant::now();
+    while process_state(victim) != Some('R') {
+        assert!(
+            start.elapsed() < Duration::from_secs(30),
+            "actor 1 never seen collecting"
+        );
+        std::hint::spin_loop();
+    }
+    signal(victim, libc::SIGKILL);
+    let finished = wait_with_timeout(child, Duration::from_secs(180), &out, &err);
+    assert!(
+        finished.status.success(),
+        "learner failed:\n{}",
+        finished.stderr
+    );
+    assert!(
+        finished
+            .stderr
+            .contains("replacement actor spawned actor=1"),
+        "{}",
+        finished.stderr
+    );
+
+    let metrics = read_metrics(&run_dir);
+    let last = metrics.last().unwrap();
+    assert_eq!(last["global_step"], 61440, "the budget was not completed");
+    assert!(last["system/actor_restarts"].as_u64().unwrap() >= 1);
+    assert_eq!(
+        last["system/batches_consumed"].as_u64().unwrap(),
+        2 * metrics.len() as u64
+    );
+    let pids: Vec<Vec<u64>> = metrics
+        .iter()
+        .map(|m| {
+            m["system/actor_pids"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|p| p.as_u64().unwrap())
+                .collect()
+        })
+        .collect();
+    assert!(
+        pids.iter().all(|p| p.len() == 2),
+        "an iteration trained on a partial set of batches"
+    );
+    let first_after_kill = pids
+        .iter()
+        .position(|p| p[1] != u64::from(victim))
+        .expect("a replacement delivered");
+    assert!(
+        pids[first_after_kill..]
+            .iter()
+            .all(|p| p[1] != u64::from(victim)),
+        "a batch of the killed process came after its replacement"
+    );
+    assert!(
+        pids.last().unwrap()[1] != u64::from(victim),
+        "the replacement is a new process"
+    );
+    assert_no_leftovers(&run_id);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// A stopped (SIGSTOP) actor is detected by the batch deadline, killed and replaced.
+#[test]
+fn hung_actor_is_replaced() {
+    let run_id = run_id("hung");
+    let dir = scratch_dir();
+    let run_dir = dir.join("run");
+    let mut args = learner_args(&run_id, run_dir.to_str().unwrap(), "40960");
+    args.extend(["--batch-timeout-s", "2"]);
+    let (child, out, err) = spawn_logged(&learner_bin(), &args, &dir, "learner");
+    wait_for_line(&err, "iteration=2 ", Duration::from_secs(60));
+    let victim = actor_pid(&run_id, 0).expect("actor 0 runs");
+    signal(victim, libc::SIGSTOP);
+    let finished = wait_with_timeout(child, Duration::from_secs(180), &out, &err);
+    assert!(
+        finished.status.success(),
+        "learner failed:\n{}",
+        finished.stderr
+    );
+    assert!(
+        finished.stderr.contains("killing the actor as hung"),
+        "{}",
+        finished.stderr
+    );
+    assert_eq!(last_metrics(&run_dir)["global_step"], 40960);
+    assert_no_leftovers(&run_id);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// SIGTERM on the learner: it writes a checkpoint, stops every actor, removes the run's
+/// shared memory and exits 0 before the budget is spent.
+#[test]
+fn sigterm_checkpoints_and_cleans_up() {
+    let run_id = run_id("term");
+    let dir = scratch_dir();
+    let run_dir = dir.join("run");
+    let args = learner_args(&run_id, run_dir.to_str().unwrap(), "10000000");
+    let (child, out, err) = spawn_logged(&learner_bin(), &args, &dir, "learner");
+    wait_for_line(&err, "iteration=1 ", Duration::from_secs(60));
+    signal(child.id(), libc::SIGTERM);
+    let finished = wait_with_timeout(child, Duration::from_secs(60), &out, &err);
+    assert!(
+        finished.status.success(),
+        "learner failed:\n{}",
+        finished.stderr
+    );
+    assert!(
+        finished.stderr.contains("interrupted=true"),
+        "{}",
+        finished.stderr
+    );
+    assert!(run_dir.join("checkpoint.safetensors").exists());
+    assert!(last_metrics(&run_dir)["global_step"].as_u64().unwrap() < 10_000_000);
+    assert_no_leftovers(&run_id);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// An actor that keeps dying ends the run with a clear error once the restart budget is spent.
+#[test]
+fn restart_budget_ends_the_run() {
+    let run_id = run_id("budget");
+    let dir = scratch_dir();
+    let run_dir = dir.join("run");
+    let mut args = learner_args(&run_id, run_dir.to_str().unwrap(), "10000000");
+    args.extend(["--max-actor-restarts", "2"]);
+    let (child, out, err) = spawn_logged(&learner_bin(), &args, &dir, "learner");
+    wait_for_line(&err, "iteration=1 ", Duration::from_secs(60));
+    let start = Instant::now();
+    let status = loop {
+        if let Some(pid) = actor_pid(&run_id, 1) {
+            // SAFETY: kill(2) on a pid found above; ESRCH if it just exited is fine.
+            unsafe { libc::kill(pid as i32, libc::SIGKILL) };
+        }
+        let text = std::fs::read_to_string(&err).unwrap_or_default();
+        if text.contains("cannot be replaced") {
+            break wait_with_timeout(child, Duration::from_secs(60), &out, &err);
+        }
+        assert!(
+            start.elapsed() < Duration::from_secs(60),
+            "restart budget never ran out:\n{text}"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    assert!(!status.status.success());
+    assert!(
+        status.stderr.contains("already restarted 2 times"),
+        "{}",
+        status.stderr
+    );
+    assert!(!status.stderr.contains("panicked"));
+    assert_no_leftovers(&run_id);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// `learner --external` waits for actors started separately, exactly as the systemd units
+/// start them; a second actor with a taken id is refused and exits non-zero.
+#[test]
+fn external_actors_as_systemd_starts_them() {
+    let run_id = run_id("external");
+    let dir = scratch_dir();
+    let run_dir = dir.join("run");
+    let mut args = learner_args(&run_id, run_dir.to_str().unwrap(), "20480");
+    args.push("--external");
+    let (learner, out, err) = spawn_logged(&learner_bin(), &args, &dir, "learner");
+    let actor_args = |id: &'static str| {
+        vec![
+            "--run-id",
+            run_id.as_str(),
+            "--actor-id",
+            id,
+            "--env",
+            "pendulum-swingup",
+            "--seed",
+            "1",
+            "--connect-timeout-s",
+            "120",
+        ]
+    };
+    let (a0, a0_out, a0_err) = spawn_logged(&actor_bin(), &actor_args("0"), &dir, "actor0");
+    wait_for_line(&err, "actor admitted actor=0", Duration::from_secs(60));
+    let (dup, dup_out, dup_err) =
+        spawn_logged(&actor_bin(), &actor_args("0"), &dir, "actor0-duplicate");
+    let (a1, a1_out, a1_err) = spawn_logged(&actor_bin(), &actor_args("1"), &dir, "actor1");
+    let dup = wait_with_timeout(dup, Duration::from_secs(60), &dup_out, &dup_err);
+    assert!(
+        !dup.status.success(),
+        "the duplicate actor was not refused:\n{}",
+        dup.stderr
+    );
+    assert!(dup.stderr.contains("already taken"), "{}", dup.stderr);
+    let finished = wait_with_timeout(learner, Duration::from_secs(120), &out, &err);
+    assert!(
+        finished.status.success(),
+        "learner failed:\n{}",
+        finished.stderr
+    );
+    assert!(
+        finished.stderr.contains("is already connected"),
+        "{}",
+        finished.stderr
+    );
+    for (child, o, e) in [(a0, a0_out, a0_err), (a1, a1_out, a1_err)] {
+        let actor = wait_with_timeout(child, Duration::from_secs(30), &o, &e);
+        assert!(actor.status.success(), "actor failed:\n{}", actor.stderr);
+        assert!(
+            actor.stderr.contains("stopped by the learner"),
+            "{}",
+            actor.stderr
+        );
+    }
+    assert_eq!(last_metrics(&run_dir)["global_step"], 20480);
+    assert_no_leftovers(&run_id);
+    let _ = std::fs::remove_dir_all(&dir);
+}
