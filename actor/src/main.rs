@@ -66,7 +66,11 @@ fn main() -> ExitCode {
         connect_timeout: Duration::from_secs_f64(args.connect_timeout_s),
         liveness_interval: Duration::from_millis(500),
     };
-    match run(&opts) {
+    let outcome = run(&opts);
+    if let Ok(names) = protocol::RunNames::new(&opts.run_id) {
+        actor::transport::remove_run_files_if_unused(&names);
+    }
+    match outcome {
         Ok(exit) => {
             match exit {
                 ActorExit::Stopped => {

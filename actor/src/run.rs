@@ -7,6 +7,7 @@ use crate::rng::Rng;
 use crate::rollout::{Collector, ObsNormalization};
 use crate::transport::{self, *};
 use candle_core::Device;
+use iceoryx2::identifiers::UniqueNodeId;
 use iceoryx2::prelude::*;
 use iceoryx2::waitset::WaitSetRunResult;
 use protocol::weights::WeightsLayout;
@@ -111,6 +112,9 @@ pub fn run(opts: &ActorOptions) -> Result<ActorExit, ActorError> {
         act_dim: opts.env.act_dim() as u32,
         pid: std::process::id(),
     });
+    // The learner this actor serves: once it is gone, so is the actor (even if a restarted
+    // learner takes the same name).
+    let learner = transport::find_alive_node(&config, &names.learner_node());
     send_control(&ports, &hello)?;
     info!(actor = opts.actor_id, run_id = %opts.run_id, env = %opts.env, "actor connected");
 
@@ -125,7 +129,7 @@ pub fn run(opts: &ActorOptions) -> Result<ActorExit, ActorError> {
 
     let exit = loop {
         let (header, runner, norm) =
-            match wait_for_weights(opts, &names, &config, &ports, last_version)? {
+            match wait_for_weights(opts, &names, &config, &ports, last_version, learner)? {
                 Next::Exit(exit) => break exit,
                 Next::Collect {
                     header,
@@ -246,6 +250,7 @@ fn wait_for_weights(
     config: &Config,
     ports: &Ports,
     last_version: Option<u64>,
+    learner: Option<UniqueNodeId>,
 ) -> Result<Next, ActorError> {
     let waitset = WaitSetBuilder::new()
         .create::<Ipc>()
@@ -281,7 +286,7 @@ fn wait_for_weights(
         ) {
             return Ok(Next::Exit(ActorExit::Signal));
         }
-        if tick && !transport::node_alive(config, &names.learner_node()) {
+        if tick && !learner.is_some_and(|id| transport::node_alive(config, &id)) {
             warn!(actor = opts.actor_id, "the learner is gone; exiting");
             return Ok(Next::Exit(ActorExit::LearnerGone));
         }

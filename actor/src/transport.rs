@@ -9,6 +9,7 @@
 //!   current version.
 //! - control: safe overflow OFF, so no hello or goodbye is lost.
 
+use iceoryx2::identifiers::UniqueNodeId;
 use iceoryx2::node::NodeView;
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
@@ -219,10 +220,9 @@ impl RunServices {
     }
 }
 
-/// Is a node with this name alive in this run's iceoryx2 domain? Dead ones are reported as not
-/// alive (their process is gone even if their files remain).
-pub fn node_alive(config: &Config, name: &str) -> bool {
-    let mut alive = false;
+/// The id of the live node named `name`, if there is one.
+pub fn find_alive_node(config: &Config, name: &str) -> Option<UniqueNodeId> {
+    let mut found = None;
     let _ = Node::<Ipc>::list(config, |state| {
         if let NodeState::Alive(view) = &state {
             if view
@@ -230,13 +230,22 @@ pub fn node_alive(config: &Config, name: &str) -> bool {
                 .as_ref()
                 .is_some_and(|d| d.name().as_str() == name)
             {
-                alive = true;
+                found = Some(*view.id());
                 return CallbackProgression::Stop;
             }
         }
         CallbackProgression::Continue
     });
-    alive
+    found
+}
+
+/// Is this very node (not merely one of the same name: a restarted learner reuses the name)
+/// still alive? A dead node's process is gone even if its files remain.
+pub fn node_alive(config: &Config, id: &UniqueNodeId) -> bool {
+    matches!(
+        Node::<Ipc>::state_of(config, *id),
+        Ok(Some(NodeState::Alive(_)))
+    )
 }
 
 pub fn create_node(config: &Config, name: &str) -> Result<Node<Ipc>, TransportError> {
@@ -307,4 +316,26 @@ pub fn run_files(names: &RunNames) -> Vec<std::path::PathBuf> {
 /// errors carry its messages.
 pub fn quiet_iceoryx_logs() {
     iceoryx2::prelude::set_log_level(iceoryx2::prelude::LogLevel::Error);
+}
+
+/// After this process's node is gone: remove the run's files if no live node of the run
+/// remains (the last process out turns off the light). Returns how many files were removed.
+pub fn remove_run_files_if_unused(names: &RunNames) -> usize {
+    let Ok(config) = iceoryx_config(names) else {
+        return 0;
+    };
+    let mut any_alive = false;
+    let listed = Node::<Ipc>::list(&config, |state| {
+        if matches!(state, NodeState::Alive(_)) {
+            any_alive = true;
+            CallbackProgression::Stop
+        } else {
+            CallbackProgression::Continue
+        }
+    });
+    if listed.is_err() || any_alive {
+        0
+    } else {
+        remove_run_files(names)
+    }
 }

@@ -598,6 +598,7 @@ fn train_throughput(iterations: u64, actor_binary: PathBuf) -> Result<TrainThrou
         actor_binary,
         log_json: false,
         progress: false,
+        resume: None,
     };
     let start = Instant::now();
     let summary = train(

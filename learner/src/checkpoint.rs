@@ -29,6 +29,9 @@ pub struct CheckpointStats {
     pub reward_var: f64,
     pub policy_version: u64,
     pub global_step: u64,
+    /// Everything else a resumed run needs (optimizer moments, normalizers, RNG, counters),
+    /// bincode-encoded by the learner; stored as a `u8` tensor.
+    pub resume_state: Vec<u8>,
 }
 
 const OBS_MEAN: &str = "obs_norm.mean";
@@ -36,6 +39,7 @@ const OBS_VAR: &str = "obs_norm.var";
 const OBS_COUNT: &str = "obs_norm.count";
 const REWARD_VAR: &str = "reward_norm.var";
 const COUNTERS: &str = "counters.policy_version_global_step";
+const RESUME_STATE: &str = "learner.resume_state";
 
 fn invalid(path: &Path, detail: impl std::fmt::Display) -> CheckpointError {
     CheckpointError::Invalid {
@@ -70,6 +74,12 @@ pub fn save(
     put(&mut tensors, OBS_VAR, f64s(&stats.obs.var))?;
     put(&mut tensors, OBS_COUNT, f64s(&[stats.obs.count]))?;
     put(&mut tensors, REWARD_VAR, f64s(&[stats.reward_var]))?;
+    let state = &stats.resume_state;
+    put(
+        &mut tensors,
+        RESUME_STATE,
+        Tensor::from_slice(state, state.len(), &cpu),
+    )?;
     let counters = [stats.policy_version as i64, stats.global_step as i64];
     put(
         &mut tensors,
@@ -148,11 +158,15 @@ pub fn load(
     if counters.len() != 2 || counters.iter().any(|c| *c < 0) {
         return Err(invalid(path, "counters must be two non-negative integers"));
     }
+    let resume_state = get(RESUME_STATE)?
+        .to_vec1::<u8>()
+        .map_err(|e| invalid(path, e))?;
     let stats = CheckpointStats {
         obs: RunningMeanStd { mean, var, count },
         reward_var,
         policy_version: counters[0] as u64,
         global_step: counters[1] as u64,
+        resume_state,
     };
     Ok((params, stats))
 }

@@ -79,6 +79,7 @@ fn train_command(cli: &Cli) -> ExitCode {
         actor_binary,
         log_json: json,
         progress,
+        resume: cli.train.resume.clone(),
     };
     let result = runtime.block_on(async {
         let signal_stop = stop.clone();

@@ -25,6 +25,36 @@ pub struct Wakeup {
     pub control: bool,
 }
 
+/// How long a restarted learner waits for the previous processes of its run to leave.
+const STALE_RUN_GRACE: Duration = Duration::from_secs(15);
+
+/// Create the run's services. If a previous process of this run id left them (a killed
+/// learner before `--resume`), clean up its dead nodes and wait for its actors, which notice
+/// the dead learner within a second and exit, so the services can be made anew.
+fn create_services(
+    node: &Node<Ipc>,
+    names: &RunNames,
+    actors: usize,
+) -> Result<RunServices, TransportError> {
+    let start = std::time::Instant::now();
+    let mut warned = false;
+    loop {
+        node.try_cleanup_dead_nodes();
+        match RunServices::create(node, names, Capacity { actors }) {
+            Ok(services) => return Ok(services),
+            Err(e) if start.elapsed() < STALE_RUN_GRACE => {
+                if !warned {
+                    tracing::warn!(run_id = names.run_id(), "services of this run exist ({e}); waiting for its previous processes to exit");
+                    warned = true;
+                }
+                // No event announces that another process left: poll slowly.
+                std::thread::sleep(Duration::from_millis(100));
+            }
+            Err(e) => return Err(e),
+        }
+    }
+}
+
 impl LearnerPorts {
     /// Create the run's services. `weights_len` is the weights payload length in floats.
     pub fn create(
@@ -42,9 +72,7 @@ impl LearnerPorts {
             .signal_handling_mode(SignalHandlingMode::Disabled)
             .create::<Ipc>()
             .map_err(|e| TransportError::new("learner node", e))?;
-        // Resources of crashed earlier processes of this run id (a killed learner before a resume).
-        node.try_cleanup_dead_nodes();
-        let services = RunServices::create(&node, names, Capacity { actors })?;
+        let services = create_services(&node, names, actors)?;
         let rollouts = services
             .rollouts
             .subscriber_builder()

@@ -85,7 +85,25 @@ pub struct RunContext {
     pub actor_binary: PathBuf,
     pub log_json: bool,
     pub progress: bool,
+    /// Continue the run in this directory from its checkpoint.
+    pub resume: Option<PathBuf>,
 }
+
+/// What a checkpoint carries beyond parameters and observation statistics, so a resumed run
+/// continues where the last one stopped.
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
+struct ResumeState {
+    iteration: u64,
+    global_step: u64,
+    policy_version: u64,
+    kl_beta: f64,
+    rng: Rng,
+    norms: Normalizers,
+    adam: crate::optim::AdamState,
+    counters: Counters,
+}
+
+const CHECKPOINT_FILE: &str = "checkpoint.safetensors";
 
 /// The default run id: environment, UTC time and pid, so concurrent runs never collide.
 pub fn default_run_id(env: EnvId) -> String {
@@ -108,14 +126,20 @@ pub fn train(
         .run_id
         .clone()
         .unwrap_or_else(|| default_run_id(env));
-    let run_dir = config
-        .run()
-        .run_dir
-        .clone()
-        .unwrap_or_else(|| PathBuf::from("runs").join(&run_id));
+    // A resumed run lives where its checkpoint is, whatever its config.toml says.
+    let run_dir = match &ctx.resume {
+        Some(dir) => dir.clone(),
+        None => config
+            .run()
+            .run_dir
+            .clone()
+            .unwrap_or_else(|| PathBuf::from("runs").join(&run_id)),
+    };
     let config = config.with_run_location(run_id.clone(), run_dir.clone())?;
     let names = RunNames::new(&run_id)?;
-    prepare_run_dir(&run_dir, &config)?;
+    if ctx.resume.is_none() {
+        prepare_run_dir(&run_dir, &config)?;
+    }
     info!(run_id = %run_id, run_dir = %run_dir.display(), config = %config.to_toml_string()?.replace('\n', "; "), "starting run");
 
     let ppo = config.ppo();
@@ -134,6 +158,27 @@ pub fn train(
         obs: RunningMeanStd::new(env.obs_dim()),
         reward: RewardScaler::new(actors, ppo.gamma, ppo.norm_eps, ppo.reward_clip),
     };
+    let mut start = ResumeState {
+        iteration: 0,
+        global_step: 0,
+        policy_version: 0,
+        kl_beta: ppo.kl_beta_init,
+        rng: rng.clone(),
+        norms: norms.clone(),
+        adam: learner.adam.state()?,
+        counters: Counters::default(),
+    };
+    if let Some(resume_dir) = &ctx.resume {
+        start = load_resume(&resume_dir.join(CHECKPOINT_FILE), &mut learner)?;
+        rng = start.rng.clone();
+        norms = start.norms.clone();
+        info!(
+            iteration = start.iteration,
+            global_step = start.global_step,
+            policy_version = start.policy_version,
+            "resuming from the checkpoint"
+        );
+    }
     let settings = update_settings(&config);
     let estimator = match ppo.advantage {
         config::AdvantageKind::Gae => AdvantageEstimator::Gae {
@@ -172,7 +217,6 @@ pub fn train(
                 info!(actor = id, pid, "actor spawned");
             }
         }
-        fleet.await_hellos(&ports, &mut supervisor, env, &run_id, timeout, &stop)?;
         let mut metrics_out =
             MetricsWriter::open(&run_dir.join("metrics.jsonl")).map_err(|source| {
                 LearnerError::RunDir {
@@ -181,14 +225,15 @@ pub fn train(
                 }
             })?;
         let progress = progress_bar(ctx.progress, config.run().total_steps);
-        let mut global_step = 0u64;
-        let mut version = 0u64;
+        let mut global_step = start.global_step;
+        let mut version = start.policy_version;
         let mut last_return = None;
         let mut interrupted = false;
-        let mut counters = Counters::default();
+        let mut counters = start.counters.clone();
         let iterations = derived.iterations;
         let started = Instant::now();
-        for iteration in 0..iterations {
+        let mut iteration = start.iteration;
+        while iteration < iterations {
             let span = info_span!("iteration", iteration, policy_version = version);
             let _enter = span.enter();
             let iter_start = Instant::now();
@@ -287,9 +332,19 @@ pub fn train(
                 None => metrics.log(),
             }
             tracing::debug!(actor_collect_s, "slowest actor's collection time");
+            iteration += 1;
             let every = config.system().checkpoint_every;
-            if every > 0 && (iteration + 1) % every == 0 {
-                save_checkpoint(&run_dir, &learner, &norms, version, global_step)?;
+            if every > 0 && iteration % every == 0 {
+                save_checkpoint(
+                    &run_dir,
+                    &learner,
+                    &norms,
+                    &rng,
+                    &counters,
+                    iteration,
+                    version,
+                    global_step,
+                )?;
             }
             if stop.load(Ordering::SeqCst) {
                 interrupted = true;
@@ -299,7 +354,16 @@ pub fn train(
         if let Some(bar) = progress {
             bar.finish_and_clear();
         }
-        save_checkpoint(&run_dir, &learner, &norms, version, global_step)?;
+        save_checkpoint(
+            &run_dir,
+            &learner,
+            &norms,
+            &rng,
+            &counters,
+            iteration,
+            version,
+            global_step,
+        )?;
         Ok(RunSummary {
             run_id: run_id.clone(),
             run_dir: run_dir.clone(),
@@ -314,14 +378,14 @@ pub fn train(
     if let Err(e) = publish_stop(&ports, &names, &config, steps) {
         warn!("could not broadcast stop: {e}");
     }
+    // The stop must be read before this publisher goes away, or it goes away with it.
+    fleet.await_goodbyes(&ports, env, &run_id, Duration::from_secs(10));
     for exit in supervisor.shutdown(Duration::from_secs(10)) {
         info!(actor = exit.actor_id, pid = exit.pid, status = %exit.status, "actor exited");
     }
     ports.cleanup_dead_nodes();
     drop(ports);
-    if supervisor.running() == 0 {
-        actor::transport::remove_run_files(&names);
-    }
+    actor::transport::remove_run_files_if_unused(&names);
     if let Err(e) = &outcome {
         error!("run failed: {e}");
     }
@@ -489,26 +553,69 @@ fn publish_stop(
     Ok(())
 }
 
+#[allow(clippy::too_many_arguments)]
 fn save_checkpoint(
     run_dir: &Path,
     learner: &Learner,
     norms: &Normalizers,
+    rng: &Rng,
+    counters: &Counters,
+    next_iteration: u64,
     version: u64,
     global_step: u64,
 ) -> Result<(), LearnerError> {
+    let state = ResumeState {
+        iteration: next_iteration,
+        global_step,
+        policy_version: version,
+        kl_beta: learner.kl_beta,
+        rng: rng.clone(),
+        norms: norms.clone(),
+        adam: learner.adam.state()?,
+        counters: counters.clone(),
+    };
+    let resume_state =
+        bincode::serde::encode_to_vec(&state, bincode::config::standard()).map_err(|e| {
+            checkpoint::CheckpointError::Invalid {
+                path: run_dir.join(CHECKPOINT_FILE),
+                detail: e.to_string(),
+            }
+        })?;
     let stats = CheckpointStats {
         obs: norms.obs.clone(),
         reward_var: norms.reward.return_stats.var[0],
         policy_version: version,
         global_step,
+        resume_state,
     };
     checkpoint::save(
-        &run_dir.join("checkpoint.safetensors"),
+        &run_dir.join(CHECKPOINT_FILE),
         &learner.layout,
         &learner.vars,
         &stats,
     )?;
     Ok(())
+}
+
+/// Restore parameters and optimizer into `learner`; the rest of the state is returned.
+fn load_resume(path: &Path, learner: &mut Learner) -> Result<ResumeState, LearnerError> {
+    let (params, stats) = checkpoint::load(path, &learner.layout)?;
+    let invalid = |detail: String| checkpoint::CheckpointError::Invalid {
+        path: path.to_owned(),
+        detail,
+    };
+    let (state, _): (ResumeState, usize) =
+        bincode::serde::decode_from_slice(&stats.resume_state, bincode::config::standard())
+            .map_err(|e| invalid(format!("resume state: {e}")))?;
+    for (var, tensor) in learner.vars.iter().zip(&params) {
+        var.set(tensor)?;
+    }
+    learner
+        .adam
+        .load_state(&state.adam)
+        .map_err(|e| invalid(format!("optimizer state: {e}")))?;
+    learner.kl_beta = state.kl_beta;
+    Ok(state)
 }
 
 fn mean(values: impl Iterator<Item = f64>) -> Option<f64> {
@@ -530,7 +637,7 @@ fn progress_bar(enabled: bool, total: u64) -> Option<indicatif::ProgressBar> {
 }
 
 /// Batch bookkeeping: every batch consumed or discarded is counted.
-#[derive(Debug, Default)]
+#[derive(Debug, Default, Clone, serde::Serialize, serde::Deserialize)]
 struct Counters {
     consumed: u64,
     discarded: u64,
@@ -565,8 +672,9 @@ struct Fleet {
     /// Current incarnation of each actor id the learner spawned.
     incarnations: Vec<u32>,
     restarts: Vec<u32>,
-    /// An actor (re)connected since the weights were last published.
-    joined: bool,
+    /// An actor was admitted or refused since the weights were last published: re-send them,
+    /// so the newcomer gets its version and a refused one sees why.
+    roster_changed: bool,
 }
 
 impl Fleet {
@@ -587,7 +695,26 @@ impl Fleet {
             connected: BTreeMap::new(),
             incarnations: vec![0; actors],
             restarts: vec![0; actors],
-            joined: false,
+            roster_changed: false,
+        }
+    }
+
+    /// Wait until every admitted actor has said goodbye (or `grace` passes).
+    fn await_goodbyes(&mut self, ports: &LearnerPorts, env: EnvId, run_id: &str, grace: Duration) {
+        let start = Instant::now();
+        while !self.connected.is_empty() && start.elapsed() < grace {
+            let drained = ports
+                .wait(Duration::from_millis(100))
+                .map_err(LearnerError::from)
+                .and_then(|_| self.handle_control(ports, env, run_id));
+            if let Err(e) = drained {
+                warn!("while waiting for the actors to leave: {e}");
+                return;
+            }
+        }
+        if !self.connected.is_empty() {
+            let left: Vec<u32> = self.connected.keys().copied().collect();
+            warn!(actors = ?left, "actors did not acknowledge the stop");
         }
     }
 
@@ -628,17 +755,24 @@ impl Fleet {
                         None
                     };
                     match reject {
-                        Some(why) => warn!(
-                            actor = hello.actor_id,
-                            pid = hello.pid,
-                            "actor refused: {why}"
-                        ),
-                        None if self.connected.contains_key(&hello.actor_id) => warn!(
-                            actor = hello.actor_id,
-                            pid = hello.pid,
-                            "actor refused: actor id {} is already connected",
-                            hello.actor_id
-                        ),
+                        Some(why) => {
+                            warn!(
+                                actor = hello.actor_id,
+                                pid = hello.pid,
+                                "actor refused: {why}"
+                            );
+                            // The refused actor learns it from the next weights header.
+                            self.roster_changed = true;
+                        }
+                        None if self.connected.contains_key(&hello.actor_id) => {
+                            warn!(
+                                actor = hello.actor_id,
+                                pid = hello.pid,
+                                "actor refused: actor id {} is already connected",
+                                hello.actor_id
+                            );
+                            self.roster_changed = true;
+                        }
                         None => {
                             info!(
                                 actor = hello.actor_id,
@@ -653,7 +787,10 @@ impl Fleet {
                                     pid: hello.pid,
                                 },
                             );
-                            self.joined = true;
+                            self.roster_changed = true;
+                            if self.connected.len() == self.actors {
+                                info!(actors = self.actors, "all actors connected");
+                            }
                         }
                     }
                 }
@@ -723,38 +860,6 @@ impl Fleet {
         Ok(())
     }
 
-    fn await_hellos(
-        &mut self,
-        ports: &LearnerPorts,
-        supervisor: &mut Supervisor,
-        env: EnvId,
-        run_id: &str,
-        timeout: Duration,
-        stop: &AtomicBool,
-    ) -> Result<(), LearnerError> {
-        let start = Instant::now();
-        while self.connected.len() < self.actors {
-            if stop.load(Ordering::SeqCst) {
-                return Ok(());
-            }
-            if start.elapsed() > timeout {
-                return Err(LearnerError::Timeout {
-                    what: format!(
-                        "{} actors to connect ({} did)",
-                        self.actors,
-                        self.connected.len()
-                    ),
-                    seconds: timeout.as_secs_f64(),
-                });
-            }
-            ports.wait(Duration::from_millis(100))?;
-            self.handle_control(ports, env, run_id)?;
-            self.check_children(supervisor, ports, &mut Counters::default())?;
-        }
-        info!(actors = self.actors, "all actors connected");
-        Ok(())
-    }
-
     /// Wait for one batch of `version` from every actor. `None` when `stop` was raised.
     /// `republish` re-sends the current weights (to an actor that joined mid-iteration; the
     /// others ignore a version they already collected).
@@ -772,7 +877,7 @@ impl Fleet {
         counters: &mut Counters,
         republish: &dyn Fn(&[u32; MAX_ACTORS]) -> Result<(), LearnerError>,
     ) -> Result<Option<Vec<Received>>, LearnerError> {
-        self.joined = false;
+        self.roster_changed = false;
         let layout = RolloutLayout::new(env, steps);
         let mut received: BTreeMap<u32, Received> = BTreeMap::new();
         let mut last_progress = Instant::now();
@@ -825,8 +930,8 @@ impl Fleet {
                 }
             })?;
             self.check_children(supervisor, ports, counters)?;
-            if self.joined {
-                self.joined = false;
+            if self.roster_changed {
+                self.roster_changed = false;
                 republish(&self.admitted_pids())?;
             }
             if last_progress.elapsed() > timeout {

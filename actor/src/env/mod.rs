@@ -2,6 +2,7 @@
 //! (`shared/specs/ENVS.md`). Gymnasium conventions: `reset` writes the first observation,
 //! `step` writes the next one and returns the reward and the two end flags.
 
+pub mod ant;
 pub mod pendulum;
 pub mod physics;
 
@@ -28,12 +29,26 @@ pub trait Env: Send {
     fn reset(&mut self, rng: &mut Rng, obs: &mut [f32]);
     /// Apply `action` (length `act_dim`, clipped to [-1, 1] inside) and advance one env step.
     fn step(&mut self, action: &[f32], obs: &mut [f32]) -> StepResult;
+    /// The bodies' shapes at their current poses, in world coordinates, for rendering; an env
+    /// without a picture returns none.
+    fn segments(&self) -> Vec<Segment> {
+        Vec::new()
+    }
+}
+
+/// A capsule of an env's body in world coordinates (a sphere when `a == b`): all a renderer needs
+/// to draw these robots.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Segment {
+    pub a: [f32; 3],
+    pub b: [f32; 3],
+    pub radius: f32,
 }
 
 /// Build the environment named by `id`.
 pub fn make(id: EnvId) -> Box<dyn Env> {
     match id {
         EnvId::PendulumSwingup => Box::new(pendulum::PendulumSwingup::new()),
-        EnvId::Ant => unimplemented!("the Ant environment is not built yet"),
+        EnvId::Ant => Box::new(ant::Ant::new()),
     }
 }

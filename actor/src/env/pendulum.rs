@@ -307,6 +307,37 @@ impl Env for PendulumSwingup {
             non_finite: false,
         }
     }
+
+    /// The rail, the cart and the pole, in that order (ENVS.md's capsules; the rail, which has
+    /// no geometry in the simulation, spans the cart's travel).
+    fn segments(&self) -> Vec<super::Segment> {
+        const RAIL_RADIUS: Real = 0.02;
+        const CART_HALF_LENGTH: Real = 0.1;
+        const CART_RADIUS: Real = 0.1;
+        const POLE_TIP: [Real; 3] = [0.001, 0.0, 0.6];
+        const POLE_RADIUS: Real = 0.049;
+        let mb = self.multibody();
+        let pose = |link: usize| {
+            let handle = mb.link(link).expect("pendulum link").rigid_body_handle();
+            *self.world.bodies[handle].position()
+        };
+        let (rail, cart, pole) = (pose(0), pose(CART_LINK), pose(POLE_LINK));
+        let capsule = |pose: Pose, a: [Real; 3], b: [Real; 3], radius: Real| super::Segment {
+            a: (pose * Vector::from_array(a)).to_array(),
+            b: (pose * Vector::from_array(b)).to_array(),
+            radius,
+        };
+        vec![
+            capsule(rail, [-X_LIMIT, 0.0, 0.0], [X_LIMIT, 0.0, 0.0], RAIL_RADIUS),
+            capsule(
+                cart,
+                [-CART_HALF_LENGTH, 0.0, 0.0],
+                [CART_HALF_LENGTH, 0.0, 0.0],
+                CART_RADIUS,
+            ),
+            capsule(pole, [0.0; 3], POLE_TIP, POLE_RADIUS),
+        ]
+    }
 }
 
 #[cfg(test)]

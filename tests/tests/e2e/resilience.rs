@@ -257,3 +257,57 @@ fn external_actors_as_systemd_starts_them() {
     assert_no_leftovers(&run_id);
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// SIGKILL on the learner, then `learner --resume RUN_DIR`: the run continues from its last
+/// checkpoint (iteration, step count, version) and finishes its budget; the killed run's actors
+/// exit by themselves and nothing of the run is left.
+#[test]
+fn learner_killed_then_resumed_finishes() {
+    let run_id = run_id("resume");
+    let dir = scratch_dir();
+    let run_dir = dir.join("run");
+    let run_dir_s = run_dir.to_str().unwrap().to_owned();
+    let mut args = learner_args(&run_id, &run_dir_s, "40960");
+    args.extend(["--checkpoint-every", "2"]);
+    let (child, out, err) = spawn_logged(&learner_bin(), &args, &dir, "learner");
+    wait_for_line(&err, "iteration=5 ", Duration::from_secs(90));
+    signal(child.id(), libc::SIGKILL);
+    let killed = wait_with_timeout(child, Duration::from_secs(30), &out, &err);
+    assert!(!killed.status.success());
+    let before = read_metrics(&run_dir).len();
+    assert!(
+        before >= 6 && before < 20,
+        "{before} iterations before the kill"
+    );
+
+    let (child, out, err) = spawn_logged(
+        &learner_bin(),
+        &["--resume", &run_dir_s, "--progress", "never"],
+        &dir,
+        "resumed",
+    );
+    let resumed = wait_with_timeout(child, Duration::from_secs(180), &out, &err);
+    assert!(
+        resumed.status.success(),
+        "resume failed:\n{}",
+        resumed.stderr
+    );
+    assert!(
+        resumed.stderr.contains("resuming from the checkpoint"),
+        "{}",
+        resumed.stderr
+    );
+    let metrics = read_metrics(&run_dir);
+    let last = metrics.last().unwrap();
+    assert_eq!(last["global_step"], 40960);
+    assert_eq!(last["iteration"], 19);
+    // Every iteration index up to the end appears, the ones after the checkpoint twice at most.
+    for i in 0..20u64 {
+        assert!(
+            metrics.iter().any(|m| m["iteration"] == i),
+            "iteration {i} missing"
+        );
+    }
+    assert_no_leftovers(&run_id);
+    let _ = std::fs::remove_dir_all(&dir);
+}
