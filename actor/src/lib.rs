@@ -6,9 +6,11 @@
 //! - [`rollout`]: collecting T steps straight into a loaned shared-memory batch.
 //! - [`transport`]: the iceoryx2 services of a run, as both sides open them.
 //! - [`run`]: the actor process: hello, then wait for weights → collect → publish, until stop.
+//! - [`logging`]: the tracing set-up both binaries share.
 //! - [`rng`]: the seedable, checkpointable random number generator.
 
 pub mod env;
+pub mod logging;
 pub mod normalize;
 pub mod policy;
 pub mod rng;

@@ -49,7 +49,7 @@ fn main() -> ExitCode {
     std::env::set_var("RAYON_NUM_THREADS", "1");
     let args = Args::parse();
     actor::transport::quiet_iceoryx_logs();
-    init_tracing(args.log_json);
+    actor::logging::init(args.log_json);
     if !(args.connect_timeout_s.is_finite() && args.connect_timeout_s >= 0.0) {
         tracing::error!(
             "--connect-timeout-s must be a finite number >= 0, got {}",
@@ -90,19 +90,5 @@ fn main() -> ExitCode {
             tracing::error!(actor = opts.actor_id, "actor failed: {e}");
             ExitCode::FAILURE
         }
-    }
-}
-
-fn init_tracing(json: bool) {
-    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
-        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
-    let builder = tracing_subscriber::fmt()
-        .with_env_filter(filter)
-        .with_writer(std::io::stderr)
-        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()));
-    if json {
-        builder.json().init();
-    } else {
-        builder.init();
     }
 }

@@ -262,31 +262,13 @@ pub fn create_node(config: &Config, name: &str) -> Result<Node<Ipc>, TransportEr
 /// management segment under `/dev/shm` and any file of the run's prefix. Returns how many
 /// files were removed.
 pub fn remove_run_files(names: &RunNames) -> usize {
-    let prefix = names.file_prefix();
-    let mut removed = 0;
-    for dir in [
-        "/dev/shm",
-        "/tmp/iceoryx2",
-        "/tmp/iceoryx2/nodes",
-        "/tmp/iceoryx2/services",
-    ] {
-        let Ok(entries) = std::fs::read_dir(dir) else {
-            continue;
-        };
-        for entry in entries.flatten() {
-            let is_run_file = entry
-                .file_name()
-                .to_str()
-                .is_some_and(|n| n.starts_with(&prefix));
-            if is_run_file && std::fs::remove_file(entry.path()).is_ok() {
-                removed += 1;
-            }
-        }
-    }
-    removed
+    run_files(names)
+        .iter()
+        .filter(|path| std::fs::remove_file(path).is_ok())
+        .count()
 }
 
-/// Names of files of this run still present (for tests and the shutdown check).
+/// Files of this run that exist now, wherever iceoryx2 puts them.
 pub fn run_files(names: &RunNames) -> Vec<std::path::PathBuf> {
     let prefix = names.file_prefix();
     let mut found = Vec::new();
@@ -337,5 +319,97 @@ pub fn remove_run_files_if_unused(names: &RunNames) -> usize {
         0
     } else {
         remove_run_files(names)
+    }
+}
+
+/// The run id of a file iceoryx2 made for one of our runs: the part of the name between
+/// `iox2_ppo_` and the 40-hex-digit hash that follows every prefix.
+fn run_id_of_file(file_name: &str) -> Option<&str> {
+    let rest = file_name.strip_prefix("iox2_ppo_")?;
+    let bytes = rest.as_bytes();
+    (0..bytes.len()).find_map(|i| {
+        let hash = bytes.get(i + 1..i + 41)?;
+        (bytes[i] == b'_' && hash.iter().all(u8::is_ascii_hexdigit)).then(|| &rest[..i])
+    })
+}
+
+/// Files younger than this are never taken for leftovers.
+const STALE_AGE: Duration = Duration::from_secs(30);
+
+/// Clean up what crashed earlier runs left on this host: for every other run id with files in
+/// `/dev/shm` but no live node, remove its dead nodes' stale resources (iceoryx2's cleanup) and
+/// then its files. Returns the run ids cleaned.
+pub fn clean_stale_runs(own: &RunNames) -> Vec<String> {
+    let Ok(entries) = std::fs::read_dir("/dev/shm") else {
+        return Vec::new();
+    };
+    // A run that is just starting has files before its first node is listed: leave young ones.
+    let settled = |e: &std::fs::DirEntry| {
+        e.metadata()
+            .and_then(|m| m.modified())
+            .is_ok_and(|t| t.elapsed().is_ok_and(|age| age > STALE_AGE))
+    };
+    let mut run_ids: Vec<String> = entries
+        .flatten()
+        .filter(settled)
+        .filter_map(|e| {
+            e.file_name()
+                .to_str()
+                .and_then(run_id_of_file)
+                .map(str::to_owned)
+        })
+        .filter(|id| id != own.run_id())
+        .collect();
+    run_ids.sort();
+    run_ids.dedup();
+    let mut cleaned = Vec::new();
+    for run_id in run_ids {
+        let Ok(names) = RunNames::new(&run_id) else {
+            continue;
+        };
+        let Ok(config) = iceoryx_config(&names) else {
+            continue;
+        };
+        let mut alive = false;
+        let mut dead = Vec::new();
+        let listed = Node::<Ipc>::list(&config, |state| {
+            match state {
+                NodeState::Alive(_) | NodeState::Inaccessible(_) => alive = true,
+                NodeState::Dead(view) => dead.push(view),
+                NodeState::Undefined(_) => {}
+            }
+            CallbackProgression::Continue
+        });
+        if listed.is_err() || alive {
+            continue;
+        }
+        for view in dead {
+            let _ = view.try_remove_stale_resources();
+        }
+        if remove_run_files(&names) > 0 {
+            cleaned.push(run_id);
+        }
+    }
+    cleaned
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Invariant: the run id is recovered from iceoryx2's file names, underscores included.
+    #[test]
+    fn run_ids_are_read_back_from_file_names() {
+        let hash = "9204dd183d1c4d8e1ff592a30766ffa6765aa8b5";
+        assert_eq!(
+            run_id_of_file(&format!("iox2_ppo_smoke1_{hash}_node.0_10_0.global_mgmt")),
+            Some("smoke1")
+        );
+        assert_eq!(
+            run_id_of_file(&format!("iox2_ppo_my_run_2_{hash}_x.data")),
+            Some("my_run_2")
+        );
+        assert_eq!(run_id_of_file("iox2_other_thing"), None);
+        assert_eq!(run_id_of_file("iox2_ppo_nohash_here"), None);
     }
 }

@@ -158,9 +158,11 @@ pub fn load(
     if counters.len() != 2 || counters.iter().any(|c| *c < 0) {
         return Err(invalid(path, "counters must be two non-negative integers"));
     }
-    let resume_state = get(RESUME_STATE)?
-        .to_vec1::<u8>()
-        .map_err(|e| invalid(path, e))?;
+    // Absent in checkpoints written before resuming existed: they still evaluate, but cannot resume.
+    let resume_state = match tensors.get(RESUME_STATE) {
+        Some(t) => t.to_vec1::<u8>().map_err(|e| invalid(path, e))?,
+        None => Vec::new(),
+    };
     let stats = CheckpointStats {
         obs: RunningMeanStd { mean, var, count },
         reward_var,

@@ -75,6 +75,16 @@ pub struct EvalArgs {
     /// Episodes to run.
     #[arg(long, default_value_t = 10, value_parser = clap::value_parser!(u32).range(1..))]
     pub episodes: u32,
+    /// Seed of the episodes' initial states.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Write a film strip of the first episode to this PNG file.
+    #[arg(long, value_name = "FILE.png")]
+    pub render: Option<PathBuf>,
+    /// Frames of the film strip, evenly spaced over the episode.
+    #[arg(long, default_value_t = 8, requires = "render",
+          value_parser = clap::value_parser!(u32).range(2..=crate::render::MAX_FRAMES as i64))]
+    pub frames: u32,
 }
 
 /// The train flags.
@@ -454,15 +464,35 @@ mod tests {
             eval,
             Some(Command::Eval(EvalArgs {
                 run_dir: "runs/a".into(),
-                episodes: 5
+                episodes: 5,
+                seed: 0,
+                render: None,
+                frames: 8
             }))
         );
         assert_eq!(
             parse(&["eval", "runs/a"]).command,
             Some(Command::Eval(EvalArgs {
                 run_dir: "runs/a".into(),
-                episodes: 10
+                episodes: 10,
+                seed: 0,
+                render: None,
+                frames: 8
             }))
+        );
+        assert_eq!(
+            parse(&["eval", "runs/a", "--seed", "3", "--render", "a.png", "--frames", "4"]).command,
+            Some(Command::Eval(EvalArgs {
+                run_dir: "runs/a".into(),
+                episodes: 10,
+                seed: 3,
+                render: Some("a.png".into()),
+                frames: 4
+            }))
+        );
+        assert_eq!(
+            parse_error(&["eval", "runs/a", "--frames", "4"]).kind(),
+            ErrorKind::MissingRequiredArgument
         );
         assert_eq!(
             parse_error(&["eval", "runs/a", "--episodes", "0"]).kind(),

@@ -11,17 +11,21 @@
 //! - [`ports`]: the learner's iceoryx2 ports.
 //! - [`supervisor`]: actor processes (spawn, reap, kill) under tokio.
 //! - [`metrics`], [`checkpoint`]: `metrics.jsonl` and safetensors checkpoints.
+//! - [`eval`], [`render`]: running a checkpoint's deterministic policy, and a PNG film strip.
+//! - [`bench`]: the throughput benchmark, each figure beside its baseline.
 
 pub mod batch;
 pub mod bench;
 pub mod checkpoint;
 pub mod cli;
 pub mod config;
+pub mod eval;
 pub mod init;
 pub mod metrics;
 pub mod optim;
 pub mod ports;
 pub mod ppo;
+pub mod render;
 pub mod run;
 pub mod supervisor;
 pub mod update;

@@ -31,7 +31,13 @@ fn main() -> ExitCode {
             }
             Err(e) => fail(&format!("bench failed: {e}")),
         },
-        Some(Command::Eval(_)) => fail("the eval command is not built yet"),
+        Some(Command::Eval(args)) => match learner::eval::run(&args) {
+            Ok(report) => {
+                print!("{report}");
+                ExitCode::SUCCESS
+            }
+            Err(e) => fail(&format!("eval failed: {e}")),
+        },
         None => train_command(&cli),
     }
 }
@@ -50,7 +56,7 @@ fn train_command(cli: &Cli) -> ExitCode {
         }
     };
     let json = config.system().log_format == LogFormat::Json;
-    init_tracing(json);
+    actor::logging::init(json);
     if config.system().learner_threads > 0 {
         std::env::set_var(
             "RAYON_NUM_THREADS",
@@ -125,19 +131,5 @@ async fn wait_for_termination() {
         Err(_) => {
             let _ = tokio::signal::ctrl_c().await;
         }
-    }
-}
-
-fn init_tracing(json: bool) {
-    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
-        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
-    let builder = tracing_subscriber::fmt()
-        .with_env_filter(filter)
-        .with_writer(std::io::stderr)
-        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()));
-    if json {
-        builder.json().init();
-    } else {
-        builder.init();
     }
 }

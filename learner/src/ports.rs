@@ -72,6 +72,9 @@ impl LearnerPorts {
             .signal_handling_mode(SignalHandlingMode::Disabled)
             .create::<Ipc>()
             .map_err(|e| TransportError::new("learner node", e))?;
+        for stale in actor::transport::clean_stale_runs(names) {
+            tracing::info!(run_id = %stale, "removed the shared memory a crashed earlier run left behind");
+        }
         let services = create_services(&node, names, actors)?;
         let rollouts = services
             .rollouts

@@ -103,7 +103,8 @@ struct ResumeState {
     counters: Counters,
 }
 
-const CHECKPOINT_FILE: &str = "checkpoint.safetensors";
+/// The checkpoint's file name inside a run directory.
+pub const CHECKPOINT_FILE: &str = "checkpoint.safetensors";
 
 /// The default run id: environment, UTC time and pid, so concurrent runs never collide.
 pub fn default_run_id(env: EnvId) -> String {
@@ -604,6 +605,9 @@ fn load_resume(path: &Path, learner: &mut Learner) -> Result<ResumeState, Learne
         path: path.to_owned(),
         detail,
     };
+    if stats.resume_state.is_empty() {
+        return Err(invalid("it holds no resume state (written by an older version): it can be evaluated, not resumed".into()).into());
+    }
     let (state, _): (ResumeState, usize) =
         bincode::serde::decode_from_slice(&stats.resume_state, bincode::config::standard())
             .map_err(|e| invalid(format!("resume state: {e}")))?;

@@ -169,28 +169,8 @@ pub fn processes_mentioning(needle: &str) -> Vec<u32> {
 
 /// Files iceoryx2 created for this run that still exist.
 pub fn shared_memory_files(run_id: &str) -> Vec<PathBuf> {
-    let prefix = format!("iox2_ppo_{run_id}_");
-    let mut found = Vec::new();
-    for dir in [
-        "/dev/shm",
-        "/tmp/iceoryx2",
-        "/tmp/iceoryx2/nodes",
-        "/tmp/iceoryx2/services",
-    ] {
-        let Ok(entries) = std::fs::read_dir(dir) else {
-            continue;
-        };
-        for entry in entries.flatten() {
-            if entry
-                .file_name()
-                .to_str()
-                .is_some_and(|n| n.starts_with(&prefix))
-            {
-                found.push(entry.path());
-            }
-        }
-    }
-    found
+    let names = protocol::RunNames::new(run_id).expect("test run ids are valid");
+    actor::transport::run_files(&names)
 }
 
 /// Assert that nothing of the run is left: no process, no shared-memory file.

@@ -311,3 +311,60 @@ fn learner_killed_then_resumed_finishes() {
     assert_no_leftovers(&run_id);
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// What a crashed run leaves in shared memory (learner and actors killed with SIGKILL) is
+/// cleaned up by the next run that starts on the host, and only once nothing of it is alive.
+#[test]
+fn leftovers_of_a_crashed_run_are_cleaned_at_start() {
+    let crashed = run_id("crashed");
+    let dir = scratch_dir();
+    let crashed_dir = dir.join("crashed");
+    let args = learner_args(&crashed, crashed_dir.to_str().unwrap(), "10000000");
+    let (child, out, err) = spawn_logged(&learner_bin(), &args, &dir, "crashed");
+    wait_for_line(&err, "iteration=1 ", Duration::from_secs(60));
+    let actors: Vec<u32> = [0, 1]
+        .iter()
+        .filter_map(|id| actor_pid(&crashed, *id))
+        .collect();
+    signal(child.id(), libc::SIGKILL);
+    for pid in actors {
+        signal(pid, libc::SIGKILL);
+    }
+    let _ = wait_with_timeout(child, Duration::from_secs(30), &out, &err);
+    let start = Instant::now();
+    while !processes_mentioning(&crashed).is_empty() {
+        assert!(
+            start.elapsed() < Duration::from_secs(10),
+            "killed actors linger"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let leftovers = shared_memory_files(&crashed);
+    assert!(
+        !leftovers.is_empty(),
+        "a SIGKILLed run should leave files for this test to be meaningful"
+    );
+    // Age them past the guard that protects runs which are just starting.
+    let old = std::time::SystemTime::now() - Duration::from_secs(120);
+    for path in &leftovers {
+        if let Ok(file) = std::fs::File::options().write(true).open(path) {
+            let _ = file.set_modified(old);
+        }
+    }
+
+    let next = run_id("next");
+    let next_dir = dir.join("next");
+    let finished = run_learner(
+        &learner_args(&next, next_dir.to_str().unwrap(), "4096"),
+        Duration::from_secs(120),
+    );
+    assert!(finished.status.success(), "{}", finished.stderr);
+    assert!(
+        finished.stderr.contains(&format!("run_id={crashed}")),
+        "{}",
+        finished.stderr
+    );
+    assert_no_leftovers(&crashed);
+    assert_no_leftovers(&next);
+    let _ = std::fs::remove_dir_all(&dir);
+}
