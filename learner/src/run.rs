@@ -101,6 +101,8 @@ struct ResumeState {
     norms: Normalizers,
     adam: crate::optim::AdamState,
     counters: Counters,
+    /// The resolved config the run was trained with, so the checkpoint is complete by itself.
+    config_toml: String,
 }
 
 /// The checkpoint's file name inside a run directory.
@@ -143,6 +145,7 @@ pub fn train(
     }
     info!(run_id = %run_id, run_dir = %run_dir.display(), config = %config.to_toml_string()?.replace('\n', "; "), "starting run");
 
+    let config_toml = config.to_toml_string()?;
     let ppo = config.ppo();
     let derived = config.derived();
     let actors = config.system().actors;
@@ -168,6 +171,7 @@ pub fn train(
         norms: norms.clone(),
         adam: learner.adam.state()?,
         counters: Counters::default(),
+        config_toml: String::new(),
     };
     if let Some(resume_dir) = &ctx.resume {
         start = load_resume(&resume_dir.join(CHECKPOINT_FILE), &mut learner)?;
@@ -336,16 +340,18 @@ pub fn train(
             iteration += 1;
             let every = config.system().checkpoint_every;
             if every > 0 && iteration % every == 0 {
-                save_checkpoint(
-                    &run_dir,
-                    &learner,
-                    &norms,
-                    &rng,
-                    &counters,
+                let state = ResumeState {
                     iteration,
-                    version,
                     global_step,
-                )?;
+                    policy_version: version,
+                    kl_beta: learner.kl_beta,
+                    rng: rng.clone(),
+                    norms: norms.clone(),
+                    adam: learner.adam.state()?,
+                    counters: counters.clone(),
+                    config_toml: config_toml.clone(),
+                };
+                save_checkpoint(&run_dir, &learner, &norms, &state)?;
             }
             if stop.load(Ordering::SeqCst) {
                 interrupted = true;
@@ -355,16 +361,18 @@ pub fn train(
         if let Some(bar) = progress {
             bar.finish_and_clear();
         }
-        save_checkpoint(
-            &run_dir,
-            &learner,
-            &norms,
-            &rng,
-            &counters,
+        let state = ResumeState {
             iteration,
-            version,
             global_step,
-        )?;
+            policy_version: version,
+            kl_beta: learner.kl_beta,
+            rng: rng.clone(),
+            norms: norms.clone(),
+            adam: learner.adam.state()?,
+            counters: counters.clone(),
+            config_toml: config_toml.clone(),
+        };
+        save_checkpoint(&run_dir, &learner, &norms, &state)?;
         Ok(RunSummary {
             run_id: run_id.clone(),
             run_dir: run_dir.clone(),
@@ -554,29 +562,15 @@ fn publish_stop(
     Ok(())
 }
 
-#[allow(clippy::too_many_arguments)]
 fn save_checkpoint(
     run_dir: &Path,
     learner: &Learner,
     norms: &Normalizers,
-    rng: &Rng,
-    counters: &Counters,
-    next_iteration: u64,
-    version: u64,
-    global_step: u64,
+    state: &ResumeState,
 ) -> Result<(), LearnerError> {
-    let state = ResumeState {
-        iteration: next_iteration,
-        global_step,
-        policy_version: version,
-        kl_beta: learner.kl_beta,
-        rng: rng.clone(),
-        norms: norms.clone(),
-        adam: learner.adam.state()?,
-        counters: counters.clone(),
-    };
+    let (version, global_step) = (state.policy_version, state.global_step);
     let resume_state =
-        bincode::serde::encode_to_vec(&state, bincode::config::standard()).map_err(|e| {
+        bincode::serde::encode_to_vec(state, bincode::config::standard()).map_err(|e| {
             checkpoint::CheckpointError::Invalid {
                 path: run_dir.join(CHECKPOINT_FILE),
                 detail: e.to_string(),

@@ -65,6 +65,25 @@ pub struct Finished {
     pub stderr: String,
 }
 
+/// A child process that is killed and reaped if the test fails (panics) before waiting for it,
+/// so a failed test leaves no process behind.
+pub struct Spawned(Option<Child>);
+
+impl Spawned {
+    pub fn id(&self) -> u32 {
+        self.0.as_ref().map_or(0, Child::id)
+    }
+}
+
+impl Drop for Spawned {
+    fn drop(&mut self) {
+        if let Some(mut child) = self.0.take() {
+            let _ = child.kill();
+            let _ = child.wait();
+        }
+    }
+}
+
 /// Start `program` with its output going to files (a pipe nobody reads would block a chatty
 /// process once its buffer fills).
 pub fn spawn_logged(
@@ -72,7 +91,7 @@ pub fn spawn_logged(
     args: &[&str],
     log_dir: &Path,
     name: &str,
-) -> (Child, PathBuf, PathBuf) {
+) -> (Spawned, PathBuf, PathBuf) {
     let out_path = log_dir.join(format!("{name}.stdout"));
     let err_path = log_dir.join(format!("{name}.stderr"));
     let child = Command::new(program)
@@ -83,11 +102,17 @@ pub fn spawn_logged(
         .stderr(std::fs::File::create(&err_path).expect("stderr file"))
         .spawn()
         .expect("process starts");
-    (child, out_path, err_path)
+    (Spawned(Some(child)), out_path, err_path)
 }
 
 /// Wait for a child with a hard timeout; kill it (and fail) if it runs over.
-pub fn wait_with_timeout(mut child: Child, limit: Duration, out: &Path, err: &Path) -> Finished {
+pub fn wait_with_timeout(
+    mut spawned: Spawned,
+    limit: Duration,
+    out: &Path,
+    err: &Path,
+) -> Finished {
+    let mut child = spawned.0.take().expect("not waited for yet");
     let start = Instant::now();
     let status = loop {
         match child.try_wait().expect("try_wait") {

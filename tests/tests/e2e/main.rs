@@ -4,4 +4,5 @@
 
 mod bad_input;
 mod resilience;
+mod rogue;
 mod train;
