@@ -1082,7 +1082,7 @@ impl SystemConfig {
             (1..=protocol::MAX_ACTORS).contains(&self.actors),
             "system.actors",
             self.actors,
-            &format!("between 1 and {}", protocol::MAX_ACTORS),
+            format!("between 1 and {}", protocol::MAX_ACTORS),
         )?;
         require(
             self.checkpoint_every <= TOML_INT_MAX,

@@ -339,7 +339,7 @@ pub fn train(
             tracing::debug!(actor_collect_s, "slowest actor's collection time");
             iteration += 1;
             let every = config.system().checkpoint_every;
-            if every > 0 && iteration % every == 0 {
+            if every > 0 && iteration.is_multiple_of(every) {
                 let state = ResumeState {
                     iteration,
                     global_step,
