@@ -4,7 +4,7 @@
 use crate::env;
 use crate::policy::{ActorCritic, PolicyRunner};
 use crate::rng::Rng;
-use crate::rollout::{Collector, ObsNormalization};
+use crate::rollout::{Collector, CollectorSnapshot, ObsNormalization, RestoreError};
 use crate::transport::{self, *};
 use candle_core::Device;
 use iceoryx2::identifiers::UniqueNodeId;
@@ -15,6 +15,7 @@ use protocol::{
     ActorHello, ActorMessage, Command, EnvId, EventKind, GoodbyeReason, ProtocolError,
     RolloutHeader, RolloutLayout, RunNames, PROTOCOL_VERSION,
 };
+use std::path::PathBuf;
 use std::time::{Duration, Instant};
 use thiserror::Error;
 use tracing::{debug, info, info_span, warn};
@@ -32,6 +33,9 @@ pub struct ActorOptions {
     pub connect_timeout: Duration,
     /// How often to check, while waiting for weights, that the learner is still alive.
     pub liveness_interval: Duration,
+    /// Continue the episode a snapshot file holds (written by a learner resuming its run)
+    /// instead of starting a fresh one.
+    pub restore: Option<PathBuf>,
 }
 
 /// Why the actor stopped (all are clean exits).
@@ -54,11 +58,13 @@ pub enum ActorError {
     Protocol(#[from] ProtocolError),
     #[error("policy: {0}")]
     Model(#[from] candle_core::Error),
+    #[error("cannot restore from {path}: {reason}")]
+    Restore { path: PathBuf, reason: String },
 }
 
 enum Next {
     Collect {
-        header: protocol::WeightsHeader,
+        header: Box<protocol::WeightsHeader>,
         runner: PolicyRunner,
         norm: ObsNormalization,
     },
@@ -75,6 +81,18 @@ struct Ports {
 /// Run one actor until it is told to stop. `Ok` is a clean exit.
 pub fn run(opts: &ActorOptions) -> Result<ActorExit, ActorError> {
     let names = RunNames::new(&opts.run_id)?;
+    // Before connecting: a snapshot that cannot be continued is an error the learner sees as an
+    // exit, and replaces with a fresh actor.
+    let mut collector = match &opts.restore {
+        Some(path) => restore_collector(opts.env, path)?,
+        None => Collector::new(
+            env::make(opts.env),
+            Rng::derive(
+                opts.seed,
+                u64::from(opts.actor_id) << 32 | u64::from(opts.incarnation),
+            ),
+        ),
+    };
     let config = iceoryx_config(&names)?;
     let node = create_node(&config, &names.actor_node(opts.actor_id))?;
     let services = RunServices::open_with_retry(&node, &names, opts.connect_timeout)?;
@@ -118,11 +136,6 @@ pub fn run(opts: &ActorOptions) -> Result<ActorExit, ActorError> {
     send_control(&ports, &hello)?;
     info!(actor = opts.actor_id, run_id = %opts.run_id, env = %opts.env, "actor connected");
 
-    let rng = Rng::derive(
-        opts.seed,
-        u64::from(opts.actor_id) << 32 | u64::from(opts.incarnation),
-    );
-    let mut collector = Collector::new(env::make(opts.env), rng);
     let mut publisher: Option<(RolloutPublisher, RolloutLayout)> = None;
     let mut batch_seq = 0u64;
     let mut last_version: Option<u64> = None;
@@ -169,6 +182,21 @@ pub fn run(opts: &ActorOptions) -> Result<ActorExit, ActorError> {
             .map_err(|e| TransportError::new("rollout loan", e))?;
         let summary = collector.collect(&runner, &norm, layout.view_mut(sample.payload_mut())?)?;
         let collect_seconds = started.elapsed().as_secs_f32();
+        // Sent before the batch, so the learner holds it once it holds the batch.
+        let snapshot = ActorMessage::Snapshot {
+            actor_id: opts.actor_id,
+            incarnation: opts.incarnation,
+            pid: std::process::id(),
+            policy_version: header.policy_version,
+            state: collector.snapshot().encode(),
+        };
+        match snapshot.encode() {
+            Ok(bytes) => send_control_bytes(&ports, &bytes)?,
+            Err(e) => warn!(
+                actor = opts.actor_id,
+                "episode snapshot not sent ({e}); a resumed run restarts this actor's episode"
+            ),
+        }
         *sample.user_header_mut() = RolloutHeader {
             protocol_version: PROTOCOL_VERSION,
             run_tag: names.tag(),
@@ -226,13 +254,17 @@ pub fn run(opts: &ActorOptions) -> Result<ActorExit, ActorError> {
     Ok(exit)
 }
 
-fn send_control(ports: &Ports, message: &ActorMessage) -> Result<(), TransportError> {
-    let bytes = message.encode();
+fn send_control(ports: &Ports, message: &ActorMessage) -> Result<(), ActorError> {
+    send_control_bytes(ports, &message.encode()?)?;
+    Ok(())
+}
+
+fn send_control_bytes(ports: &Ports, bytes: &[u8]) -> Result<(), TransportError> {
     let mut sample = ports
         .control
         .loan_slice(bytes.len())
         .map_err(|e| TransportError::new("control loan", e))?;
-    sample.payload_mut().copy_from_slice(&bytes);
+    sample.payload_mut().copy_from_slice(bytes);
     sample
         .send()
         .map_err(|e| TransportError::new("control send", e))?;
@@ -241,6 +273,23 @@ fn send_control(ports: &Ports, message: &ActorMessage) -> Result<(), TransportEr
         .notify_with_custom_event_id(event_id(EventKind::Control))
         .map_err(|e| TransportError::new("control notify", e))?;
     Ok(())
+}
+
+/// The collector a snapshot file describes, its episode replayed and checked.
+fn restore_collector(env_id: EnvId, path: &std::path::Path) -> Result<Collector, ActorError> {
+    let fail = |reason: String| ActorError::Restore {
+        path: path.to_owned(),
+        reason,
+    };
+    let bytes = std::fs::read(path).map_err(|e| fail(e.to_string()))?;
+    let restored = CollectorSnapshot::decode(&bytes)
+        .and_then(|snapshot| Collector::restore(env::make(env_id), &snapshot))
+        .map_err(|e: RestoreError| fail(e.to_string()))?;
+    info!(
+        steps = restored.episode_length(),
+        "continuing the episode in progress from the snapshot"
+    );
+    Ok(restored)
 }
 
 /// Block (WaitSet) until weights arrive, a stop, a signal, or the learner's death.
@@ -344,7 +393,7 @@ fn receive_latest_weights(
         clip: header.obs_clip,
     };
     Ok(Some(Next::Collect {
-        header,
+        header: Box::new(header),
         runner,
         norm,
     }))

@@ -93,8 +93,8 @@ pub fn assemble(
             norms
                 .reward
                 .step(&step_rewards, &step_dones, &mut step_scaled);
-            for i in 0..n {
-                scaled[i][t] = step_scaled[i];
+            for (actor, value) in scaled.iter_mut().zip(&step_scaled) {
+                actor[t] = *value;
             }
         }
     } else {

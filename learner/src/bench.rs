@@ -599,6 +599,7 @@ fn train_throughput(iterations: u64, actor_binary: PathBuf) -> Result<TrainThrou
         log_json: false,
         progress: false,
         resume: None,
+        stop_after_iterations: None,
     };
     let start = Instant::now();
     let summary = train(

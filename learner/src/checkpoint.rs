@@ -32,6 +32,9 @@ pub struct CheckpointStats {
     /// Everything else a resumed run needs (optimizer moments, normalizers, RNG, counters),
     /// bincode-encoded by the learner; stored as a `u8` tensor.
     pub resume_state: Vec<u8>,
+    /// Each actor's episode snapshot (indexed by actor id) matching the last trained batch, so
+    /// a resumed run's actors continue their episodes; `None` where there is none.
+    pub actor_snapshots: Vec<Option<Vec<u8>>>,
 }
 
 const OBS_MEAN: &str = "obs_norm.mean";
@@ -40,6 +43,10 @@ const OBS_COUNT: &str = "obs_norm.count";
 const REWARD_VAR: &str = "reward_norm.var";
 const COUNTERS: &str = "counters.policy_version_global_step";
 const RESUME_STATE: &str = "learner.resume_state";
+
+fn actor_snapshot_name(actor_id: usize) -> String {
+    format!("actor.{actor_id}.snapshot")
+}
 
 fn invalid(path: &Path, detail: impl std::fmt::Display) -> CheckpointError {
     CheckpointError::Invalid {
@@ -80,6 +87,15 @@ pub fn save(
         RESUME_STATE,
         Tensor::from_slice(state, state.len(), &cpu),
     )?;
+    for (id, snapshot) in stats.actor_snapshots.iter().enumerate() {
+        if let Some(bytes) = snapshot {
+            put(
+                &mut tensors,
+                &actor_snapshot_name(id),
+                Tensor::from_slice(bytes, bytes.len(), &cpu),
+            )?;
+        }
+    }
     let counters = [stats.policy_version as i64, stats.global_step as i64];
     put(
         &mut tensors,
@@ -163,12 +179,67 @@ pub fn load(
         Some(t) => t.to_vec1::<u8>().map_err(|e| invalid(path, e))?,
         None => Vec::new(),
     };
+    let mut actor_snapshots = Vec::new();
+    for id in 0..protocol::MAX_ACTORS {
+        if let Some(t) = tensors.get(&actor_snapshot_name(id)) {
+            actor_snapshots.resize(id + 1, None);
+            actor_snapshots[id] = Some(t.to_vec1::<u8>().map_err(|e| invalid(path, e))?);
+        }
+    }
     let stats = CheckpointStats {
         obs: RunningMeanStd { mean, var, count },
         reward_var,
         policy_version: counters[0] as u64,
         global_step: counters[1] as u64,
         resume_state,
+        actor_snapshots,
     };
     Ok((params, stats))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Invariant: what `save` writes, `load` reads back exactly, actor snapshots included
+    /// (with the gaps where an actor had none).
+    #[test]
+    fn round_trip_with_actor_snapshots() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("checkpoint.safetensors");
+        let layout = ParamLayout::new(5, 1, &[8]);
+        let vars: Vec<Var> = layout
+            .specs()
+            .iter()
+            .enumerate()
+            .map(|(i, spec)| {
+                let n: usize = spec.shape.iter().product();
+                let values: Vec<f32> = (0..n).map(|k| (i * 100 + k) as f32 * 0.01).collect();
+                Var::from_tensor(
+                    &Tensor::from_vec(values, spec.shape.as_slice(), &Device::Cpu).unwrap(),
+                )
+                .unwrap()
+            })
+            .collect();
+        let stats = CheckpointStats {
+            obs: RunningMeanStd {
+                mean: vec![0.5; 5],
+                var: vec![2.0; 5],
+                count: 77.0,
+            },
+            reward_var: 3.5,
+            policy_version: 9,
+            global_step: 18432,
+            resume_state: vec![1, 2, 3],
+            actor_snapshots: vec![Some(vec![4, 5]), None, Some(vec![6; 40])],
+        };
+        save(&path, &layout, &vars, &stats).unwrap();
+        let (params, loaded) = load(&path, &layout).unwrap();
+        assert_eq!(loaded, stats);
+        for (var, tensor) in vars.iter().zip(&params) {
+            let a: Vec<f32> = var.as_tensor().flatten_all().unwrap().to_vec1().unwrap();
+            let b: Vec<f32> = tensor.flatten_all().unwrap().to_vec1().unwrap();
+            assert_eq!(a, b);
+        }
+    }
 }

@@ -99,6 +99,10 @@ pub struct TrainArgs {
     /// Continue the run in RUN_DIR from its latest checkpoint, with its config.toml as the config file.
     #[arg(long, value_name = "RUN_DIR", conflicts_with = "config")]
     pub resume: Option<PathBuf>,
+    /// Train at most N iterations in this session, then checkpoint and exit 0; continue later
+    /// with `--resume RUN_DIR` (for time-limited job slots).
+    #[arg(long, value_name = "N", value_parser = clap::value_parser!(u64).range(1..))]
+    pub stop_after_iterations: Option<u64>,
     /// Log JSON lines (the same as --log-format json).
     #[arg(long, conflicts_with = "log_format")]
     pub log_json: bool,

@@ -270,6 +270,7 @@ mod tests {
             policy_version: 3,
             global_step: 4096,
             resume_state: Vec::new(),
+            actor_snapshots: Vec::new(),
         };
         let path = dir.path().join(crate::run::CHECKPOINT_FILE);
         checkpoint::save(&path, &layout, &vars, &stats).unwrap();

@@ -86,6 +86,7 @@ fn train_command(cli: &Cli) -> ExitCode {
         log_json: json,
         progress,
         resume: cli.train.resume.clone(),
+        stop_after_iterations: cli.train.stop_after_iterations,
     };
     let result = runtime.block_on(async {
         let signal_stop = stop.clone();

@@ -87,6 +87,9 @@ pub struct RunContext {
     pub progress: bool,
     /// Continue the run in this directory from its checkpoint.
     pub resume: Option<PathBuf>,
+    /// Train at most this many iterations in this session, then checkpoint and exit (the run
+    /// continues with `resume`).
+    pub stop_after_iterations: Option<u64>,
 }
 
 /// What a checkpoint carries beyond parameters and observation statistics, so a resumed run
@@ -173,8 +176,10 @@ pub fn train(
         counters: Counters::default(),
         config_toml: String::new(),
     };
+    let mut actor_snapshots: Vec<Option<Vec<u8>>> = vec![None; actors];
     if let Some(resume_dir) = &ctx.resume {
-        start = load_resume(&resume_dir.join(CHECKPOINT_FILE), &mut learner)?;
+        (start, actor_snapshots) = load_resume(&resume_dir.join(CHECKPOINT_FILE), &mut learner)?;
+        actor_snapshots.resize(actors, None);
         rng = start.rng.clone();
         norms = start.norms.clone();
         info!(
@@ -209,11 +214,36 @@ pub fn train(
         config.system().max_actor_restarts,
     );
     let timeout = Duration::from_secs_f64(config.system().batch_timeout_s);
+    let capture = |iteration: u64,
+                   global_step: u64,
+                   policy_version: u64,
+                   learner: &Learner,
+                   rng: &Rng,
+                   norms: &Normalizers,
+                   counters: &Counters|
+     -> Result<ResumeState, LearnerError> {
+        Ok(ResumeState {
+            iteration,
+            global_step,
+            policy_version,
+            kl_beta: learner.kl_beta,
+            rng: rng.clone(),
+            norms: norms.clone(),
+            adam: learner.adam.state()?,
+            counters: counters.clone(),
+            config_toml: config_toml.clone(),
+        })
+    };
     let outcome = (|| -> Result<RunSummary, LearnerError> {
+        let restore_files = if ctx.resume.is_some() {
+            restore_files(&run_dir, env, &actor_snapshots, config.system().external)?
+        } else {
+            vec![None; actors]
+        };
         if !config.system().external {
             for id in 0..actors as u32 {
                 let pid = supervisor
-                    .spawn(id, 0)
+                    .spawn(id, 0, restore_files[id as usize].as_deref())
                     .map_err(|source| LearnerError::Spawn {
                         actor_id: id,
                         binary: ctx.actor_binary.clone(),
@@ -243,13 +273,10 @@ pub fn train(
             let _enter = span.enter();
             let iter_start = Instant::now();
             let admitted = fleet.admitted_pids();
-            publish_weights(
-                &ports, &learner, &norms, &config, &names, version, steps, &admitted,
-            )?;
+            let header = weights_header(&config, &names, version, Command::Collect, steps);
+            publish_weights(&ports, &learner, &norms, header, &admitted)?;
             let republish = |admitted: &[u32; MAX_ACTORS]| {
-                publish_weights(
-                    &ports, &learner, &norms, &config, &names, version, steps, admitted,
-                )
+                publish_weights(&ports, &learner, &norms, header, admitted)
             };
             let Some(rollouts) = fleet.collect(
                 &ports,
@@ -273,6 +300,7 @@ pub fn train(
                 .flat_map(|r| r.episodes.iter().copied())
                 .collect();
             let actor_pids: Vec<u32> = rollouts.iter().map(|r| r.pid).collect();
+            actor_snapshots = fleet.take_snapshots(version, &actor_pids);
             let actor_collect_s = rollouts
                 .iter()
                 .map(|r| f64::from(r.collect_seconds))
@@ -340,39 +368,45 @@ pub fn train(
             iteration += 1;
             let every = config.system().checkpoint_every;
             if every > 0 && iteration.is_multiple_of(every) {
-                let state = ResumeState {
+                let state = capture(
                     iteration,
                     global_step,
-                    policy_version: version,
-                    kl_beta: learner.kl_beta,
-                    rng: rng.clone(),
-                    norms: norms.clone(),
-                    adam: learner.adam.state()?,
-                    counters: counters.clone(),
-                    config_toml: config_toml.clone(),
-                };
-                save_checkpoint(&run_dir, &learner, &norms, &state)?;
+                    version,
+                    &learner,
+                    &rng,
+                    &norms,
+                    &counters,
+                )?;
+                save_checkpoint(&run_dir, &learner, &norms, &state, &actor_snapshots)?;
             }
             if stop.load(Ordering::SeqCst) {
                 interrupted = true;
                 break;
             }
+            if let Some(n) = ctx.stop_after_iterations {
+                if iteration - start.iteration >= n && iteration < iterations {
+                    info!(
+                        iterations = n,
+                        "stopping as asked by --stop-after-iterations; continue with --resume"
+                    );
+                    interrupted = true;
+                    break;
+                }
+            }
         }
         if let Some(bar) = progress {
             bar.finish_and_clear();
         }
-        let state = ResumeState {
+        let state = capture(
             iteration,
             global_step,
-            policy_version: version,
-            kl_beta: learner.kl_beta,
-            rng: rng.clone(),
-            norms: norms.clone(),
-            adam: learner.adam.state()?,
-            counters: counters.clone(),
-            config_toml: config_toml.clone(),
-        };
-        save_checkpoint(&run_dir, &learner, &norms, &state)?;
+            version,
+            &learner,
+            &rng,
+            &norms,
+            &counters,
+        )?;
+        save_checkpoint(&run_dir, &learner, &norms, &state, &actor_snapshots)?;
         Ok(RunSummary {
             run_id: run_id.clone(),
             run_dir: run_dir.clone(),
@@ -528,14 +562,13 @@ fn weights_header(
     }
 }
 
+/// Publish the current parameters and observation statistics under `header` (a `Collect`
+/// header of this version), naming the admitted process of each actor id.
 fn publish_weights(
     ports: &LearnerPorts,
     learner: &Learner,
     norms: &Normalizers,
-    config: &ValidConfig,
-    names: &RunNames,
-    version: u64,
-    steps: usize,
+    mut header: WeightsHeader,
     admitted: &[u32; MAX_ACTORS],
 ) -> Result<(), LearnerError> {
     let tensors: Vec<Tensor> = learner.vars.iter().map(|v| v.as_tensor().clone()).collect();
@@ -543,7 +576,6 @@ fn publish_weights(
     let (mean, var) = norms.obs_mean_var();
     let reward_var = norms.reward.return_stats.var[0] as f32;
     let layout = WeightsLayout::new(learner.layout.clone());
-    let mut header = weights_header(config, names, version, Command::Collect, steps);
     header.admitted_pids = *admitted;
     ports.publish_weights(header, layout.len(), |payload| {
         layout.write(payload, &params, &mean, &var, reward_var)
@@ -567,6 +599,7 @@ fn save_checkpoint(
     learner: &Learner,
     norms: &Normalizers,
     state: &ResumeState,
+    actor_snapshots: &[Option<Vec<u8>>],
 ) -> Result<(), LearnerError> {
     let (version, global_step) = (state.policy_version, state.global_step);
     let resume_state =
@@ -582,6 +615,7 @@ fn save_checkpoint(
         policy_version: version,
         global_step,
         resume_state,
+        actor_snapshots: actor_snapshots.to_vec(),
     };
     checkpoint::save(
         &run_dir.join(CHECKPOINT_FILE),
@@ -592,8 +626,13 @@ fn save_checkpoint(
     Ok(())
 }
 
-/// Restore parameters and optimizer into `learner`; the rest of the state is returned.
-fn load_resume(path: &Path, learner: &mut Learner) -> Result<ResumeState, LearnerError> {
+/// Restore parameters and optimizer into `learner`; the rest of the state is returned, with the
+/// actors' episode snapshots.
+#[allow(clippy::type_complexity)]
+fn load_resume(
+    path: &Path,
+    learner: &mut Learner,
+) -> Result<(ResumeState, Vec<Option<Vec<u8>>>), LearnerError> {
     let (params, stats) = checkpoint::load(path, &learner.layout)?;
     let invalid = |detail: String| checkpoint::CheckpointError::Invalid {
         path: path.to_owned(),
@@ -613,7 +652,67 @@ fn load_resume(path: &Path, learner: &mut Learner) -> Result<ResumeState, Learne
         .load_state(&state.adam)
         .map_err(|e| invalid(format!("optimizer state: {e}")))?;
     learner.kl_beta = state.kl_beta;
-    Ok(state)
+    Ok((state, stats.actor_snapshots))
+}
+
+/// Write each actor's episode snapshot where its `--restore` reads it: `run_dir/resume/`.
+/// An actor without a usable snapshot starts a fresh episode (and the log says so, since the
+/// run then departs from an uninterrupted one).
+fn restore_files(
+    run_dir: &Path,
+    env: EnvId,
+    snapshots: &[Option<Vec<u8>>],
+    external: bool,
+) -> Result<Vec<Option<PathBuf>>, LearnerError> {
+    if external {
+        if snapshots.iter().any(Option::is_some) {
+            warn!("external actors start fresh episodes on a resume; only spawned actors continue theirs");
+        }
+        return Ok(vec![None; snapshots.len()]);
+    }
+    let dir = run_dir.join("resume");
+    let io = |source| LearnerError::RunDir {
+        path: dir.clone(),
+        source,
+    };
+    std::fs::create_dir_all(&dir).map_err(io)?;
+    let mut files = Vec::with_capacity(snapshots.len());
+    for (id, snapshot) in snapshots.iter().enumerate() {
+        let usable = snapshot.as_ref().map(|bytes| {
+            actor::rollout::CollectorSnapshot::decode(bytes).and_then(|s| {
+                if s.env == env {
+                    Ok(bytes)
+                } else {
+                    Err(actor::rollout::RestoreError::WrongEnv {
+                        found: s.env,
+                        expected: env,
+                    })
+                }
+            })
+        });
+        match usable {
+            Some(Ok(bytes)) => {
+                let path = dir.join(format!("actor-{id}.snapshot"));
+                let tmp = path.with_extension("snapshot.tmp");
+                std::fs::write(&tmp, bytes)
+                    .and_then(|()| std::fs::rename(&tmp, &path))
+                    .map_err(io)?;
+                files.push(Some(path));
+            }
+            Some(Err(e)) => {
+                warn!(actor = id, "the checkpoint's episode snapshot is unusable ({e}); the actor starts a fresh episode");
+                files.push(None);
+            }
+            None => {
+                warn!(
+                    actor = id,
+                    "the checkpoint has no episode snapshot; the actor starts a fresh episode"
+                );
+                files.push(None);
+            }
+        }
+    }
+    Ok(files)
 }
 
 fn mean(values: impl Iterator<Item = f64>) -> Option<f64> {
@@ -673,6 +772,15 @@ struct Fleet {
     /// An actor was admitted or refused since the weights were last published: re-send them,
     /// so the newcomer gets its version and a refused one sees why.
     roster_changed: bool,
+    /// The newest episode snapshot of each admitted actor.
+    snapshots: BTreeMap<u32, ReceivedSnapshot>,
+}
+
+/// An actor's state after its batch of `policy_version` (see `ActorMessage::Snapshot`).
+struct ReceivedSnapshot {
+    pid: u32,
+    policy_version: u64,
+    state: Vec<u8>,
 }
 
 impl Fleet {
@@ -694,7 +802,23 @@ impl Fleet {
             incarnations: vec![0; actors],
             restarts: vec![0; actors],
             roster_changed: false,
+            snapshots: BTreeMap::new(),
         }
+    }
+
+    /// Each actor's snapshot taken right after its batch of `version`, which the process
+    /// `pids[id]` produced; `None` where that snapshot did not arrive.
+    fn take_snapshots(&mut self, version: u64, pids: &[u32]) -> Vec<Option<Vec<u8>>> {
+        (0..self.actors as u32)
+            .map(|id| {
+                self.snapshots
+                    .remove(&id)
+                    .filter(|s| {
+                        s.policy_version == version && pids.get(id as usize) == Some(&s.pid)
+                    })
+                    .map(|s| s.state)
+            })
+            .collect()
     }
 
     /// Wait until every admitted actor has said goodbye (or `grace` passes).
@@ -806,6 +930,24 @@ impl Fleet {
                         self.connected.remove(&actor_id);
                     }
                 }
+                Ok(ActorMessage::Snapshot {
+                    actor_id,
+                    pid,
+                    policy_version,
+                    state,
+                    ..
+                }) => {
+                    if self.connected.get(&actor_id).is_some_and(|a| a.pid == pid) {
+                        self.snapshots.insert(
+                            actor_id,
+                            ReceivedSnapshot {
+                                pid,
+                                policy_version,
+                                state,
+                            },
+                        );
+                    }
+                }
                 Err(e) => warn!("control message rejected: {e}"),
             }
         }
@@ -846,13 +988,14 @@ impl Fleet {
             self.incarnations[id as usize] += 1;
             counters.restarts += 1;
             let incarnation = self.incarnations[id as usize];
-            let pid = supervisor
-                .spawn(id, incarnation)
-                .map_err(|e| LearnerError::ActorDied {
-                    actor_id: id,
-                    status: exit.status.clone(),
-                    why: format!("the replacement could not be started: {e}"),
-                })?;
+            let pid =
+                supervisor
+                    .spawn(id, incarnation, None)
+                    .map_err(|e| LearnerError::ActorDied {
+                        actor_id: id,
+                        status: exit.status.clone(),
+                        why: format!("the replacement could not be started: {e}"),
+                    })?;
             info!(actor = id, pid, incarnation, "replacement actor spawned");
         }
         Ok(())
@@ -956,6 +1099,49 @@ impl Fleet {
                 last_progress = Instant::now();
             }
         }
+        // Each actor sent its snapshot before its batch: whatever is not yet read is queued.
+        self.handle_control(ports, env, names.run_id())?;
         Ok(Some(received.into_values().collect()))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use actor::rollout::{Collector, CollectorSnapshot};
+
+    fn snapshot_bytes(env: EnvId, seed: u64) -> Vec<u8> {
+        Collector::new(actor::env::make(env), Rng::new(seed))
+            .snapshot()
+            .encode()
+    }
+
+    /// Invariant: a resumed run hands each spawned actor exactly its own usable snapshot; a
+    /// garbled, foreign-environment or missing one makes that actor start fresh instead of
+    /// failing the resume, and external actors get none.
+    #[test]
+    fn restore_files_hand_out_only_usable_snapshots() {
+        let dir = tempfile::tempdir().unwrap();
+        let good = snapshot_bytes(EnvId::PendulumSwingup, 1);
+        let other = snapshot_bytes(EnvId::PendulumSwingup, 2);
+        let snapshots = vec![
+            Some(good.clone()),
+            Some(b"garbage".to_vec()),
+            None,
+            Some(snapshot_bytes(EnvId::Ant, 1)),
+            Some(other.clone()),
+        ];
+        let files = restore_files(dir.path(), EnvId::PendulumSwingup, &snapshots, false).unwrap();
+        assert_eq!(
+            files.iter().map(Option::is_some).collect::<Vec<_>>(),
+            [true, false, false, false, true]
+        );
+        let read = |i: usize| std::fs::read(files[i].as_ref().unwrap()).unwrap();
+        assert_eq!(read(0), good);
+        assert_eq!(read(4), other);
+        assert!(CollectorSnapshot::decode(&read(4)).is_ok());
+
+        let external = restore_files(dir.path(), EnvId::PendulumSwingup, &snapshots, true).unwrap();
+        assert!(external.iter().all(Option::is_none));
     }
 }

@@ -1,13 +1,14 @@
 //! Control messages from actors to the learner, bincode-encoded on a `[u8]` channel.
 //!
-//! These are rare (one hello per actor start, one goodbye per exit), so a self-describing,
-//! versionable encoding is worth more here than zero-copy.
+//! These are rare (one hello per actor start, one goodbye per exit, one episode snapshot per
+//! batch), so a versionable encoding is worth more here than zero-copy.
 
 use crate::{EnvId, ProtocolError};
 use serde::{Deserialize, Serialize};
 
-/// Largest encoded control message accepted; anything bigger is malformed.
-pub const MAX_CONTROL_BYTES: usize = 4096;
+/// Largest encoded control message accepted; anything bigger is malformed. Sized for an
+/// [`ActorMessage::Snapshot`] of a full-length Ant episode (1000 steps × 8 actions × 4 bytes).
+pub const MAX_CONTROL_BYTES: usize = 48 * 1024;
 
 /// An actor introduces itself; the learner admits it only if everything matches the run.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -41,6 +42,16 @@ pub enum ActorMessage {
         incarnation: u32,
         reason: GoodbyeReason,
     },
+    /// The actor's state right after collecting its batch of `policy_version` (sent just before
+    /// that batch): what a resumed run needs to continue this actor's episode exactly. `state`
+    /// is opaque here; the actor crate encodes and decodes it.
+    Snapshot {
+        actor_id: u32,
+        incarnation: u32,
+        pid: u32,
+        policy_version: u64,
+        state: Vec<u8>,
+    },
 }
 
 fn bincode_config() -> impl bincode::config::Config {
@@ -48,9 +59,17 @@ fn bincode_config() -> impl bincode::config::Config {
 }
 
 impl ActorMessage {
-    pub fn encode(&self) -> Vec<u8> {
-        // Encoding a value of this type into a Vec cannot fail below the size limit.
-        bincode::serde::encode_to_vec(self, bincode_config()).unwrap_or_default()
+    /// The encoded message; `Malformed` when it exceeds [`MAX_CONTROL_BYTES`].
+    pub fn encode(&self) -> Result<Vec<u8>, ProtocolError> {
+        let bytes = bincode::serde::encode_to_vec(self, bincode_config())
+            .map_err(|e| ProtocolError::Malformed(format!("control message not encodable: {e}")))?;
+        if bytes.len() > MAX_CONTROL_BYTES {
+            return Err(ProtocolError::Malformed(format!(
+                "control message of {} bytes exceeds the limit of {MAX_CONTROL_BYTES}",
+                bytes.len()
+            )));
+        }
+        Ok(bytes)
     }
 
     pub fn decode(bytes: &[u8]) -> Result<Self, ProtocolError> {
@@ -98,15 +117,38 @@ mod tests {
                 incarnation: 2,
                 reason: GoodbyeReason::Stopped,
             },
+            ActorMessage::Snapshot {
+                actor_id: 1,
+                incarnation: 0,
+                pid: 77,
+                policy_version: 12,
+                state: vec![7; 1000 * 8 * 4 + 256],
+            },
         ] {
-            assert_eq!(ActorMessage::decode(&message.encode()).unwrap(), message);
+            assert_eq!(
+                ActorMessage::decode(&message.encode().unwrap()).unwrap(),
+                message
+            );
         }
+    }
+
+    /// Invariant: a message over the size limit is refused at encoding, not sent truncated.
+    #[test]
+    fn oversized_messages_are_refused() {
+        let message = ActorMessage::Snapshot {
+            actor_id: 0,
+            incarnation: 0,
+            pid: 1,
+            policy_version: 0,
+            state: vec![0; MAX_CONTROL_BYTES],
+        };
+        assert!(matches!(message.encode(), Err(ProtocolError::Malformed(_))));
     }
 
     /// Invariant: truncated, padded or garbage bytes are a `Malformed` error, never a panic.
     #[test]
     fn malformed_bytes_are_rejected() {
-        let bytes = hello().encode();
+        let bytes = hello().encode().unwrap();
         assert!(matches!(
             ActorMessage::decode(&bytes[..bytes.len() - 2]),
             Err(ProtocolError::Malformed(_))

@@ -7,7 +7,7 @@
 //!   flat `[f32]` payload whose sections [`RolloutLayout`] locates), and its validation.
 //! - [`weights`]: the policy broadcast (header, flattened parameters, normalizer statistics).
 //! - [`params`]: the parameter layout of the policy and value networks.
-//! - [`control`]: bincode-encoded control messages (an actor's hello and goodbye).
+//! - [`control`]: bincode-encoded control messages (an actor's hello, goodbye and episode snapshot).
 //! - [`services`]: iceoryx2 service names and the per-run file prefix, all derived from a run id.
 //! - [`env_id`]: the environments and their dimensions.
 //! - [`error`]: [`ProtocolError`], the typed reason a message is rejected.
@@ -31,4 +31,4 @@ pub use services::{EventKind, RunNames};
 pub use weights::{Command, WeightsHeader, WeightsLayout, MAX_ACTORS, MAX_HIDDEN_LAYERS};
 
 /// Version of every layout in this crate; a peer with another version is refused.
-pub const PROTOCOL_VERSION: u32 = 2;
+pub const PROTOCOL_VERSION: u32 = 3;

@@ -326,7 +326,7 @@ pub struct Ant {
     terms: [f32; 5],
     /// The last finite observation (returned when the state goes non-finite).
     last_obs: [f32; OBS_DIM],
-    /// The state went non-finite: the world is rebuilt at the next reset.
+    /// The state went non-finite: no further step until the next reset.
     poisoned: bool,
 }
 
@@ -802,11 +802,12 @@ impl Env for Ant {
     }
 
     fn reset(&mut self, rng: &mut Rng, obs: &mut [f32]) {
-        if self.poisoned {
-            // rapier has disabled (quarantined) bodies and the coordinates may be NaN, which no
-            // displacement can undo: start from a fresh world (allocates, but only here).
-            *self = Self::with_config(self.config);
-        }
+        // NOTE: every episode starts in a freshly built world, so it depends only on the reset's
+        // random draws and the actions: nothing of the last episode carries over (contact
+        // warm-start impulses, a non-finite state), and replaying an episode's actions in a new
+        // env reproduces it bit for bit, which exact resume relies on (`rollout::Collector`).
+        // Building costs ~0.1 ms, once per episode.
+        *self = Self::with_config(self.config);
         let mut q = [0.0; ACT_DIM];
         for qj in &mut q {
             *qj = rng.uniform_range(-0.1, 0.1) as Real;

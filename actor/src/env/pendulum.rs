@@ -80,7 +80,7 @@ pub struct PendulumSwingup {
     /// Limit softness for a shallow penetration: Bullet's ERP with (almost) no CFM.
     limit_erp: SpringCoefficients<Real>,
     steps: u32,
-    /// The state went non-finite: the world is rebuilt at the next reset.
+    /// The state went non-finite: no further step until the next reset.
     poisoned: bool,
     /// Test hook: the slider is a fixed joint (the cart held still); the hinge is the only DoF.
     hold_cart: bool,
@@ -260,11 +260,8 @@ impl Env for PendulumSwingup {
     }
 
     fn reset(&mut self, rng: &mut Rng, obs: &mut [f32]) {
-        if self.poisoned {
-            // rapier has disabled (quarantined) bodies and the coordinates may be NaN, which no
-            // displacement can undo: start from a fresh world (allocates, but only here).
-            *self = Self::build(self.hold_cart);
-        }
+        // A fresh world per episode: see the NOTE in `Ant::reset`.
+        *self = Self::build(self.hold_cart);
         let theta = (THETA0 + rng.uniform_range(-0.1, 0.1)) as Real;
         self.set_state(0.0, 0.0, theta, 0.0);
         self.steps = 0;

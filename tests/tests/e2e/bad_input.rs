@@ -224,6 +224,80 @@ fn assert_actor_rejected(args: &[&str], expected: &str) {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+/// A session length of zero iterations is refused, naming the flag.
+#[test]
+fn stop_after_zero_iterations() {
+    assert_rejected(&["--stop-after-iterations", "0"], "--stop-after-iterations");
+}
+
+/// An actor asked to continue from a file that is no episode snapshot says so and exits
+/// before joining any run.
+#[test]
+fn actor_restore_from_garbage() {
+    let dir = scratch_dir();
+    let file = dir.join("garbage.snapshot");
+    std::fs::write(&file, b"not a snapshot at all").unwrap();
+    assert_actor_rejected(
+        &[
+            "--run-id",
+            "x",
+            "--actor-id",
+            "0",
+            "--env",
+            "ant",
+            "--restore",
+            file.to_str().unwrap(),
+        ],
+        "not a valid episode snapshot",
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// An actor given another environment's episode snapshot names both environments.
+#[test]
+fn actor_restore_for_another_env() {
+    let dir = scratch_dir();
+    let file = dir.join("pendulum.snapshot");
+    let snapshot = actor::rollout::Collector::new(
+        actor::env::make(protocol::EnvId::PendulumSwingup),
+        actor::rng::Rng::new(1),
+    )
+    .snapshot();
+    std::fs::write(&file, snapshot.encode()).unwrap();
+    assert_actor_rejected(
+        &[
+            "--run-id",
+            "x",
+            "--actor-id",
+            "0",
+            "--env",
+            "ant",
+            "--restore",
+            file.to_str().unwrap(),
+        ],
+        "the snapshot is of environment pendulum-swingup, this actor runs ant",
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// A missing snapshot file is named.
+#[test]
+fn actor_restore_from_missing_file() {
+    assert_actor_rejected(
+        &[
+            "--run-id",
+            "x",
+            "--actor-id",
+            "0",
+            "--env",
+            "ant",
+            "--restore",
+            "/nonexistent/actor-0.snapshot",
+        ],
+        "cannot restore from /nonexistent/actor-0.snapshot",
+    );
+}
+
 /// An actor with an unknown environment is refused, listing the allowed ones.
 #[test]
 fn actor_unknown_env() {

@@ -1,7 +1,8 @@
 //! Crashes, hangs, signals and separately started actors.
 
 use e2e::*;
-use std::path::Path;
+use std::path::{Path, PathBuf};
+use std::sync::OnceLock;
 use std::time::{Duration, Instant};
 
 fn learner_args<'a>(run_id: &'a str, run_dir: &'a str, steps: &'a str) -> Vec<&'a str> {
@@ -25,6 +26,122 @@ fn learner_args<'a>(run_id: &'a str, run_dir: &'a str, steps: &'a str) -> Vec<&'
 
 fn last_metrics(run_dir: &Path) -> serde_json::Value {
     read_metrics(run_dir).pop().expect("at least one iteration")
+}
+
+/// Steps of the runs a resumed run is compared with: 20 iterations of 2 × 1024 steps.
+const RESUME_STEPS: &str = "40960";
+
+/// The run directory of `learner_args(.., RESUME_STEPS)` trained straight through, once per
+/// test binary: what an interrupted and resumed run with the same seed must reproduce.
+fn straight_run() -> &'static Path {
+    static RUN_DIR: OnceLock<PathBuf> = OnceLock::new();
+    RUN_DIR.get_or_init(|| {
+        let run_id = run_id("straight");
+        let run_dir = scratch_dir().join("run");
+        let finished = run_learner(
+            &learner_args(&run_id, run_dir.to_str().unwrap(), RESUME_STEPS),
+            Duration::from_secs(180),
+        );
+        assert!(
+            finished.status.success(),
+            "straight run failed:\n{}",
+            finished.stderr
+        );
+        assert_no_leftovers(&run_id);
+        run_dir
+    })
+}
+
+/// Both runs' final checkpoints hold bit-identical weights, observation statistics, counters
+/// and actor episode snapshots.
+fn assert_same_checkpoint(expected_run: &Path, actual_run: &Path) {
+    let env = protocol::EnvId::PendulumSwingup;
+    let layout = protocol::ParamLayout::new(env.obs_dim(), env.act_dim(), &[64, 64]);
+    let load = |run: &Path| {
+        learner::checkpoint::load(&run.join(learner::run::CHECKPOINT_FILE), &layout)
+            .unwrap_or_else(|e| panic!("{e}"))
+    };
+    let (expected_params, expected) = load(expected_run);
+    let (actual_params, actual) = load(actual_run);
+    for ((spec, e), a) in layout
+        .specs()
+        .iter()
+        .zip(&expected_params)
+        .zip(&actual_params)
+    {
+        let bits = |t: &_| -> Vec<u32> {
+            let t: &candle_core::Tensor = t;
+            let values: Vec<f32> = t.flatten_all().unwrap().to_vec1().unwrap();
+            values.iter().map(|v| v.to_bits()).collect()
+        };
+        assert!(
+            bits(e) == bits(a),
+            "{} differs from the straight run",
+            spec.name
+        );
+    }
+    assert_eq!(actual.obs, expected.obs, "observation statistics differ");
+    assert_eq!(actual.reward_var.to_bits(), expected.reward_var.to_bits());
+    assert_eq!(
+        (actual.policy_version, actual.global_step),
+        (expected.policy_version, expected.global_step)
+    );
+    assert_eq!(actual.actor_snapshots.len(), 2);
+    assert!(actual.actor_snapshots.iter().all(Option::is_some));
+    assert_eq!(
+        actual.actor_snapshots, expected.actor_snapshots,
+        "the actors' episodes differ"
+    );
+}
+
+/// With a fixed seed, N iterations straight and N/2, a checkpoint, `--resume` and N/2 more give
+/// identical weights: the learner restores its whole state and each actor continues its episode
+/// in progress (replayed from the checkpoint's snapshot) instead of starting a new one.
+#[test]
+fn stopped_halfway_and_resumed_matches_a_straight_run() {
+    let straight = straight_run();
+    let run_id = run_id("half");
+    let dir = scratch_dir();
+    let run_dir = dir.join("run");
+    let run_dir_s = run_dir.to_str().unwrap().to_owned();
+    let mut args = learner_args(&run_id, &run_dir_s, RESUME_STEPS);
+    args.extend(["--stop-after-iterations", "10"]);
+    let first = run_learner(&args, Duration::from_secs(120));
+    assert!(
+        first.status.success(),
+        "first half failed:\n{}",
+        first.stderr
+    );
+    assert!(
+        first.stderr.contains("stopping as asked"),
+        "{}",
+        first.stderr
+    );
+    assert_eq!(read_metrics(&run_dir).len(), 10);
+    assert_no_leftovers(&run_id);
+
+    let second = run_learner(
+        &["--resume", &run_dir_s, "--progress", "never"],
+        Duration::from_secs(120),
+    );
+    assert!(
+        second.status.success(),
+        "second half failed:\n{}",
+        second.stderr
+    );
+    assert_eq!(
+        second
+            .stderr
+            .matches("continuing the episode in progress")
+            .count(),
+        2,
+        "{}",
+        second.stderr
+    );
+    assert_eq!(read_metrics(&run_dir).len(), 20);
+    assert_same_checkpoint(straight, &run_dir);
+    assert_no_leftovers(&run_id);
+    let _ = std::fs::remove_dir_all(&dir);
 }
 
 /// SIGKILL on an actor while it is collecting: the run still completes its step budget, the
@@ -259,15 +376,16 @@ fn external_actors_as_systemd_starts_them() {
 }
 
 /// SIGKILL on the learner, then `learner --resume RUN_DIR`: the run continues from its last
-/// checkpoint (iteration, step count, version) and finishes its budget; the killed run's actors
-/// exit by themselves and nothing of the run is left.
+/// checkpoint (iteration, step count, version) and finishes its budget with the weights of an
+/// uninterrupted run; the killed run's actors exit by themselves and nothing of the run is left.
 #[test]
 fn learner_killed_then_resumed_finishes() {
     let run_id = run_id("resume");
     let dir = scratch_dir();
     let run_dir = dir.join("run");
     let run_dir_s = run_dir.to_str().unwrap().to_owned();
-    let mut args = learner_args(&run_id, &run_dir_s, "40960");
+    let straight = straight_run();
+    let mut args = learner_args(&run_id, &run_dir_s, RESUME_STEPS);
     args.extend(["--checkpoint-every", "2"]);
     let (child, out, err) = spawn_logged(&learner_bin(), &args, &dir, "learner");
     wait_for_line(&err, "iteration=5 ", Duration::from_secs(90));
@@ -276,7 +394,7 @@ fn learner_killed_then_resumed_finishes() {
     assert!(!killed.status.success());
     let before = read_metrics(&run_dir).len();
     assert!(
-        before >= 6 && before < 20,
+        (6..20).contains(&before),
         "{before} iterations before the kill"
     );
 
@@ -308,6 +426,8 @@ fn learner_killed_then_resumed_finishes() {
             "iteration {i} missing"
         );
     }
+    // Resumed from the last complete checkpoint, wherever the kill fell: the same result.
+    assert_same_checkpoint(straight, &run_dir);
     assert_no_leftovers(&run_id);
     let _ = std::fs::remove_dir_all(&dir);
 }
