@@ -20,7 +20,8 @@ services:
       context: ../..
       dockerfile: deploy/Dockerfile
     entrypoint: ["learner"]
-    command: ["--external", "--actors", "2", "--run-id", "ppo-main", "--run-dir", "/home/ppo/runs/ppo-main", "--log-json"]
+    # --auto-resume: a restarted container continues the run from its last checkpoint.
+    command: ["--external", "--actors", "2", "--run-id", "ppo-main", "--run-dir", "/home/ppo/runs/ppo-main", "--auto-resume", "--log-json"]
     stop_signal: SIGTERM
     stop_grace_period: 60s
     restart: on-failure

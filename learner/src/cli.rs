@@ -99,6 +99,10 @@ pub struct TrainArgs {
     /// Continue the run in RUN_DIR from its latest checkpoint, with its config.toml as the config file.
     #[arg(long, value_name = "RUN_DIR", conflicts_with = "config")]
     pub resume: Option<PathBuf>,
+    /// Continue the run in the run directory (--run-dir, or runs/RUN_ID) if it holds a
+    /// checkpoint, else start it: for service units that restart a crashed learner.
+    #[arg(long, conflicts_with = "resume")]
+    pub auto_resume: bool,
     /// Train at most N iterations in this session, then checkpoint and exit 0; continue later
     /// with `--resume RUN_DIR` (for time-limited job slots).
     #[arg(long, value_name = "N", value_parser = clap::value_parser!(u64).range(1..))]
@@ -321,6 +325,27 @@ impl TrainArgs {
             self.config_file().as_deref(),
             &self.overrides(),
         )
+    }
+
+    /// The config and the run directory to resume: `--resume`, or with `--auto-resume` the run
+    /// directory the config names when it holds a checkpoint (the config then layers on that
+    /// run's config.toml, as `--resume` does).
+    pub fn resolve_run(&self) -> Result<(ValidConfig, Option<PathBuf>), ConfigError> {
+        let config = self.resolve()?;
+        if !self.auto_resume {
+            return Ok((config, self.resume.clone()));
+        }
+        let run_dir =
+            crate::run::configured_run_dir(&config).ok_or(ConfigError::AutoResumeWithoutRunDir)?;
+        if !run_dir.join(crate::run::CHECKPOINT_FILE).exists() {
+            return Ok((config, None));
+        }
+        let resumed = Self {
+            resume: Some(run_dir.clone()),
+            auto_resume: false,
+            ..self.clone()
+        };
+        Ok((resumed.resolve()?, Some(run_dir)))
     }
 }
 

@@ -630,6 +630,9 @@ pub enum ConfigError {
     /// The config could not be written as TOML.
     #[error("cannot write the config as TOML: {0}")]
     Serialize(#[from] toml::ser::Error),
+    /// `--auto-resume` cannot find the run it would continue.
+    #[error("--auto-resume needs a fixed run directory: give --run-dir or --run-id")]
+    AutoResumeWithoutRunDir,
 }
 
 /// Values computed from a [`Config`] once, at validation, so every part of the run uses the same.

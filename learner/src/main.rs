@@ -48,8 +48,8 @@ fn fail(message: &str) -> ExitCode {
 }
 
 fn train_command(cli: &Cli) -> ExitCode {
-    let config = match cli.train.resolve() {
-        Ok(config) => config,
+    let (config, resume) = match cli.train.resolve_run() {
+        Ok(resolved) => resolved,
         Err(e) => {
             eprintln!("error: {e}");
             return ExitCode::from(2);
@@ -85,7 +85,7 @@ fn train_command(cli: &Cli) -> ExitCode {
         actor_binary,
         log_json: json,
         progress,
-        resume: cli.train.resume.clone(),
+        resume,
         stop_after_iterations: cli.train.stop_after_iterations,
     };
     let result = runtime.block_on(async {

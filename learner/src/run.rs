@@ -62,6 +62,9 @@ pub enum LearnerError {
         status: String,
         why: String,
     },
+    /// A fresh run would overwrite the checkpoint of an earlier one.
+    #[error("run directory {} already holds a checkpoint: continue that run with `--resume {}` (or `--auto-resume`), or give another --run-dir", path.display(), path.display())]
+    RunExists { path: PathBuf },
     /// Actors did not connect or deliver in time.
     #[error("timed out after {seconds:.0} s waiting for {what}")]
     Timeout { what: String, seconds: f64 },
@@ -111,6 +114,15 @@ struct ResumeState {
 /// The checkpoint's file name inside a run directory.
 pub const CHECKPOINT_FILE: &str = "checkpoint.safetensors";
 
+/// The run directory a config names: `run.run_dir`, else `runs/<run_id>` when the run id is
+/// fixed; `None` when both are left to the defaults (a new, unique run id).
+pub fn configured_run_dir(config: &ValidConfig) -> Option<PathBuf> {
+    let run = config.run();
+    run.run_dir
+        .clone()
+        .or_else(|| run.run_id.as_ref().map(|id| PathBuf::from("runs").join(id)))
+}
+
 /// The default run id: environment, UTC time and pid, so concurrent runs never collide.
 pub fn default_run_id(env: EnvId) -> String {
     let secs = std::time::SystemTime::now()
@@ -135,15 +147,14 @@ pub fn train(
     // A resumed run lives where its checkpoint is, whatever its config.toml says.
     let run_dir = match &ctx.resume {
         Some(dir) => dir.clone(),
-        None => config
-            .run()
-            .run_dir
-            .clone()
-            .unwrap_or_else(|| PathBuf::from("runs").join(&run_id)),
+        None => configured_run_dir(&config).unwrap_or_else(|| PathBuf::from("runs").join(&run_id)),
     };
     let config = config.with_run_location(run_id.clone(), run_dir.clone())?;
     let names = RunNames::new(&run_id)?;
     if ctx.resume.is_none() {
+        if run_dir.join(CHECKPOINT_FILE).exists() {
+            return Err(LearnerError::RunExists { path: run_dir });
+        }
         prepare_run_dir(&run_dir, &config)?;
     }
     info!(run_id = %run_id, run_dir = %run_dir.display(), config = %config.to_toml_string()?.replace('\n', "; "), "starting run");

@@ -224,19 +224,57 @@ fn assert_actor_rejected(args: &[&str], expected: &str) {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+/// Starting a new run in a directory that holds another run's checkpoint is refused, naming
+/// both ways on, and the checkpoint is left as it was.
+#[test]
+fn fresh_run_over_an_existing_checkpoint() {
+    let dir = scratch_dir();
+    let run_dir = dir.join("run");
+    let run_id = run_id("exists");
+    let args = [
+        "--actors",
+        "1",
+        "--env",
+        "pendulum-swingup",
+        "--total-steps",
+        "2048",
+        "--run-id",
+        &run_id,
+        "--run-dir",
+        run_dir.to_str().unwrap(),
+        "--progress",
+        "never",
+    ];
+    let first = run_learner(&args, Duration::from_secs(60));
+    assert!(first.status.success(), "{}", first.stderr);
+    let checkpoint = run_dir.join("checkpoint.safetensors");
+    let before = std::fs::read(&checkpoint).unwrap();
+    assert_rejected(
+        &args,
+        "already holds a checkpoint: continue that run with `--resume",
+    );
+    assert_eq!(std::fs::read(&checkpoint).unwrap(), before);
+    assert_no_leftovers(&run_id);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// `--auto-resume` with a fresh, generated run id has no run to look for: refused.
+#[test]
+fn auto_resume_without_run_dir() {
+    assert_rejected(
+        &["--auto-resume"],
+        "--auto-resume needs a fixed run directory: give --run-dir or --run-id",
+    );
+}
+
 /// A session length of zero iterations is refused, naming the flag.
 #[test]
 fn stop_after_zero_iterations() {
     assert_rejected(&["--stop-after-iterations", "0"], "--stop-after-iterations");
 }
 
-/// An actor asked to continue from a file that is no episode snapshot says so and exits
-/// before joining any run.
-#[test]
-fn actor_restore_from_garbage() {
-    let dir = scratch_dir();
-    let file = dir.join("garbage.snapshot");
-    std::fs::write(&file, b"not a snapshot at all").unwrap();
+/// An Ant actor started with `--restore file` is refused with `expected` before joining a run.
+fn assert_restore_rejected(file: &str, expected: &str) {
     assert_actor_rejected(
         &[
             "--run-id",
@@ -246,10 +284,20 @@ fn actor_restore_from_garbage() {
             "--env",
             "ant",
             "--restore",
-            file.to_str().unwrap(),
+            file,
         ],
-        "not a valid episode snapshot",
+        expected,
     );
+}
+
+/// An actor asked to continue from a file that is no episode snapshot says so and exits
+/// before joining any run.
+#[test]
+fn actor_restore_from_garbage() {
+    let dir = scratch_dir();
+    let file = dir.join("garbage.snapshot");
+    std::fs::write(&file, b"not a snapshot at all").unwrap();
+    assert_restore_rejected(file.to_str().unwrap(), "not a valid episode snapshot");
     let _ = std::fs::remove_dir_all(&dir);
 }
 
@@ -264,17 +312,8 @@ fn actor_restore_for_another_env() {
     )
     .snapshot();
     std::fs::write(&file, snapshot.encode()).unwrap();
-    assert_actor_rejected(
-        &[
-            "--run-id",
-            "x",
-            "--actor-id",
-            "0",
-            "--env",
-            "ant",
-            "--restore",
-            file.to_str().unwrap(),
-        ],
+    assert_restore_rejected(
+        file.to_str().unwrap(),
         "the snapshot is of environment pendulum-swingup, this actor runs ant",
     );
     let _ = std::fs::remove_dir_all(&dir);
@@ -283,17 +322,8 @@ fn actor_restore_for_another_env() {
 /// A missing snapshot file is named.
 #[test]
 fn actor_restore_from_missing_file() {
-    assert_actor_rejected(
-        &[
-            "--run-id",
-            "x",
-            "--actor-id",
-            "0",
-            "--env",
-            "ant",
-            "--restore",
-            "/nonexistent/actor-0.snapshot",
-        ],
+    assert_restore_rejected(
+        "/nonexistent/actor-0.snapshot",
         "cannot restore from /nonexistent/actor-0.snapshot",
     );
 }

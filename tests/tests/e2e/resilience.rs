@@ -375,6 +375,46 @@ fn external_actors_as_systemd_starts_them() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+/// `--auto-resume`, as the service units start the learner: the same command starts the run
+/// when its directory holds no checkpoint and continues it when it does, with the result of an
+/// uninterrupted run.
+#[test]
+fn auto_resume_starts_then_continues_the_run() {
+    let straight = straight_run();
+    let run_id = run_id("auto");
+    let dir = scratch_dir();
+    let run_dir = dir.join("run");
+    let run_dir_s = run_dir.to_str().unwrap().to_owned();
+    let mut args = learner_args(&run_id, &run_dir_s, RESUME_STEPS);
+    args.push("--auto-resume");
+    let mut first_args = args.clone();
+    first_args.extend(["--stop-after-iterations", "7"]);
+    let first = run_learner(&first_args, Duration::from_secs(120));
+    assert!(
+        first.status.success(),
+        "first session failed:\n{}",
+        first.stderr
+    );
+    assert!(!first.stderr.contains("resuming"), "{}", first.stderr);
+    assert_eq!(read_metrics(&run_dir).len(), 7);
+
+    let second = run_learner(&args, Duration::from_secs(120));
+    assert!(
+        second.status.success(),
+        "second session failed:\n{}",
+        second.stderr
+    );
+    assert!(
+        second.stderr.contains("resuming from the checkpoint"),
+        "{}",
+        second.stderr
+    );
+    assert_eq!(read_metrics(&run_dir).len(), 20);
+    assert_same_checkpoint(straight, &run_dir);
+    assert_no_leftovers(&run_id);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
 /// SIGKILL on the learner, then `learner --resume RUN_DIR`: the run continues from its last
 /// checkpoint (iteration, step count, version) and finishes its budget with the weights of an
 /// uninterrupted run; the killed run's actors exit by themselves and nothing of the run is left.
