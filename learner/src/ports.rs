@@ -63,6 +63,16 @@ impl LearnerPorts {
         weights_len: usize,
     ) -> Result<Self, TransportError> {
         let config = iceoryx_config(names)?;
+        // Another live learner of this run id: the run is not stale, so waiting cannot help.
+        if let Some(id) = actor::transport::find_alive_node(&config, &names.learner_node()) {
+            let pid = id.pid::<Ipc>().map_or(0, |p| p.value());
+            return Err(TransportError {
+                what: format!("run id {:?}", names.run_id()),
+                detail: format!(
+                    "in use by a running learner (pid {pid}); give another --run-id, or stop that learner first"
+                ),
+            });
+        }
         let node_name = NodeName::new(&names.learner_node())
             .map_err(|e| TransportError::new("node name", e))?;
         let node = NodeBuilder::new()

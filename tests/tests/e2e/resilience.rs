@@ -253,13 +253,23 @@ fn hung_actor_is_replaced() {
 /// shared memory and exits 0 before the budget is spent.
 #[test]
 fn sigterm_checkpoints_and_cleans_up() {
-    let run_id = run_id("term");
+    stop_by_signal_checkpoints_and_cleans_up(libc::SIGTERM);
+}
+
+/// SIGINT (Ctrl-C) does the same as SIGTERM.
+#[test]
+fn sigint_checkpoints_and_cleans_up() {
+    stop_by_signal_checkpoints_and_cleans_up(libc::SIGINT);
+}
+
+fn stop_by_signal_checkpoints_and_cleans_up(signal_number: i32) {
+    let run_id = run_id(&format!("signal{signal_number}"));
     let dir = scratch_dir();
     let run_dir = dir.join("run");
     let args = learner_args(&run_id, run_dir.to_str().unwrap(), "10000000");
     let (child, out, err) = spawn_logged(&learner_bin(), &args, &dir, "learner");
     wait_for_line(&err, "iteration=1 ", Duration::from_secs(60));
-    signal(child.id(), libc::SIGTERM);
+    signal(child.id(), signal_number);
     let finished = wait_with_timeout(child, Duration::from_secs(60), &out, &err);
     assert!(
         finished.status.success(),
@@ -526,5 +536,61 @@ fn leftovers_of_a_crashed_run_are_cleaned_at_start() {
     );
     assert_no_leftovers(&crashed);
     assert_no_leftovers(&next);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// Two runs on one host at once never mix: each trains on exactly one batch per actor and
+/// iteration, all from its own actor processes, and discards none; a third learner asking for a
+/// run id in use is refused at once, naming the learner that holds it.
+#[test]
+fn concurrent_runs_never_mix() {
+    let dir = scratch_dir();
+    let runs = [run_id("mix-a"), run_id("mix-b")];
+    let run_dirs = [dir.join("a"), dir.join("b")];
+    // Run a goes on until it is stopped, so it is alive for the clash and all of run b.
+    let budgets = ["10000000", "20480"];
+    let mut learners = Vec::new();
+    for ((run, run_dir), steps) in runs.iter().zip(&run_dirs).zip(budgets) {
+        let args = learner_args(run, run_dir.to_str().unwrap(), steps);
+        learners.push(spawn_logged(&learner_bin(), &args, &dir, run));
+    }
+    wait_for_line(&learners[0].2, "iteration=1 ", Duration::from_secs(60));
+    let clash_dir = dir.join("clash");
+    let clash = run_learner(
+        &learner_args(&runs[0], clash_dir.to_str().unwrap(), "20480"),
+        Duration::from_secs(30),
+    );
+    assert!(!clash.status.success(), "{}", clash.stderr);
+    let holder = format!("in use by a running learner (pid {})", learners[0].0.id());
+    assert!(clash.stderr.contains(&holder), "{}", clash.stderr);
+
+    let (b, b_out, b_err) = learners.pop().unwrap();
+    let finished_b = wait_with_timeout(b, Duration::from_secs(120), &b_out, &b_err);
+    assert!(finished_b.status.success(), "{}", finished_b.stderr);
+    let (a, a_out, a_err) = learners.pop().unwrap();
+    signal(a.id(), libc::SIGTERM);
+    let finished_a = wait_with_timeout(a, Duration::from_secs(60), &a_out, &a_err);
+    assert!(finished_a.status.success(), "{}", finished_a.stderr);
+
+    let mut actor_pids = Vec::new();
+    for run_dir in &run_dirs {
+        let metrics = read_metrics(run_dir);
+        let last = metrics.last().unwrap();
+        assert_eq!(last["global_step"], 2048 * metrics.len() as u64);
+        assert_eq!(last["system/batches_consumed"], 2 * metrics.len() as u64);
+        assert_eq!(last["system/batches_discarded"], 0);
+        let pids: std::collections::BTreeSet<u64> = metrics
+            .iter()
+            .flat_map(|m| m["system/actor_pids"].as_array().unwrap().clone())
+            .map(|p| p.as_u64().unwrap())
+            .collect();
+        assert_eq!(pids.len(), 2, "{run_dir:?}: batches from {pids:?}");
+        actor_pids.push(pids);
+    }
+    assert_eq!(read_metrics(&run_dirs[1]).len(), 10);
+    assert!(actor_pids[0].is_disjoint(&actor_pids[1]));
+    for run in &runs {
+        assert_no_leftovers(run);
+    }
     let _ = std::fs::remove_dir_all(&dir);
 }
