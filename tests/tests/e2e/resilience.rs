@@ -385,6 +385,80 @@ fn external_actors_as_systemd_starts_them() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+/// The systemd deployment through a learner crash: the learner (`--external --auto-resume`, as
+/// learner.service starts it) is killed with SIGKILL; its actors notice, exit 0 and are started
+/// again (Restart=always), as is the learner (Restart=on-failure); the run resumes from its
+/// checkpoint and finishes its budget.
+#[test]
+fn external_run_survives_a_learner_crash() {
+    let run_id = run_id("ext-crash");
+    let dir = scratch_dir();
+    let run_dir = dir.join("run");
+    let mut args = learner_args(&run_id, run_dir.to_str().unwrap(), "40960");
+    args.extend(["--external", "--auto-resume", "--checkpoint-every", "2"]);
+    let actor_args = |id: &'static str| {
+        vec![
+            "--run-id",
+            run_id.as_str(),
+            "--actor-id",
+            id,
+            "--env",
+            "pendulum-swingup",
+            "--connect-timeout-s",
+            "120",
+        ]
+    };
+    let start_actors = |session: &str| {
+        ["0", "1"].map(|id| {
+            spawn_logged(
+                &actor_bin(),
+                &actor_args(id),
+                &dir,
+                &format!("{session}-actor{id}"),
+            )
+        })
+    };
+    let (learner, _, err) = spawn_logged(&learner_bin(), &args, &dir, "learner-1");
+    let actors = start_actors("first");
+    wait_for_line(&err, "iteration=5 ", Duration::from_secs(90));
+    signal(learner.id(), libc::SIGKILL);
+    drop(learner);
+    for (child, out, err) in actors {
+        let actor = wait_with_timeout(child, Duration::from_secs(30), &out, &err);
+        assert!(actor.status.success(), "actor failed:\n{}", actor.stderr);
+        assert!(
+            actor.stderr.contains("the learner vanished"),
+            "{}",
+            actor.stderr
+        );
+    }
+
+    let (learner, out, err) = spawn_logged(&learner_bin(), &args, &dir, "learner-2");
+    let actors = start_actors("second");
+    let finished = wait_with_timeout(learner, Duration::from_secs(180), &out, &err);
+    assert!(
+        finished.status.success(),
+        "restarted learner failed:\n{}",
+        finished.stderr
+    );
+    assert!(
+        finished.stderr.contains("resuming from the checkpoint"),
+        "{}",
+        finished.stderr
+    );
+    for (child, out, err) in actors {
+        let actor = wait_with_timeout(child, Duration::from_secs(30), &out, &err);
+        assert!(
+            actor.stderr.contains("stopped by the learner"),
+            "{}",
+            actor.stderr
+        );
+    }
+    assert_eq!(last_metrics(&run_dir)["global_step"], 40960);
+    assert_no_leftovers(&run_id);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
 /// `--auto-resume`, as the service units start the learner: the same command starts the run
 /// when its directory holds no checkpoint and continues it when it does, with the result of an
 /// uninterrupted run.
