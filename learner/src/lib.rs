@@ -20,6 +20,8 @@ pub mod checkpoint;
 pub mod cli;
 pub mod config;
 pub mod eval;
+#[cfg(test)]
+mod golden;
 pub mod init;
 pub mod metrics;
 pub mod optim;

@@ -224,23 +224,8 @@ pub fn clip_grad_norm(grads: &mut GradStore, vars: &[Var], max_norm: f64) -> Res
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::golden::{f64s, golden};
     use candle_core::Device;
-    use serde_json::Value;
-
-    fn golden() -> Value {
-        let path = concat!(env!("CARGO_MANIFEST_DIR"), "/testdata/ppo_golden.json");
-        let text = std::fs::read_to_string(path).expect("read golden file");
-        serde_json::from_str(&text).expect("parse golden file")
-    }
-
-    fn f64s(value: &Value) -> Vec<f64> {
-        value
-            .as_array()
-            .expect("array")
-            .iter()
-            .map(|x| x.as_f64().expect("number"))
-            .collect()
-    }
 
     fn var(values: &[f64], dtype: DType) -> Var {
         let t = Tensor::from_slice(values, values.len(), &Device::Cpu).unwrap();

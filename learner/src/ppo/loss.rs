@@ -181,24 +181,10 @@ fn to_f64_vec(tensor: &Tensor) -> Result<Vec<f64>> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::golden::{f64s, golden};
     use crate::ppo::math::{normalize_advantages, StdEstimator};
     use candle_core::{Device, Var};
     use serde_json::Value;
-
-    fn golden() -> Value {
-        let path = concat!(env!("CARGO_MANIFEST_DIR"), "/testdata/ppo_golden.json");
-        let text = std::fs::read_to_string(path).expect("read golden file");
-        serde_json::from_str(&text).expect("parse golden file")
-    }
-
-    fn f64s(value: &Value) -> Vec<f64> {
-        value
-            .as_array()
-            .expect("array")
-            .iter()
-            .map(|x| x.as_f64().expect("number"))
-            .collect()
-    }
 
     /// A tensor of the golden numbers in `dtype`, shaped `shape`.
     fn tensor(values: &[f64], shape: &[usize], dtype: DType) -> Tensor {

@@ -180,26 +180,8 @@ fn population_variance(values: impl Iterator<Item = f64> + Clone) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::golden::{f32s, f64s, golden};
     use serde_json::Value;
-
-    fn golden() -> Value {
-        let path = concat!(env!("CARGO_MANIFEST_DIR"), "/testdata/ppo_golden.json");
-        let text = std::fs::read_to_string(path).expect("read golden file");
-        serde_json::from_str(&text).expect("parse golden file")
-    }
-
-    fn f64s(value: &Value) -> Vec<f64> {
-        value
-            .as_array()
-            .expect("array")
-            .iter()
-            .map(|x| x.as_f64().expect("number"))
-            .collect()
-    }
-
-    fn f32s(value: &Value) -> Vec<f32> {
-        f64s(value).into_iter().map(|x| x as f32).collect()
-    }
 
     fn flags(value: &Value) -> Vec<bool> {
         f64s(value).into_iter().map(|x| x != 0.0).collect()
