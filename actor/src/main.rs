@@ -28,9 +28,6 @@ struct Args {
     /// Seconds to wait for the learner's services to appear.
     #[arg(long, default_value_t = 30.0)]
     connect_timeout_s: f64,
-    /// Continue the episode in this snapshot file (the learner passes it when resuming a run).
-    #[arg(long, value_name = "FILE")]
-    restore: Option<std::path::PathBuf>,
     /// Log JSON lines instead of human-readable text.
     #[arg(long)]
     log_json: bool,
@@ -68,7 +65,6 @@ fn main() -> ExitCode {
         seed: args.seed,
         connect_timeout: Duration::from_secs_f64(args.connect_timeout_s),
         liveness_interval: Duration::from_millis(500),
-        restore: args.restore,
     };
     let outcome = run(&opts);
     if let Ok(names) = protocol::RunNames::new(&opts.run_id) {

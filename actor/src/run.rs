@@ -13,9 +13,8 @@ use iceoryx2::waitset::WaitSetRunResult;
 use protocol::weights::WeightsLayout;
 use protocol::{
     ActorHello, ActorMessage, Command, EnvId, EventKind, GoodbyeReason, ProtocolError,
-    RolloutHeader, RolloutLayout, RunNames, PROTOCOL_VERSION,
+    RestoreMessage, RolloutHeader, RolloutLayout, RunNames, PROTOCOL_VERSION,
 };
-use std::path::PathBuf;
 use std::time::{Duration, Instant};
 use thiserror::Error;
 use tracing::{debug, info, info_span, warn};
@@ -33,9 +32,6 @@ pub struct ActorOptions {
     pub connect_timeout: Duration,
     /// How often to check, while waiting for weights, that the learner is still alive.
     pub liveness_interval: Duration,
-    /// Continue the episode a snapshot file holds (written by a learner resuming its run)
-    /// instead of starting a fresh one.
-    pub restore: Option<PathBuf>,
 }
 
 /// Why the actor stopped (all are clean exits).
@@ -58,8 +54,9 @@ pub enum ActorError {
     Protocol(#[from] ProtocolError),
     #[error("policy: {0}")]
     Model(#[from] candle_core::Error),
-    #[error("cannot restore from {path}: {reason}")]
-    Restore { path: PathBuf, reason: String },
+    /// The learner's weights say the run has fewer actors than this id needs.
+    #[error("actor id {actor_id} is out of range: the run has {actors} actors (ids 0..{actors})")]
+    IdOutOfRange { actor_id: u32, actors: u32 },
 }
 
 enum Next {
@@ -81,21 +78,24 @@ struct Ports {
 /// Run one actor until it is told to stop. `Ok` is a clean exit.
 pub fn run(opts: &ActorOptions) -> Result<ActorExit, ActorError> {
     let names = RunNames::new(&opts.run_id)?;
-    // Before connecting: a snapshot that cannot be continued is an error the learner sees as an
-    // exit, and replaces with a fresh actor.
-    let mut collector = match &opts.restore {
-        Some(path) => restore_collector(opts.env, path)?,
-        None => Collector::new(
-            env::make(opts.env),
-            Rng::derive(
-                opts.seed,
-                u64::from(opts.actor_id) << 32 | u64::from(opts.incarnation),
-            ),
+    let mut collector = Collector::new(
+        env::make(opts.env),
+        Rng::derive(
+            opts.seed,
+            u64::from(opts.actor_id) << 32 | u64::from(opts.incarnation),
         ),
-    };
+    );
     let config = iceoryx_config(&names)?;
     let node = create_node(&config, &names.actor_node(opts.actor_id))?;
-    let services = RunServices::open_with_retry(&node, &names, opts.connect_timeout)?;
+    let services =
+        RunServices::open_with_retry(&node, &names, opts.actor_id, opts.connect_timeout)?;
+    // Before the hello: a resumed learner answers the hello with this actor's snapshot.
+    let restore = services
+        .restore
+        .first()
+        .map(|service| service.subscriber_builder().buffer_size(1).create())
+        .transpose()
+        .map_err(|e| TransportError::new("restore subscriber", e))?;
     let ports = Ports {
         weights: services
             .weights
@@ -141,15 +141,32 @@ pub fn run(opts: &ActorOptions) -> Result<ActorExit, ActorError> {
     let mut last_version: Option<u64> = None;
 
     let exit = loop {
-        let (header, runner, norm) =
-            match wait_for_weights(opts, &names, &config, &ports, last_version, learner)? {
-                Next::Exit(exit) => break exit,
-                Next::Collect {
-                    header,
-                    runner,
-                    norm,
-                } => (header, runner, norm),
-            };
+        // Until admitted (its first batch), the hello is repeated in case it went unheard.
+        let unanswered_hello = last_version.is_none().then_some(&hello);
+        let (header, runner, norm) = match wait_for_weights(
+            opts,
+            &names,
+            &config,
+            &ports,
+            last_version,
+            unanswered_hello,
+            learner,
+        )? {
+            Next::Exit(exit) => break exit,
+            Next::Collect {
+                header,
+                runner,
+                norm,
+            } => (header, runner, norm),
+        };
+        if last_version.is_none() {
+            // The learner sent a snapshot (if it has one) before the weights that admitted us.
+            if let Some(restore) = &restore {
+                if let Some(restored) = take_restore(opts, restore, header.policy_version)? {
+                    collector = restored;
+                }
+            }
+        }
         let steps = header.steps_per_actor as usize;
         if publisher
             .as_ref()
@@ -275,21 +292,62 @@ fn send_control_bytes(ports: &Ports, bytes: &[u8]) -> Result<(), TransportError>
     Ok(())
 }
 
-/// The collector a snapshot file describes, its episode replayed and checked.
-fn restore_collector(env_id: EnvId, path: &std::path::Path) -> Result<Collector, ActorError> {
-    let fail = |reason: String| ActorError::Restore {
-        path: path.to_owned(),
-        reason,
+/// The collector of the snapshot the learner handed this process for `policy_version`, its
+/// episode replayed and checked; `None` when there is none or it cannot be continued (then the
+/// fresh episode goes on, and the log says why).
+fn take_restore(
+    opts: &ActorOptions,
+    restore: &RestoreSubscriber,
+    policy_version: u64,
+) -> Result<Option<Collector>, ActorError> {
+    let mut found = None;
+    while let Some(sample) = restore
+        .receive()
+        .map_err(|e| TransportError::new("restore receive", e))?
+    {
+        match RestoreMessage::decode(sample.payload()) {
+            Ok(m)
+                if m.actor_id == opts.actor_id
+                    && m.pid == std::process::id()
+                    && m.policy_version == policy_version =>
+            {
+                found = Some(m)
+            }
+            Ok(m) => debug!(
+                actor = opts.actor_id,
+                pid = m.pid,
+                policy_version = m.policy_version,
+                "a snapshot meant for another process or version; ignored"
+            ),
+            Err(e) => warn!(actor = opts.actor_id, "snapshot message rejected: {e}"),
+        }
+    }
+    let Some(message) = found else {
+        return Ok(None);
     };
-    let bytes = std::fs::read(path).map_err(|e| fail(e.to_string()))?;
-    let restored = CollectorSnapshot::decode(&bytes)
-        .and_then(|snapshot| Collector::restore(env::make(env_id), &snapshot))
-        .map_err(|e: RestoreError| fail(e.to_string()))?;
-    info!(
-        steps = restored.episode_length(),
-        "continuing the episode in progress from the snapshot"
-    );
-    Ok(restored)
+    let restored = CollectorSnapshot::decode(&message.state)
+        .and_then(|snapshot| Collector::restore(env::make(opts.env), &snapshot));
+    match restored {
+        Ok(collector) => {
+            info!(
+                actor = opts.actor_id,
+                steps = collector.episode_length(),
+                "continuing the episode in progress from the snapshot"
+            );
+            Ok(Some(collector))
+        }
+        Err(e @ RestoreError::Diverged(_)) | Err(e @ RestoreError::Inconsistent(_)) => {
+            warn!(actor = opts.actor_id, "cannot continue the episode from the learner's snapshot ({e}); starting a fresh one");
+            Ok(None)
+        }
+        Err(e) => {
+            warn!(
+                actor = opts.actor_id,
+                "the learner's snapshot is unusable ({e}); starting a fresh episode"
+            );
+            Ok(None)
+        }
+    }
 }
 
 /// Block (WaitSet) until weights arrive, a stop, a signal, or the learner's death.
@@ -299,6 +357,7 @@ fn wait_for_weights(
     config: &Config,
     ports: &Ports,
     last_version: Option<u64>,
+    unanswered_hello: Option<&ActorMessage>,
     learner: Option<UniqueNodeId>,
 ) -> Result<Next, ActorError> {
     let waitset = WaitSetBuilder::new()
@@ -339,6 +398,13 @@ fn wait_for_weights(
             warn!(actor = opts.actor_id, "the learner is gone; exiting");
             return Ok(Next::Exit(ActorExit::LearnerGone));
         }
+        if let (true, Some(hello)) = (tick, unanswered_hello) {
+            debug!(
+                actor = opts.actor_id,
+                "not admitted yet; saying hello again"
+            );
+            send_control(ports, hello)?;
+        }
     }
 }
 
@@ -365,13 +431,22 @@ fn receive_latest_weights(
     if header.command()? == Command::Stop {
         return Ok(Some(Next::Exit(ActorExit::Stopped)));
     }
-    if let Some(pid) = header.admitted_pid(opts.actor_id) {
-        if pid != std::process::id() {
+    if opts.actor_id >= header.actors {
+        return Err(ActorError::IdOutOfRange {
+            actor_id: opts.actor_id,
+            actors: header.actors,
+        });
+    }
+    match header.admitted_pid(opts.actor_id) {
+        Some(pid) if pid != std::process::id() => {
             return Err(ActorError::DuplicateId {
                 actor_id: opts.actor_id,
                 pid,
-            });
+            })
         }
+        Some(_) => {}
+        // Not admitted yet: the learner re-sends the weights once it has read our hello.
+        None => return Ok(None),
     }
     if last_version.is_some_and(|last| header.policy_version <= last) {
         // A re-broadcast of a version this actor already collected (for a newly joined peer).

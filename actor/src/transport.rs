@@ -8,6 +8,9 @@
 //!   (an actor only ever acts with the newest), and an actor that joins late still receives the
 //!   current version.
 //! - control: safe overflow OFF, so no hello or goodbye is lost.
+//! - restore-<id>: one per actor id, for the episode snapshot a resumed learner hands over;
+//!   created first, so an actor that could open the other services and finds no restore
+//!   service for its id knows the id is beyond the run's N.
 
 use iceoryx2::identifiers::UniqueNodeId;
 use iceoryx2::node::NodeView;
@@ -32,6 +35,8 @@ pub type WeightsPublisher = Publisher<Ipc, [f32], WeightsHeader>;
 pub type WeightsSubscriber = Subscriber<Ipc, [f32], WeightsHeader>;
 pub type ControlPublisher = Publisher<Ipc, [u8], ()>;
 pub type ControlSubscriber = Subscriber<Ipc, [u8], ()>;
+pub type RestorePublisher = Publisher<Ipc, [u8], ()>;
+pub type RestoreSubscriber = Subscriber<Ipc, [u8], ()>;
 pub type EventNotifier = Notifier<Ipc>;
 pub type EventListener = Listener<Ipc>;
 
@@ -91,6 +96,45 @@ pub struct RunServices {
     pub control: ControlService,
     pub to_learner: EventService,
     pub to_actors: EventService,
+    /// The learner holds one per actor id; an actor its own (none when its id is beyond N).
+    pub restore: Vec<ControlService>,
+}
+
+/// Learner side: create the restore service of every actor id.
+fn create_restore_services(
+    node: &Node<Ipc>,
+    names: &RunNames,
+    cap: Capacity,
+) -> Result<Vec<ControlService>, TransportError> {
+    (0..cap.actors as u32)
+        .map(|id| {
+            let name = names.restore(id);
+            node.service_builder(&service_name(&name)?)
+                .publish_subscribe::<[u8]>()
+                // A snapshot nobody reads must not block the learner; only the newest counts.
+                .enable_safe_overflow(true)
+                .max_publishers(2)
+                .max_subscribers(4)
+                .max_nodes(cap.nodes())
+                .subscriber_max_buffer_size(1)
+                .history_size(0)
+                .create()
+                .map_err(|e| TransportError::new(name, e))
+        })
+        .collect()
+}
+
+/// Actor side: open this actor's restore service.
+fn open_restore_service(
+    node: &Node<Ipc>,
+    names: &RunNames,
+    actor_id: u32,
+) -> Result<ControlService, TransportError> {
+    let name = names.restore(actor_id);
+    node.service_builder(&service_name(&name)?)
+        .publish_subscribe::<[u8]>()
+        .open()
+        .map_err(|e| TransportError::new(name, e))
 }
 
 impl RunServices {
@@ -100,6 +144,7 @@ impl RunServices {
         names: &RunNames,
         cap: Capacity,
     ) -> Result<Self, TransportError> {
+        let restore = create_restore_services(node, names, cap)?;
         let rollouts = node
             .service_builder(&service_name(&names.rollouts())?)
             .publish_subscribe::<[f32]>()
@@ -159,11 +204,13 @@ impl RunServices {
             control,
             to_learner,
             to_actors,
+            restore,
         })
     }
 
-    /// Actor side: open the learner's services. Fails while they do not exist yet.
-    pub fn open(node: &Node<Ipc>, names: &RunNames) -> Result<Self, TransportError> {
+    /// Actor side: open the learner's services, and the restore service of `actor_id` if the run
+    /// has one. Fails while the services do not exist yet.
+    pub fn open(node: &Node<Ipc>, names: &RunNames, actor_id: u32) -> Result<Self, TransportError> {
         let rollouts = node
             .service_builder(&service_name(&names.rollouts())?)
             .publish_subscribe::<[f32]>()
@@ -193,12 +240,17 @@ impl RunServices {
             .event()
             .open()
             .map_err(|e| TransportError::new(names.to_actors(), e))?;
+        // Created before the others: missing now means the id is beyond the run's actors.
+        let restore = open_restore_service(node, names, actor_id)
+            .into_iter()
+            .collect();
         Ok(Self {
             rollouts,
             weights,
             control,
             to_learner,
             to_actors,
+            restore,
         })
     }
 
@@ -206,11 +258,12 @@ impl RunServices {
     pub fn open_with_retry(
         node: &Node<Ipc>,
         names: &RunNames,
+        actor_id: u32,
         timeout: Duration,
     ) -> Result<Self, TransportError> {
         let start = std::time::Instant::now();
         loop {
-            match Self::open(node, names) {
+            match Self::open(node, names, actor_id) {
                 Ok(services) => return Ok(services),
                 Err(e) if start.elapsed() >= timeout => return Err(e),
                 // No event exists to await before the services do: poll at a slow pace.

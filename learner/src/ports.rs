@@ -1,9 +1,11 @@
 //! The learner's iceoryx2 ports: it creates every service of the run, subscribes to rollouts
-//! and control messages, and publishes weights.
+//! and control messages, publishes weights, and hands a resumed actor its episode snapshot.
 
 use actor::transport::*;
 use iceoryx2::prelude::*;
-use protocol::{ActorMessage, EventKind, ProtocolError, RolloutHeader, RunNames, WeightsHeader};
+use protocol::{
+    ActorMessage, EventKind, ProtocolError, RestoreMessage, RolloutHeader, RunNames, WeightsHeader,
+};
 use std::time::Duration;
 
 pub struct LearnerPorts {
@@ -14,6 +16,8 @@ pub struct LearnerPorts {
     control: ControlSubscriber,
     notifier: EventNotifier,
     listener: EventListener,
+    /// One per actor id.
+    restore: Vec<RestorePublisher>,
     _services: RunServices,
     node: Node<Ipc>,
 }
@@ -28,19 +32,19 @@ pub struct Wakeup {
 /// How long a restarted learner waits for the previous processes of its run to leave.
 const STALE_RUN_GRACE: Duration = Duration::from_secs(15);
 
-/// Create the run's services. If a previous process of this run id left them (a killed
+/// Create services with `create`. If a previous process of this run id left them (a killed
 /// learner before `--resume`), clean up its dead nodes and wait for its actors, which notice
 /// the dead learner within a second and exit, so the services can be made anew.
-fn create_services(
+fn create_after_stale_run<T>(
     node: &Node<Ipc>,
     names: &RunNames,
-    actors: usize,
-) -> Result<RunServices, TransportError> {
+    mut create: impl FnMut() -> Result<T, TransportError>,
+) -> Result<T, TransportError> {
     let start = std::time::Instant::now();
     let mut warned = false;
     loop {
         node.try_cleanup_dead_nodes();
-        match RunServices::create(node, names, Capacity { actors }) {
+        match create() {
             Ok(services) => return Ok(services),
             Err(e) if start.elapsed() < STALE_RUN_GRACE => {
                 if !warned {
@@ -85,7 +89,9 @@ impl LearnerPorts {
         for stale in actor::transport::clean_stale_runs(names) {
             tracing::info!(run_id = %stale, "removed the shared memory a crashed earlier run left behind");
         }
-        let services = create_services(&node, names, actors)?;
+        let cap = Capacity { actors };
+        let services =
+            create_after_stale_run(&node, names, || RunServices::create(&node, names, cap))?;
         let rollouts = services
             .rollouts
             .subscriber_builder()
@@ -115,6 +121,18 @@ impl LearnerPorts {
             .listener_builder()
             .create()
             .map_err(|e| TransportError::new("to-learner listener", e))?;
+        let restore = services
+            .restore
+            .iter()
+            .map(|service| {
+                service
+                    .publisher_builder()
+                    .initial_max_slice_len(protocol::control::MAX_CONTROL_BYTES)
+                    .max_loaned_samples(1)
+                    .create()
+                    .map_err(|e| TransportError::new("restore publisher", e))
+            })
+            .collect::<Result<Vec<_>, _>>()?;
         Ok(Self {
             config,
             rollouts,
@@ -122,6 +140,7 @@ impl LearnerPorts {
             control,
             notifier,
             listener,
+            restore,
             _services: services,
             node,
         })
@@ -146,6 +165,25 @@ impl LearnerPorts {
         self.notifier
             .notify_with_custom_event_id(event_id(EventKind::WeightsReady))
             .map_err(|e| TransportError::new("weights notify", e))?;
+        Ok(())
+    }
+
+    /// Hand actor `message.actor_id` its episode snapshot (before the weights that admit it).
+    pub fn publish_restore(&self, message: &RestoreMessage) -> Result<(), TransportError> {
+        let bytes = message
+            .encode()
+            .map_err(|e| TransportError::new("restore message", e))?;
+        let publisher = self
+            .restore
+            .get(message.actor_id as usize)
+            .ok_or_else(|| TransportError::new("restore publisher", "no such actor id"))?;
+        let mut sample = publisher
+            .loan_slice(bytes.len())
+            .map_err(|e| TransportError::new("restore loan", e))?;
+        sample.payload_mut().copy_from_slice(&bytes);
+        sample
+            .send()
+            .map_err(|e| TransportError::new("restore send", e))?;
         Ok(())
     }
 

@@ -19,8 +19,8 @@ use actor::rng::Rng;
 use candle_core::{Device, Tensor, Var};
 use protocol::weights::WeightsLayout;
 use protocol::{
-    ActorMessage, Command, EnvId, ParamLayout, RolloutLayout, RunNames, WeightsHeader, MAX_ACTORS,
-    MAX_HIDDEN_LAYERS, PROTOCOL_VERSION,
+    ActorMessage, Command, EnvId, ParamLayout, RestoreMessage, RolloutLayout, RunNames,
+    WeightsHeader, MAX_ACTORS, MAX_HIDDEN_LAYERS, PROTOCOL_VERSION,
 };
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -28,7 +28,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 use thiserror::Error;
-use tracing::{error, info, info_span, warn};
+use tracing::{debug, error, info, info_span, warn};
 
 #[derive(Debug, Error)]
 pub enum LearnerError {
@@ -245,16 +245,17 @@ pub fn train(
             config_toml: config_toml.clone(),
         })
     };
+    if ctx.resume.is_some() {
+        fleet.hand_out_on_admission(
+            start.policy_version,
+            usable_snapshots(env, &actor_snapshots),
+        );
+    }
     let outcome = (|| -> Result<RunSummary, LearnerError> {
-        let restore_files = if ctx.resume.is_some() {
-            restore_files(&run_dir, env, &actor_snapshots, config.system().external)?
-        } else {
-            vec![None; actors]
-        };
         if !config.system().external {
             for id in 0..actors as u32 {
                 let pid = supervisor
-                    .spawn(id, 0, restore_files[id as usize].as_deref())
+                    .spawn(id, 0)
                     .map_err(|source| LearnerError::Spawn {
                         actor_id: id,
                         binary: ctx.actor_binary.clone(),
@@ -569,6 +570,7 @@ fn weights_header(
         normalize_obs: u32::from(ppo.normalize_obs),
         obs_clip: ppo.obs_clip as f32,
         norm_eps: ppo.norm_eps as f32,
+        actors: config.system().actors as u32,
         admitted_pids: [0; MAX_ACTORS],
     }
 }
@@ -666,64 +668,37 @@ fn load_resume(
     Ok((state, stats.actor_snapshots))
 }
 
-/// Write each actor's episode snapshot where its `--restore` reads it: `run_dir/resume/`.
-/// An actor without a usable snapshot starts a fresh episode (and the log says so, since the
-/// run then departs from an uninterrupted one).
-fn restore_files(
-    run_dir: &Path,
-    env: EnvId,
-    snapshots: &[Option<Vec<u8>>],
-    external: bool,
-) -> Result<Vec<Option<PathBuf>>, LearnerError> {
-    if external {
-        if snapshots.iter().any(Option::is_some) {
-            warn!("external actors start fresh episodes on a resume; only spawned actors continue theirs");
-        }
-        return Ok(vec![None; snapshots.len()]);
-    }
-    let dir = run_dir.join("resume");
-    let io = |source| LearnerError::RunDir {
-        path: dir.clone(),
-        source,
-    };
-    std::fs::create_dir_all(&dir).map_err(io)?;
-    let mut files = Vec::with_capacity(snapshots.len());
-    for (id, snapshot) in snapshots.iter().enumerate() {
-        let usable = snapshot.as_ref().map(|bytes| {
-            actor::rollout::CollectorSnapshot::decode(bytes).and_then(|s| {
+/// The checkpoint's snapshots that a resumed actor can continue from, by actor id. An actor
+/// without a usable one starts a fresh episode, and the log says so (the run then departs from
+/// an uninterrupted one).
+fn usable_snapshots(env: EnvId, snapshots: &[Option<Vec<u8>>]) -> Vec<Option<Vec<u8>>> {
+    snapshots
+        .iter()
+        .enumerate()
+        .map(|(id, snapshot)| {
+            let Some(bytes) = snapshot else {
+                warn!(actor = id, "the checkpoint has no episode snapshot; the actor starts a fresh episode");
+                return None;
+            };
+            let checked = actor::rollout::CollectorSnapshot::decode(bytes).and_then(|s| {
                 if s.env == env {
-                    Ok(bytes)
+                    Ok(())
                 } else {
                     Err(actor::rollout::RestoreError::WrongEnv {
                         found: s.env,
                         expected: env,
                     })
                 }
-            })
-        });
-        match usable {
-            Some(Ok(bytes)) => {
-                let path = dir.join(format!("actor-{id}.snapshot"));
-                let tmp = path.with_extension("snapshot.tmp");
-                std::fs::write(&tmp, bytes)
-                    .and_then(|()| std::fs::rename(&tmp, &path))
-                    .map_err(io)?;
-                files.push(Some(path));
+            });
+            match checked {
+                Ok(()) => Some(bytes.clone()),
+                Err(e) => {
+                    warn!(actor = id, "the checkpoint's episode snapshot is unusable ({e}); the actor starts a fresh episode");
+                    None
+                }
             }
-            Some(Err(e)) => {
-                warn!(actor = id, "the checkpoint's episode snapshot is unusable ({e}); the actor starts a fresh episode");
-                files.push(None);
-            }
-            None => {
-                warn!(
-                    actor = id,
-                    "the checkpoint has no episode snapshot; the actor starts a fresh episode"
-                );
-                files.push(None);
-            }
-        }
-    }
-    Ok(files)
+        })
+        .collect()
 }
 
 fn mean(values: impl Iterator<Item = f64>) -> Option<f64> {
@@ -785,6 +760,10 @@ struct Fleet {
     roster_changed: bool,
     /// The newest episode snapshot of each admitted actor.
     snapshots: BTreeMap<u32, ReceivedSnapshot>,
+    /// A resumed run's snapshots, by actor id, each handed to the first process admitted under
+    /// that id, to continue with when collecting `restore_version`.
+    pending_restores: Vec<Option<Vec<u8>>>,
+    restore_version: u64,
 }
 
 /// An actor's state after its batch of `policy_version` (see `ActorMessage::Snapshot`).
@@ -814,7 +793,15 @@ impl Fleet {
             restarts: vec![0; actors],
             roster_changed: false,
             snapshots: BTreeMap::new(),
+            pending_restores: Vec::new(),
+            restore_version: 0,
         }
+    }
+
+    /// Hand `snapshots[id]` to the first process admitted as actor `id`, for `policy_version`.
+    fn hand_out_on_admission(&mut self, policy_version: u64, snapshots: Vec<Option<Vec<u8>>>) {
+        self.restore_version = policy_version;
+        self.pending_restores = snapshots;
     }
 
     /// Each actor's snapshot taken right after its batch of `version`, which the process
@@ -897,6 +884,13 @@ impl Fleet {
                             // The refused actor learns it from the next weights header.
                             self.roster_changed = true;
                         }
+                        None if self
+                            .connected
+                            .get(&hello.actor_id)
+                            .is_some_and(|a| a.pid == hello.pid) =>
+                        {
+                            debug!(actor = hello.actor_id, pid = hello.pid, "repeated hello");
+                        }
                         None if self.connected.contains_key(&hello.actor_id) => {
                             warn!(
                                 actor = hello.actor_id,
@@ -920,6 +914,23 @@ impl Fleet {
                                     pid: hello.pid,
                                 },
                             );
+                            let pending = self
+                                .pending_restores
+                                .get_mut(hello.actor_id as usize)
+                                .and_then(Option::take);
+                            if let Some(state) = pending {
+                                // Sent before the weights that admit it, so it is there first.
+                                ports.publish_restore(&RestoreMessage {
+                                    actor_id: hello.actor_id,
+                                    pid: hello.pid,
+                                    policy_version: self.restore_version,
+                                    state,
+                                })?;
+                                info!(
+                                    actor = hello.actor_id,
+                                    "handed the actor its episode snapshot"
+                                );
+                            }
                             self.roster_changed = true;
                             if self.connected.len() == self.actors {
                                 info!(actors = self.actors, "all actors connected");
@@ -999,14 +1010,13 @@ impl Fleet {
             self.incarnations[id as usize] += 1;
             counters.restarts += 1;
             let incarnation = self.incarnations[id as usize];
-            let pid =
-                supervisor
-                    .spawn(id, incarnation, None)
-                    .map_err(|e| LearnerError::ActorDied {
-                        actor_id: id,
-                        status: exit.status.clone(),
-                        why: format!("the replacement could not be started: {e}"),
-                    })?;
+            let pid = supervisor
+                .spawn(id, incarnation)
+                .map_err(|e| LearnerError::ActorDied {
+                    actor_id: id,
+                    status: exit.status.clone(),
+                    why: format!("the replacement could not be started: {e}"),
+                })?;
             info!(actor = id, pid, incarnation, "replacement actor spawned");
         }
         Ok(())
@@ -1119,7 +1129,7 @@ impl Fleet {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use actor::rollout::{Collector, CollectorSnapshot};
+    use actor::rollout::Collector;
 
     fn snapshot_bytes(env: EnvId, seed: u64) -> Vec<u8> {
         Collector::new(actor::env::make(env), Rng::new(seed))
@@ -1127,12 +1137,11 @@ mod tests {
             .encode()
     }
 
-    /// Invariant: a resumed run hands each spawned actor exactly its own usable snapshot; a
-    /// garbled, foreign-environment or missing one makes that actor start fresh instead of
-    /// failing the resume, and external actors get none.
+    /// Invariant: a resumed run hands each actor exactly its own usable snapshot; a garbled,
+    /// foreign-environment or missing one makes that actor start fresh instead of failing the
+    /// resume.
     #[test]
-    fn restore_files_hand_out_only_usable_snapshots() {
-        let dir = tempfile::tempdir().unwrap();
+    fn only_usable_snapshots_are_handed_out() {
         let good = snapshot_bytes(EnvId::PendulumSwingup, 1);
         let other = snapshot_bytes(EnvId::PendulumSwingup, 2);
         let snapshots = vec![
@@ -1142,17 +1151,7 @@ mod tests {
             Some(snapshot_bytes(EnvId::Ant, 1)),
             Some(other.clone()),
         ];
-        let files = restore_files(dir.path(), EnvId::PendulumSwingup, &snapshots, false).unwrap();
-        assert_eq!(
-            files.iter().map(Option::is_some).collect::<Vec<_>>(),
-            [true, false, false, false, true]
-        );
-        let read = |i: usize| std::fs::read(files[i].as_ref().unwrap()).unwrap();
-        assert_eq!(read(0), good);
-        assert_eq!(read(4), other);
-        assert!(CollectorSnapshot::decode(&read(4)).is_ok());
-
-        let external = restore_files(dir.path(), EnvId::PendulumSwingup, &snapshots, true).unwrap();
-        assert!(external.iter().all(Option::is_none));
+        let usable = usable_snapshots(EnvId::PendulumSwingup, &snapshots);
+        assert_eq!(usable, vec![Some(good), None, None, None, Some(other)]);
     }
 }

@@ -57,14 +57,8 @@ impl Supervisor {
         }
     }
 
-    /// Start actor `actor_id`, continuing the episode in the snapshot file `restore` if given;
-    /// returns its pid.
-    pub fn spawn(
-        &mut self,
-        actor_id: u32,
-        incarnation: u32,
-        restore: Option<&std::path::Path>,
-    ) -> std::io::Result<u32> {
+    /// Start actor `actor_id`; returns its pid.
+    pub fn spawn(&mut self, actor_id: u32, incarnation: u32) -> std::io::Result<u32> {
         let _runtime = self.handle.enter();
         let mut command = tokio::process::Command::new(&self.launch.binary);
         command
@@ -86,9 +80,6 @@ impl Supervisor {
             .stdin(std::process::Stdio::null());
         if self.launch.log_json {
             command.arg("--log-json");
-        }
-        if let Some(path) = restore {
-            command.arg("--restore").arg(path);
         }
         let mut child = command.spawn()?;
         let pid = child.id().unwrap_or(0);

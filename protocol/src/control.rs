@@ -54,6 +54,17 @@ pub enum ActorMessage {
     },
 }
 
+/// From a resumed learner to one actor, on that actor's restore service: continue from this
+/// snapshot (an [`ActorMessage::Snapshot`]'s `state`) when collecting `policy_version`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RestoreMessage {
+    pub actor_id: u32,
+    /// The admitted process it is meant for.
+    pub pid: u32,
+    pub policy_version: u64,
+    pub state: Vec<u8>,
+}
+
 fn bincode_config() -> impl bincode::config::Config {
     bincode::config::standard().with_limit::<MAX_CONTROL_BYTES>()
 }
@@ -61,28 +72,47 @@ fn bincode_config() -> impl bincode::config::Config {
 impl ActorMessage {
     /// The encoded message; `Malformed` when it exceeds [`MAX_CONTROL_BYTES`].
     pub fn encode(&self) -> Result<Vec<u8>, ProtocolError> {
-        let bytes = bincode::serde::encode_to_vec(self, bincode_config())
-            .map_err(|e| ProtocolError::Malformed(format!("control message not encodable: {e}")))?;
-        if bytes.len() > MAX_CONTROL_BYTES {
-            return Err(ProtocolError::Malformed(format!(
-                "control message of {} bytes exceeds the limit of {MAX_CONTROL_BYTES}",
-                bytes.len()
-            )));
-        }
-        Ok(bytes)
+        encode_limited(self)
     }
 
     pub fn decode(bytes: &[u8]) -> Result<Self, ProtocolError> {
-        let (message, read) = bincode::serde::decode_from_slice(bytes, bincode_config())
-            .map_err(|e| ProtocolError::Malformed(e.to_string()))?;
-        if read != bytes.len() {
-            return Err(ProtocolError::Malformed(format!(
-                "{} trailing bytes after the message",
-                bytes.len() - read
-            )));
-        }
-        Ok(message)
+        decode_exact(bytes)
     }
+}
+
+impl RestoreMessage {
+    /// The encoded message; `Malformed` when it exceeds [`MAX_CONTROL_BYTES`].
+    pub fn encode(&self) -> Result<Vec<u8>, ProtocolError> {
+        encode_limited(self)
+    }
+
+    pub fn decode(bytes: &[u8]) -> Result<Self, ProtocolError> {
+        decode_exact(bytes)
+    }
+}
+
+fn encode_limited(value: &impl Serialize) -> Result<Vec<u8>, ProtocolError> {
+    let bytes = bincode::serde::encode_to_vec(value, bincode_config())
+        .map_err(|e| ProtocolError::Malformed(format!("message not encodable: {e}")))?;
+    if bytes.len() > MAX_CONTROL_BYTES {
+        return Err(ProtocolError::Malformed(format!(
+            "message of {} bytes exceeds the limit of {MAX_CONTROL_BYTES}",
+            bytes.len()
+        )));
+    }
+    Ok(bytes)
+}
+
+fn decode_exact<T: serde::de::DeserializeOwned>(bytes: &[u8]) -> Result<T, ProtocolError> {
+    let (message, read) = bincode::serde::decode_from_slice(bytes, bincode_config())
+        .map_err(|e| ProtocolError::Malformed(e.to_string()))?;
+    if read != bytes.len() {
+        return Err(ProtocolError::Malformed(format!(
+            "{} trailing bytes after the message",
+            bytes.len() - read
+        )));
+    }
+    Ok(message)
 }
 
 #[cfg(test)]
@@ -130,6 +160,25 @@ mod tests {
                 message
             );
         }
+    }
+
+    /// Invariant: a restore message decodes to what was encoded; garbage is `Malformed`.
+    #[test]
+    fn restore_messages_round_trip() {
+        let message = RestoreMessage {
+            actor_id: 2,
+            pid: 99,
+            policy_version: 10,
+            state: vec![3; 1000 * 8 * 4 + 256],
+        };
+        assert_eq!(
+            RestoreMessage::decode(&message.encode().unwrap()).unwrap(),
+            message
+        );
+        assert!(matches!(
+            RestoreMessage::decode(&[0xff; 9]),
+            Err(ProtocolError::Malformed(_))
+        ));
     }
 
     /// Invariant: a message over the size limit is refused at encoding, not sent truncated.

@@ -22,7 +22,7 @@ pub mod rollout;
 pub mod services;
 pub mod weights;
 
-pub use control::{ActorHello, ActorMessage, GoodbyeReason};
+pub use control::{ActorHello, ActorMessage, GoodbyeReason, RestoreMessage};
 pub use env_id::EnvId;
 pub use error::ProtocolError;
 pub use params::{NetKind, ParamLayout, ParamSpec};
@@ -31,4 +31,4 @@ pub use services::{EventKind, RunNames};
 pub use weights::{Command, WeightsHeader, WeightsLayout, MAX_ACTORS, MAX_HIDDEN_LAYERS};
 
 /// Version of every layout in this crate; a peer with another version is refused.
-pub const PROTOCOL_VERSION: u32 = 3;
+pub const PROTOCOL_VERSION: u32 = 4;

@@ -91,6 +91,11 @@ impl RunNames {
         self.service("control")
     }
 
+    /// Pub-sub, learner → one actor: the episode snapshot a resumed run hands to `actor_id`.
+    pub fn restore(&self, actor_id: u32) -> String {
+        self.service(&format!("restore-{actor_id}"))
+    }
+
     /// Event, actors → learner.
     pub fn to_learner(&self) -> String {
         self.service("to-learner")
@@ -126,6 +131,7 @@ mod tests {
             (a.control(), b.control()),
             (a.to_learner(), b.to_learner()),
             (a.to_actors(), b.to_actors()),
+            (a.restore(0), b.restore(0)),
             (a.file_prefix(), b.file_prefix()),
         ] {
             assert_ne!(x, y);

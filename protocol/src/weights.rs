@@ -26,7 +26,7 @@ pub enum Command {
 
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("ppo_weights_header_v2")]
+#[type_name("ppo_weights_header_v3")]
 pub struct WeightsHeader {
     pub protocol_version: u32,
     pub run_tag: u64,
@@ -46,8 +46,11 @@ pub struct WeightsHeader {
     pub normalize_obs: u32,
     pub obs_clip: f32,
     pub norm_eps: f32,
-    /// For each actor id, the pid the learner admitted (0 = none yet). An actor that finds
-    /// another pid in its slot was refused (a duplicate id) and must exit.
+    /// N: the run's actor ids are 0..N.
+    pub actors: u32,
+    /// For each actor id, the pid the learner admitted (0 = none yet). An actor collects only
+    /// once it finds its own pid here; one that finds another pid was refused (a duplicate id)
+    /// and must exit.
     pub admitted_pids: [u32; MAX_ACTORS],
 }
 
@@ -69,6 +72,7 @@ impl Default for WeightsHeader {
             normalize_obs: 0,
             obs_clip: 0.0,
             norm_eps: 0.0,
+            actors: 0,
             admitted_pids: [0; MAX_ACTORS],
         }
     }
@@ -140,6 +144,12 @@ impl WeightsHeader {
         }
         expect_eq("obs_dim", env.obs_dim() as u64, self.obs_dim as u64)?;
         expect_eq("act_dim", env.act_dim() as u64, self.act_dim as u64)?;
+        if self.actors == 0 || self.actors as usize > MAX_ACTORS {
+            return Err(ProtocolError::Invalid {
+                field: "actors",
+                detail: format!("{} is outside 1..={MAX_ACTORS}", self.actors),
+            });
+        }
         if self.steps_per_actor == 0 {
             return Err(ProtocolError::Invalid {
                 field: "steps_per_actor",
@@ -260,6 +270,7 @@ mod tests {
             normalize_obs: 1,
             obs_clip: 10.0,
             norm_eps: 1e-8,
+            actors: 2,
             admitted_pids: [0; MAX_ACTORS],
         }
     }
@@ -318,6 +329,17 @@ mod tests {
                 ..
             })
         ));
+        for actors in [0, MAX_ACTORS as u32 + 1] {
+            let mut h = header();
+            h.actors = actors;
+            assert!(matches!(
+                h.validate(9, EnvId::PendulumSwingup),
+                Err(ProtocolError::Invalid {
+                    field: "actors",
+                    ..
+                })
+            ));
+        }
         let mut h = header();
         h.hidden_layers = 9;
         assert!(matches!(

@@ -273,61 +273,6 @@ fn stop_after_zero_iterations() {
     assert_rejected(&["--stop-after-iterations", "0"], "--stop-after-iterations");
 }
 
-/// An Ant actor started with `--restore file` is refused with `expected` before joining a run.
-fn assert_restore_rejected(file: &str, expected: &str) {
-    assert_actor_rejected(
-        &[
-            "--run-id",
-            "x",
-            "--actor-id",
-            "0",
-            "--env",
-            "ant",
-            "--restore",
-            file,
-        ],
-        expected,
-    );
-}
-
-/// An actor asked to continue from a file that is no episode snapshot says so and exits
-/// before joining any run.
-#[test]
-fn actor_restore_from_garbage() {
-    let dir = scratch_dir();
-    let file = dir.join("garbage.snapshot");
-    std::fs::write(&file, b"not a snapshot at all").unwrap();
-    assert_restore_rejected(file.to_str().unwrap(), "not a valid episode snapshot");
-    let _ = std::fs::remove_dir_all(&dir);
-}
-
-/// An actor given another environment's episode snapshot names both environments.
-#[test]
-fn actor_restore_for_another_env() {
-    let dir = scratch_dir();
-    let file = dir.join("pendulum.snapshot");
-    let snapshot = actor::rollout::Collector::new(
-        actor::env::make(protocol::EnvId::PendulumSwingup),
-        actor::rng::Rng::new(1),
-    )
-    .snapshot();
-    std::fs::write(&file, snapshot.encode()).unwrap();
-    assert_restore_rejected(
-        file.to_str().unwrap(),
-        "the snapshot is of environment pendulum-swingup, this actor runs ant",
-    );
-    let _ = std::fs::remove_dir_all(&dir);
-}
-
-/// A missing snapshot file is named.
-#[test]
-fn actor_restore_from_missing_file() {
-    assert_restore_rejected(
-        "/nonexistent/actor-0.snapshot",
-        "cannot restore from /nonexistent/actor-0.snapshot",
-    );
-}
-
 /// An actor with an unknown environment is refused, listing the allowed ones.
 #[test]
 fn actor_unknown_env() {
@@ -405,6 +350,30 @@ fn actor_for_another_observation_dimension() {
         "{}",
         wrong.stderr
     );
+    let (beyond, b_out, b_err) = spawn_logged(
+        &actor_bin(),
+        &[
+            "--run-id",
+            &run,
+            "--actor-id",
+            "3",
+            "--env",
+            "pendulum-swingup",
+            "--connect-timeout-s",
+            "60",
+        ],
+        &dir,
+        "beyond",
+    );
+    let beyond = wait_with_timeout(beyond, Duration::from_secs(60), &b_out, &b_err);
+    assert!(!beyond.status.success(), "{}", beyond.stderr);
+    assert!(
+        beyond
+            .stderr
+            .contains("actor id 3 is out of range: the run has 1 actors"),
+        "{}",
+        beyond.stderr
+    );
     let (right, r_out, r_err) = spawn_logged(
         &actor_bin(),
         &[
@@ -426,6 +395,13 @@ fn actor_for_another_observation_dimension() {
         learner
             .stderr
             .contains("actor refused: environment ant with obs_dim 28"),
+        "{}",
+        learner.stderr
+    );
+    assert!(
+        learner
+            .stderr
+            .contains("actor refused: actor id 3 (the run has 1 actors)"),
         "{}",
         learner.stderr
     );

@@ -388,13 +388,15 @@ fn external_actors_as_systemd_starts_them() {
 /// The systemd deployment through a learner crash: the learner (`--external --auto-resume`, as
 /// learner.service starts it) is killed with SIGKILL; its actors notice, exit 0 and are started
 /// again (Restart=always), as is the learner (Restart=on-failure); the run resumes from its
-/// checkpoint and finishes its budget.
+/// checkpoint, hands the new actors their episodes, and ends with the weights of an
+/// uninterrupted run (spawned actors with the same seed collect the same data).
 #[test]
 fn external_run_survives_a_learner_crash() {
+    let straight = straight_run();
     let run_id = run_id("ext-crash");
     let dir = scratch_dir();
     let run_dir = dir.join("run");
-    let mut args = learner_args(&run_id, run_dir.to_str().unwrap(), "40960");
+    let mut args = learner_args(&run_id, run_dir.to_str().unwrap(), RESUME_STEPS);
     args.extend(["--external", "--auto-resume", "--checkpoint-every", "2"]);
     let actor_args = |id: &'static str| {
         vec![
@@ -404,6 +406,8 @@ fn external_run_survives_a_learner_crash() {
             id,
             "--env",
             "pendulum-swingup",
+            "--seed",
+            "3",
             "--connect-timeout-s",
             "120",
         ]
@@ -453,8 +457,14 @@ fn external_run_survives_a_learner_crash() {
             "{}",
             actor.stderr
         );
+        assert!(
+            actor.stderr.contains("continuing the episode in progress"),
+            "{}",
+            actor.stderr
+        );
     }
     assert_eq!(last_metrics(&run_dir)["global_step"], 40960);
+    assert_same_checkpoint(straight, &run_dir);
     assert_no_leftovers(&run_id);
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -31,7 +31,7 @@ fn nan_batch_is_discarded_and_counted() {
         let names = RunNames::new(&run_id).unwrap();
         let config = iceoryx_config(&names).unwrap();
         let node = create_node(&config, "rogue").unwrap();
-        let services = RunServices::open(&node, &names).unwrap();
+        let services = RunServices::open(&node, &names, 0).unwrap();
         let weights = services.weights.subscriber_builder().create().unwrap();
         let notifier = services.to_learner.notifier_builder().create().unwrap();
         let steps = 2048; // N·T = 2048 with one actor
