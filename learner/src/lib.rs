@@ -19,6 +19,7 @@ pub mod bench;
 pub mod checkpoint;
 pub mod cli;
 pub mod config;
+pub mod deflate;
 pub mod eval;
 #[cfg(test)]
 mod golden;

@@ -10,8 +10,8 @@
 //!   below the frames the reward cos θ and the cart's x over the whole episode.
 //!
 //! Everything is drawn here: capsules as thick, shaded, antialiased strokes in painter's order, a
-//! 3×5 pixel font for the labels, and a PNG encoder with stored (uncompressed) deflate blocks, so
-//! no image crate is needed.
+//! 3×5 pixel font for the labels, and a PNG encoder (with [`crate::deflate`]), so no image crate
+//! is needed.
 
 use actor::env::Segment;
 use protocol::EnvId;
@@ -246,7 +246,7 @@ impl Image {
         }
     }
 
-    /// The image as a PNG file: 8-bit RGB, no filtering, zlib with stored deflate blocks.
+    /// The image as a PNG file: 8-bit RGB, no filtering, zlib-compressed.
     pub fn encode_png(&self) -> Vec<u8> {
         let mut raw = Vec::with_capacity(self.height * (1 + 3 * self.width));
         for row in self.pixels.chunks(self.width) {
@@ -260,7 +260,7 @@ impl Image {
         ihdr.extend([8, 2, 0, 0, 0]);
         let mut png = PNG_SIGNATURE.to_vec();
         write_chunk(&mut png, b"IHDR", &ihdr);
-        write_chunk(&mut png, b"IDAT", &zlib_stored(&raw));
+        write_chunk(&mut png, b"IDAT", &crate::deflate::zlib(&raw));
         write_chunk(&mut png, b"IEND", &[]);
         png
     }
@@ -303,8 +303,6 @@ fn glyph(c: char) -> [u8; 5] {
 // PNG
 
 const PNG_SIGNATURE: [u8; 8] = [0x89, b'P', b'N', b'G', b'\r', b'\n', 0x1a, b'\n'];
-/// The most a stored deflate block holds.
-const STORED_BLOCK_MAX: usize = 65_535;
 
 /// The CRC-32 (ISO 3309, reflected 0xEDB88320) lookup table, built at compile time.
 const CRC_TABLE: [u32; 256] = {
@@ -348,27 +346,6 @@ pub fn adler32(bytes: &[u8]) -> u32 {
         b %= MOD;
     }
     (b << 16) | a
-}
-
-/// `data` as a zlib stream of stored (uncompressed) deflate blocks.
-fn zlib_stored(data: &[u8]) -> Vec<u8> {
-    // CMF 0x78: deflate, 32 KiB window; FLG 0x01 makes the header a multiple of 31.
-    let mut out = vec![0x78, 0x01];
-    let blocks: Vec<&[u8]> = if data.is_empty() {
-        vec![&[]]
-    } else {
-        data.chunks(STORED_BLOCK_MAX).collect()
-    };
-    for (i, block) in blocks.iter().enumerate() {
-        let last = i + 1 == blocks.len();
-        out.push(u8::from(last)); // BFINAL, BTYPE 00 (stored)
-        let len = block.len() as u16;
-        out.extend(len.to_le_bytes());
-        out.extend((!len).to_le_bytes());
-        out.extend_from_slice(block);
-    }
-    out.extend(adler32(data).to_be_bytes());
-    out
 }
 
 fn write_chunk(png: &mut Vec<u8>, kind: &[u8; 4], data: &[u8]) {
@@ -906,8 +883,8 @@ mod tests {
         rgb: Vec<u8>,
     }
 
-    /// Decodes what [`Image::encode_png`] writes, checking every chunk CRC, the zlib header, each
-    /// stored block's LEN/NLEN and the Adler-32 on the way; panics on anything else.
+    /// Decodes what [`Image::encode_png`] writes, checking every chunk CRC, the zlib header, the
+    /// deflate stream and the Adler-32 on the way; panics on anything else.
     fn decode(png: &[u8]) -> Decoded {
         assert_eq!(png[..8], PNG_SIGNATURE, "signature");
         let mut at = 8;
@@ -939,23 +916,9 @@ mod tests {
             "zlib header check"
         );
         assert_eq!(idat[0] & 0x0f, 8, "deflate");
-        let mut raw = Vec::new();
-        let mut p = 2;
-        loop {
-            let header = idat[p];
-            assert_eq!(header >> 1, 0, "stored block");
-            let len = u16::from_le_bytes([idat[p + 1], idat[p + 2]]);
-            let nlen = u16::from_le_bytes([idat[p + 3], idat[p + 4]]);
-            assert_eq!(len, !nlen);
-            raw.extend_from_slice(&idat[p + 5..p + 5 + len as usize]);
-            p += 5 + len as usize;
-            if header & 1 == 1 {
-                break;
-            }
-        }
-        let adler = u32::from_be_bytes(idat[p..p + 4].try_into().unwrap());
+        let raw = crate::deflate::inflate(&idat[2..idat.len() - 4]);
+        let adler = u32::from_be_bytes(idat[idat.len() - 4..].try_into().unwrap());
         assert_eq!(adler, adler32(&raw), "Adler-32");
-        assert_eq!(p + 4, idat.len(), "nothing after the Adler-32");
         let stride = 1 + 3 * width;
         assert_eq!(raw.len(), height * stride);
         let mut rgb = Vec::new();
@@ -982,10 +945,10 @@ mod tests {
         assert_eq!(adler32(&long), ((b << 16) | a) as u32);
     }
 
-    /// The encoded PNG decodes to the same size and pixels, across several stored blocks.
+    /// The encoded PNG decodes to the same size and pixels.
     #[test]
     fn png_round_trips() {
-        let (w, h) = (131, 190); // 190 rows of 394 bytes: more than one 64 KiB block
+        let (w, h) = (131, 190); // odd width, rows of 394 bytes
         let mut image = Image::new(w, h, [0, 0, 0]);
         for y in 0..h {
             for x in 0..w {
