@@ -22,7 +22,7 @@ use crate::run::{train, LearnerError, RunContext};
 use actor::env::Env;
 use actor::policy::{gaussian_log_prob, ActorCritic, PolicyRunner};
 use actor::rng::Rng;
-use actor::rollout::{Collector, ObsNormalization};
+use actor::rollout::{Collector, CollectorSnapshot, ObsNormalization, RestoreError};
 use actor::transport::{Capacity, Ipc, RunServices, TransportError};
 use candle_core::{Device, Tensor};
 use iceoryx2::prelude::*;
@@ -70,6 +70,9 @@ pub enum BenchError {
         what: String,
         source: std::io::Error,
     },
+    /// A snapshot of the bench's own collector did not restore.
+    #[error("snapshot: {0}")]
+    Restore(#[from] RestoreError),
     /// The subscriber found nothing right after the publisher sent a batch.
     #[error("the rollout batch just published was not received")]
     NotReceived,
@@ -88,6 +91,8 @@ struct Sizes {
     update_iterations: usize,
     /// Iterations of the training run.
     train_iterations: u64,
+    /// Episode length at which the snapshot is measured (at most 999: episodes end at 1000).
+    snapshot_steps: u32,
 }
 
 impl Sizes {
@@ -97,6 +102,7 @@ impl Sizes {
         transport_reps: 2000,
         update_iterations: 3,
         train_iterations: 40,
+        snapshot_steps: 999,
     };
     const QUICK: Sizes = Sizes {
         env_budget: Duration::from_millis(50),
@@ -104,6 +110,7 @@ impl Sizes {
         transport_reps: 50,
         update_iterations: 1,
         train_iterations: 4,
+        snapshot_steps: 50,
     };
 }
 
@@ -157,6 +164,18 @@ pub struct TrainThroughput {
     pub wall_s: f64,
 }
 
+/// The exact-resume snapshot of one environment's collector mid-episode: encoded with every
+/// batch, replayed once when a resumed run hands it back.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SnapshotTiming {
+    pub env: EnvId,
+    /// Steps of the episode in progress.
+    pub episode_steps: u32,
+    pub bytes: usize,
+    pub encode_us: f64,
+    pub replay_ms: f64,
+}
+
 /// Everything one `learner bench` measured.
 #[derive(Debug, Clone, PartialEq)]
 pub struct BenchReport {
@@ -167,6 +186,7 @@ pub struct BenchReport {
     pub envs: Vec<EnvRate>,
     pub actors: Vec<EnvRate>,
     pub transport: Vec<TransportTiming>,
+    pub snapshots: Vec<SnapshotTiming>,
     pub update: UpdateTiming,
     pub train: TrainThroughput,
 }
@@ -190,6 +210,7 @@ pub fn run(args: &BenchArgs) -> Result<BenchReport, BenchError> {
     let envs = env_rates(sizes.env_budget);
     let actors = actor_rates(&config, sizes.actor_budget)?;
     let transport = transport_timings(config.derived().steps_per_actor, sizes.transport_reps)?;
+    let snapshots = snapshot_timings(&config, sizes.snapshot_steps)?;
     rayon_threads.set("1");
     let one_thread_s = update_seconds(&config, sizes.update_iterations)?;
     rayon_threads.restore();
@@ -203,6 +224,7 @@ pub fn run(args: &BenchArgs) -> Result<BenchReport, BenchError> {
         envs,
         actors,
         transport,
+        snapshots,
         update: update_timing(&config, &sizes, one_thread_s, default_s, default_threads),
         train,
     })
@@ -335,8 +357,86 @@ fn env_rates(budget: Duration) -> Vec<EnvRate> {
 
 /// Actor-loop steps per second: [`Collector::collect`] of T steps into a plain payload, with a
 /// freshly initialised network of `config` and the identity observation normalization.
-fn actor_rates(config: &ValidConfig, budget: Duration) -> Result<Vec<EnvRate>, BenchError> {
+/// The initial policy of a study run on `env`, its (identity) normalization, and the RNG after
+/// drawing it.
+fn initial_policy(
+    config: &ValidConfig,
+    env: EnvId,
+) -> Result<(PolicyRunner, ObsNormalization, Rng), BenchError> {
     let ppo = config.ppo();
+    let d = env.obs_dim();
+    let layout = ParamLayout::new(d, env.act_dim(), &ppo.hidden_sizes);
+    let mut rng = Rng::new(SEED);
+    let flat = initial_params(
+        &layout,
+        ppo.ortho_init,
+        config.derived().init_log_std,
+        &mut rng,
+    );
+    let model = ActorCritic::from_flat(&layout, &flat, ppo.tanh_mean, &Device::Cpu)?;
+    let norm = ObsNormalization {
+        enabled: ppo.normalize_obs,
+        mean: vec![0.0; d],
+        var: vec![1.0; d],
+        eps: ppo.norm_eps as f32,
+        clip: ppo.obs_clip as f32,
+    };
+    Ok((PolicyRunner::new(model, d)?, norm, rng))
+}
+
+/// Snapshot costs of each buildable environment, taken once the initial policy's episode has
+/// run `episode_steps` steps (or at the longest episode within 20 000 steps).
+fn snapshot_timings(
+    config: &ValidConfig,
+    episode_steps: u32,
+) -> Result<Vec<SnapshotTiming>, BenchError> {
+    let mut timings = Vec::new();
+    for env in EnvId::ALL {
+        let Ok(sim) = try_make(env) else { continue };
+        let (policy, norm, rng) = initial_policy(config, env)?;
+        let one_step = RolloutLayout::new(env, 1);
+        let mut payload = vec![0.0f32; one_step.len()];
+        let mut collector = Collector::new(sim, rng);
+        let mut longest: Option<CollectorSnapshot> = None;
+        for _ in 0..20_000 {
+            collector.collect(&policy, &norm, one_step.view_mut(&mut payload)?)?;
+            if longest
+                .as_ref()
+                .is_none_or(|s| collector.episode_length() > s.episode_length)
+            {
+                longest = Some(collector.snapshot());
+            }
+            if collector.episode_length() >= episode_steps {
+                break;
+            }
+        }
+        let snapshot = longest.unwrap_or_else(|| collector.snapshot());
+        let bytes = snapshot.encode();
+        let encode_us = median_us::<Infallible>(50, || {
+            std::hint::black_box(snapshot.encode());
+            Ok(())
+        })
+        .unwrap_or_else(|never| match never {});
+        let replay_ms = 1e-3
+            * median_us::<BenchError>(3, || {
+                let decoded = CollectorSnapshot::decode(&bytes)?;
+                // `try_make` built this env above, so `make` does not panic.
+                let sim = actor::env::make(env);
+                std::hint::black_box(Collector::restore(sim, &decoded)?);
+                Ok(())
+            })?;
+        timings.push(SnapshotTiming {
+            env,
+            episode_steps: snapshot.episode_length,
+            bytes: bytes.len(),
+            encode_us,
+            replay_ms,
+        });
+    }
+    Ok(timings)
+}
+
+fn actor_rates(config: &ValidConfig, budget: Duration) -> Result<Vec<EnvRate>, BenchError> {
     let steps = config.derived().steps_per_actor;
     EnvId::ALL
         .into_iter()
@@ -350,24 +450,7 @@ fn actor_rates(config: &ValidConfig, budget: Duration) -> Result<Vec<EnvRate>, B
                 }
                 Ok(sim) => sim,
             };
-            let d = env.obs_dim();
-            let layout = ParamLayout::new(d, env.act_dim(), &ppo.hidden_sizes);
-            let mut rng = Rng::new(SEED);
-            let flat = initial_params(
-                &layout,
-                ppo.ortho_init,
-                config.derived().init_log_std,
-                &mut rng,
-            );
-            let model = ActorCritic::from_flat(&layout, &flat, ppo.tanh_mean, &Device::Cpu)?;
-            let policy = PolicyRunner::new(model, d)?;
-            let norm = ObsNormalization {
-                enabled: ppo.normalize_obs,
-                mean: vec![0.0; d],
-                var: vec![1.0; d],
-                eps: ppo.norm_eps as f32,
-                clip: ppo.obs_clip as f32,
-            };
+            let (policy, norm, rng) = initial_policy(config, env)?;
             let rollout = RolloutLayout::new(env, steps);
             let mut payload = vec![0.0f32; rollout.len()];
             let mut collector = Collector::new(sim, rng);
@@ -736,6 +819,16 @@ impl BenchReport {
                 (t.publish_us / t.memcpy_us).into(),
             );
         }
+        for x in &self.snapshots {
+            let env = x.env;
+            put(
+                format!("snapshot.{env}.episode_steps"),
+                x.episode_steps.into(),
+            );
+            put(format!("snapshot.{env}.bytes"), x.bytes.into());
+            put(format!("snapshot.{env}.encode_us"), x.encode_us.into());
+            put(format!("snapshot.{env}.replay_ms"), x.replay_ms.into());
+        }
         let u = &self.update;
         put("learner.update_s_1thread".into(), u.one_thread_s.into());
         put("learner.update_s_default".into(), u.default_s.into());
@@ -848,6 +941,33 @@ impl fmt::Display for BenchReport {
                 ),
             )?;
         }
+        writeln!(
+            f,
+            "Exact-resume snapshot of an episode in progress: encoded with every batch, replayed once at a resume"
+        )?;
+        for x in &self.snapshots {
+            let batch = self.actors.iter().find_map(|r| match r {
+                EnvRate {
+                    env,
+                    rate: Rate::StepsPerS(per_s),
+                } if *env == x.env => Some(t as f64 / per_s * 1e6),
+                _ => None,
+            });
+            let share = batch.map_or(String::new(), |us| {
+                format!("{:.3}% of collecting a batch; ", 100.0 * x.encode_us / us)
+            });
+            row(
+                f,
+                &format!(
+                    "{} ({} steps, {:.1} kB)",
+                    x.env.name(),
+                    x.episode_steps,
+                    x.bytes as f64 / 1e3
+                ),
+                &format!("{:.1} µs", x.encode_us),
+                &format!("{share}replay at resume {:.1} ms", x.replay_ms),
+            )?;
+        }
         let u = &self.update;
         writeln!(
             f,
@@ -931,6 +1051,7 @@ mod tests {
             steps_per_actor: steps,
             actors: actor_rates(&config, Duration::ZERO).unwrap(),
             transport,
+            snapshots: snapshot_timings(&config, 5).unwrap(),
             update: update_timing(
                 &config,
                 &Sizes::QUICK,
@@ -980,6 +1101,10 @@ mod tests {
                     "env.{}.steps_per_s",
                     "actor.{}.steps_per_s",
                     "actor.{}.overhead_us_per_step",
+                    "snapshot.{}.episode_steps",
+                    "snapshot.{}.bytes",
+                    "snapshot.{}.encode_us",
+                    "snapshot.{}.replay_ms",
                 ]
             } else {
                 &["env.{}.skipped", "actor.{}.skipped"]
