@@ -78,13 +78,17 @@ struct Ports {
 /// Run one actor until it is told to stop. `Ok` is a clean exit.
 pub fn run(opts: &ActorOptions) -> Result<ActorExit, ActorError> {
     let names = RunNames::new(&opts.run_id)?;
-    let mut collector = Collector::new(
-        env::make(opts.env),
-        Rng::derive(
-            opts.seed,
-            u64::from(opts.actor_id) << 32 | u64::from(opts.incarnation),
-        ),
-    );
+    let fresh_collector = |incarnation: u32| {
+        Collector::new(
+            env::make(opts.env),
+            Rng::derive(
+                opts.seed,
+                u64::from(opts.actor_id) << 32 | u64::from(incarnation),
+            ),
+        )
+    };
+    let mut incarnation = opts.incarnation;
+    let mut collector = fresh_collector(incarnation);
     let config = iceoryx_config(&names)?;
     let node = create_node(&config, &names.actor_node(opts.actor_id))?;
     let services =
@@ -129,6 +133,7 @@ pub fn run(opts: &ActorOptions) -> Result<ActorExit, ActorError> {
         obs_dim: opts.env.obs_dim() as u32,
         act_dim: opts.env.act_dim() as u32,
         pid: std::process::id(),
+        node_id: node.id().value(),
     });
     // The learner this actor serves: once it is gone, so is the actor (even if a restarted
     // learner takes the same name).
@@ -160,6 +165,16 @@ pub fn run(opts: &ActorOptions) -> Result<ActorExit, ActorError> {
             } => (header, runner, norm),
         };
         if last_version.is_none() {
+            let assigned = header.incarnation(opts.actor_id);
+            if assigned != incarnation {
+                info!(
+                    actor = opts.actor_id,
+                    incarnation = assigned,
+                    "the learner counts this process as a replacement: a fresh random stream"
+                );
+                incarnation = assigned;
+                collector = fresh_collector(incarnation);
+            }
             // The learner sent a snapshot (if it has one) before the weights that admitted us.
             if let Some(restore) = &restore {
                 if let Some(restored) = take_restore(opts, restore, header.policy_version)? {
@@ -202,7 +217,7 @@ pub fn run(opts: &ActorOptions) -> Result<ActorExit, ActorError> {
         // Sent before the batch, so the learner holds it once it holds the batch.
         let snapshot = ActorMessage::Snapshot {
             actor_id: opts.actor_id,
-            incarnation: opts.incarnation,
+            incarnation,
             pid: std::process::id(),
             policy_version: header.policy_version,
             state: collector.snapshot().encode(),
@@ -218,7 +233,7 @@ pub fn run(opts: &ActorOptions) -> Result<ActorExit, ActorError> {
             protocol_version: PROTOCOL_VERSION,
             run_tag: names.tag(),
             actor_id: opts.actor_id,
-            incarnation: opts.incarnation,
+            incarnation,
             policy_version: header.policy_version,
             batch_seq,
             env_code: opts.env as u32,
@@ -263,7 +278,7 @@ pub fn run(opts: &ActorOptions) -> Result<ActorExit, ActorError> {
     if exit != ActorExit::LearnerGone {
         let goodbye = ActorMessage::Goodbye {
             actor_id: opts.actor_id,
-            incarnation: opts.incarnation,
+            incarnation,
             reason,
         };
         send_control(&ports, &goodbye)?;

@@ -292,6 +292,22 @@ pub fn find_alive_node(config: &Config, name: &str) -> Option<UniqueNodeId> {
     found
 }
 
+/// Whether the node with id `value` (a [`UniqueNodeId::value`]) is alive; a node that is dead
+/// or already cleaned up is not.
+pub fn node_value_alive(config: &Config, value: u128) -> bool {
+    let mut alive = false;
+    let _ = Node::<Ipc>::list(config, |state| {
+        if let NodeState::Alive(view) = &state {
+            if view.id().value() == value {
+                alive = true;
+                return CallbackProgression::Stop;
+            }
+        }
+        CallbackProgression::Continue
+    });
+    alive
+}
+
 /// Is this very node (not merely one of the same name: a restarted learner reuses the name)
 /// still alive? A dead node's process is gone even if its files remain.
 pub fn node_alive(config: &Config, id: &UniqueNodeId) -> bool {

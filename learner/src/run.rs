@@ -284,12 +284,10 @@ pub fn train(
             let span = info_span!("iteration", iteration, policy_version = version);
             let _enter = span.enter();
             let iter_start = Instant::now();
-            let admitted = fleet.admitted_pids();
             let header = weights_header(&config, &names, version, Command::Collect, steps);
-            publish_weights(&ports, &learner, &norms, header, &admitted)?;
-            let republish = |admitted: &[u32; MAX_ACTORS]| {
-                publish_weights(&ports, &learner, &norms, header, admitted)
-            };
+            publish_weights(&ports, &learner, &norms, header, &fleet.roster())?;
+            let republish =
+                |roster: &Roster| publish_weights(&ports, &learner, &norms, header, roster);
             let Some(rollouts) = fleet.collect(
                 &ports,
                 &mut supervisor,
@@ -572,6 +570,7 @@ fn weights_header(
         norm_eps: ppo.norm_eps as f32,
         actors: config.system().actors as u32,
         admitted_pids: [0; MAX_ACTORS],
+        incarnations: [0; MAX_ACTORS],
     }
 }
 
@@ -582,14 +581,15 @@ fn publish_weights(
     learner: &Learner,
     norms: &Normalizers,
     mut header: WeightsHeader,
-    admitted: &[u32; MAX_ACTORS],
+    roster: &Roster,
 ) -> Result<(), LearnerError> {
     let tensors: Vec<Tensor> = learner.vars.iter().map(|v| v.as_tensor().clone()).collect();
     let params = actor::policy::flatten(&tensors)?;
     let (mean, var) = norms.obs_mean_var();
     let reward_var = norms.reward.return_stats.var[0] as f32;
     let layout = WeightsLayout::new(learner.layout.clone());
-    header.admitted_pids = *admitted;
+    header.admitted_pids = roster.pids;
+    header.incarnations = roster.incarnations;
     ports.publish_weights(header, layout.len(), |payload| {
         layout.write(payload, &params, &mean, &var, reward_var)
     })?;
@@ -737,11 +737,21 @@ struct Received {
     pid: u32,
 }
 
+/// Who holds each actor id, as the weights header carries it.
+struct Roster {
+    pids: [u32; MAX_ACTORS],
+    incarnations: [u32; MAX_ACTORS],
+}
+
+/// How often the learner checks that actors started elsewhere are alive.
+const LIVENESS_CHECK_INTERVAL: Duration = Duration::from_millis(500);
+
 /// The process admitted for one actor id.
 #[derive(Debug, Clone, Copy)]
 struct Admitted {
     incarnation: u32,
     pid: u32,
+    node_id: u128,
 }
 
 /// The actors of the run and what the learner knows of them.
@@ -752,8 +762,11 @@ struct Fleet {
     max_restarts: u32,
     /// Admitted actors: id → incarnation.
     connected: BTreeMap<u32, Admitted>,
-    /// Current incarnation of each actor id the learner spawned.
+    /// Current incarnation of each actor id: processes that held the id before in this run.
     incarnations: Vec<u32>,
+    /// Whether a process was ever admitted under each id (an external actor's next one is a
+    /// replacement, a new incarnation).
+    ever_admitted: Vec<bool>,
     restarts: Vec<u32>,
     /// An actor was admitted or refused since the weights were last published: re-send them,
     /// so the newcomer gets its version and a refused one sees why.
@@ -775,12 +788,16 @@ struct ReceivedSnapshot {
 
 impl Fleet {
     /// The pid admitted for each actor id, as the weights header carries them.
-    fn admitted_pids(&self) -> [u32; MAX_ACTORS] {
-        let mut pids = [0; MAX_ACTORS];
+    fn roster(&self) -> Roster {
+        let mut roster = Roster {
+            pids: [0; MAX_ACTORS],
+            incarnations: [0; MAX_ACTORS],
+        };
         for (id, admitted) in &self.connected {
-            pids[*id as usize] = admitted.pid;
+            roster.pids[*id as usize] = admitted.pid;
         }
-        pids
+        roster.incarnations[..self.actors].copy_from_slice(&self.incarnations);
+        roster
     }
 
     fn new(actors: usize, external: bool, max_restarts: u32) -> Self {
@@ -790,12 +807,32 @@ impl Fleet {
             max_restarts,
             connected: BTreeMap::new(),
             incarnations: vec![0; actors],
+            ever_admitted: vec![false; actors],
             restarts: vec![0; actors],
             roster_changed: false,
             snapshots: BTreeMap::new(),
             pending_restores: Vec::new(),
             restore_version: 0,
         }
+    }
+
+    /// If the process admitted as `actor_id` is gone (its iceoryx2 node is dead), release its
+    /// resources and its id, so a replacement can be admitted; true when it was.
+    fn forget_if_dead(&mut self, ports: &LearnerPorts, actor_id: u32) -> bool {
+        let Some(admitted) = self.connected.get(&actor_id).copied() else {
+            return false;
+        };
+        if actor::transport::node_value_alive(&ports.config, admitted.node_id) {
+            return false;
+        }
+        warn!(
+            "actor {actor_id} (pid {}) is gone: its iceoryx2 node is dead; its id is free for a replacement",
+            admitted.pid
+        );
+        ports.cleanup_dead_nodes();
+        self.connected.remove(&actor_id);
+        self.roster_changed = true;
+        true
     }
 
     /// Hand `snapshots[id]` to the first process admitted as actor `id`, for `policy_version`.
@@ -887,11 +924,15 @@ impl Fleet {
                         None if self
                             .connected
                             .get(&hello.actor_id)
-                            .is_some_and(|a| a.pid == hello.pid) =>
+                            .is_some_and(|a| a.node_id == hello.node_id) =>
                         {
                             debug!(actor = hello.actor_id, pid = hello.pid, "repeated hello");
                         }
-                        None if self.connected.contains_key(&hello.actor_id) => {
+                        // A restarted actor (systemd, compose) may say hello before its dead
+                        // predecessor is noticed: only a live holder makes it a duplicate.
+                        None if self.connected.contains_key(&hello.actor_id)
+                            && !self.forget_if_dead(ports, hello.actor_id) =>
+                        {
                             warn!(
                                 actor = hello.actor_id,
                                 pid = hello.pid,
@@ -901,17 +942,29 @@ impl Fleet {
                             self.roster_changed = true;
                         }
                         None => {
+                            let id = hello.actor_id as usize;
+                            if self.external && self.ever_admitted[id] {
+                                self.incarnations[id] += 1;
+                            }
+                            self.ever_admitted[id] = true;
+                            // Spawned: the learner chose it; external: the count of admissions.
+                            let incarnation = if self.external {
+                                self.incarnations[id]
+                            } else {
+                                hello.incarnation
+                            };
                             info!(
                                 actor = hello.actor_id,
                                 pid = hello.pid,
-                                incarnation = hello.incarnation,
+                                incarnation,
                                 "actor admitted"
                             );
                             self.connected.insert(
                                 hello.actor_id,
                                 Admitted {
-                                    incarnation: hello.incarnation,
+                                    incarnation,
                                     pid: hello.pid,
+                                    node_id: hello.node_id,
                                 },
                             );
                             let pending = self
@@ -1037,12 +1090,13 @@ impl Fleet {
         timeout: Duration,
         stop: &AtomicBool,
         counters: &mut Counters,
-        republish: &dyn Fn(&[u32; MAX_ACTORS]) -> Result<(), LearnerError>,
+        republish: &dyn Fn(&Roster) -> Result<(), LearnerError>,
     ) -> Result<Option<Vec<Received>>, LearnerError> {
         self.roster_changed = false;
         let layout = RolloutLayout::new(env, steps);
         let mut received: BTreeMap<u32, Received> = BTreeMap::new();
         let mut last_progress = Instant::now();
+        let mut last_liveness_check = Instant::now();
         while received.len() < self.actors {
             if stop.load(Ordering::SeqCst) {
                 return Ok(None);
@@ -1092,9 +1146,17 @@ impl Fleet {
                 }
             })?;
             self.check_children(supervisor, ports, counters)?;
+            // Actors started elsewhere are nobody's children: their death shows in iceoryx2.
+            if self.external && last_liveness_check.elapsed() >= LIVENESS_CHECK_INTERVAL {
+                last_liveness_check = Instant::now();
+                let ids: Vec<u32> = self.connected.keys().copied().collect();
+                for id in ids {
+                    self.forget_if_dead(ports, id);
+                }
+            }
             if self.roster_changed {
                 self.roster_changed = false;
-                republish(&self.admitted_pids())?;
+                republish(&self.roster())?;
             }
             if last_progress.elapsed() > timeout {
                 let missing: Vec<u32> = (0..self.actors as u32)

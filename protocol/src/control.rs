@@ -21,6 +21,9 @@ pub struct ActorHello {
     pub obs_dim: u32,
     pub act_dim: u32,
     pub pid: u32,
+    /// The actor's iceoryx2 node id: which process it is even across PID namespaces, and how
+    /// the learner tells whether it is still alive.
+    pub node_id: u128,
 }
 
 /// Why an actor leaves.
@@ -129,6 +132,7 @@ mod tests {
             obs_dim: 28,
             act_dim: 8,
             pid: 1234,
+            node_id: u128::MAX - 5,
         })
     }
 

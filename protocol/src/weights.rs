@@ -26,7 +26,7 @@ pub enum Command {
 
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("ppo_weights_header_v3")]
+#[type_name("ppo_weights_header_v4")]
 pub struct WeightsHeader {
     pub protocol_version: u32,
     pub run_tag: u64,
@@ -52,6 +52,10 @@ pub struct WeightsHeader {
     /// once it finds its own pid here; one that finds another pid was refused (a duplicate id)
     /// and must exit.
     pub admitted_pids: [u32; MAX_ACTORS],
+    /// For each actor id, the incarnation its admitted process collects as: how many processes
+    /// held the id before in this run. It seeds the actor's random stream, so a replacement
+    /// (spawned, or restarted by systemd) never repeats its predecessor's draws.
+    pub incarnations: [u32; MAX_ACTORS],
 }
 
 // Arrays over 32 have no derived Default.
@@ -74,6 +78,7 @@ impl Default for WeightsHeader {
             norm_eps: 0.0,
             actors: 0,
             admitted_pids: [0; MAX_ACTORS],
+            incarnations: [0; MAX_ACTORS],
         }
     }
 }
@@ -85,6 +90,14 @@ impl WeightsHeader {
             .get(actor_id as usize)
             .copied()
             .filter(|pid| *pid != 0)
+    }
+
+    /// The incarnation `actor_id` collects as.
+    pub fn incarnation(&self, actor_id: u32) -> u32 {
+        self.incarnations
+            .get(actor_id as usize)
+            .copied()
+            .unwrap_or(0)
     }
 
     pub fn command(&self) -> Result<Command, ProtocolError> {
@@ -272,6 +285,7 @@ mod tests {
             norm_eps: 1e-8,
             actors: 2,
             admitted_pids: [0; MAX_ACTORS],
+            incarnations: [0; MAX_ACTORS],
         }
     }
 

@@ -469,6 +469,76 @@ fn external_run_survives_a_learner_crash() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+/// The systemd deployment through an actor crash: an external actor killed with SIGKILL is
+/// restarted under the same id (Restart=always); the learner sees the old one is dead, admits
+/// the new process as the id's next incarnation (a fresh seed) and finishes the run without a
+/// timeout.
+#[test]
+fn external_actor_crash_and_restart() {
+    let run_id = run_id("ext-actor");
+    let dir = scratch_dir();
+    let run_dir = dir.join("run");
+    let mut args = learner_args(&run_id, run_dir.to_str().unwrap(), "40960");
+    args.extend(["--external", "--batch-timeout-s", "20"]);
+    let actor_args = |id: &'static str| {
+        vec![
+            "--run-id",
+            run_id.as_str(),
+            "--actor-id",
+            id,
+            "--env",
+            "pendulum-swingup",
+            "--connect-timeout-s",
+            "60",
+        ]
+    };
+    let (learner, out, err) = spawn_logged(&learner_bin(), &args, &dir, "learner");
+    let (a0, _, _) = spawn_logged(&actor_bin(), &actor_args("0"), &dir, "actor0");
+    let a1 = spawn_logged(&actor_bin(), &actor_args("1"), &dir, "actor1");
+    wait_for_line(&err, "iteration=3 ", Duration::from_secs(60));
+    let killed = a0.id();
+    signal(killed, libc::SIGKILL);
+    drop(a0);
+    let a0 = spawn_logged(&actor_bin(), &actor_args("0"), &dir, "actor0-restarted");
+    let finished = wait_with_timeout(learner, Duration::from_secs(120), &out, &err);
+    assert!(
+        finished.status.success(),
+        "learner failed:\n{}",
+        finished.stderr
+    );
+    assert!(
+        finished
+            .stderr
+            .contains(&format!("actor 0 (pid {killed}) is gone")),
+        "{}",
+        finished.stderr
+    );
+    let (restarted, o, e) = a0;
+    let restarted = wait_with_timeout(restarted, Duration::from_secs(30), &o, &e);
+    assert!(restarted.status.success(), "{}", restarted.stderr);
+    // Incarnation 1: a random stream of its own, not a replay of its predecessor's.
+    assert!(
+        restarted
+            .stderr
+            .contains("counts this process as a replacement: a fresh random stream"),
+        "{}",
+        restarted.stderr
+    );
+    let (other, o, e) = a1;
+    let other = wait_with_timeout(other, Duration::from_secs(30), &o, &e);
+    assert!(other.status.success(), "actor failed:\n{}", other.stderr);
+    let metrics = read_metrics(&run_dir);
+    assert_eq!(metrics.last().unwrap()["global_step"], 40960);
+    let pids: std::collections::BTreeSet<u64> = metrics
+        .iter()
+        .map(|m| m["system/actor_pids"][0].as_u64().unwrap())
+        .collect();
+    assert_eq!(pids.len(), 2, "actor 0's batches came from {pids:?}");
+    assert!(pids.contains(&u64::from(killed)));
+    assert_no_leftovers(&run_id);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
 /// `--auto-resume`, as the service units start the learner: the same command starts the run
 /// when its directory holds no checkpoint and continues it when it does, with the result of an
 /// uninterrupted run.
