@@ -405,7 +405,7 @@ mod tests {
         let message = protocol::ActorMessage::Snapshot {
             actor_id: 63,
             incarnation: u32::MAX,
-            pid: u32::MAX,
+            node_id: u128::MAX,
             policy_version: u64::MAX,
             state: snapshot.encode(),
         };

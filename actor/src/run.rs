@@ -1,5 +1,6 @@
-//! The actor process: say hello, then wait for weights → collect T steps → publish, until the
-//! learner says stop or disappears.
+//! The actor process: say hello and wait for weights that admit it (a resumed learner first
+//! hands over the episode this actor id had in progress), then weights → collect T steps →
+//! snapshot and publish, until the learner says stop or disappears.
 
 use crate::env;
 use crate::policy::{ActorCritic, PolicyRunner};
@@ -73,6 +74,8 @@ struct Ports {
     control: ControlPublisher,
     notifier: EventNotifier,
     listener: EventListener,
+    /// This actor's iceoryx2 node id: its identity towards the learner.
+    node_id: u128,
 }
 
 /// Run one actor until it is told to stop. `Ok` is a clean exit.
@@ -101,6 +104,7 @@ pub fn run(opts: &ActorOptions) -> Result<ActorExit, ActorError> {
         .transpose()
         .map_err(|e| TransportError::new("restore subscriber", e))?;
     let ports = Ports {
+        node_id: node.id().value(),
         weights: services
             .weights
             .subscriber_builder()
@@ -133,7 +137,7 @@ pub fn run(opts: &ActorOptions) -> Result<ActorExit, ActorError> {
         obs_dim: opts.env.obs_dim() as u32,
         act_dim: opts.env.act_dim() as u32,
         pid: std::process::id(),
-        node_id: node.id().value(),
+        node_id: ports.node_id,
     });
     // The learner this actor serves: once it is gone, so is the actor (even if a restarted
     // learner takes the same name).
@@ -177,7 +181,9 @@ pub fn run(opts: &ActorOptions) -> Result<ActorExit, ActorError> {
             }
             // The learner sent a snapshot (if it has one) before the weights that admitted us.
             if let Some(restore) = &restore {
-                if let Some(restored) = take_restore(opts, restore, header.policy_version)? {
+                if let Some(restored) =
+                    take_restore(opts, ports.node_id, restore, header.policy_version)?
+                {
                     collector = restored;
                 }
             }
@@ -218,7 +224,7 @@ pub fn run(opts: &ActorOptions) -> Result<ActorExit, ActorError> {
         let snapshot = ActorMessage::Snapshot {
             actor_id: opts.actor_id,
             incarnation,
-            pid: std::process::id(),
+            node_id: ports.node_id,
             policy_version: header.policy_version,
             state: collector.snapshot().encode(),
         };
@@ -244,6 +250,7 @@ pub fn run(opts: &ActorOptions) -> Result<ActorExit, ActorError> {
             non_finite_steps: summary.non_finite_steps,
             collect_seconds,
             pid: std::process::id(),
+            node_id: ports.node_id,
         };
         sample
             .send()
@@ -312,6 +319,7 @@ fn send_control_bytes(ports: &Ports, bytes: &[u8]) -> Result<(), TransportError>
 /// fresh episode goes on, and the log says why).
 fn take_restore(
     opts: &ActorOptions,
+    node_id: u128,
     restore: &RestoreSubscriber,
     policy_version: u64,
 ) -> Result<Option<Collector>, ActorError> {
@@ -323,14 +331,14 @@ fn take_restore(
         match RestoreMessage::decode(sample.payload()) {
             Ok(m)
                 if m.actor_id == opts.actor_id
-                    && m.pid == std::process::id()
+                    && m.node_id == node_id
                     && m.policy_version == policy_version =>
             {
                 found = Some(m)
             }
             Ok(m) => debug!(
                 actor = opts.actor_id,
-                pid = m.pid,
+                node_id = m.node_id,
                 policy_version = m.policy_version,
                 "a snapshot meant for another process or version; ignored"
             ),
@@ -452,8 +460,8 @@ fn receive_latest_weights(
             actors: header.actors,
         });
     }
-    match header.admitted_pid(opts.actor_id) {
-        Some(pid) if pid != std::process::id() => {
+    match header.admitted(opts.actor_id) {
+        Some((node, pid)) if node != ports.node_id => {
             return Err(ActorError::DuplicateId {
                 actor_id: opts.actor_id,
                 pid,

@@ -2,6 +2,7 @@
 //! and control messages, publishes weights, and hands a resumed actor its episode snapshot.
 
 use actor::transport::*;
+use iceoryx2::port::ReceiveError;
 use iceoryx2::prelude::*;
 use protocol::{
     ActorMessage, EventKind, ProtocolError, RestoreMessage, RolloutHeader, RunNames, WeightsHeader,
@@ -27,6 +28,19 @@ pub struct LearnerPorts {
 pub struct Wakeup {
     pub rollouts: bool,
     pub control: bool,
+}
+
+/// A receive error: fatal, unless it is a connection to a sender that failed, which a dying or
+/// just-cleaned-up actor causes; that one is logged and the next receive tries again (what the
+/// actor sent is lost with it, and the batch deadline covers an actor that stays silent).
+fn passing_failure(what: &str, error: ReceiveError) -> Result<(), TransportError> {
+    match error {
+        ReceiveError::ConnectionFailure(_) => {
+            tracing::warn!("{what}: {error:?}; an actor's ports went away, receiving again later");
+            Ok(())
+        }
+        ReceiveError::ExceedsMaxBorrows => Err(TransportError::new(what, error)),
+    }
 }
 
 /// How long a restarted learner waits for the previous processes of its run to leave.
@@ -211,15 +225,16 @@ impl LearnerPorts {
         mut on_batch: impl FnMut(&RolloutHeader, &[f32]),
     ) -> Result<usize, TransportError> {
         let mut count = 0;
-        while let Some(sample) = self
-            .rollouts
-            .receive()
-            .map_err(|e| TransportError::new("rollout receive", e))?
-        {
-            on_batch(sample.user_header(), sample.payload());
-            count += 1;
+        loop {
+            match self.rollouts.receive() {
+                Ok(Some(sample)) => {
+                    on_batch(sample.user_header(), sample.payload());
+                    count += 1;
+                }
+                Ok(None) => return Ok(count),
+                Err(e) => return passing_failure("rollout receive", e).map(|()| count),
+            }
         }
-        Ok(count)
     }
 
     /// Every pending control message, decoded (or the reason it could not be).
@@ -227,14 +242,13 @@ impl LearnerPorts {
         &self,
     ) -> Result<Vec<Result<ActorMessage, ProtocolError>>, TransportError> {
         let mut messages = Vec::new();
-        while let Some(sample) = self
-            .control
-            .receive()
-            .map_err(|e| TransportError::new("control receive", e))?
-        {
-            messages.push(ActorMessage::decode(sample.payload()));
+        loop {
+            match self.control.receive() {
+                Ok(Some(sample)) => messages.push(ActorMessage::decode(sample.payload())),
+                Ok(None) => return Ok(messages),
+                Err(e) => return passing_failure("control receive", e).map(|()| messages),
+            }
         }
-        Ok(messages)
     }
 
     /// Remove the ports and files of dead actor processes (call after reaping them), so a

@@ -310,7 +310,8 @@ pub fn train(
                 .flat_map(|r| r.episodes.iter().copied())
                 .collect();
             let actor_pids: Vec<u32> = rollouts.iter().map(|r| r.pid).collect();
-            actor_snapshots = fleet.take_snapshots(version, &actor_pids);
+            let actor_nodes: Vec<u128> = rollouts.iter().map(|r| r.node_id).collect();
+            actor_snapshots = fleet.take_snapshots(version, &actor_nodes);
             let actor_collect_s = rollouts
                 .iter()
                 .map(|r| f64::from(r.collect_seconds))
@@ -570,6 +571,7 @@ fn weights_header(
         norm_eps: ppo.norm_eps as f32,
         actors: config.system().actors as u32,
         admitted_pids: [0; MAX_ACTORS],
+        admitted_nodes: [0; MAX_ACTORS],
         incarnations: [0; MAX_ACTORS],
     }
 }
@@ -589,6 +591,7 @@ fn publish_weights(
     let reward_var = norms.reward.return_stats.var[0] as f32;
     let layout = WeightsLayout::new(learner.layout.clone());
     header.admitted_pids = roster.pids;
+    header.admitted_nodes = roster.nodes;
     header.incarnations = roster.incarnations;
     ports.publish_weights(header, layout.len(), |payload| {
         layout.write(payload, &params, &mean, &var, reward_var)
@@ -735,11 +738,13 @@ struct Received {
     collect_seconds: f32,
     /// The process that produced the batch.
     pid: u32,
+    node_id: u128,
 }
 
 /// Who holds each actor id, as the weights header carries it.
 struct Roster {
     pids: [u32; MAX_ACTORS],
+    nodes: [u128; MAX_ACTORS],
     incarnations: [u32; MAX_ACTORS],
 }
 
@@ -777,24 +782,29 @@ struct Fleet {
     /// that id, to continue with when collecting `restore_version`.
     pending_restores: Vec<Option<Vec<u8>>>,
     restore_version: u64,
+    /// An actor was found dead: clean its iceoryx2 resources once what it sent is received
+    /// (cleaning first would cut off a batch it completed before dying).
+    dead_nodes_to_clean: bool,
 }
 
 /// An actor's state after its batch of `policy_version` (see `ActorMessage::Snapshot`).
 struct ReceivedSnapshot {
-    pid: u32,
+    node_id: u128,
     policy_version: u64,
     state: Vec<u8>,
 }
 
 impl Fleet {
-    /// The pid admitted for each actor id, as the weights header carries them.
+    /// The process admitted for each actor id, as the weights header carries them.
     fn roster(&self) -> Roster {
         let mut roster = Roster {
             pids: [0; MAX_ACTORS],
+            nodes: [0; MAX_ACTORS],
             incarnations: [0; MAX_ACTORS],
         };
         for (id, admitted) in &self.connected {
             roster.pids[*id as usize] = admitted.pid;
+            roster.nodes[*id as usize] = admitted.node_id;
         }
         roster.incarnations[..self.actors].copy_from_slice(&self.incarnations);
         roster
@@ -813,11 +823,13 @@ impl Fleet {
             snapshots: BTreeMap::new(),
             pending_restores: Vec::new(),
             restore_version: 0,
+            dead_nodes_to_clean: false,
         }
     }
 
     /// If the process admitted as `actor_id` is gone (its iceoryx2 node is dead), release its
-    /// resources and its id, so a replacement can be admitted; true when it was.
+    /// id, so a replacement can be admitted, and mark its resources for cleaning; true when it
+    /// was.
     fn forget_if_dead(&mut self, ports: &LearnerPorts, actor_id: u32) -> bool {
         let Some(admitted) = self.connected.get(&actor_id).copied() else {
             return false;
@@ -829,7 +841,7 @@ impl Fleet {
             "actor {actor_id} (pid {}) is gone: its iceoryx2 node is dead; its id is free for a replacement",
             admitted.pid
         );
-        ports.cleanup_dead_nodes();
+        self.dead_nodes_to_clean = true;
         self.connected.remove(&actor_id);
         self.roster_changed = true;
         true
@@ -841,15 +853,15 @@ impl Fleet {
         self.pending_restores = snapshots;
     }
 
-    /// Each actor's snapshot taken right after its batch of `version`, which the process
-    /// `pids[id]` produced; `None` where that snapshot did not arrive.
-    fn take_snapshots(&mut self, version: u64, pids: &[u32]) -> Vec<Option<Vec<u8>>> {
+    /// Each actor's snapshot taken right after its batch of `version`, which the process with
+    /// node id `nodes[id]` produced; `None` where that snapshot did not arrive.
+    fn take_snapshots(&mut self, version: u64, nodes: &[u128]) -> Vec<Option<Vec<u8>>> {
         (0..self.actors as u32)
             .map(|id| {
                 self.snapshots
                     .remove(&id)
                     .filter(|s| {
-                        s.policy_version == version && pids.get(id as usize) == Some(&s.pid)
+                        s.policy_version == version && nodes.get(id as usize) == Some(&s.node_id)
                     })
                     .map(|s| s.state)
             })
@@ -975,7 +987,7 @@ impl Fleet {
                                 // Sent before the weights that admit it, so it is there first.
                                 ports.publish_restore(&RestoreMessage {
                                     actor_id: hello.actor_id,
-                                    pid: hello.pid,
+                                    node_id: hello.node_id,
                                     policy_version: self.restore_version,
                                     state,
                                 })?;
@@ -1007,16 +1019,20 @@ impl Fleet {
                 }
                 Ok(ActorMessage::Snapshot {
                     actor_id,
-                    pid,
+                    node_id,
                     policy_version,
                     state,
                     ..
                 }) => {
-                    if self.connected.get(&actor_id).is_some_and(|a| a.pid == pid) {
+                    if self
+                        .connected
+                        .get(&actor_id)
+                        .is_some_and(|a| a.node_id == node_id)
+                    {
                         self.snapshots.insert(
                             actor_id,
                             ReceivedSnapshot {
-                                pid,
+                                node_id,
                                 policy_version,
                                 state,
                             },
@@ -1113,7 +1129,7 @@ impl Fleet {
                 match verdict {
                     Ok(view)
                         if !received.contains_key(&header.actor_id)
-                            && self.connected.get(&header.actor_id).is_some_and(|a| a.pid == header.pid) =>
+                            && self.connected.get(&header.actor_id).is_some_and(|a| a.node_id == header.node_id) =>
                     {
                         counters.consumed += 1;
                         counters.non_finite_steps += u64::from(header.non_finite_steps);
@@ -1127,6 +1143,7 @@ impl Fleet {
                                 episodes,
                                 collect_seconds: header.collect_seconds,
                                 pid: header.pid,
+                                node_id: header.node_id,
                             },
                         );
                         last_progress = Instant::now();
@@ -1145,6 +1162,9 @@ impl Fleet {
                     }
                 }
             })?;
+            if std::mem::take(&mut self.dead_nodes_to_clean) {
+                ports.cleanup_dead_nodes();
+            }
             self.check_children(supervisor, ports, counters)?;
             // Actors started elsewhere are nobody's children: their death shows in iceoryx2.
             if self.external && last_liveness_check.elapsed() >= LIVENESS_CHECK_INTERVAL {

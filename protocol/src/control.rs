@@ -51,7 +51,8 @@ pub enum ActorMessage {
     Snapshot {
         actor_id: u32,
         incarnation: u32,
-        pid: u32,
+        /// The sender's iceoryx2 node id (see [`ActorHello::node_id`]).
+        node_id: u128,
         policy_version: u64,
         state: Vec<u8>,
     },
@@ -62,8 +63,8 @@ pub enum ActorMessage {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct RestoreMessage {
     pub actor_id: u32,
-    /// The admitted process it is meant for.
-    pub pid: u32,
+    /// The iceoryx2 node id of the admitted process it is meant for.
+    pub node_id: u128,
     pub policy_version: u64,
     pub state: Vec<u8>,
 }
@@ -154,7 +155,7 @@ mod tests {
             ActorMessage::Snapshot {
                 actor_id: 1,
                 incarnation: 0,
-                pid: 77,
+                node_id: 77,
                 policy_version: 12,
                 state: vec![7; 1000 * 8 * 4 + 256],
             },
@@ -171,7 +172,7 @@ mod tests {
     fn restore_messages_round_trip() {
         let message = RestoreMessage {
             actor_id: 2,
-            pid: 99,
+            node_id: 99,
             policy_version: 10,
             state: vec![3; 1000 * 8 * 4 + 256],
         };
@@ -191,7 +192,7 @@ mod tests {
         let message = ActorMessage::Snapshot {
             actor_id: 0,
             incarnation: 0,
-            pid: 1,
+            node_id: 1,
             policy_version: 0,
             state: vec![0; MAX_CONTROL_BYTES],
         };

@@ -31,4 +31,4 @@ pub use services::{EventKind, RunNames};
 pub use weights::{Command, WeightsHeader, WeightsLayout, MAX_ACTORS, MAX_HIDDEN_LAYERS};
 
 /// Version of every layout in this crate; a peer with another version is refused.
-pub const PROTOCOL_VERSION: u32 = 4;
+pub const PROTOCOL_VERSION: u32 = 5;

@@ -11,7 +11,7 @@ use iceoryx2::prelude::ZeroCopySend;
 
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("ppo_rollout_header_v2")]
+#[type_name("ppo_rollout_header_v3")]
 pub struct RolloutHeader {
     pub protocol_version: u32,
     /// [`crate::services::run_tag`] of the run id, so a stray publisher of another run is refused.
@@ -35,9 +35,12 @@ pub struct RolloutHeader {
     pub non_finite_steps: u32,
     /// Seconds the actor spent stepping (simulator + policy) for this batch.
     pub collect_seconds: f32,
-    /// The actor's process id: the learner only takes batches from the admitted process of
-    /// each actor id (a duplicate started by mistake is ignored).
+    /// The actor's process id, for the logs and metrics.
     pub pid: u32,
+    /// The actor's iceoryx2 node id: the learner only takes batches from the admitted process of
+    /// each actor id (a duplicate started by mistake is ignored). Unlike the pid, unique across
+    /// PID namespaces (containers).
+    pub node_id: u128,
 }
 
 impl RolloutHeader {
@@ -301,6 +304,7 @@ mod tests {
             non_finite_steps: 0,
             collect_seconds: 0.1,
             pid: 77,
+            node_id: 99,
         }
     }
 

@@ -26,7 +26,7 @@ pub enum Command {
 
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("ppo_weights_header_v4")]
+#[type_name("ppo_weights_header_v5")]
 pub struct WeightsHeader {
     pub protocol_version: u32,
     pub run_tag: u64,
@@ -52,6 +52,9 @@ pub struct WeightsHeader {
     /// once it finds its own pid here; one that finds another pid was refused (a duplicate id)
     /// and must exit.
     pub admitted_pids: [u32; MAX_ACTORS],
+    /// For each actor id, the iceoryx2 node id of the admitted process (0 = none yet): what an
+    /// actor compares with its own, since pids repeat across containers.
+    pub admitted_nodes: [u128; MAX_ACTORS],
     /// For each actor id, the incarnation its admitted process collects as: how many processes
     /// held the id before in this run. It seeds the actor's random stream, so a replacement
     /// (spawned, or restarted by systemd) never repeats its predecessor's draws.
@@ -78,18 +81,18 @@ impl Default for WeightsHeader {
             norm_eps: 0.0,
             actors: 0,
             admitted_pids: [0; MAX_ACTORS],
+            admitted_nodes: [0; MAX_ACTORS],
             incarnations: [0; MAX_ACTORS],
         }
     }
 }
 
 impl WeightsHeader {
-    /// The pid admitted for `actor_id`, if any.
-    pub fn admitted_pid(&self, actor_id: u32) -> Option<u32> {
-        self.admitted_pids
-            .get(actor_id as usize)
-            .copied()
-            .filter(|pid| *pid != 0)
+    /// The node id and pid of the process admitted for `actor_id`, if any.
+    pub fn admitted(&self, actor_id: u32) -> Option<(u128, u32)> {
+        let id = actor_id as usize;
+        let node = self.admitted_nodes.get(id).copied().filter(|n| *n != 0)?;
+        Some((node, self.admitted_pids[id]))
     }
 
     /// The incarnation `actor_id` collects as.
@@ -285,6 +288,7 @@ mod tests {
             norm_eps: 1e-8,
             actors: 2,
             admitted_pids: [0; MAX_ACTORS],
+            admitted_nodes: [0; MAX_ACTORS],
             incarnations: [0; MAX_ACTORS],
         }
     }

@@ -68,6 +68,7 @@ fn nan_batch_is_discarded_and_counted() {
                 act_dim: 1,
                 steps: steps as u32,
                 pid: std::process::id(),
+                node_id: node.id().value(),
                 ..RolloutHeader::default()
             };
             sample.send().unwrap();
