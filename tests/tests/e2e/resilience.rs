@@ -24,6 +24,23 @@ fn learner_args<'a>(run_id: &'a str, run_dir: &'a str, steps: &'a str) -> Vec<&'
     ]
 }
 
+/// An actor started elsewhere, as `deploy/systemd/actor@.service` starts it (with the seed of
+/// `learner_args`, so its data matches a spawned actor's).
+fn unit_actor_args<'a>(run_id: &'a str, actor_id: &'a str) -> Vec<&'a str> {
+    vec![
+        "--run-id",
+        run_id,
+        "--actor-id",
+        actor_id,
+        "--env",
+        "pendulum-swingup",
+        "--seed",
+        "3",
+        "--connect-timeout-s",
+        "120",
+    ]
+}
+
 fn last_metrics(run_dir: &Path) -> serde_json::Value {
     read_metrics(run_dir).pop().expect("at least one iteration")
 }
@@ -334,20 +351,7 @@ fn external_actors_as_systemd_starts_them() {
     let mut args = learner_args(&run_id, run_dir.to_str().unwrap(), "20480");
     args.push("--external");
     let (learner, out, err) = spawn_logged(&learner_bin(), &args, &dir, "learner");
-    let actor_args = |id: &'static str| {
-        vec![
-            "--run-id",
-            run_id.as_str(),
-            "--actor-id",
-            id,
-            "--env",
-            "pendulum-swingup",
-            "--seed",
-            "1",
-            "--connect-timeout-s",
-            "120",
-        ]
-    };
+    let actor_args = |id: &'static str| unit_actor_args(&run_id, id);
     let (a0, a0_out, a0_err) = spawn_logged(&actor_bin(), &actor_args("0"), &dir, "actor0");
     wait_for_line(&err, "actor admitted actor=0", Duration::from_secs(60));
     let (dup, dup_out, dup_err) =
@@ -398,20 +402,7 @@ fn external_run_survives_a_learner_crash() {
     let run_dir = dir.join("run");
     let mut args = learner_args(&run_id, run_dir.to_str().unwrap(), RESUME_STEPS);
     args.extend(["--external", "--auto-resume", "--checkpoint-every", "2"]);
-    let actor_args = |id: &'static str| {
-        vec![
-            "--run-id",
-            run_id.as_str(),
-            "--actor-id",
-            id,
-            "--env",
-            "pendulum-swingup",
-            "--seed",
-            "3",
-            "--connect-timeout-s",
-            "120",
-        ]
-    };
+    let actor_args = |id: &'static str| unit_actor_args(&run_id, id);
     let start_actors = |session: &str| {
         ["0", "1"].map(|id| {
             spawn_logged(
@@ -480,18 +471,7 @@ fn external_actor_crash_and_restart() {
     let run_dir = dir.join("run");
     let mut args = learner_args(&run_id, run_dir.to_str().unwrap(), "40960");
     args.extend(["--external", "--batch-timeout-s", "20"]);
-    let actor_args = |id: &'static str| {
-        vec![
-            "--run-id",
-            run_id.as_str(),
-            "--actor-id",
-            id,
-            "--env",
-            "pendulum-swingup",
-            "--connect-timeout-s",
-            "60",
-        ]
-    };
+    let actor_args = |id: &'static str| unit_actor_args(&run_id, id);
     let (learner, out, err) = spawn_logged(&learner_bin(), &args, &dir, "learner");
     let (a0, _, _) = spawn_logged(&actor_bin(), &actor_args("0"), &dir, "actor0");
     let a1 = spawn_logged(&actor_bin(), &actor_args("1"), &dir, "actor1");
