@@ -138,6 +138,7 @@ pub fn run(opts: &ActorOptions) -> Result<ActorExit, ActorError> {
         act_dim: opts.env.act_dim() as u32,
         pid: std::process::id(),
         node_id: ports.node_id,
+        pid_namespace: transport::pid_namespace(),
     });
     // The learner this actor serves: once it is gone, so is the actor (even if a restarted
     // learner takes the same name).

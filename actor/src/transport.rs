@@ -292,6 +292,18 @@ pub fn find_alive_node(config: &Config, name: &str) -> Option<UniqueNodeId> {
     found
 }
 
+/// The inode of this process's PID namespace, from `/proc/self/ns/pid` ("pid:[N]"); 0 where
+/// it cannot be read. Two processes with the same one see the same pids.
+pub fn pid_namespace() -> u64 {
+    std::fs::read_link("/proc/self/ns/pid")
+        .ok()
+        .and_then(|link| {
+            let text = link.to_string_lossy().into_owned();
+            text.strip_prefix("pid:[")?.strip_suffix(']')?.parse().ok()
+        })
+        .unwrap_or(0)
+}
+
 /// Whether the node with id `value` (a [`UniqueNodeId::value`]) is alive; a node that is dead
 /// or already cleaned up is not.
 pub fn node_value_alive(config: &Config, value: u128) -> bool {

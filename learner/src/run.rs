@@ -757,6 +757,8 @@ struct Admitted {
     incarnation: u32,
     pid: u32,
     node_id: u128,
+    /// The actor's PID namespace is the learner's: `pid` may be signalled from here.
+    same_pid_namespace: bool,
 }
 
 /// The actors of the run and what the learner knows of them.
@@ -845,6 +847,61 @@ impl Fleet {
         self.connected.remove(&actor_id);
         self.roster_changed = true;
         true
+    }
+
+    /// Actors started elsewhere that sent no batch of `version` within `timeout`: killed when
+    /// they are on this host's PID namespace (their service manager restarts them and the
+    /// replacement is admitted once the node is seen dead), within the restart budget;
+    /// otherwise the run ends with the timeout, since nothing here can replace them.
+    fn kill_hung_external(
+        &mut self,
+        ports: &LearnerPorts,
+        missing: &[u32],
+        version: u64,
+        timeout: Duration,
+    ) -> Result<(), LearnerError> {
+        let timed_out = |detail: String| LearnerError::Timeout {
+            what: format!("batches of policy version {version} from actors {missing:?}{detail}"),
+            seconds: timeout.as_secs_f64(),
+        };
+        for &id in missing {
+            let Some(admitted) = self.connected.get(&id).copied() else {
+                return Err(timed_out(format!(" (actor {id} never connected)")));
+            };
+            if !admitted.same_pid_namespace {
+                return Err(timed_out(format!(
+                    " (actor {id}, pid {}, runs in another PID namespace and cannot be stopped from here)",
+                    admitted.pid
+                )));
+            }
+            if self.restarts[id as usize] >= self.max_restarts {
+                return Err(LearnerError::ActorDied {
+                    actor_id: id,
+                    status: "hung".into(),
+                    why: format!(
+                        "it was already replaced {} times (system.max_actor_restarts)",
+                        self.max_restarts
+                    ),
+                });
+            }
+            // Checked just before the signal: a live node means the pid is still that process.
+            if !actor::transport::node_value_alive(&ports.config, admitted.node_id) {
+                continue;
+            }
+            warn!(
+                actor = id,
+                version,
+                "no batch within {:.0} s: killing the actor (pid {}) as hung; its service manager restarts it",
+                timeout.as_secs_f64(),
+                admitted.pid
+            );
+            // SAFETY: kill(2) with a pid and a signal number has no memory-safety preconditions.
+            unsafe {
+                libc::kill(admitted.pid as libc::pid_t, libc::SIGKILL);
+            }
+            self.restarts[id as usize] += 1;
+        }
+        Ok(())
     }
 
     /// Hand `snapshots[id]` to the first process admitted as actor `id`, for `policy_version`.
@@ -977,6 +1034,8 @@ impl Fleet {
                                     incarnation,
                                     pid: hello.pid,
                                     node_id: hello.node_id,
+                                    same_pid_namespace: hello.pid_namespace != 0
+                                        && hello.pid_namespace == actor::transport::pid_namespace(),
                                 },
                             );
                             let pending = self
@@ -1183,12 +1242,9 @@ impl Fleet {
                     .filter(|id| !received.contains_key(id))
                     .collect();
                 if self.external {
-                    return Err(LearnerError::Timeout {
-                        what: format!(
-                            "batches of policy version {version} from actors {missing:?}"
-                        ),
-                        seconds: timeout.as_secs_f64(),
-                    });
+                    self.kill_hung_external(ports, &missing, version, timeout)?;
+                    last_progress = Instant::now();
+                    continue;
                 }
                 for id in missing {
                     warn!(

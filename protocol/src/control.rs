@@ -24,6 +24,9 @@ pub struct ActorHello {
     /// The actor's iceoryx2 node id: which process it is even across PID namespaces, and how
     /// the learner tells whether it is still alive.
     pub node_id: u128,
+    /// The inode of the actor's PID namespace (0 if unknown): only when it is the learner's does
+    /// `pid` name the same process there, so the learner may signal it.
+    pub pid_namespace: u64,
 }
 
 /// Why an actor leaves.
@@ -134,6 +137,7 @@ mod tests {
             act_dim: 8,
             pid: 1234,
             node_id: u128::MAX - 5,
+            pid_namespace: 4_026_531_836,
         })
     }
 

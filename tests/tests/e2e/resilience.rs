@@ -519,6 +519,59 @@ fn external_actor_crash_and_restart() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+/// The systemd deployment with a hung actor: an external actor stopped with SIGSTOP misses the
+/// batch deadline; the learner (same PID namespace, as under systemd) kills it, the test restarts
+/// it as Restart=always would, and the run finishes.
+#[test]
+fn external_hung_actor_is_killed_and_replaced() {
+    let run_id = run_id("ext-hung");
+    let dir = scratch_dir();
+    let run_dir = dir.join("run");
+    let mut args = learner_args(&run_id, run_dir.to_str().unwrap(), "20480");
+    args.extend(["--external", "--batch-timeout-s", "3"]);
+    let (learner, out, err) = spawn_logged(&learner_bin(), &args, &dir, "learner");
+    let (hung, hung_out, hung_err) =
+        spawn_logged(&actor_bin(), &unit_actor_args(&run_id, "0"), &dir, "actor0");
+    let a1 = spawn_logged(&actor_bin(), &unit_actor_args(&run_id, "1"), &dir, "actor1");
+    wait_for_line(&err, "iteration=2 ", Duration::from_secs(60));
+    let hung_pid = hung.id();
+    signal(hung_pid, libc::SIGSTOP);
+    let hung = wait_with_timeout(hung, Duration::from_secs(30), &hung_out, &hung_err);
+    use std::os::unix::process::ExitStatusExt;
+    assert_eq!(
+        hung.status.signal(),
+        Some(libc::SIGKILL),
+        "{:?}",
+        hung.status
+    );
+    let a0 = spawn_logged(
+        &actor_bin(),
+        &unit_actor_args(&run_id, "0"),
+        &dir,
+        "actor0-restarted",
+    );
+    let finished = wait_with_timeout(learner, Duration::from_secs(120), &out, &err);
+    assert!(
+        finished.status.success(),
+        "learner failed:\n{}",
+        finished.stderr
+    );
+    assert!(
+        finished
+            .stderr
+            .contains(&format!("killing the actor (pid {hung_pid}) as hung")),
+        "{}",
+        finished.stderr
+    );
+    for (child, o, e) in [a0, a1] {
+        let actor = wait_with_timeout(child, Duration::from_secs(30), &o, &e);
+        assert!(actor.status.success(), "actor failed:\n{}", actor.stderr);
+    }
+    assert_eq!(last_metrics(&run_dir)["global_step"], 20480);
+    assert_no_leftovers(&run_id);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
 /// `--auto-resume`, as the service units start the learner: the same command starts the run
 /// when its directory holds no checkpoint and continues it when it does, with the result of an
 /// uninterrupted run.
