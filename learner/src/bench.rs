@@ -216,6 +216,11 @@ pub fn run(args: &BenchArgs) -> Result<BenchReport, BenchError> {
     rayon_threads.restore();
     let default_threads = candle_core::utils::get_num_threads();
     let default_s = update_seconds(&config, sizes.update_iterations)?;
+    // The training run uses the threads `learner` picks by default (automatic: one, unless the
+    // caller set RAYON_NUM_THREADS).
+    if rayon_threads.original.is_none() {
+        rayon_threads.set("1");
+    }
     let train = train_throughput(sizes.train_iterations, actor_binary)?;
     Ok(BenchReport {
         quick: args.quick,

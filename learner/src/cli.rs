@@ -284,7 +284,7 @@ pub struct SystemFlags {
     /// Restarts of failed actors before the run gives up.
     #[arg(long)]
     pub max_actor_restarts: Option<u32>,
-    /// Threads of the learner's tensor work; 0 = automatic.
+    /// Threads of the learner's tensor work; 0 = automatic (RAYON_NUM_THREADS if set, else 1).
     #[arg(long)]
     pub learner_threads: Option<usize>,
 }

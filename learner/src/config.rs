@@ -409,7 +409,8 @@ pub struct SystemConfig {
     pub batch_timeout_s: f64,
     /// Restarts of crashed or hung actors before the run gives up.
     pub max_actor_restarts: u32,
-    /// Threads of the learner's tensor work; 0 = automatic (one: these networks are too small for a pool).
+    /// Threads of the learner's tensor work; 0 = automatic (`RAYON_NUM_THREADS` if set, else one:
+    /// these networks are too small for a pool).
     pub learner_threads: usize,
 }
 
@@ -1286,7 +1287,7 @@ const NAMES: &[NameRow] = &[
     row("system.progress", "—", "—", "—", &[], "progress bar: auto, always or never"),
     row("system.batch_timeout_s", "—", "—", "—", &[], "seconds without a batch before an actor counts as hung"),
     row("system.max_actor_restarts", "—", "—", "—", &[], "restarts of failed actors before the run gives up"),
-    row("system.learner_threads", "—", "—", "—", &[], "threads of the learner's tensor work; 0 = automatic (1: the networks are too small for a pool)"),
+    row("system.learner_threads", "—", "—", "—", &[], "threads of the learner's tensor work; 0 = automatic (RAYON_NUM_THREADS if set, else 1: the networks are too small for a pool)"),
 ];
 
 /// Every config field with its names in the PPO paper, SB3 and CleanRL, in the order of the TOML file.

@@ -57,11 +57,13 @@ fn train_command(cli: &Cli) -> ExitCode {
     };
     let json = config.system().log_format == LogFormat::Json;
     actor::logging::init(json);
-    if config.system().learner_threads > 0 {
-        std::env::set_var(
-            "RAYON_NUM_THREADS",
-            config.system().learner_threads.to_string(),
-        );
+    // Automatic (0) keeps a RAYON_NUM_THREADS the caller set, else one thread: for these layer
+    // widths a pool costs more than it saves (`learner bench` measures both). Set before any
+    // candle call.
+    match config.system().learner_threads {
+        0 if std::env::var_os("RAYON_NUM_THREADS").is_some() => {}
+        0 => std::env::set_var("RAYON_NUM_THREADS", "1"),
+        n => std::env::set_var("RAYON_NUM_THREADS", n.to_string()),
     }
     let progress = match config.system().progress {
         Progress::Always => true,
