@@ -5,7 +5,7 @@
 use crate::env;
 use crate::policy::{ActorCritic, PolicyRunner};
 use crate::rng::Rng;
-use crate::rollout::{Collector, CollectorSnapshot, ObsNormalization, RestoreError};
+use crate::rollout::{Collector, CollectorSnapshot, ObsNormalization};
 use crate::transport::{self, *};
 use candle_core::Device;
 use iceoryx2::identifiers::UniqueNodeId;
@@ -360,15 +360,8 @@ fn take_restore(
             );
             Ok(Some(collector))
         }
-        Err(e @ RestoreError::Diverged(_)) | Err(e @ RestoreError::Inconsistent(_)) => {
-            warn!(actor = opts.actor_id, "cannot continue the episode from the learner's snapshot ({e}); starting a fresh one");
-            Ok(None)
-        }
         Err(e) => {
-            warn!(
-                actor = opts.actor_id,
-                "the learner's snapshot is unusable ({e}); starting a fresh episode"
-            );
+            warn!(actor = opts.actor_id, "cannot continue the episode from the learner's snapshot ({e}); starting a fresh one");
             Ok(None)
         }
     }

@@ -13,7 +13,7 @@
 //!   service for its id knows the id is beyond the run's N.
 
 use iceoryx2::identifiers::UniqueNodeId;
-use iceoryx2::node::NodeView;
+use iceoryx2::node::{AliveNodeView, NodeView};
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
@@ -273,16 +273,15 @@ impl RunServices {
     }
 }
 
-/// The id of the live node named `name`, if there is one.
-pub fn find_alive_node(config: &Config, name: &str) -> Option<UniqueNodeId> {
+/// The id of the first live node of this run that `wanted` picks, if there is one.
+fn find_alive(
+    config: &Config,
+    wanted: impl Fn(&AliveNodeView<Ipc>) -> bool,
+) -> Option<UniqueNodeId> {
     let mut found = None;
     let _ = Node::<Ipc>::list(config, |state| {
         if let NodeState::Alive(view) = &state {
-            if view
-                .details()
-                .as_ref()
-                .is_some_and(|d| d.name().as_str() == name)
-            {
+            if wanted(view) {
                 found = Some(*view.id());
                 return CallbackProgression::Stop;
             }
@@ -290,6 +289,15 @@ pub fn find_alive_node(config: &Config, name: &str) -> Option<UniqueNodeId> {
         CallbackProgression::Continue
     });
     found
+}
+
+/// The id of the live node named `name`, if there is one.
+pub fn find_alive_node(config: &Config, name: &str) -> Option<UniqueNodeId> {
+    find_alive(config, |view| {
+        view.details()
+            .as_ref()
+            .is_some_and(|d| d.name().as_str() == name)
+    })
 }
 
 /// The inode of this process's PID namespace, from `/proc/self/ns/pid` ("pid:[N]"); 0 where
@@ -307,17 +315,7 @@ pub fn pid_namespace() -> u64 {
 /// Whether the node with id `value` (a [`UniqueNodeId::value`]) is alive; a node that is dead
 /// or already cleaned up is not.
 pub fn node_value_alive(config: &Config, value: u128) -> bool {
-    let mut alive = false;
-    let _ = Node::<Ipc>::list(config, |state| {
-        if let NodeState::Alive(view) = &state {
-            if view.id().value() == value {
-                alive = true;
-                return CallbackProgression::Stop;
-            }
-        }
-        CallbackProgression::Continue
-    });
-    alive
+    find_alive(config, |view| view.id().value() == value).is_some()
 }
 
 /// Is this very node (not merely one of the same name: a restarted learner reuses the name)

@@ -225,15 +225,17 @@ pub fn train(
         config.system().max_actor_restarts,
     );
     let timeout = Duration::from_secs_f64(config.system().batch_timeout_s);
-    let capture = |iteration: u64,
-                   global_step: u64,
-                   policy_version: u64,
-                   learner: &Learner,
-                   rng: &Rng,
-                   norms: &Normalizers,
-                   counters: &Counters|
-     -> Result<ResumeState, LearnerError> {
-        Ok(ResumeState {
+    // The loop's state at the end of an iteration, written as the checkpoint.
+    let checkpoint = |iteration: u64,
+                      global_step: u64,
+                      policy_version: u64,
+                      learner: &Learner,
+                      rng: &Rng,
+                      norms: &Normalizers,
+                      counters: &Counters,
+                      actor_snapshots: &[Option<Vec<u8>>]|
+     -> Result<(), LearnerError> {
+        let state = ResumeState {
             iteration,
             global_step,
             policy_version,
@@ -243,7 +245,8 @@ pub fn train(
             adam: learner.adam.state()?,
             counters: counters.clone(),
             config_toml: config_toml.clone(),
-        })
+        };
+        save_checkpoint(&run_dir, learner, norms, &state, actor_snapshots)
     };
     if ctx.resume.is_some() {
         fleet.hand_out_on_admission(
@@ -379,7 +382,7 @@ pub fn train(
             iteration += 1;
             let every = config.system().checkpoint_every;
             if every > 0 && iteration.is_multiple_of(every) {
-                let state = capture(
+                checkpoint(
                     iteration,
                     global_step,
                     version,
@@ -387,8 +390,8 @@ pub fn train(
                     &rng,
                     &norms,
                     &counters,
+                    &actor_snapshots,
                 )?;
-                save_checkpoint(&run_dir, &learner, &norms, &state, &actor_snapshots)?;
             }
             if stop.load(Ordering::SeqCst) {
                 interrupted = true;
@@ -408,7 +411,7 @@ pub fn train(
         if let Some(bar) = progress {
             bar.finish_and_clear();
         }
-        let state = capture(
+        checkpoint(
             iteration,
             global_step,
             version,
@@ -416,8 +419,8 @@ pub fn train(
             &rng,
             &norms,
             &counters,
+            &actor_snapshots,
         )?;
-        save_checkpoint(&run_dir, &learner, &norms, &state, &actor_snapshots)?;
         Ok(RunSummary {
             run_id: run_id.clone(),
             run_dir: run_dir.clone(),

@@ -41,6 +41,20 @@ fn unit_actor_args<'a>(run_id: &'a str, actor_id: &'a str) -> Vec<&'a str> {
     ]
 }
 
+/// Wait for an actor to exit; it must exit 0 and have logged every one of `lines`.
+fn assert_actor_exits_cleanly(actor: (Spawned, PathBuf, PathBuf), lines: &[&str]) {
+    let (child, out, err) = actor;
+    let finished = wait_with_timeout(child, Duration::from_secs(30), &out, &err);
+    assert!(
+        finished.status.success(),
+        "actor failed:\n{}",
+        finished.stderr
+    );
+    for line in lines {
+        assert!(finished.stderr.contains(line), "{}", finished.stderr);
+    }
+}
+
 fn last_metrics(run_dir: &Path) -> serde_json::Value {
     read_metrics(run_dir).pop().expect("at least one iteration")
 }
@@ -375,14 +389,8 @@ fn external_actors_as_systemd_starts_them() {
         "{}",
         finished.stderr
     );
-    for (child, o, e) in [(a0, a0_out, a0_err), (a1, a1_out, a1_err)] {
-        let actor = wait_with_timeout(child, Duration::from_secs(30), &o, &e);
-        assert!(actor.status.success(), "actor failed:\n{}", actor.stderr);
-        assert!(
-            actor.stderr.contains("stopped by the learner"),
-            "{}",
-            actor.stderr
-        );
+    for actor in [(a0, a0_out, a0_err), (a1, a1_out, a1_err)] {
+        assert_actor_exits_cleanly(actor, &["stopped by the learner"]);
     }
     assert_eq!(last_metrics(&run_dir)["global_step"], 20480);
     assert_no_leftovers(&run_id);
@@ -418,14 +426,8 @@ fn external_run_survives_a_learner_crash() {
     wait_for_line(&err, "iteration=5 ", Duration::from_secs(90));
     signal(learner.id(), libc::SIGKILL);
     drop(learner);
-    for (child, out, err) in actors {
-        let actor = wait_with_timeout(child, Duration::from_secs(30), &out, &err);
-        assert!(actor.status.success(), "actor failed:\n{}", actor.stderr);
-        assert!(
-            actor.stderr.contains("the learner vanished"),
-            "{}",
-            actor.stderr
-        );
+    for actor in actors {
+        assert_actor_exits_cleanly(actor, &["the learner vanished"]);
     }
 
     let (learner, out, err) = spawn_logged(&learner_bin(), &args, &dir, "learner-2");
@@ -493,20 +495,12 @@ fn external_actor_crash_and_restart() {
         "{}",
         finished.stderr
     );
-    let (restarted, o, e) = a0;
-    let restarted = wait_with_timeout(restarted, Duration::from_secs(30), &o, &e);
-    assert!(restarted.status.success(), "{}", restarted.stderr);
     // Incarnation 1: a random stream of its own, not a replay of its predecessor's.
-    assert!(
-        restarted
-            .stderr
-            .contains("counts this process as a replacement: a fresh random stream"),
-        "{}",
-        restarted.stderr
+    assert_actor_exits_cleanly(
+        a0,
+        &["counts this process as a replacement: a fresh random stream"],
     );
-    let (other, o, e) = a1;
-    let other = wait_with_timeout(other, Duration::from_secs(30), &o, &e);
-    assert!(other.status.success(), "actor failed:\n{}", other.stderr);
+    assert_actor_exits_cleanly(a1, &[]);
     let metrics = read_metrics(&run_dir);
     assert_eq!(metrics.last().unwrap()["global_step"], 40960);
     let pids: std::collections::BTreeSet<u64> = metrics
@@ -563,9 +557,8 @@ fn external_hung_actor_is_killed_and_replaced() {
         "{}",
         finished.stderr
     );
-    for (child, o, e) in [a0, a1] {
-        let actor = wait_with_timeout(child, Duration::from_secs(30), &o, &e);
-        assert!(actor.status.success(), "actor failed:\n{}", actor.stderr);
+    for actor in [a0, a1] {
+        assert_actor_exits_cleanly(actor, &[]);
     }
     assert_eq!(last_metrics(&run_dir)["global_step"], 20480);
     assert_no_leftovers(&run_id);
