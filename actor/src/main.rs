@@ -1,4 +1,5 @@
-//! `actor`: one actor process. Parses arguments, sets up logging, calls [`actor::run::run`].
+//! `actor`: one actor process. Parses arguments, sets up logging, calls [`actor::run::run`];
+//! `actor bench --spec JSON` measures the actor-side stages for `learner bench` instead.
 
 use actor::run::{run, ActorExit, ActorOptions};
 use clap::Parser;
@@ -8,7 +9,11 @@ use std::time::Duration;
 
 /// An actor of a PPO run: steps its own simulator with the learner's current policy.
 #[derive(Debug, Parser)]
-#[command(name = "actor", version)]
+#[command(
+    name = "actor",
+    version,
+    after_help = "`actor bench --spec JSON` prints the actor-side measurements of `learner bench` as JSON."
+)]
 struct Args {
     /// The run to join (the learner's `--run-id`).
     #[arg(long)]
@@ -33,6 +38,32 @@ struct Args {
     log_json: bool,
 }
 
+/// `actor bench`: what `learner bench` runs in an actor process.
+#[derive(Debug, Parser)]
+#[command(name = "actor bench")]
+struct BenchArgs {
+    /// The measurement, as the JSON of `protocol::bench::ActorBenchSpec`.
+    #[arg(long)]
+    spec: String,
+}
+
+fn bench(args: BenchArgs) -> ExitCode {
+    let report = serde_json::from_str(&args.spec)
+        .map_err(|e| format!("--spec is not a valid bench spec: {e}"))
+        .and_then(|spec| actor::bench::measure(&spec).map_err(|e| e.to_string()))
+        .and_then(|report| serde_json::to_string(&report).map_err(|e| e.to_string()));
+    match report {
+        Ok(json) => {
+            println!("{json}");
+            ExitCode::SUCCESS
+        }
+        Err(e) => {
+            eprintln!("error: actor bench: {e}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
 fn parse_env(name: &str) -> Result<EnvId, String> {
     EnvId::from_name(name).ok_or_else(|| {
         let allowed: Vec<&str> = EnvId::ALL.iter().map(|e| e.name()).collect();
@@ -47,9 +78,13 @@ fn main() -> ExitCode {
     // NOTE: each actor runs candle single-threaded: a batch-1 forward is ~5 µs on one thread and
     // ~50 µs with a thread pool, and N actors already use the cores. Set before any candle call.
     std::env::set_var("RAYON_NUM_THREADS", "1");
+    let mut argv = std::env::args_os();
+    if argv.nth(1).is_some_and(|first| first == "bench") {
+        return bench(BenchArgs::parse_from(std::env::args_os().skip(1)));
+    }
     let args = Args::parse();
-    actor::transport::quiet_iceoryx_logs();
-    actor::logging::init(args.log_json);
+    protocol::transport::quiet_iceoryx_logs();
+    protocol::logging::init(args.log_json);
     if !(args.connect_timeout_s.is_finite() && args.connect_timeout_s >= 0.0) {
         tracing::error!(
             "--connect-timeout-s must be a finite number >= 0, got {}",
@@ -68,7 +103,7 @@ fn main() -> ExitCode {
     };
     let outcome = run(&opts);
     if let Ok(names) = protocol::RunNames::new(&opts.run_id) {
-        actor::transport::remove_run_files_if_unused(&names);
+        protocol::transport::remove_run_files_if_unused(&names);
     }
     match outcome {
         Ok(exit) => {

@@ -1,33 +1,13 @@
 //! Collecting T steps with one policy version, written straight into the sections of a
 //! (shared-memory) rollout payload.
 
-use crate::env::Env;
-use crate::normalize::normalize_obs;
-use crate::policy::PolicyRunner;
-use crate::rng::Rng;
-use protocol::{EnvId, RolloutViewMut};
-use serde::{Deserialize, Serialize};
+use envs::Env;
+use model::normalize::ObsNormalization;
+use model::policy::PolicyRunner;
+use protocol::snapshot::{EpisodeSnapshot, RngState, SnapshotError};
+use protocol::RolloutViewMut;
+use rng::Rng;
 use thiserror::Error;
-
-/// How observations are normalized for the policy (the learner's statistics of this version).
-#[derive(Debug, Clone)]
-pub struct ObsNormalization {
-    pub enabled: bool,
-    pub mean: Vec<f32>,
-    pub var: Vec<f32>,
-    pub eps: f32,
-    pub clip: f32,
-}
-
-impl ObsNormalization {
-    pub fn apply(&self, raw: &[f32], out: &mut [f32]) {
-        if self.enabled {
-            normalize_obs(raw, &self.mean, &self.var, self.eps, self.clip, out);
-        } else {
-            out.copy_from_slice(raw);
-        }
-    }
-}
 
 /// Totals of one collected batch.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
@@ -49,77 +29,32 @@ pub struct Collector {
     episode_return: f64,
     episode_length: u32,
     /// The RNG as it was just before this episode's reset: with the actions below, all it takes
-    /// to rebuild the episode (see [`CollectorSnapshot`]).
+    /// to rebuild the episode (see [`EpisodeSnapshot`]).
     episode_rng: Rng,
     /// Every action applied in this episode so far, `act_dim` each.
     episode_actions: Vec<f32>,
 }
 
-/// What a collector needs to continue in another process exactly where it stopped: its RNG, its
-/// accumulators, and the episode in progress as its reset draw and its actions.
-///
-/// NOTE: the episode is replayed rather than the simulator serialized. An env's episode is a
-/// pure function of the reset's draws and the actions (each reset builds a fresh world), so the
-/// replay rebuilds every piece of rapier's state, contact warm-starts included, with nothing
-/// to keep in sync with rapier's internals; at most one episode (1000 steps) is replayed, and
-/// the replayed observation and return are checked bit for bit against the recorded ones.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct CollectorSnapshot {
-    pub format: u32,
-    pub env: EnvId,
-    /// The stream the next batch continues with.
-    pub rng: Rng,
-    pub episode_rng: Rng,
-    pub episode_actions: Vec<f32>,
-    pub episode_return: f64,
-    pub episode_length: u32,
-    /// The observation the next step acts on, to check the replay against.
-    pub obs: Vec<f32>,
-}
-
-/// Why a snapshot cannot be continued.
+/// Why a collector cannot continue from a snapshot.
 #[derive(Debug, Error, PartialEq)]
 pub enum RestoreError {
-    #[error("not a valid episode snapshot: {0}")]
-    Malformed(String),
-    #[error("the snapshot is of format {found}; this actor reads format {expected}")]
-    Format { found: u32, expected: u32 },
-    #[error("the snapshot is of environment {found}, this actor runs {expected}")]
-    WrongEnv { found: EnvId, expected: EnvId },
-    #[error("the snapshot is inconsistent: {0}")]
-    Inconsistent(String),
+    #[error(transparent)]
+    Snapshot(#[from] SnapshotError),
     /// The replay did not reproduce the recorded episode: another build or platform.
     #[error("replaying the episode did not reproduce it ({0}); was the snapshot written by another build?")]
     Diverged(String),
 }
 
-impl CollectorSnapshot {
-    /// Bump when the fields or their meaning change.
-    pub const FORMAT: u32 = 1;
-
-    pub fn encode(&self) -> Vec<u8> {
-        // Plain data with no maps or limits: encoding into a Vec cannot fail.
-        bincode::serde::encode_to_vec(self, bincode::config::standard()).unwrap_or_default()
+fn rng_state(rng: &Rng) -> RngState {
+    let (state, spare_normal) = rng.to_parts();
+    RngState {
+        state,
+        spare_normal,
     }
+}
 
-    pub fn decode(bytes: &[u8]) -> Result<Self, RestoreError> {
-        let (snapshot, read): (Self, usize) =
-            bincode::serde::decode_from_slice(bytes, bincode::config::standard())
-                .map_err(|e| RestoreError::Malformed(e.to_string()))?;
-        if read != bytes.len() {
-            return Err(RestoreError::Malformed(format!(
-                "{} trailing bytes",
-                bytes.len() - read
-            )));
-        }
-        if snapshot.format != Self::FORMAT {
-            return Err(RestoreError::Format {
-                found: snapshot.format,
-                expected: Self::FORMAT,
-            });
-        }
-        Ok(snapshot)
-    }
+fn rng_from(state: &RngState) -> Rng {
+    Rng::from_parts(state.state, state.spare_normal)
 }
 
 impl Collector {
@@ -144,12 +79,12 @@ impl Collector {
     }
 
     /// The state to continue from elsewhere with [`Collector::restore`].
-    pub fn snapshot(&self) -> CollectorSnapshot {
-        CollectorSnapshot {
-            format: CollectorSnapshot::FORMAT,
+    pub fn snapshot(&self) -> EpisodeSnapshot {
+        EpisodeSnapshot {
+            format: EpisodeSnapshot::FORMAT,
             env: self.env.id(),
-            rng: self.rng.clone(),
-            episode_rng: self.episode_rng.clone(),
+            rng: rng_state(&self.rng),
+            episode_rng: rng_state(&self.episode_rng),
             episode_actions: self.episode_actions.clone(),
             episode_return: self.episode_return,
             episode_length: self.episode_length,
@@ -159,27 +94,11 @@ impl Collector {
 
     /// A collector that continues exactly where the one that wrote `snapshot` stopped: the
     /// episode is replayed in `env` (a fresh one) and checked against the recorded state.
-    pub fn restore(env: Box<dyn Env>, snapshot: &CollectorSnapshot) -> Result<Self, RestoreError> {
+    pub fn restore(env: Box<dyn Env>, snapshot: &EpisodeSnapshot) -> Result<Self, RestoreError> {
         let id = env.id();
-        if snapshot.env != id {
-            return Err(RestoreError::WrongEnv {
-                found: snapshot.env,
-                expected: id,
-            });
-        }
+        snapshot.check(id)?;
         let act_dim = id.act_dim();
-        if snapshot.obs.len() != id.obs_dim()
-            || snapshot.episode_actions.len() != snapshot.episode_length as usize * act_dim
-        {
-            return Err(RestoreError::Inconsistent(format!(
-                "{} observation entries and {} action entries for an episode of {} steps (obs_dim {}, act_dim {act_dim})",
-                snapshot.obs.len(),
-                snapshot.episode_actions.len(),
-                snapshot.episode_length,
-                id.obs_dim()
-            )));
-        }
-        let mut collector = Self::new(env, snapshot.episode_rng.clone());
+        let mut collector = Self::new(env, rng_from(&snapshot.episode_rng));
         for (step, action) in snapshot.episode_actions.chunks_exact(act_dim).enumerate() {
             let result = collector.env.step(action, &mut collector.next_obs);
             if result.terminated || result.truncated {
@@ -210,7 +129,7 @@ impl Collector {
         collector
             .episode_actions
             .extend_from_slice(&snapshot.episode_actions);
-        collector.rng = snapshot.rng.clone();
+        collector.rng = rng_from(&snapshot.rng);
         Ok(collector)
     }
 
@@ -278,10 +197,9 @@ impl Collector {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::env;
-    use crate::policy::ActorCritic;
     use candle_core::Device;
-    use protocol::{ParamLayout, RolloutLayout};
+    use model::policy::ActorCritic;
+    use protocol::{EnvId, ParamLayout, RolloutLayout};
 
     const STEPS: usize = 600;
 
@@ -326,7 +244,7 @@ mod tests {
     fn restored_collector_continues_identically() {
         for id in EnvId::ALL {
             let runner = policy(id);
-            let mut original = Collector::new(env::make(id), Rng::new(5));
+            let mut original = Collector::new(envs::make(id), Rng::new(5));
             let mut ended = 0;
             let mut batches = 0;
             while ended == 0 || original.episode_length() == 0 {
@@ -335,9 +253,9 @@ mod tests {
                 assert!(batches < 10, "{id}: no episode ended in {batches} batches");
             }
             let bytes = original.snapshot().encode();
-            let snapshot = CollectorSnapshot::decode(&bytes).unwrap();
+            let snapshot = EpisodeSnapshot::decode(&bytes).unwrap();
             assert_eq!(snapshot.episode_length, original.episode_length());
-            let mut restored = Collector::restore(env::make(id), &snapshot).unwrap();
+            let mut restored = Collector::restore(envs::make(id), &snapshot).unwrap();
             for k in 0..2 {
                 let (a, _) = batch(&mut original, &runner, id);
                 let (b, _) = batch(&mut restored, &runner, id);
@@ -357,58 +275,41 @@ mod tests {
     fn bad_snapshots_are_refused() {
         let id = EnvId::Ant;
         let runner = policy(id);
-        let mut collector = Collector::new(env::make(id), Rng::new(6));
+        let mut collector = Collector::new(envs::make(id), Rng::new(6));
         while collector.episode_length() < 20 {
             batch(&mut collector, &runner, id);
         }
         let good = collector.snapshot();
-        assert!(Collector::restore(env::make(id), &good).is_ok());
+        assert!(Collector::restore(envs::make(id), &good).is_ok());
 
         let mut tampered = good.clone();
         // Flipped to the other end of the range, so it differs even after the env's clipping.
         let applied = tampered.episode_actions[3].clamp(-1.0, 1.0);
         tampered.episode_actions[3] = if applied > 0.0 { -1.0 } else { 1.0 };
-        let err = Collector::restore(env::make(id), &tampered).err().unwrap();
+        let err = Collector::restore(envs::make(id), &tampered).err().unwrap();
         assert!(matches!(err, RestoreError::Diverged(_)), "{err}");
 
         let mut rng_moved = good.clone();
-        rng_moved.episode_rng = Rng::new(7);
-        let err = Collector::restore(env::make(id), &rng_moved).err().unwrap();
+        rng_moved.episode_rng = rng_state(&Rng::new(7));
+        let err = Collector::restore(envs::make(id), &rng_moved)
+            .err()
+            .unwrap();
         assert!(matches!(err, RestoreError::Diverged(_)), "{err}");
 
         let mut short = good.clone();
         short.episode_actions.pop();
-        let err = Collector::restore(env::make(id), &short).err().unwrap();
-        assert!(matches!(err, RestoreError::Inconsistent(_)), "{err}");
+        let err = Collector::restore(envs::make(id), &short).err().unwrap();
+        assert!(
+            matches!(err, RestoreError::Snapshot(SnapshotError::Inconsistent(_))),
+            "{err}"
+        );
 
-        let err = Collector::restore(env::make(EnvId::PendulumSwingup), &good)
+        let err = Collector::restore(envs::make(EnvId::PendulumSwingup), &good)
             .err()
             .unwrap();
-        assert!(matches!(err, RestoreError::WrongEnv { .. }), "{err}");
-
-        let bytes = good.encode();
-        let err = CollectorSnapshot::decode(&bytes[..bytes.len() - 3]).unwrap_err();
-        assert!(matches!(err, RestoreError::Malformed(_)), "{err}");
-        let mut future = good.clone();
-        future.format = CollectorSnapshot::FORMAT + 1;
-        let err = CollectorSnapshot::decode(&future.encode()).unwrap_err();
-        assert!(matches!(err, RestoreError::Format { .. }), "{err}");
-    }
-
-    /// Invariant: the longest episode's snapshot fits a control message.
-    #[test]
-    fn full_episode_snapshot_fits_a_control_message() {
-        let id = EnvId::Ant;
-        let mut snapshot = Collector::new(env::make(id), Rng::new(1)).snapshot();
-        snapshot.episode_length = 1000;
-        snapshot.episode_actions = vec![0.5; 1000 * id.act_dim()];
-        let message = protocol::ActorMessage::Snapshot {
-            actor_id: 63,
-            incarnation: u32::MAX,
-            node_id: u128::MAX,
-            policy_version: u64::MAX,
-            state: snapshot.encode(),
-        };
-        assert!(message.encode().is_ok());
+        assert!(
+            matches!(err, RestoreError::Snapshot(SnapshotError::WrongEnv { .. })),
+            "{err}"
+        );
     }
 }

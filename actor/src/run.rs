@@ -2,20 +2,21 @@
 //! hands over the episode this actor id had in progress), then weights → collect T steps →
 //! snapshot and publish, until the learner says stop or disappears.
 
-use crate::env;
-use crate::policy::{ActorCritic, PolicyRunner};
-use crate::rng::Rng;
-use crate::rollout::{Collector, CollectorSnapshot, ObsNormalization};
-use crate::transport::{self, *};
+use crate::rollout::{Collector, RestoreError};
 use candle_core::Device;
 use iceoryx2::identifiers::UniqueNodeId;
 use iceoryx2::prelude::*;
 use iceoryx2::waitset::WaitSetRunResult;
+use model::normalize::ObsNormalization;
+use model::policy::{ActorCritic, PolicyRunner};
+use protocol::transport::{self, *};
 use protocol::weights::WeightsLayout;
+use protocol::EpisodeSnapshot;
 use protocol::{
     ActorHello, ActorMessage, Command, EnvId, EventKind, GoodbyeReason, ProtocolError,
     RestoreMessage, RolloutHeader, RolloutLayout, RunNames, PROTOCOL_VERSION,
 };
+use rng::Rng;
 use std::time::{Duration, Instant};
 use thiserror::Error;
 use tracing::{debug, info, info_span, warn};
@@ -83,7 +84,7 @@ pub fn run(opts: &ActorOptions) -> Result<ActorExit, ActorError> {
     let names = RunNames::new(&opts.run_id)?;
     let fresh_collector = |incarnation: u32| {
         Collector::new(
-            env::make(opts.env),
+            envs::make(opts.env),
             Rng::derive(
                 opts.seed,
                 u64::from(opts.actor_id) << 32 | u64::from(incarnation),
@@ -349,8 +350,9 @@ fn take_restore(
     let Some(message) = found else {
         return Ok(None);
     };
-    let restored = CollectorSnapshot::decode(&message.state)
-        .and_then(|snapshot| Collector::restore(env::make(opts.env), &snapshot));
+    let restored = EpisodeSnapshot::decode(&message.state)
+        .map_err(RestoreError::from)
+        .and_then(|snapshot| Collector::restore(envs::make(opts.env), &snapshot));
     match restored {
         Ok(collector) => {
             info!(

@@ -6,9 +6,9 @@
 //! statistics updated from its raw observations, and the result travels with version v+1.
 
 use crate::ppo::math::{gae, rewards_to_go_advantages};
-use actor::normalize::{normalize_obs, RewardScaler, RunningMeanStd};
-use actor::policy::ActorCritic;
 use candle_core::{Device, Result, Tensor};
+use model::normalize::{normalize_obs, RewardScaler, RunningMeanStd};
+use model::policy::ActorCritic;
 use protocol::{RolloutLayout, RolloutView};
 
 /// How advantages are estimated (PPO.md: GAE(λ), or the study's rewards-to-go).

@@ -2,8 +2,8 @@
 //! written atomically (write to a temporary file, fsync, rename), so a crash mid-write never
 //! leaves a corrupt checkpoint under the final name.
 
-use actor::normalize::RunningMeanStd;
 use candle_core::{DType, Device, Tensor, Var};
+use model::normalize::RunningMeanStd;
 use protocol::ParamLayout;
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};

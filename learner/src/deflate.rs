@@ -259,7 +259,7 @@ pub fn inflate(stream: &[u8]) -> Vec<u8> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use actor::rng::Rng;
+    use rng::Rng;
 
     /// Invariant: whatever the input (empty, random, runs, repeats farther than a match can
     /// reach), inflating the output gives the input back.

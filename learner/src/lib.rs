@@ -15,15 +15,12 @@
 //! - [`bench`]: the throughput benchmark, each figure beside its baseline.
 
 pub mod batch;
-pub mod bench;
 pub mod checkpoint;
 pub mod cli;
 pub mod config;
 pub mod deflate;
-pub mod eval;
 #[cfg(test)]
 mod golden;
-pub mod init;
 pub mod metrics;
 pub mod optim;
 pub mod ports;
@@ -31,4 +28,5 @@ pub mod ppo;
 pub mod render;
 pub mod run;
 pub mod supervisor;
+pub mod tools;
 pub mod update;

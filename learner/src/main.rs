@@ -11,7 +11,7 @@ use std::sync::Arc;
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
-    actor::transport::quiet_iceoryx_logs();
+    protocol::transport::quiet_iceoryx_logs();
     match cli.command {
         Some(Command::Names) => {
             let mut out = std::io::stdout().lock();
@@ -20,18 +20,21 @@ fn main() -> ExitCode {
                 Err(e) => fail(&format!("cannot print the names: {e}")),
             }
         }
-        Some(Command::Bench(args)) => match learner::bench::run(&args) {
-            Ok(report) if args.json => {
-                println!("{}", report.to_json());
-                ExitCode::SUCCESS
-            }
+        Some(Command::Bench(args)) => match learner::tools::bench::run(&args) {
+            Ok(report) if args.json => match serde_json::to_string(&report) {
+                Ok(json) => {
+                    println!("{json}");
+                    ExitCode::SUCCESS
+                }
+                Err(e) => fail(&format!("cannot write the bench report: {e}")),
+            },
             Ok(report) => {
                 print!("{report}");
                 ExitCode::SUCCESS
             }
             Err(e) => fail(&format!("bench failed: {e}")),
         },
-        Some(Command::Eval(args)) => match learner::eval::run(&args) {
+        Some(Command::Eval(args)) => match learner::tools::eval::run(&args) {
             Ok(report) => {
                 print!("{report}");
                 ExitCode::SUCCESS
@@ -56,7 +59,7 @@ fn train_command(cli: &Cli) -> ExitCode {
         }
     };
     let json = config.system().log_format == LogFormat::Json;
-    actor::logging::init(json);
+    protocol::logging::init(json);
     // Automatic (0) keeps a RAYON_NUM_THREADS the caller set, else one thread: for these layer
     // widths a pool costs more than it saves (`learner bench` measures both). Set before any
     // candle call.

@@ -1,9 +1,9 @@
 //! The learner's iceoryx2 ports: it creates every service of the run, subscribes to rollouts
 //! and control messages, publishes weights, and hands a resumed actor its episode snapshot.
 
-use actor::transport::*;
 use iceoryx2::port::ReceiveError;
 use iceoryx2::prelude::*;
+use protocol::transport::*;
 use protocol::{
     ActorMessage, EventKind, ProtocolError, RestoreMessage, RolloutHeader, RunNames, WeightsHeader,
 };
@@ -82,7 +82,7 @@ impl LearnerPorts {
     ) -> Result<Self, TransportError> {
         let config = iceoryx_config(names)?;
         // Another live learner of this run id: the run is not stale, so waiting cannot help.
-        if let Some(id) = actor::transport::find_alive_node(&config, &names.learner_node()) {
+        if let Some(id) = protocol::transport::find_alive_node(&config, &names.learner_node()) {
             let pid = id.pid::<Ipc>().map_or(0, |p| p.value());
             return Err(TransportError {
                 what: format!("run id {:?}", names.run_id()),
@@ -100,7 +100,7 @@ impl LearnerPorts {
             .signal_handling_mode(SignalHandlingMode::Disabled)
             .create::<Ipc>()
             .map_err(|e| TransportError::new("learner node", e))?;
-        for stale in actor::transport::clean_stale_runs(names) {
+        for stale in protocol::transport::clean_stale_runs(names) {
             tracing::info!(run_id = %stale, "removed the shared memory a crashed earlier run left behind");
         }
         let cap = Capacity { actors };

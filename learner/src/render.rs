@@ -13,7 +13,7 @@
 //! 3×5 pixel font for the labels, and a PNG encoder (with [`crate::deflate`]), so no image crate
 //! is needed.
 
-use actor::env::Segment;
+use envs::Segment;
 use protocol::EnvId;
 use std::io;
 use std::path::Path;
@@ -1004,9 +1004,9 @@ mod tests {
     /// 0.8·|d| = 1.13 m from the torso centre in the plane, none below the floor.
     #[test]
     fn ant_segments_after_reset() {
-        let mut env = actor::env::make(EnvId::Ant);
+        let mut env = envs::make(EnvId::Ant);
         let mut obs = vec![0.0; EnvId::Ant.obs_dim()];
-        env.reset(&mut actor::rng::Rng::new(3), &mut obs);
+        env.reset(&mut rng::Rng::new(3), &mut obs);
         let segments = env.segments();
         assert_eq!(segments.len(), 13);
         let torso = segments[0];
@@ -1033,9 +1033,9 @@ mod tests {
     /// 0.6 m from the hinge at the cart's centre.
     #[test]
     fn pendulum_segments_after_reset() {
-        let mut env = actor::env::make(EnvId::PendulumSwingup);
+        let mut env = envs::make(EnvId::PendulumSwingup);
         let mut obs = vec![0.0; EnvId::PendulumSwingup.obs_dim()];
-        env.reset(&mut actor::rng::Rng::new(3), &mut obs);
+        env.reset(&mut rng::Rng::new(3), &mut obs);
         let [rail, cart, pole] = env.segments().try_into().expect("three segments");
         assert_eq!((rail.a[0], rail.b[0]), (-1.0, 1.0));
         assert!(((cart.a[0] + cart.b[0]) / 2.0).abs() < 1e-6);
@@ -1065,9 +1065,9 @@ mod tests {
     #[test]
     fn strip_has_one_panel_per_frame() {
         for env_id in EnvId::ALL {
-            let mut env = actor::env::make(env_id);
+            let mut env = envs::make(env_id);
             let mut obs = vec![0.0; env_id.obs_dim()];
-            env.reset(&mut actor::rng::Rng::new(1), &mut obs);
+            env.reset(&mut rng::Rng::new(1), &mut obs);
             let action = vec![0.5; env_id.act_dim()];
             let mut episode = Vec::new();
             for step in 0..40 {

@@ -7,21 +7,21 @@
 use crate::batch::{self, AdvantageEstimator, Normalizers};
 use crate::checkpoint::{self, CheckpointStats};
 use crate::config::{self, ValidConfig};
-use crate::init::initial_params;
 use crate::metrics::{IterationMetrics, MetricsWriter};
 use crate::optim::{Adam, AdamConfig};
 use crate::ports::LearnerPorts;
 use crate::ppo::loss::ValueLossKind;
 use crate::supervisor::{ActorLaunch, Supervisor};
 use crate::update::{AdvantageNorm, Learner, Objective, UpdateSettings};
-use actor::normalize::{RewardScaler, RunningMeanStd};
-use actor::rng::Rng;
 use candle_core::{Device, Tensor, Var};
+use model::init::initial_params;
+use model::normalize::{RewardScaler, RunningMeanStd};
 use protocol::weights::WeightsLayout;
 use protocol::{
-    ActorMessage, Command, EnvId, ParamLayout, RestoreMessage, RolloutLayout, RunNames,
-    WeightsHeader, MAX_ACTORS, MAX_HIDDEN_LAYERS, PROTOCOL_VERSION,
+    ActorMessage, Command, EnvId, EpisodeSnapshot, ParamLayout, RestoreMessage, RolloutLayout,
+    RunNames, WeightsHeader, MAX_ACTORS, MAX_HIDDEN_LAYERS, PROTOCOL_VERSION,
 };
+use rng::Rng;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -35,7 +35,7 @@ pub enum LearnerError {
     #[error(transparent)]
     Config(#[from] config::ConfigError),
     #[error(transparent)]
-    Transport(#[from] actor::transport::TransportError),
+    Transport(#[from] protocol::transport::TransportError),
     #[error(transparent)]
     Protocol(#[from] protocol::ProtocolError),
     #[error(transparent)]
@@ -442,7 +442,7 @@ pub fn train(
     }
     ports.cleanup_dead_nodes();
     drop(ports);
-    actor::transport::remove_run_files_if_unused(&names);
+    protocol::transport::remove_run_files_if_unused(&names);
     if let Err(e) = &outcome {
         error!("run failed: {e}");
     }
@@ -457,7 +457,7 @@ pub fn fresh_learner(
 ) -> candle_core::Result<Learner> {
     let ppo = config.ppo();
     let flat = initial_params(layout, ppo.ortho_init, config.derived().init_log_std, rng);
-    let vars = actor::policy::split_flat(layout, &flat, &Device::Cpu)?
+    let vars = model::policy::split_flat(layout, &flat, &Device::Cpu)?
         .iter()
         .map(Var::from_tensor)
         .collect::<candle_core::Result<Vec<_>>>()?;
@@ -589,7 +589,7 @@ fn publish_weights(
     roster: &Roster,
 ) -> Result<(), LearnerError> {
     let tensors: Vec<Tensor> = learner.vars.iter().map(|v| v.as_tensor().clone()).collect();
-    let params = actor::policy::flatten(&tensors)?;
+    let params = model::policy::flatten(&tensors)?;
     let (mean, var) = norms.obs_mean_var();
     let reward_var = norms.reward.return_stats.var[0] as f32;
     let layout = WeightsLayout::new(learner.layout.clone());
@@ -686,16 +686,7 @@ fn usable_snapshots(env: EnvId, snapshots: &[Option<Vec<u8>>]) -> Vec<Option<Vec
                 warn!(actor = id, "the checkpoint has no episode snapshot; the actor starts a fresh episode");
                 return None;
             };
-            let checked = actor::rollout::CollectorSnapshot::decode(bytes).and_then(|s| {
-                if s.env == env {
-                    Ok(())
-                } else {
-                    Err(actor::rollout::RestoreError::WrongEnv {
-                        found: s.env,
-                        expected: env,
-                    })
-                }
-            });
+            let checked = EpisodeSnapshot::decode(bytes).and_then(|s| s.check(env));
             match checked {
                 Ok(()) => Some(bytes.clone()),
                 Err(e) => {
@@ -839,7 +830,7 @@ impl Fleet {
         let Some(admitted) = self.connected.get(&actor_id).copied() else {
             return false;
         };
-        if actor::transport::node_value_alive(&ports.config, admitted.node_id) {
+        if protocol::transport::node_value_alive(&ports.config, admitted.node_id) {
             return false;
         }
         warn!(
@@ -888,7 +879,7 @@ impl Fleet {
                 });
             }
             // Checked just before the signal: a live node means the pid is still that process.
-            if !actor::transport::node_value_alive(&ports.config, admitted.node_id) {
+            if !protocol::transport::node_value_alive(&ports.config, admitted.node_id) {
                 continue;
             }
             warn!(
@@ -1038,7 +1029,8 @@ impl Fleet {
                                     pid: hello.pid,
                                     node_id: hello.node_id,
                                     same_pid_namespace: hello.pid_namespace != 0
-                                        && hello.pid_namespace == actor::transport::pid_namespace(),
+                                        && hello.pid_namespace
+                                            == protocol::transport::pid_namespace(),
                                 },
                             );
                             let pending = self
@@ -1270,12 +1262,24 @@ impl Fleet {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use actor::rollout::Collector;
+    use protocol::snapshot::RngState;
 
     fn snapshot_bytes(env: EnvId, seed: u64) -> Vec<u8> {
-        Collector::new(actor::env::make(env), Rng::new(seed))
-            .snapshot()
-            .encode()
+        let rng = RngState {
+            state: [seed, 1],
+            spare_normal: None,
+        };
+        EpisodeSnapshot {
+            format: EpisodeSnapshot::FORMAT,
+            env,
+            rng,
+            episode_rng: rng,
+            episode_actions: vec![0.5; 3 * env.act_dim()],
+            episode_return: 1.5,
+            episode_length: 3,
+            obs: vec![0.0; env.obs_dim()],
+        }
+        .encode()
     }
 
     /// Invariant: a resumed run hands each actor exactly its own usable snapshot; a garbled,

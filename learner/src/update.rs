@@ -5,10 +5,10 @@ use crate::batch::TrainingBatch;
 use crate::optim::{clip_grad_norm, Adam};
 use crate::ppo::loss::{self, ValueLossKind};
 use crate::ppo::math::{explained_variance, normalize_advantages, StdEstimator};
-use actor::policy::ActorCritic;
-use actor::rng::Rng;
 use candle_core::{Device, Result, Tensor, Var};
+use model::policy::ActorCritic;
 use protocol::ParamLayout;
+use rng::Rng;
 
 /// Which surrogate objective the policy climbs.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -254,12 +254,12 @@ impl Learner {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::init::initial_params;
-    use actor::policy::{gaussian_log_prob, PolicyRunner};
+    use model::init::initial_params;
+    use model::policy::{gaussian_log_prob, PolicyRunner};
 
     fn learner_vars(layout: &ParamLayout, seed: u64) -> (Vec<f32>, Vec<Var>) {
         let flat = initial_params(layout, false, -0.35, &mut Rng::new(seed));
-        let vars = actor::policy::split_flat(layout, &flat, &Device::Cpu)
+        let vars = model::policy::split_flat(layout, &flat, &Device::Cpu)
             .unwrap()
             .iter()
             .map(|t| Var::from_tensor(t).unwrap())
@@ -377,7 +377,7 @@ mod tests {
             let stats = l
                 .update(&batch, &settings(), 1e-3, &mut Rng::new(3))
                 .unwrap();
-            let flat = actor::policy::flatten(
+            let flat = model::policy::flatten(
                 &l.vars
                     .iter()
                     .map(|v| v.as_tensor().clone())
@@ -390,7 +390,7 @@ mod tests {
         let (_, b) = run();
         assert_eq!(stats.minibatch_steps, 2 * 128 / 32);
         assert_eq!(a, b);
-        let before = actor::policy::flatten(
+        let before = model::policy::flatten(
             &learner(1)
                 .vars
                 .iter()

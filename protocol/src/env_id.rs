@@ -3,7 +3,7 @@
 use serde::{Deserialize, Serialize};
 
 /// Which environment a run trains on. The discriminant travels in message headers.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
 #[repr(u32)]
 pub enum EnvId {
     /// InvertedPendulumSwingupBulletEnv-v0 re-created in rapier3d.

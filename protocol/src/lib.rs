@@ -9,17 +9,29 @@
 //! - [`params`]: the parameter layout of the policy and value networks.
 //! - [`control`]: bincode-encoded control messages (an actor's hello, goodbye and episode snapshot).
 //! - [`services`]: iceoryx2 service names and the per-run file prefix, all derived from a run id.
+//! - [`bench`]: what `learner bench` asks of `actor bench`, and the report it gets back.
+//! - [`snapshot`]: the episode snapshot an actor sends with every batch, for exact resume.
+//! - [`transport`]: the iceoryx2 services of a run *and their settings* (overflow, history,
+//!   publishers), as both sides open them; node liveness and the run's shared-memory files.
+//! - [`logging`]: the tracing set-up every process of a run uses.
 //! - [`env_id`]: the environments and their dimensions.
 //! - [`error`]: [`ProtocolError`], the typed reason a message is rejected.
 //!
 //! Bump [`PROTOCOL_VERSION`] whenever a layout or meaning here changes.
+//!
+//! May depend on: iceoryx2, serde/bincode, tracing. Never on another crate of the workspace:
+//! both sides depend on this one.
 
+pub mod bench;
 pub mod control;
 pub mod env_id;
 pub mod error;
+pub mod logging;
 pub mod params;
 pub mod rollout;
 pub mod services;
+pub mod snapshot;
+pub mod transport;
 pub mod weights;
 
 pub use control::{ActorHello, ActorMessage, GoodbyeReason, RestoreMessage};
@@ -28,6 +40,7 @@ pub use error::ProtocolError;
 pub use params::{NetKind, ParamLayout, ParamSpec};
 pub use rollout::{RolloutHeader, RolloutLayout, RolloutView, RolloutViewMut};
 pub use services::{EventKind, RunNames};
+pub use snapshot::{EpisodeSnapshot, SnapshotError};
 pub use weights::{Command, WeightsHeader, WeightsLayout, MAX_ACTORS, MAX_HIDDEN_LAYERS};
 
 /// Version of every layout in this crate; a peer with another version is refused.

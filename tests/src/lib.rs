@@ -195,7 +195,7 @@ pub fn processes_mentioning(needle: &str) -> Vec<u32> {
 /// Files iceoryx2 created for this run that still exist.
 pub fn shared_memory_files(run_id: &str) -> Vec<PathBuf> {
     let names = protocol::RunNames::new(run_id).expect("test run ids are valid");
-    actor::transport::run_files(&names)
+    protocol::transport::run_files(&names)
 }
 
 /// Assert that nothing of the run is left: no process, no shared-memory file.

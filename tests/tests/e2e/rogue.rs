@@ -1,8 +1,8 @@
 //! Malformed messages at run time: a batch the learner must refuse, published by a process that
 //! speaks the protocol but lies in its payload.
 
-use actor::transport::{create_node, event_id, iceoryx_config, RunServices};
 use e2e::*;
+use protocol::transport::{create_node, event_id, iceoryx_config, RunServices};
 use protocol::{EnvId, EventKind, RolloutHeader, RolloutLayout, RunNames, PROTOCOL_VERSION};
 use std::time::{Duration, Instant};
 

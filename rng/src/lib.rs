@@ -1,11 +1,14 @@
-//! A small, seedable, serializable random number generator.
+//! A small, seedable, serializable random number generator: the one stream type every part of a
+//! run draws from (environment resets, action sampling, minibatch shuffles, initial weights).
 //!
 //! Why our own: the full state is two `u64`s, so a checkpoint can store it exactly and a resumed
 //! run continues the same random stream; and no external crate's algorithm can change under us.
+//!
+//! May depend on: serde only. Known by: everything else in the workspace.
 
 use serde::{Deserialize, Serialize};
 
-/// xoshiro128++-style generator over 64-bit state (SplitMix64 seeding, xorshift128+ core).
+/// xorshift128+ over two `u64`s, seeded through SplitMix64.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
 pub struct Rng {
     state: [u64; 2],
@@ -47,6 +50,20 @@ impl Rng {
         let new1 = t ^ s0 ^ (t >> 17) ^ (s0 >> 26);
         self.state = [self.state[1], new1];
         result
+    }
+
+    /// The complete state (the generator words and the pending normal deviate), for formats
+    /// that carry it across processes; [`Rng::from_parts`] rebuilds the same stream.
+    pub fn to_parts(&self) -> ([u64; 2], Option<u64>) {
+        (self.state, self.spare_normal)
+    }
+
+    /// The generator whose state [`Rng::to_parts`] returned.
+    pub fn from_parts(state: [u64; 2], spare_normal: Option<u64>) -> Self {
+        Self {
+            state,
+            spare_normal,
+        }
     }
 
     /// Uniform in [0, 1).
@@ -144,5 +161,20 @@ mod tests {
         assert_ne!(v, (0..100).collect::<Vec<_>>());
         v.sort_unstable();
         assert_eq!(v, (0..100).collect::<Vec<_>>());
+    }
+
+    /// Invariant: a generator rebuilt from its parts, mid-pair of normal deviates, continues the
+    /// same stream.
+    #[test]
+    fn parts_rebuild_the_stream() {
+        let mut a = Rng::new(11);
+        a.normal();
+        let (state, spare) = a.to_parts();
+        assert!(spare.is_some());
+        let mut b = Rng::from_parts(state, spare);
+        for _ in 0..5 {
+            assert_eq!(a.normal().to_bits(), b.normal().to_bits());
+        }
+        assert_eq!(a, b);
     }
 }

@@ -23,9 +23,9 @@
 
 use super::physics::World;
 use super::{Env, StepResult};
-use crate::rng::Rng;
 use protocol::EnvId;
 use rapier3d::prelude::*;
+use rng::Rng;
 
 /// Env step length (s); one physics substep per env step.
 pub const DT: Real = 0.0165;

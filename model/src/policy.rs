@@ -174,7 +174,7 @@ impl PolicyRunner {
     pub fn act(
         &self,
         obs: &[f32],
-        rng: &mut crate::rng::Rng,
+        rng: &mut rng::Rng,
         action: &mut [f32],
         mean_buf: &mut Vec<f32>,
     ) -> Result<Decision> {

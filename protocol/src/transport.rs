@@ -12,6 +12,7 @@
 //!   created first, so an actor that could open the other services and finds no restore
 //!   service for its id knows the id is beyond the run's N.
 
+use crate::{EventKind, RolloutHeader, RunNames, WeightsHeader};
 use iceoryx2::identifiers::UniqueNodeId;
 use iceoryx2::node::{AliveNodeView, NodeView};
 use iceoryx2::port::listener::Listener;
@@ -20,7 +21,6 @@ use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use iceoryx2::service::port_factory::{event, publish_subscribe};
-use protocol::{EventKind, RolloutHeader, RunNames, WeightsHeader};
 use std::time::Duration;
 use thiserror::Error;
 

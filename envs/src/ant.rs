@@ -67,9 +67,9 @@
 
 use super::physics::{bullet_limit_softness, erp_softness, World, BULLET_LIMIT_ERP};
 use super::{Env, StepResult};
-use crate::rng::Rng;
 use protocol::EnvId;
 use rapier3d::prelude::*;
+use rng::Rng;
 
 /// Env step length (s).
 pub const DT: Real = 0.0165;

@@ -7,11 +7,11 @@ use crate::checkpoint::{self, CheckpointError};
 use crate::cli::EvalArgs;
 use crate::config::{Config, ConfigError, Overrides, CONFIG_FILE_NAME};
 use crate::render::{self, Snapshot};
-use actor::env::Env;
-use actor::policy::{ActorCritic, PolicyRunner};
-use actor::rng::Rng;
-use actor::rollout::ObsNormalization;
+use envs::Env;
+use model::normalize::ObsNormalization;
+use model::policy::{ActorCritic, PolicyRunner};
 use protocol::{EnvId, ParamLayout};
+use rng::Rng;
 use std::fmt;
 use std::path::PathBuf;
 use thiserror::Error;
@@ -153,7 +153,7 @@ pub fn run(args: &EvalArgs) -> Result<EvalReport, EvalError> {
         clip: ppo.obs_clip as f32,
     };
 
-    let mut env = actor::env::make(env_id);
+    let mut env = envs::make(env_id);
     let mut rng = Rng::new(args.seed);
     let mut episodes = Vec::with_capacity(args.episodes as usize);
     let mut film = None;
@@ -231,8 +231,8 @@ mod tests {
     use super::*;
     use crate::checkpoint::CheckpointStats;
     use crate::config::Preset;
-    use actor::normalize::RunningMeanStd;
     use candle_core::{Device, Tensor, Var};
+    use model::normalize::RunningMeanStd;
 
     fn args(run_dir: PathBuf) -> EvalArgs {
         EvalArgs {

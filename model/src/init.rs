@@ -2,8 +2,8 @@
 //! gains (SB3's `ortho_init`, CleanRL's `layer_init`: √2 for hidden layers, 0.01 for the policy
 //! head, 1.0 for the value head; biases zero).
 
-use actor::rng::Rng;
 use protocol::{NetKind, ParamLayout};
+use rng::Rng;
 
 /// Flat initial parameters in [`ParamLayout::specs`] order.
 pub fn initial_params(

@@ -1,13 +1,21 @@
 //! The environments, rapier3d re-creations of the study's PyBullet environments
 //! (`shared/specs/ENVS.md`). Gymnasium conventions: `reset` writes the first observation,
 //! `step` writes the next one and returns the reward and the two end flags.
+//!
+//! - [`pendulum`]: `InvertedPendulumSwingupBulletEnv-v0`.
+//! - [`ant`]: `AntBulletEnv-v0`.
+//! - [`physics`]: the rapier world both are built on, and Bullet's joint-limit behaviour.
+//!
+//! The actor steps them; the learner's tools (eval, render, bench) run them in-process.
+//! May depend on: `protocol` (the environment ids and dimensions), `rng`, rapier3d. Never on
+//! `model`, `actor` or `learner`: an environment knows nothing of the agent.
 
 pub mod ant;
 pub mod pendulum;
 pub mod physics;
 
-use crate::rng::Rng;
 use protocol::EnvId;
+use rng::Rng;
 
 /// What one `step` returns besides the observation.
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -194,6 +194,26 @@ impl RewardScaler {
     }
 }
 
+/// How observations are normalized for the policy (the learner's statistics of this version).
+#[derive(Debug, Clone)]
+pub struct ObsNormalization {
+    pub enabled: bool,
+    pub mean: Vec<f32>,
+    pub var: Vec<f32>,
+    pub eps: f32,
+    pub clip: f32,
+}
+
+impl ObsNormalization {
+    pub fn apply(&self, raw: &[f32], out: &mut [f32]) {
+        if self.enabled {
+            normalize_obs(raw, &self.mean, &self.var, self.eps, self.clip, out);
+        } else {
+            out.copy_from_slice(raw);
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

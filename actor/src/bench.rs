@@ -1,0 +1,227 @@
+//! `actor bench`: the stages of `learner bench` that run the actor's own code, measured in an
+//! actor process (single-threaded candle, as in a run): the bare simulator, the actor loop
+//! ([`Collector::collect`]) and the exact-resume snapshot.
+
+use crate::rollout::{Collector, RestoreError};
+use candle_core::Device;
+use model::init::initial_params;
+use model::normalize::ObsNormalization;
+use model::policy::{ActorCritic, PolicyRunner};
+use protocol::bench::{ActorBenchReport, ActorBenchSpec, SnapshotTiming};
+use protocol::{EnvId, EpisodeSnapshot, ParamLayout, ProtocolError, RolloutLayout};
+use rng::Rng;
+use std::time::{Duration, Instant};
+use thiserror::Error;
+
+/// Why a measurement could not be made.
+#[derive(Debug, Error)]
+pub enum BenchError {
+    #[error("model: {0}")]
+    Model(#[from] candle_core::Error),
+    #[error(transparent)]
+    Protocol(#[from] ProtocolError),
+    /// The bench's own snapshot did not restore.
+    #[error("snapshot: {0}")]
+    Restore(#[from] RestoreError),
+    #[error("the spec's {0} must be finite and >= 0")]
+    Budget(&'static str),
+}
+
+/// Measure every stage for every environment.
+pub fn measure(spec: &ActorBenchSpec) -> Result<ActorBenchReport, BenchError> {
+    let budget = |name, seconds: f64| {
+        (seconds.is_finite() && seconds >= 0.0)
+            .then(|| Duration::from_secs_f64(seconds))
+            .ok_or(BenchError::Budget(name))
+    };
+    let simulator_budget = budget("simulator_budget_s", spec.simulator_budget_s)?;
+    let actor_budget = budget("actor_budget_s", spec.actor_budget_s)?;
+    let mut report = ActorBenchReport {
+        simulator: Default::default(),
+        actor_loop: Default::default(),
+        snapshot: Default::default(),
+    };
+    for env in EnvId::ALL {
+        report
+            .simulator
+            .insert(env, simulator_rate(env, spec.seed, simulator_budget));
+        report
+            .actor_loop
+            .insert(env, actor_loop_rate(spec, env, actor_budget)?);
+        report.snapshot.insert(env, snapshot_timing(spec, env)?);
+    }
+    Ok(report)
+}
+
+/// Calls `chunk` until `budget` has passed (at least once); returns steps per second.
+fn steps_per_second<E>(
+    budget: Duration,
+    chunk_steps: usize,
+    mut chunk: impl FnMut() -> Result<(), E>,
+) -> Result<f64, E> {
+    let start = Instant::now();
+    let mut steps = 0;
+    loop {
+        chunk()?;
+        steps += chunk_steps;
+        if start.elapsed() >= budget {
+            return Ok(steps as f64 / start.elapsed().as_secs_f64());
+        }
+    }
+}
+
+/// Best (shortest) of `reps` timed calls, in µs: the work is deterministic, so the fastest run
+/// is the one least disturbed by the rest of the machine.
+fn best_us<E>(reps: usize, mut once: impl FnMut() -> Result<(), E>) -> Result<f64, E> {
+    let mut best = f64::INFINITY;
+    for _ in 0..reps.max(1) {
+        let start = Instant::now();
+        once()?;
+        best = best.min(start.elapsed().as_secs_f64() * 1e6);
+    }
+    Ok(best)
+}
+
+/// Bare simulator steps per second, uniform random actions in [−1, 1], resetting when an
+/// episode ends.
+fn simulator_rate(env: EnvId, seed: u64, budget: Duration) -> f64 {
+    const CHUNK: usize = 256;
+    let mut sim = envs::make(env);
+    let mut rng = Rng::new(seed);
+    let mut obs = vec![0.0; env.obs_dim()];
+    let mut action = vec![0.0; env.act_dim()];
+    sim.reset(&mut rng, &mut obs);
+    let rate = steps_per_second::<std::convert::Infallible>(budget, CHUNK, || {
+        for _ in 0..CHUNK {
+            for a in &mut action {
+                *a = rng.uniform_range(-1.0, 1.0) as f32;
+            }
+            let step = sim.step(&action, &mut obs);
+            if step.terminated || step.truncated {
+                sim.reset(&mut rng, &mut obs);
+            }
+        }
+        Ok(())
+    });
+    rate.unwrap_or_else(|never| match never {})
+}
+
+/// The initial policy of a run on `env`, its (identity) normalization, and the RNG after
+/// drawing it.
+fn initial_policy(
+    spec: &ActorBenchSpec,
+    env: EnvId,
+) -> Result<(PolicyRunner, ObsNormalization, Rng), BenchError> {
+    let p = &spec.policy;
+    let d = env.obs_dim();
+    let layout = ParamLayout::new(d, env.act_dim(), &p.hidden_sizes);
+    let mut rng = Rng::new(spec.seed);
+    let flat = initial_params(&layout, p.ortho_init, p.init_log_std, &mut rng);
+    let model = ActorCritic::from_flat(&layout, &flat, p.tanh_mean, &Device::Cpu)?;
+    let norm = ObsNormalization {
+        enabled: p.normalize_obs,
+        mean: vec![0.0; d],
+        var: vec![1.0; d],
+        eps: p.norm_eps as f32,
+        clip: p.obs_clip as f32,
+    };
+    Ok((PolicyRunner::new(model, d)?, norm, rng))
+}
+
+/// Actor-loop steps per second: [`Collector::collect`] of T steps into a plain payload.
+fn actor_loop_rate(spec: &ActorBenchSpec, env: EnvId, budget: Duration) -> Result<f64, BenchError> {
+    let steps = spec.steps_per_actor;
+    let (policy, norm, rng) = initial_policy(spec, env)?;
+    let rollout = RolloutLayout::new(env, steps);
+    let mut payload = vec![0.0f32; rollout.len()];
+    let mut collector = Collector::new(envs::make(env), rng);
+    steps_per_second::<BenchError>(budget, steps, || {
+        collector.collect(&policy, &norm, rollout.view_mut(&mut payload)?)?;
+        Ok(())
+    })
+}
+
+/// Snapshot costs once the initial policy's episode has run `snapshot_steps` steps (or at the
+/// longest episode within 20 000 steps).
+fn snapshot_timing(spec: &ActorBenchSpec, env: EnvId) -> Result<SnapshotTiming, BenchError> {
+    let (policy, norm, rng) = initial_policy(spec, env)?;
+    let one_step = RolloutLayout::new(env, 1);
+    let mut payload = vec![0.0f32; one_step.len()];
+    let mut collector = Collector::new(envs::make(env), rng);
+    let mut longest: Option<EpisodeSnapshot> = None;
+    for _ in 0..20_000 {
+        collector.collect(&policy, &norm, one_step.view_mut(&mut payload)?)?;
+        if longest
+            .as_ref()
+            .is_none_or(|s| collector.episode_length() > s.episode_length)
+        {
+            longest = Some(collector.snapshot());
+        }
+        if collector.episode_length() >= spec.snapshot_steps {
+            break;
+        }
+    }
+    let snapshot = longest.unwrap_or_else(|| collector.snapshot());
+    let bytes = snapshot.encode();
+    let encode_us = best_us::<std::convert::Infallible>(50, || {
+        std::hint::black_box(snapshot.encode());
+        Ok(())
+    })
+    .unwrap_or_else(|never| match never {});
+    let replay_us = best_us::<BenchError>(3, || {
+        let decoded = EpisodeSnapshot::decode(&bytes).map_err(RestoreError::from)?;
+        std::hint::black_box(Collector::restore(envs::make(env), &decoded)?);
+        Ok(())
+    })?;
+    Ok(SnapshotTiming {
+        episode_steps: snapshot.episode_length,
+        bytes: bytes.len(),
+        encode_us,
+        replay_ms: replay_us * 1e-3,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use protocol::bench::PolicySpec;
+
+    /// Invariant: every stage of every environment reports a positive, finite figure, and a
+    /// snapshot of at most the asked length.
+    #[test]
+    fn every_stage_measures_every_env() {
+        let spec = ActorBenchSpec {
+            seed: 1,
+            steps_per_actor: 16,
+            simulator_budget_s: 0.0,
+            actor_budget_s: 0.0,
+            snapshot_steps: 5,
+            policy: PolicySpec {
+                hidden_sizes: vec![8, 8],
+                tanh_mean: true,
+                ortho_init: false,
+                init_log_std: -0.35,
+                normalize_obs: true,
+                norm_eps: 1e-8,
+                obs_clip: 10.0,
+            },
+        };
+        let report = measure(&spec).unwrap();
+        for env in EnvId::ALL {
+            for rate in [report.simulator[&env], report.actor_loop[&env]] {
+                assert!(rate.is_finite() && rate > 0.0, "{env}: {rate}");
+            }
+            let s = &report.snapshot[&env];
+            assert!(s.episode_steps >= 1 && s.episode_steps <= 5, "{env}: {s:?}");
+            assert!(
+                s.bytes > 0 && s.encode_us > 0.0 && s.replay_ms > 0.0,
+                "{env}: {s:?}"
+            );
+        }
+        let bad = ActorBenchSpec {
+            actor_budget_s: f64::NAN,
+            ..spec
+        };
+        assert!(matches!(measure(&bad), Err(BenchError::Budget(_))));
+    }
+}

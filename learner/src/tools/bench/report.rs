@@ -1,0 +1,341 @@
+//! What one `learner bench` measured: one value that serializes to the `--json` report and
+//! prints as the table, every derived figure computed once when the report is made.
+
+use protocol::bench::SnapshotTiming;
+use protocol::EnvId;
+use serde::Serialize;
+use std::collections::BTreeMap;
+use std::fmt;
+
+/// Stable-Baselines3's PPO on pendulum-swingup with the study's hyperparameters, on this machine.
+pub const SB3_TRAIN_STEPS_PER_S: f64 = 1_100.0;
+
+/// Env steps per second on one core of this machine, quoted from `shared/specs/ENVS.md`:
+/// (JSON name, label, figure). Not measured by this bench.
+fn env_references(env: EnvId) -> &'static [(&'static str, &'static str, f64)] {
+    match env {
+        EnvId::PendulumSwingup => &[("pybullet", "PyBullet", 33_000.0)],
+        EnvId::Ant => &[
+            ("pybullet", "PyBullet", 2_400.0),
+            ("mujoco", "MuJoCo Ant-v5", 5_000.0),
+        ],
+    }
+}
+
+/// Everything one `learner bench` measured. The JSON keys are the field names; per-environment
+/// sections are objects keyed by the environment's `--env` name.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct BenchReport {
+    pub quick: bool,
+    pub wall_s: f64,
+    /// T of the actor-loop and transport stages.
+    pub steps_per_actor: usize,
+    pub simulator: BTreeMap<EnvId, SimulatorRate>,
+    pub actor_loop: BTreeMap<EnvId, ActorLoop>,
+    pub transport: BTreeMap<EnvId, TransportTiming>,
+    pub snapshot: BTreeMap<EnvId, SnapshotTiming>,
+    pub learner: UpdateTiming,
+    pub train: TrainThroughput,
+}
+
+/// The bare simulator, beside the quoted figures of other engines.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct SimulatorRate {
+    pub steps_per_s: f64,
+    /// By reference name (`pybullet`, `mujoco`).
+    pub references: BTreeMap<&'static str, QuotedRate>,
+}
+
+/// Another engine's figure, quoted, and how many times faster this simulator is.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct QuotedRate {
+    pub steps_per_s: f64,
+    pub speedup: f64,
+}
+
+/// The actor loop, beside the bare simulator.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct ActorLoop {
+    pub steps_per_s: f64,
+    /// What the policy and bookkeeping add to each simulator step.
+    pub overhead_us_per_step: f64,
+}
+
+/// Median time to move one rollout batch over iceoryx2 and by memcpy.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct TransportTiming {
+    pub payload_bytes: usize,
+    /// Loan, write the payload, send; receive and copy the payload out, as the learner does.
+    pub publish_us: f64,
+    pub publish_gb_per_s: f64,
+    /// `copy_from_slice` of the same bytes into a preallocated buffer.
+    pub memcpy_us: f64,
+    pub memcpy_gb_per_s: f64,
+    pub publish_over_memcpy: f64,
+}
+
+impl TransportTiming {
+    pub fn new(payload_bytes: usize, publish_us: f64, memcpy_us: f64) -> Self {
+        Self {
+            payload_bytes,
+            publish_us,
+            publish_gb_per_s: payload_bytes as f64 / publish_us / 1e3,
+            memcpy_us,
+            memcpy_gb_per_s: payload_bytes as f64 / memcpy_us / 1e3,
+            publish_over_memcpy: publish_us / memcpy_us,
+        }
+    }
+}
+
+/// Median wall time of one PPO update (K epochs over N·T samples in minibatches of M).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct UpdateTiming {
+    pub samples: usize,
+    pub epochs: usize,
+    pub minibatch_size: usize,
+    pub timed_updates: usize,
+    pub update_s_1thread: f64,
+    pub update_s_default: f64,
+    /// The thread count candle uses when `RAYON_NUM_THREADS` is as the caller left it.
+    pub default_threads: usize,
+    /// The `--learner-threads` to pick: the faster of the two.
+    pub fastest_learner_threads: usize,
+}
+
+/// A short real training run: spawn, connect, iterate, checkpoint, stop.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct TrainThroughput {
+    pub env: EnvId,
+    pub actors: usize,
+    pub iterations: u64,
+    pub global_step: u64,
+    /// The whole `train` call, start-up and shutdown included, as a user waits for it.
+    pub wall_s: f64,
+    pub steps_per_s: f64,
+    pub reference_sb3_steps_per_s: f64,
+    pub speedup_vs_sb3: f64,
+}
+
+impl TrainThroughput {
+    pub fn new(env: EnvId, actors: usize, iterations: u64, global_step: u64, wall_s: f64) -> Self {
+        let steps_per_s = global_step as f64 / wall_s;
+        Self {
+            env,
+            actors,
+            iterations,
+            global_step,
+            wall_s,
+            steps_per_s,
+            reference_sb3_steps_per_s: SB3_TRAIN_STEPS_PER_S,
+            speedup_vs_sb3: steps_per_s / SB3_TRAIN_STEPS_PER_S,
+        }
+    }
+}
+
+impl SimulatorRate {
+    pub fn new(env: EnvId, steps_per_s: f64) -> Self {
+        let references = env_references(env)
+            .iter()
+            .map(|&(name, _, figure)| {
+                let quoted = QuotedRate {
+                    steps_per_s: figure,
+                    speedup: steps_per_s / figure,
+                };
+                (name, quoted)
+            })
+            .collect();
+        Self {
+            steps_per_s,
+            references,
+        }
+    }
+}
+
+impl ActorLoop {
+    pub fn new(steps_per_s: f64, simulator_steps_per_s: f64) -> Self {
+        Self {
+            steps_per_s,
+            overhead_us_per_step: (1.0 / steps_per_s - 1.0 / simulator_steps_per_s) * 1e6,
+        }
+    }
+}
+
+impl UpdateTiming {
+    pub fn new(
+        (samples, epochs, minibatch_size): (usize, usize, usize),
+        timed_updates: usize,
+        update_s_1thread: f64,
+        (update_s_default, default_threads): (f64, usize),
+    ) -> Self {
+        let fastest_learner_threads = if update_s_1thread <= update_s_default {
+            1
+        } else {
+            default_threads
+        };
+        Self {
+            samples,
+            epochs,
+            minibatch_size,
+            timed_updates,
+            update_s_1thread,
+            update_s_default,
+            default_threads,
+            fastest_learner_threads,
+        }
+    }
+}
+
+/// 412345 as "412.3k", 1234567 as "1.23M".
+fn si(x: f64) -> String {
+    if x >= 1e6 {
+        format!("{:.2}M", x / 1e6)
+    } else if x >= 1e3 {
+        format!("{:.1}k", x / 1e3)
+    } else {
+        format!("{x:.0}")
+    }
+}
+
+/// One line of the table: a name, a value and what it is compared with.
+fn row(f: &mut fmt::Formatter<'_>, name: &str, value: &str, note: &str) -> fmt::Result {
+    writeln!(f, "  {name:<24} {value:>16}   {note}")
+}
+
+impl BenchReport {
+    fn write_actor_stages(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let t = self.steps_per_actor;
+        writeln!(f, "Simulator: uniform random actions, 1 thread")?;
+        for (env, sim) in &self.simulator {
+            let quoted: Vec<String> = env_references(*env)
+                .iter()
+                .map(|(name, label, figure)| {
+                    format!(
+                        "{label} {} ({:.1}x)",
+                        si(*figure),
+                        sim.references[name].speedup
+                    )
+                })
+                .collect();
+            let quoted = format!("reference, quoted from ENVS.md: {}", quoted.join(", "));
+            row(
+                f,
+                env.name(),
+                &format!("{} steps/s", si(sim.steps_per_s)),
+                &quoted,
+            )?;
+        }
+        writeln!(
+            f,
+            "Actor loop: simulator + policy + value + normalization, T = {t}, 1 thread"
+        )?;
+        for (env, actor) in &self.actor_loop {
+            row(
+                f,
+                env.name(),
+                &format!("{} steps/s", si(actor.steps_per_s)),
+                &format!(
+                    "{:.1} µs/step more than the bare simulator",
+                    actor.overhead_us_per_step
+                ),
+            )?;
+        }
+        writeln!(
+            f,
+            "Exact-resume snapshot of an episode in progress: encoded with every batch, replayed once at a resume (best of several)"
+        )?;
+        for (env, x) in &self.snapshot {
+            let share = self.actor_loop.get(env).map_or(String::new(), |a| {
+                let batch_us = t as f64 / a.steps_per_s * 1e6;
+                format!(
+                    "{:.3}% of collecting a batch; ",
+                    100.0 * x.encode_us / batch_us
+                )
+            });
+            row(
+                f,
+                &format!(
+                    "{} ({} steps, {:.1} kB)",
+                    env.name(),
+                    x.episode_steps,
+                    x.bytes as f64 / 1e3
+                ),
+                &format!("{:.1} µs", x.encode_us),
+                &format!("{share}replay at resume {:.1} ms", x.replay_ms),
+            )?;
+        }
+        Ok(())
+    }
+
+    fn write_learner_stages(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let u = &self.learner;
+        writeln!(
+            f,
+            "Learner update: N·T = {}, K = {}, M = {}, median of {}",
+            u.samples, u.epochs, u.minibatch_size, u.timed_updates
+        )?;
+        let fastest = |threads| {
+            if u.fastest_learner_threads == threads {
+                "fastest"
+            } else {
+                ""
+            }
+        };
+        row(
+            f,
+            "1 thread",
+            &format!("{:.3} s", u.update_s_1thread),
+            fastest(1),
+        )?;
+        row(
+            f,
+            &format!("default ({} threads)", u.default_threads),
+            &format!("{:.3} s", u.update_s_default),
+            fastest(u.default_threads),
+        )?;
+        writeln!(f, "  pick: --learner-threads {}", u.fastest_learner_threads)?;
+        let r = &self.train;
+        writeln!(
+            f,
+            "Training: {}, {} actor processes, {} iterations, {} steps in {:.1} s (start-up and shutdown included)",
+            r.env, r.actors, r.iterations, r.global_step, r.wall_s
+        )?;
+        row(
+            f,
+            r.env.name(),
+            &format!("{} steps/s", si(r.steps_per_s)),
+            &format!(
+                "reference: SB3 {} steps/s, study hyperparameters, this machine ({:.1}x)",
+                si(r.reference_sb3_steps_per_s),
+                r.speedup_vs_sb3
+            ),
+        )
+    }
+}
+
+/// The human table: one section per stage, each number beside its baseline.
+impl fmt::Display for BenchReport {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let t = self.steps_per_actor;
+        if self.quick {
+            writeln!(f, "quick bench: every stage shortened, numbers are rough")?;
+        }
+        self.write_actor_stages(f)?;
+        writeln!(
+            f,
+            "Transport: one batch of T = {t} steps of each size over iceoryx2 (loan, write, send, receive, read), median"
+        )?;
+        for (env, x) in &self.transport {
+            row(
+                f,
+                &format!("{} ({:.0} kB)", env.name(), x.payload_bytes as f64 / 1e3),
+                &format!("{:.1} µs", x.publish_us),
+                &format!(
+                    "{:.1} GB/s; memcpy {:.1} µs, {:.1} GB/s ({:.1}x faster)",
+                    x.publish_gb_per_s, x.memcpy_us, x.memcpy_gb_per_s, x.publish_over_memcpy
+                ),
+            )?;
+        }
+        self.write_learner_stages(f)?;
+        writeln!(f, "bench took {:.1} s", self.wall_s)
+    }
+}

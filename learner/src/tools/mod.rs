@@ -1,0 +1,7 @@
+//! The tools beside the training path: nothing here runs while a run trains.
+//!
+//! - [`bench`]: `learner bench`, the throughput of every stage beside its baseline.
+//! - [`eval`]: `learner eval`, a checkpoint's deterministic policy in-process.
+
+pub mod bench;
+pub mod eval;

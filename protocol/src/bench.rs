@@ -1,0 +1,60 @@
+//! What `learner bench` asks of `actor bench` and what it gets back: the stages that run the
+//! actor's own code (bare simulator, actor loop, episode snapshot) are measured in an actor
+//! process, as a run uses them, and reported as one JSON object on its stdout.
+
+use crate::EnvId;
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+
+/// The measurement to make, passed as JSON in `actor bench --spec`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ActorBenchSpec {
+    /// Seed of the initial policy and of every random action.
+    pub seed: u64,
+    /// T: steps of each collected batch.
+    pub steps_per_actor: usize,
+    /// Stepping time per environment, bare simulator.
+    pub simulator_budget_s: f64,
+    /// Collecting time per environment; at least one batch of T steps.
+    pub actor_budget_s: f64,
+    /// Episode length at which the snapshot is measured (at most 999: episodes end at 1000).
+    pub snapshot_steps: u32,
+    /// The policy to act with: a fresh network as a run starts it.
+    pub policy: PolicySpec,
+}
+
+/// The model settings of the run whose initial policy the actor measures.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PolicySpec {
+    pub hidden_sizes: Vec<usize>,
+    pub tanh_mean: bool,
+    pub ortho_init: bool,
+    pub init_log_std: f64,
+    pub normalize_obs: bool,
+    pub norm_eps: f64,
+    pub obs_clip: f64,
+}
+
+/// Everything one `actor bench` measured, by environment.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ActorBenchReport {
+    /// Bare simulator steps per second, uniform random actions.
+    pub simulator: BTreeMap<EnvId, f64>,
+    /// Actor-loop steps per second: simulator, policy forward with sampling, value,
+    /// normalization, written into a rollout payload.
+    pub actor_loop: BTreeMap<EnvId, f64>,
+    pub snapshot: BTreeMap<EnvId, SnapshotTiming>,
+}
+
+/// The exact-resume snapshot of one environment's episode in progress: encoded with every
+/// batch, replayed once when a resumed run hands it back.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SnapshotTiming {
+    /// Steps of the episode in progress.
+    pub episode_steps: u32,
+    pub bytes: usize,
+    /// Best of 50 encodes.
+    pub encode_us: f64,
+    /// Best of 3 replays in a fresh simulator.
+    pub replay_ms: f64,
+}
