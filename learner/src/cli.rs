@@ -336,8 +336,8 @@ impl TrainArgs {
             return Ok((config, self.resume.clone()));
         }
         let run_dir =
-            crate::run::configured_run_dir(&config).ok_or(ConfigError::AutoResumeWithoutRunDir)?;
-        if !run_dir.join(crate::run::CHECKPOINT_FILE).exists() {
+            crate::train::configured_run_dir(&config).ok_or(ConfigError::AutoResumeWithoutRunDir)?;
+        if !run_dir.join(crate::train::CHECKPOINT_FILE).exists() {
             return Ok((config, None));
         }
         let resumed = Self {

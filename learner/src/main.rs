@@ -1,9 +1,9 @@
-//! `learner`: parses arguments, sets up logging and signals, calls [`learner::run::train`].
+//! `learner`: parses arguments, sets up logging and signals, calls [`learner::train::train`].
 
 use clap::Parser;
 use learner::cli::{Cli, Command};
 use learner::config::{LogFormat, Progress};
-use learner::run::{actor_binary, train, RunContext};
+use learner::train::{actor_binary, train, RunContext};
 use std::io::IsTerminal;
 use std::process::ExitCode;
 use std::sync::atomic::{AtomicBool, Ordering};

@@ -3,7 +3,7 @@
 //! reports each episode's return and length. With `--render` it films the first episode
 //! ([`crate::render`]).
 
-use crate::checkpoint::{self, CheckpointError};
+use crate::train::checkpoint::{self, CheckpointError};
 use crate::cli::EvalArgs;
 use crate::config::{Config, ConfigError, Overrides, CONFIG_FILE_NAME};
 use crate::render::{self, Snapshot};
@@ -137,7 +137,7 @@ pub fn run(args: &EvalArgs) -> Result<EvalReport, EvalError> {
     let env_id = config.run().env;
     let ppo = config.ppo();
     let layout = ParamLayout::new(env_id.obs_dim(), env_id.act_dim(), &ppo.hidden_sizes);
-    let checkpoint_path = run_dir.join(crate::run::CHECKPOINT_FILE);
+    let checkpoint_path = run_dir.join(crate::train::CHECKPOINT_FILE);
     let (tensors, stats) = checkpoint::load(&checkpoint_path, &layout)?;
     let model_error = |source| EvalError::Model {
         path: checkpoint_path.clone(),
@@ -229,7 +229,7 @@ fn run_episode(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::checkpoint::CheckpointStats;
+    use crate::train::checkpoint::CheckpointStats;
     use crate::config::Preset;
     use candle_core::{Device, Tensor, Var};
     use model::normalize::RunningMeanStd;
@@ -272,7 +272,7 @@ mod tests {
             resume_state: Vec::new(),
             actor_snapshots: Vec::new(),
         };
-        let path = dir.path().join(crate::run::CHECKPOINT_FILE);
+        let path = dir.path().join(crate::train::CHECKPOINT_FILE);
         checkpoint::save(&path, &layout, &vars, &stats).unwrap();
         dir
     }
@@ -302,7 +302,7 @@ mod tests {
     #[test]
     fn bad_checkpoints_are_named() {
         let dir = run_dir(&[8]);
-        let path = dir.path().join(crate::run::CHECKPOINT_FILE);
+        let path = dir.path().join(crate::train::CHECKPOINT_FILE);
         let other_layout = run(&args(dir.path().to_owned())).unwrap_err();
         let bytes = std::fs::read(&path).unwrap();
         std::fs::write(&path, &bytes[..bytes.len() / 2]).unwrap();

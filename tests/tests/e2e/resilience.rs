@@ -89,7 +89,7 @@ fn assert_same_checkpoint(expected_run: &Path, actual_run: &Path) {
     let env = protocol::EnvId::PendulumSwingup;
     let layout = protocol::ParamLayout::new(env.obs_dim(), env.act_dim(), &[64, 64]);
     let load = |run: &Path| {
-        learner::checkpoint::load(&run.join(learner::run::CHECKPOINT_FILE), &layout)
+        learner::train::checkpoint::load(&run.join(learner::train::CHECKPOINT_FILE), &layout)
             .unwrap_or_else(|e| panic!("{e}"))
     };
     let (expected_params, expected) = load(expected_run);

@@ -3,10 +3,11 @@
 use super::report::{
     ActorLoop, BenchReport, SimulatorRate, TrainThroughput, TransportTiming, UpdateTiming,
 };
-use crate::batch::TrainingBatch;
+use crate::train::batch::TrainingBatch;
 use crate::cli::BenchArgs;
 use crate::config::{Config, ConfigError, Overrides, Progress, ValidConfig};
-use crate::run::{train, LearnerError, RunContext};
+use crate::error::LearnerError;
+use crate::train::{train, RunContext};
 use candle_core::{Device, Tensor};
 use iceoryx2::prelude::*;
 use model::policy::{gaussian_log_prob, ActorCritic};
@@ -105,7 +106,7 @@ pub fn run(args: &BenchArgs) -> Result<BenchReport, BenchError> {
     } else {
         Sizes::FULL
     };
-    let actor_binary = crate::run::actor_binary().map_err(BenchError::ActorBinaryMissing)?;
+    let actor_binary = crate::train::actor_binary().map_err(BenchError::ActorBinaryMissing)?;
     // NOTE: candle reads RAYON_NUM_THREADS at every matmul; actors run with 1 (the supervisor
     // sets it), so the single-process stages do too unless the caller chose otherwise.
     let rayon_threads = ScopedVar::capture("RAYON_NUM_THREADS");
@@ -431,10 +432,10 @@ fn update_seconds(config: &ValidConfig, updates: usize) -> Result<f64, BenchErro
     let ppo = config.ppo();
     let layout = ParamLayout::new(env.obs_dim(), env.act_dim(), &ppo.hidden_sizes);
     let mut rng = Rng::new(SEED);
-    let mut learner = crate::run::fresh_learner(config, &layout, &mut rng)?;
+    let mut learner = crate::train::state::fresh_learner(config, &layout, &mut rng)?;
     let model = learner.model(ppo.tanh_mean)?;
     let batch = synthetic_batch(&model, &layout, config.derived().batch_size, &mut rng)?;
-    let settings = crate::run::update_settings(config);
+    let settings = crate::ppo::update::UpdateSettings::from_config(config);
     let mut times = Vec::with_capacity(updates);
     for _ in 0..updates.max(1) {
         let start = Instant::now();

@@ -18,6 +18,19 @@ pub enum AdvantageEstimator {
     RewardsToGo,
 }
 
+impl AdvantageEstimator {
+    /// The estimator `ppo.advantage` names.
+    pub fn from_config(config: &crate::config::ValidConfig) -> Self {
+        let ppo = config.ppo();
+        match ppo.advantage {
+            crate::config::AdvantageKind::Gae => Self::Gae {
+                lambda: ppo.gae_lambda as f32,
+            },
+            crate::config::AdvantageKind::RewardsToGo => Self::RewardsToGo,
+        }
+    }
+}
+
 /// The learner-owned normalizer statistics.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Normalizers {

@@ -1,13 +1,14 @@
 //! The PPO update of one iteration: K epochs over shuffled minibatches of the N·T samples,
 //! in the order of the math (PPO paper §3–5, cleanrl's ppo_continuous_action).
 
-use crate::batch::TrainingBatch;
-use crate::optim::{clip_grad_norm, Adam};
+use crate::train::batch::TrainingBatch;
+use crate::ppo::optim::{clip_grad_norm, Adam};
 use crate::ppo::loss::{self, ValueLossKind};
 use crate::ppo::math::{explained_variance, normalize_advantages, StdEstimator};
 use candle_core::{Device, Result, Tensor, Var};
 use model::policy::ActorCritic;
 use protocol::ParamLayout;
+use crate::config::{self, ValidConfig};
 use rng::Rng;
 
 /// Which surrogate objective the policy climbs.
@@ -53,6 +54,46 @@ pub struct UpdateSettings {
     /// The log-std is a constant rather than trained.
     pub fixed_log_std: bool,
     pub tanh_mean: bool,
+}
+
+impl UpdateSettings {
+    /// The update's settings, resolved once from the config.
+    pub fn from_config(config: &ValidConfig) -> Self {
+        let ppo = config.ppo();
+        UpdateSettings {
+            epochs: ppo.epochs,
+            minibatch_size: config.derived().minibatch_size,
+            objective: match ppo.objective {
+                config::Objective::Clip => Objective::Clip { epsilon: ppo.clip },
+                config::Objective::Cpi => Objective::Cpi,
+                config::Objective::KlPenalty => Objective::KlPenalty {
+                    d_targ: ppo.kl_target,
+                },
+            },
+            value_loss: match ppo.value_loss {
+                config::ValueLoss::Huber => ValueLossKind::Huber {
+                    delta: ppo.huber_delta,
+                },
+                config::ValueLoss::Mse => ValueLossKind::Mse,
+            },
+            value_clip: ppo.value_clip,
+            vf_coef: ppo.vf_coef,
+            ent_coef: ppo.ent_coef,
+            max_grad_norm: ppo.max_grad_norm,
+            advantage_norm: match (ppo.normalize_advantage, ppo.advantage_norm_scope) {
+                (false, _) => AdvantageNorm::Off,
+                (true, config::AdvantageNormScope::Minibatch) => AdvantageNorm::Minibatch {
+                    eps: ppo.advantage_norm_eps,
+                },
+                (true, config::AdvantageNormScope::Batch) => AdvantageNorm::Batch {
+                    eps: ppo.advantage_norm_eps,
+                },
+            },
+            target_kl: ppo.target_kl,
+            fixed_log_std: ppo.log_std_mode == config::LogStdMode::Fixed,
+            tanh_mean: ppo.tanh_mean,
+        }
+    }
 }
 
 /// Diagnostics of one update, averaged over its minibatch steps (PPO.md's names).
@@ -358,7 +399,7 @@ mod tests {
     fn learner(seed: u64) -> Learner {
         let layout = ParamLayout::new(5, 1, &[16, 16]);
         let (_, vars) = learner_vars(&layout, seed);
-        let adam = Adam::new(vars.clone(), crate::optim::AdamConfig::default()).unwrap();
+        let adam = Adam::new(vars.clone(), crate::ppo::optim::AdamConfig::default()).unwrap();
         Learner {
             layout,
             vars,

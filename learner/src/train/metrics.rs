@@ -21,7 +21,7 @@ pub struct IterationMetrics {
     pub update_s: f64,
     pub policy_lag: f64,
     pub learning_rate: f64,
-    pub stats: crate::update::UpdateStats,
+    pub stats: crate::ppo::update::UpdateStats,
     pub batches_consumed: u64,
     pub batches_discarded: u64,
     pub non_finite_steps: u64,

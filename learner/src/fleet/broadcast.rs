@@ -1,0 +1,119 @@
+//! The weights broadcast: the header of a version (the run's dimensions, N, who is admitted
+//! under which id) with the flattened parameters and the normalizer statistics, and the stop.
+
+use super::Fleet;
+use crate::config::ValidConfig;
+use crate::error::LearnerError;
+use crate::ppo::update::Learner;
+use crate::train::batch::Normalizers;
+use candle_core::Tensor;
+use protocol::weights::WeightsLayout;
+use protocol::{Command, RunNames, WeightsHeader, MAX_ACTORS, MAX_HIDDEN_LAYERS, PROTOCOL_VERSION};
+
+/// Who holds each actor id, as the weights header carries it.
+pub struct Roster {
+    pub pids: [u32; MAX_ACTORS],
+    pub nodes: [u128; MAX_ACTORS],
+    pub incarnations: [u32; MAX_ACTORS],
+}
+
+/// One version's weights message, flattened once; the roster is filled in at each publish.
+pub struct Weights {
+    pub header: WeightsHeader,
+    layout: WeightsLayout,
+    params: Vec<f32>,
+    obs_mean: Vec<f32>,
+    obs_var: Vec<f32>,
+    reward_var: f32,
+}
+
+impl Weights {
+    /// The current parameters and observation statistics as policy version `version`.
+    pub fn new(
+        config: &ValidConfig,
+        names: &RunNames,
+        version: u64,
+        learner: &Learner,
+        norms: &Normalizers,
+    ) -> Result<Self, LearnerError> {
+        let steps = config.derived().steps_per_actor;
+        let tensors: Vec<Tensor> = learner.vars.iter().map(|v| v.as_tensor().clone()).collect();
+        let (obs_mean, obs_var) = norms.obs_mean_var();
+        Ok(Self {
+            header: weights_header(config, names, version, Command::Collect, steps),
+            layout: WeightsLayout::new(learner.layout.clone()),
+            params: model::policy::flatten(&tensors)?,
+            obs_mean,
+            obs_var,
+            reward_var: norms.reward.return_stats.var[0] as f32,
+        })
+    }
+
+    /// The stop command, which every actor obeys whatever version it holds.
+    pub fn stop(config: &ValidConfig, names: &RunNames) -> WeightsHeader {
+        let steps = config.derived().steps_per_actor;
+        weights_header(config, names, u64::MAX, Command::Stop, steps)
+    }
+}
+
+impl Fleet {
+    /// Publish `weights`, naming the admitted process of each actor id.
+    pub(super) fn publish(&self, weights: &Weights) -> Result<(), LearnerError> {
+        let roster = self.roster();
+        let mut header = weights.header;
+        header.admitted_pids = roster.pids;
+        header.admitted_nodes = roster.nodes;
+        header.incarnations = roster.incarnations;
+        let layout = &weights.layout;
+        self.ports.publish_weights(header, layout.len(), |payload| {
+            layout.write(
+                payload,
+                &weights.params,
+                &weights.obs_mean,
+                &weights.obs_var,
+                weights.reward_var,
+            )
+        })?;
+        Ok(())
+    }
+
+    pub(super) fn publish_stop(&self) -> Result<(), LearnerError> {
+        self.ports.publish_weights(self.run.stop, 0, |_| Ok(()))?;
+        Ok(())
+    }
+}
+
+fn weights_header(
+    config: &ValidConfig,
+    names: &RunNames,
+    version: u64,
+    command: Command,
+    steps: usize,
+) -> WeightsHeader {
+    let ppo = config.ppo();
+    let env = config.run().env;
+    let mut hidden = [0u32; MAX_HIDDEN_LAYERS];
+    for (slot, h) in hidden.iter_mut().zip(&ppo.hidden_sizes) {
+        *slot = *h as u32;
+    }
+    WeightsHeader {
+        protocol_version: PROTOCOL_VERSION,
+        run_tag: names.tag(),
+        policy_version: version,
+        command: command as u32,
+        env_code: env as u32,
+        obs_dim: env.obs_dim() as u32,
+        act_dim: env.act_dim() as u32,
+        steps_per_actor: steps as u32,
+        hidden_layers: ppo.hidden_sizes.len() as u32,
+        hidden,
+        tanh_mean: u32::from(ppo.tanh_mean),
+        normalize_obs: u32::from(ppo.normalize_obs),
+        obs_clip: ppo.obs_clip as f32,
+        norm_eps: ppo.norm_eps as f32,
+        actors: config.system().actors as u32,
+        admitted_pids: [0; MAX_ACTORS],
+        admitted_nodes: [0; MAX_ACTORS],
+        incarnations: [0; MAX_ACTORS],
+    }
+}

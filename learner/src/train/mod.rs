@@ -1,0 +1,411 @@
+//! The learner's training loop, Algorithm 2 of the PPO paper: broadcast θ_old (version v),
+//! wait for the N batches of version v, run K epochs of PPO, v ← v + 1; until the step budget
+//! is spent.
+//!
+//! - [`state`]: the loop's state, one value, which is also what a checkpoint holds.
+//! - [`batch`]: N rollouts → one training batch (normalization, rewards, advantages).
+//! - [`checkpoint`], [`metrics`]: safetensors checkpoints and `metrics.jsonl`.
+//!
+//! All wiring happens in [`train`], once, at start-up. Shutdown is injected (`stop`), so tests
+//! can drive it; iceoryx2 and candle live on this (blocking) thread, tokio owns children and
+//! signals.
+
+pub mod batch;
+pub mod checkpoint;
+pub mod metrics;
+pub mod state;
+
+use crate::config::ValidConfig;
+use crate::error::LearnerError;
+use crate::fleet::broadcast::Weights;
+use crate::fleet::ports::LearnerPorts;
+use crate::fleet::snapshots::usable_snapshots;
+use crate::fleet::supervisor::{ActorLaunch, Supervisor};
+use crate::fleet::{Fleet, FleetRun, Received};
+use crate::ppo::update::UpdateSettings;
+use batch::AdvantageEstimator;
+use metrics::{IterationMetrics, MetricsWriter};
+use protocol::weights::WeightsLayout;
+use protocol::{EnvId, ParamLayout, RolloutLayout, RunNames};
+use state::TrainState;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+use tracing::{error, info, info_span};
+
+/// What a finished run reports.
+#[derive(Debug, Clone)]
+pub struct RunSummary {
+    pub run_id: String,
+    pub run_dir: PathBuf,
+    pub iterations: u64,
+    pub global_step: u64,
+    pub last_return: Option<f64>,
+    /// The run ended because `stop` was raised, not because the budget was spent.
+    pub interrupted: bool,
+}
+
+/// Process-level inputs besides the config.
+#[derive(Debug, Clone)]
+pub struct RunContext {
+    pub actor_binary: PathBuf,
+    pub log_json: bool,
+    pub progress: bool,
+    /// Continue the run in this directory from its checkpoint.
+    pub resume: Option<PathBuf>,
+    /// Train at most this many iterations in this session, then checkpoint and exit (the run
+    /// continues with `resume`).
+    pub stop_after_iterations: Option<u64>,
+}
+
+/// The checkpoint's file name inside a run directory.
+pub const CHECKPOINT_FILE: &str = "checkpoint.safetensors";
+
+/// The run directory a config names: `run.run_dir`, else `runs/<run_id>` when the run id is
+/// fixed; `None` when both are left to the defaults (a new, unique run id).
+pub fn configured_run_dir(config: &ValidConfig) -> Option<PathBuf> {
+    let run = config.run();
+    run.run_dir
+        .clone()
+        .or_else(|| run.run_id.as_ref().map(|id| PathBuf::from("runs").join(id)))
+}
+
+/// The default run id: environment, UTC time and pid, so concurrent runs never collide.
+pub fn default_run_id(env: EnvId) -> String {
+    let secs = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_secs());
+    format!("{}-{}-{}", env.name(), secs, std::process::id())
+}
+
+/// Train until the budget is spent or `stop` is raised. Blocking; call from a blocking thread.
+pub fn train(
+    config: ValidConfig,
+    ctx: RunContext,
+    handle: tokio::runtime::Handle,
+    stop: Arc<AtomicBool>,
+) -> Result<RunSummary, LearnerError> {
+    let env = config.run().env;
+    let run_id = config
+        .run()
+        .run_id
+        .clone()
+        .unwrap_or_else(|| default_run_id(env));
+    // A resumed run lives where its checkpoint is, whatever its config.toml says.
+    let run_dir = match &ctx.resume {
+        Some(dir) => dir.clone(),
+        None => configured_run_dir(&config).unwrap_or_else(|| PathBuf::from("runs").join(&run_id)),
+    };
+    let config = config.with_run_location(run_id.clone(), run_dir.clone())?;
+    let names = RunNames::new(&run_id)?;
+    if ctx.resume.is_none() {
+        if run_dir.join(CHECKPOINT_FILE).exists() {
+            return Err(LearnerError::RunExists { path: run_dir });
+        }
+        prepare_run_dir(&run_dir, &config)?;
+    }
+    info!(run_id = %run_id, run_dir = %run_dir.display(), config = %config.to_toml_string()?.replace('\n', "; "), "starting run");
+
+    let layout = ParamLayout::new(env.obs_dim(), env.act_dim(), &config.ppo().hidden_sizes);
+    let state = match &ctx.resume {
+        None => TrainState::fresh(&config, &layout)?,
+        Some(resume_dir) => {
+            let state = TrainState::resume(&config, &layout, &resume_dir.join(CHECKPOINT_FILE))?;
+            info!(
+                iteration = state.iteration,
+                global_step = state.global_step,
+                policy_version = state.policy_version,
+                "resuming from the checkpoint"
+            );
+            state
+        }
+    };
+    let ports = LearnerPorts::create(
+        &names,
+        config.system().actors,
+        WeightsLayout::new(layout).len(),
+    )?;
+    let supervisor = Supervisor::new(
+        handle,
+        ActorLaunch {
+            binary: ctx.actor_binary.clone(),
+            run_id: run_id.clone(),
+            env,
+            seed: config.run().seed,
+            log_json: ctx.log_json,
+        },
+    );
+    let mut fleet = Fleet::new(fleet_run(&config, names.clone()), ports, supervisor);
+    if ctx.resume.is_some() {
+        fleet.hand_out_on_admission(
+            state.policy_version,
+            usable_snapshots(env, &state.actor_snapshots),
+        );
+    }
+    let run = Run {
+        config_toml: config.to_toml_string()?,
+        settings: UpdateSettings::from_config(&config),
+        estimator: AdvantageEstimator::from_config(&config),
+        config,
+        names,
+        run_dir,
+        ctx,
+    };
+    let outcome = run.iterate(state, &mut fleet, &stop);
+    // Whatever happened, stop the actors and reap them before the services go away.
+    fleet.shut_down();
+    if let Err(e) = &outcome {
+        error!("run failed: {e}");
+    }
+    outcome
+}
+
+/// The fleet's view of the run.
+fn fleet_run(config: &ValidConfig, names: RunNames) -> FleetRun {
+    let system = config.system();
+    FleetRun {
+        stop: Weights::stop(config, &names),
+        names,
+        env: config.run().env,
+        steps: config.derived().steps_per_actor,
+        actors: system.actors,
+        external: system.external,
+        max_restarts: system.max_actor_restarts,
+        batch_timeout: Duration::from_secs_f64(system.batch_timeout_s),
+    }
+}
+
+/// What stays fixed while the loop runs.
+struct Run {
+    config: ValidConfig,
+    names: RunNames,
+    run_dir: PathBuf,
+    /// The resolved config as written into every checkpoint.
+    config_toml: String,
+    settings: UpdateSettings,
+    estimator: AdvantageEstimator,
+    ctx: RunContext,
+}
+
+impl Run {
+    /// Iterate from `state` until the budget is spent, `stop` is raised or this session's
+    /// iterations are done; checkpoint every `checkpoint_every` iterations and at the end.
+    fn iterate(
+        &self,
+        mut state: TrainState,
+        fleet: &mut Fleet,
+        stop: &AtomicBool,
+    ) -> Result<RunSummary, LearnerError> {
+        fleet.spawn_all(&self.ctx.actor_binary)?;
+        let mut metrics_out =
+            MetricsWriter::open(&self.run_dir.join("metrics.jsonl")).map_err(|source| {
+                LearnerError::RunDir {
+                    path: self.run_dir.clone(),
+                    source,
+                }
+            })?;
+        let total_steps = self.config.run().total_steps;
+        let progress = progress_bar(self.ctx.progress, total_steps);
+        let first_iteration = state.iteration;
+        let iterations = self.config.derived().iterations;
+        let started = Instant::now();
+        let mut last_return = None;
+        let mut interrupted = false;
+        while state.iteration < iterations {
+            let span = info_span!(
+                "iteration",
+                iteration = state.iteration,
+                policy_version = state.policy_version
+            );
+            let _enter = span.enter();
+            let iter_start = Instant::now();
+            let weights = Weights::new(
+                &self.config,
+                &self.names,
+                state.policy_version,
+                &state.learner,
+                &state.norms,
+            )?;
+            let Some(rollouts) = fleet.collect(&weights, stop, &mut state.counters)? else {
+                interrupted = true;
+                break;
+            };
+            let collect_s = iter_start.elapsed().as_secs_f64();
+            let actor_nodes: Vec<u128> = rollouts.iter().map(|r| r.node_id).collect();
+            state.actor_snapshots = fleet.take_snapshots(state.policy_version, &actor_nodes);
+            let mut metrics = self.train_on(&mut state, rollouts)?;
+            metrics.collect_s = collect_s;
+            metrics.sps = state.global_step as f64 / started.elapsed().as_secs_f64();
+            if metrics.episodic_return.is_some() {
+                last_return = metrics.episodic_return;
+            }
+            metrics_out
+                .write(&metrics)
+                .map_err(|source| LearnerError::RunDir {
+                    path: self.run_dir.clone(),
+                    source,
+                })?;
+            match &progress {
+                Some(bar) => {
+                    bar.set_position(state.global_step.min(total_steps));
+                    bar.set_message(format!(
+                        "return {}",
+                        metrics
+                            .episodic_return
+                            .map_or("-".into(), |r| format!("{r:.1}"))
+                    ));
+                    bar.suspend(|| metrics.log());
+                }
+                None => metrics.log(),
+            }
+            state.iteration += 1;
+            let every = self.config.system().checkpoint_every;
+            if every > 0 && state.iteration.is_multiple_of(every) {
+                state.save(&self.run_dir, &self.config_toml)?;
+            }
+            if stop.load(Ordering::SeqCst) {
+                interrupted = true;
+                break;
+            }
+            if let Some(n) = self.ctx.stop_after_iterations {
+                if state.iteration - first_iteration >= n && state.iteration < iterations {
+                    info!(
+                        iterations = n,
+                        "stopping as asked by --stop-after-iterations; continue with --resume"
+                    );
+                    interrupted = true;
+                    break;
+                }
+            }
+        }
+        if let Some(bar) = progress {
+            bar.finish_and_clear();
+        }
+        state.save(&self.run_dir, &self.config_toml)?;
+        Ok(RunSummary {
+            run_id: self.names.run_id().to_owned(),
+            run_dir: self.run_dir.clone(),
+            iterations: state.policy_version,
+            global_step: state.global_step,
+            last_return,
+            interrupted,
+        })
+    }
+
+    /// K epochs of PPO on the N batches of `state.policy_version`; advances the version and the
+    /// step count. The metrics' wall times of collection are the caller's to fill in.
+    fn train_on(
+        &self,
+        state: &mut TrainState,
+        rollouts: Vec<Received>,
+    ) -> Result<IterationMetrics, LearnerError> {
+        let ppo = self.config.ppo();
+        let env = self.config.run().env;
+        let steps = self.config.derived().steps_per_actor;
+        let iterations = self.config.derived().iterations;
+        let episodes: Vec<(f32, f32)> = rollouts
+            .iter()
+            .flat_map(|r| r.episodes.iter().copied())
+            .collect();
+        let actor_pids: Vec<u32> = rollouts.iter().map(|r| r.pid).collect();
+        let actor_collect_s = rollouts
+            .iter()
+            .map(|r| f64::from(r.collect_seconds))
+            .fold(0.0, f64::max);
+
+        let update_start = Instant::now();
+        let lr = if ppo.anneal_lr {
+            ppo.learning_rate * (1.0 - state.iteration as f64 / iterations as f64)
+        } else {
+            ppo.learning_rate
+        };
+        let model = state.learner.model(ppo.tanh_mean)?;
+        let payloads: Vec<(RolloutLayout, Vec<f32>)> = rollouts
+            .into_iter()
+            .map(|r| (RolloutLayout::new(env, steps), r.payload))
+            .collect();
+        let batch = batch::assemble(
+            &payloads,
+            &model,
+            &mut state.norms,
+            ppo.gamma as f32,
+            self.estimator,
+        )?;
+        let stats = state
+            .learner
+            .update(&batch, &self.settings, lr, &mut state.rng)?;
+        let update_s = update_start.elapsed().as_secs_f64();
+
+        state.global_step += (self.config.system().actors * steps) as u64;
+        state.policy_version += 1;
+        tracing::debug!(actor_collect_s, "slowest actor's collection time");
+        Ok(IterationMetrics {
+            iteration: state.iteration,
+            global_step: state.global_step,
+            policy_version: state.policy_version,
+            episodic_return: mean(episodes.iter().map(|e| f64::from(e.0))),
+            episodic_length: mean(episodes.iter().map(|e| f64::from(e.1))),
+            episodes: episodes.len(),
+            sps: 0.0,
+            collect_s: 0.0,
+            update_s,
+            policy_lag: 0.0,
+            learning_rate: lr,
+            stats,
+            batches_consumed: state.counters.consumed,
+            batches_discarded: state.counters.discarded,
+            non_finite_steps: state.counters.non_finite_steps,
+            actor_restarts: state.counters.restarts,
+            actor_pids,
+        })
+    }
+}
+
+/// The `actor` binary beside this one (cargo builds both into the same directory), unless
+/// `PPO_ACTOR_BIN` names another.
+pub fn actor_binary() -> Result<PathBuf, String> {
+    if let Some(path) = std::env::var_os("PPO_ACTOR_BIN") {
+        return Ok(path.into());
+    }
+    let exe = std::env::current_exe().map_err(|e| format!("cannot locate this executable: {e}"))?;
+    let path = exe.with_file_name("actor");
+    if path.exists() {
+        Ok(path)
+    } else {
+        Err(format!(
+            "the actor binary is missing at {}; build it with `cargo build --release --bins` or set PPO_ACTOR_BIN",
+            path.display()
+        ))
+    }
+}
+
+fn prepare_run_dir(run_dir: &Path, config: &ValidConfig) -> Result<(), LearnerError> {
+    let err = |source| LearnerError::RunDir {
+        path: run_dir.to_owned(),
+        source,
+    };
+    std::fs::create_dir_all(run_dir).map_err(err)?;
+    let toml = config.to_toml_string()?;
+    std::fs::write(run_dir.join("config.toml"), toml).map_err(err)?;
+    Ok(())
+}
+
+fn mean(values: impl Iterator<Item = f64>) -> Option<f64> {
+    let (sum, n) = values.fold((0.0, 0usize), |(s, n), v| (s + v, n + 1));
+    (n > 0).then(|| sum / n as f64)
+}
+
+fn progress_bar(enabled: bool, total: u64) -> Option<indicatif::ProgressBar> {
+    enabled.then(|| {
+        let bar = indicatif::ProgressBar::new(total);
+        bar.set_style(
+            indicatif::ProgressStyle::with_template(
+                "{bar:40} {pos}/{len} steps {per_sec} eta {eta} {msg}",
+            )
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+        );
+        bar
+    })
+}
+
