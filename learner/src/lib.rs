@@ -19,7 +19,6 @@ pub mod bench;
 pub mod checkpoint;
 pub mod cli;
 pub mod config;
-pub mod deflate;
 pub mod eval;
 #[cfg(test)]
 mod golden;
