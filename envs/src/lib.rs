@@ -2,8 +2,8 @@
 //! (`shared/specs/ENVS.md`). Gymnasium conventions: `reset` writes the first observation,
 //! `step` writes the next one and returns the reward and the two end flags.
 //!
-//! - [`pendulum`]: `InvertedPendulumSwingupBulletEnv-v0`.
-//! - [`ant`]: `AntBulletEnv-v0`.
+//! - [`pendulum`]: the swing-up cart-pole (`InvertedPendulumSwingupBulletEnv-v0`).
+//! - [`ant`]: the quadruped (`AntBulletEnv-v0`).
 //! - [`physics`]: the rapier world both are built on, and Bullet's joint-limit behaviour.
 //!
 //! The actor steps them; the learner's tools (eval, render, bench) run them in-process.

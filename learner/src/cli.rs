@@ -83,7 +83,7 @@ pub struct EvalArgs {
     pub render: Option<PathBuf>,
     /// Frames of the film strip, evenly spaced over the episode.
     #[arg(long, default_value_t = 8, requires = "render",
-          value_parser = clap::value_parser!(u32).range(2..=crate::render::MAX_FRAMES as i64))]
+          value_parser = clap::value_parser!(u32).range(2..=crate::tools::render::MAX_FRAMES as i64))]
     pub frames: u32,
 }
 
@@ -335,8 +335,8 @@ impl TrainArgs {
         if !self.auto_resume {
             return Ok((config, self.resume.clone()));
         }
-        let run_dir =
-            crate::train::configured_run_dir(&config).ok_or(ConfigError::AutoResumeWithoutRunDir)?;
+        let run_dir = crate::train::configured_run_dir(&config)
+            .ok_or(ConfigError::AutoResumeWithoutRunDir)?;
         if !run_dir.join(crate::train::CHECKPOINT_FILE).exists() {
             return Ok((config, None));
         }

@@ -43,4 +43,3 @@ pub enum LearnerError {
     #[error("timed out after {seconds:.0} s waiting for {what}")]
     Timeout { what: String, seconds: f64 },
 }
-

@@ -20,7 +20,6 @@ pub mod fleet;
 #[cfg(test)]
 mod golden;
 pub mod ppo;
-pub mod render;
 pub mod tools;
 pub mod train;
 

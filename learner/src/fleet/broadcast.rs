@@ -65,15 +65,16 @@ impl Fleet {
         header.admitted_nodes = roster.nodes;
         header.incarnations = roster.incarnations;
         let layout = &weights.layout;
-        self.ports.publish_weights(header, layout.len(), |payload| {
-            layout.write(
-                payload,
-                &weights.params,
-                &weights.obs_mean,
-                &weights.obs_var,
-                weights.reward_var,
-            )
-        })?;
+        self.ports
+            .publish_weights(header, layout.len(), |payload| {
+                layout.write(
+                    payload,
+                    &weights.params,
+                    &weights.obs_mean,
+                    &weights.obs_var,
+                    weights.reward_var,
+                )
+            })?;
         Ok(())
     }
 

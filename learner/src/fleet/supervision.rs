@@ -38,14 +38,14 @@ impl Fleet {
             self.incarnations[id as usize] += 1;
             counters.restarts += 1;
             let incarnation = self.incarnations[id as usize];
-            let pid = self
-                .supervisor
-                .spawn(id, incarnation)
-                .map_err(|e| LearnerError::ActorDied {
-                    actor_id: id,
-                    status: exit.status.clone(),
-                    why: format!("the replacement could not be started: {e}"),
-                })?;
+            let pid =
+                self.supervisor
+                    .spawn(id, incarnation)
+                    .map_err(|e| LearnerError::ActorDied {
+                        actor_id: id,
+                        status: exit.status.clone(),
+                        why: format!("the replacement could not be started: {e}"),
+                    })?;
             info!(actor = id, pid, incarnation, "replacement actor spawned");
         }
         Ok(())

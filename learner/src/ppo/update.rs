@@ -1,14 +1,14 @@
 //! The PPO update of one iteration: K epochs over shuffled minibatches of the N·T samples,
 //! in the order of the math (PPO paper §3–5, cleanrl's ppo_continuous_action).
 
-use crate::train::batch::TrainingBatch;
-use crate::ppo::optim::{clip_grad_norm, Adam};
+use crate::config::{self, ValidConfig};
 use crate::ppo::loss::{self, ValueLossKind};
 use crate::ppo::math::{explained_variance, normalize_advantages, StdEstimator};
+use crate::ppo::optim::{clip_grad_norm, Adam};
+use crate::train::batch::TrainingBatch;
 use candle_core::{Device, Result, Tensor, Var};
 use model::policy::ActorCritic;
 use protocol::ParamLayout;
-use crate::config::{self, ValidConfig};
 use rng::Rng;
 
 /// Which surrogate objective the policy climbs.

@@ -1,12 +1,12 @@
 //! `learner eval`: runs a run's latest checkpoint with the deterministic policy (the Gaussian
 //! mean; the env clips it to [−1, 1] as in training) in one env in this process, no actors, and
 //! reports each episode's return and length. With `--render` it films the first episode
-//! ([`crate::render`]).
+//! ([`crate::tools::render`]).
 
-use crate::train::checkpoint::{self, CheckpointError};
 use crate::cli::EvalArgs;
 use crate::config::{Config, ConfigError, Overrides, CONFIG_FILE_NAME};
-use crate::render::{self, Snapshot};
+use crate::tools::render::{self, Snapshot};
+use crate::train::checkpoint::{self, CheckpointError};
 use envs::Env;
 use model::normalize::ObsNormalization;
 use model::policy::{ActorCritic, PolicyRunner};
@@ -229,8 +229,8 @@ fn run_episode(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::train::checkpoint::CheckpointStats;
     use crate::config::Preset;
+    use crate::train::checkpoint::CheckpointStats;
     use candle_core::{Device, Tensor, Var};
     use model::normalize::RunningMeanStd;
 

@@ -2,6 +2,8 @@
 //!
 //! - [`bench`]: `learner bench`, the throughput of every stage beside its baseline.
 //! - [`eval`]: `learner eval`, a checkpoint's deterministic policy in-process.
+//! - [`render`]: the film strip of an evaluated episode, as a PNG.
 
 pub mod bench;
 pub mod eval;
+pub mod render;

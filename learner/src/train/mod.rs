@@ -408,4 +408,3 @@ fn progress_bar(enabled: bool, total: u64) -> Option<indicatif::ProgressBar> {
         bar
     })
 }
-

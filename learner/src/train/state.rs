@@ -129,12 +129,10 @@ impl TrainState {
             counters: self.counters.clone(),
             config_toml: config_toml.to_owned(),
         };
-        let resume_state =
-            bincode::serde::encode_to_vec(&state, bincode::config::standard()).map_err(|e| {
-                checkpoint::CheckpointError::Invalid {
-                    path: run_dir.join(CHECKPOINT_FILE),
-                    detail: e.to_string(),
-                }
+        let resume_state = bincode::serde::encode_to_vec(&state, bincode::config::standard())
+            .map_err(|e| checkpoint::CheckpointError::Invalid {
+                path: run_dir.join(CHECKPOINT_FILE),
+                detail: e.to_string(),
             })?;
         let stats = CheckpointStats {
             obs: self.norms.obs.clone(),

@@ -3,10 +3,10 @@
 use super::report::{
     ActorLoop, BenchReport, SimulatorRate, TrainThroughput, TransportTiming, UpdateTiming,
 };
-use crate::train::batch::TrainingBatch;
 use crate::cli::BenchArgs;
 use crate::config::{Config, ConfigError, Overrides, Progress, ValidConfig};
 use crate::error::LearnerError;
+use crate::train::batch::TrainingBatch;
 use crate::train::{train, RunContext};
 use candle_core::{Device, Tensor};
 use iceoryx2::prelude::*;
