@@ -10,19 +10,12 @@
 
 use std::path::PathBuf;
 
-use clap::builder::{PossibleValuesParser, TypedValueParser};
 use clap::{Args, Parser, Subcommand};
-use protocol::EnvId;
 
 use crate::config::{
-    parse_number_or_off, AdvantageKind, AdvantageNormScope, Config, ConfigError, LogFormat,
-    LogStdMode, Objective, Overrides, PpoOverrides, Preset, Progress, RunOverrides,
-    SystemOverrides, ValidConfig, ValueLoss, CONFIG_FILE_NAME,
+    Config, ConfigError, LogFormat, Overrides, PpoOverrides, Preset, RunOverrides, SystemOverrides,
+    ValidConfig, CONFIG_FILE_NAME,
 };
-
-/// A limit's value on the command line; `None` is `off`. Named so that clap does not read
-/// `Option<Option<f64>>` as a flag whose value may be left out.
-type NumberOrOff = Option<f64>;
 
 /// The `learner` binary's arguments.
 #[derive(Debug, Parser)]
@@ -112,187 +105,13 @@ pub struct TrainArgs {
     pub log_json: bool,
     /// The `[run]` settings.
     #[command(flatten, next_help_heading = "Run")]
-    pub run: RunFlags,
+    pub run: RunOverrides,
     /// The `[ppo]` settings.
     #[command(flatten, next_help_heading = "PPO")]
-    pub ppo: PpoFlags,
+    pub ppo: PpoOverrides,
     /// The `[system]` settings.
     #[command(flatten, next_help_heading = "System")]
-    pub system: SystemFlags,
-}
-
-/// Flags of the `[run]` table.
-#[derive(Debug, Clone, Default, PartialEq, Args)]
-pub struct RunFlags {
-    /// Environment to train on.
-    #[arg(long, visible_alias = "env-id", value_parser = env_parser())]
-    pub env: Option<EnvId>,
-    /// Seed every random choice of the run derives from.
-    #[arg(long)]
-    pub seed: Option<u64>,
-    /// Budget of environment steps over all actors.
-    #[arg(long, visible_alias = "total-timesteps")]
-    pub total_steps: Option<u64>,
-    /// Name of the run and prefix of its services [default: generated].
-    #[arg(long)]
-    pub run_id: Option<String>,
-    /// Directory of the run's config, logs and checkpoints [default: derived from the run id].
-    #[arg(long)]
-    pub run_dir: Option<PathBuf>,
-}
-
-/// Flags of the `[ppo]` table.
-#[derive(Debug, Clone, Default, PartialEq, Args)]
-pub struct PpoFlags {
-    /// T: env steps per actor per iteration (instead of --samples-per-iteration).
-    #[arg(long, visible_aliases = ["n-steps", "num-steps"])]
-    pub steps_per_actor: Option<usize>,
-    /// N·T: samples per iteration over all actors, the study's N; T = this / actors.
-    #[arg(long)]
-    pub samples_per_iteration: Option<usize>,
-    /// K: passes over each iteration's samples.
-    #[arg(long, visible_aliases = ["n-epochs", "update-epochs"])]
-    pub epochs: Option<usize>,
-    /// M: samples per gradient step (SB3's --batch-size; instead of --num-minibatches).
-    #[arg(long, visible_alias = "batch-size")]
-    pub minibatch_size: Option<usize>,
-    /// Gradient steps per epoch (CleanRL); M = N·T / this.
-    #[arg(long)]
-    pub num_minibatches: Option<usize>,
-    /// Adam step size of both networks.
-    #[arg(long, visible_alias = "lr")]
-    pub learning_rate: Option<f64>,
-    /// Decay the learning rate linearly to 0 over the run.
-    #[arg(long, num_args = 0..=1, default_missing_value = "true", value_name = "BOOL")]
-    pub anneal_lr: Option<bool>,
-    /// γ: discount.
-    #[arg(long)]
-    pub gamma: Option<f64>,
-    /// λ: GAE's bias/variance trade-off.
-    #[arg(long)]
-    pub gae_lambda: Option<f64>,
-    /// Advantage estimator.
-    #[arg(long, value_enum)]
-    pub advantage: Option<AdvantageKind>,
-    /// Surrogate objective.
-    #[arg(long, value_enum)]
-    pub objective: Option<Objective>,
-    /// ε: clip range of the probability ratio.
-    #[arg(long, visible_aliases = ["clip-range", "clip-coef"])]
-    pub clip: Option<f64>,
-    /// d_targ: the KL the penalty's β adapts towards (kl-penalty).
-    #[arg(long)]
-    pub kl_target: Option<f64>,
-    /// β₀: initial KL penalty coefficient (kl-penalty).
-    #[arg(long)]
-    pub kl_beta_init: Option<f64>,
-    /// Value loss.
-    #[arg(long, value_enum)]
-    pub value_loss: Option<ValueLoss>,
-    /// δ: where the Huber loss turns linear.
-    #[arg(long)]
-    pub huber_delta: Option<f64>,
-    /// Clip V's change from the rollout's values to ± this, or off.
-    #[arg(long, visible_alias = "clip-range-vf", value_parser = parse_number_or_off, value_name = "NUMBER|off")]
-    pub value_clip: Option<NumberOrOff>,
-    /// c1: weight of the value loss.
-    #[arg(long)]
-    pub vf_coef: Option<f64>,
-    /// c2: weight of the entropy bonus.
-    #[arg(long)]
-    pub ent_coef: Option<f64>,
-    /// Clip the global gradient norm to this, or off.
-    #[arg(long, value_parser = parse_number_or_off, value_name = "NUMBER|off")]
-    pub max_grad_norm: Option<NumberOrOff>,
-    /// Adam's epsilon.
-    #[arg(long)]
-    pub adam_eps: Option<f64>,
-    /// Adam's first-moment decay β1.
-    #[arg(long)]
-    pub adam_beta1: Option<f64>,
-    /// Adam's second-moment decay β2.
-    #[arg(long)]
-    pub adam_beta2: Option<f64>,
-    /// Normalize advantages to zero mean and unit variance.
-    #[arg(long, visible_alias = "norm-adv", num_args = 0..=1, default_missing_value = "true", value_name = "BOOL")]
-    pub normalize_advantage: Option<bool>,
-    /// Normalize advantages per minibatch or per batch.
-    #[arg(long, value_enum)]
-    pub advantage_norm_scope: Option<AdvantageNormScope>,
-    /// Added to the advantage std before dividing (the study's numeric stability).
-    #[arg(long)]
-    pub advantage_norm_eps: Option<f64>,
-    /// Hidden layer widths of the policy and value MLPs, comma-separated.
-    #[arg(long, value_delimiter = ',', value_name = "WIDTHS")]
-    pub hidden_sizes: Option<Vec<usize>>,
-    /// Tanh on the policy mean output.
-    #[arg(long, num_args = 0..=1, default_missing_value = "true", value_name = "BOOL")]
-    pub tanh_mean: Option<bool>,
-    /// Learned or fixed log-std.
-    #[arg(long, value_enum)]
-    pub log_std_mode: Option<LogStdMode>,
-    /// The study's σ: initial action variance, std = sqrt(σ) (instead of --init-log-std).
-    #[arg(long)]
-    pub init_action_variance: Option<f64>,
-    /// Initial log of the action std (instead of --init-action-variance).
-    #[arg(long, visible_alias = "log-std-init")]
-    pub init_log_std: Option<f64>,
-    /// Orthogonal init: gain √2 hidden, 0.01 policy head, 1 value head.
-    #[arg(long, num_args = 0..=1, default_missing_value = "true", value_name = "BOOL")]
-    pub ortho_init: Option<bool>,
-    /// Normalize observations by the learner's running statistics.
-    #[arg(long, num_args = 0..=1, default_missing_value = "true", value_name = "BOOL")]
-    pub normalize_obs: Option<bool>,
-    /// Scale rewards by the running std of the discounted return.
-    #[arg(long, num_args = 0..=1, default_missing_value = "true", value_name = "BOOL")]
-    pub normalize_reward: Option<bool>,
-    /// Clip normalized observations to ± this.
-    #[arg(long, visible_alias = "clip-obs")]
-    pub obs_clip: Option<f64>,
-    /// Clip normalized rewards to ± this.
-    #[arg(long, visible_alias = "clip-reward")]
-    pub reward_clip: Option<f64>,
-    /// Added to running variances before the square root.
-    #[arg(long)]
-    pub norm_eps: Option<f64>,
-    /// Stop an iteration's epochs once approx_kl exceeds this, or off.
-    #[arg(long, value_parser = parse_number_or_off, value_name = "NUMBER|off")]
-    pub target_kl: Option<NumberOrOff>,
-}
-
-/// Flags of the `[system]` table.
-#[derive(Debug, Clone, Default, PartialEq, Args)]
-pub struct SystemFlags {
-    /// N: actor processes, each with its own simulator.
-    #[arg(long, visible_aliases = ["n-envs", "num-envs"])]
-    pub actors: Option<usize>,
-    /// Wait for actors started elsewhere instead of spawning them.
-    #[arg(long, num_args = 0..=1, default_missing_value = "true", value_name = "BOOL")]
-    pub external: Option<bool>,
-    /// Iterations between checkpoints; 0 writes one only at the end.
-    #[arg(long)]
-    pub checkpoint_every: Option<u64>,
-    /// Format of the log lines.
-    #[arg(long, value_enum)]
-    pub log_format: Option<LogFormat>,
-    /// When to draw a progress bar.
-    #[arg(long, value_enum)]
-    pub progress: Option<Progress>,
-    /// Seconds without a batch before an actor counts as hung.
-    #[arg(long)]
-    pub batch_timeout_s: Option<f64>,
-    /// Restarts of failed actors before the run gives up.
-    #[arg(long)]
-    pub max_actor_restarts: Option<u32>,
-    /// Threads of the learner's tensor work; 0 = automatic (RAYON_NUM_THREADS if set, else 1).
-    #[arg(long)]
-    pub learner_threads: Option<usize>,
-}
-
-/// Accepts exactly the environment names, so clap lists them when given another.
-fn env_parser() -> impl TypedValueParser<Value = EnvId> {
-    PossibleValuesParser::new(EnvId::ALL.map(EnvId::name))
-        .map(|name| EnvId::from_name(&name).expect("the parser admits only EnvId names"))
+    pub system: SystemOverrides,
 }
 
 impl TrainArgs {
@@ -308,9 +127,9 @@ impl TrainArgs {
     /// The values the flags give, for [`Config::resolve`].
     pub fn overrides(&self) -> Overrides {
         let mut overrides = Overrides {
-            run: self.run.overrides(),
-            ppo: self.ppo.overrides(),
-            system: self.system.overrides(),
+            run: self.run.clone(),
+            ppo: self.ppo.clone(),
+            system: self.system.clone(),
         };
         if self.log_json {
             overrides.system.log_format = Some(LogFormat::Json);
@@ -349,85 +168,14 @@ impl TrainArgs {
     }
 }
 
-impl RunFlags {
-    fn overrides(&self) -> RunOverrides {
-        RunOverrides {
-            env: self.env,
-            seed: self.seed,
-            total_steps: self.total_steps,
-            run_id: self.run_id.clone(),
-            run_dir: self.run_dir.clone(),
-        }
-    }
-}
-
-impl PpoFlags {
-    fn overrides(&self) -> PpoOverrides {
-        PpoOverrides {
-            steps_per_actor: self.steps_per_actor,
-            samples_per_iteration: self.samples_per_iteration,
-            epochs: self.epochs,
-            minibatch_size: self.minibatch_size,
-            num_minibatches: self.num_minibatches,
-            learning_rate: self.learning_rate,
-            anneal_lr: self.anneal_lr,
-            gamma: self.gamma,
-            gae_lambda: self.gae_lambda,
-            advantage: self.advantage,
-            objective: self.objective,
-            clip: self.clip,
-            kl_target: self.kl_target,
-            kl_beta_init: self.kl_beta_init,
-            value_loss: self.value_loss,
-            huber_delta: self.huber_delta,
-            value_clip: self.value_clip,
-            vf_coef: self.vf_coef,
-            ent_coef: self.ent_coef,
-            max_grad_norm: self.max_grad_norm,
-            adam_eps: self.adam_eps,
-            adam_beta1: self.adam_beta1,
-            adam_beta2: self.adam_beta2,
-            normalize_advantage: self.normalize_advantage,
-            advantage_norm_scope: self.advantage_norm_scope,
-            advantage_norm_eps: self.advantage_norm_eps,
-            hidden_sizes: self.hidden_sizes.clone(),
-            tanh_mean: self.tanh_mean,
-            log_std_mode: self.log_std_mode,
-            init_action_variance: self.init_action_variance,
-            init_log_std: self.init_log_std,
-            ortho_init: self.ortho_init,
-            normalize_obs: self.normalize_obs,
-            normalize_reward: self.normalize_reward,
-            obs_clip: self.obs_clip,
-            reward_clip: self.reward_clip,
-            norm_eps: self.norm_eps,
-            target_kl: self.target_kl,
-        }
-    }
-}
-
-impl SystemFlags {
-    fn overrides(&self) -> SystemOverrides {
-        SystemOverrides {
-            actors: self.actors,
-            external: self.external,
-            checkpoint_every: self.checkpoint_every,
-            log_format: self.log_format,
-            progress: self.progress,
-            batch_timeout_s: self.batch_timeout_s,
-            max_actor_restarts: self.max_actor_restarts,
-            learner_threads: self.learner_threads,
-        }
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::config::names;
     use crate::config::test_support::*;
+    use crate::config::{names, AdvantageKind, Objective, ValueLoss};
     use clap::error::ErrorKind;
     use clap::CommandFactory;
+    use protocol::EnvId;
 
     fn parse(args: &[&str]) -> Cli {
         Cli::try_parse_from(std::iter::once("learner").chain(args.iter().copied())).unwrap()

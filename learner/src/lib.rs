@@ -30,7 +30,5 @@ pub mod ports;
 pub mod ppo;
 pub mod render;
 pub mod run;
-#[cfg(test)]
-mod snapshots;
 pub mod supervisor;
 pub mod update;

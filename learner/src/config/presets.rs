@@ -1,0 +1,181 @@
+//! The values a run starts from: the run and system defaults, and the PPO hyperparameters of each
+//! [`Preset`], each written out in full so that a preset reads as the source it copies.
+
+use protocol::EnvId;
+
+use super::{
+    AdvantageKind, AdvantageNormScope, LogFormat, LogStdMode, Objective, PpoConfig, Preset,
+    Progress, RunConfig, SystemConfig, ValueLoss,
+};
+
+impl Default for RunConfig {
+    fn default() -> Self {
+        Self {
+            env: EnvId::PendulumSwingup,
+            seed: 1,
+            total_steps: 2_000_000,
+            run_id: None,
+            run_dir: None,
+        }
+    }
+}
+
+impl Default for SystemConfig {
+    fn default() -> Self {
+        Self {
+            actors: 2,
+            external: false,
+            checkpoint_every: 10,
+            log_format: LogFormat::Text,
+            progress: Progress::Auto,
+            batch_timeout_s: 60.0,
+            max_actor_restarts: 5,
+            learner_threads: 0,
+        }
+    }
+}
+
+impl PpoConfig {
+    /// The hyperparameters `preset` stands for.
+    pub fn preset(preset: Preset) -> Self {
+        match preset {
+            Preset::Study => Self::study(),
+            Preset::Sb3 => Self::sb3(),
+            Preset::CleanRl => Self::cleanrl(),
+        }
+    }
+
+    /// Table 3.1 of the study and its stated choices; the rest as SB3, the study's baseline.
+    fn study() -> Self {
+        Self {
+            steps_per_actor: None,
+            // NOTE: the study's "N = 2048" cannot be 2048 actors on one Ryzen; it is N·T here.
+            samples_per_iteration: Some(2048),
+            epochs: 10,
+            minibatch_size: Some(64),
+            num_minibatches: None,
+            learning_rate: 2e-4,
+            anneal_lr: false,
+            gamma: 0.99,
+            gae_lambda: 0.95,
+            advantage: AdvantageKind::Gae,
+            objective: Objective::Clip,
+            clip: 0.2,
+            kl_target: 0.01,
+            kl_beta_init: 1.0,
+            value_loss: ValueLoss::Huber,
+            huber_delta: 1.0,
+            value_clip: None,
+            vf_coef: 0.5,
+            ent_coef: 0.0,
+            max_grad_norm: Some(0.5),
+            adam_eps: 1e-8,
+            adam_beta1: 0.9,
+            adam_beta2: 0.999,
+            normalize_advantage: true,
+            advantage_norm_scope: AdvantageNormScope::Minibatch,
+            advantage_norm_eps: 1e-10,
+            hidden_sizes: vec![64, 64],
+            tanh_mean: true,
+            log_std_mode: LogStdMode::Learned,
+            init_action_variance: Some(0.5),
+            init_log_std: None,
+            ortho_init: false,
+            normalize_obs: true,
+            normalize_reward: true,
+            obs_clip: 10.0,
+            reward_clip: 10.0,
+            norm_eps: 1e-8,
+            target_kl: None,
+        }
+    }
+
+    /// SB3's `PPO` and `MlpPolicy` defaults, without a VecNormalize wrapper (SB3 adds none itself).
+    fn sb3() -> Self {
+        Self {
+            steps_per_actor: Some(2048),
+            samples_per_iteration: None,
+            epochs: 10,
+            minibatch_size: Some(64),
+            num_minibatches: None,
+            learning_rate: 3e-4,
+            anneal_lr: false,
+            gamma: 0.99,
+            gae_lambda: 0.95,
+            advantage: AdvantageKind::Gae,
+            objective: Objective::Clip,
+            clip: 0.2,
+            kl_target: 0.01,
+            kl_beta_init: 1.0,
+            value_loss: ValueLoss::Mse,
+            huber_delta: 1.0,
+            value_clip: None,
+            vf_coef: 0.5,
+            ent_coef: 0.0,
+            max_grad_norm: Some(0.5),
+            adam_eps: 1e-8,
+            adam_beta1: 0.9,
+            adam_beta2: 0.999,
+            normalize_advantage: true,
+            advantage_norm_scope: AdvantageNormScope::Minibatch,
+            advantage_norm_eps: 1e-8,
+            hidden_sizes: vec![64, 64],
+            tanh_mean: false,
+            log_std_mode: LogStdMode::Learned,
+            init_action_variance: None,
+            init_log_std: Some(0.0),
+            ortho_init: true,
+            normalize_obs: false,
+            normalize_reward: false,
+            obs_clip: 10.0,
+            reward_clip: 10.0,
+            norm_eps: 1e-8,
+            target_kl: None,
+        }
+    }
+
+    /// CleanRL's ppo_continuous_action.py, including its normalize-and-clip environment wrappers.
+    fn cleanrl() -> Self {
+        Self {
+            steps_per_actor: Some(2048),
+            samples_per_iteration: None,
+            epochs: 10,
+            minibatch_size: None,
+            num_minibatches: Some(32),
+            learning_rate: 3e-4,
+            anneal_lr: true,
+            gamma: 0.99,
+            gae_lambda: 0.95,
+            advantage: AdvantageKind::Gae,
+            objective: Objective::Clip,
+            clip: 0.2,
+            kl_target: 0.01,
+            kl_beta_init: 1.0,
+            value_loss: ValueLoss::Mse,
+            huber_delta: 1.0,
+            // NOTE: CleanRL's clip_vloss clips the value with the policy's clip_coef.
+            value_clip: Some(0.2),
+            vf_coef: 0.5,
+            ent_coef: 0.0,
+            max_grad_norm: Some(0.5),
+            adam_eps: 1e-5,
+            adam_beta1: 0.9,
+            adam_beta2: 0.999,
+            normalize_advantage: true,
+            advantage_norm_scope: AdvantageNormScope::Minibatch,
+            advantage_norm_eps: 1e-8,
+            hidden_sizes: vec![64, 64],
+            tanh_mean: false,
+            log_std_mode: LogStdMode::Learned,
+            init_action_variance: None,
+            init_log_std: Some(0.0),
+            ortho_init: true,
+            normalize_obs: true,
+            normalize_reward: true,
+            obs_clip: 10.0,
+            reward_clip: 10.0,
+            norm_eps: 1e-8,
+            target_kl: None,
+        }
+    }
+}

@@ -1,0 +1,368 @@
+//! Every setting, once: its config field and doc line, its type and how it is given, its flag's
+//! help, its aliases, its range check and its names in the PPO paper, SB3 and CleanRL (the
+//! columns of `learner names`). [`super::macros`] says what an entry turns into.
+//!
+//! The order is the TOML file's, the names table's and the order in which the checks run, so the
+//! first field out of range is the one reported.
+
+use std::path::PathBuf;
+
+use clap::builder::{PossibleValuesParser, TypedValueParser};
+use protocol::{EnvId, MAX_ACTORS, MAX_HIDDEN_LAYERS};
+
+use super::macros::settings;
+use super::rules::{at_least, at_most, between, finite, non_negative, positive, rule};
+use super::{
+    AdvantageKind, AdvantageNormScope, LogFormat, LogStdMode, Objective, Progress, ValueLoss,
+    TOML_INT_MAX,
+};
+
+/// Accepts exactly the environment names, so clap lists them when given another.
+fn env_parser() -> impl TypedValueParser<Value = EnvId> {
+    PossibleValuesParser::new(EnvId::ALL.map(EnvId::name))
+        .map(|name| EnvId::from_name(&name).expect("the parser admits only EnvId names"))
+}
+
+/// Whether a run id can name a directory and prefix services: a plain file name.
+fn usable_run_id(run_id: &str) -> bool {
+    !run_id.is_empty() && run_id != "." && run_id != ".." && !run_id.contains(['/', '\\'])
+}
+
+/// Whether the hidden layers fit the weights header: 1 to MAX_HIDDEN_LAYERS widths, each a u32 >= 1.
+fn usable_hidden_sizes(sizes: &[usize]) -> bool {
+    (1..=MAX_HIDDEN_LAYERS).contains(&sizes.len())
+        && sizes
+            .iter()
+            .all(|&width| (1..=u32::MAX as usize).contains(&width))
+}
+
+settings! {
+    /// What a run trains on, for how long, and where it is kept (the `[run]` table).
+    [run] RunConfig;
+    /// The `[run]` values of one layer above the preset (a TOML file or the command line), one per
+    /// [`RunConfig`] field; `None` keeps the value below.
+    RunOverrides {
+        /// The environment every actor simulates.
+        env: EnvId, value {
+            flag: "Environment to train on." [value_parser = env_parser()],
+            aliases: ["env_id"],
+            names: "—", "env", "env_id", "environment to train on: pendulum-swingup or ant",
+        }
+        /// Seed of the run; every random choice in it derives from this, so a run can be repeated.
+        seed: u64, value {
+            flag: "Seed every random choice of the run derives from.",
+            check: rule(|&seed| seed <= TOML_INT_MAX, format!("<= {TOML_INT_MAX}, the largest TOML integer")),
+            names: "—", "seed", "seed", "seed every random choice of the run derives from",
+        }
+        /// Budget of environment steps over all actors; training stops at the first iteration that reaches it.
+        total_steps: u64, value {
+            flag: "Budget of environment steps over all actors.",
+            aliases: ["total_timesteps"],
+            check: between(1, TOML_INT_MAX),
+            names: "—", "total_timesteps", "total_timesteps", "budget of env steps over all actors",
+        }
+        /// Name of the run, also the prefix of its shared-memory services; none lets the caller generate one.
+        run_id: String, optional {
+            flag: "Name of the run and prefix of its services [default: generated].",
+            check: rule(|run_id: &String| usable_run_id(run_id), "a non-empty name without '/' or '\\', other than '.' and '..'"),
+            names: "—", "—", "run_name", "name of the run and prefix of its services; generated when not given",
+        }
+        /// Directory for the run's config, logs and checkpoints; none lets the caller derive it from the run id.
+        run_dir: PathBuf, optional {
+            flag: "Directory of the run's config, logs and checkpoints [default: derived from the run id].",
+            names: "—", "—", "—", "directory of the run's config, logs and checkpoints",
+        }
+    }
+
+    /// The PPO hyperparameters (the `[ppo]` table); the PPO paper's symbols in the doc lines.
+    [ppo] PpoConfig;
+    /// The `[ppo]` values of one layer above the preset (a TOML file or the command line), one per
+    /// [`PpoConfig`] field; `None` keeps the value below, and a limit switched off is `Some(None)`.
+    PpoOverrides {
+        /// T: environment steps each actor runs per iteration. Given either this or `samples_per_iteration`.
+        steps_per_actor: usize, either(samples_per_iteration) {
+            flag: "T: env steps per actor per iteration (instead of --samples-per-iteration).",
+            aliases: ["n_steps", "num_steps"],
+            // NOTE: T travels to the actors as a u32 in the weights header.
+            check: between(1, u32::MAX as usize),
+            names: "T", "n_steps", "num_steps", "env steps per actor per iteration (or give samples_per_iteration)",
+        }
+        /// N·T: samples one iteration trains on, the study's "N = 2048"; T is this divided by the actors.
+        samples_per_iteration: usize, either(steps_per_actor) {
+            flag: "N·T: samples per iteration over all actors, the study's N; T = this / actors.",
+            check: at_least(1),
+            names: "N·T (the study's N)", "n_steps × n_envs", "batch_size", "samples per iteration over all actors; T = this / actors",
+        }
+        /// K: passes over an iteration's samples.
+        epochs: usize, value {
+            flag: "K: passes over each iteration's samples.",
+            aliases: ["n_epochs", "update_epochs"],
+            check: at_least(1),
+            names: "K", "n_epochs", "update_epochs", "passes over each iteration's samples",
+        }
+        /// M: samples per gradient step. Given either this or `num_minibatches`.
+        minibatch_size: usize, either(num_minibatches) {
+            flag: "M: samples per gradient step (SB3's --batch-size; instead of --num-minibatches).",
+            aliases: ["batch_size"],
+            check: at_least(1),
+            names: "M", "batch_size (!)", "minibatch_size", "samples per gradient step (or give num_minibatches)",
+        }
+        /// Gradient steps per epoch, CleanRL's way of giving M (= N·T / this).
+        num_minibatches: usize, either(minibatch_size) {
+            flag: "Gradient steps per epoch (CleanRL); M = N·T / this.",
+            check: at_least(1),
+            names: "—", "—", "num_minibatches", "gradient steps per epoch; M = N·T / this",
+        }
+        /// Adam step size, the same for the policy and the value network.
+        learning_rate: f64, value {
+            flag: "Adam step size of both networks.",
+            aliases: ["lr"],
+            check: positive(),
+            names: "Adam stepsize", "learning_rate", "learning_rate", "Adam step size of both networks",
+        }
+        /// Decay the learning rate linearly to 0 over the run (the paper's α on Atari).
+        anneal_lr: bool, switch {
+            flag: "Decay the learning rate linearly to 0 over the run.",
+            names: "α (Atari)", "— (schedule)", "anneal_lr", "decay the learning rate linearly to 0 over the run",
+        }
+        /// γ: discount of future rewards.
+        gamma: f64, value {
+            flag: "γ: discount.",
+            check: rule(|&gamma| gamma > 0.0 && gamma <= 1.0, "in (0, 1]"),
+            names: "γ", "gamma", "gamma", "discount",
+        }
+        /// λ: GAE's trade-off between bias (0, one-step TD) and variance (1, Monte Carlo).
+        gae_lambda: f64, value {
+            flag: "λ: GAE's bias/variance trade-off.",
+            check: rule(|lambda| (0.0..=1.0).contains(lambda), "in [0, 1]"),
+            names: "λ", "gae_lambda", "gae_lambda", "GAE's bias/variance trade-off",
+        }
+        /// How Â_t is estimated.
+        advantage: AdvantageKind, value {
+            flag: "Advantage estimator." [value_enum],
+            names: "Â_t", "— (GAE)", "— (GAE)", "advantage estimator: gae or rewards-to-go (the study's)",
+        }
+        /// Which surrogate the policy maximizes.
+        objective: Objective, value {
+            flag: "Surrogate objective." [value_enum],
+            names: "L^CLIP, L^CPI, L^KLPEN", "— (clip)", "— (clip)", "surrogate objective: clip, cpi or kl-penalty",
+        }
+        /// ε: the probability ratio is clipped to [1 - ε, 1 + ε] in L^CLIP.
+        clip: f64, value {
+            flag: "ε: clip range of the probability ratio.",
+            aliases: ["clip_range", "clip_coef"],
+            check: rule(
+                |&clip| clip > 0.0 && clip < 1.0,
+                "in (0, 1), so that the ratio's lower bound 1 - clip stays positive",
+            ),
+            names: "ε", "clip_range", "clip_coef", "clip range of the probability ratio",
+        }
+        /// d_targ: the KL that L^KLPEN's β is adapted towards.
+        kl_target: f64, value {
+            flag: "d_targ: the KL the penalty's β adapts towards (kl-penalty).",
+            check: positive(),
+            names: "d_targ", "—", "—", "KL the penalty's β adapts towards (kl-penalty only)",
+        }
+        /// β₀: L^KLPEN's initial penalty coefficient.
+        kl_beta_init: f64, value {
+            flag: "β₀: initial KL penalty coefficient (kl-penalty).",
+            // NOTE: β only ever doubles or halves, so starting at 0 would switch the penalty off for good.
+            check: positive(),
+            names: "β", "—", "—", "initial KL penalty coefficient (kl-penalty only)",
+        }
+        /// Loss of V against the return targets.
+        value_loss: ValueLoss, value {
+            flag: "Value loss." [value_enum],
+            names: "L^VF", "— (MSE)", "— (0.5·MSE)", "value loss: huber (the study's) or mse",
+        }
+        /// δ: where the Huber loss turns from quadratic to linear.
+        huber_delta: f64, value {
+            flag: "δ: where the Huber loss turns linear.",
+            check: positive(),
+            names: "—", "—", "—", "where the Huber loss turns linear",
+        }
+        /// Keep V within ± this of the rollout's values in the loss (SB3's `clip_range_vf`); "off" to not clip.
+        value_clip: f64, off {
+            flag: "Clip V's change from the rollout's values to ± this, or off.",
+            aliases: ["clip_range_vf"],
+            check: positive(),
+            names: "—", "clip_range_vf", "clip_vloss (with clip_coef)", "clip V's change from the rollout's values; off to not clip",
+        }
+        /// c1: weight of the value loss in the combined loss.
+        vf_coef: f64, value {
+            flag: "c1: weight of the value loss.",
+            check: non_negative(),
+            names: "c1", "vf_coef", "vf_coef", "weight of the value loss",
+        }
+        /// c2: weight of the entropy bonus, which keeps exploration up.
+        ent_coef: f64, value {
+            flag: "c2: weight of the entropy bonus.",
+            check: non_negative(),
+            names: "c2", "ent_coef", "ent_coef", "weight of the entropy bonus",
+        }
+        /// Scale the gradient down to this global norm when it is larger; "off" to never scale.
+        max_grad_norm: f64, off {
+            flag: "Clip the global gradient norm to this, or off.",
+            check: positive(),
+            names: "—", "max_grad_norm", "max_grad_norm", "clip the global gradient norm; off to not clip",
+        }
+        /// Adam's ε, which bounds the step where the second moment is tiny.
+        adam_eps: f64, value {
+            flag: "Adam's epsilon.",
+            check: positive(),
+            names: "—", "— (torch 1e-8)", "— (1e-5)", "Adam's epsilon",
+        }
+        /// Adam's β1: decay rate of the gradient's running mean.
+        adam_beta1: f64, value {
+            flag: "Adam's first-moment decay β1.",
+            check: rule(|beta| (0.0..1.0).contains(beta), "in [0, 1)"),
+            names: "—", "— (torch 0.9)", "— (torch 0.9)", "Adam's first-moment decay",
+        }
+        /// Adam's β2: decay rate of the gradient's running square.
+        adam_beta2: f64, value {
+            flag: "Adam's second-moment decay β2.",
+            check: rule(|beta| (0.0..1.0).contains(beta), "in [0, 1)"),
+            names: "—", "— (torch 0.999)", "— (torch 0.999)", "Adam's second-moment decay",
+        }
+        /// Shift and scale advantages to zero mean and unit variance before the loss.
+        normalize_advantage: bool, switch {
+            flag: "Normalize advantages to zero mean and unit variance.",
+            aliases: ["norm_adv"],
+            names: "—", "normalize_advantage", "norm_adv", "normalize advantages to zero mean, unit variance",
+        }
+        /// Over which samples the advantage mean and std are taken.
+        advantage_norm_scope: AdvantageNormScope, value {
+            flag: "Normalize advantages per minibatch or per batch." [value_enum],
+            names: "—", "— (minibatch)", "— (minibatch)", "normalize advantages per minibatch or per batch",
+        }
+        /// Added to the advantage std before dividing (the study's "numeric stability").
+        advantage_norm_eps: f64, value {
+            flag: "Added to the advantage std before dividing (the study's numeric stability).",
+            check: positive(),
+            names: "numeric stability (the study)", "— (1e-8)", "— (1e-8)", "added to the advantage std before dividing",
+        }
+        /// Widths of the hidden layers of the policy and of the value MLP, each followed by a Tanh.
+        hidden_sizes: Vec<usize>, value {
+            flag: "Hidden layer widths of the policy and value MLPs, comma-separated."
+                [value_delimiter = ',', value_name = "WIDTHS"],
+            check: rule(|sizes: &Vec<usize>| usable_hidden_sizes(sizes), format!("1 to {MAX_HIDDEN_LAYERS} layer widths, each >= 1")),
+            names: "64, 64", "net_arch", "— (64, 64)", "hidden layer widths of the policy and value MLPs",
+        }
+        /// Put a Tanh on the policy's mean, keeping it inside the action range (the study).
+        tanh_mean: bool, switch {
+            flag: "Tanh on the policy mean output.",
+            names: "—", "—", "—", "Tanh on the policy mean output (the study's)",
+        }
+        /// Whether the log-std is trained.
+        log_std_mode: LogStdMode, value {
+            flag: "Learned or fixed log-std." [value_enum],
+            names: "—", "— (learned)", "— (learned)", "learned or fixed log-std",
+        }
+        /// The study's σ: the initial action *variance*, so std = √σ. Given either this or `init_log_std`.
+        init_action_variance: f64, either(init_log_std) {
+            flag: "The study's σ: initial action variance, std = sqrt(σ) (instead of --init-log-std).",
+            check: positive(),
+            names: "σ (the study)", "—", "—", "initial action variance, std = sqrt(σ) (or give init_log_std)",
+        }
+        /// Initial log of the action std (SB3's `log_std_init`). Given either this or `init_action_variance`.
+        init_log_std: f64, either(init_action_variance) {
+            flag: "Initial log of the action std (instead of --init-action-variance).",
+            aliases: ["log_std_init"],
+            check: finite(),
+            names: "—", "log_std_init", "— (0)", "initial log of the action std (or give init_action_variance)",
+        }
+        /// Orthogonal weights, zero biases: gain √2 on hidden layers, 0.01 on the policy head, 1 on the value head.
+        ortho_init: bool, switch {
+            flag: "Orthogonal init: gain √2 hidden, 0.01 policy head, 1 value head.",
+            names: "—", "ortho_init", "— (layer_init)", "orthogonal init: gain √2 hidden, 0.01 policy head, 1 value head",
+        }
+        /// Normalize observations by the learner's running mean and variance (SB3's VecNormalize).
+        normalize_obs: bool, switch {
+            flag: "Normalize observations by the learner's running statistics.",
+            names: "—", "VecNormalize norm_obs", "NormalizeObservation", "normalize observations by the learner's running statistics",
+        }
+        /// Divide rewards by the running std of the discounted return (VecNormalize, with γ).
+        normalize_reward: bool, switch {
+            flag: "Scale rewards by the running std of the discounted return.",
+            names: "—", "VecNormalize norm_reward", "NormalizeReward", "scale rewards by the running std of the discounted return",
+        }
+        /// Normalized observations are clipped to ± this.
+        obs_clip: f64, value {
+            flag: "Clip normalized observations to ± this.",
+            aliases: ["clip_obs"],
+            check: positive(),
+            names: "—", "clip_obs", "— (10)", "clip normalized observations to ± this",
+        }
+        /// Normalized rewards are clipped to ± this.
+        reward_clip: f64, value {
+            flag: "Clip normalized rewards to ± this.",
+            aliases: ["clip_reward"],
+            check: positive(),
+            names: "—", "clip_reward", "— (10)", "clip normalized rewards to ± this",
+        }
+        /// Added to the running variances before their square root.
+        norm_eps: f64, value {
+            flag: "Added to running variances before the square root.",
+            check: positive(),
+            names: "—", "epsilon (VecNormalize)", "epsilon", "added to running variances before the square root",
+        }
+        /// Skip an iteration's remaining epochs once approx_kl exceeds this (as CleanRL); "off" runs all K.
+        target_kl: f64, off {
+            flag: "Stop an iteration's epochs once approx_kl exceeds this, or off.",
+            check: positive(),
+            names: "—", "target_kl (at 1.5×)", "target_kl", "stop the epochs early once approx_kl exceeds this; off to not stop",
+        }
+    }
+
+    /// How the learner runs its actors and reports (the `[system]` table).
+    [system] SystemConfig;
+    /// The `[system]` values of one layer above the preset (a TOML file or the command line), one
+    /// per [`SystemConfig`] field; `None` keeps the value below.
+    SystemOverrides {
+        /// N: actor processes, each with its own simulator.
+        actors: usize, value {
+            flag: "N: actor processes, each with its own simulator.",
+            aliases: ["n_envs", "num_envs"],
+            check: rule(|actors| (1..=MAX_ACTORS).contains(actors), format!("between 1 and {MAX_ACTORS}")),
+            names: "N", "n_envs", "num_envs", "actor processes, each with its own simulator",
+        }
+        /// The actors are started by someone else (another machine, a debugger) instead of spawned.
+        external: bool, switch {
+            flag: "Wait for actors started elsewhere instead of spawning them.",
+            names: "—", "—", "—", "actors are started elsewhere instead of spawned",
+        }
+        /// Write a checkpoint every this many iterations; 0 writes one only at the end.
+        checkpoint_every: u64, value {
+            flag: "Iterations between checkpoints; 0 writes one only at the end.",
+            check: at_most(TOML_INT_MAX),
+            names: "—", "—", "—", "iterations between checkpoints; 0 = only at the end",
+        }
+        /// Format of the log lines.
+        log_format: LogFormat, value {
+            flag: "Format of the log lines." [value_enum],
+            names: "—", "—", "—", "log lines as text or json",
+        }
+        /// When to draw a progress bar.
+        progress: Progress, value {
+            flag: "When to draw a progress bar." [value_enum],
+            names: "—", "—", "—", "progress bar: auto, always or never",
+        }
+        /// Seconds to wait for an actor's batch before counting the actor as hung.
+        batch_timeout_s: f64, value {
+            flag: "Seconds without a batch before an actor counts as hung.",
+            check: positive(),
+            names: "—", "—", "—", "seconds without a batch before an actor counts as hung",
+        }
+        /// Restarts of crashed or hung actors before the run gives up.
+        max_actor_restarts: u32, value {
+            flag: "Restarts of failed actors before the run gives up.",
+            names: "—", "—", "—", "restarts of failed actors before the run gives up",
+        }
+        /// Threads of the learner's tensor work; 0 = automatic (`RAYON_NUM_THREADS` if set, else one:
+        /// these networks are too small for a pool).
+        learner_threads: usize, value {
+            flag: "Threads of the learner's tensor work; 0 = automatic (RAYON_NUM_THREADS if set, else 1).",
+            names: "—", "—", "—", "threads of the learner's tensor work; 0 = automatic (RAYON_NUM_THREADS if set, else 1: the networks are too small for a pool)",
+        }
+    }
+}

@@ -1,0 +1,117 @@
+//! The checks across settings and the values derived from them, computed once by
+//! [`Config::validate`]: T from `steps_per_actor` or `samples_per_iteration`, M from
+//! `minibatch_size` or `num_minibatches`, the initial log-std from `init_action_variance` or
+//! `init_log_std`, and the number of iterations.
+
+use super::rules::require;
+use super::{Config, ConfigError, Derived, PpoConfig};
+
+impl Config {
+    /// Computes the derived values; the fields are already checked one by one.
+    pub(super) fn derive(&self) -> Result<Derived, ConfigError> {
+        let actors = self.system.actors;
+        let steps_per_actor = self.ppo.resolve_steps_per_actor(actors)?;
+        let batch_size =
+            steps_per_actor
+                .checked_mul(actors)
+                .ok_or_else(|| ConfigError::OutOfRange {
+                    field: "ppo.steps_per_actor",
+                    value: steps_per_actor.to_string(),
+                    allowed: format!(
+                        "small enough that N·T fits in memory with system.actors = {actors}"
+                    ),
+                })?;
+        let (minibatch_size, num_minibatches) = self.ppo.resolve_minibatches(batch_size)?;
+        Ok(Derived {
+            steps_per_actor,
+            batch_size,
+            minibatch_size,
+            num_minibatches,
+            init_log_std: self.ppo.resolve_init_log_std()?,
+            iterations: self.run.total_steps.div_ceil(batch_size as u64),
+        })
+    }
+}
+
+impl PpoConfig {
+    /// T, from `steps_per_actor` or from `samples_per_iteration` shared among `actors`.
+    fn resolve_steps_per_actor(&self, actors: usize) -> Result<usize, ConfigError> {
+        match (self.steps_per_actor, self.samples_per_iteration) {
+            (Some(t), None) => Ok(t),
+            (None, Some(samples)) => {
+                require(
+                    samples.is_multiple_of(actors),
+                    "ppo.samples_per_iteration",
+                    samples,
+                    format!(
+                        "a multiple of system.actors = {actors}, so every actor runs the same T"
+                    ),
+                )?;
+                let t = samples / actors;
+                require(
+                    t <= u32::MAX as usize,
+                    "ppo.samples_per_iteration",
+                    samples,
+                    format!("<= {} × system.actors", u32::MAX),
+                )?;
+                Ok(t)
+            }
+            (Some(t), Some(samples)) if t.checked_mul(actors) == Some(samples) => Ok(t),
+            (Some(t), Some(samples)) => Err(ConfigError::Disagree {
+                field: "ppo.samples_per_iteration",
+                value: samples.to_string(),
+                other: format!("ppo.steps_per_actor × system.actors = {t} × {actors}"),
+            }),
+            (None, None) => Err(ConfigError::Missing {
+                first: "ppo.steps_per_actor",
+                second: "ppo.samples_per_iteration",
+            }),
+        }
+    }
+
+    /// (M, N·T / M), from `minibatch_size` or from `num_minibatches`; either must divide N·T.
+    fn resolve_minibatches(&self, batch_size: usize) -> Result<(usize, usize), ConfigError> {
+        let divides_batch = |field, value: usize| {
+            require(
+                value <= batch_size && batch_size.is_multiple_of(value),
+                field,
+                value,
+                format!("a divisor of the batch size N·T = {batch_size}, so that every minibatch is full"),
+            )
+        };
+        match (self.minibatch_size, self.num_minibatches) {
+            (Some(m), None) => {
+                divides_batch("ppo.minibatch_size", m)?;
+                Ok((m, batch_size / m))
+            }
+            (None, Some(count)) => {
+                divides_batch("ppo.num_minibatches", count)?;
+                Ok((batch_size / count, count))
+            }
+            (Some(_), Some(_)) => Err(ConfigError::Conflict {
+                first: "ppo.minibatch_size",
+                second: "ppo.num_minibatches",
+            }),
+            (None, None) => Err(ConfigError::Missing {
+                first: "ppo.minibatch_size",
+                second: "ppo.num_minibatches",
+            }),
+        }
+    }
+
+    /// The initial log-std; from a variance σ, log √σ = ln(σ) / 2.
+    fn resolve_init_log_std(&self) -> Result<f64, ConfigError> {
+        match (self.init_action_variance, self.init_log_std) {
+            (Some(variance), None) => Ok(0.5 * variance.ln()),
+            (None, Some(log_std)) => Ok(log_std),
+            (Some(_), Some(_)) => Err(ConfigError::Conflict {
+                first: "ppo.init_action_variance",
+                second: "ppo.init_log_std",
+            }),
+            (None, None) => Err(ConfigError::Missing {
+                first: "ppo.init_action_variance",
+                second: "ppo.init_log_std",
+            }),
+        }
+    }
+}
