@@ -7,6 +7,11 @@
 //! ([`TrainArgs::overrides`], layered by [`Config::resolve`]). Enum values are spelled as in
 //! TOML (`--objective kl-penalty`); limits take a number or `off`; switches take an optional
 //! `true`/`false` (`--anneal-lr` alone means true).
+//!
+//! The train flags of the settings are the config's override structs themselves ([`RunOverrides`],
+//! [`PpoOverrides`], [`SystemOverrides`], made by the config's settings table), so a flag and its
+//! TOML key cannot drift apart; this module adds the flags that are not settings (`--config`,
+//! `--resume`, ...) and the subcommands.
 
 use std::path::PathBuf;
 

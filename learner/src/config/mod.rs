@@ -22,8 +22,8 @@
 //! Limits that can be switched off (`value_clip`, `max_grad_norm`, `target_kl`) take a number
 //! or `"off"`, in TOML and on the command line.
 //!
-//! Each setting is written once, in the table of [`settings`]: its field, doc line, TOML key,
-//! flag, aliases, range check and names all come from its entry ([`macros`] says how).
+//! Each setting is written once, in the table of `settings.rs`: its field, doc line, TOML key,
+//! flag, aliases, range check and names all come from its entry (`macros.rs` says how).
 //!
 //! - `settings`: the table; `macros`: what an entry turns into.
 //! - `choices`: the values of the settings that pick one of several ways, and [`Preset`].

@@ -105,7 +105,7 @@ macro_rules! shown_by_display {
     };
 }
 
-shown_by_display!(u32, u64, usize, f64);
+shown_by_display!(u64, usize, f64);
 
 impl Shown for String {
     fn shown(&self) -> String {
