@@ -262,10 +262,17 @@ pub fn process_state(pid: u32) -> Option<char> {
     stat.rsplit(')').next()?.trim_start().chars().next()
 }
 
-pub fn signal(pid: u32, signal: i32) {
-    // SAFETY: kill(2) on a pid the test found itself; no memory is involved.
-    let rc = unsafe { libc::kill(pid as i32, signal) };
-    assert_eq!(rc, 0, "kill({pid}, {signal}) failed");
+pub use nix::sys::signal::Signal;
+
+/// Send `signal` to `pid`, which must exist.
+pub fn signal(pid: u32, signal: Signal) {
+    let sent = nix::sys::signal::kill(nix::unistd::Pid::from_raw(pid as i32), signal);
+    assert_eq!(sent, Ok(()), "kill({pid}, {signal}) failed");
+}
+
+/// Send `signal` to `pid` if it still exists; false if it is already gone.
+pub fn try_signal(pid: u32, signal: Signal) -> bool {
+    nix::sys::signal::kill(nix::unistd::Pid::from_raw(pid as i32), signal).is_ok()
 }
 
 /// A temporary directory for one test's run directory and logs.

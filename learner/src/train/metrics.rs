@@ -1,7 +1,7 @@
 //! Per-iteration metrics: one JSON object per line in `metrics.jsonl` and one tracing line,
 //! under fixed, namespaced names (CleanRL style).
 
-use serde_json::{Map, Value};
+use serde::Serialize;
 use std::fs::File;
 use std::io::{BufWriter, Write};
 use std::path::Path;
@@ -30,48 +30,92 @@ pub struct IterationMetrics {
     pub actor_pids: Vec<u32>,
 }
 
+/// One line of `metrics.jsonl`: the names it promises, in the order of the file (sorted, as
+/// earlier versions wrote them). A non-finite value is written as `null`.
+#[derive(Serialize)]
+struct Line<'a> {
+    #[serde(rename = "charts/episodes")]
+    episodes: usize,
+    #[serde(rename = "charts/episodic_length")]
+    episodic_length: Option<f64>,
+    #[serde(rename = "charts/episodic_return")]
+    episodic_return: Option<f64>,
+    #[serde(rename = "charts/learning_rate")]
+    learning_rate: f64,
+    #[serde(rename = "charts/sps")]
+    sps: f64,
+    global_step: u64,
+    iteration: u64,
+    #[serde(rename = "losses/approx_kl")]
+    approx_kl: f64,
+    #[serde(rename = "losses/clipfrac")]
+    clipfrac: f64,
+    #[serde(rename = "losses/entropy")]
+    entropy: f64,
+    #[serde(rename = "losses/epochs_run")]
+    epochs_run: usize,
+    #[serde(rename = "losses/explained_variance")]
+    explained_variance: f64,
+    #[serde(rename = "losses/grad_norm")]
+    grad_norm: f64,
+    #[serde(rename = "losses/kl_beta")]
+    kl_beta: f64,
+    #[serde(rename = "losses/policy_loss")]
+    policy_loss: f64,
+    #[serde(rename = "losses/skipped_steps")]
+    skipped_steps: usize,
+    #[serde(rename = "losses/value_loss")]
+    value_loss: f64,
+    policy_version: u64,
+    #[serde(rename = "system/actor_pids")]
+    actor_pids: &'a [u32],
+    #[serde(rename = "system/actor_restarts")]
+    actor_restarts: u64,
+    #[serde(rename = "system/batches_consumed")]
+    batches_consumed: u64,
+    #[serde(rename = "system/batches_discarded")]
+    batches_discarded: u64,
+    #[serde(rename = "system/collect_s")]
+    collect_s: f64,
+    #[serde(rename = "system/non_finite_steps")]
+    non_finite_steps: u64,
+    #[serde(rename = "system/policy_lag")]
+    policy_lag: f64,
+    #[serde(rename = "system/update_s")]
+    update_s: f64,
+}
+
 impl IterationMetrics {
-    /// The metrics as a flat JSON object with the names `metrics.jsonl` promises.
-    pub fn to_json(&self) -> Map<String, Value> {
-        let mut m = Map::new();
-        let mut put = |k: &str, v: Value| {
-            m.insert(k.to_owned(), v);
-        };
-        let num = |x: f64| serde_json::Number::from_f64(x).map_or(Value::Null, Value::Number);
-        put("iteration", self.iteration.into());
-        put("global_step", self.global_step.into());
-        put("policy_version", self.policy_version.into());
-        put(
-            "charts/episodic_return",
-            self.episodic_return.map_or(Value::Null, num),
-        );
-        put(
-            "charts/episodic_length",
-            self.episodic_length.map_or(Value::Null, num),
-        );
-        put("charts/episodes", self.episodes.into());
-        put("charts/sps", num(self.sps));
-        put("charts/learning_rate", num(self.learning_rate));
+    fn line(&self) -> Line<'_> {
         let s = &self.stats;
-        put("losses/policy_loss", num(s.policy_loss));
-        put("losses/value_loss", num(s.value_loss));
-        put("losses/entropy", num(s.entropy));
-        put("losses/approx_kl", num(s.approx_kl));
-        put("losses/clipfrac", num(s.clipfrac));
-        put("losses/explained_variance", num(s.explained_variance));
-        put("losses/kl_beta", num(s.kl_beta));
-        put("losses/grad_norm", num(s.grad_norm));
-        put("losses/epochs_run", s.epochs_run.into());
-        put("losses/skipped_steps", s.skipped_steps.into());
-        put("system/collect_s", num(self.collect_s));
-        put("system/update_s", num(self.update_s));
-        put("system/policy_lag", num(self.policy_lag));
-        put("system/batches_consumed", self.batches_consumed.into());
-        put("system/batches_discarded", self.batches_discarded.into());
-        put("system/non_finite_steps", self.non_finite_steps.into());
-        put("system/actor_restarts", self.actor_restarts.into());
-        put("system/actor_pids", self.actor_pids.clone().into());
-        m
+        Line {
+            episodes: self.episodes,
+            episodic_length: self.episodic_length,
+            episodic_return: self.episodic_return,
+            learning_rate: self.learning_rate,
+            sps: self.sps,
+            global_step: self.global_step,
+            iteration: self.iteration,
+            approx_kl: s.approx_kl,
+            clipfrac: s.clipfrac,
+            entropy: s.entropy,
+            epochs_run: s.epochs_run,
+            explained_variance: s.explained_variance,
+            grad_norm: s.grad_norm,
+            kl_beta: s.kl_beta,
+            policy_loss: s.policy_loss,
+            skipped_steps: s.skipped_steps,
+            value_loss: s.value_loss,
+            policy_version: self.policy_version,
+            actor_pids: &self.actor_pids,
+            actor_restarts: self.actor_restarts,
+            batches_consumed: self.batches_consumed,
+            batches_discarded: self.batches_discarded,
+            collect_s: self.collect_s,
+            non_finite_steps: self.non_finite_steps,
+            policy_lag: self.policy_lag,
+            update_s: self.update_s,
+        }
     }
 
     /// The one log line per iteration.
@@ -118,8 +162,46 @@ impl MetricsWriter {
     }
 
     pub fn write(&mut self, metrics: &IterationMetrics) -> std::io::Result<()> {
-        serde_json::to_writer(&mut self.out, &Value::Object(metrics.to_json()))?;
+        serde_json::to_writer(&mut self.out, &metrics.line())?;
         self.out.write_all(b"\n")?;
         self.out.flush()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Invariant: a line carries every promised name, sorted, with non-finite values as null
+    /// (JSON has no NaN) and a missing return as null.
+    #[test]
+    fn a_line_has_every_name_sorted_and_nan_as_null() {
+        let metrics = IterationMetrics {
+            iteration: 3,
+            episodic_return: None,
+            episodic_length: Some(12.5),
+            stats: crate::ppo::update::UpdateStats {
+                approx_kl: f64::NAN,
+                ..Default::default()
+            },
+            actor_pids: vec![7, 8],
+            ..Default::default()
+        };
+        let text = serde_json::to_string(&metrics.line()).unwrap();
+        let value: serde_json::Value = serde_json::from_str(&text).unwrap();
+        let object = value.as_object().unwrap();
+        assert_eq!(object.len(), 26);
+        let keys: Vec<&str> = text
+            .split(',')
+            .filter_map(|field| field.trim_start_matches('{').split('"').nth(1))
+            .collect();
+        let mut sorted = keys.clone();
+        sorted.sort_unstable();
+        assert_eq!(keys, sorted);
+        assert!(object["losses/approx_kl"].is_null());
+        assert!(object["charts/episodic_return"].is_null());
+        assert_eq!(object["charts/episodic_length"], 12.5);
+        assert_eq!(object["system/actor_pids"], serde_json::json!([7, 8]));
+        assert_eq!(object["iteration"], 3);
     }
 }

@@ -196,7 +196,7 @@ fn actor_killed_mid_rollout_is_replaced() {
         );
         std::hint::spin_loop();
     }
-    signal(victim, libc::SIGKILL);
+    signal(victim, Signal::SIGKILL);
     let finished = wait_with_timeout(child, Duration::from_secs(180), &out, &err);
     assert!(
         finished.status.success(),
@@ -263,7 +263,7 @@ fn hung_actor_is_replaced() {
     let (child, out, err) = spawn_logged(&learner_bin(), &args, &dir, "learner");
     wait_for_line(&err, "iteration=2 ", Duration::from_secs(60));
     let victim = actor_pid(&run_id, 0).expect("actor 0 runs");
-    signal(victim, libc::SIGSTOP);
+    signal(victim, Signal::SIGSTOP);
     let finished = wait_with_timeout(child, Duration::from_secs(180), &out, &err);
     assert!(
         finished.status.success(),
@@ -284,17 +284,17 @@ fn hung_actor_is_replaced() {
 /// shared memory and exits 0 before the budget is spent.
 #[test]
 fn sigterm_checkpoints_and_cleans_up() {
-    stop_by_signal_checkpoints_and_cleans_up(libc::SIGTERM);
+    stop_by_signal_checkpoints_and_cleans_up(Signal::SIGTERM);
 }
 
 /// SIGINT (Ctrl-C) does the same as SIGTERM.
 #[test]
 fn sigint_checkpoints_and_cleans_up() {
-    stop_by_signal_checkpoints_and_cleans_up(libc::SIGINT);
+    stop_by_signal_checkpoints_and_cleans_up(Signal::SIGINT);
 }
 
-fn stop_by_signal_checkpoints_and_cleans_up(signal_number: i32) {
-    let run_id = run_id(&format!("signal{signal_number}"));
+fn stop_by_signal_checkpoints_and_cleans_up(signal_number: Signal) {
+    let run_id = run_id(&format!("signal{}", signal_number as i32));
     let dir = scratch_dir();
     let run_dir = dir.join("run");
     let args = learner_args(&run_id, run_dir.to_str().unwrap(), "10000000");
@@ -331,8 +331,8 @@ fn restart_budget_ends_the_run() {
     let start = Instant::now();
     let status = loop {
         if let Some(pid) = actor_pid(&run_id, 1) {
-            // SAFETY: kill(2) on a pid found above; ESRCH if it just exited is fine.
-            unsafe { libc::kill(pid as i32, libc::SIGKILL) };
+            // Already gone if it just exited: fine, the loop looks again.
+            try_signal(pid, Signal::SIGKILL);
         }
         let text = std::fs::read_to_string(&err).unwrap_or_default();
         if text.contains("cannot be replaced") {
@@ -424,7 +424,7 @@ fn external_run_survives_a_learner_crash() {
     let (learner, _, err) = spawn_logged(&learner_bin(), &args, &dir, "learner-1");
     let actors = start_actors("first");
     wait_for_line(&err, "iteration=5 ", Duration::from_secs(90));
-    signal(learner.id(), libc::SIGKILL);
+    signal(learner.id(), Signal::SIGKILL);
     drop(learner);
     for actor in actors {
         assert_actor_exits_cleanly(actor, &["the learner vanished"]);
@@ -479,7 +479,7 @@ fn external_actor_crash_and_restart() {
     let a1 = spawn_logged(&actor_bin(), &actor_args("1"), &dir, "actor1");
     wait_for_line(&err, "iteration=3 ", Duration::from_secs(60));
     let killed = a0.id();
-    signal(killed, libc::SIGKILL);
+    signal(killed, Signal::SIGKILL);
     drop(a0);
     let a0 = spawn_logged(&actor_bin(), &actor_args("0"), &dir, "actor0-restarted");
     let finished = wait_with_timeout(learner, Duration::from_secs(120), &out, &err);
@@ -529,12 +529,12 @@ fn external_hung_actor_is_killed_and_replaced() {
     let a1 = spawn_logged(&actor_bin(), &unit_actor_args(&run_id, "1"), &dir, "actor1");
     wait_for_line(&err, "iteration=2 ", Duration::from_secs(60));
     let hung_pid = hung.id();
-    signal(hung_pid, libc::SIGSTOP);
+    signal(hung_pid, Signal::SIGSTOP);
     let hung = wait_with_timeout(hung, Duration::from_secs(30), &hung_out, &hung_err);
     use std::os::unix::process::ExitStatusExt;
     assert_eq!(
         hung.status.signal(),
-        Some(libc::SIGKILL),
+        Some(Signal::SIGKILL as i32),
         "{:?}",
         hung.status
     );
@@ -619,7 +619,7 @@ fn learner_killed_then_resumed_finishes() {
     args.extend(["--checkpoint-every", "2"]);
     let (child, out, err) = spawn_logged(&learner_bin(), &args, &dir, "learner");
     wait_for_line(&err, "iteration=5 ", Duration::from_secs(90));
-    signal(child.id(), libc::SIGKILL);
+    signal(child.id(), Signal::SIGKILL);
     let killed = wait_with_timeout(child, Duration::from_secs(30), &out, &err);
     assert!(!killed.status.success());
     let before = read_metrics(&run_dir).len();
@@ -676,9 +676,9 @@ fn leftovers_of_a_crashed_run_are_cleaned_at_start() {
         .iter()
         .filter_map(|id| actor_pid(&crashed, *id))
         .collect();
-    signal(child.id(), libc::SIGKILL);
+    signal(child.id(), Signal::SIGKILL);
     for pid in actors {
-        signal(pid, libc::SIGKILL);
+        signal(pid, Signal::SIGKILL);
     }
     let _ = wait_with_timeout(child, Duration::from_secs(30), &out, &err);
     let start = Instant::now();
@@ -748,7 +748,7 @@ fn concurrent_runs_never_mix() {
     let finished_b = wait_with_timeout(b, Duration::from_secs(120), &b_out, &b_err);
     assert!(finished_b.status.success(), "{}", finished_b.stderr);
     let (a, a_out, a_err) = learners.pop().unwrap();
-    signal(a.id(), libc::SIGTERM);
+    signal(a.id(), Signal::SIGTERM);
     let finished_a = wait_with_timeout(a, Duration::from_secs(60), &a_out, &a_err);
     assert!(finished_a.status.success(), "{}", finished_a.stderr);
 
