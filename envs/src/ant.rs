@@ -1544,6 +1544,68 @@ mod tests {
         assert_ne!(episode(&mut used, 43), fresh);
     }
 
+    /// FNV-1a (64-bit) over 32-bit words: a fingerprint of a trajectory's exact floats.
+    struct Fnv(u64);
+
+    impl Fnv {
+        fn word(&mut self, w: u32) {
+            for b in w.to_le_bytes() {
+                self.0 = (self.0 ^ b as u64).wrapping_mul(0x0000_0100_0000_01b3);
+            }
+        }
+        fn floats(&mut self, xs: &[f32]) {
+            for x in xs {
+                self.word(x.to_bits());
+            }
+        }
+    }
+
+    /// Invariant: the physics is pinned bit for bit: from a fixed reset seed, 40 zero-action
+    /// steps (a fall, so the episode ends and resets) then a fixed pseudo-random action sequence
+    /// give exactly the observations, rewards, reward terms and end flags recorded when this
+    /// test was written. A refactor that changes any float operation changes the hash.
+    #[test]
+    fn trajectory_hash_is_pinned() {
+        let mut env = Ant::new();
+        let mut rng = Rng::new(2024);
+        let mut obs = [0.0f32; OBS_DIM];
+        let mut hash = Fnv(0xcbf2_9ce4_8422_2325);
+        env.reset(&mut rng, &mut obs);
+        hash.floats(&obs);
+        // xorshift64, independent of the `rng` crate so only the env can move the hash.
+        let mut x = 0x9e37_79b9_7f4a_7c15u64;
+        let mut uniform = || {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            (x >> 40) as f32 / (1u64 << 24) as f32 * 2.0 - 1.0
+        };
+        let mut ends = 0;
+        for t in 0..300 {
+            let a: [f32; ACT_DIM] = if t < 40 {
+                [0.0; ACT_DIM]
+            } else {
+                std::array::from_fn(|_| uniform())
+            };
+            let r = env.step(&a, &mut obs);
+            hash.floats(&obs);
+            hash.floats(&[r.reward]);
+            hash.floats(&env.reward_terms());
+            hash.word(r.terminated as u32 | (r.truncated as u32) << 1 | (r.non_finite as u32) << 2);
+            if r.terminated || r.truncated {
+                ends += 1;
+                env.reset(&mut rng, &mut obs);
+                hash.floats(&obs);
+            }
+        }
+        assert!(ends >= 1, "the zero-action start ends an episode");
+        assert_eq!(
+            hash.0, 0xd3dc_a2a1_d046_e5aa,
+            "trajectory hash {:#018x}",
+            hash.0
+        );
+    }
+
     /// Invariant: a non-finite state ends the episode as terminated with `non_finite`, never
     /// panics nor emits NaN; the next reset rebuilds and starts a normal episode. A non-finite
     /// action ends it the same way.
