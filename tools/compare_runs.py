@@ -1,6 +1,11 @@
 #!/usr/bin/env python3
 """Compares two run directories: metrics.jsonl (all but wall times and pids) and every tensor of
-checkpoint.safetensors, byte for byte. Standard library only. Exit 1 on any difference."""
+checkpoint.safetensors, byte for byte. Standard library only. Exit 1 on any difference.
+
+The checkpoint's resume state embeds the resolved config.toml. When the two runs' config.toml
+differ (a commit added a setting), the lines that differ are printed and a differing resume
+state is reported, not counted: everything that was trained (weights, normalizers, episode
+snapshots) and every metric must still be identical."""
 import json
 import struct
 import sys
@@ -39,8 +44,17 @@ def main(a, b):
             if ra.get(key) != rb.get(key):
                 problems.append(f"metrics.jsonl line {i + 1}: {key}: {ra.get(key)!r} vs {rb.get(key)!r}")
     ta, tb = tensors(a), tensors(b)
+    ca, cb = ((run / "config.toml").read_text().splitlines() for run in (a, b))
+    configs_differ = ca != cb
+    if configs_differ:
+        only_a = [line for line in ca if line not in cb]
+        only_b = [line for line in cb if line not in ca]
+        print(f"config.toml differs: only in the first {only_a}, only in the second {only_b}")
     for name in sorted(set(ta) | set(tb)):
         if ta.get(name) != tb.get(name):
+            if name == "learner.resume_state" and configs_differ:
+                print(f"checkpoint tensor {name} differs: it embeds the config.toml above")
+                continue
             problems.append(f"checkpoint tensor {name} differs")
     for p in problems[:20]:
         print(p)

@@ -2,7 +2,7 @@
 //! actor process (single-threaded candle, as in a run): the bare simulator, the actor loop
 //! ([`Collector::collect`]) and the exact-resume snapshot.
 
-use crate::rollout::{Collector, RestoreError};
+use crate::rollout::{Collector, Lane, RestoreError};
 use candle_core::Device;
 use model::init::initial_params;
 use model::normalize::ObsNormalization;
@@ -45,9 +45,11 @@ pub fn measure(spec: &ActorBenchSpec) -> Result<ActorBenchReport, BenchError> {
         report
             .simulator
             .insert(env, simulator_rate(env, spec.seed, simulator_budget));
-        report
-            .actor_loop
-            .insert(env, actor_loop_rate(spec, env, actor_budget)?);
+        let mut rates = std::collections::BTreeMap::new();
+        for &lanes in &spec.envs_per_actor {
+            rates.insert(lanes, actor_loop_rate(spec, env, lanes, actor_budget)?);
+        }
+        report.actor_loop.insert(env, rates);
         report.snapshot.insert(env, snapshot_timing(spec, env)?);
     }
     Ok(report)
@@ -128,13 +130,23 @@ fn initial_policy(
     Ok((PolicyRunner::new(model, d)?, norm, rng))
 }
 
-/// Actor-loop steps per second: [`Collector::collect`] of T steps into a plain payload.
-fn actor_loop_rate(spec: &ActorBenchSpec, env: EnvId, budget: Duration) -> Result<f64, BenchError> {
+/// Actor-loop steps per second: [`Collector::collect`] of T steps over `lanes` environments
+/// into a plain payload.
+fn actor_loop_rate(
+    spec: &ActorBenchSpec,
+    env: EnvId,
+    lanes: usize,
+    budget: Duration,
+) -> Result<f64, BenchError> {
     let steps = spec.steps_per_actor;
-    let (policy, norm, rng) = initial_policy(spec, env)?;
-    let rollout = RolloutLayout::new(env, steps);
+    let (policy, norm, mut rng) = initial_policy(spec, env)?;
+    let rollout = RolloutLayout::with_envs(env, steps, lanes);
     let mut payload = vec![0.0f32; rollout.len()];
-    let mut collector = Collector::new(envs::make(env), rng);
+    let seed = rng.next_u64();
+    let lanes = (0..lanes)
+        .map(|k| Lane::new(envs::make(env), Rng::derive(seed, k as u64)))
+        .collect();
+    let mut collector = Collector::new(lanes);
     steps_per_second::<BenchError>(budget, steps, || {
         collector.collect(&policy, &norm, rollout.view_mut(&mut payload)?)?;
         Ok(())
@@ -147,21 +159,20 @@ fn snapshot_timing(spec: &ActorBenchSpec, env: EnvId) -> Result<SnapshotTiming, 
     let (policy, norm, rng) = initial_policy(spec, env)?;
     let one_step = RolloutLayout::new(env, 1);
     let mut payload = vec![0.0f32; one_step.len()];
-    let mut collector = Collector::new(envs::make(env), rng);
+    let mut collector = Collector::new(vec![Lane::new(envs::make(env), rng)]);
+    let lane = |c: &Collector| c.lanes()[0].snapshot();
     let mut longest: Option<EpisodeSnapshot> = None;
     for _ in 0..20_000 {
         collector.collect(&policy, &norm, one_step.view_mut(&mut payload)?)?;
-        if longest
-            .as_ref()
-            .is_none_or(|s| collector.episode_length() > s.episode_length)
-        {
-            longest = Some(collector.snapshot());
+        let length = collector.lanes()[0].episode_length();
+        if longest.as_ref().is_none_or(|s| length > s.episode_length) {
+            longest = Some(lane(&collector));
         }
-        if collector.episode_length() >= spec.snapshot_steps {
+        if length >= spec.snapshot_steps {
             break;
         }
     }
-    let snapshot = longest.unwrap_or_else(|| collector.snapshot());
+    let snapshot = longest.unwrap_or_else(|| lane(&collector));
     let bytes = snapshot.encode();
     let encode_us = best_us::<std::convert::Infallible>(50, || {
         std::hint::black_box(snapshot.encode());
@@ -170,7 +181,7 @@ fn snapshot_timing(spec: &ActorBenchSpec, env: EnvId) -> Result<SnapshotTiming, 
     .unwrap_or_else(|never| match never {});
     let replay_us = best_us::<BenchError>(3, || {
         let decoded = EpisodeSnapshot::decode(&bytes).map_err(RestoreError::from)?;
-        std::hint::black_box(Collector::restore(envs::make(env), &decoded)?);
+        std::hint::black_box(Lane::restore(envs::make(env), &decoded)?);
         Ok(())
     })?;
     Ok(SnapshotTiming {
@@ -193,6 +204,7 @@ mod tests {
         let spec = ActorBenchSpec {
             seed: 1,
             steps_per_actor: 16,
+            envs_per_actor: vec![1, 4],
             simulator_budget_s: 0.0,
             actor_budget_s: 0.0,
             snapshot_steps: 5,
@@ -208,7 +220,9 @@ mod tests {
         };
         let report = measure(&spec).unwrap();
         for env in EnvId::ALL {
-            for rate in [report.simulator[&env], report.actor_loop[&env]] {
+            let lanes = &report.actor_loop[&env];
+            assert_eq!(lanes.keys().copied().collect::<Vec<_>>(), [1, 4]);
+            for rate in [report.simulator[&env], lanes[&1], lanes[&4]] {
                 assert!(rate.is_finite() && rate > 0.0, "{env}: {rate}");
             }
             let s = &report.snapshot[&env];

@@ -2,16 +2,16 @@
 //! hands over the episode this actor id had in progress), then weights → collect T steps →
 //! snapshot and publish, until the learner says stop or disappears.
 
-use crate::rollout::{Collector, RestoreError};
+use crate::rollout::{Collector, Lane, RestoreError};
 use candle_core::Device;
 use iceoryx2::identifiers::UniqueNodeId;
 use iceoryx2::prelude::*;
 use iceoryx2::waitset::WaitSetRunResult;
 use model::normalize::ObsNormalization;
 use model::policy::{ActorCritic, PolicyRunner};
+use protocol::snapshot::{decode_lanes, encode_lanes};
 use protocol::transport::{self, *};
 use protocol::weights::WeightsLayout;
-use protocol::EpisodeSnapshot;
 use protocol::{
     ActorHello, ActorMessage, Command, EnvId, EventKind, GoodbyeReason, ProtocolError,
     RestoreMessage, RolloutHeader, RolloutLayout, RunNames, PROTOCOL_VERSION,
@@ -82,17 +82,9 @@ struct Ports {
 /// Run one actor until it is told to stop. `Ok` is a clean exit.
 pub fn run(opts: &ActorOptions) -> Result<ActorExit, ActorError> {
     let names = RunNames::new(&opts.run_id)?;
-    let fresh_collector = |incarnation: u32| {
-        Collector::new(
-            envs::make(opts.env),
-            Rng::derive(
-                opts.seed,
-                u64::from(opts.actor_id) << 32 | u64::from(incarnation),
-            ),
-        )
-    };
     let mut incarnation = opts.incarnation;
-    let mut collector = fresh_collector(incarnation);
+    // Built once the first weights say how many environments to step.
+    let mut collector: Option<Collector> = None;
     let config = iceoryx_config(&names)?;
     let node = create_node(&config, &names.actor_node(opts.actor_id))?;
     let services =
@@ -170,6 +162,7 @@ pub fn run(opts: &ActorOptions) -> Result<ActorExit, ActorError> {
                 norm,
             } => (header, runner, norm),
         };
+        let lanes = header.envs_per_actor as usize;
         if last_version.is_none() {
             let assigned = header.incarnation(opts.actor_id);
             if assigned != incarnation {
@@ -179,23 +172,22 @@ pub fn run(opts: &ActorOptions) -> Result<ActorExit, ActorError> {
                     "the learner counts this process as a replacement: a fresh random stream"
                 );
                 incarnation = assigned;
-                collector = fresh_collector(incarnation);
             }
             // The learner sent a snapshot (if it has one) before the weights that admitted us.
             if let Some(restore) = &restore {
-                if let Some(restored) =
-                    take_restore(opts, ports.node_id, restore, header.policy_version)?
-                {
-                    collector = restored;
-                }
+                collector = take_restore(opts, ports.node_id, restore, &header)?;
             }
         }
+        let collector = match &mut collector {
+            Some(c) if c.lanes().len() == lanes => c,
+            _ => collector.insert(fresh_collector(opts, incarnation, lanes)),
+        };
         let steps = header.steps_per_actor as usize;
         if publisher
             .as_ref()
-            .is_none_or(|(_, layout)| layout.steps != steps)
+            .is_none_or(|(_, layout)| layout.steps != steps || layout.envs != lanes)
         {
-            let layout = RolloutLayout::new(opts.env, steps);
+            let layout = RolloutLayout::with_envs(opts.env, steps, lanes);
             let port = services
                 .rollouts
                 .publisher_builder()
@@ -228,7 +220,7 @@ pub fn run(opts: &ActorOptions) -> Result<ActorExit, ActorError> {
             incarnation,
             node_id: ports.node_id,
             policy_version: header.policy_version,
-            state: collector.snapshot().encode(),
+            state: encode_lanes(&collector.snapshot()),
         };
         match snapshot.encode() {
             Ok(bytes) => send_control_bytes(&ports, &bytes)?,
@@ -248,6 +240,7 @@ pub fn run(opts: &ActorOptions) -> Result<ActorExit, ActorError> {
             obs_dim: opts.env.obs_dim() as u32,
             act_dim: opts.env.act_dim() as u32,
             steps: steps as u32,
+            envs: lanes as u32,
             episodes_finished: summary.episodes_finished,
             non_finite_steps: summary.non_finite_steps,
             collect_seconds,
@@ -316,15 +309,33 @@ fn send_control_bytes(ports: &Ports, bytes: &[u8]) -> Result<(), TransportError>
     Ok(())
 }
 
-/// The collector of the snapshot the learner handed this process for `policy_version`, its
-/// episode replayed and checked; `None` when there is none or it cannot be continued (then the
-/// fresh episode goes on, and the log says why).
+/// Stream of lane `lane` of actor `actor_id`'s incarnation `incarnation`: lane 0 is the one
+/// stream a one-environment actor always had.
+fn lane_stream(actor_id: u32, incarnation: u32, lane: usize) -> u64 {
+    (lane as u64) << 48 | u64::from(actor_id) << 32 | u64::from(incarnation)
+}
+
+/// Fresh episodes in `lanes` environments, each with its own random stream.
+fn fresh_collector(opts: &ActorOptions, incarnation: u32, lanes: usize) -> Collector {
+    let lanes = (0..lanes)
+        .map(|k| {
+            let stream = lane_stream(opts.actor_id, incarnation, k);
+            Lane::new(envs::make(opts.env), Rng::derive(opts.seed, stream))
+        })
+        .collect();
+    Collector::new(lanes)
+}
+
+/// The collector of the snapshot the learner handed this process for the version of `header`,
+/// its episodes replayed and checked; `None` when there is none or it cannot be continued (then
+/// fresh episodes start, and the log says why).
 fn take_restore(
     opts: &ActorOptions,
     node_id: u128,
     restore: &RestoreSubscriber,
-    policy_version: u64,
+    header: &protocol::WeightsHeader,
 ) -> Result<Option<Collector>, ActorError> {
+    let policy_version = header.policy_version;
     let mut found = None;
     while let Some(sample) = restore
         .receive()
@@ -350,14 +361,16 @@ fn take_restore(
     let Some(message) = found else {
         return Ok(None);
     };
-    let restored = EpisodeSnapshot::decode(&message.state)
+    let lanes = header.envs_per_actor as usize;
+    let restored = decode_lanes(&message.state)
         .map_err(RestoreError::from)
-        .and_then(|snapshot| Collector::restore(envs::make(opts.env), &snapshot));
+        .and_then(|snapshots| Collector::restore(lanes, || envs::make(opts.env), &snapshots));
     match restored {
         Ok(collector) => {
+            let steps: Vec<u32> = collector.lanes().iter().map(Lane::episode_length).collect();
             info!(
                 actor = opts.actor_id,
-                steps = collector.episode_length(),
+                steps = ?steps,
                 "continuing the episode in progress from the snapshot"
             );
             Ok(Some(collector))

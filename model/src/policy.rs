@@ -152,13 +152,6 @@ pub struct PolicyRunner {
     device: Device,
 }
 
-/// What the policy did at one step.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Decision {
-    pub log_prob: f32,
-    pub value: f32,
-}
-
 impl PolicyRunner {
     pub fn new(model: ActorCritic, obs_dim: usize) -> Result<Self> {
         let log_std = model.log_std.to_vec1::<f32>()?;
@@ -170,25 +163,22 @@ impl PolicyRunner {
         })
     }
 
-    /// Sample an action for one normalized observation; writes it into `action`.
-    pub fn act(
-        &self,
-        obs: &[f32],
-        rng: &mut rng::Rng,
-        action: &mut [f32],
-        mean_buf: &mut Vec<f32>,
-    ) -> Result<Decision> {
-        let input = Tensor::from_slice(obs, (1, self.obs_dim), &self.device)?;
-        let mean = self.model.mean(&input)?.squeeze(0)?;
-        *mean_buf = mean.to_vec1::<f32>()?;
-        for ((a, m), ls) in action.iter_mut().zip(mean_buf.iter()).zip(&self.log_std) {
+    /// The policy means `[rows, act_dim]` and values `[rows]` of `rows` normalized
+    /// observations (`[rows, obs_dim]`, row-major), in one batched forward per network.
+    pub fn forward(&self, obs: &[f32], rows: usize) -> Result<(Vec<f32>, Vec<f32>)> {
+        let input = Tensor::from_slice(obs, (rows, self.obs_dim), &self.device)?;
+        let means = self.model.mean(&input)?.flatten_all()?.to_vec1::<f32>()?;
+        let values = self.model.value(&input)?.to_vec1::<f32>()?;
+        Ok((means, values))
+    }
+
+    /// Sample an action around `mean` with `rng`'s normal draws, one per dimension, into
+    /// `action`; returns its log-probability.
+    pub fn sample(&self, mean: &[f32], rng: &mut rng::Rng, action: &mut [f32]) -> f32 {
+        for ((a, m), ls) in action.iter_mut().zip(mean).zip(&self.log_std) {
             *a = m + ls.exp() * rng.normal() as f32;
         }
-        let value = self.model.value(&input)?.to_vec1::<f32>()?[0];
-        Ok(Decision {
-            log_prob: gaussian_log_prob(mean_buf, &self.log_std, action),
-            value,
-        })
+        gaussian_log_prob(mean, &self.log_std, action)
     }
 
     /// The deterministic action (the mean), for evaluation.

@@ -13,6 +13,8 @@ pub struct ActorBenchSpec {
     pub seed: u64,
     /// T: steps of each collected batch.
     pub steps_per_actor: usize,
+    /// The actor loop is measured once for each E here: T/E steps in each of E environments.
+    pub envs_per_actor: Vec<usize>,
     /// Stepping time per environment, bare simulator.
     pub simulator_budget_s: f64,
     /// Collecting time per environment; at least one batch of T steps.
@@ -40,9 +42,9 @@ pub struct PolicySpec {
 pub struct ActorBenchReport {
     /// Bare simulator steps per second, uniform random actions.
     pub simulator: BTreeMap<EnvId, f64>,
-    /// Actor-loop steps per second: simulator, policy forward with sampling, value,
-    /// normalization, written into a rollout payload.
-    pub actor_loop: BTreeMap<EnvId, f64>,
+    /// Actor-loop steps per second (all environments of the actor together) by E: simulator,
+    /// policy forward with sampling, value, normalization, written into a rollout payload.
+    pub actor_loop: BTreeMap<EnvId, BTreeMap<usize, f64>>,
     pub snapshot: BTreeMap<EnvId, SnapshotTiming>,
 }
 

@@ -1,5 +1,9 @@
 //! The rollout batch: T steps of one actor, collected with one policy version.
 //!
+//! An actor that steps E environments side by side (its *lanes*) sends T/E steps of each: every
+//! section holds lane 0's steps, then lane 1's, and so on, so [`RolloutView::lane`] is a plain
+//! sub-slice and a lane reads like the batch of a one-environment actor.
+//!
 //! The header travels as iceoryx2's user header, the sections as one flat `[f32]` payload
 //! (flags are 0.0/1.0) so the learner reads the actor's memory without a copy. Observations and
 //! rewards are raw: the learner owns the normalizer statistics (PPO.md, "Normalization across
@@ -11,7 +15,7 @@ use iceoryx2::prelude::ZeroCopySend;
 
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("ppo_rollout_header_v3")]
+#[type_name("ppo_rollout_header_v4")]
 pub struct RolloutHeader {
     pub protocol_version: u32,
     /// [`crate::services::run_tag`] of the run id, so a stray publisher of another run is refused.
@@ -29,6 +33,8 @@ pub struct RolloutHeader {
     pub act_dim: u32,
     /// T, the number of steps in the batch.
     pub steps: u32,
+    /// E, the environments (lanes) the steps come from, T/E each.
+    pub envs: u32,
     /// Episodes that ended inside this batch; their raw returns and lengths are in the payload.
     pub episodes_finished: u32,
     /// Steps whose simulator state went non-finite (ended as terminated) in this batch.
@@ -49,9 +55,10 @@ impl RolloutHeader {
         &self,
         run_tag: u64,
         env: EnvId,
-        steps: u32,
+        layout: &RolloutLayout,
         policy_version: u64,
     ) -> Result<(), ProtocolError> {
+        let steps = layout.steps;
         if self.protocol_version != PROTOCOL_VERSION {
             return Err(ProtocolError::Version {
                 expected: PROTOCOL_VERSION,
@@ -73,6 +80,7 @@ impl RolloutHeader {
         expect_eq("obs_dim", env.obs_dim() as u64, self.obs_dim as u64)?;
         expect_eq("act_dim", env.act_dim() as u64, self.act_dim as u64)?;
         expect_eq("steps", steps as u64, self.steps as u64)?;
+        expect_eq("envs", layout.envs as u64, self.envs as u64)?;
         if self.episodes_finished > self.steps {
             return Err(ProtocolError::Invalid {
                 field: "episodes_finished",
@@ -97,7 +105,10 @@ impl RolloutHeader {
 pub struct RolloutLayout {
     pub obs_dim: usize,
     pub act_dim: usize,
+    /// T: all the steps of the batch, over every lane.
     pub steps: usize,
+    /// E: lanes (environments) of T/E steps each; E divides T.
+    pub envs: usize,
 }
 
 /// Read-only sections of a rollout payload.
@@ -143,12 +154,24 @@ pub struct RolloutViewMut<'a> {
 }
 
 impl RolloutLayout {
+    /// A batch of `steps` from one environment.
     pub fn new(env: EnvId, steps: usize) -> Self {
+        Self::with_envs(env, steps, 1)
+    }
+
+    /// A batch of `steps` over `envs` lanes (`envs` divides `steps`; at least 1).
+    pub fn with_envs(env: EnvId, steps: usize, envs: usize) -> Self {
         Self {
             obs_dim: env.obs_dim(),
             act_dim: env.act_dim(),
             steps,
+            envs: envs.max(1),
         }
+    }
+
+    /// Steps of each lane, T/E.
+    pub fn lane_steps(&self) -> usize {
+        self.steps / self.envs
     }
 
     fn section_lens(&self) -> [usize; 10] {
@@ -237,7 +260,27 @@ impl RolloutLayout {
     }
 }
 
-impl RolloutView<'_> {
+impl<'a> RolloutView<'a> {
+    /// Lane `k`'s T/E steps, as the batch of a one-environment actor (its episode sections are
+    /// empty: finished episodes are listed once, for the whole batch).
+    pub fn lane(&self, layout: &RolloutLayout, k: usize) -> RolloutView<'a> {
+        let t = layout.lane_steps();
+        let (d, a) = (layout.obs_dim, layout.act_dim);
+        let rows = |section: &'a [f32], width: usize| &section[k * t * width..(k + 1) * t * width];
+        RolloutView {
+            obs: rows(self.obs, d),
+            actions: rows(self.actions, a),
+            log_probs: rows(self.log_probs, 1),
+            rewards: rows(self.rewards, 1),
+            terminated: rows(self.terminated, 1),
+            truncated: rows(self.truncated, 1),
+            values: rows(self.values, 1),
+            final_obs: rows(self.final_obs, d),
+            episode_returns: &[],
+            episode_lengths: &[],
+        }
+    }
+
     /// Reject non-finite numbers and flags that are not 0/1, in the parts the learner reads.
     pub fn validate(
         &self,
@@ -261,8 +304,9 @@ impl RolloutView<'_> {
             }
         }
         let d = layout.obs_dim;
+        let lane_steps = layout.lane_steps();
         for t in 0..layout.steps {
-            let needs_bootstrap = self.truncated[t] == 1.0 || t + 1 == layout.steps;
+            let needs_bootstrap = self.truncated[t] == 1.0 || (t + 1) % lane_steps == 0;
             if needs_bootstrap {
                 expect_finite("final_obs", &self.final_obs[t * d..(t + 1) * d]).map_err(|_| {
                     ProtocolError::NonFinite {
@@ -300,6 +344,7 @@ mod tests {
             obs_dim: 5,
             act_dim: 1,
             steps: 8,
+            envs: 1,
             episodes_finished: 0,
             non_finite_steps: 0,
             collect_seconds: 0.1,
@@ -334,15 +379,58 @@ mod tests {
         v.validate(&layout, 1).unwrap();
     }
 
+    /// Invariant: lane k of an E-lane batch is its k-th block of T/E rows in every section, and
+    /// each lane's last step must carry a finite bootstrap observation.
+    #[test]
+    fn lanes_are_blocks_of_rows() {
+        let layout = RolloutLayout::with_envs(EnvId::PendulumSwingup, 8, 2);
+        assert_eq!(layout.lane_steps(), 4);
+        let mut payload = vec![0.0f32; layout.len()];
+        {
+            let v = layout.view_mut(&mut payload).unwrap();
+            v.obs
+                .iter_mut()
+                .enumerate()
+                .for_each(|(i, x)| *x = i as f32);
+            v.rewards
+                .iter_mut()
+                .enumerate()
+                .for_each(|(i, x)| *x = i as f32);
+        }
+        let v = layout.view(&payload).unwrap();
+        let lane = v.lane(&layout, 1);
+        assert_eq!(lane.rewards, &[4.0, 5.0, 6.0, 7.0]);
+        assert_eq!(lane.obs.len(), 20);
+        assert_eq!(lane.obs[0], 20.0);
+        assert!(lane.episode_returns.is_empty());
+        v.validate(&layout, 0).unwrap();
+        let mut poisoned = payload.clone();
+        layout.view_mut(&mut poisoned).unwrap().final_obs[3 * 5] = f32::NAN;
+        let err = layout
+            .view(&poisoned)
+            .unwrap()
+            .validate(&layout, 0)
+            .unwrap_err();
+        assert_eq!(
+            err,
+            ProtocolError::NonFinite {
+                section: "final_obs",
+                index: 3
+            }
+        );
+    }
+
     /// Invariant: a header matching the run passes; each mismatched field is named in the error.
     #[test]
     fn header_mismatches_are_named() {
         let ok = header();
-        ok.validate(42, EnvId::PendulumSwingup, 8, 3).unwrap();
+        let l8 = RolloutLayout::new(EnvId::PendulumSwingup, 8);
+        let l8 = &l8;
+        ok.validate(42, EnvId::PendulumSwingup, l8, 3).unwrap();
         let mut h = ok;
         h.protocol_version = 99;
         assert_eq!(
-            h.validate(42, EnvId::PendulumSwingup, 8, 3),
+            h.validate(42, EnvId::PendulumSwingup, l8, 3),
             Err(ProtocolError::Version {
                 expected: PROTOCOL_VERSION,
                 got: 99
@@ -350,7 +438,7 @@ mod tests {
         );
         let mut h = ok;
         h.obs_dim = 28;
-        let err = h.validate(42, EnvId::PendulumSwingup, 8, 3).unwrap_err();
+        let err = h.validate(42, EnvId::PendulumSwingup, l8, 3).unwrap_err();
         assert_eq!(
             err,
             ProtocolError::Dimension {
@@ -363,23 +451,33 @@ mod tests {
         let mut h = ok;
         h.policy_version = 2;
         assert_eq!(
-            h.validate(42, EnvId::PendulumSwingup, 8, 3),
+            h.validate(42, EnvId::PendulumSwingup, l8, 3),
             Err(ProtocolError::PolicyVersion {
                 expected: 3,
                 got: 2
             })
         );
         assert!(matches!(
-            ok.validate(7, EnvId::PendulumSwingup, 8, 3),
+            ok.validate(7, EnvId::PendulumSwingup, l8, 3),
             Err(ProtocolError::Run { .. })
         ));
         assert!(matches!(
-            ok.validate(42, EnvId::Ant, 8, 3),
+            ok.validate(42, EnvId::Ant, l8, 3),
             Err(ProtocolError::Env { .. })
         ));
         assert!(matches!(
-            ok.validate(42, EnvId::PendulumSwingup, 16, 3),
+            ok.validate(
+                42,
+                EnvId::PendulumSwingup,
+                &RolloutLayout::new(EnvId::PendulumSwingup, 16),
+                3
+            ),
             Err(ProtocolError::Dimension { field: "steps", .. })
+        ));
+        let four_lanes = RolloutLayout::with_envs(EnvId::PendulumSwingup, 8, 4);
+        assert!(matches!(
+            ok.validate(42, EnvId::PendulumSwingup, &four_lanes, 3),
+            Err(ProtocolError::Dimension { field: "envs", .. })
         ));
     }
 

@@ -106,6 +106,47 @@ impl EpisodeSnapshot {
     }
 }
 
+/// The snapshots of an actor's lanes (its environments), in lane order, as one message.
+///
+/// NOTE: one lane encodes as a plain [`EpisodeSnapshot`] (format 1), so a one-environment
+/// actor's snapshot, and the checkpoints that keep it, are byte for byte what they were before
+/// actors had lanes; two or more as [`LANES_FORMAT`], a list of them.
+pub fn encode_lanes(lanes: &[EpisodeSnapshot]) -> Vec<u8> {
+    match lanes {
+        [one] => one.encode(),
+        _ => bincode::serde::encode_to_vec((LANES_FORMAT, lanes), bincode::config::standard())
+            .unwrap_or_default(),
+    }
+}
+
+/// Format tag of a multi-lane snapshot; a single lane is an [`EpisodeSnapshot`].
+pub const LANES_FORMAT: u32 = 2;
+
+/// The lanes [`encode_lanes`] wrote.
+pub fn decode_lanes(bytes: &[u8]) -> Result<Vec<EpisodeSnapshot>, SnapshotError> {
+    let (format, _): (u32, usize) = bincode::decode_from_slice(bytes, bincode::config::standard())
+        .map_err(|e| SnapshotError::Malformed(e.to_string()))?;
+    if format != LANES_FORMAT {
+        return EpisodeSnapshot::decode(bytes).map(|one| vec![one]);
+    }
+    let ((_, lanes), read): ((u32, Vec<EpisodeSnapshot>), usize) =
+        bincode::serde::decode_from_slice(bytes, bincode::config::standard())
+            .map_err(|e| SnapshotError::Malformed(e.to_string()))?;
+    if read != bytes.len() {
+        return Err(SnapshotError::Malformed(format!(
+            "{} trailing bytes",
+            bytes.len() - read
+        )));
+    }
+    if let Some(lane) = lanes.iter().find(|l| l.format != EpisodeSnapshot::FORMAT) {
+        return Err(SnapshotError::Format {
+            found: lane.format,
+            expected: EpisodeSnapshot::FORMAT,
+        });
+    }
+    Ok(lanes)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -162,6 +203,22 @@ mod tests {
         short.episode_actions.pop();
         let err = short.check(EnvId::Ant).unwrap_err();
         assert!(matches!(err, SnapshotError::Inconsistent(_)), "{err}");
+    }
+
+    /// Invariant: one lane encodes exactly as a plain snapshot (older checkpoints stay
+    /// readable, single-environment ones unchanged), several round-trip in order, and garbage
+    /// is refused.
+    #[test]
+    fn lanes_round_trip_and_one_lane_is_a_plain_snapshot() {
+        let one = snapshot(EnvId::Ant, 3);
+        assert_eq!(encode_lanes(std::slice::from_ref(&one)), one.encode());
+        assert_eq!(decode_lanes(&one.encode()), Ok(vec![one.clone()]));
+        let lanes = vec![one, snapshot(EnvId::Ant, 5), snapshot(EnvId::Ant, 0)];
+        let bytes = encode_lanes(&lanes);
+        assert_eq!(decode_lanes(&bytes), Ok(lanes));
+        let err = decode_lanes(&bytes[..bytes.len() - 1]).unwrap_err();
+        assert!(matches!(err, SnapshotError::Malformed(_)), "{err}");
+        assert!(decode_lanes(&[]).is_err());
     }
 
     /// Invariant: the longest episode's snapshot fits a control message.

@@ -26,7 +26,7 @@ pub enum Command {
 
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("ppo_weights_header_v5")]
+#[type_name("ppo_weights_header_v6")]
 pub struct WeightsHeader {
     pub protocol_version: u32,
     pub run_tag: u64,
@@ -38,6 +38,8 @@ pub struct WeightsHeader {
     pub act_dim: u32,
     /// T: steps each actor collects with this version.
     pub steps_per_actor: u32,
+    /// E: environments each actor steps side by side, T/E steps each (E divides T).
+    pub envs_per_actor: u32,
     pub hidden_layers: u32,
     pub hidden: [u32; MAX_HIDDEN_LAYERS],
     /// 1 when the policy mean goes through a final Tanh.
@@ -73,6 +75,7 @@ impl Default for WeightsHeader {
             obs_dim: 0,
             act_dim: 0,
             steps_per_actor: 0,
+            envs_per_actor: 0,
             hidden_layers: 0,
             hidden: [0; MAX_HIDDEN_LAYERS],
             tanh_mean: 0,
@@ -170,6 +173,15 @@ impl WeightsHeader {
             return Err(ProtocolError::Invalid {
                 field: "steps_per_actor",
                 detail: "must be at least 1".into(),
+            });
+        }
+        if self.envs_per_actor == 0 || !self.steps_per_actor.is_multiple_of(self.envs_per_actor) {
+            return Err(ProtocolError::Invalid {
+                field: "envs_per_actor",
+                detail: format!(
+                    "{} does not divide the {} steps per actor",
+                    self.envs_per_actor, self.steps_per_actor
+                ),
             });
         }
         self.param_layout()?;
@@ -280,6 +292,7 @@ mod tests {
             obs_dim: 5,
             act_dim: 1,
             steps_per_actor: 1024,
+            envs_per_actor: 4,
             hidden_layers: 2,
             hidden: [64, 64, 0, 0],
             tanh_mean: 1,
@@ -354,6 +367,17 @@ mod tests {
                 h.validate(9, EnvId::PendulumSwingup),
                 Err(ProtocolError::Invalid {
                     field: "actors",
+                    ..
+                })
+            ));
+        }
+        for envs in [0, 3] {
+            let mut h = header();
+            h.envs_per_actor = envs;
+            assert!(matches!(
+                h.validate(9, EnvId::PendulumSwingup),
+                Err(ProtocolError::Invalid {
+                    field: "envs_per_actor",
                     ..
                 })
             ));

@@ -24,6 +24,7 @@ impl Default for SystemConfig {
     fn default() -> Self {
         Self {
             actors: 2,
+            envs_per_actor: 1,
             external: false,
             checkpoint_every: 10,
             log_format: LogFormat::Text,

@@ -326,6 +326,13 @@ settings! {
             check: rule(|actors| (1..=MAX_ACTORS).contains(actors), format!("between 1 and {MAX_ACTORS}")),
             names: "N", "n_envs", "num_envs", "actor processes, each with its own simulator",
         }
+        /// E: environments each actor steps side by side with one batched policy forward per
+        /// step, T/E steps each (each environment's rollout is T/E steps long).
+        envs_per_actor: usize, value {
+            flag: "E: environments each actor steps side by side, T/E steps each.",
+            check: rule(|envs| (1..=4096).contains(envs), "between 1 and 4096".to_string()),
+            names: "—", "— (n_envs per process)", "—", "environments per actor process, batched through one policy forward; each runs T/E steps",
+        }
         /// The actors are started by someone else (another machine, a debugger) instead of spawned.
         external: bool, switch {
             flag: "Wait for actors started elsewhere instead of spawning them.",

@@ -2,7 +2,9 @@
 //! one table (commit e4853fe): the resolved config.toml and the bincode encoding of `Config` of each
 //! preset and of flag, alias and file combinations, every refusal's message, `learner names` and
 //! `learner --help`. A difference is a change of behaviour that checkpoints, the README's
-//! "Bad input" table or users' scripts would see.
+//! "Bad input" table or users' scripts would see. A deliberate change (a new setting) is captured
+//! anew with `UPDATE_FIXTURES=1 cargo test --release -p learner --lib snapshots` and reviewed in
+//! the fixtures' diff.
 use std::path::Path;
 
 use clap::{CommandFactory, Parser};
@@ -25,7 +27,7 @@ const CONFIGS: &[(&str, Option<&str>, &[&str])] = &[
     ("sb3_with_variance", None, &["--preset", "sb3", "--init-action-variance", "0.25", "--samples-per-iteration", "8192", "--minibatch-size", "256"]),
     ("limits_on", None, &["--value-clip", "0.2", "--max-grad-norm", "off", "--target-kl", "0.015"]),
     ("limits_off", None, &["--preset", "cleanrl", "--value-clip", "off", "--max-grad-norm", "1.5", "--target-kl", "off"]),
-    ("run_and_system", None, &["--seed", "7", "--run-id", "fixture", "--run-dir", "/tmp/fixture-run", "--external", "--checkpoint-every", "3", "--log-json", "--progress", "never", "--batch-timeout-s", "30", "--max-actor-restarts", "2", "--learner-threads", "4", "--actors", "4", "--total-steps", "5000"]),
+    ("run_and_system", None, &["--seed", "7", "--run-id", "fixture", "--run-dir", "/tmp/fixture-run", "--external", "--checkpoint-every", "3", "--log-json", "--progress", "never", "--batch-timeout-s", "30", "--max-actor-restarts", "2", "--learner-threads", "4", "--actors", "4", "--envs-per-actor", "8", "--total-steps", "5000"]),
     ("every_other_flag", None, &["--hidden-sizes", "128,64,32", "--tanh-mean", "false", "--log-std-mode", "fixed", "--ortho-init", "--normalize-obs", "false", "--normalize-reward", "true", "--norm-eps", "1e-6", "--advantage", "rewards-to-go", "--objective", "kl-penalty", "--kl-target", "0.02", "--kl-beta-init", "2", "--value-loss", "mse", "--huber-delta", "2", "--vf-coef", "1", "--ent-coef", "0.01", "--adam-eps", "1e-7", "--adam-beta1", "0.8", "--adam-beta2", "0.99", "--advantage-norm-scope", "batch", "--advantage-norm-eps", "1e-6", "--anneal-lr", "--gamma", "0.95", "--gae-lambda", "0.9", "--epochs", "3", "--log-format", "json", "--normalize-advantage", "false", "--external", "false"]),
     ("file_with_aliases", Some("preset = \"sb3\"\n[run]\nenv_id = \"ant\"\ntotal_timesteps = 5000\n[ppo]\nn_steps = 256\nbatch_size = 128\nclip_range = 0.1\nn_epochs = 4\nlr = 1e-3\nlog_std_init = -0.5\nclip_range_vf = 0.3\nnorm_adv = false\nclip_obs = 3\nclip_reward = 2.5\n[system]\nnum_envs = 4\n"), &["--lr", "5e-4", "--num-minibatches", "4"]),
     ("file_limits", Some("[ppo]\nmax_grad_norm = \"off\"\nvalue_clip = 0.3\ntarget_kl = 0.02\nnum_steps = 128\nupdate_epochs = 2\n"), &["--preset", "cleanrl", "--target-kl", "off"]),
@@ -129,6 +131,8 @@ const ERRORS: &[(Option<&str>, &[&str])] = &[
     (None, &["--resume", "/nonexistent/run"]),
     (None, &["--resume", "runs/a", "--config", "b.toml"]),
     (None, &["--learning-rat", "0.1"]),
+    (None, &["--envs-per-actor", "0"]),
+    (None, &["--envs-per-actor", "3"]),
     (None, &["--actors", "2", "names"]),
 ];
 
@@ -205,18 +209,35 @@ fn help_text() -> String {
     )
 }
 
-fn fixture(name: &str) -> String {
+/// The captured text of `name`. With `UPDATE_FIXTURES=1`, `actual` is written as the new
+/// capture first: for a deliberate change of an outward form, reviewed in the fixtures' diff.
+fn fixture_or_update(name: &str, actual: &str) -> String {
     let path = Path::new(DIR).join(name);
+    if std::env::var_os("UPDATE_FIXTURES").is_some_and(|v| v == "1") {
+        std::fs::write(&path, actual).unwrap_or_else(|error| panic!("{}: {error}", path.display()));
+    }
     std::fs::read_to_string(&path).unwrap_or_else(|error| panic!("{}: {error}", path.display()))
 }
 
 /// Each case's config.toml and bincode encoding are the captured ones.
 #[test]
 fn resolved_configs_match_the_fixtures() {
-    let encodings = fixture("bincode.txt");
-    for (name, file, args) in CONFIGS {
-        let (toml, hex) = resolved(*file, args);
-        assert_eq!(toml, fixture(&format!("{name}.toml")), "{name}");
+    let mut hexes = String::new();
+    let resolved: Vec<_> = CONFIGS
+        .iter()
+        .map(|(name, file, args)| {
+            let (toml, hex) = resolved(*file, args);
+            hexes.push_str(&format!("{name} {hex}\n"));
+            (name, toml, hex)
+        })
+        .collect();
+    let encodings = fixture_or_update("bincode.txt", &hexes);
+    for (name, toml, hex) in resolved {
+        assert_eq!(
+            toml,
+            fixture_or_update(&format!("{name}.toml"), &toml),
+            "{name}"
+        );
         let captured = encodings
             .lines()
             .find_map(|line| line.strip_prefix(&format!("{name} ")))
@@ -228,17 +249,20 @@ fn resolved_configs_match_the_fixtures() {
 /// Every refusal's message is the captured one.
 #[test]
 fn refusals_match_the_fixture() {
-    assert_eq!(errors_text(), fixture("errors.txt"));
+    let text = errors_text();
+    assert_eq!(text, fixture_or_update("errors.txt", &text));
 }
 
 /// `learner names` prints the captured table.
 #[test]
 fn names_match_the_fixture() {
-    assert_eq!(names_text(), fixture("names.txt"));
+    let text = names_text();
+    assert_eq!(text, fixture_or_update("names.txt", &text));
 }
 
 /// `learner -h` and `learner --help` print the captured text.
 #[test]
 fn help_matches_the_fixture() {
-    assert_eq!(help_text(), fixture("help.txt"));
+    let text = help_text();
+    assert_eq!(text, fixture_or_update("help.txt", &text));
 }

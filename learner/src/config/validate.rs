@@ -21,6 +21,13 @@ impl Config {
                         "small enough that N·T fits in memory with system.actors = {actors}"
                     ),
                 })?;
+        let envs = self.system.envs_per_actor;
+        require(
+            steps_per_actor.is_multiple_of(envs),
+            "system.envs_per_actor",
+            envs,
+            format!("a divisor of T = ppo.steps_per_actor = {steps_per_actor}, so every environment runs the same T/E steps"),
+        )?;
         let (minibatch_size, num_minibatches) = self.ppo.resolve_minibatches(batch_size)?;
         Ok(Derived {
             steps_per_actor,

@@ -106,6 +106,7 @@ fn weights_header(
         obs_dim: env.obs_dim() as u32,
         act_dim: env.act_dim() as u32,
         steps_per_actor: steps as u32,
+        envs_per_actor: config.system().envs_per_actor as u32,
         hidden_layers: ppo.hidden_sizes.len() as u32,
         hidden,
         tanh_mean: u32::from(ppo.tanh_mean),

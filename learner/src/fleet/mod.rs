@@ -54,6 +54,8 @@ pub struct FleetRun {
     pub env: EnvId,
     /// T: steps of every batch.
     pub steps: usize,
+    /// E: environments (lanes) of every batch.
+    pub envs_per_actor: usize,
     /// N: actor ids 0..N.
     pub actors: usize,
     /// Actors are started elsewhere (systemd, compose): the learner cannot respawn them.
@@ -159,7 +161,7 @@ impl Fleet {
         self.roster_changed = false;
         let (env, steps, timeout) = (self.run.env, self.run.steps, self.run.batch_timeout);
         let version = weights.header.policy_version;
-        let layout = RolloutLayout::new(env, steps);
+        let layout = RolloutLayout::with_envs(env, steps, self.run.envs_per_actor);
         let mut received: BTreeMap<u32, Received> = BTreeMap::new();
         let mut last_progress = Instant::now();
         let mut last_liveness_check = Instant::now();
@@ -174,7 +176,7 @@ impl Fleet {
             let run_tag = self.run.names.tag();
             self.ports.receive_rollouts(|header, payload| {
                 let verdict = header
-                    .validate(run_tag, env, steps as u32, version)
+                    .validate(run_tag, env, &layout, version)
                     .and_then(|()| layout.view(payload))
                     .and_then(|view| view.validate(&layout, header.episodes_finished as usize).map(|()| view));
                 match verdict {

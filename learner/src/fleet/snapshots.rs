@@ -3,7 +3,8 @@
 //! id, so the actor continues its episode exactly.
 
 use super::Fleet;
-use protocol::{EnvId, EpisodeSnapshot};
+use protocol::snapshot::decode_lanes;
+use protocol::EnvId;
 use tracing::warn;
 
 impl Fleet {
@@ -41,7 +42,8 @@ pub fn usable_snapshots(env: EnvId, snapshots: &[Option<Vec<u8>>]) -> Vec<Option
                 warn!(actor = id, "the checkpoint has no episode snapshot; the actor starts a fresh episode");
                 return None;
             };
-            let checked = EpisodeSnapshot::decode(bytes).and_then(|s| s.check(env));
+            let checked = decode_lanes(bytes)
+                .and_then(|lanes| lanes.iter().try_for_each(|lane| lane.check(env)));
             match checked {
                 Ok(()) => Some(bytes.clone()),
                 Err(e) => {
@@ -56,9 +58,14 @@ pub fn usable_snapshots(env: EnvId, snapshots: &[Option<Vec<u8>>]) -> Vec<Option
 #[cfg(test)]
 mod tests {
     use super::*;
-    use protocol::snapshot::RngState;
+    use protocol::snapshot::{encode_lanes, RngState};
+    use protocol::EpisodeSnapshot;
 
     fn snapshot_bytes(env: EnvId, seed: u64) -> Vec<u8> {
+        snapshot(env, seed).encode()
+    }
+
+    fn snapshot(env: EnvId, seed: u64) -> EpisodeSnapshot {
         let rng = RngState {
             state: [seed, 1],
             spare_normal: None,
@@ -73,7 +80,6 @@ mod tests {
             episode_length: 3,
             obs: vec![0.0; env.obs_dim()],
         }
-        .encode()
     }
 
     /// Invariant: a resumed run hands each actor exactly its own usable snapshot; a garbled,
@@ -83,14 +89,25 @@ mod tests {
     fn only_usable_snapshots_are_handed_out() {
         let good = snapshot_bytes(EnvId::PendulumSwingup, 1);
         let other = snapshot_bytes(EnvId::PendulumSwingup, 2);
+        let lanes = encode_lanes(&[
+            snapshot(EnvId::PendulumSwingup, 3),
+            snapshot(EnvId::PendulumSwingup, 4),
+        ]);
+        let one_foreign_lane =
+            encode_lanes(&[snapshot(EnvId::PendulumSwingup, 3), snapshot(EnvId::Ant, 4)]);
         let snapshots = vec![
             Some(good.clone()),
             Some(b"garbage".to_vec()),
             None,
             Some(snapshot_bytes(EnvId::Ant, 1)),
             Some(other.clone()),
+            Some(lanes.clone()),
+            Some(one_foreign_lane),
         ];
         let usable = usable_snapshots(EnvId::PendulumSwingup, &snapshots);
-        assert_eq!(usable, vec![Some(good), None, None, None, Some(other)]);
+        assert_eq!(
+            usable,
+            vec![Some(good), None, None, None, Some(other), Some(lanes), None]
+        );
     }
 }

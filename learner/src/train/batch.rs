@@ -61,7 +61,9 @@ pub struct TrainingBatch {
     pub rows: usize,
 }
 
-/// Build the batch from the N rollouts (in actor order), then update the normalizers.
+/// Build the batch from the N rollouts (in actor order), then update the normalizers. An
+/// actor's E lanes are E separate streams of T/E steps (each with its own episodes, bootstrap
+/// and reward-scaling state), in lane order: the batch reads as N·E one-environment actors.
 pub fn assemble(
     rollouts: &[(RolloutLayout, Vec<f32>)],
     model: &ActorCritic,
@@ -69,7 +71,7 @@ pub fn assemble(
     gamma: f32,
     estimator: AdvantageEstimator,
 ) -> Result<TrainingBatch> {
-    let views: Vec<RolloutView<'_>> = rollouts
+    let actor_views: Vec<RolloutView<'_>> = rollouts
         .iter()
         .map(|(layout, payload)| {
             layout
@@ -77,10 +79,15 @@ pub fn assemble(
                 .map_err(|e| candle_core::Error::Msg(e.to_string()))
         })
         .collect::<Result<_>>()?;
+    let views: Vec<RolloutView<'_>> = rollouts
+        .iter()
+        .zip(&actor_views)
+        .flat_map(|((layout, _), view)| (0..layout.envs).map(|k| view.lane(layout, k)))
+        .collect();
     let Some((layout, _)) = rollouts.first() else {
         candle_core::bail!("no rollouts to assemble")
     };
-    let (d, t_len) = (layout.obs_dim, layout.steps);
+    let (d, t_len) = (layout.obs_dim, layout.lane_steps());
     let (mean, var) = norms.obs_mean_var();
     let normalize = |raw: &[f32]| -> Vec<f32> {
         let mut out = vec![0.0; raw.len()];
@@ -176,7 +183,7 @@ pub fn assemble(
         batch.advantages.extend(advantages);
         batch.returns.extend(returns);
     }
-    for v in &views {
+    for v in &actor_views {
         norms.obs.update(v.obs);
     }
     Ok(batch)

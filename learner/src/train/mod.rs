@@ -169,6 +169,7 @@ fn fleet_run(config: &ValidConfig, names: RunNames) -> FleetRun {
         names,
         env: config.run().env,
         steps: config.derived().steps_per_actor,
+        envs_per_actor: system.envs_per_actor,
         actors: system.actors,
         external: system.external,
         max_restarts: system.max_actor_restarts,
@@ -323,7 +324,10 @@ impl Run {
         let model = state.learner.model(ppo.tanh_mean)?;
         let payloads: Vec<(RolloutLayout, Vec<f32>)> = rollouts
             .into_iter()
-            .map(|r| (RolloutLayout::new(env, steps), r.payload))
+            .map(|r| {
+                let envs = self.config.system().envs_per_actor;
+                (RolloutLayout::with_envs(env, steps, envs), r.payload)
+            })
             .collect();
         let batch = batch::assemble(
             &payloads,

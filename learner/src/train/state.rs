@@ -68,7 +68,13 @@ impl TrainState {
                 obs_clip: ppo.obs_clip as f32,
                 eps: ppo.norm_eps as f32,
                 obs: RunningMeanStd::new(env.obs_dim()),
-                reward: RewardScaler::new(actors, ppo.gamma, ppo.norm_eps, ppo.reward_clip),
+                // One discounted-return stream per environment: N·E of them.
+                reward: RewardScaler::new(
+                    actors * config.system().envs_per_actor,
+                    ppo.gamma,
+                    ppo.norm_eps,
+                    ppo.reward_clip,
+                ),
             },
             counters: Counters::default(),
             actor_snapshots: vec![None; actors],

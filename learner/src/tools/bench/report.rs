@@ -31,7 +31,8 @@ pub struct BenchReport {
     /// T of the actor-loop and transport stages.
     pub steps_per_actor: usize,
     pub simulator: BTreeMap<EnvId, SimulatorRate>,
-    pub actor_loop: BTreeMap<EnvId, ActorLoop>,
+    /// By environment, then by E (environments per actor).
+    pub actor_loop: BTreeMap<EnvId, BTreeMap<usize, ActorLoop>>,
     pub transport: BTreeMap<EnvId, TransportTiming>,
     pub snapshot: BTreeMap<EnvId, SnapshotTiming>,
     pub learner: UpdateTiming,
@@ -53,7 +54,7 @@ pub struct QuotedRate {
     pub speedup: f64,
 }
 
-/// The actor loop, beside the bare simulator.
+/// The actor loop (all of an actor's environments together), beside the bare simulator.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct ActorLoop {
     pub steps_per_s: f64,
@@ -226,31 +227,41 @@ impl BenchReport {
         }
         writeln!(
             f,
-            "Actor loop: simulator + policy + value + normalization, T = {t}, 1 thread"
+            "Actor loop: simulator + policy + value + normalization, T = {t}, 1 thread, E environments per actor"
         )?;
-        for (env, actor) in &self.actor_loop {
-            row(
-                f,
-                env.name(),
-                &format!("{} steps/s", si(actor.steps_per_s)),
-                &format!(
-                    "{:.1} µs/step more than the bare simulator",
-                    actor.overhead_us_per_step
-                ),
-            )?;
+        for (env, by_envs) in &self.actor_loop {
+            let baseline = by_envs.get(&1).map(|a| a.steps_per_s);
+            for (envs, actor) in by_envs {
+                let speedup = baseline.map_or(String::new(), |b| {
+                    format!(", {:.1}x E = 1", actor.steps_per_s / b)
+                });
+                row(
+                    f,
+                    &format!("{} E = {envs}", env.name()),
+                    &format!("{} steps/s", si(actor.steps_per_s)),
+                    &format!(
+                        "{:.1} µs/step more than the bare simulator{speedup}",
+                        actor.overhead_us_per_step
+                    ),
+                )?;
+            }
         }
         writeln!(
             f,
             "Exact-resume snapshot of an episode in progress: encoded with every batch, replayed once at a resume (best of several)"
         )?;
         for (env, x) in &self.snapshot {
-            let share = self.actor_loop.get(env).map_or(String::new(), |a| {
-                let batch_us = t as f64 / a.steps_per_s * 1e6;
-                format!(
-                    "{:.3}% of collecting a batch; ",
-                    100.0 * x.encode_us / batch_us
-                )
-            });
+            let share =
+                self.actor_loop
+                    .get(env)
+                    .and_then(|by| by.get(&1))
+                    .map_or(String::new(), |a| {
+                        let batch_us = t as f64 / a.steps_per_s * 1e6;
+                        format!(
+                            "{:.3}% of collecting a batch; ",
+                            100.0 * x.encode_us / batch_us
+                        )
+                    });
             row(
                 f,
                 &format!(

@@ -27,6 +27,9 @@ use thiserror::Error;
 /// Seed of every random choice of the bench, so two runs do the same work.
 const SEED: u64 = 1;
 
+/// The actor loop is measured for each of these environments per actor (1 is the baseline).
+const ENVS_PER_ACTOR: [usize; 3] = [1, 4, 16];
+
 /// Why the bench could not finish.
 #[derive(Debug, Error)]
 pub enum BenchError {
@@ -163,9 +166,13 @@ fn report(
     let actor_loop = actor_side
         .actor_loop
         .iter()
-        .filter_map(|(env, &rate)| {
+        .filter_map(|(env, by_envs)| {
             let bare = *actor_side.simulator.get(env)?;
-            Some((*env, ActorLoop::new(rate, bare)))
+            let rows = by_envs
+                .iter()
+                .map(|(&envs, &rate)| (envs, ActorLoop::new(rate, bare)))
+                .collect();
+            Some((*env, rows))
         })
         .collect();
     BenchReport {
@@ -187,6 +194,7 @@ fn actor_bench_spec(config: &ValidConfig, sizes: &Sizes) -> ActorBenchSpec {
     ActorBenchSpec {
         seed: SEED,
         steps_per_actor: config.derived().steps_per_actor,
+        envs_per_actor: ENVS_PER_ACTOR.to_vec(),
         simulator_budget_s: sizes.simulator_budget_s,
         actor_budget_s: sizes.actor_budget_s,
         snapshot_steps: sizes.snapshot_steps,
@@ -554,9 +562,13 @@ mod tests {
             encode_us: 1.0,
             replay_ms: 1.0,
         };
+        let by_envs = |x: f64| ENVS_PER_ACTOR.iter().map(|&e| (e, x * e as f64)).collect();
         let actor_side = ActorBenchReport {
             simulator: per_env(2000.0),
-            actor_loop: per_env(1000.0),
+            actor_loop: EnvId::ALL
+                .into_iter()
+                .map(|e| (e, by_envs(1000.0)))
+                .collect(),
             snapshot: EnvId::ALL
                 .into_iter()
                 .map(|e| (e, snapshot.clone()))
@@ -566,7 +578,11 @@ mod tests {
         assert_eq!(learner.fastest_learner_threads, 1);
         let train = TrainThroughput::new(EnvId::PendulumSwingup, 2, 1, 128, 0.5);
         let report = report(true, 1.0, steps, actor_side, transport, learner, train);
-        assert_eq!(report.actor_loop[&EnvId::Ant].overhead_us_per_step, 500.0);
+        assert_eq!(
+            report.actor_loop[&EnvId::Ant][&1].overhead_us_per_step,
+            500.0
+        );
+        assert_eq!(report.actor_loop[&EnvId::Ant][&4].steps_per_s, 4000.0);
         assert_eq!(
             report.simulator[&EnvId::Ant].references["mujoco"].speedup,
             0.4
