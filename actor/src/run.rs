@@ -141,17 +141,17 @@ pub fn run(opts: &ActorOptions) -> Result<ActorExit, ActorError> {
 
     let mut publisher: Option<(RolloutPublisher, RolloutLayout)> = None;
     let mut batch_seq = 0u64;
-    let mut last_version: Option<u64> = None;
+    let mut last_batch: Option<u64> = None;
 
     let exit = loop {
         // Until admitted (its first batch), the hello is repeated in case it went unheard.
-        let unanswered_hello = last_version.is_none().then_some(&hello);
+        let unanswered_hello = last_batch.is_none().then_some(&hello);
         let (header, runner, norm) = match wait_for_weights(
             opts,
             &names,
             &config,
             &ports,
-            last_version,
+            last_batch,
             unanswered_hello,
             learner,
         )? {
@@ -163,7 +163,7 @@ pub fn run(opts: &ActorOptions) -> Result<ActorExit, ActorError> {
             } => (header, runner, norm),
         };
         let lanes = header.envs_per_actor as usize;
-        if last_version.is_none() {
+        if last_batch.is_none() {
             let assigned = header.incarnation(opts.actor_id);
             if assigned != incarnation {
                 info!(
@@ -205,6 +205,7 @@ pub fn run(opts: &ActorOptions) -> Result<ActorExit, ActorError> {
             "collect",
             actor = opts.actor_id,
             policy_version = header.policy_version,
+            batch = header.batch,
             steps
         );
         let _enter = span.enter();
@@ -219,7 +220,7 @@ pub fn run(opts: &ActorOptions) -> Result<ActorExit, ActorError> {
             actor_id: opts.actor_id,
             incarnation,
             node_id: ports.node_id,
-            policy_version: header.policy_version,
+            batch: header.batch,
             state: encode_lanes(&collector.snapshot()),
         };
         match snapshot.encode() {
@@ -235,6 +236,7 @@ pub fn run(opts: &ActorOptions) -> Result<ActorExit, ActorError> {
             actor_id: opts.actor_id,
             incarnation,
             policy_version: header.policy_version,
+            batch: header.batch,
             batch_seq,
             env_code: opts.env as u32,
             obs_dim: opts.env.obs_dim() as u32,
@@ -269,7 +271,7 @@ pub fn run(opts: &ActorOptions) -> Result<ActorExit, ActorError> {
             "batch published"
         );
         batch_seq += 1;
-        last_version = Some(header.policy_version);
+        last_batch = Some(header.batch);
     };
 
     let reason = match exit {
@@ -335,25 +337,21 @@ fn take_restore(
     restore: &RestoreSubscriber,
     header: &protocol::WeightsHeader,
 ) -> Result<Option<Collector>, ActorError> {
-    let policy_version = header.policy_version;
+    let batch = header.batch;
     let mut found = None;
     while let Some(sample) = restore
         .receive()
         .map_err(|e| TransportError::new("restore receive", e))?
     {
         match RestoreMessage::decode(sample.payload()) {
-            Ok(m)
-                if m.actor_id == opts.actor_id
-                    && m.node_id == node_id
-                    && m.policy_version == policy_version =>
-            {
+            Ok(m) if m.actor_id == opts.actor_id && m.node_id == node_id && m.batch == batch => {
                 found = Some(m)
             }
             Ok(m) => debug!(
                 actor = opts.actor_id,
                 node_id = m.node_id,
-                policy_version = m.policy_version,
-                "a snapshot meant for another process or version; ignored"
+                batch = m.batch,
+                "a snapshot meant for another process or batch; ignored"
             ),
             Err(e) => warn!(actor = opts.actor_id, "snapshot message rejected: {e}"),
         }
@@ -388,7 +386,7 @@ fn wait_for_weights(
     names: &RunNames,
     config: &Config,
     ports: &Ports,
-    last_version: Option<u64>,
+    last_batch: Option<u64>,
     unanswered_hello: Option<&ActorMessage>,
     learner: Option<UniqueNodeId>,
 ) -> Result<Next, ActorError> {
@@ -402,7 +400,7 @@ fn wait_for_weights(
         .attach_interval(opts.liveness_interval)
         .map_err(|e| TransportError::new("waitset interval", e))?;
     loop {
-        if let Some(next) = receive_latest_weights(opts, names, ports, last_version)? {
+        if let Some(next) = receive_latest_weights(opts, names, ports, last_batch)? {
             return Ok(next);
         }
         let mut tick = false;
@@ -445,7 +443,7 @@ fn receive_latest_weights(
     opts: &ActorOptions,
     names: &RunNames,
     ports: &Ports,
-    last_version: Option<u64>,
+    last_batch: Option<u64>,
 ) -> Result<Option<Next>, ActorError> {
     let mut latest = None;
     while let Some(sample) = ports
@@ -480,8 +478,8 @@ fn receive_latest_weights(
         // Not admitted yet: the learner re-sends the weights once it has read our hello.
         None => return Ok(None),
     }
-    if last_version.is_some_and(|last| header.policy_version <= last) {
-        // A re-broadcast of a version this actor already collected (for a newly joined peer).
+    if last_batch.is_some_and(|last| header.batch <= last) {
+        // A re-broadcast of a batch this actor already collected (for a newly joined peer).
         return Ok(None);
     }
     let layout = WeightsLayout::new(header.param_layout()?);

@@ -48,27 +48,27 @@ pub enum ActorMessage {
         incarnation: u32,
         reason: GoodbyeReason,
     },
-    /// The actor's state right after collecting its batch of `policy_version` (sent just before
-    /// that batch): what a resumed run needs to continue this actor's episode exactly. `state`
+    /// The actor's state right after collecting batch `batch` (sent just before that batch): what a resumed run needs to continue this actor's episode exactly. `state`
     /// is opaque here; the actor crate encodes and decodes it.
     Snapshot {
         actor_id: u32,
         incarnation: u32,
         /// The sender's iceoryx2 node id (see [`ActorHello::node_id`]).
         node_id: u128,
-        policy_version: u64,
+        /// The batch ([`crate::WeightsHeader::batch`]) it was taken after.
+        batch: u64,
         state: Vec<u8>,
     },
 }
 
 /// From a resumed learner to one actor, on that actor's restore service: continue from this
-/// snapshot (an [`ActorMessage::Snapshot`]'s `state`) when collecting `policy_version`.
+/// snapshot (an [`ActorMessage::Snapshot`]'s `state`) when collecting batch `batch`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct RestoreMessage {
     pub actor_id: u32,
     /// The iceoryx2 node id of the admitted process it is meant for.
     pub node_id: u128,
-    pub policy_version: u64,
+    pub batch: u64,
     pub state: Vec<u8>,
 }
 
@@ -160,7 +160,7 @@ mod tests {
                 actor_id: 1,
                 incarnation: 0,
                 node_id: 77,
-                policy_version: 12,
+                batch: 12,
                 state: vec![7; 1000 * 8 * 4 + 256],
             },
         ] {
@@ -177,7 +177,7 @@ mod tests {
         let message = RestoreMessage {
             actor_id: 2,
             node_id: 99,
-            policy_version: 10,
+            batch: 10,
             state: vec![3; 1000 * 8 * 4 + 256],
         };
         assert_eq!(
@@ -197,7 +197,7 @@ mod tests {
             actor_id: 0,
             incarnation: 0,
             node_id: 1,
-            policy_version: 0,
+            batch: 0,
             state: vec![0; MAX_CONTROL_BYTES],
         };
         assert!(matches!(message.encode(), Err(ProtocolError::Malformed(_))));

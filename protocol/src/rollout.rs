@@ -25,6 +25,8 @@ pub struct RolloutHeader {
     pub incarnation: u32,
     /// The policy version whose weights produced every action of the batch.
     pub policy_version: u64,
+    /// The batch it is ([`crate::WeightsHeader::batch`]).
+    pub batch: u64,
     /// Per-actor batch counter, so a lost or repeated batch is visible.
     pub batch_seq: u64,
     /// `EnvId as u32`.
@@ -56,7 +58,7 @@ impl RolloutHeader {
         run_tag: u64,
         env: EnvId,
         layout: &RolloutLayout,
-        policy_version: u64,
+        (batch, policy_version): (u64, u64),
     ) -> Result<(), ProtocolError> {
         let steps = layout.steps;
         if self.protocol_version != PROTOCOL_VERSION {
@@ -88,6 +90,12 @@ impl RolloutHeader {
                     "{} exceeds the {} steps of the batch",
                     self.episodes_finished, self.steps
                 ),
+            });
+        }
+        if self.batch != batch {
+            return Err(ProtocolError::Invalid {
+                field: "batch",
+                detail: format!("batch {} where batch {batch} is due", self.batch),
             });
         }
         if self.policy_version != policy_version {
@@ -339,6 +347,7 @@ mod tests {
             actor_id: 1,
             incarnation: 0,
             policy_version: 3,
+            batch: 3,
             batch_seq: 3,
             env_code: EnvId::PendulumSwingup as u32,
             obs_dim: 5,
@@ -426,11 +435,11 @@ mod tests {
         let ok = header();
         let l8 = RolloutLayout::new(EnvId::PendulumSwingup, 8);
         let l8 = &l8;
-        ok.validate(42, EnvId::PendulumSwingup, l8, 3).unwrap();
+        ok.validate(42, EnvId::PendulumSwingup, l8, (3, 3)).unwrap();
         let mut h = ok;
         h.protocol_version = 99;
         assert_eq!(
-            h.validate(42, EnvId::PendulumSwingup, l8, 3),
+            h.validate(42, EnvId::PendulumSwingup, l8, (3, 3)),
             Err(ProtocolError::Version {
                 expected: PROTOCOL_VERSION,
                 got: 99
@@ -438,7 +447,9 @@ mod tests {
         );
         let mut h = ok;
         h.obs_dim = 28;
-        let err = h.validate(42, EnvId::PendulumSwingup, l8, 3).unwrap_err();
+        let err = h
+            .validate(42, EnvId::PendulumSwingup, l8, (3, 3))
+            .unwrap_err();
         assert_eq!(
             err,
             ProtocolError::Dimension {
@@ -449,20 +460,28 @@ mod tests {
         );
         assert!(err.to_string().contains("obs_dim"));
         let mut h = ok;
+        h.batch = 4;
+        assert!(matches!(
+            h.validate(42, EnvId::PendulumSwingup, l8, (3, 3)),
+            Err(ProtocolError::Invalid { field: "batch", .. })
+        ));
+        // Batch 4 collected with version 3: what policy lag 1 expects.
+        h.validate(42, EnvId::PendulumSwingup, l8, (4, 3)).unwrap();
+        let mut h = ok;
         h.policy_version = 2;
         assert_eq!(
-            h.validate(42, EnvId::PendulumSwingup, l8, 3),
+            h.validate(42, EnvId::PendulumSwingup, l8, (3, 3)),
             Err(ProtocolError::PolicyVersion {
                 expected: 3,
                 got: 2
             })
         );
         assert!(matches!(
-            ok.validate(7, EnvId::PendulumSwingup, l8, 3),
+            ok.validate(7, EnvId::PendulumSwingup, l8, (3, 3)),
             Err(ProtocolError::Run { .. })
         ));
         assert!(matches!(
-            ok.validate(42, EnvId::Ant, l8, 3),
+            ok.validate(42, EnvId::Ant, l8, (3, 3)),
             Err(ProtocolError::Env { .. })
         ));
         assert!(matches!(
@@ -470,13 +489,13 @@ mod tests {
                 42,
                 EnvId::PendulumSwingup,
                 &RolloutLayout::new(EnvId::PendulumSwingup, 16),
-                3
+                (3, 3)
             ),
             Err(ProtocolError::Dimension { field: "steps", .. })
         ));
         let four_lanes = RolloutLayout::with_envs(EnvId::PendulumSwingup, 8, 4);
         assert!(matches!(
-            ok.validate(42, EnvId::PendulumSwingup, &four_lanes, 3),
+            ok.validate(42, EnvId::PendulumSwingup, &four_lanes, (3, 3)),
             Err(ProtocolError::Dimension { field: "envs", .. })
         ));
     }

@@ -228,7 +228,7 @@ mod tests {
             actor_id: 63,
             incarnation: u32::MAX,
             node_id: u128::MAX,
-            policy_version: u64::MAX,
+            batch: u64::MAX,
             state: snapshot(EnvId::Ant, 1000).encode(),
         };
         assert!(message.encode().is_ok());

@@ -30,7 +30,12 @@ pub enum Command {
 pub struct WeightsHeader {
     pub protocol_version: u32,
     pub run_tag: u64,
+    /// The version of the weights in the payload.
     pub policy_version: u64,
+    /// The batch to collect with them: the index of the iteration that trains on it. An actor
+    /// collects each batch once. Without policy lag it equals `policy_version`; with lag 1 the
+    /// actors collect batch b with version b − 1 while the learner trains on batch b − 1.
+    pub batch: u64,
     /// `Command as u32`.
     pub command: u32,
     pub env_code: u32,
@@ -70,6 +75,7 @@ impl Default for WeightsHeader {
             protocol_version: 0,
             run_tag: 0,
             policy_version: 0,
+            batch: 0,
             command: 0,
             env_code: 0,
             obs_dim: 0,
@@ -287,6 +293,7 @@ mod tests {
             protocol_version: PROTOCOL_VERSION,
             run_tag: 9,
             policy_version: 0,
+            batch: 0,
             command: Command::Collect as u32,
             env_code: EnvId::PendulumSwingup as u32,
             obs_dim: 5,

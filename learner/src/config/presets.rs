@@ -25,6 +25,7 @@ impl Default for SystemConfig {
         Self {
             actors: 2,
             envs_per_actor: 1,
+            policy_lag: 0,
             external: false,
             checkpoint_every: 10,
             log_format: LogFormat::Text,

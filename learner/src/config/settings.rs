@@ -333,6 +333,14 @@ settings! {
             check: rule(|envs| (1..=4096).contains(envs), "between 1 and 4096".to_string()),
             names: "—", "— (n_envs per process)", "—", "environments per actor process, batched through one policy forward; each runs T/E steps",
         }
+        /// L: how many versions behind the learner the actors may collect. 0 is Algorithm 2
+        /// exactly; 1 pipelines: the actors collect batch v + 1 with θ_v while the learner trains
+        /// on batch v (each batch carries the log-probabilities of the policy that collected it).
+        policy_lag: u64, value {
+            flag: "L: 0 = Algorithm 2 exactly; 1 = actors collect the next batch with θ_v while the learner trains.",
+            check: rule(|lag| *lag <= 1, "0 or 1".to_string()),
+            names: "—", "—", "—", "0: collect, then train (Algorithm 2); 1: collect batch v+1 with θ_v while training on batch v",
+        }
         /// The actors are started by someone else (another machine, a debugger) instead of spawned.
         external: bool, switch {
             flag: "Wait for actors started elsewhere instead of spawning them.",

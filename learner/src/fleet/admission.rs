@@ -18,10 +18,10 @@ pub(super) struct Admitted {
     pub(super) same_pid_namespace: bool,
 }
 
-/// An actor's state after its batch of `policy_version` (see `ActorMessage::Snapshot`).
+/// An actor's state after its batch `batch` (see `ActorMessage::Snapshot`).
 pub(super) struct ReceivedSnapshot {
     pub(super) node_id: u128,
-    pub(super) policy_version: u64,
+    pub(super) batch: u64,
     pub(super) state: Vec<u8>,
 }
 
@@ -168,7 +168,7 @@ impl Fleet {
                                 self.ports.publish_restore(&RestoreMessage {
                                     actor_id: hello.actor_id,
                                     node_id: hello.node_id,
-                                    policy_version: self.restore_version,
+                                    batch: self.restore_batch,
                                     state,
                                 })?;
                                 info!(
@@ -200,7 +200,7 @@ impl Fleet {
                 Ok(ActorMessage::Snapshot {
                     actor_id,
                     node_id,
-                    policy_version,
+                    batch,
                     state,
                     ..
                 }) => {
@@ -213,7 +213,7 @@ impl Fleet {
                             actor_id,
                             ReceivedSnapshot {
                                 node_id,
-                                policy_version,
+                                batch,
                                 state,
                             },
                         );

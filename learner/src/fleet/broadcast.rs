@@ -28,19 +28,22 @@ pub struct Weights {
 }
 
 impl Weights {
-    /// The current parameters and observation statistics as policy version `version`.
+    /// Batch `batch`, to collect with the current parameters and observation statistics as
+    /// policy version `version`.
     pub fn new(
         config: &ValidConfig,
         names: &RunNames,
-        version: u64,
+        (batch, version): (u64, u64),
         learner: &Learner,
         norms: &Normalizers,
     ) -> Result<Self, LearnerError> {
         let steps = config.derived().steps_per_actor;
         let tensors: Vec<Tensor> = learner.vars.iter().map(|v| v.as_tensor().clone()).collect();
         let (obs_mean, obs_var) = norms.obs_mean_var();
+        let mut header = weights_header(config, names, version, Command::Collect, steps);
+        header.batch = batch;
         Ok(Self {
-            header: weights_header(config, names, version, Command::Collect, steps),
+            header,
             layout: WeightsLayout::new(learner.layout.clone()),
             params: model::policy::flatten(&tensors)?,
             obs_mean,
@@ -52,7 +55,9 @@ impl Weights {
     /// The stop command, which every actor obeys whatever version it holds.
     pub fn stop(config: &ValidConfig, names: &RunNames) -> WeightsHeader {
         let steps = config.derived().steps_per_actor;
-        weights_header(config, names, u64::MAX, Command::Stop, steps)
+        let mut header = weights_header(config, names, u64::MAX, Command::Stop, steps);
+        header.batch = u64::MAX;
+        header
     }
 }
 
@@ -101,6 +106,7 @@ fn weights_header(
         protocol_version: PROTOCOL_VERSION,
         run_tag: names.tag(),
         policy_version: version,
+        batch: version,
         command: command as u32,
         env_code: env as u32,
         obs_dim: env.obs_dim() as u32,

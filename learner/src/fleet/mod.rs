@@ -88,7 +88,7 @@ pub struct Fleet {
     /// A resumed run's snapshots, by actor id, each handed to the first process admitted under
     /// that id, to continue with when collecting `restore_version`.
     pending_restores: Vec<Option<Vec<u8>>>,
-    restore_version: u64,
+    restore_batch: u64,
     /// An actor was found dead: clean its iceoryx2 resources once what it sent is received
     /// (cleaning first would cut off a batch it completed before dying).
     dead_nodes_to_clean: bool,
@@ -124,7 +124,7 @@ impl Fleet {
             roster_changed: false,
             snapshots: BTreeMap::new(),
             pending_restores: Vec::new(),
-            restore_version: 0,
+            restore_batch: 0,
             dead_nodes_to_clean: false,
         }
     }
@@ -148,19 +148,25 @@ impl Fleet {
         Ok(())
     }
 
-    /// Broadcast `weights` (version v) and wait for one batch of v from every actor. `None`
-    /// when `stop` was raised. The weights are re-sent whenever the roster changes (to an actor
-    /// that joined mid-iteration; the others ignore a version they already collected).
+    /// Ask every actor for the batch `work` names, with its weights.
+    pub fn broadcast(&mut self, work: &Weights) -> Result<(), LearnerError> {
+        self.publish(work)?;
+        self.roster_changed = false;
+        Ok(())
+    }
+
+    /// Wait for the batch `work` names (already broadcast) from every actor. `None` when `stop`
+    /// was raised. The work is re-sent whenever the roster changes (to an actor that joined
+    /// meanwhile; the others ignore a batch they already collected).
     pub fn collect(
         &mut self,
-        weights: &Weights,
+        work: &Weights,
         stop: &AtomicBool,
         counters: &mut Counters,
     ) -> Result<Option<Vec<Received>>, LearnerError> {
-        self.publish(weights)?;
-        self.roster_changed = false;
+        let weights = work;
         let (env, steps, timeout) = (self.run.env, self.run.steps, self.run.batch_timeout);
-        let version = weights.header.policy_version;
+        let (batch, version) = (work.header.batch, work.header.policy_version);
         let layout = RolloutLayout::with_envs(env, steps, self.run.envs_per_actor);
         let mut received: BTreeMap<u32, Received> = BTreeMap::new();
         let mut last_progress = Instant::now();
@@ -176,7 +182,7 @@ impl Fleet {
             let run_tag = self.run.names.tag();
             self.ports.receive_rollouts(|header, payload| {
                 let verdict = header
-                    .validate(run_tag, env, &layout, version)
+                    .validate(run_tag, env, &layout, (batch, version))
                     .and_then(|()| layout.view(payload))
                     .and_then(|view| view.validate(&layout, header.episodes_finished as usize).map(|()| view));
                 match verdict {
@@ -206,7 +212,7 @@ impl Fleet {
                         warn!(
                             actor = header.actor_id,
                             pid = header.pid,
-                            "batch discarded: a second batch for this version, or not from the admitted process"
+                            "batch discarded: a second one of this batch, or not from the admitted process"
                         );
                     }
                     Err(e) => {
@@ -236,14 +242,14 @@ impl Fleet {
                     .filter(|id| !received.contains_key(id))
                     .collect();
                 if self.run.external {
-                    self.kill_hung_external(&missing, version)?;
+                    self.kill_hung_external(&missing, batch)?;
                     last_progress = Instant::now();
                     continue;
                 }
                 for id in missing {
                     warn!(
                         actor = id,
-                        version,
+                        batch,
                         "no batch within {:.0} s: killing the actor as hung",
                         timeout.as_secs_f64()
                     );

@@ -8,22 +8,21 @@ use protocol::EnvId;
 use tracing::warn;
 
 impl Fleet {
-    /// Hand `snapshots[id]` to the first process admitted as actor `id`, for `policy_version`.
-    pub fn hand_out_on_admission(&mut self, policy_version: u64, snapshots: Vec<Option<Vec<u8>>>) {
-        self.restore_version = policy_version;
+    /// Hand `snapshots[id]` to the first process admitted as actor `id`, to continue from when
+    /// collecting batch `batch`.
+    pub fn hand_out_on_admission(&mut self, batch: u64, snapshots: Vec<Option<Vec<u8>>>) {
+        self.restore_batch = batch;
         self.pending_restores = snapshots;
     }
 
-    /// Each actor's snapshot taken right after its batch of `version`, which the process with
-    /// node id `nodes[id]` produced; `None` where that snapshot did not arrive.
-    pub fn take_snapshots(&mut self, version: u64, nodes: &[u128]) -> Vec<Option<Vec<u8>>> {
+    /// Each actor's snapshot taken right after its batch `batch`, which the process with node
+    /// id `nodes[id]` produced; `None` where that snapshot did not arrive.
+    pub fn take_snapshots(&mut self, batch: u64, nodes: &[u128]) -> Vec<Option<Vec<u8>>> {
         (0..self.run.actors as u32)
             .map(|id| {
                 self.snapshots
                     .remove(&id)
-                    .filter(|s| {
-                        s.policy_version == version && nodes.get(id as usize) == Some(&s.node_id)
-                    })
+                    .filter(|s| s.batch == batch && nodes.get(id as usize) == Some(&s.node_id))
                     .map(|s| s.state)
             })
             .collect()

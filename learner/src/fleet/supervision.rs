@@ -58,11 +58,11 @@ impl Fleet {
     pub(super) fn kill_hung_external(
         &mut self,
         missing: &[u32],
-        version: u64,
+        batch: u64,
     ) -> Result<(), LearnerError> {
         let timeout = self.run.batch_timeout;
         let timed_out = |detail: String| LearnerError::Timeout {
-            what: format!("batches of policy version {version} from actors {missing:?}{detail}"),
+            what: format!("batch {batch} from actors {missing:?}{detail}"),
             seconds: timeout.as_secs_f64(),
         };
         for &id in missing {
@@ -91,7 +91,7 @@ impl Fleet {
             }
             warn!(
                 actor = id,
-                version,
+                batch,
                 "no batch within {:.0} s: killing the actor (pid {}) as hung; its service manager restarts it",
                 timeout.as_secs_f64(),
                 admitted.pid

@@ -138,8 +138,9 @@ pub fn train(
     );
     let mut fleet = Fleet::new(fleet_run(&config, names.clone()), ports, supervisor);
     if ctx.resume.is_some() {
+        // A resume continues with the batch of the next iteration.
         fleet.hand_out_on_admission(
-            state.policy_version,
+            state.iteration,
             usable_snapshots(env, &state.actor_snapshots),
         );
     }
@@ -213,6 +214,9 @@ impl Run {
         let started = Instant::now();
         let mut last_return = None;
         let mut interrupted = false;
+        let pipelined = self.config.system().policy_lag == 1;
+        // The batch the actors are collecting, once it is broadcast.
+        let mut in_flight: Option<Weights> = None;
         while state.iteration < iterations {
             let span = info_span!(
                 "iteration",
@@ -221,21 +225,33 @@ impl Run {
             );
             let _enter = span.enter();
             let iter_start = Instant::now();
-            let weights = Weights::new(
-                &self.config,
-                &self.names,
-                state.policy_version,
-                &state.learner,
-                &state.norms,
-            )?;
-            let Some(rollouts) = fleet.collect(&weights, stop, &mut state.counters)? else {
+            let work = match in_flight.take() {
+                Some(work) => work,
+                None => {
+                    let work = self.work(&state, state.iteration)?;
+                    fleet.broadcast(&work)?;
+                    work
+                }
+            };
+            let Some(rollouts) = fleet.collect(&work, stop, &mut state.counters)? else {
                 interrupted = true;
                 break;
             };
             let collect_s = iter_start.elapsed().as_secs_f64();
             let actor_nodes: Vec<u128> = rollouts.iter().map(|r| r.node_id).collect();
-            state.actor_snapshots = fleet.take_snapshots(state.policy_version, &actor_nodes);
+            state.actor_snapshots = fleet.take_snapshots(state.iteration, &actor_nodes);
+            let session_ends = self
+                .ctx
+                .stop_after_iterations
+                .is_some_and(|n| state.iteration + 1 - first_iteration >= n);
+            if pipelined && state.iteration + 1 < iterations && !session_ends {
+                // θ_v collects batch v + 1 while it is trained on batch v.
+                let next = self.work(&state, state.iteration + 1)?;
+                fleet.broadcast(&next)?;
+                in_flight = Some(next);
+            }
             let mut metrics = self.train_on(&mut state, rollouts)?;
+            metrics.policy_lag = (state.policy_version - 1 - work.header.policy_version) as f64;
             metrics.collect_s = collect_s;
             metrics.sps = state.global_step as f64 / started.elapsed().as_secs_f64();
             if metrics.episodic_return.is_some() {
@@ -294,7 +310,18 @@ impl Run {
         })
     }
 
-    /// K epochs of PPO on the N batches of `state.policy_version`; advances the version and the
+    /// Batch `batch`, to collect with the current parameters.
+    fn work(&self, state: &TrainState, batch: u64) -> Result<Weights, LearnerError> {
+        Weights::new(
+            &self.config,
+            &self.names,
+            (batch, state.policy_version),
+            &state.learner,
+            &state.norms,
+        )
+    }
+
+    /// K epochs of PPO on the N batches of iteration `state.iteration`; advances the version and the
     /// step count. The metrics' wall times of collection are the caller's to fill in.
     fn train_on(
         &self,
