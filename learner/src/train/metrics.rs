@@ -118,6 +118,12 @@ impl IterationMetrics {
         }
     }
 
+    /// Which side this iteration waited on: `learner` when the update took longer than the
+    /// wait for the batches (the actors sat idle), else `actors`.
+    pub fn bottleneck(&self) -> &'static str {
+        bottleneck(self.collect_s, self.update_s)
+    }
+
     /// The one log line per iteration.
     pub fn log(&self) {
         tracing::info!(
@@ -126,6 +132,7 @@ impl IterationMetrics {
             sps = format_args!("{:.0}", self.sps),
             collect_s = format_args!("{:.3}", self.collect_s),
             update_s = format_args!("{:.3}", self.update_s),
+            bottleneck = self.bottleneck(),
             episodic_return = format_args!(
                 "{}",
                 self.episodic_return
@@ -140,6 +147,54 @@ impl IterationMetrics {
             explained_variance = format_args!("{:.3}", self.stats.explained_variance),
             grad_norm = format_args!("{:.3}", self.stats.grad_norm),
             "iteration"
+        );
+    }
+}
+
+/// `learner` when `update_s` exceeds `collect_s` (the actors waited for weights), else `actors`
+/// (the learner waited for batches).
+pub fn bottleneck(collect_s: f64, update_s: f64) -> &'static str {
+    if update_s > collect_s {
+        "learner"
+    } else {
+        "actors"
+    }
+}
+
+/// The wall time of a run by what it waited on, and what to change, for the end-of-run line.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Throughput {
+    /// The learner waiting for batches (the actors' share).
+    pub collect_s: f64,
+    /// The K epochs (the learner's share; in sync mode the actors wait meanwhile).
+    pub update_s: f64,
+}
+
+impl Throughput {
+    pub fn add(&mut self, metrics: &IterationMetrics) {
+        self.collect_s += metrics.collect_s;
+        self.update_s += metrics.update_s;
+    }
+
+    /// What to change to go faster, given which side was the bottleneck.
+    pub fn advice(&self, pipelined: bool) -> &'static str {
+        match (bottleneck(self.collect_s, self.update_s), pipelined) {
+            ("learner", false) => "the update dominates: try --policy-lag 1 (collect while training), --update-backend fused, a larger M or a smaller K",
+            ("learner", true) => "the update dominates: try --update-backend fused, a larger M or a smaller K; more actors would only wait",
+            (_, false) => "collection dominates: try --envs-per-actor E (batched inference), more --actors (up to the cores), or --policy-lag 1",
+            (_, true) => "collection dominates: try --envs-per-actor E (batched inference) or more --actors (up to the cores)",
+        }
+    }
+
+    pub fn log(&self, pipelined: bool) {
+        let total = (self.collect_s + self.update_s).max(1e-9);
+        tracing::info!(
+            collect_s = format_args!("{:.1}", self.collect_s),
+            update_s = format_args!("{:.1}", self.update_s),
+            update_share = format_args!("{:.0}%", 100.0 * self.update_s / total),
+            bottleneck = bottleneck(self.collect_s, self.update_s),
+            "throughput: {}",
+            self.advice(pipelined)
         );
     }
 }
@@ -203,5 +258,37 @@ mod tests {
         assert_eq!(object["charts/episodic_length"], 12.5);
         assert_eq!(object["system/actor_pids"], serde_json::json!([7, 8]));
         assert_eq!(object["iteration"], 3);
+    }
+
+    /// Invariant: the bottleneck is the side that took longer, and the advice names a change
+    /// for that side that the mode does not already use.
+    #[test]
+    fn bottleneck_and_advice_follow_the_larger_share() {
+        let learner_bound = Throughput {
+            collect_s: 1.0,
+            update_s: 9.0,
+        };
+        assert_eq!(bottleneck(1.0, 9.0), "learner");
+        assert!(learner_bound.advice(false).contains("--policy-lag 1"));
+        assert!(!learner_bound.advice(true).contains("--policy-lag"));
+        let actor_bound = Throughput {
+            collect_s: 5.0,
+            update_s: 1.0,
+        };
+        assert_eq!(bottleneck(5.0, 1.0), "actors");
+        assert!(actor_bound.advice(true).contains("--envs-per-actor"));
+        let mut total = Throughput::default();
+        total.add(&IterationMetrics {
+            collect_s: 0.5,
+            update_s: 0.25,
+            ..Default::default()
+        });
+        assert_eq!(
+            total,
+            Throughput {
+                collect_s: 0.5,
+                update_s: 0.25
+            }
+        );
     }
 }

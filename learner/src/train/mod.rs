@@ -215,6 +215,7 @@ impl Run {
         let mut last_return = None;
         let mut interrupted = false;
         let pipelined = self.config.system().policy_lag == 1;
+        let mut throughput = metrics::Throughput::default();
         // The batch the actors are collecting, once it is broadcast.
         let mut in_flight: Option<Weights> = None;
         while state.iteration < iterations {
@@ -253,6 +254,7 @@ impl Run {
             let mut metrics = self.train_on(&mut state, rollouts)?;
             metrics.policy_lag = (state.policy_version - 1 - work.header.policy_version) as f64;
             metrics.collect_s = collect_s;
+            throughput.add(&metrics);
             metrics.sps = state.global_step as f64 / started.elapsed().as_secs_f64();
             if metrics.episodic_return.is_some() {
                 last_return = metrics.episodic_return;
@@ -299,6 +301,7 @@ impl Run {
         if let Some(bar) = progress {
             bar.finish_and_clear();
         }
+        throughput.log(pipelined);
         state.save(&self.run_dir, &self.config_toml)?;
         Ok(RunSummary {
             run_id: self.names.run_id().to_owned(),

@@ -36,7 +36,8 @@ pub struct BenchReport {
     pub transport: BTreeMap<EnvId, TransportTiming>,
     pub snapshot: BTreeMap<EnvId, SnapshotTiming>,
     pub learner: UpdateTiming,
-    pub train: TrainThroughput,
+    /// Training runs; per environment the first is the default command, the baseline.
+    pub train: Vec<TrainThroughput>,
 }
 
 /// The bare simulator, beside the quoted figures of other engines.
@@ -108,6 +109,8 @@ pub struct UpdateTiming {
 pub struct TrainThroughput {
     pub env: EnvId,
     pub actors: usize,
+    pub envs_per_actor: usize,
+    pub policy_lag: u64,
     pub iterations: u64,
     pub global_step: u64,
     /// The whole `train` call, start-up and shutdown included, as a user waits for it.
@@ -118,11 +121,18 @@ pub struct TrainThroughput {
 }
 
 impl TrainThroughput {
-    pub fn new(env: EnvId, actors: usize, iterations: u64, global_step: u64, wall_s: f64) -> Self {
+    pub fn new(
+        (env, actors, envs_per_actor, policy_lag): (EnvId, usize, usize, u64),
+        iterations: u64,
+        global_step: u64,
+        wall_s: f64,
+    ) -> Self {
         let steps_per_s = global_step as f64 / wall_s;
         Self {
             env,
             actors,
+            envs_per_actor,
+            policy_lag,
             iterations,
             global_step,
             wall_s,
@@ -199,7 +209,7 @@ fn si(x: f64) -> String {
 
 /// One line of the table: a name, a value and what it is compared with.
 fn row(f: &mut fmt::Formatter<'_>, name: &str, value: &str, note: &str) -> fmt::Result {
-    writeln!(f, "  {name:<24} {value:>16}   {note}")
+    writeln!(f, "  {name:<30} {value:>14}   {note}")
 }
 
 impl BenchReport {
@@ -304,22 +314,42 @@ impl BenchReport {
             fastest(u.default_threads),
         )?;
         writeln!(f, "  pick: --learner-threads {}", u.fastest_learner_threads)?;
-        let r = &self.train;
+        let Some(first) = self.train.first() else {
+            return Ok(());
+        };
         writeln!(
             f,
-            "Training: {}, {} actor processes, {} iterations, {} steps in {:.1} s (start-up and shutdown included)",
-            r.env, r.actors, r.iterations, r.global_step, r.wall_s
+            "Training: study preset, {} actor processes, {} iterations each, start-up and shutdown included",
+            first.actors, first.iterations
         )?;
-        row(
-            f,
-            r.env.name(),
-            &format!("{} steps/s", si(r.steps_per_s)),
-            &format!(
-                "reference: SB3 {} steps/s, study hyperparameters, this machine ({:.1}x)",
-                si(r.reference_sb3_steps_per_s),
-                r.speedup_vs_sb3
-            ),
-        )
+        for r in &self.train {
+            let baseline = self.train.iter().find(|b| b.env == r.env);
+            let versus = match baseline {
+                Some(b) if !std::ptr::eq(b, r) => {
+                    format!(
+                        "{:.1}x the default command; ",
+                        r.steps_per_s / b.steps_per_s
+                    )
+                }
+                _ => "the default command; ".to_string(),
+            };
+            let sb3 = if r.env == EnvId::PendulumSwingup {
+                format!(
+                    "SB3 {} steps/s here ({:.1}x)",
+                    si(r.reference_sb3_steps_per_s),
+                    r.speedup_vs_sb3
+                )
+            } else {
+                String::new()
+            };
+            row(
+                f,
+                &format!("{} E={} L={}", r.env.name(), r.envs_per_actor, r.policy_lag),
+                &format!("{} steps/s", si(r.steps_per_s)),
+                &format!("{versus}{sb3}"),
+            )?;
+        }
+        Ok(())
     }
 }
 

@@ -18,7 +18,7 @@ use rng::Rng;
 use std::collections::BTreeMap;
 use std::convert::Infallible;
 use std::ffi::OsString;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::sync::atomic::AtomicBool;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
@@ -26,6 +26,45 @@ use thiserror::Error;
 
 /// Seed of every random choice of the bench, so two runs do the same work.
 const SEED: u64 = 1;
+
+/// The training runs, each `learner --actors 2` with these flags: per environment the first is
+/// the default command (Algorithm 2 exactly, one environment per actor), the baseline of the
+/// others.
+const TRAIN_MODES: [TrainMode; 5] = [
+    TrainMode {
+        env: EnvId::PendulumSwingup,
+        envs_per_actor: 1,
+        policy_lag: 0,
+    },
+    TrainMode {
+        env: EnvId::PendulumSwingup,
+        envs_per_actor: 16,
+        policy_lag: 0,
+    },
+    TrainMode {
+        env: EnvId::PendulumSwingup,
+        envs_per_actor: 16,
+        policy_lag: 1,
+    },
+    TrainMode {
+        env: EnvId::Ant,
+        envs_per_actor: 1,
+        policy_lag: 0,
+    },
+    TrainMode {
+        env: EnvId::Ant,
+        envs_per_actor: 4,
+        policy_lag: 1,
+    },
+];
+
+/// One training run's flags beside the study preset.
+#[derive(Debug, Clone, Copy)]
+struct TrainMode {
+    env: EnvId,
+    envs_per_actor: usize,
+    policy_lag: u64,
+}
 
 /// The actor loop is measured for each of these environments per actor (1 is the baseline).
 const ENVS_PER_ACTOR: [usize; 3] = [1, 4, 16];
@@ -129,7 +168,10 @@ pub fn run(args: &BenchArgs) -> Result<BenchReport, BenchError> {
     if rayon_threads.original.is_none() {
         rayon_threads.set("1");
     }
-    let train = train_throughput(sizes.train_iterations, actor_binary)?;
+    let train = TRAIN_MODES
+        .iter()
+        .map(|mode| train_throughput(mode, sizes.train_iterations, &actor_binary))
+        .collect::<Result<Vec<_>, _>>()?;
     let d = config.derived();
     let learner = UpdateTiming::new(
         (d.batch_size, config.ppo().epochs, d.minibatch_size),
@@ -156,7 +198,7 @@ fn report(
     actor_side: ActorBenchReport,
     transport: BTreeMap<EnvId, TransportTiming>,
     learner: UpdateTiming,
-    train: TrainThroughput,
+    train: Vec<TrainThroughput>,
 ) -> BenchReport {
     let simulator = actor_side
         .simulator
@@ -455,15 +497,21 @@ fn update_seconds(config: &ValidConfig, updates: usize) -> Result<f64, BenchErro
 
 /// A study-preset training run of `iterations` on pendulum-swingup, in a temporary run
 /// directory that is removed afterwards.
-fn train_throughput(iterations: u64, actor_binary: PathBuf) -> Result<TrainThroughput, BenchError> {
+fn train_throughput(
+    mode: &TrainMode,
+    iterations: u64,
+    actor_binary: &Path,
+) -> Result<TrainThroughput, BenchError> {
     let run_id = unique_run_id("train");
     let names = RunNames::new(&run_id)?;
     let run_dir = std::env::temp_dir().join(&run_id);
     let study = study_config()?;
     let samples = study.derived().batch_size as u64;
     let mut config = study.into_config();
-    let env = EnvId::PendulumSwingup;
+    let env = mode.env;
     config.run.env = env;
+    config.system.envs_per_actor = mode.envs_per_actor;
+    config.system.policy_lag = mode.policy_lag;
     config.run.total_steps = iterations * samples;
     config.run.run_id = Some(run_id);
     config.run.run_dir = Some(run_dir.clone());
@@ -485,7 +533,7 @@ fn train_throughput(iterations: u64, actor_binary: PathBuf) -> Result<TrainThrou
             source,
         })?;
     let ctx = RunContext {
-        actor_binary,
+        actor_binary: actor_binary.to_owned(),
         log_json: false,
         progress: false,
         resume: None,
@@ -510,8 +558,7 @@ fn train_throughput(iterations: u64, actor_binary: PathBuf) -> Result<TrainThrou
         source,
     })?;
     Ok(TrainThroughput::new(
-        env,
-        actors,
+        (env, actors, mode.envs_per_actor, mode.policy_lag),
         summary.iterations,
         summary.global_step,
         wall_s,
@@ -576,7 +623,12 @@ mod tests {
         };
         let learner = UpdateTiming::new((128, 1, 64), 1, update_s, (2.0 * update_s, 2));
         assert_eq!(learner.fastest_learner_threads, 1);
-        let train = TrainThroughput::new(EnvId::PendulumSwingup, 2, 1, 128, 0.5);
+        let train = vec![TrainThroughput::new(
+            (EnvId::PendulumSwingup, 2, 1, 0),
+            1,
+            128,
+            0.5,
+        )];
         let report = report(true, 1.0, steps, actor_side, transport, learner, train);
         assert_eq!(
             report.actor_loop[&EnvId::Ant][&1].overhead_us_per_step,
@@ -601,7 +653,7 @@ mod tests {
             }
         }
         all_finite("report", &json);
-        assert_eq!(json["train"]["steps_per_s"], 256.0);
+        assert_eq!(json["train"][0]["steps_per_s"], 256.0);
         let table = report.to_string();
         for line in [
             "Simulator",
