@@ -54,7 +54,7 @@ fn nan_batch_is_discarded_and_counted() {
                 std::thread::sleep(Duration::from_millis(1));
                 continue;
             };
-            let version = weights_sample.user_header().policy_version;
+            let asked = *weights_sample.user_header();
             drop(weights_sample);
             let mut sample = publisher.loan_slice(layout.len()).unwrap();
             layout.view_mut(sample.payload_mut()).unwrap().rewards[3] = f32::NAN;
@@ -62,11 +62,13 @@ fn nan_batch_is_discarded_and_counted() {
                 protocol_version: PROTOCOL_VERSION,
                 run_tag: names.tag(),
                 actor_id: 0,
-                policy_version: version,
+                policy_version: asked.policy_version,
+                batch: asked.batch,
                 env_code: EnvId::PendulumSwingup as u32,
                 obs_dim: 5,
                 act_dim: 1,
                 steps: steps as u32,
+                envs: 1,
                 pid: std::process::id(),
                 node_id: node.id().value(),
                 ..RolloutHeader::default()

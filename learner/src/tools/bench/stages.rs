@@ -648,6 +648,7 @@ mod tests {
             match value {
                 Value::Number(n) => assert!(n.as_f64().is_some_and(f64::is_finite), "{key}"),
                 Value::Object(map) => map.iter().for_each(|(k, v)| all_finite(k, v)),
+                Value::Array(items) => items.iter().for_each(|v| all_finite(key, v)),
                 Value::Bool(_) | Value::String(_) => {}
                 other => panic!("{key} is {other}"),
             }
