@@ -12,7 +12,7 @@ import sys
 from pathlib import Path
 
 # Fields that measure wall time or name processes: they differ between any two runs.
-UNTIMED = {"charts/sps", "system/collect_s", "system/update_s", "system/actor_pids"}
+UNTIMED = {"charts/sps", "system/collect_s", "system/update_s", "system/wall_s", "system/actor_pids"}
 
 
 def metrics(run):

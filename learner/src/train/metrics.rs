@@ -17,6 +17,8 @@ pub struct IterationMetrics {
     pub episodic_length: Option<f64>,
     pub episodes: usize,
     pub sps: f64,
+    /// Seconds since the run started (actors' start-up included), at the end of the iteration.
+    pub wall_s: f64,
     pub collect_s: f64,
     pub update_s: f64,
     pub policy_lag: f64,
@@ -83,6 +85,8 @@ struct Line<'a> {
     policy_lag: f64,
     #[serde(rename = "system/update_s")]
     update_s: f64,
+    #[serde(rename = "system/wall_s")]
+    wall_s: f64,
 }
 
 impl IterationMetrics {
@@ -115,6 +119,7 @@ impl IterationMetrics {
             non_finite_steps: self.non_finite_steps,
             policy_lag: self.policy_lag,
             update_s: self.update_s,
+            wall_s: self.wall_s,
         }
     }
 
@@ -245,7 +250,7 @@ mod tests {
         let text = serde_json::to_string(&metrics.line()).unwrap();
         let value: serde_json::Value = serde_json::from_str(&text).unwrap();
         let object = value.as_object().unwrap();
-        assert_eq!(object.len(), 26);
+        assert_eq!(object.len(), 27);
         let keys: Vec<&str> = text
             .split(',')
             .filter_map(|field| field.trim_start_matches('{').split('"').nth(1))

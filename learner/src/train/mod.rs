@@ -86,6 +86,7 @@ pub fn train(
     handle: tokio::runtime::Handle,
     stop: Arc<AtomicBool>,
 ) -> Result<RunSummary, LearnerError> {
+    let command_started = Instant::now();
     let env = config.run().env;
     let run_id = config
         .run()
@@ -152,6 +153,7 @@ pub fn train(
         names,
         run_dir,
         ctx,
+        command_started,
     };
     let outcome = run.iterate(state, &mut fleet, &stop);
     // Whatever happened, stop the actors and reap them before the services go away.
@@ -188,6 +190,8 @@ struct Run {
     settings: UpdateSettings,
     estimator: AdvantageEstimator,
     ctx: RunContext,
+    /// When `train` was called: `system/wall_s` counts from here, start-up included.
+    command_started: Instant,
 }
 
 impl Run {
@@ -254,6 +258,7 @@ impl Run {
             let mut metrics = self.train_on(&mut state, rollouts)?;
             metrics.policy_lag = (state.policy_version - 1 - work.header.policy_version) as f64;
             metrics.collect_s = collect_s;
+            metrics.wall_s = self.command_started.elapsed().as_secs_f64();
             throughput.add(&metrics);
             metrics.sps = state.global_step as f64 / started.elapsed().as_secs_f64();
             if metrics.episodic_return.is_some() {
@@ -382,6 +387,7 @@ impl Run {
             episodic_length: mean(episodes.iter().map(|e| f64::from(e.1))),
             episodes: episodes.len(),
             sps: 0.0,
+            wall_s: 0.0,
             collect_s: 0.0,
             update_s,
             policy_lag: 0.0,
