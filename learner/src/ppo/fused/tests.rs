@@ -1,0 +1,452 @@
+//! The fused update against the candle reference ([`Learner::update`]) on small synthetic
+//! batches: one minibatch step (its losses, and its gradient, which Adam's first moment holds
+//! after one step from zero), and whole updates (parameters, moments, every statistic) for each
+//! objective, value loss, value clipping, log-std mode, tanh on the mean, advantage scope, the
+//! target-KL stop and a skipped non-finite step.
+
+use super::flat_adam::FlatAdam;
+use super::mlp::tanh;
+use crate::ppo::loss::{self, ValueLossKind};
+use crate::ppo::optim::{Adam, AdamConfig};
+use crate::ppo::update::{AdvantageNorm, Learner, Objective, UpdateSettings, UpdateStats};
+use crate::train::batch::TrainingBatch;
+use candle_core::backprop::GradStore;
+use candle_core::{Device, Tensor, Var};
+use model::init::initial_params;
+use model::policy::ActorCritic;
+use protocol::ParamLayout;
+use rng::Rng;
+
+fn learner(layout: &ParamLayout, seed: u64) -> Learner {
+    let flat = initial_params(layout, seed.is_multiple_of(2), -0.35, &mut Rng::new(seed));
+    let vars: Vec<Var> = model::policy::split_flat(layout, &flat, &Device::Cpu)
+        .unwrap()
+        .iter()
+        .map(|t| Var::from_tensor(t).unwrap())
+        .collect();
+    let adam = Adam::new(
+        vars.clone(),
+        AdamConfig {
+            eps: 1e-5,
+            ..AdamConfig::default()
+        },
+    )
+    .unwrap();
+    Learner {
+        layout: layout.clone(),
+        vars,
+        adam,
+        kl_beta: 1.0,
+    }
+}
+
+/// A batch whose old log-probs and values are the model's own plus noise, so ratios and value
+/// changes spread across the clip bounds from the first step.
+fn batch(learner: &Learner, tanh_mean: bool, rows: usize, seed: u64) -> TrainingBatch {
+    let mut rng = Rng::new(seed);
+    let (obs_dim, act_dim) = (learner.layout.obs_dim, learner.layout.act_dim);
+    let obs: Vec<f32> = (0..rows * obs_dim).map(|_| rng.normal() as f32).collect();
+    let actions: Vec<f32> = (0..rows * act_dim)
+        .map(|_| 0.8 * rng.normal() as f32)
+        .collect();
+    let model: ActorCritic = learner.model(tanh_mean).unwrap();
+    let obs_t = Tensor::from_slice(&obs, (rows, obs_dim), &Device::Cpu).unwrap();
+    let actions_t = Tensor::from_slice(&actions, (rows, act_dim), &Device::Cpu).unwrap();
+    let mean = model.mean(&obs_t).unwrap();
+    let log_probs = loss::log_prob(&mean, &model.log_std, &actions_t)
+        .unwrap()
+        .to_vec1::<f32>()
+        .unwrap();
+    let values = model.value(&obs_t).unwrap().to_vec1::<f32>().unwrap();
+    TrainingBatch {
+        obs,
+        old_log_probs: log_probs
+            .iter()
+            .map(|lp| lp + 0.3 * rng.normal() as f32)
+            .collect(),
+        old_values: values
+            .iter()
+            .map(|v| v + 0.3 * rng.normal() as f32)
+            .collect(),
+        advantages: (0..rows).map(|_| 1.5 * rng.normal() as f32).collect(),
+        returns: (0..rows).map(|_| rng.normal() as f32).collect(),
+        actions,
+        rows,
+    }
+}
+
+fn base_settings() -> UpdateSettings {
+    UpdateSettings {
+        epochs: 3,
+        minibatch_size: 64,
+        objective: Objective::Clip { epsilon: 0.2 },
+        value_loss: ValueLossKind::Huber { delta: 1.0 },
+        value_clip: None,
+        vf_coef: 0.5,
+        ent_coef: 0.01,
+        max_grad_norm: Some(0.5),
+        advantage_norm: AdvantageNorm::Minibatch { eps: 1e-8 },
+        target_kl: None,
+        fixed_log_std: false,
+        tanh_mean: true,
+    }
+}
+
+/// Every setting the fused path branches on, each at least once.
+fn cases() -> Vec<(&'static str, UpdateSettings)> {
+    let base = base_settings();
+    vec![
+        ("clip huber minibatch-norm learned tanh", base.clone()),
+        (
+            "cpi mse batch-norm fixed no-tanh",
+            UpdateSettings {
+                objective: Objective::Cpi,
+                value_loss: ValueLossKind::Mse,
+                advantage_norm: AdvantageNorm::Batch { eps: 1e-10 },
+                fixed_log_std: true,
+                tanh_mean: false,
+                ..base.clone()
+            },
+        ),
+        (
+            "kl-penalty huber value-clip",
+            UpdateSettings {
+                objective: Objective::KlPenalty { d_targ: 0.01 },
+                value_clip: Some(0.2),
+                ..base.clone()
+            },
+        ),
+        (
+            "clip mse value-clip no-norm no-grad-clip",
+            UpdateSettings {
+                value_loss: ValueLossKind::Mse,
+                value_clip: Some(0.1),
+                advantage_norm: AdvantageNorm::Off,
+                max_grad_norm: None,
+                tanh_mean: false,
+                ..base.clone()
+            },
+        ),
+        (
+            "kl-penalty mse fixed huber-delta",
+            UpdateSettings {
+                objective: Objective::KlPenalty { d_targ: 1e-4 },
+                value_loss: ValueLossKind::Huber { delta: 0.3 },
+                fixed_log_std: true,
+                ent_coef: 0.0,
+                ..base.clone()
+            },
+        ),
+    ]
+}
+
+/// `a` and `b` agree within `rel` of their magnitude, with a floor of `rel · scale` for
+/// elements near zero.
+fn assert_close(a: &[f32], b: &[f32], rel: f64, scale: f64, what: &str) {
+    assert_eq!(a.len(), b.len(), "{what}: length");
+    for (i, (&x, &y)) in a.iter().zip(b).enumerate() {
+        let (x, y) = (f64::from(x), f64::from(y));
+        let err = (x - y).abs();
+        assert!(
+            err <= rel * (y.abs() + scale),
+            "{what}[{i}]: fused {x} vs candle {y} (error {err:e})"
+        );
+    }
+}
+
+fn max_abs(v: &[f32]) -> f64 {
+    v.iter().fold(0.0f64, |m, &x| m.max(f64::from(x).abs()))
+}
+
+fn assert_stats_close(fused: &UpdateStats, candle: &UpdateStats, rel: f64, what: &str) {
+    assert_eq!(fused.epochs_run, candle.epochs_run, "{what}: epochs_run");
+    assert_eq!(
+        fused.minibatch_steps, candle.minibatch_steps,
+        "{what}: minibatch_steps"
+    );
+    assert_eq!(
+        fused.skipped_steps, candle.skipped_steps,
+        "{what}: skipped_steps"
+    );
+    assert_eq!(fused.kl_beta, candle.kl_beta, "{what}: kl_beta");
+    let pairs = [
+        ("policy_loss", fused.policy_loss, candle.policy_loss),
+        ("value_loss", fused.value_loss, candle.value_loss),
+        ("entropy", fused.entropy, candle.entropy),
+        ("approx_kl", fused.approx_kl, candle.approx_kl),
+        ("clipfrac", fused.clipfrac, candle.clipfrac),
+        ("grad_norm", fused.grad_norm, candle.grad_norm),
+    ];
+    for (name, x, y) in pairs {
+        assert!(
+            (x - y).abs() <= rel * y.abs().max(1e-3),
+            "{what}: {name} fused {x} vs candle {y}"
+        );
+    }
+    assert_eq!(
+        fused.explained_variance.to_bits(),
+        candle.explained_variance.to_bits(),
+        "{what}: explained_variance"
+    );
+}
+
+/// Runs both paths from the same learner, batch and RNG; returns each one's stats, parameters
+/// and optimizer state.
+fn run_both(
+    layout: &ParamLayout,
+    settings: &UpdateSettings,
+    rows: usize,
+    lr: f64,
+    batch_edit: impl Fn(&mut TrainingBatch),
+) -> [(UpdateStats, Vec<f32>, FlatAdam, f64); 2] {
+    let mut b = batch(&learner(layout, 11), settings.tanh_mean, rows, 12);
+    batch_edit(&mut b);
+    let mut reference = learner(layout, 11);
+    let mut fused = learner(layout, 11);
+    let candle_stats = reference
+        .update(&b, settings, lr, &mut Rng::new(13))
+        .unwrap();
+    let fused_stats = fused
+        .update_fused(&b, settings, lr, &mut Rng::new(13))
+        .unwrap();
+    [(fused_stats, fused), (candle_stats, reference)].map(|(stats, l)| {
+        (
+            stats,
+            l.flat_params().unwrap(),
+            l.flat_adam().unwrap(),
+            l.kl_beta,
+        )
+    })
+}
+
+/// One minibatch step (K = 1, one minibatch, no clipping of the norm so Adam's first moment is
+/// (1 − β1)·g): the losses, the norm and every gradient element agree to f32 rounding.
+#[test]
+fn one_step_losses_and_gradients_agree() {
+    for layout in [
+        ParamLayout::new(5, 2, &[16, 16]),
+        ParamLayout::new(7, 3, &[12]),
+    ] {
+        for (name, settings) in cases() {
+            let settings = UpdateSettings {
+                epochs: 1,
+                max_grad_norm: None,
+                ..settings
+            };
+            let [(fs, fp, fa, _), (cs, cp, ca, _)] = run_both(&layout, &settings, 64, 3e-3, |_| {});
+            assert_eq!(cs.minibatch_steps, 1);
+            assert_stats_close(&fs, &cs, 2e-5, name);
+            let scale = max_abs(&ca.first_moments) * 0.1;
+            assert_close(&fa.first_moments, &ca.first_moments, 2e-5, scale, name);
+            assert_close(&fp, &cp, 1e-5, 1e-3, name);
+            assert_eq!(fa.step, ca.step);
+        }
+    }
+}
+
+/// Whole updates (3 epochs × 4 minibatches) end at the same parameters, moments and statistics
+/// within 1e-4.
+#[test]
+fn full_updates_agree() {
+    let layout = ParamLayout::new(5, 2, &[16, 16]);
+    for (name, settings) in cases() {
+        let [(fs, fp, fa, fb), (cs, cp, ca, cb)] = run_both(&layout, &settings, 256, 3e-3, |_| {});
+        assert_eq!(cs.minibatch_steps, 12, "{name}");
+        assert!(
+            cs.clipfrac > 0.0,
+            "{name}: the batch reaches the clip bounds"
+        );
+        assert_stats_close(&fs, &cs, 1e-4, name);
+        assert_close(&fp, &cp, 1e-4, 1e-2, name);
+        assert_close(
+            &fa.first_moments,
+            &ca.first_moments,
+            1e-4,
+            max_abs(&ca.first_moments) * 1e-2,
+            name,
+        );
+        assert_close(
+            &fa.second_moments,
+            &ca.second_moments,
+            1e-4,
+            max_abs(&ca.second_moments) * 1e-2,
+            name,
+        );
+        assert_eq!(fa.step, ca.step, "{name}");
+        assert_eq!(fb, cb, "{name}: kl_beta");
+    }
+}
+
+/// A target KL the first epoch exceeds stops both paths after that epoch.
+#[test]
+fn target_kl_stops_both_after_the_same_epoch() {
+    let layout = ParamLayout::new(5, 2, &[16, 16]);
+    let settings = UpdateSettings {
+        target_kl: Some(1e-4),
+        ..base_settings()
+    };
+    let [(fs, fp, _, _), (cs, cp, _, _)] = run_both(&layout, &settings, 256, 1e-2, |_| {});
+    assert_eq!(cs.epochs_run, 1);
+    assert_stats_close(&fs, &cs, 1e-4, "target_kl");
+    assert_close(&fp, &cp, 1e-4, 1e-2, "target_kl");
+}
+
+/// A sample with an infinite advantage makes its minibatch's gradient non-finite: both paths
+/// skip that step and count it, and otherwise agree.
+#[test]
+fn non_finite_step_is_skipped_by_both() {
+    let layout = ParamLayout::new(5, 2, &[16, 16]);
+    let settings = UpdateSettings {
+        advantage_norm: AdvantageNorm::Off,
+        ..base_settings()
+    };
+    let [(fs, fp, fa, _), (cs, cp, ca, _)] = run_both(&layout, &settings, 256, 3e-3, |b| {
+        b.advantages[17] = f32::INFINITY
+    });
+    assert_eq!(cs.skipped_steps, 3, "one per epoch");
+    assert_eq!(cs.minibatch_steps, 9);
+    assert_stats_close(&fs, &cs, 1e-4, "non-finite");
+    assert_close(&fp, &cp, 1e-4, 1e-2, "non-finite");
+    assert_eq!(fa.step, ca.step);
+}
+
+/// Copying the state into flat buffers and back changes nothing: an update of no epochs leaves
+/// parameters and optimizer state bit for bit.
+#[test]
+fn flat_round_trip_is_lossless() {
+    let layout = ParamLayout::new(5, 2, &[16, 16]);
+    let mut l = learner(&layout, 3);
+    let b = batch(&l, true, 128, 4);
+    l.update(&b, &base_settings(), 1e-3, &mut Rng::new(5))
+        .unwrap();
+    let before = (l.flat_params().unwrap(), l.adam.state().unwrap());
+    let settings = UpdateSettings {
+        epochs: 0,
+        ..base_settings()
+    };
+    l.update_fused(&b, &settings, 1e-3, &mut Rng::new(5))
+        .unwrap();
+    assert_eq!((l.flat_params().unwrap(), l.adam.state().unwrap()), before);
+}
+
+/// Given the same gradient, the flat Adam step is the reference's bit for bit (the same f32
+/// operations in the same order), including a parameter left out of the step.
+#[test]
+fn flat_adam_matches_reference_bitwise() {
+    let config = AdamConfig {
+        beta1: 0.9,
+        beta2: 0.999,
+        eps: 1e-5,
+    };
+    let initial = [vec![0.5f32, -0.25, 1.0], vec![2.0f32]];
+    let vars: Vec<Var> = initial
+        .iter()
+        .map(|p| Var::from_slice(p, p.len(), &Device::Cpu).unwrap())
+        .collect();
+    let mut reference = Adam::new(vars.clone(), config).unwrap();
+    let mut flat = FlatAdam {
+        config,
+        first_moments: vec![0.0; 4],
+        second_moments: vec![0.0; 4],
+        step: 0,
+    };
+    let mut params: Vec<f32> = initial.concat();
+    for step in 0..5 {
+        let s = step as f32;
+        let g = [0.3 * s - 1.0, (s * 0.7).sin(), 2.0 - s, (s * 1.3).cos()];
+        let mut store = GradStore::default();
+        // The second parameter is trained only on even steps.
+        let trained = if step % 2 == 0 { 0..4 } else { 0..3 };
+        store.insert(
+            vars[0].as_tensor(),
+            Tensor::from_slice(&g[..3], 3, &Device::Cpu).unwrap(),
+        );
+        if step % 2 == 0 {
+            store.insert(
+                vars[1].as_tensor(),
+                Tensor::from_slice(&g[3..], 1, &Device::Cpu).unwrap(),
+            );
+        }
+        reference.step(&store, 1e-2).unwrap();
+        flat.step(&mut params, &g, &[trained], 1e-2);
+    }
+    let reference_params: Vec<f32> = vars
+        .iter()
+        .flat_map(|v| v.as_tensor().to_vec1::<f32>().unwrap())
+        .collect();
+    assert_eq!(params, reference_params);
+    let state = reference.state().unwrap();
+    let widen = |m: &[f32]| m.iter().map(|&x| f64::from(x)).collect::<Vec<_>>();
+    assert_eq!(
+        widen(&flat.first_moments),
+        state.first_moments.concat(),
+        "m"
+    );
+    assert_eq!(
+        widen(&flat.second_moments),
+        state.second_moments.concat(),
+        "v"
+    );
+}
+
+/// The rational tanh stays within 5e-7 of libm's on [−10, 10] and is odd and saturating.
+#[test]
+fn fast_tanh_is_accurate() {
+    let mut worst = 0.0f32;
+    for i in -200_000..=200_000 {
+        let x = i as f32 * 5e-5;
+        worst = worst.max((tanh(x) - x.tanh()).abs());
+        assert_eq!(tanh(-x), -tanh(x));
+    }
+    assert!(worst < 5e-7, "max error {worst:e}");
+    assert_eq!(tanh(50.0), 1.0);
+    assert_eq!(tanh(-1e30), -1.0);
+    assert!(tanh(f32::NAN).is_nan());
+}
+
+/// Not a check: prints the median wall time of one update per iteration at the study preset
+/// (N·T = 2048, K = 10, M = 64, hidden 64-64) on the pendulum's and Ant's dimensions, candle
+/// reference against fused, in one process and thread. Run with
+/// `RAYON_NUM_THREADS=1 cargo test --release -p learner --lib bench_update -- --ignored --nocapture`.
+#[test]
+#[ignore]
+fn bench_update_study_preset() {
+    let settings = UpdateSettings {
+        epochs: 10,
+        minibatch_size: 64,
+        advantage_norm: AdvantageNorm::Batch { eps: 1e-10 },
+        ent_coef: 0.0,
+        ..base_settings()
+    };
+    let repeats = 7;
+    for (env, obs_dim, act_dim) in [("pendulum", 5, 1), ("ant", 28, 8)] {
+        let layout = ParamLayout::new(obs_dim, act_dim, &[64, 64]);
+        let b = batch(&learner(&layout, 1), settings.tanh_mean, 2048, 2);
+        let median = |fused: bool| {
+            let mut l = learner(&layout, 1);
+            let mut rng = Rng::new(3);
+            let mut times: Vec<f64> = (0..=repeats)
+                .map(|_| {
+                    let start = std::time::Instant::now();
+                    if fused {
+                        l.update_fused(&b, &settings, 3e-4, &mut rng).unwrap();
+                    } else {
+                        l.update(&b, &settings, 3e-4, &mut rng).unwrap();
+                    }
+                    start.elapsed().as_secs_f64()
+                })
+                .skip(1)
+                .collect();
+            times.sort_by(f64::total_cmp);
+            times[times.len() / 2]
+        };
+        let candle = median(false);
+        let fused = median(true);
+        eprintln!(
+            "{env} (obs {obs_dim}, act {act_dim}): candle {:.1} ms, fused {:.1} ms per update, {:.1}x",
+            candle * 1e3,
+            fused * 1e3,
+            candle / fused
+        );
+    }
+}
