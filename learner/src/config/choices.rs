@@ -95,3 +95,14 @@ pub enum Progress {
     /// Never.
     Never,
 }
+
+/// Which implementation runs the PPO update.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum UpdateBackend {
+    /// Hand-written forward and backward over flat buffers (`ppo::fused`): the fast one, equal
+    /// to the reference up to float rounding.
+    Fused,
+    /// candle autograd (`ppo::update`): the reference.
+    Candle,
+}

@@ -54,7 +54,7 @@ mod validate;
 
 pub use choices::{
     AdvantageKind, AdvantageNormScope, LogFormat, LogStdMode, Objective, Preset, Progress,
-    ValueLoss,
+    UpdateBackend, ValueLoss,
 };
 pub use names::{names, print_names, NameRow};
 pub use number_or_off::parse_number_or_off;

@@ -5,7 +5,7 @@ use protocol::EnvId;
 
 use super::{
     AdvantageKind, AdvantageNormScope, LogFormat, LogStdMode, Objective, PpoConfig, Preset,
-    Progress, RunConfig, SystemConfig, ValueLoss,
+    Progress, RunConfig, SystemConfig, UpdateBackend, ValueLoss,
 };
 
 impl Default for RunConfig {
@@ -31,6 +31,7 @@ impl Default for SystemConfig {
             batch_timeout_s: 60.0,
             max_actor_restarts: 5,
             learner_threads: 0,
+            update_backend: UpdateBackend::Fused,
         }
     }
 }

@@ -13,8 +13,8 @@ use protocol::{EnvId, MAX_ACTORS, MAX_HIDDEN_LAYERS};
 use super::macros::settings;
 use super::rules::{at_least, at_most, between, finite, non_negative, positive, rule};
 use super::{
-    AdvantageKind, AdvantageNormScope, LogFormat, LogStdMode, Objective, Progress, ValueLoss,
-    TOML_INT_MAX,
+    AdvantageKind, AdvantageNormScope, LogFormat, LogStdMode, Objective, Progress, UpdateBackend,
+    ValueLoss, TOML_INT_MAX,
 };
 
 /// Accepts exactly the environment names, so clap lists them when given another.
@@ -363,6 +363,12 @@ settings! {
         learner_threads: usize, value {
             flag: "Threads of the learner's tensor work; 0 = automatic (RAYON_NUM_THREADS if set, else 1).",
             names: "—", "—", "—", "threads of the learner's tensor work; 0 = automatic (RAYON_NUM_THREADS if set, else 1: the networks are too small for a pool)",
+        }
+        /// Which implementation runs the PPO update: `fused` (hand-written forward and backward over
+        /// flat buffers, equal to `candle` up to float rounding) or `candle` (autograd, the reference).
+        update_backend: UpdateBackend, value {
+            flag: "PPO update implementation: fused (fast) or candle (the autograd reference)." [value_enum],
+            names: "—", "—", "—", "PPO update: fused (fast) or candle (the reference)",
         }
     }
 }

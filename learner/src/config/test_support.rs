@@ -32,6 +32,7 @@ const OTHER_VARIANT: &[(&str, &str)] = &[
     ("learned", "fixed"),
     ("text", "json"),
     ("auto", "never"),
+    ("fused", "candle"),
 ];
 
 /// A copy of `value` that differs from it and still has a type its field accepts.

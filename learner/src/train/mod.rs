@@ -15,7 +15,7 @@ pub mod checkpoint;
 pub mod metrics;
 pub mod state;
 
-use crate::config::ValidConfig;
+use crate::config::{UpdateBackend, ValidConfig};
 use crate::error::LearnerError;
 use crate::fleet::broadcast::Weights;
 use crate::fleet::ports::LearnerPorts;
@@ -332,9 +332,13 @@ impl Run {
             ppo.gamma as f32,
             self.estimator,
         )?;
-        let stats = state
-            .learner
-            .update(&batch, &self.settings, lr, &mut state.rng)?;
+        let learner = &mut state.learner;
+        let stats = match self.config.system().update_backend {
+            UpdateBackend::Fused => {
+                learner.update_fused(&batch, &self.settings, lr, &mut state.rng)?
+            }
+            UpdateBackend::Candle => learner.update(&batch, &self.settings, lr, &mut state.rng)?,
+        };
         let update_s = update_start.elapsed().as_secs_f64();
 
         state.global_step += (self.config.system().actors * steps) as u64;
