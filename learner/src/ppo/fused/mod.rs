@@ -154,7 +154,7 @@ impl<'s> FusedUpdate<'s> {
             act_dim,
             log_std,
             trained,
-            scratch: Scratch::new(mb),
+            scratch: Scratch::new(mb, act_dim),
             grad: vec![0.0; total],
             obs: vec![0.0; mb * obs_dim],
             actions: vec![0.0; mb * act_dim],

@@ -55,14 +55,17 @@ pub struct Scratch {
     ratio: Vec<f32>,
     /// ∂L/∂ log π(a|s) per row.
     grad_log_prob: Vec<f32>,
+    /// σ = exp(log σ) per action dimension.
+    sigma: Vec<f32>,
 }
 
 impl Scratch {
-    pub fn new(rows: usize) -> Self {
+    pub fn new(rows: usize, act_dim: usize) -> Self {
         Self {
             log_ratio: vec![0.0; rows],
             ratio: vec![0.0; rows],
             grad_log_prob: vec![0.0; rows],
+            sigma: vec![0.0; act_dim],
         }
     }
 }
@@ -96,13 +99,17 @@ pub fn minibatch_loss(
     let inv_rows = 1.0 / rows as f32;
 
     // Policy: log π_θ(a|s) and the ratio r = π_θ / π_θold.
+    for (sigma, log_std) in scratch.sigma.iter_mut().zip(batch.log_std) {
+        *sigma = log_std.exp();
+    }
+    let sigma = &scratch.sigma[..act_dim];
     let half_ln_2pi = (-0.5 * LN_2PI) as f32;
     for i in 0..rows {
         let mut log_prob = 0.0f32;
-        for j in 0..act_dim {
+        for (j, (&sigma, &log_std)) in sigma.iter().zip(batch.log_std).enumerate() {
             let k = i * act_dim + j;
-            let z = (batch.actions[k] - batch.means[k]) / batch.log_std[j].exp();
-            log_prob += z * z * -0.5 + half_ln_2pi - batch.log_std[j];
+            let z = (batch.actions[k] - batch.means[k]) / sigma;
+            log_prob += z * z * -0.5 + half_ln_2pi - log_std;
         }
         let log_ratio = log_prob - batch.old_log_probs[i];
         scratch.log_ratio[i] = log_ratio;
@@ -140,12 +147,11 @@ pub fn minibatch_loss(
     grads.log_std.fill(0.0);
     for i in 0..rows {
         let g = scratch.grad_log_prob[i];
-        for j in 0..act_dim {
+        for (j, (&sigma, d_log_std)) in sigma.iter().zip(grads.log_std.iter_mut()).enumerate() {
             let k = i * act_dim + j;
-            let sigma = batch.log_std[j].exp();
             let z = (batch.actions[k] - batch.means[k]) / sigma;
             grads.means[k] = g * z / sigma;
-            grads.log_std[j] += g * (z * z - 1.0);
+            *d_log_std += g * (z * z - 1.0);
         }
     }
 
