@@ -10,12 +10,7 @@ use std::ops::Range;
 pub fn clip_grad_norm(grad: &mut [f32], trained: &[Range<usize>], max_norm: f64) -> f64 {
     let squared_sum: f64 = trained
         .iter()
-        .map(|range| {
-            grad[range.clone()]
-                .iter()
-                .map(|&g| f64::from(g) * f64::from(g))
-                .sum::<f64>()
-        })
+        .map(|range| squared_norm(&grad[range.clone()]))
         .sum();
     let total_norm = squared_sum.sqrt();
     let scale = max_norm / (total_norm + 1e-6);
@@ -26,6 +21,24 @@ pub fn clip_grad_norm(grad: &mut [f32], trained: &[Range<usize>], max_norm: f64)
         }
     }
     total_norm
+}
+
+/// Σ g² in f64, in eight independent lanes so the loop vectorizes (a single running sum is
+/// one long chain of dependent additions).
+fn squared_norm(values: &[f32]) -> f64 {
+    let mut lanes = [0.0f64; 8];
+    let chunks = values.chunks_exact(8);
+    let tail: f64 = chunks
+        .remainder()
+        .iter()
+        .map(|&g| f64::from(g) * f64::from(g))
+        .sum();
+    for chunk in chunks {
+        for (lane, &g) in lanes.iter_mut().zip(chunk) {
+            *lane += f64::from(g) * f64::from(g);
+        }
+    }
+    lanes.iter().sum::<f64>() + tail
 }
 
 /// Adam's moments and step count over the flat buffer (f32, as the reference keeps them).

@@ -192,13 +192,13 @@ pub struct MlpBuffers {
     grad_in: Vec<f32>,
 }
 
-/// `C = α·C + A·B` for `A` `[m, k]` and `B` `[k, n]` given as (slice, row stride, column
-/// stride); `alpha` is C's factor (0 ignores what C held).
+/// `C = β·C + A·B` for `A` `[m, k]` and `B` `[k, n]` given as (slice, row stride, column
+/// stride); `beta` is C's factor (0 ignores what C held).
 fn gemm(
     (m, k, n): (usize, usize, usize),
     (a, rsa, csa): (&[f32], usize, usize),
     (b, rsb, csb): (&[f32], usize, usize),
-    alpha: f32,
+    beta: f32,
     (c, rsc, csc): (&mut [f32], usize, usize),
 ) {
     if m == 0 || n == 0 {
@@ -224,7 +224,7 @@ fn gemm(
             b.as_ptr(),
             rsb as isize,
             csb as isize,
-            alpha,
+            beta,
             c.as_mut_ptr(),
             rsc as isize,
             csc as isize,

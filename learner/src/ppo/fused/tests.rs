@@ -389,6 +389,53 @@ fn flat_adam_matches_reference_bitwise() {
     );
 }
 
+/// Flat clipping equals the reference's over the same gradients: the norm over the trained
+/// ranges only (here all but a 3-element middle part, like a fixed log-std), and each trained
+/// gradient scaled by the same factor.
+#[test]
+fn flat_clip_matches_reference() {
+    let parts: [Vec<f32>; 3] = [
+        (0..37).map(|i| (i as f32 * 0.61).sin()).collect(),
+        vec![5.0, -4.0, 3.0],
+        (0..20).map(|i| (i as f32 * 0.3).cos() * 0.2).collect(),
+    ];
+    let vars: Vec<Var> = parts
+        .iter()
+        .map(|p| Var::from_slice(p, p.len(), &Device::Cpu).unwrap())
+        .collect();
+    for max_norm in [0.5, 1e3] {
+        let mut store = GradStore::default();
+        for (var, part) in vars.iter().zip(&parts) {
+            store.insert(
+                var.as_tensor(),
+                Tensor::from_slice(part, part.len(), &Device::Cpu).unwrap(),
+            );
+        }
+        let trained_vars = [vars[0].clone(), vars[2].clone()];
+        let reference_norm =
+            crate::ppo::optim::clip_grad_norm(&mut store, &trained_vars, max_norm).unwrap();
+        let mut flat = parts.concat();
+        let norm = super::flat_adam::clip_grad_norm(&mut flat, &[0..37, 40..60], max_norm);
+        assert!((norm - reference_norm).abs() <= 1e-12 * reference_norm);
+        let reference: Vec<f32> = [0, 2]
+            .iter()
+            .flat_map(|&i| {
+                store
+                    .get(vars[i].as_tensor())
+                    .unwrap()
+                    .to_vec1::<f32>()
+                    .unwrap()
+            })
+            .collect();
+        assert_eq!([&flat[..37], &flat[40..]].concat(), reference);
+        assert_eq!(
+            &flat[37..40],
+            &parts[1][..],
+            "the untrained part is left alone"
+        );
+    }
+}
+
 /// The rational tanh stays within 5e-7 of libm's on [−10, 10] and is odd and saturating.
 #[test]
 fn fast_tanh_is_accurate() {
