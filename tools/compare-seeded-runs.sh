@@ -5,6 +5,9 @@
 #
 #   tools/compare-seeded-runs.sh BASE [HEAD]     (HEAD defaults to the working tree's HEAD)
 #
+# HEAD_FLAGS adds flags to HEAD's runs only, for a default that changed on purpose: since the
+# fused update became the default, compare with HEAD_FLAGS="--update-backend candle".
+#
 # Both commits build in one shared target dir (registry crates compile once); each commit's
 # binaries are copied out before the next build. Exit 0 only if everything is identical.
 set -euo pipefail
@@ -31,7 +34,9 @@ train() { # rev env iterations -> $work/run-<rev>-<env>
     # names them.
     local rev="$1" env="$2" iterations="$3" dir="$work/run"
     rm -rf "$dir" "$work/run-$rev-$env"
-    "$work/bin-$rev/learner" --actors 2 --env "$env" --seed 1 --progress never \
+    local extra=()
+    [[ $rev == "$head" ]] && read -r -a extra <<< "${HEAD_FLAGS:-}"
+    "$work/bin-$rev/learner" --actors 2 --env "$env" --seed 1 --progress never "${extra[@]}" \
         --total-steps $((iterations * 2048)) --run-id "compare-seeded-$env" --run-dir "$dir" \
         2>"$work/run-$rev-$env.log" ||
         { echo "training $env with $rev failed; see $work/run-$rev-$env.log" >&2; exit 1; }

@@ -184,8 +184,8 @@ impl Throughput {
     /// What to change to go faster, given which side was the bottleneck.
     pub fn advice(&self, pipelined: bool) -> &'static str {
         match (bottleneck(self.collect_s, self.update_s), pipelined) {
-            ("learner", false) => "the update dominates: try --policy-lag 1 (collect while training), --update-backend fused, a larger M or a smaller K",
-            ("learner", true) => "the update dominates: try --update-backend fused, a larger M or a smaller K; more actors would only wait",
+            ("learner", false) => "the update dominates: try --policy-lag 1 (collect while training), a larger M or a smaller K (and --update-backend fused on a candle run)",
+            ("learner", true) => "the update dominates: try a larger M or a smaller K (and --update-backend fused on a candle run); more actors would only wait",
             (_, false) => "collection dominates: try --envs-per-actor E (batched inference), more --actors (up to the cores), or --policy-lag 1",
             (_, true) => "collection dominates: try --envs-per-actor E (batched inference) or more --actors (up to the cores)",
         }

@@ -35,7 +35,8 @@ pub struct BenchReport {
     pub actor_loop: BTreeMap<EnvId, BTreeMap<usize, ActorLoop>>,
     pub transport: BTreeMap<EnvId, TransportTiming>,
     pub snapshot: BTreeMap<EnvId, SnapshotTiming>,
-    pub learner: UpdateTiming,
+    /// The PPO update at the study preset, by environment.
+    pub learner: BTreeMap<EnvId, UpdateTiming>,
     /// Training runs; per environment the first is the default command, the baseline.
     pub train: Vec<TrainThroughput>,
 }
@@ -96,11 +97,17 @@ pub struct UpdateTiming {
     pub epochs: usize,
     pub minibatch_size: usize,
     pub timed_updates: usize,
+    /// The candle reference (`--update-backend candle`), one thread: the baseline.
     pub update_s_1thread: f64,
+    /// The same on candle's default thread pool.
     pub update_s_default: f64,
+    /// The fused update (`--update-backend fused`, the default), one thread.
+    pub update_s_fused: f64,
+    /// How many times faster the fused update is than the candle reference on one thread.
+    pub fused_speedup: f64,
     /// The thread count candle uses when `RAYON_NUM_THREADS` is as the caller left it.
     pub default_threads: usize,
-    /// The `--learner-threads` to pick: the faster of the two.
+    /// The `--learner-threads` to pick for the candle update: the faster of the two.
     pub fastest_learner_threads: usize,
 }
 
@@ -175,7 +182,7 @@ impl UpdateTiming {
     pub fn new(
         (samples, epochs, minibatch_size): (usize, usize, usize),
         timed_updates: usize,
-        update_s_1thread: f64,
+        (update_s_1thread, update_s_fused): (f64, f64),
         (update_s_default, default_threads): (f64, usize),
     ) -> Self {
         let fastest_learner_threads = if update_s_1thread <= update_s_default {
@@ -190,6 +197,8 @@ impl UpdateTiming {
             timed_updates,
             update_s_1thread,
             update_s_default,
+            update_s_fused,
+            fused_speedup: update_s_1thread / update_s_fused,
             default_threads,
             fastest_learner_threads,
         }
@@ -288,32 +297,35 @@ impl BenchReport {
     }
 
     fn write_learner_stages(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        let u = &self.learner;
-        writeln!(
-            f,
-            "Learner update: N·T = {}, K = {}, M = {}, median of {}",
-            u.samples, u.epochs, u.minibatch_size, u.timed_updates
-        )?;
-        let fastest = |threads| {
-            if u.fastest_learner_threads == threads {
-                "fastest"
-            } else {
-                ""
-            }
-        };
-        row(
-            f,
-            "1 thread",
-            &format!("{:.3} s", u.update_s_1thread),
-            fastest(1),
-        )?;
-        row(
-            f,
-            &format!("default ({} threads)", u.default_threads),
-            &format!("{:.3} s", u.update_s_default),
-            fastest(u.default_threads),
-        )?;
-        writeln!(f, "  pick: --learner-threads {}", u.fastest_learner_threads)?;
+        for (env, u) in &self.learner {
+            writeln!(
+                f,
+                "Learner update, {env}: N·T = {}, K = {}, M = {}, median of {}",
+                u.samples, u.epochs, u.minibatch_size, u.timed_updates
+            )?;
+            row(
+                f,
+                "candle, 1 thread",
+                &format!("{:.3} s", u.update_s_1thread),
+                "the reference (--update-backend candle): baseline",
+            )?;
+            row(
+                f,
+                &format!("candle, {} threads", u.default_threads),
+                &format!("{:.3} s", u.update_s_default),
+                &format!(
+                    "{:.2}x the baseline; candle's best: --learner-threads {}",
+                    u.update_s_1thread / u.update_s_default,
+                    u.fastest_learner_threads
+                ),
+            )?;
+            row(
+                f,
+                "fused, 1 thread",
+                &format!("{:.3} s", u.update_s_fused),
+                &format!("{:.1}x the baseline (the default backend)", u.fused_speedup),
+            )?;
+        }
         let Some(first) = self.train.first() else {
             return Ok(());
         };

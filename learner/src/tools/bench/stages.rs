@@ -4,7 +4,7 @@ use super::report::{
     ActorLoop, BenchReport, SimulatorRate, TrainThroughput, TransportTiming, UpdateTiming,
 };
 use crate::cli::BenchArgs;
-use crate::config::{Config, ConfigError, Overrides, Progress, ValidConfig};
+use crate::config::{Config, ConfigError, Overrides, Progress, UpdateBackend, ValidConfig};
 use crate::error::LearnerError;
 use crate::train::batch::TrainingBatch;
 use crate::train::{train, RunContext};
@@ -158,11 +158,25 @@ pub fn run(args: &BenchArgs) -> Result<BenchReport, BenchError> {
     let config = study_config()?;
     let actor_side = actor_bench(&actor_binary, &actor_bench_spec(&config, &sizes))?;
     let transport = transport_timings(config.derived().steps_per_actor, sizes.transport_reps)?;
-    rayon_threads.set("1");
-    let one_thread_s = update_seconds(&config, sizes.update_iterations)?;
-    rayon_threads.restore();
-    let default_threads = candle_core::utils::get_num_threads();
-    let default_s = update_seconds(&config, sizes.update_iterations)?;
+    let reps = sizes.update_iterations;
+    let mut learner = BTreeMap::new();
+    for env in EnvId::ALL {
+        let config = study_config_for(env)?;
+        rayon_threads.set("1");
+        let candle_s = update_seconds(&config, UpdateBackend::Candle, reps)?;
+        let fused_s = update_seconds(&config, UpdateBackend::Fused, reps)?;
+        rayon_threads.restore();
+        let default_threads = candle_core::utils::get_num_threads();
+        let default_s = update_seconds(&config, UpdateBackend::Candle, reps)?;
+        let d = config.derived();
+        let timing = UpdateTiming::new(
+            (d.batch_size, config.ppo().epochs, d.minibatch_size),
+            reps,
+            (candle_s, fused_s),
+            (default_s, default_threads),
+        );
+        learner.insert(env, timing);
+    }
     // The training run uses the threads `learner` picks by default (automatic: one, unless the
     // caller set RAYON_NUM_THREADS).
     if rayon_threads.original.is_none() {
@@ -173,12 +187,6 @@ pub fn run(args: &BenchArgs) -> Result<BenchReport, BenchError> {
         .map(|mode| train_throughput(mode, sizes.train_iterations, &actor_binary))
         .collect::<Result<Vec<_>, _>>()?;
     let d = config.derived();
-    let learner = UpdateTiming::new(
-        (d.batch_size, config.ppo().epochs, d.minibatch_size),
-        sizes.update_iterations,
-        one_thread_s,
-        (default_s, default_threads),
-    );
     Ok(report(
         args.quick,
         started.elapsed().as_secs_f64(),
@@ -197,7 +205,7 @@ fn report(
     steps_per_actor: usize,
     actor_side: ActorBenchReport,
     transport: BTreeMap<EnvId, TransportTiming>,
-    learner: UpdateTiming,
+    learner: BTreeMap<EnvId, UpdateTiming>,
     train: Vec<TrainThroughput>,
 ) -> BenchReport {
     let simulator = actor_side
@@ -277,6 +285,13 @@ fn actor_bench(actor_binary: &Path, spec: &ActorBenchSpec) -> Result<ActorBenchR
 /// The study preset, as `learner` trains without flags.
 fn study_config() -> Result<ValidConfig, ConfigError> {
     Config::resolve(None, None, &Overrides::default())
+}
+
+/// The study preset on `env`.
+fn study_config_for(env: EnvId) -> Result<ValidConfig, ConfigError> {
+    let mut config = study_config()?.into_config();
+    config.run.env = env;
+    config.validate()
 }
 
 /// An environment variable changed for a stretch of the bench and put back as the caller had it.
@@ -475,9 +490,13 @@ fn synthetic_batch(
     })
 }
 
-/// Median seconds of `updates` calls of [`Learner::update`] on one synthetic batch of N·T rows
-/// of `config`'s environment; the thread count is whatever `RAYON_NUM_THREADS` says now.
-fn update_seconds(config: &ValidConfig, updates: usize) -> Result<f64, BenchError> {
+/// Median seconds of `updates` PPO updates with `backend` on one synthetic batch of N·T rows of
+/// `config`'s environment; candle's thread count is whatever `RAYON_NUM_THREADS` says now.
+fn update_seconds(
+    config: &ValidConfig,
+    backend: UpdateBackend,
+    updates: usize,
+) -> Result<f64, BenchError> {
     let env = config.run().env;
     let ppo = config.ppo();
     let layout = ParamLayout::new(env.obs_dim(), env.act_dim(), &ppo.hidden_sizes);
@@ -489,7 +508,14 @@ fn update_seconds(config: &ValidConfig, updates: usize) -> Result<f64, BenchErro
     let mut times = Vec::with_capacity(updates);
     for _ in 0..updates.max(1) {
         let start = Instant::now();
-        learner.update(&batch, &settings, ppo.learning_rate, &mut rng)?;
+        match backend {
+            UpdateBackend::Candle => {
+                learner.update(&batch, &settings, ppo.learning_rate, &mut rng)?
+            }
+            UpdateBackend::Fused => {
+                learner.update_fused(&batch, &settings, ppo.learning_rate, &mut rng)?
+            }
+        };
         times.push(start.elapsed().as_secs_f64());
     }
     Ok(median(times))
@@ -598,8 +624,10 @@ mod tests {
                 assert!(x.is_finite() && x > 0.0, "{t:?}");
             }
         }
-        let update_s = update_seconds(&config, 1).unwrap();
+        let update_s = update_seconds(&config, UpdateBackend::Candle, 1).unwrap();
+        let fused_s = update_seconds(&config, UpdateBackend::Fused, 1).unwrap();
         assert!(update_s.is_finite() && update_s > 0.0);
+        assert!(fused_s.is_finite() && fused_s > 0.0);
         // The actor side and the training run spawn the binaries, which unit tests do not
         // build; their sections come from the same code whatever the numbers.
         let per_env = |x: f64| EnvId::ALL.into_iter().map(|e| (e, x)).collect();
@@ -621,8 +649,13 @@ mod tests {
                 .map(|e| (e, snapshot.clone()))
                 .collect(),
         };
-        let learner = UpdateTiming::new((128, 1, 64), 1, update_s, (2.0 * update_s, 2));
-        assert_eq!(learner.fastest_learner_threads, 1);
+        let timing = UpdateTiming::new((128, 1, 64), 1, (update_s, fused_s), (2.0 * update_s, 2));
+        assert_eq!(timing.fastest_learner_threads, 1);
+        assert_eq!(timing.fused_speedup, update_s / fused_s);
+        let learner = EnvId::ALL
+            .into_iter()
+            .map(|e| (e, timing.clone()))
+            .collect();
         let train = vec![TrainThroughput::new(
             (EnvId::PendulumSwingup, 2, 1, 0),
             1,
