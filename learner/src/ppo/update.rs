@@ -154,7 +154,7 @@ impl Learner {
         // θ_old's distribution, needed by the KL penalty.
         let old_model = self.model(settings.tanh_mean)?;
         let old_means = old_model.mean(&obs)?.detach();
-        let old_log_std = old_model.log_std.detach();
+        let old_log_std = frozen(&old_model.log_std)?;
 
         let log_std_index = 2 * (self.layout.hidden.len() + 1);
         let trained: Vec<Var> = if settings.fixed_log_std {
@@ -290,6 +290,15 @@ impl Learner {
         stats.explained_variance = f64::from(explained_variance(&batch.old_values, &batch.returns));
         Ok(stats)
     }
+}
+
+/// A copy of `tensor` with storage of its own, detached from the graph.
+///
+/// NOTE: `detach()` of a `Var`'s tensor shares the Var's storage, and Adam writes its steps into
+/// that storage: a "θ_old" taken that way would follow every step (the KL penalty would compare
+/// the policy with itself). θ_old must be frozen at the start of the update.
+fn frozen(tensor: &Tensor) -> Result<Tensor> {
+    Ok(tensor.copy()?.detach())
 }
 
 #[cfg(test)]
@@ -472,5 +481,22 @@ mod tests {
         };
         l.update(&batch, &s, 1e-5, &mut Rng::new(9)).unwrap();
         assert_eq!(l.kl_beta, 0.5);
+    }
+
+    /// Invariant: θ_old stays what it was when the update began, while the live parameters
+    /// move (a plain `detach()` would move with them).
+    #[test]
+    fn frozen_theta_old_does_not_follow_the_parameters() {
+        let var = Var::from_tensor(&Tensor::new(&[0.5f32, -0.5], &Device::Cpu).unwrap()).unwrap();
+        let old = frozen(var.as_tensor()).unwrap();
+        let shared = var.as_tensor().detach();
+        var.set(&Tensor::new(&[2.0f32, 3.0], &Device::Cpu).unwrap())
+            .unwrap();
+        assert_eq!(old.to_vec1::<f32>().unwrap(), [0.5, -0.5]);
+        assert_eq!(
+            shared.to_vec1::<f32>().unwrap(),
+            [2.0, 3.0],
+            "detach() shares storage"
+        );
     }
 }

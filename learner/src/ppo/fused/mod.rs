@@ -195,6 +195,7 @@ impl<'s> FusedUpdate<'s> {
         } else {
             Vec::new()
         };
+        let old_log_std = params[self.log_std.clone()].to_vec();
 
         let mut stats = UpdateStats {
             kl_beta: *kl_beta,
@@ -247,10 +248,8 @@ impl<'s> FusedUpdate<'s> {
                         returns: &self.returns,
                         old_values: &self.old_values,
                         old_means: &self.old_means,
-                        // NOTE: the reference's θ_old log-std is a `detach()` of the log-std
-                        // Var, which shares its storage, so it follows every Adam step: its KL
-                        // compares against the current σ. Mirrored here so the paths agree.
-                        old_log_std: &params[self.log_std.clone()],
+                        // θ_old's σ as the update began, as the reference's `frozen` copy.
+                        old_log_std: &old_log_std,
                     },
                     &mut self.scratch,
                     OutputGrads {
