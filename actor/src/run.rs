@@ -108,6 +108,8 @@ pub fn run(opts: &ActorOptions) -> Result<ActorExit, ActorError> {
             .control
             .publisher_builder()
             .initial_max_slice_len(protocol::control::MAX_CONTROL_BYTES)
+            // E environments' snapshots outgrow one episode's: the memory grows to fit.
+            .allocation_strategy(AllocationStrategy::PowerOfTwo)
             .create()
             .map_err(|e| TransportError::new("control publisher", e))?,
         notifier: services

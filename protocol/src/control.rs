@@ -6,9 +6,14 @@
 use crate::{EnvId, ProtocolError};
 use serde::{Deserialize, Serialize};
 
-/// Largest encoded control message accepted; anything bigger is malformed. Sized for an
-/// [`ActorMessage::Snapshot`] of a full-length Ant episode (1000 steps × 8 actions × 4 bytes).
+/// The slice a control or restore publisher starts with: an [`ActorMessage::Snapshot`] of one
+/// full-length Ant episode (1000 steps × 8 actions × 4 bytes). Larger messages (an actor with E
+/// environments sends E episodes) grow the publisher's memory as needed.
 pub const MAX_CONTROL_BYTES: usize = 48 * 1024;
+
+/// Largest encoded control message accepted; anything bigger is malformed. Room for the
+/// full-length Ant episodes of 1024 environments, the most an actor may step.
+pub const MAX_CONTROL_MESSAGE_BYTES: usize = 40 * 1024 * 1024;
 
 /// An actor introduces itself; the learner admits it only if everything matches the run.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -73,11 +78,11 @@ pub struct RestoreMessage {
 }
 
 fn bincode_config() -> impl bincode::config::Config {
-    bincode::config::standard().with_limit::<MAX_CONTROL_BYTES>()
+    bincode::config::standard().with_limit::<MAX_CONTROL_MESSAGE_BYTES>()
 }
 
 impl ActorMessage {
-    /// The encoded message; `Malformed` when it exceeds [`MAX_CONTROL_BYTES`].
+    /// The encoded message; `Malformed` when it exceeds [`MAX_CONTROL_MESSAGE_BYTES`].
     pub fn encode(&self) -> Result<Vec<u8>, ProtocolError> {
         encode_limited(self)
     }
@@ -88,7 +93,7 @@ impl ActorMessage {
 }
 
 impl RestoreMessage {
-    /// The encoded message; `Malformed` when it exceeds [`MAX_CONTROL_BYTES`].
+    /// The encoded message; `Malformed` when it exceeds [`MAX_CONTROL_MESSAGE_BYTES`].
     pub fn encode(&self) -> Result<Vec<u8>, ProtocolError> {
         encode_limited(self)
     }
@@ -101,9 +106,9 @@ impl RestoreMessage {
 fn encode_limited(value: &impl Serialize) -> Result<Vec<u8>, ProtocolError> {
     let bytes = bincode::serde::encode_to_vec(value, bincode_config())
         .map_err(|e| ProtocolError::Malformed(format!("message not encodable: {e}")))?;
-    if bytes.len() > MAX_CONTROL_BYTES {
+    if bytes.len() > MAX_CONTROL_MESSAGE_BYTES {
         return Err(ProtocolError::Malformed(format!(
-            "message of {} bytes exceeds the limit of {MAX_CONTROL_BYTES}",
+            "message of {} bytes exceeds the limit of {MAX_CONTROL_MESSAGE_BYTES}",
             bytes.len()
         )));
     }
@@ -198,7 +203,7 @@ mod tests {
             incarnation: 0,
             node_id: 1,
             batch: 0,
-            state: vec![0; MAX_CONTROL_BYTES],
+            state: vec![0; MAX_CONTROL_MESSAGE_BYTES],
         };
         assert!(matches!(message.encode(), Err(ProtocolError::Malformed(_))));
     }

@@ -330,7 +330,7 @@ settings! {
         /// step, T/E steps each (each environment's rollout is T/E steps long).
         envs_per_actor: usize, value {
             flag: "E: environments each actor steps side by side, T/E steps each.",
-            check: rule(|envs| (1..=4096).contains(envs), "between 1 and 4096".to_string()),
+            check: rule(|envs| (1..=1024).contains(envs), "between 1 and 1024".to_string()),
             names: "—", "— (n_envs per process)", "—", "environments per actor process, batched through one policy forward; each runs T/E steps",
         }
         /// L: how many versions behind the learner the actors may collect. 0 is Algorithm 2

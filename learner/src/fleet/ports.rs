@@ -142,6 +142,8 @@ impl LearnerPorts {
                 service
                     .publisher_builder()
                     .initial_max_slice_len(protocol::control::MAX_CONTROL_BYTES)
+                    // An actor with E environments gets E episodes back: grow to fit.
+                    .allocation_strategy(AllocationStrategy::PowerOfTwo)
                     .max_loaned_samples(1)
                     .create()
                     .map_err(|e| TransportError::new("restore publisher", e))

@@ -318,6 +318,48 @@ fn stop_by_signal_checkpoints_and_cleans_up(signal_number: Signal) {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+/// With E environments per actor, every environment's episode survives a stop and resume: the
+/// resumed run ends bit-identical to a straight one (each actor hands back E episodes, more
+/// than one control message of the initial size holds for a long Ant episode).
+#[test]
+fn environments_per_actor_resume_exactly() {
+    let dir = scratch_dir();
+    let lanes = ["--envs-per-actor", "4"];
+    let straight_dir = dir.join("straight");
+    let straight_id = run_id("lanes-straight");
+    let mut args = learner_args(&straight_id, straight_dir.to_str().unwrap(), RESUME_STEPS);
+    args.extend(lanes);
+    let straight = run_learner(&args, Duration::from_secs(120));
+    assert!(straight.status.success(), "{}", straight.stderr);
+
+    let run_dir = dir.join("run");
+    let run_dir_s = run_dir.to_str().unwrap().to_owned();
+    let run_id = run_id("lanes-half");
+    let mut args = learner_args(&run_id, &run_dir_s, RESUME_STEPS);
+    args.extend(lanes);
+    args.extend(["--stop-after-iterations", "7"]);
+    let first = run_learner(&args, Duration::from_secs(120));
+    assert!(first.status.success(), "{}", first.stderr);
+    let second = run_learner(
+        &["--resume", &run_dir_s, "--progress", "never"],
+        Duration::from_secs(120),
+    );
+    assert!(second.status.success(), "{}", second.stderr);
+    let continued = second
+        .stderr
+        .lines()
+        .filter(|l| l.contains("continuing the episode in progress"))
+        .collect::<Vec<_>>();
+    assert_eq!(continued.len(), 2, "{}", second.stderr);
+    assert!(
+        continued.iter().all(|l| l.matches(',').count() == 3),
+        "four environments per actor: {continued:?}"
+    );
+    assert_same_checkpoint(&straight_dir, &run_dir);
+    assert_no_leftovers(&run_id);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
 /// An actor that keeps dying ends the run with a clear error once the restart budget is spent.
 #[test]
 fn restart_budget_ends_the_run() {
