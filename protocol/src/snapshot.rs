@@ -64,15 +64,7 @@ impl EpisodeSnapshot {
     }
 
     pub fn decode(bytes: &[u8]) -> Result<Self, SnapshotError> {
-        let (snapshot, read): (Self, usize) =
-            bincode::serde::decode_from_slice(bytes, bincode::config::standard())
-                .map_err(|e| SnapshotError::Malformed(e.to_string()))?;
-        if read != bytes.len() {
-            return Err(SnapshotError::Malformed(format!(
-                "{} trailing bytes",
-                bytes.len() - read
-            )));
-        }
+        let snapshot: Self = decode_whole(bytes)?;
         if snapshot.format != Self::FORMAT {
             return Err(SnapshotError::Format {
                 found: snapshot.format,
@@ -119,6 +111,20 @@ pub fn encode_lanes(lanes: &[EpisodeSnapshot]) -> Vec<u8> {
     }
 }
 
+/// `bytes` as one `T`, every byte used.
+fn decode_whole<T: serde::de::DeserializeOwned>(bytes: &[u8]) -> Result<T, SnapshotError> {
+    let (value, read): (T, usize) =
+        bincode::serde::decode_from_slice(bytes, bincode::config::standard())
+            .map_err(|e| SnapshotError::Malformed(e.to_string()))?;
+    if read != bytes.len() {
+        return Err(SnapshotError::Malformed(format!(
+            "{} trailing bytes",
+            bytes.len() - read
+        )));
+    }
+    Ok(value)
+}
+
 /// Format tag of a multi-lane snapshot; a single lane is an [`EpisodeSnapshot`].
 pub const LANES_FORMAT: u32 = 2;
 
@@ -129,15 +135,7 @@ pub fn decode_lanes(bytes: &[u8]) -> Result<Vec<EpisodeSnapshot>, SnapshotError>
     if format != LANES_FORMAT {
         return EpisodeSnapshot::decode(bytes).map(|one| vec![one]);
     }
-    let ((_, lanes), read): ((u32, Vec<EpisodeSnapshot>), usize) =
-        bincode::serde::decode_from_slice(bytes, bincode::config::standard())
-            .map_err(|e| SnapshotError::Malformed(e.to_string()))?;
-    if read != bytes.len() {
-        return Err(SnapshotError::Malformed(format!(
-            "{} trailing bytes",
-            bytes.len() - read
-        )));
-    }
+    let (_, lanes): (u32, Vec<EpisodeSnapshot>) = decode_whole(bytes)?;
     if let Some(lane) = lanes.iter().find(|l| l.format != EpisodeSnapshot::FORMAT) {
         return Err(SnapshotError::Format {
             found: lane.format,

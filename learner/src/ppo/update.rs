@@ -271,25 +271,46 @@ impl Learner {
                 stats.minibatch_steps += 1;
             }
             let epoch_kl = epoch_kl_sum / epoch_kl_count.max(1) as f64;
-            if settings.target_kl.is_some_and(|target| epoch_kl > target) {
+            if end_epoch(settings, epoch, epoch_kl, &mut self.kl_beta) {
                 break;
             }
-            if let Objective::KlPenalty { d_targ } = settings.objective {
-                if epoch + 1 == settings.epochs {
-                    self.kl_beta = loss::adapt_kl_beta(self.kl_beta, epoch_kl, d_targ);
-                }
-            }
         }
-        let steps = stats.minibatch_steps.max(1) as f64;
-        stats.policy_loss /= steps;
-        stats.value_loss /= steps;
-        stats.entropy /= steps;
-        stats.approx_kl /= steps;
-        stats.clipfrac /= steps;
-        stats.grad_norm /= steps;
-        stats.explained_variance = f64::from(explained_variance(&batch.old_values, &batch.returns));
+        stats.finish(batch);
         Ok(stats)
     }
+}
+
+impl UpdateStats {
+    /// Sums over the minibatch steps become means; the batch's explained variance is added.
+    pub(crate) fn finish(&mut self, batch: &TrainingBatch) {
+        let steps = self.minibatch_steps.max(1) as f64;
+        self.policy_loss /= steps;
+        self.value_loss /= steps;
+        self.entropy /= steps;
+        self.approx_kl /= steps;
+        self.clipfrac /= steps;
+        self.grad_norm /= steps;
+        self.explained_variance = f64::from(explained_variance(&batch.old_values, &batch.returns));
+    }
+}
+
+/// After epoch `epoch` with mean approx-KL `epoch_kl`: true when the remaining epochs are
+/// skipped (`target_kl`); after the last epoch, L^KLPEN's β adapts towards `d_targ`.
+pub(crate) fn end_epoch(
+    settings: &UpdateSettings,
+    epoch: usize,
+    epoch_kl: f64,
+    kl_beta: &mut f64,
+) -> bool {
+    if settings.target_kl.is_some_and(|target| epoch_kl > target) {
+        return true;
+    }
+    if let Objective::KlPenalty { d_targ } = settings.objective {
+        if epoch + 1 == settings.epochs {
+            *kl_beta = loss::adapt_kl_beta(*kl_beta, epoch_kl, d_targ);
+        }
+    }
+    false
 }
 
 /// A copy of `tensor` with storage of its own, detached from the graph.

@@ -19,10 +19,11 @@ pub mod objective;
 #[cfg(test)]
 mod tests;
 
-use crate::ppo::loss;
-use crate::ppo::math::{explained_variance, normalize_advantages, StdEstimator};
+use crate::ppo::math::{normalize_advantages, StdEstimator};
 use crate::ppo::optim::AdamState;
-use crate::ppo::update::{AdvantageNorm, Learner, Objective, UpdateSettings, UpdateStats};
+use crate::ppo::update::{
+    end_epoch, AdvantageNorm, Learner, Objective, UpdateSettings, UpdateStats,
+};
 use crate::train::batch::TrainingBatch;
 use candle_core::{Device, Result, Tensor};
 use flat_adam::{clip_grad_norm, FlatAdam};
@@ -296,23 +297,11 @@ impl<'s> FusedUpdate<'s> {
                 stats.minibatch_steps += 1;
             }
             let epoch_kl = epoch_kl_sum / epoch_kl_count.max(1) as f64;
-            if settings.target_kl.is_some_and(|target| epoch_kl > target) {
+            if end_epoch(settings, epoch, epoch_kl, kl_beta) {
                 break;
             }
-            if let Objective::KlPenalty { d_targ } = settings.objective {
-                if epoch + 1 == settings.epochs {
-                    *kl_beta = loss::adapt_kl_beta(*kl_beta, epoch_kl, d_targ);
-                }
-            }
         }
-        let steps = stats.minibatch_steps.max(1) as f64;
-        stats.policy_loss /= steps;
-        stats.value_loss /= steps;
-        stats.entropy /= steps;
-        stats.approx_kl /= steps;
-        stats.clipfrac /= steps;
-        stats.grad_norm /= steps;
-        stats.explained_variance = f64::from(explained_variance(&batch.old_values, &batch.returns));
+        stats.finish(batch);
         stats
     }
 
