@@ -48,9 +48,15 @@ struct BenchArgs {
 }
 
 fn bench(args: BenchArgs) -> ExitCode {
-    let report = serde_json::from_str(&args.spec)
-        .map_err(|e| format!("--spec is not a valid bench spec: {e}"))
-        .and_then(|spec| actor::bench::measure(&spec).map_err(|e| e.to_string()))
+    let spec = match serde_json::from_str(&args.spec) {
+        Ok(spec) => spec,
+        Err(e) => {
+            eprintln!("error: actor bench: --spec is not a valid bench spec: {e}");
+            return ExitCode::from(2);
+        }
+    };
+    let report = actor::bench::measure(&spec)
+        .map_err(|e| e.to_string())
         .and_then(|report| serde_json::to_string(&report).map_err(|e| e.to_string()));
     match report {
         Ok(json) => {

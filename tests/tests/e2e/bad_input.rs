@@ -282,6 +282,16 @@ fn actor_unknown_env() {
     );
 }
 
+/// `actor bench` with a malformed spec is refused with the reason, exit 2, and measures nothing.
+#[test]
+fn actor_bench_malformed_spec() {
+    assert_actor_rejected(
+        &["bench", "--spec", "{\"seed\": 1}"],
+        "not a valid bench spec",
+    );
+    assert_actor_rejected(&["bench"], "--spec");
+}
+
 /// An actor whose learner never appears gives up after its connect timeout, naming the service.
 #[test]
 fn actor_without_learner_times_out() {
