@@ -180,10 +180,30 @@ fn stopped_halfway_and_resumed_matches_a_straight_run() {
 /// actor, none of them from the killed process after its death.
 #[test]
 fn actor_killed_mid_rollout_is_replaced() {
+    let metrics = actor_killed_mid_rollout(&[]);
+    assert!(metrics.iter().all(|m| m["system/policy_lag"] == 0.0));
+}
+
+/// The same with pipelined collection and four environments per actor: the replacement is
+/// handed the batch in flight, and no iteration trains on a partial or stale set.
+#[test]
+fn actor_killed_mid_rollout_is_replaced_when_pipelined() {
+    let metrics = actor_killed_mid_rollout(&["--policy-lag", "1", "--envs-per-actor", "4"]);
+    let lags: Vec<f64> = metrics
+        .iter()
+        .map(|m| m["system/policy_lag"].as_f64().unwrap())
+        .collect();
+    assert_eq!(lags[0], 0.0, "the first batch is collected with θ_0 itself");
+    assert!(lags[1..].iter().all(|&lag| lag == 1.0), "{lags:?}");
+}
+
+/// Kill actor 1 while it collects; returns the run's metrics after checking the replacement.
+fn actor_killed_mid_rollout(extra: &[&str]) -> Vec<serde_json::Value> {
     let run_id = run_id("kill");
     let dir = scratch_dir();
     let run_dir = dir.join("run");
-    let args = learner_args(&run_id, run_dir.to_str().unwrap(), "61440");
+    let mut args = learner_args(&run_id, run_dir.to_str().unwrap(), "61440");
+    args.extend(extra);
     let (child, out, err) = spawn_logged(&learner_bin(), &args, &dir, "learner");
     wait_for_line(&err, "iteration=3 ", Duration::from_secs(60));
     let victim = actor_pid(&run_id, 1).expect("actor 1 runs");
@@ -250,6 +270,7 @@ fn actor_killed_mid_rollout_is_replaced() {
     );
     assert_no_leftovers(&run_id);
     let _ = std::fs::remove_dir_all(&dir);
+    metrics
 }
 
 /// A stopped (SIGSTOP) actor is detected by the batch deadline, killed and replaced.
