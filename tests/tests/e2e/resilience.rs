@@ -59,8 +59,11 @@ fn last_metrics(run_dir: &Path) -> serde_json::Value {
     read_metrics(run_dir).pop().expect("at least one iteration")
 }
 
-/// Steps of the runs a resumed run is compared with: 20 iterations of 2 × 1024 steps.
-const RESUME_STEPS: &str = "40960";
+/// Steps of the runs a resumed run is compared with: 50 iterations of 2 × 1024 steps.
+const RESUME_STEPS: &str = "102400";
+/// Iterations of a run of `RESUME_STEPS` (N·T = 2048): enough that a signal sent a few
+/// iterations in lands long before the (fast) learner finishes.
+const RESUME_ITERATIONS: usize = 50;
 
 /// The run directory of `learner_args(.., RESUME_STEPS)` trained straight through, once per
 /// test binary: what an interrupted and resumed run with the same seed must reproduce.
@@ -169,7 +172,7 @@ fn stopped_halfway_and_resumed_matches_a_straight_run() {
         "{}",
         second.stderr
     );
-    assert_eq!(read_metrics(&run_dir).len(), 20);
+    assert_eq!(read_metrics(&run_dir).len(), RESUME_ITERATIONS);
     assert_same_checkpoint(straight, &run_dir);
     assert_no_leftovers(&run_id);
     let _ = std::fs::remove_dir_all(&dir);
@@ -202,7 +205,7 @@ fn actor_killed_mid_rollout(extra: &[&str]) -> Vec<serde_json::Value> {
     let run_id = run_id("kill");
     let dir = scratch_dir();
     let run_dir = dir.join("run");
-    let mut args = learner_args(&run_id, run_dir.to_str().unwrap(), "61440");
+    let mut args = learner_args(&run_id, run_dir.to_str().unwrap(), "204800");
     args.extend(extra);
     let (child, out, err) = spawn_logged(&learner_bin(), &args, &dir, "learner");
     wait_for_line(&err, "iteration=3 ", Duration::from_secs(60));
@@ -233,7 +236,7 @@ fn actor_killed_mid_rollout(extra: &[&str]) -> Vec<serde_json::Value> {
 
     let metrics = read_metrics(&run_dir);
     let last = metrics.last().unwrap();
-    assert_eq!(last["global_step"], 61440, "the budget was not completed");
+    assert_eq!(last["global_step"], 204800, "the budget was not completed");
     assert!(last["system/actor_restarts"].as_u64().unwrap() >= 1);
     assert_eq!(
         last["system/batches_consumed"].as_u64().unwrap(),
@@ -279,7 +282,7 @@ fn hung_actor_is_replaced() {
     let run_id = run_id("hung");
     let dir = scratch_dir();
     let run_dir = dir.join("run");
-    let mut args = learner_args(&run_id, run_dir.to_str().unwrap(), "40960");
+    let mut args = learner_args(&run_id, run_dir.to_str().unwrap(), "204800");
     args.extend(["--batch-timeout-s", "2"]);
     let (child, out, err) = spawn_logged(&learner_bin(), &args, &dir, "learner");
     wait_for_line(&err, "iteration=2 ", Duration::from_secs(60));
@@ -296,7 +299,7 @@ fn hung_actor_is_replaced() {
         "{}",
         finished.stderr
     );
-    assert_eq!(last_metrics(&run_dir)["global_step"], 40960);
+    assert_eq!(last_metrics(&run_dir)["global_step"], 204800);
     assert_no_leftovers(&run_id);
     let _ = std::fs::remove_dir_all(&dir);
 }
@@ -433,8 +436,10 @@ fn external_actors_as_systemd_starts_them() {
     wait_for_line(&err, "actor admitted actor=0", Duration::from_secs(60));
     let (dup, dup_out, dup_err) =
         spawn_logged(&actor_bin(), &actor_args("0"), &dir, "actor0-duplicate");
-    let (a1, a1_out, a1_err) = spawn_logged(&actor_bin(), &actor_args("1"), &dir, "actor1");
+    // Actor 1 only after the duplicate is judged: until then the run waits for its second actor,
+    // so it cannot end before the duplicate says hello, however fast it trains.
     let dup = wait_with_timeout(dup, Duration::from_secs(60), &dup_out, &dup_err);
+    let (a1, a1_out, a1_err) = spawn_logged(&actor_bin(), &actor_args("1"), &dir, "actor1");
     assert!(
         !dup.status.success(),
         "the duplicate actor was not refused:\n{}",
@@ -519,7 +524,10 @@ fn external_run_survives_a_learner_crash() {
             actor.stderr
         );
     }
-    assert_eq!(last_metrics(&run_dir)["global_step"], 40960);
+    assert_eq!(
+        last_metrics(&run_dir)["global_step"],
+        RESUME_STEPS.parse::<u64>().unwrap()
+    );
     assert_same_checkpoint(straight, &run_dir);
     assert_no_leftovers(&run_id);
     let _ = std::fs::remove_dir_all(&dir);
@@ -534,7 +542,7 @@ fn external_actor_crash_and_restart() {
     let run_id = run_id("ext-actor");
     let dir = scratch_dir();
     let run_dir = dir.join("run");
-    let mut args = learner_args(&run_id, run_dir.to_str().unwrap(), "40960");
+    let mut args = learner_args(&run_id, run_dir.to_str().unwrap(), "204800");
     args.extend(["--external", "--batch-timeout-s", "20"]);
     let actor_args = |id: &'static str| unit_actor_args(&run_id, id);
     let (learner, out, err) = spawn_logged(&learner_bin(), &args, &dir, "learner");
@@ -565,7 +573,7 @@ fn external_actor_crash_and_restart() {
     );
     assert_actor_exits_cleanly(a1, &[]);
     let metrics = read_metrics(&run_dir);
-    assert_eq!(metrics.last().unwrap()["global_step"], 40960);
+    assert_eq!(metrics.last().unwrap()["global_step"], 204800);
     let pids: std::collections::BTreeSet<u64> = metrics
         .iter()
         .map(|m| m["system/actor_pids"][0].as_u64().unwrap())
@@ -584,7 +592,7 @@ fn external_hung_actor_is_killed_and_replaced() {
     let run_id = run_id("ext-hung");
     let dir = scratch_dir();
     let run_dir = dir.join("run");
-    let mut args = learner_args(&run_id, run_dir.to_str().unwrap(), "20480");
+    let mut args = learner_args(&run_id, run_dir.to_str().unwrap(), "102400");
     args.extend(["--external", "--batch-timeout-s", "3"]);
     let (learner, out, err) = spawn_logged(&learner_bin(), &args, &dir, "learner");
     let (hung, hung_out, hung_err) =
@@ -623,7 +631,7 @@ fn external_hung_actor_is_killed_and_replaced() {
     for actor in [a0, a1] {
         assert_actor_exits_cleanly(actor, &[]);
     }
-    assert_eq!(last_metrics(&run_dir)["global_step"], 20480);
+    assert_eq!(last_metrics(&run_dir)["global_step"], 102400);
     assert_no_leftovers(&run_id);
     let _ = std::fs::remove_dir_all(&dir);
 }
@@ -662,7 +670,7 @@ fn auto_resume_starts_then_continues_the_run() {
         "{}",
         second.stderr
     );
-    assert_eq!(read_metrics(&run_dir).len(), 20);
+    assert_eq!(read_metrics(&run_dir).len(), RESUME_ITERATIONS);
     assert_same_checkpoint(straight, &run_dir);
     assert_no_leftovers(&run_id);
     let _ = std::fs::remove_dir_all(&dir);
@@ -687,7 +695,7 @@ fn learner_killed_then_resumed_finishes() {
     assert!(!killed.status.success());
     let before = read_metrics(&run_dir).len();
     assert!(
-        (6..20).contains(&before),
+        (6..RESUME_ITERATIONS).contains(&before),
         "{before} iterations before the kill"
     );
 
@@ -710,10 +718,10 @@ fn learner_killed_then_resumed_finishes() {
     );
     let metrics = read_metrics(&run_dir);
     let last = metrics.last().unwrap();
-    assert_eq!(last["global_step"], 40960);
-    assert_eq!(last["iteration"], 19);
+    assert_eq!(last["global_step"], RESUME_STEPS.parse::<u64>().unwrap());
+    assert_eq!(last["iteration"], RESUME_ITERATIONS as u64 - 1);
     // Every iteration index up to the end appears, the ones after the checkpoint twice at most.
-    for i in 0..20u64 {
+    for i in 0..RESUME_ITERATIONS as u64 {
         assert!(
             metrics.iter().any(|m| m["iteration"] == i),
             "iteration {i} missing"
