@@ -17,7 +17,7 @@ fn nan_batch_is_discarded_and_counted() {
         "--actors",
         "1",
         "--total-steps",
-        "20480",
+        "102400",
         "--run-id",
         &run_id,
         "--run-dir",
@@ -86,7 +86,7 @@ fn nan_batch_is_discarded_and_counted() {
     let finished = wait_with_timeout(learner, Duration::from_secs(120), &out, &err);
     assert!(finished.status.success(), "{}", finished.stderr);
     let last = read_metrics(&run_dir).pop().unwrap();
-    assert_eq!(last["global_step"], 20480);
+    assert_eq!(last["global_step"], 102400);
     assert!(
         last["system/batches_discarded"].as_u64().unwrap() >= 1,
         "{last}"
