@@ -189,8 +189,9 @@ impl PendulumSwingup {
             .expect("the pendulum multibody exists")
     }
 
-    /// `(x, ẋ, θ, θ̇)`: the joint positions and velocities (PyBullet reads `getJointState`).
-    fn joint_state(&self) -> (Real, Real, Real, Real) {
+    /// `(x, ẋ, θ, θ̇)`: the joint positions and velocities (PyBullet reads `getJointState`); θ
+    /// unwrapped, 0 upright.
+    pub fn joint_state(&self) -> (Real, Real, Real, Real) {
         let mb = self.multibody();
         let qd = mb.generalized_velocity();
         let theta = mb.link(POLE_LINK).expect("pole link").joint.coords()[HINGE_AXIS];
@@ -201,8 +202,16 @@ impl PendulumSwingup {
         (x, qd[0], theta, qd[1])
     }
 
-    /// Sets the joint state exactly (independent of the previous state) and moves the bodies.
-    fn set_state(&mut self, x: Real, xd: Real, theta: Real, thetad: Real) {
+    /// Forces the joint state `(x, ẋ, θ, θ̇)` (the coordinates of [`Self::joint_state`], which
+    /// reads it back exactly) independent of the previous state, and moves the bodies there; as
+    /// PyBullet's `reset_current_position` on the slider and the hinge, this is how both engines
+    /// start from the same state (`learner trajectory`). The step count is left alone. The values
+    /// must be finite (a non-finite one ends the next step as `non_finite`).
+    ///
+    /// Exact on a fresh env (`new`): on a used one rapier still holds the joint velocities of the
+    /// last step in private caches its next step's Coriolis terms read, so that step differs
+    /// slightly (measured: 2e-3 rad/s in θ̇).
+    pub fn set_state(&mut self, x: Real, xd: Real, theta: Real, thetad: Real) {
         if self.hold_cart {
             self.world
                 .set_multibody_state(self.multibody, &[theta], &[thetad]);
@@ -692,6 +701,27 @@ mod tests {
             assert!(r.terminated && r.non_finite, "{bad}: {r:?}");
             assert!(obs.iter().all(|o| o.is_finite()));
         }
+    }
+
+    /// Invariant: a forced state reads back exactly, and stepping from it is deterministic: two
+    /// fresh envs forced to the same state follow the same trajectory bit for bit; another
+    /// state gives another trajectory.
+    #[test]
+    fn forced_state_reads_back_and_steps_deterministically() {
+        let state = (0.3, -0.7, 2.5, 1.25);
+        let actions = || (0..300).map(|t| (t as f32 * 0.05).sin());
+        let forced = |(x, xd, theta, thetad): (Real, Real, Real, Real)| {
+            let mut env = PendulumSwingup::new();
+            env.set_state(x, xd, theta, thetad);
+            assert_eq!(env.joint_state(), (x, xd, theta, thetad));
+            run(&mut env, actions())
+        };
+        let expected = forced(state);
+        assert_eq!(forced(state), expected);
+        assert_ne!(
+            forced((state.0, state.1, state.2 + 0.01, state.3)),
+            expected
+        );
     }
 
     /// Invariant: `make` builds this env with the right id and dimensions.

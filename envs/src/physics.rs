@@ -245,6 +245,25 @@ impl World {
         mb.generalized_velocity_mut().copy_from_slice(velocities);
         mb.forward_kinematics(&self.bodies, true);
         place_link_bodies(mb, &mut self.bodies);
+        // NOTE: rapier's next step reads the links' rigid-body velocities (its Coriolis and
+        // centripetal terms) before it writes them from q̇, so they are set to J·q̇ here: without
+        // it a forced state's first step would use the velocities of before (zero in a fresh
+        // world). With zero velocities, as every reset sets, this writes the zeros already there.
+        let num_links = mb.num_links();
+        for link_id in 0..num_links {
+            let (v, w) = self.link_velocity(index, link_id);
+            let Some(link) = self
+                .multibody_joints
+                .get_multibody(index)
+                .and_then(|mb| mb.link(link_id))
+            else {
+                continue;
+            };
+            let handle = link.rigid_body_handle();
+            let rb = &mut self.bodies[handle];
+            rb.set_linvel(v, false);
+            rb.set_angvel(w, false);
+        }
     }
 
     /// The world-frame COM linear velocity and angular velocity of a body, current after the

@@ -160,6 +160,30 @@ impl Ant {
         self.sim.torso_pose()
     }
 
+    /// Starts a new episode exactly as [`Env::reset`] does, with the joint angles `q` (action
+    /// order, Bullet's coordinates, zero velocities) in place of the random draw: the way to
+    /// start both engines from the same state (`learner trajectory`). Writes the first
+    /// observation.
+    pub fn reset_with_joints(&mut self, q: &[Real; ACT_DIM], obs: &mut [f32]) {
+        // NOTE: every episode starts in a freshly built world, so it depends only on the reset's
+        // random draws and the actions: nothing of the last episode carries over (contact
+        // warm-start impulses, a non-finite state), and replaying an episode's actions in a new
+        // env reproduces it bit for bit, which exact resume relies on (`rollout::Collector`).
+        // Building costs ~0.1 ms, once per episode.
+        *self = Self::with_config(self.config);
+        self.sim
+            .set_state(Pose::from_translation(Vector::new(0.0, 0.0, INITIAL_Z)), q);
+        self.steps = 0;
+        self.feet_contact = [0.0; 4];
+        self.terms = [0.0; 5];
+        let s = self.sim.state();
+        self.potential = s.potential();
+        let mut first = [0.0f32; OBS_DIM];
+        write_obs(&s, &self.feet_contact, &mut first);
+        self.last_obs = first;
+        obs[..OBS_DIM].copy_from_slice(&first);
+    }
+
     fn non_finite_result(&mut self, obs: &mut [f32]) -> StepResult {
         obs[..OBS_DIM].copy_from_slice(&self.last_obs);
         self.terms = [0.0; 5];
@@ -178,27 +202,11 @@ impl Env for Ant {
     }
 
     fn reset(&mut self, rng: &mut Rng, obs: &mut [f32]) {
-        // NOTE: every episode starts in a freshly built world, so it depends only on the reset's
-        // random draws and the actions: nothing of the last episode carries over (contact
-        // warm-start impulses, a non-finite state), and replaying an episode's actions in a new
-        // env reproduces it bit for bit, which exact resume relies on (`rollout::Collector`).
-        // Building costs ~0.1 ms, once per episode.
-        *self = Self::with_config(self.config);
         let mut q = [0.0; ACT_DIM];
         for qj in &mut q {
             *qj = rng.uniform_range(-0.1, 0.1) as Real;
         }
-        self.sim
-            .set_state(Pose::from_translation(Vector::new(0.0, 0.0, INITIAL_Z)), &q);
-        self.steps = 0;
-        self.feet_contact = [0.0; 4];
-        self.terms = [0.0; 5];
-        let s = self.sim.state();
-        self.potential = s.potential();
-        let mut first = [0.0f32; OBS_DIM];
-        write_obs(&s, &self.feet_contact, &mut first);
-        self.last_obs = first;
-        obs[..OBS_DIM].copy_from_slice(&first);
+        self.reset_with_joints(&q, obs);
     }
 
     fn step(&mut self, action: &[f32], obs: &mut [f32]) -> StepResult {

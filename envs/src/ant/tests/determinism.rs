@@ -29,6 +29,42 @@ fn same_seed_same_trajectory() {
     assert_ne!(episode(&mut used, 43), fresh);
 }
 
+/// Invariant: `reset_with_joints` is `reset` with the joint draw given: the joint angles read
+/// back exactly, and the episode equals, bit for bit, the one a seed whose draws are those
+/// angles gives; other angles give another episode.
+#[test]
+fn reset_with_joints_is_reset_with_given_draws() {
+    let mut rng = Rng::new(42);
+    let mut q = [0.0; ACT_DIM];
+    for qj in &mut q {
+        *qj = rng.uniform_range(-0.1, 0.1) as Real;
+    }
+    let episode = |env: &mut Ant, start: &dyn Fn(&mut Ant, &mut [f32])| {
+        let mut obs = [0.0f32; OBS_DIM];
+        start(env, &mut obs);
+        let mut traj = vec![(obs, 0.0f32)];
+        for t in 0..200 {
+            let r = env.step(&bang_bang(t), &mut obs);
+            traj.push((obs, r.reward));
+        }
+        traj
+    };
+    let seeded = episode(&mut Ant::new(), &|env, obs| {
+        env.reset(&mut Rng::new(42), obs)
+    });
+    let mut env = Ant::new();
+    let forced = episode(&mut env, &|env, obs| {
+        env.reset_with_joints(&q, obs);
+        assert_eq!(env.joint_positions(), q);
+        assert_eq!(env.steps(), 0);
+    });
+    assert_eq!(forced, seeded);
+    let mut other = q;
+    other[1] += 0.01;
+    let moved = episode(&mut env, &|env, obs| env.reset_with_joints(&other, obs));
+    assert_ne!(moved, seeded);
+}
+
 /// FNV-1a (64-bit) over 32-bit words: a fingerprint of a trajectory's exact floats.
 struct Fnv(u64);
 
