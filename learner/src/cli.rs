@@ -1,6 +1,7 @@
 //! The `learner` command line.
 //!
-//! `learner [TRAIN FLAGS]` trains; the subcommands `names`, `bench` and `eval` do the rest. The
+//! `learner [TRAIN FLAGS]` trains; the subcommands `names`, `bench`, `eval` and `trajectory` do
+//! the rest. The
 //! train flags are the config's fields in kebab-case (`ppo.minibatch_size` is `--minibatch-size`),
 //! with SB3's and CleanRL's names as aliases (`--batch-size`, `--n-steps`, `--clip-range`). Every
 //! one is optional: only the flags given override the preset and the config file
@@ -52,6 +53,24 @@ pub enum Command {
     Bench(BenchArgs),
     /// Run a trained policy without exploration noise and report its returns.
     Eval(EvalArgs),
+    /// Run an environment open-loop from a forced state; one JSON line per step.
+    Trajectory(TrajectoryArgs),
+}
+
+/// Arguments of `learner trajectory` (checked by [`crate::tools::trajectory`], so a bad value
+/// gets a message naming it).
+#[derive(Debug, Clone, PartialEq, Args)]
+pub struct TrajectoryArgs {
+    /// The environment: pendulum-swingup or ant.
+    #[arg(long)]
+    pub env: String,
+    /// The forced start, comma-separated: pendulum-swingup x,xdot,theta,thetadot; ant the 8
+    /// joint angles in action order (torso at its reset pose, at rest).
+    #[arg(long, allow_hyphen_values = true)]
+    pub state: String,
+    /// One action per line, comma-separated for several dimensions.
+    #[arg(long, value_name = "FILE")]
+    pub actions: PathBuf,
 }
 
 /// Arguments of `learner bench`.
@@ -270,6 +289,23 @@ mod tests {
                 seed: 3,
                 render: Some("a.png".into()),
                 frames: 4
+            }))
+        );
+        assert_eq!(
+            parse(&[
+                "trajectory",
+                "--env",
+                "ant",
+                "--state",
+                "-0.1,0",
+                "--actions",
+                "a.txt"
+            ])
+            .command,
+            Some(Command::Trajectory(TrajectoryArgs {
+                env: "ant".into(),
+                state: "-0.1,0".into(),
+                actions: "a.txt".into()
             }))
         );
         assert_eq!(

@@ -41,6 +41,15 @@ fn main() -> ExitCode {
             }
             Err(e) => fail(&format!("eval failed: {e}")),
         },
+        Some(Command::Trajectory(args)) => {
+            match learner::tools::trajectory::run(&args, &mut std::io::stdout().lock()) {
+                Ok(()) => ExitCode::SUCCESS,
+                Err(e) => {
+                    eprintln!("error: {e}");
+                    ExitCode::from(2)
+                }
+            }
+        }
         None => train_command(&cli),
     }
 }

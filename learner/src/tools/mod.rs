@@ -3,7 +3,10 @@
 //! - [`bench`]: `learner bench`, the throughput of every stage beside its baseline.
 //! - [`eval`]: `learner eval`, a checkpoint's deterministic policy in-process.
 //! - [`render`]: the film strip of an evaluated episode, as a PNG.
+//! - [`trajectory`]: `learner trajectory`, an env open-loop from a forced state, for
+//!   cross-engine checks (`tools/pybullet-check/`).
 
 pub mod bench;
 pub mod eval;
 pub mod render;
+pub mod trajectory;

@@ -1,0 +1,152 @@
+"""Cross-engine check: our rapier environments against PyBullet 3.2.7 (see README.md).
+
+    python check.py trajectories [--learner PATH] [--steps N]
+
+Runs both engines open-loop from the same forced states under the same action sequences and
+prints, per case, each state variable's max |Δ| and the first steps where |Δθ| > 0.01 and > 0.1
+(for the Ant, θ is the largest joint-angle difference). Our side runs through
+`learner trajectory`.
+"""
+
+import argparse
+import json
+import math
+import os
+import subprocess
+import sys
+import tempfile
+
+import numpy as np
+
+import pybullet_shim
+
+PENDULUM_VARS = ["x", "xdot", "theta", "thetadot"]
+ANT_VARS = ["torso_x", "torso_y", "torso_z", "roll", "pitch", "yaw"] + [
+    f"q{j}" for j in range(8)
+]
+
+
+def action_sequences(dim, steps, seed):
+    """The open-loop sequences, each a (steps, dim) array."""
+    t = np.arange(steps)[:, None]
+    phase = np.arange(dim)[None, :] * (math.pi / 4)
+    rng = np.random.default_rng(seed)
+    return {
+        "sine": 0.8 * np.sin(2 * math.pi * t / 60 + phase),
+        "bang-bang": np.where((t // 25 + np.arange(dim)[None, :]) % 2 == 0, 1.0, -1.0),
+        "uniform-random": rng.uniform(-1.0, 1.0, size=(steps, dim)),
+        "into-limit": np.ones((steps, dim)),
+    }
+
+
+def ours(learner, env, state, actions):
+    """Our trajectory: a list of per-step state vectors, step 0 the forced state."""
+    with tempfile.NamedTemporaryFile("w", suffix=".txt", delete=False) as f:
+        for a in actions:
+            f.write(",".join(repr(float(np.float32(v))) for v in a) + "\n")
+        path = f.name
+    try:
+        out = subprocess.run(
+            [learner, "trajectory", "--env", env, "--state", ",".join(map(repr, state)),
+             "--actions", path],
+            check=True, capture_output=True, text=True,
+        ).stdout
+    finally:
+        os.unlink(path)
+    rows = []
+    for line in out.splitlines():
+        s = json.loads(line)["state"]
+        if env == "pendulum-swingup":
+            rows.append([s[k] for k in PENDULUM_VARS])
+        else:
+            rows.append(list(s["torso_pos"]) + list(s["torso_rpy"]) + list(s["q"]))
+    return np.array(rows)
+
+
+def pybullet_state(env_name, env):
+    import pybullet as p
+
+    if env_name == "pendulum-swingup":
+        x, xd = env.robot.slider.current_position()
+        th, thd = env.robot.j1.current_position()
+        return [x, xd, th, thd]
+    pose = env.robot.robot_body.pose()
+    rpy = p.getEulerFromQuaternion(pose.orientation())
+    q = [j.current_position()[0] for j in env.robot.ordered_joints]
+    return list(pose.xyz()) + list(rpy) + q
+
+
+def theirs(env_name, state, actions):
+    env = pybullet_shim.make(env_name)
+    env.seed(0)
+    env.reset()
+    if env_name == "pendulum-swingup":
+        env.robot.slider.reset_current_position(state[0], state[1])
+        env.robot.j1.reset_current_position(state[2], state[3])
+    else:
+        for joint, q in zip(env.robot.ordered_joints, state):
+            joint.reset_current_position(q, 0.0)
+        # The potential of the forced pose, so the first step's progress is as ours.
+        env.robot.calc_state()
+        env.potential = env.robot.calc_potential()
+    rows = [pybullet_state(env_name, env)]
+    for a in actions:
+        _, _, done, _ = env.step(np.asarray(a, dtype=np.float32))
+        rows.append(pybullet_state(env_name, env))
+        if done:
+            break
+    env.close()
+    return np.array(rows)
+
+
+def first_above(delta, limit):
+    idx = np.nonzero(delta > limit)[0]
+    return int(idx[0]) if idx.size else None
+
+
+def cases(steps):
+    pend = [
+        ("hanging", [0.0, 0.0, 3.1415 + 0.05, 0.0]),
+        ("swinging", [0.2, -0.5, 2.0, 1.5]),
+    ]
+    rng = np.random.default_rng(7)
+    ant = [("reset-like", [float(v) for v in rng.uniform(-0.1, 0.1, 8)])]
+    for name, state in pend:
+        for seq, acts in action_sequences(1, steps, 1).items():
+            yield "pendulum-swingup", f"{name}/{seq}", state, acts
+    for name, state in ant:
+        for seq, acts in action_sequences(8, steps, 2).items():
+            yield "ant", f"{name}/{seq}", state, acts
+
+
+def trajectories(args):
+    print(f"| env | case | steps | first |Δθ|>0.01 | first |Δθ|>0.1 | max |Δ| per variable |")
+    print("|---|---|---|---|---|---|")
+    for env, name, state, acts in cases(args.steps):
+        a = ours(args.learner, env, state, acts)
+        b = theirs(env, state, acts)
+        n = min(len(a), len(b))
+        d = np.abs(a[:n] - b[:n])
+        names = PENDULUM_VARS if env == "pendulum-swingup" else ANT_VARS
+        theta = d[:, 2] if env == "pendulum-swingup" else d[:, 6:].max(axis=1)
+        maxes = ", ".join(f"{k} {v:.3g}" for k, v in zip(names, d.max(axis=0)))
+        ends = "" if len(a) == len(b) else f" (ours {len(a) - 1}, PyBullet {len(b) - 1})"
+        print(f"| {env} | {name} | {n - 1}{ends} | {first_above(theta, 0.01)} | "
+              f"{first_above(theta, 0.1)} | {maxes} |")
+        sys.stdout.flush()
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = parser.add_subparsers(dest="command", required=True)
+    t = sub.add_parser("trajectories", help="both engines open-loop from forced states")
+    t.add_argument("--learner", default="target/release/learner",
+                   help="the learner binary (default: %(default)s)")
+    t.add_argument("--steps", type=int, default=400)
+    args = parser.parse_args()
+    if args.command == "trajectories":
+        trajectories(args)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,35 @@
+"""Loads PyBullet's env classes under gym 0.26 without running `pybullet_envs/__init__.py`.
+
+That `__init__` registers the envs through `registry.env_specs`, which gym 0.26 no longer has
+(its registry is a plain dict), so importing the package fails. The env classes themselves work:
+a bare package object whose `__path__` is the installed directory lets their submodules import.
+"""
+
+import importlib
+import importlib.util
+import sys
+import types
+
+
+def _bare_package(name):
+    if name in sys.modules:
+        return sys.modules[name]
+    spec = importlib.util.find_spec(name)
+    if spec is None or not spec.submodule_search_locations:
+        raise ImportError(f"{name} is not installed (pip install -r requirements.txt)")
+    package = types.ModuleType(name)
+    package.__path__ = list(spec.submodule_search_locations)
+    sys.modules[name] = package
+    return package
+
+
+def make(env_name):
+    """A fresh env with the old gym API: seed(s), reset() -> obs, step(a) -> (obs, r, done, info)."""
+    _bare_package("pybullet_envs")
+    if env_name == "pendulum-swingup":
+        module = importlib.import_module("pybullet_envs.gym_pendulum_envs")
+        return module.InvertedPendulumSwingupBulletEnv()
+    if env_name == "ant":
+        module = importlib.import_module("pybullet_envs.gym_locomotion_envs")
+        return module.AntBulletEnv()
+    raise ValueError(f"unknown environment {env_name!r}")
