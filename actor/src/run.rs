@@ -382,6 +382,10 @@ fn take_restore(
     }
 }
 
+/// How long another process may hold this actor's id, while this one waits for admission,
+/// before this one counts as a duplicate: four hello repeats at the default liveness interval.
+const DUPLICATE_GRACE: Duration = Duration::from_secs(2);
+
 /// Block (WaitSet) until weights arrive, a stop, a signal, or the learner's death.
 fn wait_for_weights(
     opts: &ActorOptions,
@@ -401,9 +405,26 @@ fn wait_for_weights(
     let tick_guard = waitset
         .attach_interval(opts.liveness_interval)
         .map_err(|e| TransportError::new("waitset interval", e))?;
+    // When another process was first seen holding this id while this one waited for admission.
+    let mut held_by_another_since: Option<Instant> = None;
     loop {
-        if let Some(next) = receive_latest_weights(opts, names, ports, last_batch)? {
-            return Ok(next);
+        match receive_latest_weights(opts, names, ports, last_batch) {
+            Ok(Some(next)) => return Ok(next),
+            Ok(None) => {}
+            // NOTE: weights published before the learner read this hello still name the id's
+            // previous holder (a restarted actor whose predecessor just died): only a holder
+            // that stays for DUPLICATE_GRACE, hellos repeated meanwhile, makes this a duplicate.
+            Err(duplicate @ ActorError::DuplicateId { .. }) if last_batch.is_none() => {
+                let since = *held_by_another_since.get_or_insert_with(Instant::now);
+                if since.elapsed() >= DUPLICATE_GRACE {
+                    return Err(duplicate);
+                }
+                debug!(
+                    actor = opts.actor_id,
+                    "{duplicate}; waiting for the learner to read our hello"
+                );
+            }
+            Err(e) => return Err(e),
         }
         let mut tick = false;
         let mut drained = Ok(0);
