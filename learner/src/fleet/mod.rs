@@ -164,7 +164,6 @@ impl Fleet {
         stop: &AtomicBool,
         counters: &mut Counters,
     ) -> Result<Option<Vec<Received>>, LearnerError> {
-        let weights = work;
         let (env, steps, timeout) = (self.run.env, self.run.steps, self.run.batch_timeout);
         let (batch, version) = (work.header.batch, work.header.policy_version);
         let layout = RolloutLayout::with_envs(env, steps, self.run.envs_per_actor);
@@ -235,7 +234,7 @@ impl Fleet {
             }
             if self.roster_changed {
                 self.roster_changed = false;
-                self.publish(weights)?;
+                self.publish(work)?;
             }
             if last_progress.elapsed() > timeout {
                 let missing: Vec<u32> = (0..self.run.actors as u32)

@@ -357,13 +357,9 @@ impl Run {
             ppo.learning_rate
         };
         let model = state.learner.model(ppo.tanh_mean)?;
-        let payloads: Vec<(RolloutLayout, Vec<f32>)> = rollouts
-            .into_iter()
-            .map(|r| {
-                let envs = self.config.system().envs_per_actor;
-                (RolloutLayout::with_envs(env, steps, envs), r.payload)
-            })
-            .collect();
+        let layout = RolloutLayout::with_envs(env, steps, self.config.system().envs_per_actor);
+        let payloads: Vec<(RolloutLayout, Vec<f32>)> =
+            rollouts.into_iter().map(|r| (layout, r.payload)).collect();
         let batch = batch::assemble(
             &payloads,
             &model,
