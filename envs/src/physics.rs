@@ -194,6 +194,19 @@ impl World {
         self.drag_bodies.last_mut().expect("just pushed").parts = (start, self.drag_parts.len());
     }
 
+    /// Computes every body's mass properties now instead of in the first step.
+    ///
+    /// NOTE: rapier finalizes a body's mass properties (from its colliders and additional mass)
+    /// during its first step, after the drag of that step was computed from them: a fresh
+    /// world forced to a state with velocity would feel no drag in its first step. Irrelevant
+    /// for a start at rest (zero drag either way); call it after building, before forcing such
+    /// a state.
+    pub fn finalize_mass_properties(&mut self) {
+        for (_, rb) in self.bodies.iter_mut() {
+            rb.recompute_mass_properties_from_colliders(&self.colliders);
+        }
+    }
+
     /// Sets a multibody's generalized coordinates and velocities exactly (one value per free DoF,
     /// in assembly order), then runs forward kinematics and moves the link bodies there.
     ///

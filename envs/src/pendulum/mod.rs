@@ -74,6 +74,7 @@ const HINGE_AXIS: usize = 3;
 pub struct PendulumSwingup {
     world: World,
     cart: RigidBodyHandle,
+    pole: RigidBodyHandle,
     multibody: MultibodyIndex,
     /// Limit softness beyond the split threshold: no position correction (ERP 0, CFM 0).
     limit_stop: SpringCoefficients<Real>,
@@ -167,10 +168,12 @@ impl PendulumSwingup {
 
         world.add_drag_body(cart);
         world.add_drag_body(pole);
+        world.finalize_mass_properties();
 
         let mut env = Self {
             world,
             cart,
+            pole,
             multibody,
             limit_stop,
             limit_erp,
@@ -292,9 +295,15 @@ impl Env for PendulumSwingup {
         }
         let force = FORCE_GAIN * a.clamp(-1.0, 1.0);
         self.update_limit_softness(before.0);
-        let cart = self.cart;
+        let (cart, pole, hold_cart, dt) =
+            (self.cart, self.pole, self.hold_cart, self.world.params.dt);
         let finite = self.world.step(1, |bodies| {
             bodies[cart].add_force(Vector::new(force, 0.0, 0.0), false);
+            if !hold_cart {
+                let correction =
+                    explicit_velocity_terms_force(&bodies[cart], &bodies[pole], before, dt);
+                bodies[cart].add_force(Vector::new(correction, 0.0, 0.0), false);
+            }
         });
         let after = self.joint_state();
         let (x, xd, theta, thetad) = after;
@@ -343,6 +352,88 @@ impl Env for PendulumSwingup {
             ),
             capsule(pole, [0.0; 3], POLE_TIP, POLE_RADIUS),
         ]
+    }
+}
+
+/// The extra cart force that makes rapier's step integrate the cart-pole's velocity-product
+/// terms explicitly, as Bullet's `btMultiBody` does, given the user forces already on the bodies
+/// (drag and push) and the joint state `(x, ẋ, θ, θ̇)` at the start of the step.
+///
+/// NOTE: rapier solves the free motion semi-implicitly, `(M + dt·D)·a = Q − c`, where `D` is its
+/// linearization of the Coriolis/centripetal terms (`Multibody::update_mass_matrix`); Bullet
+/// solves `M·a = Q − c`. Chaos makes the difference visible within 20–70 steps of a swinging
+/// pole (`docs/fidelity.md`). For this cart-pole `D` has one entry, `D[x][θ] = −2·m_p·θ̇·s_x`
+/// (`s` the hinge-to-COM vector), so adding `dt·D·a_e` to the cart's force, with `a_e` Bullet's
+/// explicit acceleration, makes rapier's solve return exactly `a_e`. rapier falls back to
+/// `M·a = Q − c` by itself when its implicit result gains more energy than the forces supply
+/// (`free_velocity_energy_guard`); the same test is evaluated here for both candidate forces,
+/// and where the corrected solve would trip it but the uncorrected one trips it too, no
+/// correction is added and rapier's fallback is already Bullet's explicit step. Measured against
+/// PyBullet 3.2.7 (`tools/pybullet-check`): from hanging, max |Δθ| over 400 steps went from 1.08
+/// to 1e-4 rad under a sine push and from 3.2 to 0.01 under bang-bang into the slider limit.
+fn explicit_velocity_terms_force(
+    cart: &RigidBody,
+    pole: &RigidBody,
+    (_, xd, theta, thetad): (Real, Real, Real, Real),
+    dt: Real,
+) -> Real {
+    let (xd, theta, thetad, dt) = (xd as f64, theta as f64, thetad as f64, dt as f64);
+    let (m_cart, m_pole) = (CART_MASS as f64, POLE_MASS as f64);
+    let (com_x, com_z) = (POLE_COM[0] as f64, POLE_COM[2] as f64);
+    let (sin, cos) = theta.sin_cos();
+    // Hinge-to-COM vector (world x, z) and the COM's velocity per unit θ̇.
+    let (s_x, s_z) = (com_x * cos + com_z * sin, -com_x * sin + com_z * cos);
+    let (j_x, j_z) = (s_z, -s_x);
+    let mass = [
+        [m_cart + m_pole, m_pole * j_x],
+        [
+            m_pole * j_x,
+            m_pole * (s_x * s_x + s_z * s_z) + POLE_INERTIA[1] as f64,
+        ],
+    ];
+    // Generalized applied forces (user forces and gravity; the cart's gravity is normal to x).
+    let (f_cart, f_pole, torque) = (cart.user_force(), pole.user_force(), pole.user_torque());
+    let pole_fz = f_pole.z as f64 + m_pole * GRAVITY as f64;
+    let applied = [
+        (f_cart.x + f_pole.x) as f64,
+        f_pole.x as f64 * j_x + pole_fz * j_z + torque.y as f64,
+    ];
+    // Minus the velocity-product terms: the pole's centripetal force along x.
+    let velocity_terms = [m_pole * thetad * thetad * s_x, 0.0];
+    let solve = |m: [[f64; 2]; 2], b: [f64; 2]| {
+        let det = m[0][0] * m[1][1] - m[0][1] * m[1][0];
+        [
+            (m[1][1] * b[0] - m[0][1] * b[1]) / det,
+            (m[0][0] * b[1] - m[1][0] * b[0]) / det,
+        ]
+    };
+    let explicit = solve(mass, [applied[0] + velocity_terms[0], applied[1]]);
+    let coriolis_xtheta = -2.0 * m_pole * thetad * s_x;
+    let correction = dt * coriolis_xtheta * explicit[1];
+
+    // rapier's energy test of its implicit solve with `extra` added to the cart force.
+    let implicit_mass = [
+        [mass[0][0], mass[0][1] + dt * coriolis_xtheta],
+        [mass[1][0], mass[1][1]],
+    ];
+    let v = [xd, thetad];
+    let dot = |a: [f64; 2], b: [f64; 2]| a[0] * b[0] + a[1] * b[1];
+    let mul = |m: [[f64; 2]; 2], a: [f64; 2]| [dot(m[0], a), dot(m[1], a)];
+    let trips_guard = |extra: f64| {
+        let pos_forces = [applied[0] + extra, applied[1]];
+        let forces = [pos_forces[0] + velocity_terms[0], pos_forces[1]];
+        let acc = solve(implicit_mass, forces);
+        let m_acc = mul(mass, acc);
+        let energy_delta = dt * dot(v, m_acc) + 0.5 * dt * dt * dot(acc, m_acc);
+        let work = dt * dot(v, forces) + 0.5 * dt * dt * dot(acc, pos_forces);
+        let margin = 1.0e-2 * 0.5 * dot(v, mul(mass, v)) + 1.0e-8;
+        energy_delta - work - margin > 0.0
+    };
+    let guard_active = dt * xd.abs().max(thetad.abs()) >= 1.0e-3;
+    if guard_active && trips_guard(correction) && trips_guard(0.0) {
+        0.0
+    } else {
+        correction as Real
     }
 }
 

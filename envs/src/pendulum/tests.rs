@@ -460,3 +460,117 @@ fn steps_per_second() {
     let secs = start.elapsed().as_secs_f64();
     println!("pendulum-swingup: {:.0} env steps/s", n as f64 / secs);
 }
+
+/// An independent model of the cart-pole as Bullet's `btMultiBody` steps it, in f64: Lagrangian
+/// mass matrix and velocity terms, the spec's drag at each COM, explicit accelerations
+/// `M·a = Q − c`, then the velocity and position updates, and the slider limit as a unilateral
+/// velocity row built from the position at the start of the step (ERP 0.2 below the split
+/// threshold, a pure stop beyond). Returns `(x, ẋ, θ, θ̇)` after each action.
+fn bullet_reference(start: (f64, f64, f64, f64), actions: &[f32]) -> Vec<(f64, f64, f64, f64)> {
+    let (mc, mp, iyy) = (CART_MASS as f64, POLE_MASS as f64, POLE_INERTIA[1] as f64);
+    let (ca, cb) = (POLE_COM[0] as f64, POLE_COM[2] as f64);
+    let (k, dt, g) = (0.04, DT as f64, GRAVITY as f64);
+    let (mut x, mut xd, mut th, mut thd) = start;
+    let mut out = Vec::with_capacity(actions.len());
+    for &a in actions {
+        let push = FORCE_GAIN as f64 * (a as f64).clamp(-1.0, 1.0);
+        let (sin, cos) = th.sin_cos();
+        // COM offset from the hinge (world x, z) and its derivative in θ.
+        let (sx, sz) = (ca * cos + cb * sin, -ca * sin + cb * cos);
+        let (jx, jz) = (sz, -sx);
+        let m = [
+            [mc + mp, mp * jx],
+            [mp * jx, mp * (sx * sx + sz * sz) + iyy],
+        ];
+        let (vx, vz) = (xd + thd * jx, thd * jz);
+        let speed = (vx * vx + vz * vz).sqrt();
+        let (fx, fz) = (
+            -mp * vx * (k + k * speed),
+            -mp * vz * (k + k * speed) + mp * g,
+        );
+        let q_x = push - mc * xd * (k + k * xd.abs()) + fx + mp * thd * thd * sx;
+        let q_th = fx * jx + fz * jz - iyy * thd * (k + k * thd.abs());
+        let det = m[0][0] * m[1][1] - m[0][1] * m[1][0];
+        let inv = [
+            [m[1][1] / det, -m[0][1] / det],
+            [-m[1][0] / det, m[0][0] / det],
+        ];
+        xd += dt * (inv[0][0] * q_x + inv[0][1] * q_th);
+        thd += dt * (inv[1][0] * q_x + inv[1][1] * q_th);
+        let penetration = x.abs() - X_LIMIT as f64;
+        if penetration > 0.0 {
+            let outward = x.signum();
+            let erp = if penetration < 0.04 { 0.2 } else { 0.0 };
+            let target = -outward * erp * penetration / dt;
+            if outward * xd > outward * target {
+                let impulse = (target - xd) / inv[0][0];
+                xd += inv[0][0] * impulse;
+                thd += inv[1][0] * impulse;
+            }
+        }
+        x += dt * xd;
+        th += dt * thd;
+        out.push((x, xd, th, thd));
+    }
+    out
+}
+
+/// Largest |θ − θ_reference| over a run from `start` under `actions`.
+fn max_theta_error(start: (Real, Real, Real, Real), actions: &[f32]) -> f64 {
+    let mut env = PendulumSwingup::new();
+    env.set_state(start.0, start.1, start.2, start.3);
+    let (x, xd, th, thd) = start;
+    let reference = bullet_reference((x as f64, xd as f64, th as f64, thd as f64), actions);
+    let mut obs = [0.0f32; 5];
+    let mut worst: f64 = 0.0;
+    for (&a, r) in actions.iter().zip(&reference) {
+        env.step(&[a], &mut obs);
+        worst = worst.max((env.joint_state().2 as f64 - r.2).abs());
+    }
+    worst
+}
+
+/// Invariant: the swinging pole follows Bullet's explicit integration of the velocity terms,
+/// not rapier's semi-implicit one: from hanging and from a swinging start, under a smooth push
+/// that reaches the slider limit, θ stays within 2 mrad of the independent model over 400 steps
+/// (rapier's own solve was 1.1 rad off from hanging, 1.3 from swinging; PyBullet itself is
+/// within 1e-4 of this model, `docs/fidelity.md`).
+#[test]
+fn swinging_pole_integrates_velocity_terms_explicitly() {
+    let sine: Vec<f32> = (0..400)
+        .map(|t| 0.8 * (std::f32::consts::TAU * t as f32 / 60.0).sin())
+        .collect();
+    for start in [
+        (0.0, 0.0, THETA0 as Real + 0.05, 0.0),
+        (0.2, -0.5, 2.0, 1.5),
+    ] {
+        let error = max_theta_error(start, &sine);
+        assert!(error < 2e-3, "from {start:?}: max |Δθ| {error} rad");
+    }
+    // Full pushes switching every 25 steps, into the limit: the limit rows too (3.2 rad off
+    // with rapier's own solve; f32 rounding, amplified, leaves about 0.02).
+    let bang_bang: Vec<f32> = (0..400)
+        .map(|t| if (t / 25) % 2 == 0 { 1.0 } else { -1.0 })
+        .collect();
+    let error = max_theta_error((0.0, 0.0, THETA0 as Real + 0.05, 0.0), &bang_bang);
+    assert!(error < 0.05, "bang-bang: max |Δθ| {error} rad");
+}
+
+/// Invariant: a forced state with velocity steps the same in a fresh env as in a used one (a
+/// fresh rapier world used to skip the drag of its first step: its mass properties were only
+/// computed during that step).
+#[test]
+fn forced_state_steps_the_same_in_a_fresh_and_a_used_env() {
+    let state = (0.2, -0.5, 2.0, 1.5);
+    let step_from = |warm: bool| {
+        let mut env = PendulumSwingup::new();
+        let mut obs = [0.0f32; 5];
+        if warm {
+            env.step(&[0.3], &mut obs);
+        }
+        env.set_state(state.0, state.1, state.2, state.3);
+        env.step(&[0.0], &mut obs);
+        env.joint_state()
+    };
+    assert_eq!(step_from(false), step_from(true));
+}
