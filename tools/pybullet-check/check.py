@@ -1,11 +1,21 @@
 """Cross-engine check: our rapier environments against PyBullet 3.2.7 (see README.md).
 
     python check.py trajectories [--learner PATH] [--steps N]
+    python check.py statistics [--learner PATH] [--episodes N]
+    python check.py transfer RUN_DIR... [--learner PATH] [--episodes N] [--seed S] [--no-verify]
 
-Runs both engines open-loop from the same forced states under the same action sequences and
-prints, per case, each state variable's max |Δ| and the first steps where |Δθ| > 0.01 and > 0.1
-(for the Ant, θ is the largest joint-angle difference). Our side runs through
+trajectories: both engines open-loop from the same forced states under the same action
+sequences; prints, per case, each state variable's max |Δ| and the first steps where |Δθ| > 0.01
+and > 0.1 (for the Ant, θ is the largest joint-angle difference). Our side runs through
 `learner trajectory`.
+
+statistics: the Ant's episode statistics (return, length, falls, each reward term summed over
+the episode) under fixed open-loop policies in both engines, mean ± SE, and whether the means
+agree within 2 combined SE (ant_statistics.py).
+
+transfer: trained runs' deterministic policies in PyBullet (numpy forward, policy_np.py) and in
+ours (`learner eval`), side by side, with a check of the numpy forward against ours
+(transfer.py).
 """
 
 import argparse
@@ -139,13 +149,37 @@ def trajectories(args):
 def main():
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest="command", required=True)
+
+    def learner_flag(p):
+        p.add_argument("--learner", default="target/release/learner",
+                       help="the learner binary (default: %(default)s)")
+
     t = sub.add_parser("trajectories", help="both engines open-loop from forced states")
-    t.add_argument("--learner", default="target/release/learner",
-                   help="the learner binary (default: %(default)s)")
+    learner_flag(t)
     t.add_argument("--steps", type=int, default=400)
+    s = sub.add_parser("statistics", help="Ant episode statistics under open-loop policies")
+    learner_flag(s)
+    s.add_argument("--episodes", type=int, default=100, help="per policy per engine")
+    r = sub.add_parser("transfer", help="trained policies evaluated in PyBullet and in ours")
+    learner_flag(r)
+    r.add_argument("run_dirs", nargs="+", metavar="RUN_DIR",
+                   help="run directories with config.toml and checkpoint.safetensors")
+    r.add_argument("--episodes", type=int, default=50, help="per run per engine")
+    r.add_argument("--seed", type=int, default=0,
+                   help="PyBullet episode i: env.seed(seed + i); ours: learner eval --seed")
+    r.add_argument("--no-verify", dest="verify", action="store_false",
+                   help="skip the replay of eval's episode 1 with the numpy policy")
     args = parser.parse_args()
     if args.command == "trajectories":
         trajectories(args)
+    elif args.command == "statistics":
+        import ant_statistics
+
+        ant_statistics.statistics(args)
+    elif args.command == "transfer":
+        import transfer
+
+        transfer.transfer(args)
 
 
 if __name__ == "__main__":

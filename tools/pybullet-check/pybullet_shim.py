@@ -5,8 +5,10 @@ That `__init__` registers the envs through `registry.env_specs`, which gym 0.26 
 a bare package object whose `__path__` is the installed directory lets their submodules import.
 """
 
+import contextlib
 import importlib
 import importlib.util
+import os
 import sys
 import types
 
@@ -33,3 +35,28 @@ def make(env_name):
         module = importlib.import_module("pybullet_envs.gym_locomotion_envs")
         return module.AntBulletEnv()
     raise ValueError(f"unknown environment {env_name!r}")
+
+
+@contextlib.contextmanager
+def silenced_stdout():
+    """Sends file descriptor 1 to /dev/null for the duration: PyBullet's C code prints
+    `argv[0]=` there when it connects (at an env's first `reset()`), into our Markdown output."""
+    sys.stdout.flush()
+    saved = os.dup(1)
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    try:
+        os.dup2(devnull, 1)
+        yield
+    finally:
+        os.dup2(saved, 1)
+        os.close(saved)
+        os.close(devnull)
+
+
+def make_connected(env_name):
+    """`make(env_name)`, connected to its physics server (one `reset()` done) without the
+    connection's stdout chatter."""
+    env = make(env_name)
+    with silenced_stdout():
+        env.reset()
+    return env
