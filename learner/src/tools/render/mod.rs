@@ -181,7 +181,8 @@ mod tests {
 
     /// The strips draw exactly the pixels of the PNGs in testdata/, which the renderer wrote
     /// before it was split into files and its encoder replaced, so neither changed a pixel. A
-    /// deliberate change of the look is recorded by writing these strips over them.
+    /// deliberate change of the look, or of an environment's physics, is recorded by writing
+    /// these strips over them: `UPDATE_FIXTURES=1 cargo test --release -p learner --lib render`.
     #[test]
     fn strips_match_the_reference_images() {
         for env_id in EnvId::ALL {
@@ -191,6 +192,9 @@ mod tests {
                 env!("CARGO_MANIFEST_DIR"),
                 env_id.name()
             );
+            if std::env::var_os("UPDATE_FIXTURES").is_some() {
+                std::fs::write(&path, strip.encode_png().unwrap()).unwrap();
+            }
             let reference = std::fs::read(&path).unwrap_or_else(|e| panic!("{path}: {e}"));
             assert!(
                 raster::decode_png(&reference) == strip,
