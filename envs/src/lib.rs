@@ -13,6 +13,7 @@
 pub mod ant;
 pub mod pendulum;
 pub mod physics;
+pub mod velocity_terms;
 
 use protocol::EnvId;
 use rng::Rng;

@@ -10,6 +10,7 @@ use super::spec::{
     TORSO_MASS, TORSO_RADIUS,
 };
 use crate::physics::{erp_softness, World};
+use crate::velocity_terms::ExplicitVelocityTerms;
 use rapier3d::prelude::*;
 
 /// One ant's rapier world and the handles into it. The env's episode bookkeeping lives in
@@ -20,6 +21,8 @@ pub(super) struct Sim {
     pub(super) floor_collider: ColliderHandle,
     pub(super) multibody: MultibodyIndex,
     pub(super) legs: [Leg; 4],
+    /// Bullet's explicit velocity terms (`None`: rapier's semi-implicit ones, for comparison).
+    pub(super) explicit_terms: Option<ExplicitVelocityTerms>,
 }
 
 /// The multibody links and rigid bodies of one leg (its upper segment is part of the torso body).
@@ -72,12 +75,21 @@ pub(super) fn build_sim(config: &AntConfig) -> Sim {
         world.add_drag_body(leg.thigh);
         world.add_drag_body(leg.foot);
     }
+    world.finalize_mass_properties();
+    let ndofs = world
+        .multibody_joints
+        .get_multibody(multibody)
+        .expect("the ant multibody exists")
+        .ndofs();
     Sim {
         world,
         torso: torso.body,
         floor_collider,
         multibody,
         legs,
+        explicit_terms: config
+            .explicit_velocity_terms
+            .then(|| ExplicitVelocityTerms::new(ndofs)),
     }
 }
 

@@ -36,6 +36,15 @@
 //! - unit ankle axes, i.e. without the ankle-axis quirk (40 episodes): 500–525, 100%, terms
 //!   [1.0, 0.0, −0.107…−0.117, −0.36…−0.39].
 //!
+//! NOTE: Bullet's explicit velocity terms ([`crate::velocity_terms`], [`AntConfig`]'s
+//! `explicit_velocity_terms`), chosen by PyBullet's statistics under open-loop policies
+//! (`tools/pybullet-check/check.py statistics`, 100 episodes each, `docs/fidelity.md`): a trot
+//! (diagonal legs in antiphase) returns 703.5 ± 4.9 in PyBullet, 721.5 ± 2.3 with rapier's
+//! semi-implicit terms (progress 151.3 against 139.0, 3.3 SE off) and 710.8 ± 3.1 with the
+//! explicit ones (progress 144.2, electricity −189.5 against −193.9: within 2 SE); uniform random
+//! actions agree either way (387 / 390 against 386). A constant half push still parts (235 against
+//! 261: the static crouch it ends in settles on other joints' limits).
+//!
 //! NOTE: speed: 6.5k–7.5k env steps/s with uniform random actions in release on one core
 //! (`tests::reports::steps_per_second`; PyBullet's AntBulletEnv-v0 measured on this machine: 1.9k–2.1k;
 //! MuJoCo Ant-v5 ~5k). ~40% of the time is rapier's dense multibody mass matrix (two 14×14

@@ -150,6 +150,9 @@ pub struct AntConfig {
     pub stabilization_iterations: usize,
     /// Warm-start coefficient of the contacts.
     pub warmstart: Real,
+    /// Bullet's explicit velocity-product terms (`crate::velocity_terms`); false: rapier's
+    /// semi-implicit ones.
+    pub explicit_velocity_terms: bool,
 }
 
 impl Default for AntConfig {
@@ -158,6 +161,7 @@ impl Default for AntConfig {
             pgs_iterations: SOLVER_ITERATIONS,
             stabilization_iterations: 0,
             warmstart: 0.0,
+            explicit_velocity_terms: true,
         }
     }
 }

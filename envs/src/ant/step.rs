@@ -15,17 +15,26 @@ impl Sim {
     /// when rapier produced a non-finite state.
     pub(super) fn advance(&mut self, torques: &[Real; ACT_DIM]) -> bool {
         let (legs, torso, multibody) = (self.legs, self.torso, self.multibody);
+        let (gravity, dt) = (self.world.gravity, self.world.params.dt);
+        let mut explicit_terms = self.explicit_terms.take();
         let mut finite = true;
         for _ in 0..SUBSTEPS {
             let before = self.ankle_angles();
             finite = self.world.step_with(1, |bodies, multibodies| {
-                Self::substep_hook(&legs, torso, multibody, torques, bodies, multibodies)
+                Self::substep_hook(&legs, torso, multibody, torques, bodies, multibodies);
+                if let (Some(terms), Some(mb)) = (
+                    explicit_terms.as_mut(),
+                    multibodies.get_multibody(multibody),
+                ) {
+                    terms.apply(mb, bodies, gravity, dt);
+                }
             });
             if !finite {
                 break;
             }
             self.scale_ankle_increments(&before);
         }
+        self.explicit_terms = explicit_terms;
         finite
     }
 
@@ -50,18 +59,20 @@ impl Sim {
             let joint = &mut mb.link_mut(leg.foot_link).expect("foot").joint;
             let q = joint.coords()[HINGE_AXIS];
             joint.apply_displacement(&[(q - q0) * (1.0 / ANKLE_AXIS_LENGTH - 1.0)]);
+        }
+        // The link poses and Jacobians of the corrected coordinates, which the next substep's
+        // drag and explicit velocity terms read before rapier's own forward kinematics runs.
+        mb.forward_kinematics(&self.world.bodies, false);
+        for leg in &self.legs {
             // The feet are leaves: only their poses change. Placing their bodies (flagged, so the
-            // colliders follow) is enough; the next rapier step's forward kinematics refreshes the
-            // multibody's own link poses and Jacobians from the coordinates. Until then only the
-            // drag sees the foot Jacobians of before the correction (a (1 − 1/√2)·q̇·dt rotation).
-            let pose = self.world.bodies[leg.thigh].position()
-                * mb.link(leg.foot_link).expect("foot").joint.body_to_parent();
+            // colliders follow) is enough.
+            let pose = *mb.link(leg.foot_link).expect("foot").local_to_world();
             self.world.bodies[leg.foot].set_position(pose, false);
         }
     }
 
     /// Applies the held torques and the Bullet limit softness for one substep.
-    fn substep_hook(
+    pub(super) fn substep_hook(
         legs: &[Leg; 4],
         torso: RigidBodyHandle,
         multibody: MultibodyIndex,

@@ -84,7 +84,8 @@ impl Fnv {
 /// Invariant: the physics is pinned bit for bit: from a fixed reset seed, 40 zero-action
 /// steps (a fall, so the episode ends and resets) then a fixed pseudo-random action sequence
 /// give exactly the observations, rewards, reward terms and end flags recorded when this
-/// test was written. A refactor that changes any float operation changes the hash.
+/// test was written (last re-recorded for the explicit velocity terms). A refactor that
+/// changes any float operation changes the hash.
 #[test]
 fn trajectory_hash_is_pinned() {
     let mut env = Ant::new();
@@ -121,7 +122,7 @@ fn trajectory_hash_is_pinned() {
     }
     assert!(ends >= 1, "the zero-action start ends an episode");
     assert_eq!(
-        hash.0, 0xd3dc_a2a1_d046_e5aa,
+        hash.0, 0xaf32_a344_293c_f255,
         "trajectory hash {:#018x}",
         hash.0
     );

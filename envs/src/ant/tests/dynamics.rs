@@ -2,6 +2,7 @@
 //! statistics; and stability at full torque and over long runs.
 
 use super::*;
+use crate::velocity_terms::ExplicitVelocityTerms;
 
 /// Invariant: limits are one-sided: a joint outside its range is not pushed back, further
 /// outward motion is blocked (full outward torque moves it by at most a fraction of a degree),
@@ -220,4 +221,92 @@ fn long_random_run_stays_finite() {
             env.reset(&mut rng, &mut obs);
         }
     }
+}
+
+/// Steps one env step (its substeps as `Sim::advance` does) under `torques` and returns the
+/// largest difference, relative to the largest entry, between rapier's free acceleration of a
+/// substep and Bullet's explicit one computed from the state before it.
+fn step_against_explicit(env: &mut Ant, torques: &[Real; ACT_DIM]) -> f64 {
+    let sim = &mut env.sim;
+    let (legs, torso, multibody) = (sim.legs, sim.torso, sim.multibody);
+    let (gravity, dt) = (sim.world.gravity, sim.world.params.dt);
+    let mut terms = sim.explicit_terms.take();
+    let mut reference = ExplicitVelocityTerms::new(14);
+    let mut worst: f64 = 0.0;
+    for _ in 0..SUBSTEPS {
+        let before = sim.ankle_angles();
+        sim.world.step_with(1, |bodies, multibodies| {
+            Sim::substep_hook(&legs, torso, multibody, torques, bodies, multibodies);
+            let mb = multibodies.get_multibody(multibody).unwrap();
+            // The explicit acceleration of this state, from a probe whose forces are discarded.
+            reference.apply(mb, &mut bodies.clone(), gravity, dt);
+            if let Some(terms) = terms.as_mut() {
+                terms.apply(mb, bodies, gravity, dt);
+            }
+        });
+        sim.scale_ankle_increments(&before);
+        let expected = reference.explicit_acceleration();
+        let mb = sim.world.multibody_joints.get_multibody(multibody).unwrap();
+        let error = mb
+            .generalized_acceleration()
+            .iter()
+            .zip(expected.iter())
+            .map(|(a, e)| (*a as f64 - e).abs())
+            .fold(0.0, f64::max);
+        worst = worst.max(error / expected.amax().max(1.0));
+    }
+    sim.explicit_terms = terms;
+    worst
+}
+
+/// Invariant: the ant's free motion is Bullet's explicit `M·a = Q − c(q̇)`, not rapier's
+/// semi-implicit solve: high in the air (no contact), spinning and with every joint moving
+/// inside its range under alternating torques, rapier's acceleration of each substep equals the
+/// explicit one (to f32 rounding), while with the correction off it differs by the `dt·D` term.
+#[test]
+fn free_motion_integrates_velocity_terms_explicitly() {
+    let error_with = |explicit: bool| {
+        let mut env = Ant::with_config(AntConfig {
+            explicit_velocity_terms: explicit,
+            ..AntConfig::default()
+        });
+        env.sim.set_full_state(
+            Pose::from_translation(Vector::new(0.0, 0.0, 20.0)),
+            [Vector::new(0.5, -0.3, 0.0), Vector::new(1.5, -1.0, 2.0)],
+            &[0.1, 0.9, -0.1, -0.9, 0.2, -0.9, -0.2, 0.9],
+            &[3.0, -2.0, -4.0, 2.5, 2.0, 3.0, -3.0, -2.0],
+        );
+        (0..3)
+            .map(|step| {
+                let sign = if step % 2 == 0 { 1.0 } else { -1.0 };
+                step_against_explicit(&mut env, &[75.0 * sign; ACT_DIM])
+            })
+            .fold(0.0, f64::max)
+    };
+    let explicit = error_with(true);
+    let implicit = error_with(false);
+    assert!(explicit < 1e-4, "explicit: relative error {explicit}");
+    assert!(implicit > 1e-3, "semi-implicit: relative error {implicit}");
+}
+
+/// Invariant: on the floor too, under random and bang-bang torques (contacts, limits, the ankle
+/// correction between substeps), every substep's free acceleration is the explicit one: the
+/// link Jacobians the correction reads are current, and rapier's energy fallback, which would
+/// undo it, never triggers.
+#[test]
+fn walking_motion_integrates_velocity_terms_explicitly() {
+    let mut env = Ant::new();
+    let mut rng = Rng::new(5);
+    let mut obs = [0.0f32; OBS_DIM];
+    env.reset(&mut rng, &mut obs);
+    let mut worst: f64 = 0.0;
+    for t in 0..1500 {
+        let a = if t % 2 == 0 {
+            random_action(&mut rng)
+        } else {
+            bang_bang(t)
+        };
+        worst = worst.max(step_against_explicit(&mut env, &a.map(|x| 250.0 * x)));
+    }
+    assert!(worst < 1e-3, "relative error {worst}");
 }

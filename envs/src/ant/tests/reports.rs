@@ -86,7 +86,7 @@ fn diagnostics(config: AntConfig, episodes: u64, seed: u64) {
     );
 }
 
-/// The simulator settings of the report tests: the default, or `PGS`, `STAB`, `WARM` from the
+/// The simulator settings of the report tests: the default, or `PGS`, `STAB`, `WARM`, `EXPLICIT` from the
 /// environment (to rerun the NOTE's comparisons).
 fn config_from_env() -> AntConfig {
     let var = |k: &str, d: f64| std::env::var(k).map_or(d, |s| s.parse().unwrap());
@@ -95,6 +95,7 @@ fn config_from_env() -> AntConfig {
         pgs_iterations: var("PGS", base.pgs_iterations as f64) as usize,
         stabilization_iterations: var("STAB", base.stabilization_iterations as f64) as usize,
         warmstart: var("WARM", base.warmstart as f64) as Real,
+        explicit_velocity_terms: var("EXPLICIT", 1.0) != 0.0,
     }
 }
 
@@ -148,11 +149,12 @@ fn print_reference_numbers() {
 }
 
 /// Timing, not an invariant: `cargo test --release -p envs ant::tests::reports::steps_per_second
-/// -- --ignored --nocapture` prints env steps per second with uniform random actions.
+/// -- --ignored --nocapture` prints env steps per second with uniform random actions (the
+/// simulator settings from the environment, see `config_from_env`).
 #[test]
 #[ignore]
 fn steps_per_second() {
-    let mut env = Ant::new();
+    let mut env = Ant::with_config(config_from_env());
     let mut rng = Rng::new(1);
     let mut obs = [0.0f32; OBS_DIM];
     env.reset(&mut rng, &mut obs);

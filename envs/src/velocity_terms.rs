@@ -1,0 +1,296 @@
+//! Bullet's explicit treatment of a multibody's velocity-product (Coriolis, centripetal and
+//! gyroscopic) terms, on top of rapier's semi-implicit one.
+//!
+//! rapier solves a multibody's free motion as `(M + dt·D)·a = Q − c(q̇)`, with `c` the
+//! velocity-product terms and `D` a linearization of them (`Multibody::update_mass_matrix`, its
+//! `acc_augmented_mass`); Bullet's `btMultiBody` solves `M·a = Q − c(q̇)`. Adding the generalized
+//! force `dt·D·a_e`, with `a_e = M⁻¹·(Q − c)` Bullet's acceleration, makes rapier's solve return
+//! exactly `a_e`. [`ExplicitVelocityTerms`] computes that force from rapier's public state (body
+//! Jacobians, link poses, generalized velocities, user forces) and applies it as a wrench on a
+//! free root and torque pairs on the revolute joints.
+//!
+//! `D` is not `∂c/∂q̇` (that would give `D·q̇ = 2·c`; measured on the Ant, it does not), so it is
+//! rebuilt term for term as rapier builds it and applied to `a_e` as one recursion over the links,
+//! never assembled. Trees of revolute and fixed joints on a fixed or free root only (rapier's
+//! terms for a joint with linear velocity differ; the pendulum's slider has its own closed form,
+//! `pendulum::explicit_velocity_terms_force`).
+//!
+//! rapier falls back to `M·a = Q − c` by itself when its implicit result gains more energy than
+//! the forces supply; with the correction added that fallback would be off by `M⁻¹·dt·D·a_e`.
+//! Measured on the Ant (12 000 substeps of random and bang-bang torques, contacts included): it
+//! never happened, so it is not predicted here.
+
+use rapier3d::na::{DMatrix, DVector, Matrix3, Vector3, Vector6};
+use rapier3d::prelude::*;
+
+type V3 = Vector3<f64>;
+
+fn v3(v: Vector) -> V3 {
+    V3::new(v.x as f64, v.y as f64, v.z as f64)
+}
+
+fn to_vector(v: V3) -> Vector {
+    Vector::new(v.x as Real, v.y as Real, v.z as Real)
+}
+
+/// One link at the start of a substep (world frame).
+#[derive(Clone, Copy)]
+struct Link {
+    parent: Option<usize>,
+    /// The joint's generalized coordinates: `first_dof..first_dof + dofs`.
+    first_dof: usize,
+    dofs: usize,
+    mass: f64,
+    inertia: Matrix3<f64>,
+    com: V3,
+    /// The joint's anchor on this link.
+    anchor: V3,
+    ang_vel: V3,
+    /// Velocity-product accelerations (`J̇·q̇`): the COM's and the angular one.
+    acc: V3,
+    ang_acc: V3,
+}
+
+/// The workspace for one multibody; reused every substep.
+pub struct ExplicitVelocityTerms {
+    links: Vec<Link>,
+    jacobians: Vec<DMatrix<f64>>,
+    mass_matrix: DMatrix<f64>,
+    /// `Q − c(q̇)`, then the correction `dt·D·a_e`.
+    forces: DVector<f64>,
+    velocity: DVector<f64>,
+    explicit: DVector<f64>,
+    /// Per link, rapier's `coriolis_v·a_e`, `coriolis_w·a_e` and `J_w·a_e`.
+    coriolis_v: Vec<V3>,
+    coriolis_w: Vec<V3>,
+    ang_jacobian_times: Vec<V3>,
+}
+
+impl ExplicitVelocityTerms {
+    pub fn new(ndofs: usize) -> Self {
+        Self {
+            links: Vec::new(),
+            jacobians: Vec::new(),
+            mass_matrix: DMatrix::zeros(ndofs, ndofs),
+            forces: DVector::zeros(ndofs),
+            velocity: DVector::zeros(ndofs),
+            explicit: DVector::zeros(ndofs),
+            coriolis_v: Vec::new(),
+            coriolis_w: Vec::new(),
+            ang_jacobian_times: Vec::new(),
+        }
+    }
+
+    /// Bullet's generalized acceleration `M⁻¹·(Q − c)` of the last [`Self::apply`].
+    pub fn explicit_acceleration(&self) -> &DVector<f64> {
+        &self.explicit
+    }
+
+    /// Adds the correction to the bodies' user forces. Call it once every other force of the
+    /// substep is on the bodies (drag, joint torques) and the link poses and Jacobians are
+    /// current, before rapier steps; `gravity` and `dt` are the world's.
+    pub fn apply(
+        &mut self,
+        multibody: &Multibody,
+        bodies: &mut RigidBodySet,
+        gravity: Vector,
+        dt: Real,
+    ) {
+        if multibody.ndofs() == 0 {
+            return;
+        }
+        self.load(multibody, bodies);
+        self.assemble(multibody, bodies, v3(gravity));
+        self.subtract_velocity_terms();
+        let Some(cholesky) = self.mass_matrix.clone().cholesky() else {
+            return;
+        };
+        self.explicit.copy_from(&self.forces);
+        cholesky.solve_mut(&mut self.explicit);
+        self.linearized_terms_times_explicit();
+        self.forces *= dt as f64;
+        self.apply_generalized_force(multibody, bodies);
+    }
+
+    /// Reads the links' frames, mass properties, Jacobians and the generalized velocity.
+    fn load(&mut self, multibody: &Multibody, bodies: &RigidBodySet) {
+        let ndofs = multibody.ndofs();
+        if self.velocity.len() != ndofs {
+            *self = Self::new(ndofs);
+        }
+        self.links.clear();
+        self.jacobians
+            .resize_with(multibody.num_links(), || DMatrix::zeros(6, ndofs));
+        for (i, link) in multibody.links().enumerate() {
+            let mprops = &bodies[link.rigid_body_handle()]
+                .mass_properties()
+                .local_mprops;
+            let pose = link.local_to_world();
+            let frame = pose.rotation * mprops.principal_inertia_local_frame;
+            let axes = [Vector::X, Vector::Y, Vector::Z].map(|a| v3(frame * a));
+            let rotation = Matrix3::from_columns(&axes);
+            let principal = Matrix3::from_diagonal(&v3(mprops.principal_inertia()));
+            self.links.push(Link {
+                parent: link.parent_id(),
+                first_dof: link.assembly_id(),
+                dofs: link.joint().ndofs(),
+                mass: mprops.mass() as f64,
+                inertia: rotation * principal * rotation.transpose(),
+                com: v3(*pose * mprops.local_com),
+                anchor: v3(*pose * link.joint().data.local_frame2.translation),
+                ang_vel: V3::zeros(),
+                acc: V3::zeros(),
+                ang_acc: V3::zeros(),
+            });
+            let jacobian = multibody.body_jacobian(i);
+            let target = &mut self.jacobians[i];
+            if target.ncols() != ndofs {
+                *target = DMatrix::zeros(6, ndofs);
+            }
+            target.zip_apply(jacobian, |t, j| *t = j as f64);
+        }
+        for (v, &q) in self
+            .velocity
+            .iter_mut()
+            .zip(multibody.generalized_velocity())
+        {
+            *v = q as f64;
+        }
+    }
+
+    /// `M` and `Q` (the user forces, drag and torques, plus gravity) from the body Jacobians.
+    fn assemble(&mut self, multibody: &Multibody, bodies: &RigidBodySet, gravity: V3) {
+        self.mass_matrix.fill(0.0);
+        self.forces.fill(0.0);
+        for (i, handle) in multibody.links().map(|l| l.rigid_body_handle()).enumerate() {
+            let rb = &bodies[handle];
+            let link = &self.links[i];
+            let j = &self.jacobians[i];
+            let force = v3(rb.user_force()) + link.mass * gravity;
+            let wrench = Vector6::from_iterator(force.iter().chain(&v3(rb.user_torque())).copied());
+            self.forces.gemv_tr(1.0, j, &wrench, 1.0);
+            let (j_lin, j_ang) = (j.rows(0, 3), j.rows(3, 3));
+            self.mass_matrix.gemm_tr(link.mass, &j_lin, &j_lin, 1.0);
+            self.mass_matrix
+                .gemm_tr(1.0, &j_ang, &(link.inertia * j_ang), 1.0);
+        }
+    }
+
+    /// Subtracts `c(q̇) = Σ Jᵀ·[m·J̇q̇; I·(J̇q̇)_ω + ω × I·ω]` from `self.forces`, and leaves each
+    /// link's angular velocity and velocity-product accelerations in `self.links`.
+    fn subtract_velocity_terms(&mut self) {
+        for i in 0..self.links.len() {
+            let twist = &self.jacobians[i] * &self.velocity;
+            let ang_vel = V3::new(twist[3], twist[4], twist[5]);
+            let link = self.links[i];
+            let arm = link.com - link.anchor;
+            let (anchor_acc, ang_acc) = match link.parent {
+                None => (V3::zeros(), V3::zeros()),
+                Some(p) => {
+                    let parent = self.links[p];
+                    let to_anchor = link.anchor - parent.com;
+                    (
+                        parent.acc
+                            + parent.ang_acc.cross(&to_anchor)
+                            + parent.ang_vel.cross(&parent.ang_vel.cross(&to_anchor)),
+                        parent.ang_acc + parent.ang_vel.cross(&(ang_vel - parent.ang_vel)),
+                    )
+                }
+            };
+            let acc = anchor_acc + ang_acc.cross(&arm) + ang_vel.cross(&ang_vel.cross(&arm));
+            let l = &mut self.links[i];
+            (l.ang_vel, l.acc, l.ang_acc) = (ang_vel, acc, ang_acc);
+            let force = link.mass * acc;
+            let torque = link.inertia * ang_acc + ang_vel.cross(&(link.inertia * ang_vel));
+            let wrench = Vector6::from_iterator(force.iter().chain(&torque).copied());
+            self.forces.gemv_tr(-1.0, &self.jacobians[i], &wrench, 1.0);
+        }
+    }
+
+    /// `D·a_e` into `self.forces`, with rapier's `D` at the link velocities of
+    /// [`Self::subtract_velocity_terms`]: per link its `coriolis_v` and `coriolis_w` recursion
+    /// (`Multibody::update_mass_matrix`; `[s]×ᵀ·x = x × s`) applied to `a_e`, weighted by the
+    /// link's mass and inertia, plus the gyroscopic derivative `([ω]×·I − [I·ω]×)·J_w·a_e`.
+    fn linearized_terms_times_explicit(&mut self) {
+        let n = self.links.len();
+        self.coriolis_v.resize(n, V3::zeros());
+        self.coriolis_w.resize(n, V3::zeros());
+        self.ang_jacobian_times.resize(n, V3::zeros());
+        self.forces.fill(0.0);
+        for i in 0..n {
+            let jx = &self.jacobians[i] * &self.explicit;
+            let jw = V3::new(jx[3], jx[4], jx[5]);
+            self.ang_jacobian_times[i] = jw;
+            let link = self.links[i];
+            let (mut cv, mut cw) = (V3::zeros(), V3::zeros());
+            if let Some(p) = link.parent {
+                let parent = self.links[p];
+                let (parent_cv, parent_cw, parent_jw) = (
+                    self.coriolis_v[p],
+                    self.coriolis_w[p],
+                    self.ang_jacobian_times[p],
+                );
+                let shift02 = link.anchor - parent.com;
+                cv = parent_cv
+                    + parent_cw.cross(&shift02)
+                    + parent_jw.cross(&link.ang_vel.cross(&shift02))
+                    + parent.ang_vel.cross(&parent_jw.cross(&shift02));
+                cw = parent_cw - (link.ang_vel - parent.ang_vel).cross(&parent_jw);
+                if link.dofs == 1 {
+                    // A revolute DoF: its axis is the link's angular Jacobian column.
+                    let k = link.first_dof;
+                    let j = &self.jacobians[i];
+                    let axis = V3::new(j[(3, k)], j[(4, k)], j[(5, k)]);
+                    cw += parent.ang_vel.cross(&axis) * self.explicit[k];
+                }
+            }
+            let shift23 = link.com - link.anchor;
+            cv += cw.cross(&shift23)
+                + jw.cross(&link.ang_vel.cross(&shift23))
+                + link.ang_vel.cross(&jw.cross(&shift23));
+            self.coriolis_v[i] = cv;
+            self.coriolis_w[i] = cw;
+            let gyroscopic =
+                link.ang_vel.cross(&(link.inertia * jw)) - (link.inertia * link.ang_vel).cross(&jw);
+            let force = link.mass * cv;
+            let torque = link.inertia * cw + gyroscopic;
+            let wrench = Vector6::from_iterator(force.iter().chain(&torque).copied());
+            self.forces.gemv_tr(1.0, &self.jacobians[i], &wrench, 1.0);
+        }
+    }
+
+    /// Applies `self.forces` as a generalized force: on a free root, a force at its COM and a
+    /// torque (its generalized force is `(F, τ + s × F)`, `s` the COM's offset from the root
+    /// frame); on each revolute DoF, a torque pair about its axis on the link and its parent,
+    /// which acts on that DoF alone.
+    fn apply_generalized_force(&self, multibody: &Multibody, bodies: &mut RigidBodySet) {
+        let f = &self.forces;
+        for (i, mb_link) in multibody.links().enumerate() {
+            let link = &self.links[i];
+            let k = link.first_dof;
+            let handle = mb_link.rigid_body_handle();
+            match (link.parent, link.dofs) {
+                (None, 6) => {
+                    let linear = V3::new(f[k], f[k + 1], f[k + 2]);
+                    let angular = V3::new(f[k + 3], f[k + 4], f[k + 5]);
+                    let torque = angular - (link.com - link.anchor).cross(&linear);
+                    let rb = &mut bodies[handle];
+                    rb.add_force(to_vector(linear), false);
+                    rb.add_torque(to_vector(torque), false);
+                }
+                (Some(parent), 1) => {
+                    let j = &self.jacobians[i];
+                    let axis = V3::new(j[(3, k)], j[(4, k)], j[(5, k)]);
+                    let torque = to_vector(axis * f[k]);
+                    let parent_handle = multibody
+                        .link(parent)
+                        .expect("a link's parent is in its multibody")
+                        .rigid_body_handle();
+                    bodies[handle].add_torque(torque, false);
+                    bodies[parent_handle].add_torque(-torque, false);
+                }
+                _ => {}
+            }
+        }
+    }
+}
