@@ -1,12 +1,27 @@
-//! Test support: the reference numbers of `testdata/ppo_golden.json` (computed with
-//! Stable-Baselines3 and PyTorch), which the math, loss and optimizer tests match.
+//! Test support: the reference numbers the math, loss and optimizer tests match:
+//! `testdata/ppo_golden.json` (computed with Stable-Baselines3 and PyTorch) and
+//! `tools/reference/ppo_extra.json` (plain NumPy, from `tools/reference/ppo_extra.py`, for the
+//! pieces SB3 has no counterpart of).
 
 use serde_json::Value;
 
+fn read(path: &str) -> Value {
+    let text = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("read {path}: {e}"));
+    serde_json::from_str(&text).unwrap_or_else(|e| panic!("parse {path}: {e}"))
+}
+
 pub fn golden() -> Value {
-    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/testdata/ppo_golden.json");
-    let text = std::fs::read_to_string(path).expect("read golden file");
-    serde_json::from_str(&text).expect("parse golden file")
+    read(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/testdata/ppo_golden.json"
+    ))
+}
+
+pub fn extra() -> Value {
+    read(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../tools/reference/ppo_extra.json"
+    ))
 }
 
 pub fn f64s(value: &Value) -> Vec<f64> {

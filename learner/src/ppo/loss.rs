@@ -181,7 +181,7 @@ fn to_f64_vec(tensor: &Tensor) -> Result<Vec<f64>> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::golden::{f64s, golden};
+    use crate::golden::{extra, f64s, golden};
     use crate::ppo::math::{normalize_advantages, StdEstimator};
     use candle_core::{Device, Var};
     use serde_json::Value;
@@ -541,5 +541,108 @@ mod tests {
         assert_eq!(adapt_kl_beta(1.0, 0.01, d_targ), 1.0);
         assert_eq!(adapt_kl_beta(1.0, 0.007, d_targ), 1.0);
         assert_eq!(adapt_kl_beta(1.0, 0.0149, d_targ), 1.0);
+    }
+
+    /// The closed-form KL matches the NumPy reference's (taken there through full covariance
+    /// matrices), and so do the KL-penalty loss at each of the PPO paper's fixed β and the clip
+    /// fraction at ε ≠ 0.2.
+    #[test]
+    fn kl_and_kl_penalty_match_reference() {
+        let extra = extra();
+        let block = &extra["diag_gaussian_kl"];
+        let batch = block["batch"].as_u64().unwrap() as usize;
+        let act_dim = block["act_dim"].as_u64().unwrap() as usize;
+        let penalty = &extra["kl_penalty"];
+        for (dtype, tol) in PRECISIONS {
+            let kl = diag_gaussian_kl(
+                &tensor(&f64s(&block["mean_old"]), &[batch, act_dim], dtype),
+                &tensor(&f64s(&block["log_std_old"]), &[act_dim], dtype),
+                &tensor(&f64s(&block["mean_new"]), &[batch, act_dim], dtype),
+                &tensor(&f64s(&block["log_std_new"]), &[act_dim], dtype),
+            )
+            .unwrap();
+            for (i, (got, want)) in to_f64_vec(&kl)
+                .unwrap()
+                .iter()
+                .zip(f64s(&block["kl"]))
+                .enumerate()
+            {
+                assert_close(*got, want, tol, &format!("kl[{i}] {dtype:?}"));
+            }
+            let log_ratio = tensor(&f64s(&penalty["log_ratio"]), &[batch], dtype);
+            let ratio = log_ratio.exp().unwrap();
+            let advantages = tensor(&f64s(&penalty["advantages"]), &[batch], dtype);
+            for (beta, want) in f64s(&penalty["betas"])
+                .into_iter()
+                .zip(f64s(&penalty["losses"]))
+            {
+                let got = kl_penalty_loss(&ratio, &advantages, &kl, beta).unwrap();
+                assert_close(
+                    scalar(&got),
+                    want,
+                    tol,
+                    &format!("kl penalty β = {beta} {dtype:?}"),
+                );
+            }
+            let clip = penalty["clip"].as_f64().unwrap();
+            // The diagnostics are reported as f32.
+            assert_eq!(
+                clip_fraction(&ratio, clip).unwrap(),
+                penalty["clip_fraction"].as_f64().unwrap() as f32
+            );
+        }
+    }
+
+    /// The adaptive-β rule matches the reference on every case (both thresholds, on them, each
+    /// d_targ of the PPO paper's Table 1) and over a sequence of updates.
+    #[test]
+    fn adapt_kl_beta_matches_reference() {
+        let extra = extra();
+        let block = &extra["adaptive_beta"];
+        let cases = f64s(&block["beta"])
+            .into_iter()
+            .zip(f64s(&block["kl"]))
+            .zip(f64s(&block["d_targ"]));
+        for (((beta, kl), d_targ), want) in cases.zip(f64s(&block["adapted"])) {
+            assert_eq!(
+                adapt_kl_beta(beta, kl, d_targ),
+                want,
+                "β {beta}, KL {kl}, d_targ {d_targ}"
+            );
+        }
+        let mut beta = 1.0;
+        for (kl, want) in f64s(&block["sequence_kl"])
+            .into_iter()
+            .zip(f64s(&block["sequence_beta"]))
+        {
+            beta = adapt_kl_beta(beta, kl, 0.01);
+            assert_eq!(beta, want, "after KL {kl}");
+        }
+    }
+
+    /// Huber at δ ∈ {0.3, 0.5, 2}: the mean loss and its gradient match the reference.
+    #[test]
+    fn huber_matches_reference() {
+        let extra = extra();
+        let block = &extra["huber"];
+        let pred = f64s(&block["pred"]);
+        let target = f64_tensor(&f64s(&block["target"]));
+        for (delta, expected) in block["results"].as_object().unwrap() {
+            let delta: f64 = delta.parse().unwrap();
+            let loss = huber_value_loss(&f64_tensor(&pred), &target, delta).unwrap();
+            assert_close(
+                scalar(&loss),
+                expected["loss"].as_f64().unwrap(),
+                1e-12,
+                "loss",
+            );
+            let grad = check_gradient(&pred, |p| huber_value_loss(p, &target, delta).unwrap());
+            for (i, (got, want)) in grad.iter().zip(f64s(&expected["grad"])).enumerate() {
+                assert!(
+                    (got - want).abs() < 1e-12,
+                    "δ {delta} grad[{i}]: {got} vs {want}"
+                );
+            }
+        }
     }
 }
