@@ -14,8 +14,8 @@ use rng::Rng;
 /// Which surrogate objective the policy climbs.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Objective {
-    /// L_CLIP, eq. (7) of the PPO paper.
-    Clip { epsilon: f64 },
+    /// L_CLIP, eq. (7) of the PPO paper, the ratio clipped to [1 − clip, 1 + clip].
+    Clip,
     /// L_CPI, eq. (6): the unclipped ratio times the advantage.
     Cpi,
     /// L_KLPEN, eq. (8): CPI minus β·KL[π_old, π], β adapted after each update.
@@ -42,6 +42,9 @@ pub struct UpdateSettings {
     pub epochs: usize,
     pub minibatch_size: usize,
     pub objective: Objective,
+    /// ε: L_CLIP's clip range, and for every objective the bound beyond which the clip
+    /// fraction counts a ratio.
+    pub clip: f64,
     pub value_loss: ValueLossKind,
     /// CleanRL-style value clipping range around the old values.
     pub value_clip: Option<f64>,
@@ -64,12 +67,13 @@ impl UpdateSettings {
             epochs: ppo.epochs,
             minibatch_size: config.derived().minibatch_size,
             objective: match ppo.objective {
-                config::Objective::Clip => Objective::Clip { epsilon: ppo.clip },
+                config::Objective::Clip => Objective::Clip,
                 config::Objective::Cpi => Objective::Cpi,
                 config::Objective::KlPenalty => Objective::KlPenalty {
                     d_targ: ppo.kl_target,
                 },
             },
+            clip: ppo.clip,
             value_loss: match ppo.value_loss {
                 config::ValueLoss::Huber => ValueLossKind::Huber {
                     delta: ppo.huber_delta,
@@ -199,8 +203,8 @@ impl Learner {
                 let log_ratio = log_probs.sub(&mb_old_log_probs)?;
                 let ratio = log_ratio.exp()?;
                 let policy_loss = match settings.objective {
-                    Objective::Clip { epsilon } => {
-                        loss::clipped_surrogate_loss(&ratio, &mb_adv, epsilon)?
+                    Objective::Clip => {
+                        loss::clipped_surrogate_loss(&ratio, &mb_adv, settings.clip)?
                     }
                     Objective::Cpi => loss::cpi_loss(&ratio, &mb_adv)?,
                     Objective::KlPenalty { .. } => {
@@ -263,10 +267,7 @@ impl Learner {
                 stats.value_loss += f64::from(value_loss.to_scalar::<f32>()?);
                 stats.entropy += f64::from(entropy.to_scalar::<f32>()?);
                 stats.approx_kl += kl;
-                stats.clipfrac += match settings.objective {
-                    Objective::Clip { epsilon } => f64::from(loss::clip_fraction(&ratio, epsilon)?),
-                    _ => f64::from(loss::clip_fraction(&ratio, 0.2)?),
-                };
+                stats.clipfrac += f64::from(loss::clip_fraction(&ratio, settings.clip)?);
                 stats.grad_norm += grad_norm;
                 stats.minibatch_steps += 1;
             }
@@ -413,7 +414,8 @@ mod tests {
         UpdateSettings {
             epochs: 2,
             minibatch_size: 32,
-            objective: Objective::Clip { epsilon: 0.2 },
+            objective: Objective::Clip,
+            clip: 0.2,
             value_loss: ValueLossKind::Huber { delta: 1.0 },
             value_clip: None,
             vf_coef: 0.5,

@@ -121,8 +121,8 @@ pub fn minibatch_loss(
     let advantages = &batch.advantages[..rows];
     let ratio = &scratch.ratio[..rows];
     match settings.objective {
-        Objective::Clip { epsilon } => {
-            let (lo, hi) = ((1.0 - epsilon) as f32, (1.0 + epsilon) as f32);
+        Objective::Clip => {
+            let (lo, hi) = ((1.0 - settings.clip) as f32, (1.0 + settings.clip) as f32);
             for i in 0..rows {
                 let (r, a) = (ratio[i], advantages[i]);
                 let (clipped, d_clipped) = clamp_with_grad(r, lo, hi);
@@ -156,7 +156,7 @@ pub fn minibatch_loss(
     }
 
     let policy_loss = match settings.objective {
-        Objective::Clip { .. } | Objective::Cpi => -surrogate,
+        Objective::Clip | Objective::Cpi => -surrogate,
         Objective::KlPenalty { .. } => {
             // KL(π_old ‖ π_θ) = Σ_j log σ − log σ_old + (σ_old² + (μ_old − μ)²)/(2σ²) − ½.
             let coef = kl_beta as f32 * inv_rows;
@@ -195,13 +195,9 @@ pub fn minibatch_loss(
         .map(|&x| f64::from(x).exp_m1() - f64::from(x))
         .sum::<f64>()
         / rows as f64;
-    let clip = match settings.objective {
-        Objective::Clip { epsilon } => epsilon,
-        _ => 0.2,
-    };
     let clipped = ratio
         .iter()
-        .filter(|&&r| (f64::from(r) - 1.0).abs() > clip)
+        .filter(|&&r| (f64::from(r) - 1.0).abs() > settings.clip)
         .count();
     MinibatchLoss {
         policy_loss,

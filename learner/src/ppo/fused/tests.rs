@@ -79,7 +79,8 @@ fn base_settings() -> UpdateSettings {
     UpdateSettings {
         epochs: 3,
         minibatch_size: 64,
-        objective: Objective::Clip { epsilon: 0.2 },
+        objective: Objective::Clip,
+        clip: 0.2,
         value_loss: ValueLossKind::Huber { delta: 1.0 },
         value_clip: None,
         vf_coef: 0.5,
@@ -289,6 +290,60 @@ fn target_kl_stops_both_after_the_same_epoch() {
     assert_eq!(cs.epochs_run, 1);
     assert_stats_close(&fs, &cs, 1e-4, "target_kl");
     assert_close(&fp, &cp, 1e-4, 1e-2, "target_kl");
+}
+
+/// The log-probabilities of `b`'s actions under `learner`'s policy: old log-probs that make
+/// θ_old exactly the learner's θ, so the first step's ratios are all 1.
+fn own_log_probs(learner: &Learner, tanh_mean: bool, b: &TrainingBatch) -> Vec<f32> {
+    let (obs_dim, act_dim) = (learner.layout.obs_dim, learner.layout.act_dim);
+    let model = learner.model(tanh_mean).unwrap();
+    let obs = Tensor::from_slice(&b.obs, (b.rows, obs_dim), &Device::Cpu).unwrap();
+    let actions = Tensor::from_slice(&b.actions, (b.rows, act_dim), &Device::Cpu).unwrap();
+    let mean = model.mean(&obs).unwrap();
+    loss::log_prob(&mean, &model.log_std, &actions)
+        .unwrap()
+        .to_vec1::<f32>()
+        .unwrap()
+}
+
+/// The clip fraction of every objective counts |r − 1| > `clip`, the setting, in both paths.
+#[test]
+fn clip_fraction_follows_the_clip_setting() {
+    use crate::config::{self, Config, Preset};
+    let layout = ParamLayout::new(5, 2, &[16, 16]);
+    let objectives = [
+        config::Objective::Clip,
+        config::Objective::Cpi,
+        config::Objective::KlPenalty,
+    ];
+    for objective in objectives {
+        for clip in [0.05, 0.4] {
+            let mut config = Config::preset(Preset::Study);
+            config.ppo.objective = objective;
+            config.ppo.clip = clip;
+            config.ppo.samples_per_iteration = Some(128);
+            config.ppo.minibatch_size = Some(128);
+            config.ppo.epochs = 1;
+            let settings = UpdateSettings::from_config(&config.validate().unwrap());
+            // One step, so the fraction is that of the ratios at θ_old.
+            let l = learner(&layout, 11);
+            let b = batch(&l, settings.tanh_mean, 128, 12);
+            let log_ratio: Vec<f32> = own_log_probs(&l, settings.tanh_mean, &b)
+                .iter()
+                .zip(&b.old_log_probs)
+                .map(|(new, old)| new - old)
+                .collect();
+            let ratio = Tensor::from_vec(log_ratio, 128, &Device::Cpu)
+                .unwrap()
+                .exp()
+                .unwrap();
+            let expected = f64::from(loss::clip_fraction(&ratio, clip).unwrap());
+            let [(fs, ..), (cs, ..)] = run_both(&layout, &settings, 128, 1e-3, |_| {});
+            let what = format!("{objective:?} clip {clip}");
+            assert_eq!(cs.clipfrac, expected, "{what}: candle");
+            assert_eq!(fs.clipfrac, expected, "{what}: fused");
+        }
+    }
 }
 
 /// A sample with an infinite advantage makes its minibatch's gradient non-finite: both paths
