@@ -306,11 +306,12 @@ settings! {
             check: positive(),
             names: "—", "epsilon (VecNormalize)", "epsilon", "added to running variances before the square root",
         }
-        /// Skip an iteration's remaining epochs once approx_kl exceeds this (as CleanRL); "off" runs all K.
+        /// After each epoch, skip the iteration's remaining ones when the approx_kl of the epoch's
+        /// last minibatch (taken before its step) exceeds this, as CleanRL checks it; "off" runs all K.
         target_kl: f64, off {
-            flag: "Stop an iteration's epochs once approx_kl exceeds this, or off.",
+            flag: "Stop the epochs when an epoch's last minibatch saw approx_kl above this (CleanRL's check), or off.",
             check: positive(),
-            names: "—", "target_kl (at 1.5×)", "target_kl", "stop the epochs early once approx_kl exceeds this; off to not stop",
+            names: "—", "target_kl (at 1.5×)", "target_kl", "stop the epochs when an epoch's last minibatch saw approx_kl above this (CleanRL's check); off to not stop",
         }
     }
 

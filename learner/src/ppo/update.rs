@@ -52,7 +52,8 @@ pub struct UpdateSettings {
     pub ent_coef: f64,
     pub max_grad_norm: Option<f64>,
     pub advantage_norm: AdvantageNorm,
-    /// Stop the epochs early once the approximate KL exceeds this.
+    /// Skip the remaining epochs once an epoch's last minibatch saw an approx_kl above this
+    /// (CleanRL's check).
     pub target_kl: Option<f64>,
     /// The log-std is a constant rather than trained.
     pub fixed_log_std: bool,
@@ -183,6 +184,7 @@ impl Learner {
             stats.epochs_run += 1;
             epoch_kl_sum = 0.0;
             epoch_kl_count = 0usize;
+            let mut last_kl = None;
             rng.shuffle(&mut indices);
             for chunk in indices.chunks(settings.minibatch_size) {
                 let idx = Tensor::from_slice(chunk, chunk.len(), &device)?;
@@ -263,6 +265,7 @@ impl Learner {
                 let kl = f64::from(loss::approx_kl(&log_ratio)?);
                 epoch_kl_sum += kl;
                 epoch_kl_count += 1;
+                last_kl = Some(kl);
                 stats.policy_loss += f64::from(policy_loss.to_scalar::<f32>()?);
                 stats.value_loss += f64::from(value_loss.to_scalar::<f32>()?);
                 stats.entropy += f64::from(entropy.to_scalar::<f32>()?);
@@ -272,7 +275,7 @@ impl Learner {
                 stats.minibatch_steps += 1;
             }
             let epoch_kl = epoch_kl_sum / epoch_kl_count.max(1) as f64;
-            if end_epoch(settings, epoch, epoch_kl, &mut self.kl_beta) {
+            if end_epoch(settings, epoch, last_kl, epoch_kl, &mut self.kl_beta) {
                 break;
             }
         }
@@ -295,15 +298,22 @@ impl UpdateStats {
     }
 }
 
-/// After epoch `epoch` with mean approx-KL `epoch_kl`: true when the remaining epochs are
-/// skipped (`target_kl`); after the last epoch, L^KLPEN's β adapts towards `d_targ`.
+/// After epoch `epoch`, whose last step saw approx-KL `last_kl` before it (none when every
+/// step was skipped) and a mean `epoch_kl`: true when the remaining epochs are skipped, the
+/// `target_kl` check of CleanRL (after each epoch, on its last minibatch); after the last
+/// epoch, L^KLPEN's β adapts towards `d_targ`.
 pub(crate) fn end_epoch(
     settings: &UpdateSettings,
     epoch: usize,
+    last_kl: Option<f64>,
     epoch_kl: f64,
     kl_beta: &mut f64,
 ) -> bool {
-    if settings.target_kl.is_some_and(|target| epoch_kl > target) {
+    if settings
+        .target_kl
+        .zip(last_kl)
+        .is_some_and(|(target, kl)| kl > target)
+    {
         return true;
     }
     if let Objective::KlPenalty { d_targ } = settings.objective {

@@ -207,6 +207,7 @@ impl<'s> FusedUpdate<'s> {
             stats.epochs_run += 1;
             let mut epoch_kl_sum = 0.0;
             let mut epoch_kl_count = 0usize;
+            let mut last_kl = None;
             rng.shuffle(&mut indices);
             for chunk in indices.chunks(settings.minibatch_size) {
                 let n = chunk.len();
@@ -288,6 +289,7 @@ impl<'s> FusedUpdate<'s> {
                 let kl = f64::from(losses.approx_kl);
                 epoch_kl_sum += kl;
                 epoch_kl_count += 1;
+                last_kl = Some(kl);
                 stats.policy_loss += f64::from(losses.policy_loss);
                 stats.value_loss += f64::from(losses.value_loss);
                 stats.entropy += f64::from(losses.entropy);
@@ -297,7 +299,7 @@ impl<'s> FusedUpdate<'s> {
                 stats.minibatch_steps += 1;
             }
             let epoch_kl = epoch_kl_sum / epoch_kl_count.max(1) as f64;
-            if end_epoch(settings, epoch, epoch_kl, kl_beta) {
+            if end_epoch(settings, epoch, last_kl, epoch_kl, kl_beta) {
                 break;
             }
         }

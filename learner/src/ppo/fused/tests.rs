@@ -346,6 +346,31 @@ fn clip_fraction_follows_the_clip_setting() {
     }
 }
 
+/// `target_kl` reads as CleanRL's: after each epoch, the approx_kl of its last minibatch (taken
+/// before that minibatch's step) against the target. Only the first epoch's last minibatch
+/// starts far from θ_old here, so the epoch's average stays under the target and its last
+/// minibatch does not.
+#[test]
+fn target_kl_reads_the_last_minibatch_like_cleanrl() {
+    let layout = ParamLayout::new(5, 2, &[16, 16]);
+    let settings = UpdateSettings {
+        target_kl: Some(0.4),
+        ..base_settings()
+    };
+    let mut order: Vec<usize> = (0..256).collect();
+    Rng::new(13).shuffle(&mut order);
+    let reference = learner(&layout, 11);
+    let [(fs, ..), (cs, ..)] = run_both(&layout, &settings, 256, 1e-7, |b| {
+        b.old_log_probs = own_log_probs(&reference, settings.tanh_mean, b);
+        // log r = 1 on the last minibatch of the first epoch: approx_kl e − 2 ≈ 0.72 there.
+        for &i in &order[192..] {
+            b.old_log_probs[i] -= 1.0;
+        }
+    });
+    assert!(cs.approx_kl < 0.4, "the epoch's average {}", cs.approx_kl);
+    assert_eq!((cs.epochs_run, fs.epochs_run), (1, 1));
+}
+
 /// A sample with an infinite advantage makes its minibatch's gradient non-finite: both paths
 /// skip that step and count it, and otherwise agree.
 #[test]
