@@ -40,7 +40,8 @@ pub enum Objective {
     Clip,
     /// L^CPI (eq. 2.10): the unclipped ratio, the PPO paper's "no clipping" baseline.
     Cpi,
-    /// L^KLPEN (eq. 2.12): the ratio minus β·KL, β adapted towards kl_target every iteration.
+    /// L^KLPEN (eq. 2.12): the ratio minus β·KL, β adapted towards kl_target after every update
+    /// from the exact KL between θ_old and the updated policy over the batch (the PPO paper §4).
     KlPenalty,
 }
 

@@ -73,7 +73,7 @@ pub fn cpi_loss(ratio: &Tensor, advantages: &Tensor) -> Result<Tensor> {
 
 /// The KL-penalised surrogate L_KLPEN (eq. 8), negated: `−mean(r·A − β·KL)` where `kl` is the
 /// per-sample KL(π_old ‖ π_new) from [`diag_gaussian_kl`]. Adapt `beta` between iterations with
-/// [`adapt_kl_beta`].
+/// [`adapt_kl_beta`] from [`mean_diag_gaussian_kl`] of the updated policy.
 pub fn kl_penalty_loss(
     ratio: &Tensor,
     advantages: &Tensor,
@@ -85,8 +85,51 @@ pub fn kl_penalty_loss(
     penalty.sub(&surrogate)
 }
 
-/// The PPO paper's adaptive-β rule (§4): after an iteration with mean KL `kl`, halve β when the
-/// policy moved too little (`kl < d_targ / 1.5`), double it when it moved too much
+/// The mean over the batch of KL(π_old ‖ π_new) for a diagonal Gaussian policy with a
+/// state-independent log-std, in closed form as [`diag_gaussian_kl`] and in f64: the KL of
+/// the policy an update ended with, which [`adapt_kl_beta`] reads. `old_means` and `means`
+/// are `[batch, act_dim]` row-major; an empty batch has KL 0.
+///
+/// # Panics
+/// If the shapes disagree.
+pub fn mean_diag_gaussian_kl(
+    old_means: &[f32],
+    old_log_std: &[f32],
+    means: &[f32],
+    log_std: &[f32],
+) -> f64 {
+    let act_dim = log_std.len();
+    assert_eq!(old_log_std.len(), act_dim, "old log-std length");
+    assert_eq!(old_means.len(), means.len(), "means length");
+    assert!(
+        act_dim > 0 && means.len().is_multiple_of(act_dim),
+        "means shape"
+    );
+    // Σ_j log σ_new − log σ_old − ½, and 1/(2σ_new²), the same for every row.
+    let (mut constant, mut old_variance, mut half_precision) = (0.0, Vec::new(), Vec::new());
+    for (&old, &new) in old_log_std.iter().zip(log_std) {
+        let (old, new) = (f64::from(old), f64::from(new));
+        constant += new - old - 0.5;
+        old_variance.push((2.0 * old).exp());
+        half_precision.push(0.5 * (-2.0 * new).exp());
+    }
+    let rows = means.len() / act_dim;
+    let mut sum = 0.0;
+    for (old_row, row) in old_means.chunks(act_dim).zip(means.chunks(act_dim)) {
+        for j in 0..act_dim {
+            let gap = f64::from(old_row[j]) - f64::from(row[j]);
+            sum += (old_variance[j] + gap * gap) * half_precision[j];
+        }
+    }
+    if rows == 0 {
+        0.0
+    } else {
+        sum / rows as f64 + constant
+    }
+}
+
+/// The PPO paper's adaptive-β rule (§4): after an update whose policy ended at mean KL `kl` from
+/// θ_old, halve β when the policy moved too little (`kl < d_targ / 1.5`), double it when it moved too much
 /// (`kl > 1.5·d_targ`), keep it otherwise.
 pub fn adapt_kl_beta(beta: f64, kl: f64, d_targ: f64) -> f64 {
     if kl < d_targ / 1.5 {
@@ -181,7 +224,7 @@ fn to_f64_vec(tensor: &Tensor) -> Result<Vec<f64>> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::golden::{extra, f64s, golden};
+    use crate::golden::{extra, f32s, f64s, golden};
     use crate::ppo::math::{normalize_advantages, StdEstimator};
     use candle_core::{Device, Var};
     use serde_json::Value;
@@ -591,6 +634,24 @@ mod tests {
                 penalty["clip_fraction"].as_f64().unwrap() as f32
             );
         }
+    }
+
+    /// The batch mean of the closed-form KL over plain numbers matches the reference's mean.
+    #[test]
+    fn mean_diag_gaussian_kl_matches_reference() {
+        let extra = extra();
+        let block = &extra["diag_gaussian_kl"];
+        let kl = mean_diag_gaussian_kl(
+            &f32s(&block["mean_old"]),
+            &f32s(&block["log_std_old"]),
+            &f32s(&block["mean_new"]),
+            &f32s(&block["log_std_new"]),
+        );
+        // The inputs are rounded to f32 first.
+        assert_close(kl, block["kl_mean"].as_f64().unwrap(), 1e-6, "kl_mean");
+        let same = f32s(&block["mean_old"]);
+        let log_std = f32s(&block["log_std_old"]);
+        assert!(mean_diag_gaussian_kl(&same, &log_std, &same, &log_std).abs() < 1e-12);
     }
 
     /// The adaptive-β rule matches the reference on every case (both thresholds, on them, each

@@ -18,7 +18,8 @@ pub enum Objective {
     Clip,
     /// L_CPI, eq. (6): the unclipped ratio times the advantage.
     Cpi,
-    /// L_KLPEN, eq. (8): CPI minus β·KL[π_old, π], β adapted after each update.
+    /// L_KLPEN, eq. (8): CPI minus β·KL[π_old, π], β adapted after each update (early
+    /// stopped or not) from the exact mean KL of the policy it ended with.
     KlPenalty { d_targ: f64 },
 }
 
@@ -178,12 +179,8 @@ impl Learner {
             ..Default::default()
         };
         let mut indices: Vec<u32> = (0..rows as u32).collect();
-        let mut epoch_kl_sum;
-        let mut epoch_kl_count;
-        for epoch in 0..settings.epochs {
+        for _ in 0..settings.epochs {
             stats.epochs_run += 1;
-            epoch_kl_sum = 0.0;
-            epoch_kl_count = 0usize;
             let mut last_kl = None;
             rng.shuffle(&mut indices);
             for chunk in indices.chunks(settings.minibatch_size) {
@@ -263,8 +260,6 @@ impl Learner {
                 self.adam.step(&grads, lr)?;
 
                 let kl = f64::from(loss::approx_kl(&log_ratio)?);
-                epoch_kl_sum += kl;
-                epoch_kl_count += 1;
                 last_kl = Some(kl);
                 stats.policy_loss += f64::from(policy_loss.to_scalar::<f32>()?);
                 stats.value_loss += f64::from(value_loss.to_scalar::<f32>()?);
@@ -274,10 +269,21 @@ impl Learner {
                 stats.grad_norm += grad_norm;
                 stats.minibatch_steps += 1;
             }
-            let epoch_kl = epoch_kl_sum / epoch_kl_count.max(1) as f64;
-            if end_epoch(settings, epoch, last_kl, epoch_kl, &mut self.kl_beta) {
+            if stop_early(settings, last_kl) {
                 break;
             }
+        }
+
+        // β, from the exact KL of the policy the update ended with.
+        if let Objective::KlPenalty { d_targ } = settings.objective {
+            let model = self.model(settings.tanh_mean)?;
+            let kl = loss::mean_diag_gaussian_kl(
+                &old_means.flatten_all()?.to_vec1::<f32>()?,
+                &old_log_std.to_vec1::<f32>()?,
+                &model.mean(&obs)?.flatten_all()?.to_vec1::<f32>()?,
+                &model.log_std.to_vec1::<f32>()?,
+            );
+            self.kl_beta = loss::adapt_kl_beta(self.kl_beta, kl, d_targ);
         }
         stats.finish(batch);
         Ok(stats)
@@ -298,30 +304,14 @@ impl UpdateStats {
     }
 }
 
-/// After epoch `epoch`, whose last step saw approx-KL `last_kl` before it (none when every
-/// step was skipped) and a mean `epoch_kl`: true when the remaining epochs are skipped, the
-/// `target_kl` check of CleanRL (after each epoch, on its last minibatch); after the last
-/// epoch, L^KLPEN's β adapts towards `d_targ`.
-pub(crate) fn end_epoch(
-    settings: &UpdateSettings,
-    epoch: usize,
-    last_kl: Option<f64>,
-    epoch_kl: f64,
-    kl_beta: &mut f64,
-) -> bool {
-    if settings
+/// Whether the remaining epochs are skipped after one whose last step saw approx-KL `last_kl`
+/// before it (none when every step was skipped): CleanRL's `target_kl` check, after each epoch
+/// on its last minibatch.
+pub(crate) fn stop_early(settings: &UpdateSettings, last_kl: Option<f64>) -> bool {
+    settings
         .target_kl
         .zip(last_kl)
         .is_some_and(|(target, kl)| kl > target)
-    {
-        return true;
-    }
-    if let Objective::KlPenalty { d_targ } = settings.objective {
-        if epoch + 1 == settings.epochs {
-            *kl_beta = loss::adapt_kl_beta(*kl_beta, epoch_kl, d_targ);
-        }
-    }
-    false
 }
 
 /// A copy of `tensor` with storage of its own, detached from the graph.

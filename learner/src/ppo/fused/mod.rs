@@ -19,10 +19,11 @@ pub mod objective;
 #[cfg(test)]
 mod tests;
 
+use crate::ppo::loss;
 use crate::ppo::math::{normalize_advantages, StdEstimator};
 use crate::ppo::optim::AdamState;
 use crate::ppo::update::{
-    end_epoch, AdvantageNorm, Learner, Objective, UpdateSettings, UpdateStats,
+    stop_early, AdvantageNorm, Learner, Objective, UpdateSettings, UpdateStats,
 };
 use crate::train::batch::TrainingBatch;
 use candle_core::{Device, Result, Tensor};
@@ -203,10 +204,8 @@ impl<'s> FusedUpdate<'s> {
             ..Default::default()
         };
         let mut indices: Vec<u32> = (0..rows as u32).collect();
-        for epoch in 0..settings.epochs {
+        for _ in 0..settings.epochs {
             stats.epochs_run += 1;
-            let mut epoch_kl_sum = 0.0;
-            let mut epoch_kl_count = 0usize;
             let mut last_kl = None;
             rng.shuffle(&mut indices);
             for chunk in indices.chunks(settings.minibatch_size) {
@@ -287,8 +286,6 @@ impl<'s> FusedUpdate<'s> {
                 adam.step(params, &self.grad, &self.trained, lr);
 
                 let kl = f64::from(losses.approx_kl);
-                epoch_kl_sum += kl;
-                epoch_kl_count += 1;
                 last_kl = Some(kl);
                 stats.policy_loss += f64::from(losses.policy_loss);
                 stats.value_loss += f64::from(losses.value_loss);
@@ -298,10 +295,17 @@ impl<'s> FusedUpdate<'s> {
                 stats.grad_norm += grad_norm;
                 stats.minibatch_steps += 1;
             }
-            let epoch_kl = epoch_kl_sum / epoch_kl_count.max(1) as f64;
-            if end_epoch(settings, epoch, last_kl, epoch_kl, kl_beta) {
+            if stop_early(settings, last_kl) {
                 break;
             }
+        }
+
+        // β, from the exact KL of the policy the update ended with.
+        if let Objective::KlPenalty { d_targ } = settings.objective {
+            let means = self.all_means(params, &batch.obs, rows);
+            let log_std = &params[self.log_std.clone()];
+            let kl = loss::mean_diag_gaussian_kl(&old_means, &old_log_std, &means, log_std);
+            *kl_beta = loss::adapt_kl_beta(*kl_beta, kl, d_targ);
         }
         stats.finish(batch);
         stats

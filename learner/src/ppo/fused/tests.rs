@@ -371,6 +371,63 @@ fn target_kl_reads_the_last_minibatch_like_cleanrl() {
     assert_eq!((cs.epochs_run, fs.epochs_run), (1, 1));
 }
 
+/// The mean over `b` of the exact KL(π_θ ‖ π_after) between `learner`'s policy and the one of
+/// the flat parameters `after`, by the reference's closed form.
+fn batch_kl(learner: &Learner, after: &[f32], tanh_mean: bool, b: &TrainingBatch) -> f64 {
+    let layout = &learner.layout;
+    let before = learner.model(tanh_mean).unwrap();
+    let after = ActorCritic::from_flat(layout, after, tanh_mean, &Device::Cpu).unwrap();
+    let obs = Tensor::from_slice(&b.obs, (b.rows, layout.obs_dim), &Device::Cpu).unwrap();
+    let kl = loss::diag_gaussian_kl(
+        &before.mean(&obs).unwrap(),
+        &before.log_std,
+        &after.mean(&obs).unwrap(),
+        &after.log_std,
+    )
+    .unwrap();
+    f64::from(kl.mean_all().unwrap().to_scalar::<f32>().unwrap())
+}
+
+/// β adapts from the exact KL(π_old ‖ π_new) of the policy the update ended with, over the
+/// whole batch (the PPO paper §4), in both paths: with d_targ at half that KL, β doubles,
+/// although the approx_kl seen before each step stays under 1.5·d_targ.
+#[test]
+fn kl_beta_adapts_to_the_final_policys_kl() {
+    let layout = ParamLayout::new(5, 2, &[16, 16]);
+    let reference = learner(&layout, 11);
+    let on_policy = |b: &mut TrainingBatch| {
+        b.old_log_probs = own_log_probs(&reference, true, b);
+    };
+    let settings = |d_targ| UpdateSettings {
+        epochs: 1,
+        objective: Objective::KlPenalty { d_targ },
+        ..base_settings()
+    };
+    // β changes only after the update, so d_targ does not change the parameters.
+    let [(_, fp, ..), _] = run_both(&layout, &settings(1.0), 256, 3e-3, on_policy);
+    let mut b = batch(&reference, true, 256, 12);
+    on_policy(&mut b);
+    let d_targ = batch_kl(&reference, &fp, true, &b) / 2.0;
+    let [(fs, _, _, fb), (cs, _, _, cb)] =
+        run_both(&layout, &settings(d_targ), 256, 3e-3, on_policy);
+    assert!(cs.approx_kl < 1.5 * d_targ && fs.approx_kl < 1.5 * d_targ);
+    assert_eq!((cb, fb), (2.0, 2.0));
+}
+
+/// When target_kl ends the epochs early, β still adapts, in both paths.
+#[test]
+fn kl_beta_adapts_after_an_early_stop() {
+    let layout = ParamLayout::new(5, 2, &[16, 16]);
+    let settings = UpdateSettings {
+        objective: Objective::KlPenalty { d_targ: 1e-6 },
+        target_kl: Some(1e-6),
+        ..base_settings()
+    };
+    let [(fs, _, _, fb), (cs, _, _, cb)] = run_both(&layout, &settings, 256, 3e-3, |_| {});
+    assert_eq!((cs.epochs_run, fs.epochs_run), (1, 1));
+    assert_eq!((cb, fb), (2.0, 2.0));
+}
+
 /// A sample with an infinite advantage makes its minibatch's gradient non-finite: both paths
 /// skip that step and count it, and otherwise agree.
 #[test]
