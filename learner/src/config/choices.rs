@@ -43,6 +43,8 @@ pub enum Objective {
     /// L^KLPEN (eq. 2.12): the ratio minus β·KL, β adapted towards kl_target after every update
     /// from the exact KL between θ_old and the updated policy over the batch (the PPO paper §4).
     KlPenalty,
+    /// L^KLPEN with β fixed at kl_beta_init (the PPO paper's Table 1 tries 0.3, 1, 3 and 10).
+    KlPenaltyFixed,
 }
 
 /// The loss of the value function against its return targets.

@@ -145,7 +145,7 @@ settings! {
         /// Which surrogate the policy maximizes.
         objective: Objective, value {
             flag: "Surrogate objective." [value_enum],
-            names: "L^CLIP, L^CPI, L^KLPEN", "— (clip)", "— (clip)", "surrogate objective: clip, cpi or kl-penalty",
+            names: "L^CLIP, L^CPI, L^KLPEN", "— (clip)", "— (clip)", "surrogate objective: clip, cpi, kl-penalty (adaptive β) or kl-penalty-fixed",
         }
         /// ε: the probability ratio is clipped to [1 - ε, 1 + ε] in L^CLIP.
         clip: f64, value {
@@ -163,12 +163,12 @@ settings! {
             check: positive(),
             names: "d_targ", "—", "—", "KL the penalty's β adapts towards (kl-penalty only)",
         }
-        /// β₀: L^KLPEN's initial penalty coefficient.
+        /// β₀: L^KLPEN's initial penalty coefficient, and its β throughout with kl-penalty-fixed.
         kl_beta_init: f64, value {
-            flag: "β₀: initial KL penalty coefficient (kl-penalty).",
+            flag: "β₀: initial KL penalty coefficient (kl-penalty), or the fixed β (kl-penalty-fixed).",
             // NOTE: β only ever doubles or halves, so starting at 0 would switch the penalty off for good.
             check: positive(),
-            names: "β", "—", "—", "initial KL penalty coefficient (kl-penalty only)",
+            names: "β", "—", "—", "initial KL penalty coefficient (kl-penalty), the fixed β (kl-penalty-fixed)",
         }
         /// Loss of V against the return targets.
         value_loss: ValueLoss, value {

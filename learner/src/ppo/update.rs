@@ -21,6 +21,8 @@ pub enum Objective {
     /// L_KLPEN, eq. (8): CPI minus β·KL[π_old, π], β adapted after each update (early
     /// stopped or not) from the exact mean KL of the policy it ended with.
     KlPenalty { d_targ: f64 },
+    /// L_KLPEN with a constant β (the PPO paper's Table 1, "fixed KL").
+    FixedKlPenalty { beta: f64 },
 }
 
 /// Where advantages are normalized.
@@ -74,6 +76,9 @@ impl UpdateSettings {
                 config::Objective::KlPenalty => Objective::KlPenalty {
                     d_targ: ppo.kl_target,
                 },
+                config::Objective::KlPenaltyFixed => Objective::FixedKlPenalty {
+                    beta: ppo.kl_beta_init,
+                },
             },
             clip: ppo.clip,
             value_loss: match ppo.value_loss {
@@ -98,6 +103,17 @@ impl UpdateSettings {
             target_kl: ppo.target_kl,
             fixed_log_std: ppo.log_std_mode == config::LogStdMode::Fixed,
             tanh_mean: ppo.tanh_mean,
+        }
+    }
+}
+
+impl UpdateSettings {
+    /// The KL penalty's β for an update: the fixed one, else `adaptive`, the β carried between
+    /// updates (reported even where no penalty is used).
+    pub(crate) fn kl_beta(&self, adaptive: f64) -> f64 {
+        match self.objective {
+            Objective::FixedKlPenalty { beta } => beta,
+            _ => adaptive,
         }
     }
 }
@@ -174,8 +190,9 @@ impl Learner {
             self.vars.clone()
         };
 
+        let kl_beta = settings.kl_beta(self.kl_beta);
         let mut stats = UpdateStats {
-            kl_beta: self.kl_beta,
+            kl_beta,
             ..Default::default()
         };
         let mut indices: Vec<u32> = (0..rows as u32).collect();
@@ -206,7 +223,7 @@ impl Learner {
                         loss::clipped_surrogate_loss(&ratio, &mb_adv, settings.clip)?
                     }
                     Objective::Cpi => loss::cpi_loss(&ratio, &mb_adv)?,
-                    Objective::KlPenalty { .. } => {
+                    Objective::KlPenalty { .. } | Objective::FixedKlPenalty { .. } => {
                         let mb_old_means = old_means.index_select(&idx, 0)?;
                         let kl = loss::diag_gaussian_kl(
                             &mb_old_means,
@@ -214,7 +231,7 @@ impl Learner {
                             &mean,
                             &model.log_std,
                         )?;
-                        loss::kl_penalty_loss(&ratio, &mb_adv, &kl, self.kl_beta)?
+                        loss::kl_penalty_loss(&ratio, &mb_adv, &kl, kl_beta)?
                     }
                 };
 
@@ -504,6 +521,30 @@ mod tests {
         };
         l.update(&batch, &s, 1e-5, &mut Rng::new(9)).unwrap();
         assert_eq!(l.kl_beta, 0.5);
+    }
+
+    /// Each objective of the config maps to its update objective; the fixed penalty takes its β
+    /// from kl_beta_init, the adaptive one its d_targ from kl_target.
+    #[test]
+    fn objectives_from_config() {
+        use crate::config::{Config, Preset};
+        let settings = |objective| {
+            let mut config = Config::preset(Preset::Study);
+            config.ppo.objective = objective;
+            config.ppo.kl_beta_init = 3.0;
+            config.ppo.kl_target = 0.03;
+            UpdateSettings::from_config(&config.validate().unwrap()).objective
+        };
+        assert_eq!(settings(config::Objective::Clip), Objective::Clip);
+        assert_eq!(settings(config::Objective::Cpi), Objective::Cpi);
+        assert_eq!(
+            settings(config::Objective::KlPenalty),
+            Objective::KlPenalty { d_targ: 0.03 }
+        );
+        assert_eq!(
+            settings(config::Objective::KlPenaltyFixed),
+            Objective::FixedKlPenalty { beta: 3.0 }
+        );
     }
 
     /// Invariant: θ_old stays what it was when the update began, while the live parameters

@@ -191,7 +191,10 @@ impl<'s> FusedUpdate<'s> {
         }
 
         // θ_old's means, needed by the KL penalty.
-        let kl_penalty = matches!(settings.objective, Objective::KlPenalty { .. });
+        let kl_penalty = matches!(
+            settings.objective,
+            Objective::KlPenalty { .. } | Objective::FixedKlPenalty { .. }
+        );
         let old_means = if kl_penalty {
             self.all_means(params, &batch.obs, rows)
         } else {
@@ -199,8 +202,9 @@ impl<'s> FusedUpdate<'s> {
         };
         let old_log_std = params[self.log_std.clone()].to_vec();
 
+        let beta = settings.kl_beta(*kl_beta);
         let mut stats = UpdateStats {
-            kl_beta: *kl_beta,
+            kl_beta: beta,
             ..Default::default()
         };
         let mut indices: Vec<u32> = (0..rows as u32).collect();
@@ -237,7 +241,7 @@ impl<'s> FusedUpdate<'s> {
                 let (log_std_grad, _) = self.grad[self.log_std.clone()].split_at_mut(act_dim);
                 let losses = minibatch_loss(
                     settings,
-                    *kl_beta,
+                    beta,
                     &Minibatch {
                         rows: n,
                         means: self.policy.output(&self.policy_buffers, n),

@@ -134,7 +134,7 @@ pub fn minibatch_loss(
                 scratch.grad_log_prob[i] = -inv_rows * d_term * r;
             }
         }
-        Objective::Cpi | Objective::KlPenalty { .. } => {
+        Objective::Cpi | Objective::KlPenalty { .. } | Objective::FixedKlPenalty { .. } => {
             for i in 0..rows {
                 surrogate_sum += ratio[i] * advantages[i];
                 scratch.grad_log_prob[i] = -inv_rows * advantages[i] * ratio[i];
@@ -157,7 +157,7 @@ pub fn minibatch_loss(
 
     let policy_loss = match settings.objective {
         Objective::Clip | Objective::Cpi => -surrogate,
-        Objective::KlPenalty { .. } => {
+        Objective::KlPenalty { .. } | Objective::FixedKlPenalty { .. } => {
             // KL(π_old ‖ π_θ) = Σ_j log σ − log σ_old + (σ_old² + (μ_old − μ)²)/(2σ²) − ½.
             let coef = kl_beta as f32 * inv_rows;
             let mut kl_sum = 0.0f32;

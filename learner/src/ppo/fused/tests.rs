@@ -1,8 +1,9 @@
 //! The fused update against the candle reference ([`Learner::update`]) on small synthetic
 //! batches: one minibatch step (its losses, and its gradient, which Adam's first moment holds
 //! after one step from zero), and whole updates (parameters, moments, every statistic) for each
-//! objective, value loss, value clipping, log-std mode, tanh on the mean, advantage scope, the
-//! target-KL stop and a skipped non-finite step.
+//! objective (the adaptive and the fixed KL penalty among them), value loss, value clipping,
+//! log-std mode, tanh on the mean, advantage scope, the target-KL stop and a skipped non-finite
+//! step.
 
 use super::flat_adam::FlatAdam;
 use super::mlp::tanh;
@@ -125,6 +126,15 @@ fn cases() -> Vec<(&'static str, UpdateSettings)> {
                 advantage_norm: AdvantageNorm::Off,
                 max_grad_norm: None,
                 tanh_mean: false,
+                ..base.clone()
+            },
+        ),
+        (
+            "fixed-kl-penalty mse batch-norm",
+            UpdateSettings {
+                objective: Objective::FixedKlPenalty { beta: 3.0 },
+                value_loss: ValueLossKind::Mse,
+                advantage_norm: AdvantageNorm::Batch { eps: 1e-10 },
                 ..base.clone()
             },
         ),
@@ -426,6 +436,28 @@ fn kl_beta_adapts_after_an_early_stop() {
     let [(fs, _, _, fb), (cs, _, _, cb)] = run_both(&layout, &settings, 256, 3e-3, |_| {});
     assert_eq!((cs.epochs_run, fs.epochs_run), (1, 1));
     assert_eq!((cb, fb), (2.0, 2.0));
+}
+
+/// The fixed-β penalty uses its own β throughout, in both paths: it is what they report, the
+/// β carried between updates stays as it was, and the penalty moves the parameters differently
+/// from L^CPI alone.
+#[test]
+fn fixed_kl_penalty_keeps_its_beta() {
+    let layout = ParamLayout::new(5, 2, &[16, 16]);
+    let fixed = UpdateSettings {
+        objective: Objective::FixedKlPenalty { beta: 3.0 },
+        ..base_settings()
+    };
+    let [(fs, fp, _, fb), (cs, cp, _, cb)] = run_both(&layout, &fixed, 256, 3e-3, |_| {});
+    assert_eq!((cs.kl_beta, fs.kl_beta), (3.0, 3.0));
+    assert_eq!((cb, fb), (1.0, 1.0));
+    let cpi = UpdateSettings {
+        objective: Objective::Cpi,
+        ..base_settings()
+    };
+    let [(_, fused_cpi, ..), (_, candle_cpi, ..)] = run_both(&layout, &cpi, 256, 3e-3, |_| {});
+    assert_ne!(fp, fused_cpi);
+    assert_ne!(cp, candle_cpi);
 }
 
 /// A sample with an infinite advantage makes its minibatch's gradient non-finite: both paths
