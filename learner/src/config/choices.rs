@@ -67,6 +67,16 @@ pub enum AdvantageNormScope {
     Batch,
 }
 
+/// Which standard deviation advantage normalization divides by.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum AdvantageStd {
+    /// Sample std, divisor n − 1 (`torch.std`: what SB3 and CleanRL divide by, per minibatch).
+    Sample,
+    /// Population std, divisor n.
+    Population,
+}
+
 /// Whether the policy's state-independent log-std is trained.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, ValueEnum)]
 #[serde(rename_all = "kebab-case")]

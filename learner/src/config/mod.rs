@@ -53,8 +53,8 @@ mod tests;
 mod validate;
 
 pub use choices::{
-    AdvantageKind, AdvantageNormScope, LogFormat, LogStdMode, Objective, Preset, Progress,
-    UpdateBackend, ValueLoss,
+    AdvantageKind, AdvantageNormScope, AdvantageStd, LogFormat, LogStdMode, Objective, Preset,
+    Progress, UpdateBackend, ValueLoss,
 };
 pub use names::{names, print_names, NameRow};
 pub use number_or_off::parse_number_or_off;

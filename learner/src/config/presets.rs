@@ -4,8 +4,8 @@
 use protocol::EnvId;
 
 use super::{
-    AdvantageKind, AdvantageNormScope, LogFormat, LogStdMode, Objective, PpoConfig, Preset,
-    Progress, RunConfig, SystemConfig, UpdateBackend, ValueLoss,
+    AdvantageKind, AdvantageNormScope, AdvantageStd, LogFormat, LogStdMode, Objective, PpoConfig,
+    Preset, Progress, RunConfig, SystemConfig, UpdateBackend, ValueLoss,
 };
 
 impl Default for RunConfig {
@@ -77,6 +77,9 @@ impl PpoConfig {
             adam_beta2: 0.999,
             normalize_advantage: true,
             advantage_norm_scope: AdvantageNormScope::Minibatch,
+            // NOTE: the sample std (n − 1) as SB3, the study's baseline: what this preset divided by
+            // before the estimator became a setting of its own.
+            advantage_std: AdvantageStd::Sample,
             advantage_norm_eps: 1e-10,
             hidden_sizes: vec![64, 64],
             tanh_mean: true,
@@ -121,6 +124,8 @@ impl PpoConfig {
             adam_beta2: 0.999,
             normalize_advantage: true,
             advantage_norm_scope: AdvantageNormScope::Minibatch,
+            // SB3 divides by `advantages.std()`, torch's sample std.
+            advantage_std: AdvantageStd::Sample,
             advantage_norm_eps: 1e-8,
             hidden_sizes: vec![64, 64],
             tanh_mean: false,
@@ -166,6 +171,8 @@ impl PpoConfig {
             adam_beta2: 0.999,
             normalize_advantage: true,
             advantage_norm_scope: AdvantageNormScope::Minibatch,
+            // CleanRL divides by `mb_advantages.std()`, torch's sample std.
+            advantage_std: AdvantageStd::Sample,
             advantage_norm_eps: 1e-8,
             hidden_sizes: vec![64, 64],
             tanh_mean: false,

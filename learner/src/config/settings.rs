@@ -13,8 +13,8 @@ use protocol::{EnvId, MAX_ACTORS, MAX_HIDDEN_LAYERS};
 use super::macros::settings;
 use super::rules::{at_least, at_most, between, finite, non_negative, positive, rule};
 use super::{
-    AdvantageKind, AdvantageNormScope, LogFormat, LogStdMode, Objective, Progress, UpdateBackend,
-    ValueLoss, TOML_INT_MAX,
+    AdvantageKind, AdvantageNormScope, AdvantageStd, LogFormat, LogStdMode, Objective, Progress,
+    UpdateBackend, ValueLoss, TOML_INT_MAX,
 };
 
 /// Accepts exactly the environment names, so clap lists them when given another.
@@ -234,6 +234,11 @@ settings! {
         advantage_norm_scope: AdvantageNormScope, value {
             flag: "Normalize advantages per minibatch or per batch." [value_enum],
             names: "—", "— (minibatch)", "— (minibatch)", "normalize advantages per minibatch or per batch",
+        }
+        /// Which std the advantages are divided by: sample (n − 1) or population (n), in either scope.
+        advantage_std: AdvantageStd, value {
+            flag: "Std estimator of advantage normalization: sample (n - 1) or population (n)." [value_enum],
+            names: "—", "— (sample)", "— (sample)", "std of advantage normalization: sample (n − 1, torch.std as SB3 and CleanRL) or population (n)",
         }
         /// Added to the advantage std before dividing (the study's "numeric stability").
         advantage_norm_eps: f64, value {

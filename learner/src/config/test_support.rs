@@ -29,6 +29,7 @@ const OTHER_VARIANT: &[(&str, &str)] = &[
     ("huber", "mse"),
     ("mse", "huber"),
     ("minibatch", "batch"),
+    ("sample", "population"),
     ("learned", "fixed"),
     ("text", "json"),
     ("auto", "never"),

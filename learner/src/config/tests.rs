@@ -62,6 +62,8 @@ fn study_preset_is_table_3_1() {
     assert_eq!((ppo.obs_clip, ppo.reward_clip), (10.0, 10.0));
     assert_eq!(ppo.adam_eps, 1e-8);
     assert_eq!((ppo.kl_target, ppo.kl_beta_init), (0.01, 1.0));
+    let scope = (ppo.advantage_norm_scope, ppo.advantage_std);
+    assert_eq!(scope, (AdvantageNormScope::Minibatch, AdvantageStd::Sample));
     let d = valid.derived();
     assert_eq!(
         (
@@ -94,6 +96,8 @@ fn sb3_preset_is_sb3_defaults() {
     assert_eq!((ppo.vf_coef, ppo.ent_coef), (0.5, 0.0));
     assert_eq!(ppo.adam_eps, 1e-8);
     assert!(ppo.ortho_init);
+    let scope = (ppo.advantage_norm_scope, ppo.advantage_std);
+    assert_eq!(scope, (AdvantageNormScope::Minibatch, AdvantageStd::Sample));
     let d = valid.derived();
     assert_eq!(
         (
@@ -117,6 +121,8 @@ fn cleanrl_preset_is_ppo_continuous_action() {
     assert_eq!(ppo.value_clip, Some(ppo.clip));
     assert_eq!(ppo.adam_eps, 1e-5);
     assert!(ppo.ortho_init);
+    let scope = (ppo.advantage_norm_scope, ppo.advantage_std);
+    assert_eq!(scope, (AdvantageNormScope::Minibatch, AdvantageStd::Sample));
     assert_eq!(ppo.steps_per_actor, Some(2048));
     assert_eq!(ppo.epochs, 10);
     assert!(!ppo.tanh_mean);

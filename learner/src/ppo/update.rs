@@ -25,16 +25,18 @@ pub enum Objective {
     FixedKlPenalty { beta: f64 },
 }
 
-/// Where advantages are normalized.
+/// Where advantages are normalized, and by which std (+ eps).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum AdvantageNorm {
     Off,
-    /// Per minibatch, unbiased std + eps (SB3, CleanRL).
+    /// Per minibatch (SB3, CleanRL, both with the sample std).
     Minibatch {
+        std: StdEstimator,
         eps: f64,
     },
-    /// Once over the whole batch, population std + eps (the study).
+    /// Once over the whole batch.
     Batch {
+        std: StdEstimator,
         eps: f64,
     },
 }
@@ -91,19 +93,25 @@ impl UpdateSettings {
             vf_coef: ppo.vf_coef,
             ent_coef: ppo.ent_coef,
             max_grad_norm: ppo.max_grad_norm,
-            advantage_norm: match (ppo.normalize_advantage, ppo.advantage_norm_scope) {
-                (false, _) => AdvantageNorm::Off,
-                (true, config::AdvantageNormScope::Minibatch) => AdvantageNorm::Minibatch {
-                    eps: ppo.advantage_norm_eps,
-                },
-                (true, config::AdvantageNormScope::Batch) => AdvantageNorm::Batch {
-                    eps: ppo.advantage_norm_eps,
-                },
-            },
+            advantage_norm: advantage_norm(ppo),
             target_kl: ppo.target_kl,
             fixed_log_std: ppo.log_std_mode == config::LogStdMode::Fixed,
             tanh_mean: ppo.tanh_mean,
         }
+    }
+}
+
+/// The advantage normalization `ppo` asks for.
+fn advantage_norm(ppo: &config::PpoConfig) -> AdvantageNorm {
+    let std = match ppo.advantage_std {
+        config::AdvantageStd::Sample => StdEstimator::Unbiased,
+        config::AdvantageStd::Population => StdEstimator::Population,
+    };
+    let eps = ppo.advantage_norm_eps;
+    match (ppo.normalize_advantage, ppo.advantage_norm_scope) {
+        (false, _) => AdvantageNorm::Off,
+        (true, config::AdvantageNormScope::Minibatch) => AdvantageNorm::Minibatch { std, eps },
+        (true, config::AdvantageNormScope::Batch) => AdvantageNorm::Batch { std, eps },
     }
 }
 
@@ -164,8 +172,8 @@ impl Learner {
 
         // Advantages: normalized once here, or per minibatch below.
         let mut advantages = batch.advantages.clone();
-        if let AdvantageNorm::Batch { eps } = settings.advantage_norm {
-            normalize_advantages(&mut advantages, StdEstimator::Population, eps);
+        if let AdvantageNorm::Batch { std, eps } = settings.advantage_norm {
+            normalize_advantages(&mut advantages, std, eps);
         }
         let obs = Tensor::from_slice(&batch.obs, (rows, obs_dim), &device)?;
         let actions = Tensor::from_slice(&batch.actions, (rows, act_dim), &device)?;
@@ -207,8 +215,8 @@ impl Learner {
                 let mb_old_log_probs = old_log_probs.index_select(&idx, 0)?;
                 let mb_returns = returns.index_select(&idx, 0)?;
                 let mut mb_adv: Vec<f32> = chunk.iter().map(|&i| advantages[i as usize]).collect();
-                if let AdvantageNorm::Minibatch { eps } = settings.advantage_norm {
-                    normalize_advantages(&mut mb_adv, StdEstimator::Unbiased, eps);
+                if let AdvantageNorm::Minibatch { std, eps } = settings.advantage_norm {
+                    normalize_advantages(&mut mb_adv, std, eps);
                 }
                 let mb_adv = Tensor::from_vec(mb_adv, chunk.len(), &device)?;
 
@@ -438,7 +446,10 @@ mod tests {
             vf_coef: 0.5,
             ent_coef: 0.0,
             max_grad_norm: Some(0.5),
-            advantage_norm: AdvantageNorm::Minibatch { eps: 1e-8 },
+            advantage_norm: AdvantageNorm::Minibatch {
+                std: StdEstimator::Unbiased,
+                eps: 1e-8,
+            },
             target_kl: None,
             fixed_log_std: false,
             tanh_mean: true,
@@ -544,6 +555,33 @@ mod tests {
         assert_eq!(
             settings(config::Objective::KlPenaltyFixed),
             Objective::FixedKlPenalty { beta: 3.0 }
+        );
+    }
+
+    /// The advantage std comes from `advantage_std` in either scope, not from the scope.
+    #[test]
+    fn advantage_norm_from_config() {
+        use crate::config::{AdvantageNormScope, AdvantageStd, Config, Preset};
+        let norm = |scope, std| {
+            let mut config = Config::preset(Preset::Study);
+            config.ppo.advantage_norm_scope = scope;
+            config.ppo.advantage_std = std;
+            UpdateSettings::from_config(&config.validate().unwrap()).advantage_norm
+        };
+        let eps = 1e-10;
+        assert_eq!(
+            norm(AdvantageNormScope::Batch, AdvantageStd::Sample),
+            AdvantageNorm::Batch {
+                std: StdEstimator::Unbiased,
+                eps
+            }
+        );
+        assert_eq!(
+            norm(AdvantageNormScope::Minibatch, AdvantageStd::Population),
+            AdvantageNorm::Minibatch {
+                std: StdEstimator::Population,
+                eps
+            }
         );
     }
 

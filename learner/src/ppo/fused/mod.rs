@@ -20,7 +20,7 @@ pub mod objective;
 mod tests;
 
 use crate::ppo::loss;
-use crate::ppo::math::{normalize_advantages, StdEstimator};
+use crate::ppo::math::normalize_advantages;
 use crate::ppo::optim::AdamState;
 use crate::ppo::update::{
     stop_early, AdvantageNorm, Learner, Objective, UpdateSettings, UpdateStats,
@@ -186,8 +186,8 @@ impl<'s> FusedUpdate<'s> {
 
         // Advantages: normalized once here, or per minibatch below.
         let mut advantages = batch.advantages.clone();
-        if let AdvantageNorm::Batch { eps } = settings.advantage_norm {
-            normalize_advantages(&mut advantages, StdEstimator::Population, eps);
+        if let AdvantageNorm::Batch { std, eps } = settings.advantage_norm {
+            normalize_advantages(&mut advantages, std, eps);
         }
 
         // θ_old's means, needed by the KL penalty.
@@ -229,8 +229,8 @@ impl<'s> FusedUpdate<'s> {
                     self.returns[slot] = batch.returns[i];
                     self.old_values[slot] = batch.old_values[i];
                 }
-                if let AdvantageNorm::Minibatch { eps } = settings.advantage_norm {
-                    normalize_advantages(&mut self.advantages[..n], StdEstimator::Unbiased, eps);
+                if let AdvantageNorm::Minibatch { std, eps } = settings.advantage_norm {
+                    normalize_advantages(&mut self.advantages[..n], std, eps);
                 }
 
                 // Forward both networks, the loss, and back through both.

@@ -8,6 +8,7 @@
 use super::flat_adam::FlatAdam;
 use super::mlp::tanh;
 use crate::ppo::loss::{self, ValueLossKind};
+use crate::ppo::math::{normalize_advantages, StdEstimator};
 use crate::ppo::optim::{Adam, AdamConfig};
 use crate::ppo::update::{AdvantageNorm, Learner, Objective, UpdateSettings, UpdateStats};
 use crate::train::batch::TrainingBatch;
@@ -87,7 +88,10 @@ fn base_settings() -> UpdateSettings {
         vf_coef: 0.5,
         ent_coef: 0.01,
         max_grad_norm: Some(0.5),
-        advantage_norm: AdvantageNorm::Minibatch { eps: 1e-8 },
+        advantage_norm: AdvantageNorm::Minibatch {
+            std: StdEstimator::Unbiased,
+            eps: 1e-8,
+        },
         target_kl: None,
         fixed_log_std: false,
         tanh_mean: true,
@@ -104,16 +108,23 @@ fn cases() -> Vec<(&'static str, UpdateSettings)> {
             UpdateSettings {
                 objective: Objective::Cpi,
                 value_loss: ValueLossKind::Mse,
-                advantage_norm: AdvantageNorm::Batch { eps: 1e-10 },
+                advantage_norm: AdvantageNorm::Batch {
+                    std: StdEstimator::Population,
+                    eps: 1e-10,
+                },
                 fixed_log_std: true,
                 tanh_mean: false,
                 ..base.clone()
             },
         ),
         (
-            "kl-penalty huber value-clip",
+            "kl-penalty huber value-clip minibatch-population-std",
             UpdateSettings {
                 objective: Objective::KlPenalty { d_targ: 0.01 },
+                advantage_norm: AdvantageNorm::Minibatch {
+                    std: StdEstimator::Population,
+                    eps: 1e-8,
+                },
                 value_clip: Some(0.2),
                 ..base.clone()
             },
@@ -130,11 +141,14 @@ fn cases() -> Vec<(&'static str, UpdateSettings)> {
             },
         ),
         (
-            "fixed-kl-penalty mse batch-norm",
+            "fixed-kl-penalty mse batch-norm sample-std",
             UpdateSettings {
                 objective: Objective::FixedKlPenalty { beta: 3.0 },
                 value_loss: ValueLossKind::Mse,
-                advantage_norm: AdvantageNorm::Batch { eps: 1e-10 },
+                advantage_norm: AdvantageNorm::Batch {
+                    std: StdEstimator::Unbiased,
+                    eps: 1e-10,
+                },
                 ..base.clone()
             },
         ),
@@ -438,6 +452,48 @@ fn kl_beta_adapts_after_an_early_stop() {
     assert_eq!((cb, fb), (2.0, 2.0));
 }
 
+/// The advantage std is its own setting: normalizing the whole batch by its sample std, in
+/// either path, is the same update as no normalization of advantages that were normalized that
+/// way beforehand; and per minibatch, the population std gives another update than the sample
+/// std.
+#[test]
+fn advantage_std_is_its_own_setting() {
+    let layout = ParamLayout::new(5, 2, &[16, 16]);
+    let with = |advantage_norm| UpdateSettings {
+        advantage_norm,
+        ..base_settings()
+    };
+    let batch_sample = with(AdvantageNorm::Batch {
+        std: StdEstimator::Unbiased,
+        eps: 1e-8,
+    });
+    let [(_, fused, ..), (_, candle, ..)] = run_both(&layout, &batch_sample, 256, 3e-3, |_| {});
+    let [(_, fused_pre, ..), (_, candle_pre, ..)] =
+        run_both(&layout, &with(AdvantageNorm::Off), 256, 3e-3, |b| {
+            normalize_advantages(&mut b.advantages, StdEstimator::Unbiased, 1e-8)
+        });
+    assert_eq!(fused, fused_pre);
+    assert_eq!(candle, candle_pre);
+
+    let minibatch = |std| with(AdvantageNorm::Minibatch { std, eps: 1e-8 });
+    let [(_, fused_sample, ..), (_, candle_sample, ..)] = run_both(
+        &layout,
+        &minibatch(StdEstimator::Unbiased),
+        256,
+        3e-3,
+        |_| {},
+    );
+    let [(_, fused_population, ..), (_, candle_population, ..)] = run_both(
+        &layout,
+        &minibatch(StdEstimator::Population),
+        256,
+        3e-3,
+        |_| {},
+    );
+    assert_ne!(fused_sample, fused_population);
+    assert_ne!(candle_sample, candle_population);
+}
+
 /// The fixed-β penalty uses its own β throughout, in both paths: it is what they report, the
 /// β carried between updates stays as it was, and the penalty moves the parameters differently
 /// from L^CPI alone.
@@ -630,7 +686,10 @@ fn bench_update_study_preset() {
     let settings = UpdateSettings {
         epochs: 10,
         minibatch_size: 64,
-        advantage_norm: AdvantageNorm::Batch { eps: 1e-10 },
+        advantage_norm: AdvantageNorm::Batch {
+            std: StdEstimator::Population,
+            eps: 1e-10,
+        },
         ent_coef: 0.0,
         ..base_settings()
     };
