@@ -57,6 +57,20 @@ pub enum ValueLoss {
     Mse,
 }
 
+/// How `value_clip` bounds the value loss; both clip V's move from the rollout's value.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, ValueEnum)]
+pub enum ValueClipStyle {
+    /// SB3's `clip_range_vf`: the value loss of the clipped prediction, as without clipping.
+    #[serde(rename = "sb3")]
+    #[value(name = "sb3")]
+    Sb3,
+    /// CleanRL's `clip_vloss`: the larger of the clipped and unclipped losses, with the MSE
+    /// halved (CleanRL's ½; it halves the value loss's weight against the unclipped MSE).
+    #[serde(rename = "cleanrl")]
+    #[value(name = "cleanrl")]
+    CleanRl,
+}
+
 /// Over which samples advantages are normalized.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, ValueEnum)]
 #[serde(rename_all = "kebab-case")]

@@ -54,7 +54,7 @@ mod validate;
 
 pub use choices::{
     AdvantageKind, AdvantageNormScope, AdvantageStd, LogFormat, LogStdMode, Objective, Preset,
-    Progress, UpdateBackend, ValueLoss,
+    Progress, UpdateBackend, ValueClipStyle, ValueLoss,
 };
 pub use names::{names, print_names, NameRow};
 pub use number_or_off::parse_number_or_off;

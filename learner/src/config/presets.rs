@@ -5,7 +5,7 @@ use protocol::EnvId;
 
 use super::{
     AdvantageKind, AdvantageNormScope, AdvantageStd, LogFormat, LogStdMode, Objective, PpoConfig,
-    Preset, Progress, RunConfig, SystemConfig, UpdateBackend, ValueLoss,
+    Preset, Progress, RunConfig, SystemConfig, UpdateBackend, ValueClipStyle, ValueLoss,
 };
 
 impl Default for RunConfig {
@@ -69,6 +69,7 @@ impl PpoConfig {
             value_loss: ValueLoss::Huber,
             huber_delta: 1.0,
             value_clip: None,
+            value_clip_style: ValueClipStyle::Sb3,
             vf_coef: 0.5,
             ent_coef: 0.0,
             max_grad_norm: Some(0.5),
@@ -116,6 +117,7 @@ impl PpoConfig {
             value_loss: ValueLoss::Mse,
             huber_delta: 1.0,
             value_clip: None,
+            value_clip_style: ValueClipStyle::Sb3,
             vf_coef: 0.5,
             ent_coef: 0.0,
             max_grad_norm: Some(0.5),
@@ -163,6 +165,7 @@ impl PpoConfig {
             huber_delta: 1.0,
             // NOTE: CleanRL's clip_vloss clips the value with the policy's clip_coef.
             value_clip: Some(0.2),
+            value_clip_style: ValueClipStyle::CleanRl,
             vf_coef: 0.5,
             ent_coef: 0.0,
             max_grad_norm: Some(0.5),

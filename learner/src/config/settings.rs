@@ -14,7 +14,7 @@ use super::macros::settings;
 use super::rules::{at_least, at_most, between, finite, non_negative, positive, rule};
 use super::{
     AdvantageKind, AdvantageNormScope, AdvantageStd, LogFormat, LogStdMode, Objective, Progress,
-    UpdateBackend, ValueLoss, TOML_INT_MAX,
+    UpdateBackend, ValueClipStyle, ValueLoss, TOML_INT_MAX,
 };
 
 /// Accepts exactly the environment names, so clap lists them when given another.
@@ -181,12 +181,19 @@ settings! {
             check: positive(),
             names: "—", "—", "—", "where the Huber loss turns linear",
         }
-        /// Keep V within ± this of the rollout's values in the loss (SB3's `clip_range_vf`); "off" to not clip.
+        /// Clip V's move from the rollout's values to ± this in the value loss, the way
+        /// `value_clip_style` says (SB3's `clip_range_vf` or CleanRL's `clip_vloss`); "off" to not clip.
         value_clip: f64, off {
-            flag: "Clip V's change from the rollout's values to ± this, or off.",
+            flag: "Clip V's change from the rollout's values to ± this (see --value-clip-style), or off.",
             aliases: ["clip_range_vf"],
             check: positive(),
             names: "—", "clip_range_vf", "clip_vloss (with clip_coef)", "clip V's change from the rollout's values; off to not clip",
+        }
+        /// How `value_clip` bounds the value loss: `sb3`, the loss of the clipped prediction;
+        /// `cleanrl`, the larger of the clipped and unclipped losses, the MSE halved.
+        value_clip_style: ValueClipStyle, value {
+            flag: "How value_clip bounds the value loss: sb3 (loss of the clipped prediction) or cleanrl (max of clipped and unclipped, MSE halved)." [value_enum],
+            names: "—", "— (sb3)", "— (cleanrl)", "value clipping: sb3 (loss of the clipped prediction) or cleanrl (max of clipped and unclipped losses, MSE halved)",
         }
         /// c1: weight of the value loss in the combined loss.
         vf_coef: f64, value {

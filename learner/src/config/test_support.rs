@@ -30,6 +30,8 @@ const OTHER_VARIANT: &[(&str, &str)] = &[
     ("mse", "huber"),
     ("minibatch", "batch"),
     ("sample", "population"),
+    ("sb3", "cleanrl"),
+    ("cleanrl", "sb3"),
     ("learned", "fixed"),
     ("text", "json"),
     ("auto", "never"),

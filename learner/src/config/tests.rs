@@ -92,6 +92,7 @@ fn sb3_preset_is_sb3_defaults() {
     assert_eq!(ppo.init_log_std, Some(0.0));
     assert_eq!(ppo.value_loss, ValueLoss::Mse);
     assert_eq!(ppo.value_clip, None);
+    assert_eq!(ppo.value_clip_style, ValueClipStyle::Sb3);
     assert!(!ppo.tanh_mean);
     assert_eq!((ppo.vf_coef, ppo.ent_coef), (0.5, 0.0));
     assert_eq!(ppo.adam_eps, 1e-8);
@@ -119,6 +120,7 @@ fn cleanrl_preset_is_ppo_continuous_action() {
     assert!(ppo.anneal_lr);
     assert_eq!(ppo.num_minibatches, Some(32));
     assert_eq!(ppo.value_clip, Some(ppo.clip));
+    assert_eq!(ppo.value_clip_style, ValueClipStyle::CleanRl);
     assert_eq!(ppo.adam_eps, 1e-5);
     assert!(ppo.ortho_init);
     let scope = (ppo.advantage_norm_scope, ppo.advantage_std);

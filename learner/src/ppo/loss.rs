@@ -174,22 +174,41 @@ pub enum ValueLossKind {
     Huber { delta: f64 },
 }
 
-/// Value loss with CleanRL's value clipping: the prediction may move at most `clip` from the
-/// value recorded at collection time, and the loss is the element-wise maximum of the clipped
-/// and unclipped errors (pessimistic, like L_CLIP), averaged.
-///
-/// For `Mse` the error is `½(v − target)²`, CleanRL's ½ factor (so it is half of
-/// [`mse_value_loss`] when nothing is clipped; with CleanRL's `vf_coef` 0.5 the squared error is
-/// weighted by 0.25). For `Huber` the error is the Huber loss, whose quadratic branch already
-/// carries that ½.
+/// The value loss of `kind` without clipping: [`mse_value_loss`] or [`huber_value_loss`].
+pub fn value_loss(pred: &Tensor, target: &Tensor, kind: ValueLossKind) -> Result<Tensor> {
+    match kind {
+        ValueLossKind::Mse => mse_value_loss(pred, target),
+        ValueLossKind::Huber { delta } => huber_value_loss(pred, target, delta),
+    }
+}
+
+/// How value clipping bounds the value loss; both clip the prediction's move from the value
+/// recorded at collection time to ± `clip`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ValueClipStyle {
+    /// SB3's `clip_range_vf`: the plain loss of `kind` on the clipped prediction.
+    Sb3,
+    /// CleanRL's `clip_vloss`: the element-wise maximum of the clipped and unclipped errors
+    /// (pessimistic, like L_CLIP), and for `Mse` the error is `½(v − target)²`, CleanRL's ½ (half
+    /// of [`mse_value_loss`] when nothing is clipped; with CleanRL's `vf_coef` 0.5 the squared
+    /// error is weighted by 0.25). Huber's quadratic branch already carries that ½.
+    CleanRl,
+}
+
+/// Value loss with value clipping of `style`: the prediction may move at most `clip` from
+/// `old_values`, the values recorded at collection time.
 pub fn clipped_value_loss(
     pred: &Tensor,
     old_values: &Tensor,
     target: &Tensor,
     clip: f64,
     kind: ValueLossKind,
+    style: ValueClipStyle,
 ) -> Result<Tensor> {
     let clipped_pred = old_values.add(&pred.sub(old_values)?.clamp(-clip, clip)?)?;
+    if style == ValueClipStyle::Sb3 {
+        return value_loss(&clipped_pred, target, kind);
+    }
     let error = |prediction: &Tensor| -> Result<Tensor> {
         let residual = prediction.sub(target)?;
         match kind {
@@ -530,25 +549,29 @@ mod tests {
         assert!((both - (0.5 * 1.5 * 1.5 + scale_only)).abs() < 1e-12);
     }
 
-    /// Value clipping: without movement beyond the clip, Mse is ½ of the MSE and Huber is the
-    /// Huber loss; once the prediction moves past the clip in the direction that helps, the
-    /// clipped (larger) error is used and its gradient vanishes.
+    const CLEANRL: ValueClipStyle = ValueClipStyle::CleanRl;
+
+    /// CleanRL's value clipping: without movement beyond the clip, Mse is ½ of the MSE and Huber
+    /// is the Huber loss; once the prediction moves past the clip in the direction that helps,
+    /// the clipped (larger) error is used and its gradient vanishes.
     #[test]
-    fn clipped_value_loss_behaviour() {
+    fn cleanrl_clipped_value_loss_behaviour() {
         let target = f64_tensor(&[2.0, -1.0]);
         let old = f64_tensor(&[1.0, 0.0]);
         let within = f64_tensor(&[1.1, -0.1]);
         let mse = scalar(&mse_value_loss(&within, &target).unwrap());
-        let clipped_mse =
-            scalar(&clipped_value_loss(&within, &old, &target, 0.2, ValueLossKind::Mse).unwrap());
+        let clipped_mse = scalar(
+            &clipped_value_loss(&within, &old, &target, 0.2, ValueLossKind::Mse, CLEANRL).unwrap(),
+        );
         assert!((clipped_mse - 0.5 * mse).abs() < 1e-12);
         let huber = scalar(&huber_value_loss(&within, &target, 1.0).unwrap());
         let kind = ValueLossKind::Huber { delta: 1.0 };
-        let clipped_huber = scalar(&clipped_value_loss(&within, &old, &target, 0.2, kind).unwrap());
+        let clipped_huber =
+            scalar(&clipped_value_loss(&within, &old, &target, 0.2, kind, CLEANRL).unwrap());
         assert!((clipped_huber - huber).abs() < 1e-12);
 
         let grad = check_gradient(&[1.5, -0.5], |pred| {
-            clipped_value_loss(pred, &old, &target, 0.2, ValueLossKind::Mse).unwrap()
+            clipped_value_loss(pred, &old, &target, 0.2, ValueLossKind::Mse, CLEANRL).unwrap()
         });
         assert_eq!(grad, vec![0.0, 0.0]);
         let expected = 0.5 * ((1.2f64 - 2.0).powi(2) + (-0.2f64 + 1.0).powi(2)) / 2.0;
@@ -559,10 +582,79 @@ mod tests {
                 &target,
                 0.2,
                 ValueLossKind::Mse,
+                CLEANRL,
             )
             .unwrap(),
         );
         assert!((got - expected).abs() < 1e-12);
+    }
+
+    /// SB3's value clipping keeps the loss's weight: without movement beyond the clip it is the
+    /// unclipped loss itself (MSE without a ½), and beyond the clip the loss of the clipped
+    /// prediction, whose gradient vanishes on either side.
+    #[test]
+    fn sb3_clipped_value_loss_is_the_loss_of_the_clipped_prediction() {
+        let sb3 = ValueClipStyle::Sb3;
+        let target = f64_tensor(&[2.0, -1.0]);
+        let old = f64_tensor(&[1.0, 0.0]);
+        let within = f64_tensor(&[1.1, -0.1]);
+        for kind in [ValueLossKind::Mse, ValueLossKind::Huber { delta: 0.5 }] {
+            let plain = scalar(&value_loss(&within, &target, kind).unwrap());
+            let clipped = clipped_value_loss(&within, &old, &target, 0.2, kind, sb3).unwrap();
+            assert!((scalar(&clipped) - plain).abs() < 1e-12, "{kind:?}");
+        }
+        let beyond = [1.5, -0.5];
+        let grad = check_gradient(&beyond, |pred| {
+            clipped_value_loss(pred, &old, &target, 0.2, ValueLossKind::Mse, sb3).unwrap()
+        });
+        assert_eq!(grad, vec![0.0, 0.0]);
+        let got = clipped_value_loss(
+            &f64_tensor(&beyond),
+            &old,
+            &target,
+            0.2,
+            ValueLossKind::Mse,
+            sb3,
+        );
+        let expected = ((1.2f64 - 2.0).powi(2) + (-0.2f64 + 1.0).powi(2)) / 2.0;
+        assert!((scalar(&got.unwrap()) - expected).abs() < 1e-12);
+    }
+
+    /// Both styles of value clipping, with MSE and with Huber (δ = 0.7): loss and gradient match
+    /// the NumPy reference, with predictions inside and beyond the clip on both sides.
+    #[test]
+    fn clipped_value_loss_matches_reference() {
+        let extra = extra();
+        let block = &extra["value_clip"];
+        let clip = block["clip"].as_f64().unwrap();
+        let delta = block["huber_delta"].as_f64().unwrap();
+        let pred = f64s(&block["pred"]);
+        let old = f64_tensor(&f64s(&block["old_values"]));
+        let returns = f64_tensor(&f64s(&block["returns"]));
+        for (style, style_name) in [(ValueClipStyle::Sb3, "sb3"), (CLEANRL, "cleanrl")] {
+            for (kind, kind_name) in [
+                (ValueLossKind::Mse, "mse"),
+                (ValueLossKind::Huber { delta }, "huber"),
+            ] {
+                let key = format!("{style_name}_{kind_name}");
+                let expected = &block[&key];
+                let loss =
+                    |p: &Tensor| clipped_value_loss(p, &old, &returns, clip, kind, style).unwrap();
+                assert_close(
+                    scalar(&loss(&f64_tensor(&pred))),
+                    expected["loss"].as_f64().unwrap(),
+                    1e-12,
+                    &key,
+                );
+                let grad = check_gradient(&pred, loss);
+                for (i, (got, want)) in grad.iter().zip(f64s(&expected["grad"])).enumerate() {
+                    assert!(
+                        (got - want).abs() < 1e-12,
+                        "{key} grad[{i}]: {got} vs {want}"
+                    );
+                }
+            }
+        }
     }
 
     /// Huber at δ ≠ 1 is `½e²` inside and `δ(|e| − ½δ)` outside.

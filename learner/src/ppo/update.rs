@@ -2,7 +2,7 @@
 //! in the order of the math (PPO paper §3–5, cleanrl's ppo_continuous_action).
 
 use crate::config::{self, ValidConfig};
-use crate::ppo::loss::{self, ValueLossKind};
+use crate::ppo::loss::{self, ValueClipStyle, ValueLossKind};
 use crate::ppo::math::{explained_variance, normalize_advantages, StdEstimator};
 use crate::ppo::optim::{clip_grad_norm, Adam};
 use crate::train::batch::TrainingBatch;
@@ -51,8 +51,10 @@ pub struct UpdateSettings {
     /// fraction counts a ratio.
     pub clip: f64,
     pub value_loss: ValueLossKind,
-    /// CleanRL-style value clipping range around the old values.
+    /// Value clipping range around the old values.
     pub value_clip: Option<f64>,
+    /// How `value_clip` bounds the value loss.
+    pub value_clip_style: ValueClipStyle,
     pub vf_coef: f64,
     pub ent_coef: f64,
     pub max_grad_norm: Option<f64>,
@@ -90,6 +92,10 @@ impl UpdateSettings {
                 config::ValueLoss::Mse => ValueLossKind::Mse,
             },
             value_clip: ppo.value_clip,
+            value_clip_style: match ppo.value_clip_style {
+                config::ValueClipStyle::Sb3 => ValueClipStyle::Sb3,
+                config::ValueClipStyle::CleanRl => ValueClipStyle::CleanRl,
+            },
             vf_coef: ppo.vf_coef,
             ent_coef: ppo.ent_coef,
             max_grad_norm: ppo.max_grad_norm,
@@ -254,14 +260,10 @@ impl Learner {
                             &mb_returns,
                             clip,
                             settings.value_loss,
+                            settings.value_clip_style,
                         )?
                     }
-                    None => match settings.value_loss {
-                        ValueLossKind::Mse => loss::mse_value_loss(&values, &mb_returns)?,
-                        ValueLossKind::Huber { delta } => {
-                            loss::huber_value_loss(&values, &mb_returns, delta)?
-                        }
-                    },
+                    None => loss::value_loss(&values, &mb_returns, settings.value_loss)?,
                 };
 
                 // Entropy bonus (c2) and the combined loss L = −L_policy + c1·L_VF − c2·S.
@@ -443,6 +445,7 @@ mod tests {
             clip: 0.2,
             value_loss: ValueLossKind::Huber { delta: 1.0 },
             value_clip: None,
+            value_clip_style: ValueClipStyle::Sb3,
             vf_coef: 0.5,
             ent_coef: 0.0,
             max_grad_norm: Some(0.5),

@@ -5,7 +5,7 @@
 //! Where the reference takes a `minimum`/`maximum` (the clips), the gradient goes where candle's
 //! autograd sends it: to the operand equal to the result, half to each on a tie.
 
-use crate::ppo::loss::ValueLossKind;
+use crate::ppo::loss::{ValueClipStyle, ValueLossKind};
 use crate::ppo::update::{Objective, UpdateSettings};
 
 /// ln(2π), the Gaussian normalising constant's logarithm.
@@ -224,8 +224,20 @@ fn value_loss(settings: &UpdateSettings, batch: &Minibatch<'_>, grad_values: &mu
                 }
                 ValueLossKind::Huber { delta } => huber(v - target, delta as f32),
             },
+            Some(clip) if settings.value_clip_style == ValueClipStyle::Sb3 => {
+                // error(V_old + clamp(V − V_old, −clip, clip)) with the unclipped loss's error.
+                let clip = clip as f32;
+                let old = batch.old_values[i];
+                let (step, d_step) = clamp_with_grad(v - old, -clip, clip);
+                let e = old + step - target;
+                let (loss, d_loss) = match settings.value_loss {
+                    ValueLossKind::Mse => (e * e, 2.0 * e),
+                    ValueLossKind::Huber { delta } => huber(e, delta as f32),
+                };
+                (loss, d_loss * d_step)
+            }
             Some(clip) => {
-                // max(error(V), error(V_old + clamp(V − V_old, −clip, clip))).
+                // CleanRL: max(error(V), error(V_old + clamp(V − V_old, −clip, clip))).
                 let clip = clip as f32;
                 let old = batch.old_values[i];
                 let (step, d_step) = clamp_with_grad(v - old, -clip, clip);

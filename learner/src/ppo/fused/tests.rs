@@ -7,7 +7,7 @@
 
 use super::flat_adam::FlatAdam;
 use super::mlp::tanh;
-use crate::ppo::loss::{self, ValueLossKind};
+use crate::ppo::loss::{self, ValueClipStyle, ValueLossKind};
 use crate::ppo::math::{normalize_advantages, StdEstimator};
 use crate::ppo::optim::{Adam, AdamConfig};
 use crate::ppo::update::{AdvantageNorm, Learner, Objective, UpdateSettings, UpdateStats};
@@ -85,6 +85,7 @@ fn base_settings() -> UpdateSettings {
         clip: 0.2,
         value_loss: ValueLossKind::Huber { delta: 1.0 },
         value_clip: None,
+        value_clip_style: ValueClipStyle::Sb3,
         vf_coef: 0.5,
         ent_coef: 0.01,
         max_grad_norm: Some(0.5),
@@ -118,7 +119,7 @@ fn cases() -> Vec<(&'static str, UpdateSettings)> {
             },
         ),
         (
-            "kl-penalty huber value-clip minibatch-population-std",
+            "kl-penalty huber cleanrl-value-clip minibatch-population-std",
             UpdateSettings {
                 objective: Objective::KlPenalty { d_targ: 0.01 },
                 advantage_norm: AdvantageNorm::Minibatch {
@@ -126,11 +127,12 @@ fn cases() -> Vec<(&'static str, UpdateSettings)> {
                     eps: 1e-8,
                 },
                 value_clip: Some(0.2),
+                value_clip_style: ValueClipStyle::CleanRl,
                 ..base.clone()
             },
         ),
         (
-            "clip mse value-clip no-norm no-grad-clip",
+            "clip mse sb3-value-clip no-norm no-grad-clip",
             UpdateSettings {
                 value_loss: ValueLossKind::Mse,
                 value_clip: Some(0.1),
@@ -141,10 +143,12 @@ fn cases() -> Vec<(&'static str, UpdateSettings)> {
             },
         ),
         (
-            "fixed-kl-penalty mse batch-norm sample-std",
+            "fixed-kl-penalty mse cleanrl-value-clip batch-norm sample-std",
             UpdateSettings {
                 objective: Objective::FixedKlPenalty { beta: 3.0 },
                 value_loss: ValueLossKind::Mse,
+                value_clip: Some(0.15),
+                value_clip_style: ValueClipStyle::CleanRl,
                 advantage_norm: AdvantageNorm::Batch {
                     std: StdEstimator::Unbiased,
                     eps: 1e-10,
@@ -153,10 +157,11 @@ fn cases() -> Vec<(&'static str, UpdateSettings)> {
             },
         ),
         (
-            "kl-penalty mse fixed huber-delta",
+            "kl-penalty fixed huber-delta sb3-value-clip",
             UpdateSettings {
                 objective: Objective::KlPenalty { d_targ: 1e-4 },
                 value_loss: ValueLossKind::Huber { delta: 0.3 },
+                value_clip: Some(0.2),
                 fixed_log_std: true,
                 ent_coef: 0.0,
                 ..base.clone()
