@@ -28,7 +28,8 @@ pub enum Preset {
 pub enum AdvantageKind {
     /// GAE(λ) (the PPO paper): exponentially weighted TD residuals, bootstrapped from V at the end.
     Gae,
-    /// The study's: discounted return of the episode, walked backwards over rewards, minus V(s_t).
+    /// The study's: discounted return of the episode, walked backwards over rewards, minus
+    /// V(s_t); bootstrapped like GAE where a time limit or the batch cuts the episode.
     RewardsToGo,
 }
 

@@ -63,45 +63,62 @@ pub fn gae(
 }
 
 /// The study's rewards-to-go: the discounted sum of the rewards from `t` to the end of its
-/// episode, walking the rewards backwards and restarting after every `episode_ends[t]`
-/// (terminated or truncated alike).
+/// episode, walking the rewards backwards, with [`gae`]'s inputs and bootstrap:
 ///
-/// Nothing is bootstrapped, neither at an episode end nor at the end of the batch: an episode
-/// still running when the batch ends is summed only over the steps the batch holds, as if it had
-/// ended there (this is what the reference data computes). The flag of the batch's last step
-/// therefore changes nothing.
+/// * after a terminated step nothing follows;
+/// * after a truncated step, and after the batch's last step (whose episode the batch cuts),
+///   `next_values[t]`, the value of the state that followed, stands for the rewards the batch
+///   does not hold, as GAE bootstraps there;
+/// * otherwise the next step's rewards-to-go follows.
+///
+/// This is GAE's return with λ = 1.
 ///
 /// # Panics
 /// If the slices differ in length.
-pub fn rewards_to_go(rewards: &[f32], episode_ends: &[bool], gamma: f32) -> Vec<f32> {
-    assert_eq!(episode_ends.len(), rewards.len(), "episode_ends length");
+pub fn rewards_to_go(
+    rewards: &[f32],
+    next_values: &[f32],
+    terminated: &[bool],
+    truncated: &[bool],
+    gamma: f32,
+) -> Vec<f32> {
+    let n = rewards.len();
+    assert_eq!(next_values.len(), n, "next_values length");
+    assert_eq!(terminated.len(), n, "terminated length");
+    assert_eq!(truncated.len(), n, "truncated length");
     let gamma = f64::from(gamma);
-    let mut out = vec![0.0f32; rewards.len()];
+    let mut out = vec![0.0f32; n];
     let mut following_return = 0.0f64;
-    for t in (0..rewards.len()).rev() {
-        if episode_ends[t] {
-            following_return = 0.0;
-        }
-        following_return = f64::from(rewards[t]) + gamma * following_return;
+    for t in (0..n).rev() {
+        let after = if terminated[t] {
+            0.0
+        } else if truncated[t] || t + 1 == n {
+            f64::from(next_values[t])
+        } else {
+            following_return
+        };
+        following_return = f64::from(rewards[t]) + gamma * after;
         out[t] = following_return as f32;
     }
     out
 }
 
 /// The study's advantage estimator: `A_t = rewards_to_go_t − V(s_t)`, with the rewards-to-go as
-/// the value target. Returns `(advantages, returns)` like [`gae`], so the two are
-/// interchangeable in the training step.
+/// the value target. Takes [`gae`]'s inputs but λ and returns `(advantages, returns)` like it,
+/// so the two are interchangeable in the training step.
 ///
 /// # Panics
 /// If the slices differ in length.
 pub fn rewards_to_go_advantages(
     rewards: &[f32],
     values: &[f32],
-    episode_ends: &[bool],
+    next_values: &[f32],
+    terminated: &[bool],
+    truncated: &[bool],
     gamma: f32,
 ) -> (Vec<f32>, Vec<f32>) {
     assert_eq!(values.len(), rewards.len(), "values length");
-    let returns = rewards_to_go(rewards, episode_ends, gamma);
+    let returns = rewards_to_go(rewards, next_values, terminated, truncated, gamma);
     let advantages = returns
         .iter()
         .zip(values)
@@ -180,7 +197,7 @@ fn population_variance(values: impl Iterator<Item = f64> + Clone) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::golden::{f32s, f64s, golden};
+    use crate::golden::{extra, f32s, f64s, golden};
     use serde_json::Value;
 
     fn flags(value: &Value) -> Vec<bool> {
@@ -374,8 +391,8 @@ mod tests {
         }
     }
 
-    /// Rewards-to-go match the golden block: per episode, no bootstrap at episode ends or at the
-    /// end of the batch (the unfinished last episode is summed over the steps present).
+    /// Rewards-to-go match the golden block (per episode, nothing bootstrapped): its episode
+    /// ends as terminations, and a value of 0 after the batch's last step.
     #[test]
     fn rewards_to_go_matches_golden() {
         let golden = golden();
@@ -383,14 +400,74 @@ mod tests {
         let rewards = f32s(&block["rewards"]);
         let starts = flags(&block["episode_starts"]);
         let n = rewards.len();
-        let episode_ends: Vec<bool> = (0..n).map(|t| t + 1 < n && starts[t + 1]).collect();
-        let got = rewards_to_go(&rewards, &episode_ends, 0.99);
+        let terminated: Vec<bool> = (0..n).map(|t| t + 1 < n && starts[t + 1]).collect();
+        let got = rewards_to_go(&rewards, &vec![0.0; n], &terminated, &vec![false; n], 0.99);
         assert_close(&got, &f64s(&block["rewards_to_go"]), 1e-5, "rewards_to_go");
+    }
 
-        // The last step's flag does not matter: nothing follows it either way.
-        let mut ended_at_last = episode_ends.clone();
-        ended_at_last[n - 1] = true;
-        assert_eq!(rewards_to_go(&rewards, &ended_at_last, 0.99), got);
+    /// Rewards-to-go bootstrap from the next state's value at a truncation and at the batch's
+    /// end, and not at a termination: they match the NumPy reference's forward sums.
+    #[test]
+    fn rewards_to_go_bootstrap_matches_reference() {
+        let extra = extra();
+        let block = &extra["rewards_to_go_bootstrap"];
+        let (advantages, returns) = rewards_to_go_advantages(
+            &f32s(&block["rewards"]),
+            &f32s(&block["values"]),
+            &f32s(&block["next_values"]),
+            &flags(&block["terminated"]),
+            &flags(&block["truncated"]),
+            block["gamma"].as_f64().unwrap() as f32,
+        );
+        assert_close(&returns, &f64s(&block["returns"]), 1e-5, "returns");
+        assert_close(&advantages, &f64s(&block["advantages"]), 1e-5, "advantages");
+    }
+
+    /// Rewards-to-go are GAE's returns at λ = 1, whatever the episode boundaries: both end and
+    /// bootstrap in the same places.
+    #[test]
+    fn rewards_to_go_is_gae_at_lambda_one() {
+        let rewards = [0.3, -0.2, 0.7, 0.1, -0.4, 0.9, 0.2];
+        let values = [0.2, 0.4, -0.1, 0.3, 0.6, -0.3, 0.5];
+        let next_values = [0.4, 2.5, 0.3, 9.0, -0.3, 0.5, -0.7];
+        let terminated = [false, false, false, true, false, false, false];
+        let truncated = [false, true, false, false, false, false, false];
+        let gamma = 0.95;
+        let (gae_advantages, gae_returns) = gae(
+            &rewards,
+            &values,
+            &next_values,
+            &terminated,
+            &truncated,
+            gamma,
+            1.0,
+        );
+        let (advantages, returns) = rewards_to_go_advantages(
+            &rewards,
+            &values,
+            &next_values,
+            &terminated,
+            &truncated,
+            gamma,
+        );
+        assert_close(
+            &returns,
+            &gae_returns
+                .iter()
+                .map(|&r| f64::from(r))
+                .collect::<Vec<_>>(),
+            1e-6,
+            "returns",
+        );
+        assert_close(
+            &advantages,
+            &gae_advantages
+                .iter()
+                .map(|&a| f64::from(a))
+                .collect::<Vec<_>>(),
+            1e-6,
+            "advantages",
+        );
     }
 
     /// Rewards-to-go advantages are the returns minus the values, and the returns are the
@@ -399,8 +476,16 @@ mod tests {
     fn rewards_to_go_advantages_subtract_values() {
         let rewards = [1.0, 2.0, 3.0];
         let values = [0.5, 0.25, -1.0];
-        let ends = [false, true, false];
-        let (advantages, returns) = rewards_to_go_advantages(&rewards, &values, &ends, 0.5);
+        let next_values = [0.25, 7.0, 0.0];
+        let terminated = [false, true, true];
+        let (advantages, returns) = rewards_to_go_advantages(
+            &rewards,
+            &values,
+            &next_values,
+            &terminated,
+            &[false; 3],
+            0.5,
+        );
         assert_eq!(returns, vec![2.0, 2.0, 3.0]);
         assert_eq!(advantages, vec![1.5, 1.75, 4.0]);
     }

@@ -166,15 +166,14 @@ pub fn assemble(
                 gamma,
                 lambda,
             ),
-            AdvantageEstimator::RewardsToGo => {
-                // The study's estimator: per-episode discounted sums, no bootstrapping.
-                let ends: Vec<bool> = terminated
-                    .iter()
-                    .zip(&truncated)
-                    .map(|(a, b)| *a || *b)
-                    .collect();
-                rewards_to_go_advantages(&scaled[i], v.values, &ends, gamma)
-            }
+            AdvantageEstimator::RewardsToGo => rewards_to_go_advantages(
+                &scaled[i],
+                v.values,
+                &next_values,
+                &terminated,
+                &truncated,
+                gamma,
+            ),
         };
         batch.obs.extend(normalize(v.obs));
         batch.actions.extend_from_slice(v.actions);
