@@ -105,6 +105,10 @@ pub fn mean_diag_gaussian_kl(
         act_dim > 0 && means.len().is_multiple_of(act_dim),
         "means shape"
     );
+    let rows = means.len() / act_dim;
+    if rows == 0 {
+        return 0.0;
+    }
     // Σ_j log σ_new − log σ_old − ½, and 1/(2σ_new²), the same for every row.
     let (mut constant, mut old_variance, mut half_precision) = (0.0, Vec::new(), Vec::new());
     for (&old, &new) in old_log_std.iter().zip(log_std) {
@@ -113,7 +117,6 @@ pub fn mean_diag_gaussian_kl(
         old_variance.push((2.0 * old).exp());
         half_precision.push(0.5 * (-2.0 * new).exp());
     }
-    let rows = means.len() / act_dim;
     let mut sum = 0.0;
     for (old_row, row) in old_means.chunks(act_dim).zip(means.chunks(act_dim)) {
         for j in 0..act_dim {
@@ -121,11 +124,7 @@ pub fn mean_diag_gaussian_kl(
             sum += (old_variance[j] + gap * gap) * half_precision[j];
         }
     }
-    if rows == 0 {
-        0.0
-    } else {
-        sum / rows as f64 + constant
-    }
+    sum / rows as f64 + constant
 }
 
 /// The PPO paper's adaptive-β rule (§4): after an update whose policy ended at mean KL `kl` from

@@ -105,6 +105,15 @@ impl UpdateSettings {
             tanh_mean: ppo.tanh_mean,
         }
     }
+
+    /// The KL penalty's β for an update: the fixed one, else `adaptive`, the β carried between
+    /// updates (reported even where no penalty is used).
+    pub(crate) fn kl_beta(&self, adaptive: f64) -> f64 {
+        match self.objective {
+            Objective::FixedKlPenalty { beta } => beta,
+            _ => adaptive,
+        }
+    }
 }
 
 /// The advantage normalization `ppo` asks for.
@@ -118,17 +127,6 @@ fn advantage_norm(ppo: &config::PpoConfig) -> AdvantageNorm {
         (false, _) => AdvantageNorm::Off,
         (true, config::AdvantageNormScope::Minibatch) => AdvantageNorm::Minibatch { std, eps },
         (true, config::AdvantageNormScope::Batch) => AdvantageNorm::Batch { std, eps },
-    }
-}
-
-impl UpdateSettings {
-    /// The KL penalty's β for an update: the fixed one, else `adaptive`, the β carried between
-    /// updates (reported even where no penalty is used).
-    pub(crate) fn kl_beta(&self, adaptive: f64) -> f64 {
-        match self.objective {
-            Objective::FixedKlPenalty { beta } => beta,
-            _ => adaptive,
-        }
     }
 }
 

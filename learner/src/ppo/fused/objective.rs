@@ -225,7 +225,7 @@ fn value_loss(settings: &UpdateSettings, batch: &Minibatch<'_>, grad_values: &mu
                 ValueLossKind::Huber { delta } => huber(v - target, delta as f32),
             },
             Some(clip) if settings.value_clip_style == ValueClipStyle::Sb3 => {
-                // error(V_old + clamp(V − V_old, −clip, clip)) with the unclipped loss's error.
+                // SB3: the plain loss of V_old + clamp(V − V_old, −clip, clip).
                 let clip = clip as f32;
                 let old = batch.old_values[i];
                 let (step, d_step) = clamp_with_grad(v - old, -clip, clip);
