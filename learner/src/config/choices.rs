@@ -28,7 +28,8 @@ pub enum Preset {
 pub enum AdvantageKind {
     /// GAE(λ) (the PPO paper): exponentially weighted TD residuals, bootstrapped from V at the end.
     Gae,
-    /// The study's: discounted return of the episode, walked backwards over rewards, minus V(s_t).
+    /// The study's: discounted return of the episode, walked backwards over rewards, minus
+    /// V(s_t); bootstrapped like GAE where a time limit or the batch cuts the episode.
     RewardsToGo,
 }
 
@@ -40,8 +41,11 @@ pub enum Objective {
     Clip,
     /// L^CPI (eq. 2.10): the unclipped ratio, the PPO paper's "no clipping" baseline.
     Cpi,
-    /// L^KLPEN (eq. 2.12): the ratio minus β·KL, β adapted towards kl_target every iteration.
+    /// L^KLPEN (eq. 2.12): the ratio minus β·KL, β adapted towards kl_target after every update
+    /// from the exact KL between θ_old and the updated policy over the batch (the PPO paper §4).
     KlPenalty,
+    /// L^KLPEN with β fixed at kl_beta_init (the PPO paper's Table 1 tries 0.3, 1, 3 and 10).
+    KlPenaltyFixed,
 }
 
 /// The loss of the value function against its return targets.
@@ -54,6 +58,20 @@ pub enum ValueLoss {
     Mse,
 }
 
+/// How `value_clip` bounds the value loss; both clip V's move from the rollout's value.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, ValueEnum)]
+pub enum ValueClipStyle {
+    /// SB3's `clip_range_vf`: the value loss of the clipped prediction, as without clipping.
+    #[serde(rename = "sb3")]
+    #[value(name = "sb3")]
+    Sb3,
+    /// CleanRL's `clip_vloss`: the larger of the clipped and unclipped losses, with the MSE
+    /// halved (CleanRL's ½; it halves the value loss's weight against the unclipped MSE).
+    #[serde(rename = "cleanrl")]
+    #[value(name = "cleanrl")]
+    CleanRl,
+}
+
 /// Over which samples advantages are normalized.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, ValueEnum)]
 #[serde(rename_all = "kebab-case")]
@@ -62,6 +80,16 @@ pub enum AdvantageNormScope {
     Minibatch,
     /// The whole N·T batch once per iteration.
     Batch,
+}
+
+/// Which standard deviation advantage normalization divides by.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum AdvantageStd {
+    /// Sample std, divisor n − 1 (`torch.std`: what SB3 and CleanRL divide by, per minibatch).
+    Sample,
+    /// Population std, divisor n.
+    Population,
 }
 
 /// Whether the policy's state-independent log-std is trained.

@@ -4,8 +4,8 @@
 use protocol::EnvId;
 
 use super::{
-    AdvantageKind, AdvantageNormScope, LogFormat, LogStdMode, Objective, PpoConfig, Preset,
-    Progress, RunConfig, SystemConfig, UpdateBackend, ValueLoss,
+    AdvantageKind, AdvantageNormScope, AdvantageStd, LogFormat, LogStdMode, Objective, PpoConfig,
+    Preset, Progress, RunConfig, SystemConfig, UpdateBackend, ValueClipStyle, ValueLoss,
 };
 
 impl Default for RunConfig {
@@ -69,6 +69,7 @@ impl PpoConfig {
             value_loss: ValueLoss::Huber,
             huber_delta: 1.0,
             value_clip: None,
+            value_clip_style: ValueClipStyle::Sb3,
             vf_coef: 0.5,
             ent_coef: 0.0,
             max_grad_norm: Some(0.5),
@@ -77,6 +78,9 @@ impl PpoConfig {
             adam_beta2: 0.999,
             normalize_advantage: true,
             advantage_norm_scope: AdvantageNormScope::Minibatch,
+            // NOTE: the sample std (n − 1) as SB3, the study's baseline: what this preset divided by
+            // before the estimator became a setting of its own.
+            advantage_std: AdvantageStd::Sample,
             advantage_norm_eps: 1e-10,
             hidden_sizes: vec![64, 64],
             tanh_mean: true,
@@ -113,6 +117,7 @@ impl PpoConfig {
             value_loss: ValueLoss::Mse,
             huber_delta: 1.0,
             value_clip: None,
+            value_clip_style: ValueClipStyle::Sb3,
             vf_coef: 0.5,
             ent_coef: 0.0,
             max_grad_norm: Some(0.5),
@@ -121,6 +126,8 @@ impl PpoConfig {
             adam_beta2: 0.999,
             normalize_advantage: true,
             advantage_norm_scope: AdvantageNormScope::Minibatch,
+            // SB3 divides by `advantages.std()`, torch's sample std.
+            advantage_std: AdvantageStd::Sample,
             advantage_norm_eps: 1e-8,
             hidden_sizes: vec![64, 64],
             tanh_mean: false,
@@ -158,6 +165,7 @@ impl PpoConfig {
             huber_delta: 1.0,
             // NOTE: CleanRL's clip_vloss clips the value with the policy's clip_coef.
             value_clip: Some(0.2),
+            value_clip_style: ValueClipStyle::CleanRl,
             vf_coef: 0.5,
             ent_coef: 0.0,
             max_grad_norm: Some(0.5),
@@ -166,6 +174,8 @@ impl PpoConfig {
             adam_beta2: 0.999,
             normalize_advantage: true,
             advantage_norm_scope: AdvantageNormScope::Minibatch,
+            // CleanRL divides by `mb_advantages.std()`, torch's sample std.
+            advantage_std: AdvantageStd::Sample,
             advantage_norm_eps: 1e-8,
             hidden_sizes: vec![64, 64],
             tanh_mean: false,

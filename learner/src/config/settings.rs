@@ -13,8 +13,8 @@ use protocol::{EnvId, MAX_ACTORS, MAX_HIDDEN_LAYERS};
 use super::macros::settings;
 use super::rules::{at_least, at_most, between, finite, non_negative, positive, rule};
 use super::{
-    AdvantageKind, AdvantageNormScope, LogFormat, LogStdMode, Objective, Progress, UpdateBackend,
-    ValueLoss, TOML_INT_MAX,
+    AdvantageKind, AdvantageNormScope, AdvantageStd, LogFormat, LogStdMode, Objective, Progress,
+    UpdateBackend, ValueClipStyle, ValueLoss, TOML_INT_MAX,
 };
 
 /// Accepts exactly the environment names, so clap lists them when given another.
@@ -145,7 +145,7 @@ settings! {
         /// Which surrogate the policy maximizes.
         objective: Objective, value {
             flag: "Surrogate objective." [value_enum],
-            names: "L^CLIP, L^CPI, L^KLPEN", "— (clip)", "— (clip)", "surrogate objective: clip, cpi or kl-penalty",
+            names: "L^CLIP, L^CPI, L^KLPEN", "— (clip)", "— (clip)", "surrogate objective: clip, cpi, kl-penalty (adaptive β) or kl-penalty-fixed",
         }
         /// ε: the probability ratio is clipped to [1 - ε, 1 + ε] in L^CLIP.
         clip: f64, value {
@@ -163,12 +163,12 @@ settings! {
             check: positive(),
             names: "d_targ", "—", "—", "KL the penalty's β adapts towards (kl-penalty only)",
         }
-        /// β₀: L^KLPEN's initial penalty coefficient.
+        /// β₀: L^KLPEN's initial penalty coefficient, and its β throughout with kl-penalty-fixed.
         kl_beta_init: f64, value {
-            flag: "β₀: initial KL penalty coefficient (kl-penalty).",
+            flag: "β₀: initial KL penalty coefficient (kl-penalty), or the fixed β (kl-penalty-fixed).",
             // NOTE: β only ever doubles or halves, so starting at 0 would switch the penalty off for good.
             check: positive(),
-            names: "β", "—", "—", "initial KL penalty coefficient (kl-penalty only)",
+            names: "β", "—", "—", "initial KL penalty coefficient (kl-penalty), the fixed β (kl-penalty-fixed)",
         }
         /// Loss of V against the return targets.
         value_loss: ValueLoss, value {
@@ -181,12 +181,19 @@ settings! {
             check: positive(),
             names: "—", "—", "—", "where the Huber loss turns linear",
         }
-        /// Keep V within ± this of the rollout's values in the loss (SB3's `clip_range_vf`); "off" to not clip.
+        /// Clip V's move from the rollout's values to ± this in the value loss, the way
+        /// `value_clip_style` says (SB3's `clip_range_vf` or CleanRL's `clip_vloss`); "off" to not clip.
         value_clip: f64, off {
-            flag: "Clip V's change from the rollout's values to ± this, or off.",
+            flag: "Clip V's change from the rollout's values to ± this (see --value-clip-style), or off.",
             aliases: ["clip_range_vf"],
             check: positive(),
             names: "—", "clip_range_vf", "clip_vloss (with clip_coef)", "clip V's change from the rollout's values; off to not clip",
+        }
+        /// How `value_clip` bounds the value loss: `sb3`, the loss of the clipped prediction;
+        /// `cleanrl`, the larger of the clipped and unclipped losses, the MSE halved.
+        value_clip_style: ValueClipStyle, value {
+            flag: "How value_clip bounds the value loss: sb3 (loss of the clipped prediction) or cleanrl (max of clipped and unclipped, MSE halved)." [value_enum],
+            names: "—", "— (sb3)", "— (cleanrl)", "value clipping: sb3 (loss of the clipped prediction) or cleanrl (max of clipped and unclipped losses, MSE halved)",
         }
         /// c1: weight of the value loss in the combined loss.
         vf_coef: f64, value {
@@ -234,6 +241,11 @@ settings! {
         advantage_norm_scope: AdvantageNormScope, value {
             flag: "Normalize advantages per minibatch or per batch." [value_enum],
             names: "—", "— (minibatch)", "— (minibatch)", "normalize advantages per minibatch or per batch",
+        }
+        /// Which std the advantages are divided by: sample (n − 1) or population (n), in either scope.
+        advantage_std: AdvantageStd, value {
+            flag: "Std estimator of advantage normalization: sample (n - 1) or population (n)." [value_enum],
+            names: "—", "— (sample)", "— (sample)", "std of advantage normalization: sample (n − 1, torch.std as SB3 and CleanRL) or population (n)",
         }
         /// Added to the advantage std before dividing (the study's "numeric stability").
         advantage_norm_eps: f64, value {
@@ -306,11 +318,12 @@ settings! {
             check: positive(),
             names: "—", "epsilon (VecNormalize)", "epsilon", "added to running variances before the square root",
         }
-        /// Skip an iteration's remaining epochs once approx_kl exceeds this (as CleanRL); "off" runs all K.
+        /// After each epoch, skip the iteration's remaining ones when the approx_kl of the epoch's
+        /// last minibatch (taken before its step) exceeds this, as CleanRL checks it; "off" runs all K.
         target_kl: f64, off {
-            flag: "Stop an iteration's epochs once approx_kl exceeds this, or off.",
+            flag: "Stop the epochs when an epoch's last minibatch saw approx_kl above this (CleanRL's check), or off.",
             check: positive(),
-            names: "—", "target_kl (at 1.5×)", "target_kl", "stop the epochs early once approx_kl exceeds this; off to not stop",
+            names: "—", "target_kl (at 1.5×)", "target_kl", "stop the epochs when an epoch's last minibatch saw approx_kl above this (CleanRL's check); off to not stop",
         }
     }
 

@@ -73,7 +73,7 @@ pub fn cpi_loss(ratio: &Tensor, advantages: &Tensor) -> Result<Tensor> {
 
 /// The KL-penalised surrogate L_KLPEN (eq. 8), negated: `−mean(r·A − β·KL)` where `kl` is the
 /// per-sample KL(π_old ‖ π_new) from [`diag_gaussian_kl`]. Adapt `beta` between iterations with
-/// [`adapt_kl_beta`].
+/// [`adapt_kl_beta`] from [`mean_diag_gaussian_kl`] of the updated policy.
 pub fn kl_penalty_loss(
     ratio: &Tensor,
     advantages: &Tensor,
@@ -85,8 +85,50 @@ pub fn kl_penalty_loss(
     penalty.sub(&surrogate)
 }
 
-/// The PPO paper's adaptive-β rule (§4): after an iteration with mean KL `kl`, halve β when the
-/// policy moved too little (`kl < d_targ / 1.5`), double it when it moved too much
+/// The mean over the batch of KL(π_old ‖ π_new) for a diagonal Gaussian policy with a
+/// state-independent log-std, in closed form as [`diag_gaussian_kl`] and in f64: the KL of
+/// the policy an update ended with, which [`adapt_kl_beta`] reads. `old_means` and `means`
+/// are `[batch, act_dim]` row-major; an empty batch has KL 0.
+///
+/// # Panics
+/// If the shapes disagree.
+pub fn mean_diag_gaussian_kl(
+    old_means: &[f32],
+    old_log_std: &[f32],
+    means: &[f32],
+    log_std: &[f32],
+) -> f64 {
+    let act_dim = log_std.len();
+    assert_eq!(old_log_std.len(), act_dim, "old log-std length");
+    assert_eq!(old_means.len(), means.len(), "means length");
+    assert!(
+        act_dim > 0 && means.len().is_multiple_of(act_dim),
+        "means shape"
+    );
+    let rows = means.len() / act_dim;
+    if rows == 0 {
+        return 0.0;
+    }
+    // Σ_j log σ_new − log σ_old − ½, and 1/(2σ_new²), the same for every row.
+    let (mut constant, mut old_variance, mut half_precision) = (0.0, Vec::new(), Vec::new());
+    for (&old, &new) in old_log_std.iter().zip(log_std) {
+        let (old, new) = (f64::from(old), f64::from(new));
+        constant += new - old - 0.5;
+        old_variance.push((2.0 * old).exp());
+        half_precision.push(0.5 * (-2.0 * new).exp());
+    }
+    let mut sum = 0.0;
+    for (old_row, row) in old_means.chunks(act_dim).zip(means.chunks(act_dim)) {
+        for j in 0..act_dim {
+            let gap = f64::from(old_row[j]) - f64::from(row[j]);
+            sum += (old_variance[j] + gap * gap) * half_precision[j];
+        }
+    }
+    sum / rows as f64 + constant
+}
+
+/// The PPO paper's adaptive-β rule (§4): after an update whose policy ended at mean KL `kl` from
+/// θ_old, halve β when the policy moved too little (`kl < d_targ / 1.5`), double it when it moved too much
 /// (`kl > 1.5·d_targ`), keep it otherwise.
 pub fn adapt_kl_beta(beta: f64, kl: f64, d_targ: f64) -> f64 {
     if kl < d_targ / 1.5 {
@@ -131,22 +173,41 @@ pub enum ValueLossKind {
     Huber { delta: f64 },
 }
 
-/// Value loss with CleanRL's value clipping: the prediction may move at most `clip` from the
-/// value recorded at collection time, and the loss is the element-wise maximum of the clipped
-/// and unclipped errors (pessimistic, like L_CLIP), averaged.
-///
-/// For `Mse` the error is `½(v − target)²`, CleanRL's ½ factor (so it is half of
-/// [`mse_value_loss`] when nothing is clipped; with CleanRL's `vf_coef` 0.5 the squared error is
-/// weighted by 0.25). For `Huber` the error is the Huber loss, whose quadratic branch already
-/// carries that ½.
+/// The value loss of `kind` without clipping: [`mse_value_loss`] or [`huber_value_loss`].
+pub fn value_loss(pred: &Tensor, target: &Tensor, kind: ValueLossKind) -> Result<Tensor> {
+    match kind {
+        ValueLossKind::Mse => mse_value_loss(pred, target),
+        ValueLossKind::Huber { delta } => huber_value_loss(pred, target, delta),
+    }
+}
+
+/// How value clipping bounds the value loss; both clip the prediction's move from the value
+/// recorded at collection time to ± `clip`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ValueClipStyle {
+    /// SB3's `clip_range_vf`: the plain loss of `kind` on the clipped prediction.
+    Sb3,
+    /// CleanRL's `clip_vloss`: the element-wise maximum of the clipped and unclipped errors
+    /// (pessimistic, like L_CLIP), and for `Mse` the error is `½(v − target)²`, CleanRL's ½ (half
+    /// of [`mse_value_loss`] when nothing is clipped; with CleanRL's `vf_coef` 0.5 the squared
+    /// error is weighted by 0.25). Huber's quadratic branch already carries that ½.
+    CleanRl,
+}
+
+/// Value loss with value clipping of `style`: the prediction may move at most `clip` from
+/// `old_values`, the values recorded at collection time.
 pub fn clipped_value_loss(
     pred: &Tensor,
     old_values: &Tensor,
     target: &Tensor,
     clip: f64,
     kind: ValueLossKind,
+    style: ValueClipStyle,
 ) -> Result<Tensor> {
     let clipped_pred = old_values.add(&pred.sub(old_values)?.clamp(-clip, clip)?)?;
+    if style == ValueClipStyle::Sb3 {
+        return value_loss(&clipped_pred, target, kind);
+    }
     let error = |prediction: &Tensor| -> Result<Tensor> {
         let residual = prediction.sub(target)?;
         match kind {
@@ -181,7 +242,7 @@ fn to_f64_vec(tensor: &Tensor) -> Result<Vec<f64>> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::golden::{f64s, golden};
+    use crate::golden::{extra, f32s, f64s, golden};
     use crate::ppo::math::{normalize_advantages, StdEstimator};
     use candle_core::{Device, Var};
     use serde_json::Value;
@@ -487,25 +548,29 @@ mod tests {
         assert!((both - (0.5 * 1.5 * 1.5 + scale_only)).abs() < 1e-12);
     }
 
-    /// Value clipping: without movement beyond the clip, Mse is ½ of the MSE and Huber is the
-    /// Huber loss; once the prediction moves past the clip in the direction that helps, the
-    /// clipped (larger) error is used and its gradient vanishes.
+    const CLEANRL: ValueClipStyle = ValueClipStyle::CleanRl;
+
+    /// CleanRL's value clipping: without movement beyond the clip, Mse is ½ of the MSE and Huber
+    /// is the Huber loss; once the prediction moves past the clip in the direction that helps,
+    /// the clipped (larger) error is used and its gradient vanishes.
     #[test]
-    fn clipped_value_loss_behaviour() {
+    fn cleanrl_clipped_value_loss_behaviour() {
         let target = f64_tensor(&[2.0, -1.0]);
         let old = f64_tensor(&[1.0, 0.0]);
         let within = f64_tensor(&[1.1, -0.1]);
         let mse = scalar(&mse_value_loss(&within, &target).unwrap());
-        let clipped_mse =
-            scalar(&clipped_value_loss(&within, &old, &target, 0.2, ValueLossKind::Mse).unwrap());
+        let clipped_mse = scalar(
+            &clipped_value_loss(&within, &old, &target, 0.2, ValueLossKind::Mse, CLEANRL).unwrap(),
+        );
         assert!((clipped_mse - 0.5 * mse).abs() < 1e-12);
         let huber = scalar(&huber_value_loss(&within, &target, 1.0).unwrap());
         let kind = ValueLossKind::Huber { delta: 1.0 };
-        let clipped_huber = scalar(&clipped_value_loss(&within, &old, &target, 0.2, kind).unwrap());
+        let clipped_huber =
+            scalar(&clipped_value_loss(&within, &old, &target, 0.2, kind, CLEANRL).unwrap());
         assert!((clipped_huber - huber).abs() < 1e-12);
 
         let grad = check_gradient(&[1.5, -0.5], |pred| {
-            clipped_value_loss(pred, &old, &target, 0.2, ValueLossKind::Mse).unwrap()
+            clipped_value_loss(pred, &old, &target, 0.2, ValueLossKind::Mse, CLEANRL).unwrap()
         });
         assert_eq!(grad, vec![0.0, 0.0]);
         let expected = 0.5 * ((1.2f64 - 2.0).powi(2) + (-0.2f64 + 1.0).powi(2)) / 2.0;
@@ -516,10 +581,79 @@ mod tests {
                 &target,
                 0.2,
                 ValueLossKind::Mse,
+                CLEANRL,
             )
             .unwrap(),
         );
         assert!((got - expected).abs() < 1e-12);
+    }
+
+    /// SB3's value clipping keeps the loss's weight: without movement beyond the clip it is the
+    /// unclipped loss itself (MSE without a ½), and beyond the clip the loss of the clipped
+    /// prediction, whose gradient vanishes on either side.
+    #[test]
+    fn sb3_clipped_value_loss_is_the_loss_of_the_clipped_prediction() {
+        let sb3 = ValueClipStyle::Sb3;
+        let target = f64_tensor(&[2.0, -1.0]);
+        let old = f64_tensor(&[1.0, 0.0]);
+        let within = f64_tensor(&[1.1, -0.1]);
+        for kind in [ValueLossKind::Mse, ValueLossKind::Huber { delta: 0.5 }] {
+            let plain = scalar(&value_loss(&within, &target, kind).unwrap());
+            let clipped = clipped_value_loss(&within, &old, &target, 0.2, kind, sb3).unwrap();
+            assert!((scalar(&clipped) - plain).abs() < 1e-12, "{kind:?}");
+        }
+        let beyond = [1.5, -0.5];
+        let grad = check_gradient(&beyond, |pred| {
+            clipped_value_loss(pred, &old, &target, 0.2, ValueLossKind::Mse, sb3).unwrap()
+        });
+        assert_eq!(grad, vec![0.0, 0.0]);
+        let got = clipped_value_loss(
+            &f64_tensor(&beyond),
+            &old,
+            &target,
+            0.2,
+            ValueLossKind::Mse,
+            sb3,
+        );
+        let expected = ((1.2f64 - 2.0).powi(2) + (-0.2f64 + 1.0).powi(2)) / 2.0;
+        assert!((scalar(&got.unwrap()) - expected).abs() < 1e-12);
+    }
+
+    /// Both styles of value clipping, with MSE and with Huber (δ = 0.7): loss and gradient match
+    /// the NumPy reference, with predictions inside and beyond the clip on both sides.
+    #[test]
+    fn clipped_value_loss_matches_reference() {
+        let extra = extra();
+        let block = &extra["value_clip"];
+        let clip = block["clip"].as_f64().unwrap();
+        let delta = block["huber_delta"].as_f64().unwrap();
+        let pred = f64s(&block["pred"]);
+        let old = f64_tensor(&f64s(&block["old_values"]));
+        let returns = f64_tensor(&f64s(&block["returns"]));
+        for (style, style_name) in [(ValueClipStyle::Sb3, "sb3"), (CLEANRL, "cleanrl")] {
+            for (kind, kind_name) in [
+                (ValueLossKind::Mse, "mse"),
+                (ValueLossKind::Huber { delta }, "huber"),
+            ] {
+                let key = format!("{style_name}_{kind_name}");
+                let expected = &block[&key];
+                let loss =
+                    |p: &Tensor| clipped_value_loss(p, &old, &returns, clip, kind, style).unwrap();
+                assert_close(
+                    scalar(&loss(&f64_tensor(&pred))),
+                    expected["loss"].as_f64().unwrap(),
+                    1e-12,
+                    &key,
+                );
+                let grad = check_gradient(&pred, loss);
+                for (i, (got, want)) in grad.iter().zip(f64s(&expected["grad"])).enumerate() {
+                    assert!(
+                        (got - want).abs() < 1e-12,
+                        "{key} grad[{i}]: {got} vs {want}"
+                    );
+                }
+            }
+        }
     }
 
     /// Huber at δ ≠ 1 is `½e²` inside and `δ(|e| − ½δ)` outside.
@@ -541,5 +675,126 @@ mod tests {
         assert_eq!(adapt_kl_beta(1.0, 0.01, d_targ), 1.0);
         assert_eq!(adapt_kl_beta(1.0, 0.007, d_targ), 1.0);
         assert_eq!(adapt_kl_beta(1.0, 0.0149, d_targ), 1.0);
+    }
+
+    /// The closed-form KL matches the NumPy reference's (taken there through full covariance
+    /// matrices), and so do the KL-penalty loss at each of the PPO paper's fixed β and the clip
+    /// fraction at ε ≠ 0.2.
+    #[test]
+    fn kl_and_kl_penalty_match_reference() {
+        let extra = extra();
+        let block = &extra["diag_gaussian_kl"];
+        let batch = block["batch"].as_u64().unwrap() as usize;
+        let act_dim = block["act_dim"].as_u64().unwrap() as usize;
+        let penalty = &extra["kl_penalty"];
+        for (dtype, tol) in PRECISIONS {
+            let kl = diag_gaussian_kl(
+                &tensor(&f64s(&block["mean_old"]), &[batch, act_dim], dtype),
+                &tensor(&f64s(&block["log_std_old"]), &[act_dim], dtype),
+                &tensor(&f64s(&block["mean_new"]), &[batch, act_dim], dtype),
+                &tensor(&f64s(&block["log_std_new"]), &[act_dim], dtype),
+            )
+            .unwrap();
+            for (i, (got, want)) in to_f64_vec(&kl)
+                .unwrap()
+                .iter()
+                .zip(f64s(&block["kl"]))
+                .enumerate()
+            {
+                assert_close(*got, want, tol, &format!("kl[{i}] {dtype:?}"));
+            }
+            let log_ratio = tensor(&f64s(&penalty["log_ratio"]), &[batch], dtype);
+            let ratio = log_ratio.exp().unwrap();
+            let advantages = tensor(&f64s(&penalty["advantages"]), &[batch], dtype);
+            for (beta, want) in f64s(&penalty["betas"])
+                .into_iter()
+                .zip(f64s(&penalty["losses"]))
+            {
+                let got = kl_penalty_loss(&ratio, &advantages, &kl, beta).unwrap();
+                assert_close(
+                    scalar(&got),
+                    want,
+                    tol,
+                    &format!("kl penalty β = {beta} {dtype:?}"),
+                );
+            }
+            let clip = penalty["clip"].as_f64().unwrap();
+            // The diagnostics are reported as f32.
+            assert_eq!(
+                clip_fraction(&ratio, clip).unwrap(),
+                penalty["clip_fraction"].as_f64().unwrap() as f32
+            );
+        }
+    }
+
+    /// The batch mean of the closed-form KL over plain numbers matches the reference's mean.
+    #[test]
+    fn mean_diag_gaussian_kl_matches_reference() {
+        let extra = extra();
+        let block = &extra["diag_gaussian_kl"];
+        let kl = mean_diag_gaussian_kl(
+            &f32s(&block["mean_old"]),
+            &f32s(&block["log_std_old"]),
+            &f32s(&block["mean_new"]),
+            &f32s(&block["log_std_new"]),
+        );
+        // The inputs are rounded to f32 first.
+        assert_close(kl, block["kl_mean"].as_f64().unwrap(), 1e-6, "kl_mean");
+        let same = f32s(&block["mean_old"]);
+        let log_std = f32s(&block["log_std_old"]);
+        assert!(mean_diag_gaussian_kl(&same, &log_std, &same, &log_std).abs() < 1e-12);
+    }
+
+    /// The adaptive-β rule matches the reference on every case (both thresholds, on them, each
+    /// d_targ of the PPO paper's Table 1) and over a sequence of updates.
+    #[test]
+    fn adapt_kl_beta_matches_reference() {
+        let extra = extra();
+        let block = &extra["adaptive_beta"];
+        let cases = f64s(&block["beta"])
+            .into_iter()
+            .zip(f64s(&block["kl"]))
+            .zip(f64s(&block["d_targ"]));
+        for (((beta, kl), d_targ), want) in cases.zip(f64s(&block["adapted"])) {
+            assert_eq!(
+                adapt_kl_beta(beta, kl, d_targ),
+                want,
+                "β {beta}, KL {kl}, d_targ {d_targ}"
+            );
+        }
+        let mut beta = 1.0;
+        for (kl, want) in f64s(&block["sequence_kl"])
+            .into_iter()
+            .zip(f64s(&block["sequence_beta"]))
+        {
+            beta = adapt_kl_beta(beta, kl, 0.01);
+            assert_eq!(beta, want, "after KL {kl}");
+        }
+    }
+
+    /// Huber at δ ∈ {0.3, 0.5, 2}: the mean loss and its gradient match the reference.
+    #[test]
+    fn huber_matches_reference() {
+        let extra = extra();
+        let block = &extra["huber"];
+        let pred = f64s(&block["pred"]);
+        let target = f64_tensor(&f64s(&block["target"]));
+        for (delta, expected) in block["results"].as_object().unwrap() {
+            let delta: f64 = delta.parse().unwrap();
+            let loss = huber_value_loss(&f64_tensor(&pred), &target, delta).unwrap();
+            assert_close(
+                scalar(&loss),
+                expected["loss"].as_f64().unwrap(),
+                1e-12,
+                "loss",
+            );
+            let grad = check_gradient(&pred, |p| huber_value_loss(p, &target, delta).unwrap());
+            for (i, (got, want)) in grad.iter().zip(f64s(&expected["grad"])).enumerate() {
+                assert!(
+                    (got - want).abs() < 1e-12,
+                    "δ {delta} grad[{i}]: {got} vs {want}"
+                );
+            }
+        }
     }
 }

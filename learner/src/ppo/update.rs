@@ -2,7 +2,7 @@
 //! in the order of the math (PPO paper §3–5, cleanrl's ppo_continuous_action).
 
 use crate::config::{self, ValidConfig};
-use crate::ppo::loss::{self, ValueLossKind};
+use crate::ppo::loss::{self, ValueClipStyle, ValueLossKind};
 use crate::ppo::math::{explained_variance, normalize_advantages, StdEstimator};
 use crate::ppo::optim::{clip_grad_norm, Adam};
 use crate::train::batch::TrainingBatch;
@@ -14,24 +14,29 @@ use rng::Rng;
 /// Which surrogate objective the policy climbs.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Objective {
-    /// L_CLIP, eq. (7) of the PPO paper.
-    Clip { epsilon: f64 },
+    /// L_CLIP, eq. (7) of the PPO paper, the ratio clipped to [1 − clip, 1 + clip].
+    Clip,
     /// L_CPI, eq. (6): the unclipped ratio times the advantage.
     Cpi,
-    /// L_KLPEN, eq. (8): CPI minus β·KL[π_old, π], β adapted after each update.
+    /// L_KLPEN, eq. (8): CPI minus β·KL[π_old, π], β adapted after each update (early
+    /// stopped or not) from the exact mean KL of the policy it ended with.
     KlPenalty { d_targ: f64 },
+    /// L_KLPEN with a constant β (the PPO paper's Table 1, "fixed KL").
+    FixedKlPenalty { beta: f64 },
 }
 
-/// Where advantages are normalized.
+/// Where advantages are normalized, and by which std (+ eps).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum AdvantageNorm {
     Off,
-    /// Per minibatch, unbiased std + eps (SB3, CleanRL).
+    /// Per minibatch (SB3, CleanRL, both with the sample std).
     Minibatch {
+        std: StdEstimator,
         eps: f64,
     },
-    /// Once over the whole batch, population std + eps (the study).
+    /// Once over the whole batch.
     Batch {
+        std: StdEstimator,
         eps: f64,
     },
 }
@@ -42,14 +47,20 @@ pub struct UpdateSettings {
     pub epochs: usize,
     pub minibatch_size: usize,
     pub objective: Objective,
+    /// ε: L_CLIP's clip range, and for every objective the bound beyond which the clip
+    /// fraction counts a ratio.
+    pub clip: f64,
     pub value_loss: ValueLossKind,
-    /// CleanRL-style value clipping range around the old values.
+    /// Value clipping range around the old values.
     pub value_clip: Option<f64>,
+    /// How `value_clip` bounds the value loss.
+    pub value_clip_style: ValueClipStyle,
     pub vf_coef: f64,
     pub ent_coef: f64,
     pub max_grad_norm: Option<f64>,
     pub advantage_norm: AdvantageNorm,
-    /// Stop the epochs early once the approximate KL exceeds this.
+    /// Skip the remaining epochs once an epoch's last minibatch saw an approx_kl above this
+    /// (CleanRL's check).
     pub target_kl: Option<f64>,
     /// The log-std is a constant rather than trained.
     pub fixed_log_std: bool,
@@ -64,12 +75,16 @@ impl UpdateSettings {
             epochs: ppo.epochs,
             minibatch_size: config.derived().minibatch_size,
             objective: match ppo.objective {
-                config::Objective::Clip => Objective::Clip { epsilon: ppo.clip },
+                config::Objective::Clip => Objective::Clip,
                 config::Objective::Cpi => Objective::Cpi,
                 config::Objective::KlPenalty => Objective::KlPenalty {
                     d_targ: ppo.kl_target,
                 },
+                config::Objective::KlPenaltyFixed => Objective::FixedKlPenalty {
+                    beta: ppo.kl_beta_init,
+                },
             },
+            clip: ppo.clip,
             value_loss: match ppo.value_loss {
                 config::ValueLoss::Huber => ValueLossKind::Huber {
                     delta: ppo.huber_delta,
@@ -77,22 +92,41 @@ impl UpdateSettings {
                 config::ValueLoss::Mse => ValueLossKind::Mse,
             },
             value_clip: ppo.value_clip,
+            value_clip_style: match ppo.value_clip_style {
+                config::ValueClipStyle::Sb3 => ValueClipStyle::Sb3,
+                config::ValueClipStyle::CleanRl => ValueClipStyle::CleanRl,
+            },
             vf_coef: ppo.vf_coef,
             ent_coef: ppo.ent_coef,
             max_grad_norm: ppo.max_grad_norm,
-            advantage_norm: match (ppo.normalize_advantage, ppo.advantage_norm_scope) {
-                (false, _) => AdvantageNorm::Off,
-                (true, config::AdvantageNormScope::Minibatch) => AdvantageNorm::Minibatch {
-                    eps: ppo.advantage_norm_eps,
-                },
-                (true, config::AdvantageNormScope::Batch) => AdvantageNorm::Batch {
-                    eps: ppo.advantage_norm_eps,
-                },
-            },
+            advantage_norm: advantage_norm(ppo),
             target_kl: ppo.target_kl,
             fixed_log_std: ppo.log_std_mode == config::LogStdMode::Fixed,
             tanh_mean: ppo.tanh_mean,
         }
+    }
+
+    /// The KL penalty's β for an update: the fixed one, else `adaptive`, the β carried between
+    /// updates (reported even where no penalty is used).
+    pub(crate) fn kl_beta(&self, adaptive: f64) -> f64 {
+        match self.objective {
+            Objective::FixedKlPenalty { beta } => beta,
+            _ => adaptive,
+        }
+    }
+}
+
+/// The advantage normalization `ppo` asks for.
+fn advantage_norm(ppo: &config::PpoConfig) -> AdvantageNorm {
+    let std = match ppo.advantage_std {
+        config::AdvantageStd::Sample => StdEstimator::Unbiased,
+        config::AdvantageStd::Population => StdEstimator::Population,
+    };
+    let eps = ppo.advantage_norm_eps;
+    match (ppo.normalize_advantage, ppo.advantage_norm_scope) {
+        (false, _) => AdvantageNorm::Off,
+        (true, config::AdvantageNormScope::Minibatch) => AdvantageNorm::Minibatch { std, eps },
+        (true, config::AdvantageNormScope::Batch) => AdvantageNorm::Batch { std, eps },
     }
 }
 
@@ -142,8 +176,8 @@ impl Learner {
 
         // Advantages: normalized once here, or per minibatch below.
         let mut advantages = batch.advantages.clone();
-        if let AdvantageNorm::Batch { eps } = settings.advantage_norm {
-            normalize_advantages(&mut advantages, StdEstimator::Population, eps);
+        if let AdvantageNorm::Batch { std, eps } = settings.advantage_norm {
+            normalize_advantages(&mut advantages, std, eps);
         }
         let obs = Tensor::from_slice(&batch.obs, (rows, obs_dim), &device)?;
         let actions = Tensor::from_slice(&batch.actions, (rows, act_dim), &device)?;
@@ -168,17 +202,15 @@ impl Learner {
             self.vars.clone()
         };
 
+        let kl_beta = settings.kl_beta(self.kl_beta);
         let mut stats = UpdateStats {
-            kl_beta: self.kl_beta,
+            kl_beta,
             ..Default::default()
         };
         let mut indices: Vec<u32> = (0..rows as u32).collect();
-        let mut epoch_kl_sum;
-        let mut epoch_kl_count;
-        for epoch in 0..settings.epochs {
+        for _ in 0..settings.epochs {
             stats.epochs_run += 1;
-            epoch_kl_sum = 0.0;
-            epoch_kl_count = 0usize;
+            let mut last_kl = None;
             rng.shuffle(&mut indices);
             for chunk in indices.chunks(settings.minibatch_size) {
                 let idx = Tensor::from_slice(chunk, chunk.len(), &device)?;
@@ -187,8 +219,8 @@ impl Learner {
                 let mb_old_log_probs = old_log_probs.index_select(&idx, 0)?;
                 let mb_returns = returns.index_select(&idx, 0)?;
                 let mut mb_adv: Vec<f32> = chunk.iter().map(|&i| advantages[i as usize]).collect();
-                if let AdvantageNorm::Minibatch { eps } = settings.advantage_norm {
-                    normalize_advantages(&mut mb_adv, StdEstimator::Unbiased, eps);
+                if let AdvantageNorm::Minibatch { std, eps } = settings.advantage_norm {
+                    normalize_advantages(&mut mb_adv, std, eps);
                 }
                 let mb_adv = Tensor::from_vec(mb_adv, chunk.len(), &device)?;
 
@@ -199,11 +231,11 @@ impl Learner {
                 let log_ratio = log_probs.sub(&mb_old_log_probs)?;
                 let ratio = log_ratio.exp()?;
                 let policy_loss = match settings.objective {
-                    Objective::Clip { epsilon } => {
-                        loss::clipped_surrogate_loss(&ratio, &mb_adv, epsilon)?
+                    Objective::Clip => {
+                        loss::clipped_surrogate_loss(&ratio, &mb_adv, settings.clip)?
                     }
                     Objective::Cpi => loss::cpi_loss(&ratio, &mb_adv)?,
-                    Objective::KlPenalty { .. } => {
+                    Objective::KlPenalty { .. } | Objective::FixedKlPenalty { .. } => {
                         let mb_old_means = old_means.index_select(&idx, 0)?;
                         let kl = loss::diag_gaussian_kl(
                             &mb_old_means,
@@ -211,7 +243,7 @@ impl Learner {
                             &mean,
                             &model.log_std,
                         )?;
-                        loss::kl_penalty_loss(&ratio, &mb_adv, &kl, self.kl_beta)?
+                        loss::kl_penalty_loss(&ratio, &mb_adv, &kl, kl_beta)?
                     }
                 };
 
@@ -226,14 +258,10 @@ impl Learner {
                             &mb_returns,
                             clip,
                             settings.value_loss,
+                            settings.value_clip_style,
                         )?
                     }
-                    None => match settings.value_loss {
-                        ValueLossKind::Mse => loss::mse_value_loss(&values, &mb_returns)?,
-                        ValueLossKind::Huber { delta } => {
-                            loss::huber_value_loss(&values, &mb_returns, delta)?
-                        }
-                    },
+                    None => loss::value_loss(&values, &mb_returns, settings.value_loss)?,
                 };
 
                 // Entropy bonus (c2) and the combined loss L = −L_policy + c1·L_VF − c2·S.
@@ -257,23 +285,30 @@ impl Learner {
                 self.adam.step(&grads, lr)?;
 
                 let kl = f64::from(loss::approx_kl(&log_ratio)?);
-                epoch_kl_sum += kl;
-                epoch_kl_count += 1;
+                last_kl = Some(kl);
                 stats.policy_loss += f64::from(policy_loss.to_scalar::<f32>()?);
                 stats.value_loss += f64::from(value_loss.to_scalar::<f32>()?);
                 stats.entropy += f64::from(entropy.to_scalar::<f32>()?);
                 stats.approx_kl += kl;
-                stats.clipfrac += match settings.objective {
-                    Objective::Clip { epsilon } => f64::from(loss::clip_fraction(&ratio, epsilon)?),
-                    _ => f64::from(loss::clip_fraction(&ratio, 0.2)?),
-                };
+                stats.clipfrac += f64::from(loss::clip_fraction(&ratio, settings.clip)?);
                 stats.grad_norm += grad_norm;
                 stats.minibatch_steps += 1;
             }
-            let epoch_kl = epoch_kl_sum / epoch_kl_count.max(1) as f64;
-            if end_epoch(settings, epoch, epoch_kl, &mut self.kl_beta) {
+            if stop_early(settings, last_kl) {
                 break;
             }
+        }
+
+        // β, from the exact KL of the policy the update ended with.
+        if let Objective::KlPenalty { d_targ } = settings.objective {
+            let model = self.model(settings.tanh_mean)?;
+            let kl = loss::mean_diag_gaussian_kl(
+                &old_means.flatten_all()?.to_vec1::<f32>()?,
+                &old_log_std.to_vec1::<f32>()?,
+                &model.mean(&obs)?.flatten_all()?.to_vec1::<f32>()?,
+                &model.log_std.to_vec1::<f32>()?,
+            );
+            self.kl_beta = loss::adapt_kl_beta(self.kl_beta, kl, d_targ);
         }
         stats.finish(batch);
         Ok(stats)
@@ -294,23 +329,14 @@ impl UpdateStats {
     }
 }
 
-/// After epoch `epoch` with mean approx-KL `epoch_kl`: true when the remaining epochs are
-/// skipped (`target_kl`); after the last epoch, L^KLPEN's β adapts towards `d_targ`.
-pub(crate) fn end_epoch(
-    settings: &UpdateSettings,
-    epoch: usize,
-    epoch_kl: f64,
-    kl_beta: &mut f64,
-) -> bool {
-    if settings.target_kl.is_some_and(|target| epoch_kl > target) {
-        return true;
-    }
-    if let Objective::KlPenalty { d_targ } = settings.objective {
-        if epoch + 1 == settings.epochs {
-            *kl_beta = loss::adapt_kl_beta(*kl_beta, epoch_kl, d_targ);
-        }
-    }
-    false
+/// Whether the remaining epochs are skipped after one whose last step saw approx-KL `last_kl`
+/// before it (none when every step was skipped): CleanRL's `target_kl` check, after each epoch
+/// on its last minibatch.
+pub(crate) fn stop_early(settings: &UpdateSettings, last_kl: Option<f64>) -> bool {
+    settings
+        .target_kl
+        .zip(last_kl)
+        .is_some_and(|(target, kl)| kl > target)
 }
 
 /// A copy of `tensor` with storage of its own, detached from the graph.
@@ -413,13 +439,18 @@ mod tests {
         UpdateSettings {
             epochs: 2,
             minibatch_size: 32,
-            objective: Objective::Clip { epsilon: 0.2 },
+            objective: Objective::Clip,
+            clip: 0.2,
             value_loss: ValueLossKind::Huber { delta: 1.0 },
             value_clip: None,
+            value_clip_style: ValueClipStyle::Sb3,
             vf_coef: 0.5,
             ent_coef: 0.0,
             max_grad_norm: Some(0.5),
-            advantage_norm: AdvantageNorm::Minibatch { eps: 1e-8 },
+            advantage_norm: AdvantageNorm::Minibatch {
+                std: StdEstimator::Unbiased,
+                eps: 1e-8,
+            },
             target_kl: None,
             fixed_log_std: false,
             tanh_mean: true,
@@ -502,6 +533,57 @@ mod tests {
         };
         l.update(&batch, &s, 1e-5, &mut Rng::new(9)).unwrap();
         assert_eq!(l.kl_beta, 0.5);
+    }
+
+    /// Each objective of the config maps to its update objective; the fixed penalty takes its β
+    /// from kl_beta_init, the adaptive one its d_targ from kl_target.
+    #[test]
+    fn objectives_from_config() {
+        use crate::config::{Config, Preset};
+        let settings = |objective| {
+            let mut config = Config::preset(Preset::Study);
+            config.ppo.objective = objective;
+            config.ppo.kl_beta_init = 3.0;
+            config.ppo.kl_target = 0.03;
+            UpdateSettings::from_config(&config.validate().unwrap()).objective
+        };
+        assert_eq!(settings(config::Objective::Clip), Objective::Clip);
+        assert_eq!(settings(config::Objective::Cpi), Objective::Cpi);
+        assert_eq!(
+            settings(config::Objective::KlPenalty),
+            Objective::KlPenalty { d_targ: 0.03 }
+        );
+        assert_eq!(
+            settings(config::Objective::KlPenaltyFixed),
+            Objective::FixedKlPenalty { beta: 3.0 }
+        );
+    }
+
+    /// The advantage std comes from `advantage_std` in either scope, not from the scope.
+    #[test]
+    fn advantage_norm_from_config() {
+        use crate::config::{AdvantageNormScope, AdvantageStd, Config, Preset};
+        let norm = |scope, std| {
+            let mut config = Config::preset(Preset::Study);
+            config.ppo.advantage_norm_scope = scope;
+            config.ppo.advantage_std = std;
+            UpdateSettings::from_config(&config.validate().unwrap()).advantage_norm
+        };
+        let eps = 1e-10;
+        assert_eq!(
+            norm(AdvantageNormScope::Batch, AdvantageStd::Sample),
+            AdvantageNorm::Batch {
+                std: StdEstimator::Unbiased,
+                eps
+            }
+        );
+        assert_eq!(
+            norm(AdvantageNormScope::Minibatch, AdvantageStd::Population),
+            AdvantageNorm::Minibatch {
+                std: StdEstimator::Population,
+                eps
+            }
+        );
     }
 
     /// Invariant: θ_old stays what it was when the update began, while the live parameters

@@ -19,10 +19,11 @@ pub mod objective;
 #[cfg(test)]
 mod tests;
 
-use crate::ppo::math::{normalize_advantages, StdEstimator};
+use crate::ppo::loss;
+use crate::ppo::math::normalize_advantages;
 use crate::ppo::optim::AdamState;
 use crate::ppo::update::{
-    end_epoch, AdvantageNorm, Learner, Objective, UpdateSettings, UpdateStats,
+    stop_early, AdvantageNorm, Learner, Objective, UpdateSettings, UpdateStats,
 };
 use crate::train::batch::TrainingBatch;
 use candle_core::{Device, Result, Tensor};
@@ -185,12 +186,15 @@ impl<'s> FusedUpdate<'s> {
 
         // Advantages: normalized once here, or per minibatch below.
         let mut advantages = batch.advantages.clone();
-        if let AdvantageNorm::Batch { eps } = settings.advantage_norm {
-            normalize_advantages(&mut advantages, StdEstimator::Population, eps);
+        if let AdvantageNorm::Batch { std, eps } = settings.advantage_norm {
+            normalize_advantages(&mut advantages, std, eps);
         }
 
         // θ_old's means, needed by the KL penalty.
-        let kl_penalty = matches!(settings.objective, Objective::KlPenalty { .. });
+        let kl_penalty = matches!(
+            settings.objective,
+            Objective::KlPenalty { .. } | Objective::FixedKlPenalty { .. }
+        );
         let old_means = if kl_penalty {
             self.all_means(params, &batch.obs, rows)
         } else {
@@ -198,15 +202,15 @@ impl<'s> FusedUpdate<'s> {
         };
         let old_log_std = params[self.log_std.clone()].to_vec();
 
+        let beta = settings.kl_beta(*kl_beta);
         let mut stats = UpdateStats {
-            kl_beta: *kl_beta,
+            kl_beta: beta,
             ..Default::default()
         };
         let mut indices: Vec<u32> = (0..rows as u32).collect();
-        for epoch in 0..settings.epochs {
+        for _ in 0..settings.epochs {
             stats.epochs_run += 1;
-            let mut epoch_kl_sum = 0.0;
-            let mut epoch_kl_count = 0usize;
+            let mut last_kl = None;
             rng.shuffle(&mut indices);
             for chunk in indices.chunks(settings.minibatch_size) {
                 let n = chunk.len();
@@ -225,8 +229,8 @@ impl<'s> FusedUpdate<'s> {
                     self.returns[slot] = batch.returns[i];
                     self.old_values[slot] = batch.old_values[i];
                 }
-                if let AdvantageNorm::Minibatch { eps } = settings.advantage_norm {
-                    normalize_advantages(&mut self.advantages[..n], StdEstimator::Unbiased, eps);
+                if let AdvantageNorm::Minibatch { std, eps } = settings.advantage_norm {
+                    normalize_advantages(&mut self.advantages[..n], std, eps);
                 }
 
                 // Forward both networks, the loss, and back through both.
@@ -237,7 +241,7 @@ impl<'s> FusedUpdate<'s> {
                 let (log_std_grad, _) = self.grad[self.log_std.clone()].split_at_mut(act_dim);
                 let losses = minibatch_loss(
                     settings,
-                    *kl_beta,
+                    beta,
                     &Minibatch {
                         rows: n,
                         means: self.policy.output(&self.policy_buffers, n),
@@ -286,8 +290,7 @@ impl<'s> FusedUpdate<'s> {
                 adam.step(params, &self.grad, &self.trained, lr);
 
                 let kl = f64::from(losses.approx_kl);
-                epoch_kl_sum += kl;
-                epoch_kl_count += 1;
+                last_kl = Some(kl);
                 stats.policy_loss += f64::from(losses.policy_loss);
                 stats.value_loss += f64::from(losses.value_loss);
                 stats.entropy += f64::from(losses.entropy);
@@ -296,10 +299,17 @@ impl<'s> FusedUpdate<'s> {
                 stats.grad_norm += grad_norm;
                 stats.minibatch_steps += 1;
             }
-            let epoch_kl = epoch_kl_sum / epoch_kl_count.max(1) as f64;
-            if end_epoch(settings, epoch, epoch_kl, kl_beta) {
+            if stop_early(settings, last_kl) {
                 break;
             }
+        }
+
+        // β, from the exact KL of the policy the update ended with.
+        if let Objective::KlPenalty { d_targ } = settings.objective {
+            let means = self.all_means(params, &batch.obs, rows);
+            let log_std = &params[self.log_std.clone()];
+            let kl = loss::mean_diag_gaussian_kl(&old_means, &old_log_std, &means, log_std);
+            *kl_beta = loss::adapt_kl_beta(*kl_beta, kl, d_targ);
         }
         stats.finish(batch);
         stats

@@ -5,7 +5,7 @@
 //! Where the reference takes a `minimum`/`maximum` (the clips), the gradient goes where candle's
 //! autograd sends it: to the operand equal to the result, half to each on a tie.
 
-use crate::ppo::loss::ValueLossKind;
+use crate::ppo::loss::{ValueClipStyle, ValueLossKind};
 use crate::ppo::update::{Objective, UpdateSettings};
 
 /// ln(2π), the Gaussian normalising constant's logarithm.
@@ -121,8 +121,8 @@ pub fn minibatch_loss(
     let advantages = &batch.advantages[..rows];
     let ratio = &scratch.ratio[..rows];
     match settings.objective {
-        Objective::Clip { epsilon } => {
-            let (lo, hi) = ((1.0 - epsilon) as f32, (1.0 + epsilon) as f32);
+        Objective::Clip => {
+            let (lo, hi) = ((1.0 - settings.clip) as f32, (1.0 + settings.clip) as f32);
             for i in 0..rows {
                 let (r, a) = (ratio[i], advantages[i]);
                 let (clipped, d_clipped) = clamp_with_grad(r, lo, hi);
@@ -134,7 +134,7 @@ pub fn minibatch_loss(
                 scratch.grad_log_prob[i] = -inv_rows * d_term * r;
             }
         }
-        Objective::Cpi | Objective::KlPenalty { .. } => {
+        Objective::Cpi | Objective::KlPenalty { .. } | Objective::FixedKlPenalty { .. } => {
             for i in 0..rows {
                 surrogate_sum += ratio[i] * advantages[i];
                 scratch.grad_log_prob[i] = -inv_rows * advantages[i] * ratio[i];
@@ -156,8 +156,8 @@ pub fn minibatch_loss(
     }
 
     let policy_loss = match settings.objective {
-        Objective::Clip { .. } | Objective::Cpi => -surrogate,
-        Objective::KlPenalty { .. } => {
+        Objective::Clip | Objective::Cpi => -surrogate,
+        Objective::KlPenalty { .. } | Objective::FixedKlPenalty { .. } => {
             // KL(π_old ‖ π_θ) = Σ_j log σ − log σ_old + (σ_old² + (μ_old − μ)²)/(2σ²) − ½.
             let coef = kl_beta as f32 * inv_rows;
             let mut kl_sum = 0.0f32;
@@ -195,13 +195,9 @@ pub fn minibatch_loss(
         .map(|&x| f64::from(x).exp_m1() - f64::from(x))
         .sum::<f64>()
         / rows as f64;
-    let clip = match settings.objective {
-        Objective::Clip { epsilon } => epsilon,
-        _ => 0.2,
-    };
     let clipped = ratio
         .iter()
-        .filter(|&&r| (f64::from(r) - 1.0).abs() > clip)
+        .filter(|&&r| (f64::from(r) - 1.0).abs() > settings.clip)
         .count();
     MinibatchLoss {
         policy_loss,
@@ -228,8 +224,20 @@ fn value_loss(settings: &UpdateSettings, batch: &Minibatch<'_>, grad_values: &mu
                 }
                 ValueLossKind::Huber { delta } => huber(v - target, delta as f32),
             },
+            Some(clip) if settings.value_clip_style == ValueClipStyle::Sb3 => {
+                // SB3: the plain loss of V_old + clamp(V − V_old, −clip, clip).
+                let clip = clip as f32;
+                let old = batch.old_values[i];
+                let (step, d_step) = clamp_with_grad(v - old, -clip, clip);
+                let e = old + step - target;
+                let (loss, d_loss) = match settings.value_loss {
+                    ValueLossKind::Mse => (e * e, 2.0 * e),
+                    ValueLossKind::Huber { delta } => huber(e, delta as f32),
+                };
+                (loss, d_loss * d_step)
+            }
             Some(clip) => {
-                // max(error(V), error(V_old + clamp(V − V_old, −clip, clip))).
+                // CleanRL: max(error(V), error(V_old + clamp(V − V_old, −clip, clip))).
                 let clip = clip as f32;
                 let old = batch.old_values[i];
                 let (step, d_step) = clamp_with_grad(v - old, -clip, clip);

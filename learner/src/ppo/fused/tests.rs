@@ -1,12 +1,14 @@
 //! The fused update against the candle reference ([`Learner::update`]) on small synthetic
 //! batches: one minibatch step (its losses, and its gradient, which Adam's first moment holds
 //! after one step from zero), and whole updates (parameters, moments, every statistic) for each
-//! objective, value loss, value clipping, log-std mode, tanh on the mean, advantage scope, the
-//! target-KL stop and a skipped non-finite step.
+//! objective (the adaptive and the fixed KL penalty among them), value loss, value clipping,
+//! log-std mode, tanh on the mean, advantage scope, the target-KL stop and a skipped non-finite
+//! step.
 
 use super::flat_adam::FlatAdam;
 use super::mlp::tanh;
-use crate::ppo::loss::{self, ValueLossKind};
+use crate::ppo::loss::{self, ValueClipStyle, ValueLossKind};
+use crate::ppo::math::{normalize_advantages, StdEstimator};
 use crate::ppo::optim::{Adam, AdamConfig};
 use crate::ppo::update::{AdvantageNorm, Learner, Objective, UpdateSettings, UpdateStats};
 use crate::train::batch::TrainingBatch;
@@ -79,13 +81,18 @@ fn base_settings() -> UpdateSettings {
     UpdateSettings {
         epochs: 3,
         minibatch_size: 64,
-        objective: Objective::Clip { epsilon: 0.2 },
+        objective: Objective::Clip,
+        clip: 0.2,
         value_loss: ValueLossKind::Huber { delta: 1.0 },
         value_clip: None,
+        value_clip_style: ValueClipStyle::Sb3,
         vf_coef: 0.5,
         ent_coef: 0.01,
         max_grad_norm: Some(0.5),
-        advantage_norm: AdvantageNorm::Minibatch { eps: 1e-8 },
+        advantage_norm: AdvantageNorm::Minibatch {
+            std: StdEstimator::Unbiased,
+            eps: 1e-8,
+        },
         target_kl: None,
         fixed_log_std: false,
         tanh_mean: true,
@@ -102,22 +109,30 @@ fn cases() -> Vec<(&'static str, UpdateSettings)> {
             UpdateSettings {
                 objective: Objective::Cpi,
                 value_loss: ValueLossKind::Mse,
-                advantage_norm: AdvantageNorm::Batch { eps: 1e-10 },
+                advantage_norm: AdvantageNorm::Batch {
+                    std: StdEstimator::Population,
+                    eps: 1e-10,
+                },
                 fixed_log_std: true,
                 tanh_mean: false,
                 ..base.clone()
             },
         ),
         (
-            "kl-penalty huber value-clip",
+            "kl-penalty huber cleanrl-value-clip minibatch-population-std",
             UpdateSettings {
                 objective: Objective::KlPenalty { d_targ: 0.01 },
+                advantage_norm: AdvantageNorm::Minibatch {
+                    std: StdEstimator::Population,
+                    eps: 1e-8,
+                },
                 value_clip: Some(0.2),
+                value_clip_style: ValueClipStyle::CleanRl,
                 ..base.clone()
             },
         ),
         (
-            "clip mse value-clip no-norm no-grad-clip",
+            "clip mse sb3-value-clip no-norm no-grad-clip",
             UpdateSettings {
                 value_loss: ValueLossKind::Mse,
                 value_clip: Some(0.1),
@@ -128,10 +143,25 @@ fn cases() -> Vec<(&'static str, UpdateSettings)> {
             },
         ),
         (
-            "kl-penalty mse fixed huber-delta",
+            "fixed-kl-penalty mse cleanrl-value-clip batch-norm sample-std",
+            UpdateSettings {
+                objective: Objective::FixedKlPenalty { beta: 3.0 },
+                value_loss: ValueLossKind::Mse,
+                value_clip: Some(0.15),
+                value_clip_style: ValueClipStyle::CleanRl,
+                advantage_norm: AdvantageNorm::Batch {
+                    std: StdEstimator::Unbiased,
+                    eps: 1e-10,
+                },
+                ..base.clone()
+            },
+        ),
+        (
+            "kl-penalty fixed huber-delta sb3-value-clip",
             UpdateSettings {
                 objective: Objective::KlPenalty { d_targ: 1e-4 },
                 value_loss: ValueLossKind::Huber { delta: 0.3 },
+                value_clip: Some(0.2),
                 fixed_log_std: true,
                 ent_coef: 0.0,
                 ..base.clone()
@@ -289,6 +319,206 @@ fn target_kl_stops_both_after_the_same_epoch() {
     assert_eq!(cs.epochs_run, 1);
     assert_stats_close(&fs, &cs, 1e-4, "target_kl");
     assert_close(&fp, &cp, 1e-4, 1e-2, "target_kl");
+}
+
+/// The log-probabilities of `b`'s actions under `learner`'s policy: old log-probs that make
+/// θ_old exactly the learner's θ, so the first step's ratios are all 1.
+fn own_log_probs(learner: &Learner, tanh_mean: bool, b: &TrainingBatch) -> Vec<f32> {
+    let (obs_dim, act_dim) = (learner.layout.obs_dim, learner.layout.act_dim);
+    let model = learner.model(tanh_mean).unwrap();
+    let obs = Tensor::from_slice(&b.obs, (b.rows, obs_dim), &Device::Cpu).unwrap();
+    let actions = Tensor::from_slice(&b.actions, (b.rows, act_dim), &Device::Cpu).unwrap();
+    let mean = model.mean(&obs).unwrap();
+    loss::log_prob(&mean, &model.log_std, &actions)
+        .unwrap()
+        .to_vec1::<f32>()
+        .unwrap()
+}
+
+/// The clip fraction of every objective counts |r − 1| > `clip`, the setting, in both paths.
+#[test]
+fn clip_fraction_follows_the_clip_setting() {
+    use crate::config::{self, Config, Preset};
+    let layout = ParamLayout::new(5, 2, &[16, 16]);
+    let objectives = [
+        config::Objective::Clip,
+        config::Objective::Cpi,
+        config::Objective::KlPenalty,
+    ];
+    for objective in objectives {
+        for clip in [0.05, 0.4] {
+            let mut config = Config::preset(Preset::Study);
+            config.ppo.objective = objective;
+            config.ppo.clip = clip;
+            config.ppo.samples_per_iteration = Some(128);
+            config.ppo.minibatch_size = Some(128);
+            config.ppo.epochs = 1;
+            let settings = UpdateSettings::from_config(&config.validate().unwrap());
+            // One step, so the fraction is that of the ratios at θ_old.
+            let l = learner(&layout, 11);
+            let b = batch(&l, settings.tanh_mean, 128, 12);
+            let log_ratio: Vec<f32> = own_log_probs(&l, settings.tanh_mean, &b)
+                .iter()
+                .zip(&b.old_log_probs)
+                .map(|(new, old)| new - old)
+                .collect();
+            let ratio = Tensor::from_vec(log_ratio, 128, &Device::Cpu)
+                .unwrap()
+                .exp()
+                .unwrap();
+            let expected = f64::from(loss::clip_fraction(&ratio, clip).unwrap());
+            let [(fs, ..), (cs, ..)] = run_both(&layout, &settings, 128, 1e-3, |_| {});
+            let what = format!("{objective:?} clip {clip}");
+            assert_eq!(cs.clipfrac, expected, "{what}: candle");
+            assert_eq!(fs.clipfrac, expected, "{what}: fused");
+        }
+    }
+}
+
+/// `target_kl` reads as CleanRL's: after each epoch, the approx_kl of its last minibatch (taken
+/// before that minibatch's step) against the target. Only the first epoch's last minibatch
+/// starts far from θ_old here, so the epoch's average stays under the target and its last
+/// minibatch does not.
+#[test]
+fn target_kl_reads_the_last_minibatch_like_cleanrl() {
+    let layout = ParamLayout::new(5, 2, &[16, 16]);
+    let settings = UpdateSettings {
+        target_kl: Some(0.4),
+        ..base_settings()
+    };
+    let mut order: Vec<usize> = (0..256).collect();
+    Rng::new(13).shuffle(&mut order);
+    let reference = learner(&layout, 11);
+    let [(fs, ..), (cs, ..)] = run_both(&layout, &settings, 256, 1e-7, |b| {
+        b.old_log_probs = own_log_probs(&reference, settings.tanh_mean, b);
+        // log r = 1 on the last minibatch of the first epoch: approx_kl e − 2 ≈ 0.72 there.
+        for &i in &order[192..] {
+            b.old_log_probs[i] -= 1.0;
+        }
+    });
+    assert!(cs.approx_kl < 0.4, "the epoch's average {}", cs.approx_kl);
+    assert_eq!((cs.epochs_run, fs.epochs_run), (1, 1));
+}
+
+/// The mean over `b` of the exact KL(π_θ ‖ π_after) between `learner`'s policy and the one of
+/// the flat parameters `after`, by the reference's closed form.
+fn batch_kl(learner: &Learner, after: &[f32], tanh_mean: bool, b: &TrainingBatch) -> f64 {
+    let layout = &learner.layout;
+    let before = learner.model(tanh_mean).unwrap();
+    let after = ActorCritic::from_flat(layout, after, tanh_mean, &Device::Cpu).unwrap();
+    let obs = Tensor::from_slice(&b.obs, (b.rows, layout.obs_dim), &Device::Cpu).unwrap();
+    let kl = loss::diag_gaussian_kl(
+        &before.mean(&obs).unwrap(),
+        &before.log_std,
+        &after.mean(&obs).unwrap(),
+        &after.log_std,
+    )
+    .unwrap();
+    f64::from(kl.mean_all().unwrap().to_scalar::<f32>().unwrap())
+}
+
+/// β adapts from the exact KL(π_old ‖ π_new) of the policy the update ended with, over the
+/// whole batch (the PPO paper §4), in both paths: with d_targ at half that KL, β doubles,
+/// although the approx_kl seen before each step stays under 1.5·d_targ.
+#[test]
+fn kl_beta_adapts_to_the_final_policys_kl() {
+    let layout = ParamLayout::new(5, 2, &[16, 16]);
+    let reference = learner(&layout, 11);
+    let on_policy = |b: &mut TrainingBatch| {
+        b.old_log_probs = own_log_probs(&reference, true, b);
+    };
+    let settings = |d_targ| UpdateSettings {
+        epochs: 1,
+        objective: Objective::KlPenalty { d_targ },
+        ..base_settings()
+    };
+    // β changes only after the update, so d_targ does not change the parameters.
+    let [(_, fp, ..), _] = run_both(&layout, &settings(1.0), 256, 3e-3, on_policy);
+    let mut b = batch(&reference, true, 256, 12);
+    on_policy(&mut b);
+    let d_targ = batch_kl(&reference, &fp, true, &b) / 2.0;
+    let [(fs, _, _, fb), (cs, _, _, cb)] =
+        run_both(&layout, &settings(d_targ), 256, 3e-3, on_policy);
+    assert!(cs.approx_kl < 1.5 * d_targ && fs.approx_kl < 1.5 * d_targ);
+    assert_eq!((cb, fb), (2.0, 2.0));
+}
+
+/// When target_kl ends the epochs early, β still adapts, in both paths.
+#[test]
+fn kl_beta_adapts_after_an_early_stop() {
+    let layout = ParamLayout::new(5, 2, &[16, 16]);
+    let settings = UpdateSettings {
+        objective: Objective::KlPenalty { d_targ: 1e-6 },
+        target_kl: Some(1e-6),
+        ..base_settings()
+    };
+    let [(fs, _, _, fb), (cs, _, _, cb)] = run_both(&layout, &settings, 256, 3e-3, |_| {});
+    assert_eq!((cs.epochs_run, fs.epochs_run), (1, 1));
+    assert_eq!((cb, fb), (2.0, 2.0));
+}
+
+/// The advantage std is its own setting: normalizing the whole batch by its sample std, in
+/// either path, is the same update as no normalization of advantages that were normalized that
+/// way beforehand; and per minibatch, the population std gives another update than the sample
+/// std.
+#[test]
+fn advantage_std_is_its_own_setting() {
+    let layout = ParamLayout::new(5, 2, &[16, 16]);
+    let with = |advantage_norm| UpdateSettings {
+        advantage_norm,
+        ..base_settings()
+    };
+    let batch_sample = with(AdvantageNorm::Batch {
+        std: StdEstimator::Unbiased,
+        eps: 1e-8,
+    });
+    let [(_, fused, ..), (_, candle, ..)] = run_both(&layout, &batch_sample, 256, 3e-3, |_| {});
+    let [(_, fused_pre, ..), (_, candle_pre, ..)] =
+        run_both(&layout, &with(AdvantageNorm::Off), 256, 3e-3, |b| {
+            normalize_advantages(&mut b.advantages, StdEstimator::Unbiased, 1e-8)
+        });
+    assert_eq!(fused, fused_pre);
+    assert_eq!(candle, candle_pre);
+
+    let minibatch = |std| with(AdvantageNorm::Minibatch { std, eps: 1e-8 });
+    let [(_, fused_sample, ..), (_, candle_sample, ..)] = run_both(
+        &layout,
+        &minibatch(StdEstimator::Unbiased),
+        256,
+        3e-3,
+        |_| {},
+    );
+    let [(_, fused_population, ..), (_, candle_population, ..)] = run_both(
+        &layout,
+        &minibatch(StdEstimator::Population),
+        256,
+        3e-3,
+        |_| {},
+    );
+    assert_ne!(fused_sample, fused_population);
+    assert_ne!(candle_sample, candle_population);
+}
+
+/// The fixed-β penalty uses its own β throughout, in both paths: it is what they report, the
+/// β carried between updates stays as it was, and the penalty moves the parameters differently
+/// from L^CPI alone.
+#[test]
+fn fixed_kl_penalty_keeps_its_beta() {
+    let layout = ParamLayout::new(5, 2, &[16, 16]);
+    let fixed = UpdateSettings {
+        objective: Objective::FixedKlPenalty { beta: 3.0 },
+        ..base_settings()
+    };
+    let [(fs, fp, _, fb), (cs, cp, _, cb)] = run_both(&layout, &fixed, 256, 3e-3, |_| {});
+    assert_eq!((cs.kl_beta, fs.kl_beta), (3.0, 3.0));
+    assert_eq!((cb, fb), (1.0, 1.0));
+    let cpi = UpdateSettings {
+        objective: Objective::Cpi,
+        ..base_settings()
+    };
+    let [(_, fused_cpi, ..), (_, candle_cpi, ..)] = run_both(&layout, &cpi, 256, 3e-3, |_| {});
+    assert_ne!(fp, fused_cpi);
+    assert_ne!(cp, candle_cpi);
 }
 
 /// A sample with an infinite advantage makes its minibatch's gradient non-finite: both paths
@@ -461,7 +691,10 @@ fn bench_update_study_preset() {
     let settings = UpdateSettings {
         epochs: 10,
         minibatch_size: 64,
-        advantage_norm: AdvantageNorm::Batch { eps: 1e-10 },
+        advantage_norm: AdvantageNorm::Batch {
+            std: StdEstimator::Population,
+            eps: 1e-10,
+        },
         ent_coef: 0.0,
         ..base_settings()
     };
