@@ -329,12 +329,61 @@ pub fn node_alive(config: &Config, id: &UniqueNodeId) -> bool {
 
 pub fn create_node(config: &Config, name: &str) -> Result<Node<Ipc>, TransportError> {
     let node_name = NodeName::new(name).map_err(|e| TransportError::new(name, e))?;
-    NodeBuilder::new()
+    let node = NodeBuilder::new()
         .name(&node_name)
         .config(config)
         .signal_handling_mode(SignalHandlingMode::HandleTerminationRequests)
         .create::<Ipc>()
-        .map_err(|e| TransportError::new(format!("node {name}"), e))
+        .map_err(|e| TransportError::new(format!("node {name}"), e))?;
+    restrict_global_segment(config)?;
+    Ok(node)
+}
+
+/// Makes the run's iceoryx2 global management segment readable and writable by its owner only,
+/// and refuses one that another user owns. Call it after creating a node of the run.
+///
+/// NOTE: iceoryx2 0.10 creates that segment (`/dev/shm/<prefix>…node.0_10_0.global_mgmt`, the
+/// node counter of a prefix) with `enable_global_access(true)` hard-coded
+/// (`GlobalManagementSegment::open_or_create`): mode 0666 whatever the config says (its config
+/// has no permission setting for it), where every other file of a run is 0600 or 0400. So any
+/// user could write the counter every node of the run reads. The first node restricts it right
+/// after creating it; a file of another user under the run's name (squatted before the run
+/// started) is an error, not something to join.
+pub fn restrict_global_segment(config: &Config) -> Result<(), TransportError> {
+    use std::os::unix::fs::{MetadataExt, PermissionsExt};
+    let prefix = config.global.prefix.to_string();
+    // The euid: /proc/self belongs to it.
+    let me = std::fs::metadata("/proc/self")
+        .map_err(|e| TransportError::new("/proc/self", e))?
+        .uid();
+    let Ok(entries) = std::fs::read_dir("/dev/shm") else {
+        return Ok(());
+    };
+    for entry in entries.flatten() {
+        let name = entry.file_name();
+        let Some(name) = name.to_str() else { continue };
+        if !(name.starts_with(&prefix) && name.ends_with(".global_mgmt")) {
+            continue;
+        }
+        let path = entry.path();
+        let meta = std::fs::metadata(&path)
+            .map_err(|e| TransportError::new(path.display().to_string(), e))?;
+        if meta.uid() != me {
+            return Err(TransportError {
+                what: path.display().to_string(),
+                detail: format!(
+                    "owned by uid {}, not this user (uid {me}): another user's file holds this \
+                     run's name; give another --run-id",
+                    meta.uid()
+                ),
+            });
+        }
+        if meta.mode() & 0o077 != 0 {
+            std::fs::set_permissions(&path, std::fs::Permissions::from_mode(0o600))
+                .map_err(|e| TransportError::new(path.display().to_string(), e))?;
+        }
+    }
+    Ok(())
 }
 
 /// Remove what iceoryx2 leaves behind for a run once no process of it is alive: the global
@@ -475,6 +524,28 @@ pub fn clean_stale_runs(own: &RunNames) -> Vec<String> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Invariant: no file of a run is accessible to other users: a node's global management
+    /// segment, which iceoryx2 creates world-writable, is owner-only once the node exists.
+    #[test]
+    fn global_segment_is_owner_only() {
+        use std::os::unix::fs::MetadataExt;
+        let names = RunNames::new(&format!("perm-{}", std::process::id())).unwrap();
+        let config = iceoryx_config(&names).unwrap();
+        let node = create_node(&config, "perm-test").unwrap();
+        let segments: Vec<_> = run_files(&names)
+            .into_iter()
+            .filter(|p| p.to_string_lossy().ends_with(".global_mgmt"))
+            .collect();
+        let modes: Vec<u32> = segments
+            .iter()
+            .map(|p| std::fs::metadata(p).unwrap().mode() & 0o777)
+            .collect();
+        drop(node);
+        remove_run_files(&names);
+        assert_eq!(segments.len(), 1, "{segments:?}");
+        assert_eq!(modes, [0o600]);
+    }
 
     /// Invariant: the run id is recovered from iceoryx2's file names, underscores included.
     #[test]

@@ -100,6 +100,7 @@ impl LearnerPorts {
             .signal_handling_mode(SignalHandlingMode::Disabled)
             .create::<Ipc>()
             .map_err(|e| TransportError::new("learner node", e))?;
+        protocol::transport::restrict_global_segment(&config)?;
         for stale in protocol::transport::clean_stale_runs(names) {
             tracing::info!(run_id = %stale, "removed the shared memory a crashed earlier run left behind");
         }

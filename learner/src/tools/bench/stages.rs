@@ -393,6 +393,7 @@ fn publish_and_receive_us(names: &RunNames, len: usize, reps: usize) -> Result<f
         .signal_handling_mode(SignalHandlingMode::Disabled)
         .create::<Ipc>()
         .map_err(|e| TransportError::new("bench node", e))?;
+    protocol::transport::restrict_global_segment(&config)?;
     let services = RunServices::create(&node, names, Capacity { actors: 1 })?;
     let publisher = services
         .rollouts
