@@ -1,8 +1,7 @@
 //! The `learner` command line.
 //!
-//! `learner [TRAIN FLAGS]` trains; the subcommands `names`, `bench`, `eval` and `trajectory` do
-//! the rest. The
-//! train flags are the config's fields in kebab-case (`ppo.minibatch_size` is `--minibatch-size`),
+//! `learner [TRAIN FLAGS]` trains; the subcommands `names`, `bench`, `eval`, `plot` and
+//! `trajectory` do the rest. The train flags are the config's fields in kebab-case (`ppo.minibatch_size` is `--minibatch-size`),
 //! with SB3's and CleanRL's names as aliases (`--batch-size`, `--n-steps`, `--clip-range`). Every
 //! one is optional: only the flags given override the preset and the config file
 //! ([`TrainArgs::overrides`], layered by [`Config::resolve`]). Enum values are spelled as in
@@ -53,6 +52,8 @@ pub enum Command {
     Bench(BenchArgs),
     /// Run a trained policy without exploration noise and report its returns.
     Eval(EvalArgs),
+    /// Draw learning curves of run directories: the mean over seeds with a min–max band.
+    Plot(PlotArgs),
     /// Run an environment open-loop from a forced state; one JSON line per step.
     Trajectory(TrajectoryArgs),
 }
@@ -102,6 +103,24 @@ pub struct EvalArgs {
     #[arg(long, default_value_t = 8, requires = "render",
           value_parser = clap::value_parser!(u32).range(2..=crate::tools::render::MAX_FRAMES as i64))]
     pub frames: u32,
+}
+
+/// Arguments of `learner plot`.
+#[derive(Debug, Clone, PartialEq, Args)]
+pub struct PlotArgs {
+    /// Run directories; those whose config.toml differ only by seed are drawn as one curve.
+    #[arg(required = true, value_name = "RUN_DIR")]
+    pub runs: Vec<PathBuf>,
+    /// The image to write: .png or .svg.
+    #[arg(short, long, value_name = "FILE")]
+    pub output: PathBuf,
+    /// What the curves are drawn against: env steps or wall seconds.
+    #[arg(long, value_enum, default_value_t = crate::tools::plot::XAxis::Steps)]
+    pub x: crate::tools::plot::XAxis,
+    /// The metric of metrics.jsonl to draw; the train return also draws the eval return where
+    /// a run logged it.
+    #[arg(long, default_value = crate::tools::plot::TRAIN_RETURN)]
+    pub metric: String,
 }
 
 /// The train flags.

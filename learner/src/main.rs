@@ -41,6 +41,13 @@ fn main() -> ExitCode {
             }
             Err(e) => fail(&format!("eval failed: {e}")),
         },
+        Some(Command::Plot(args)) => match learner::tools::plot::run(&args) {
+            Ok(summary) => {
+                println!("{summary}");
+                ExitCode::SUCCESS
+            }
+            Err(e) => fail(&format!("plot failed: {e}")),
+        },
         Some(Command::Trajectory(args)) => {
             match learner::tools::trajectory::run(&args, &mut std::io::stdout().lock()) {
                 Ok(()) => ExitCode::SUCCESS,

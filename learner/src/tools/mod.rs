@@ -2,11 +2,13 @@
 //!
 //! - [`bench`]: `learner bench`, the throughput of every stage beside its baseline.
 //! - [`eval`]: `learner eval`, a checkpoint's deterministic policy in-process.
+//! - [`plot`]: `learner plot`, learning curves of run directories (mean and min–max over seeds).
 //! - [`render`]: the film strip of an evaluated episode, as a PNG.
 //! - [`trajectory`]: `learner trajectory`, an env open-loop from a forced state, for
 //!   cross-engine checks (`tools/pybullet-check/`).
 
 pub mod bench;
 pub mod eval;
+pub mod plot;
 pub mod render;
 pub mod trajectory;
