@@ -328,6 +328,19 @@ mod tests {
             }))
         );
         assert_eq!(
+            parse(&["plot", "runs/a", "runs/b", "-o", "c.svg", "--x", "wall"]).command,
+            Some(Command::Plot(PlotArgs {
+                runs: vec!["runs/a".into(), "runs/b".into()],
+                output: "c.svg".into(),
+                x: crate::tools::plot::XAxis::Wall,
+                metric: "charts/episodic_return".into()
+            }))
+        );
+        assert_eq!(
+            parse_error(&["plot", "-o", "c.png"]).kind(),
+            ErrorKind::MissingRequiredArgument
+        );
+        assert_eq!(
             parse_error(&["eval", "runs/a", "--frames", "4"]).kind(),
             ErrorKind::MissingRequiredArgument
         );
