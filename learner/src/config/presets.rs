@@ -33,6 +33,7 @@ impl Default for SystemConfig {
             batch_timeout_s: 60.0,
             max_actor_restarts: 5,
             learner_threads: 0,
+            tensorboard: false,
             update_backend: UpdateBackend::Fused,
         }
     }

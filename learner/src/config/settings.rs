@@ -379,6 +379,12 @@ settings! {
             flag: "Threads of the learner's tensor work; 0 = automatic (RAYON_NUM_THREADS if set, else 1).",
             names: "—", "—", "—", "threads of the learner's tensor work; 0 = automatic (RAYON_NUM_THREADS if set, else 1: the networks are too small for a pool)",
         }
+        /// Also write every metric of each iteration as TensorBoard scalars to
+        /// `RUN_DIR/tensorboard/` (at step = global_step).
+        tensorboard: bool, switch {
+            flag: "Also write the metrics as TensorBoard event files in RUN_DIR/tensorboard/.",
+            names: "—", "tensorboard_log", "— (always)", "also write the metrics as TensorBoard scalars in RUN_DIR/tensorboard/",
+        }
         /// Which implementation runs the PPO update: `fused` (hand-written forward and backward over
         /// flat buffers, equal to `candle` up to float rounding) or `candle` (autograd, the reference).
         update_backend: UpdateBackend, value {

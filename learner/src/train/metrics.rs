@@ -123,6 +123,17 @@ impl IterationMetrics {
         }
     }
 
+    /// Every number of the metrics line by its name, in the line's order: what
+    /// `--tensorboard` records (nulls and the pid list are left out).
+    pub fn scalars(&self) -> Vec<(String, f64)> {
+        let Ok(serde_json::Value::Object(line)) = serde_json::to_value(self.line()) else {
+            return Vec::new();
+        };
+        line.into_iter()
+            .filter_map(|(name, value)| Some((name, value.as_f64()?)))
+            .collect()
+    }
+
     /// Which side this iteration waited on: `learner` when the update took longer than the
     /// wait for the batches (the actors sat idle), else `actors`.
     pub fn bottleneck(&self) -> &'static str {
@@ -263,6 +274,25 @@ mod tests {
         assert_eq!(object["charts/episodic_length"], 12.5);
         assert_eq!(object["system/actor_pids"], serde_json::json!([7, 8]));
         assert_eq!(object["iteration"], 3);
+    }
+
+    /// Invariant: the scalars are the line's numbers, no more (not the pids, not a null).
+    #[test]
+    fn scalars_are_the_numbers_of_the_line() {
+        let metrics = IterationMetrics {
+            global_step: 4096,
+            episodic_return: None,
+            episodic_length: Some(12.5),
+            actor_pids: vec![7, 8],
+            ..Default::default()
+        };
+        let scalars = metrics.scalars();
+        assert_eq!(scalars.len(), 27 - 2);
+        let get = |name: &str| scalars.iter().find(|(n, _)| n == name).map(|(_, v)| *v);
+        assert_eq!(get("global_step"), Some(4096.0));
+        assert_eq!(get("charts/episodic_length"), Some(12.5));
+        assert_eq!(get("charts/episodic_return"), None);
+        assert_eq!(get("system/actor_pids"), None);
     }
 
     /// Invariant: the bottleneck is the side that took longer, and the advice names a change

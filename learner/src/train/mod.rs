@@ -5,6 +5,7 @@
 //! - [`state`]: the loop's state, one value, which is also what a checkpoint holds.
 //! - [`batch`]: N rollouts → one training batch (normalization, rewards, advantages).
 //! - [`checkpoint`], [`metrics`]: safetensors checkpoints and `metrics.jsonl`.
+//! - [`tensorboard`]: the metrics as TensorBoard event files (`--tensorboard`).
 //!
 //! All wiring happens in [`train`], once, at start-up. Shutdown is injected (`stop`), so tests
 //! can drive it; iceoryx2 and candle live on this (blocking) thread, tokio owns children and
@@ -14,6 +15,7 @@ pub mod batch;
 pub mod checkpoint;
 pub mod metrics;
 pub mod state;
+pub mod tensorboard;
 
 use crate::config::{UpdateBackend, ValidConfig};
 use crate::error::LearnerError;
@@ -211,6 +213,17 @@ impl Run {
                     source,
                 }
             })?;
+        let mut events = if self.config.system().tensorboard {
+            let dir = self.run_dir.join(tensorboard::DIR);
+            let writer =
+                tensorboard::EventWriter::create(&dir).map_err(|source| LearnerError::RunDir {
+                    path: dir.clone(),
+                    source,
+                })?;
+            Some(writer)
+        } else {
+            None
+        };
         let total_steps = self.config.run().total_steps;
         let progress = progress_bar(self.ctx.progress, total_steps);
         let first_iteration = state.iteration;
@@ -270,6 +283,16 @@ impl Run {
                     path: self.run_dir.clone(),
                     source,
                 })?;
+            if let Some(events) = &mut events {
+                let scalars = metrics.scalars();
+                let scalars = scalars.iter().map(|(name, value)| (name.as_str(), *value));
+                events
+                    .write_scalars(metrics.global_step, scalars)
+                    .map_err(|source| LearnerError::RunDir {
+                        path: self.run_dir.clone(),
+                        source,
+                    })?;
+            }
             match &progress {
                 Some(bar) => {
                     bar.set_position(state.global_step.min(total_steps));
