@@ -7,7 +7,8 @@
 //! - [`ppo`]: the math (GAE, rewards-to-go, losses), the update (K epochs × minibatches, in the
 //!   order of the math), our Adam and gradient clipping, matched against reference numbers.
 //! - [`config`], [`cli`]: the resolved configuration (presets, aliases, validation) and flags.
-//! - [`tools`]: `bench`, `eval` and the film-strip renderer, apart from the training path.
+//! - [`tools`]: `bench`, `eval`, `plot` and the film-strip renderer, apart from the training
+//!   path.
 //! - [`error`]: [`LearnerError`], every way a run fails.
 //!
 //! May depend on: `protocol`, `model`, `envs` (for the tools), `rng`. Never on `actor`: the
