@@ -1,5 +1,6 @@
 //! Forward and backward of one Tanh MLP of the model family (`model::policy::Mlp`) over a slice
-//! of the flat parameter buffer, with every intermediate kept in buffers allocated once.
+//! of the flat parameter buffer, with every intermediate kept in buffers allocated once, and its
+//! forward-mode derivative along a parameter direction (TRPO's Fisher-vector products).
 
 use protocol::ParamLayout;
 
@@ -179,6 +180,71 @@ impl Mlp {
             }
         }
     }
+
+    /// Buffers for [`Mlp::jvp`] over up to `rows` samples.
+    pub fn tangent_buffers(&self, rows: usize) -> TangentBuffers {
+        let widest = self.layers.iter().map(|l| l.fan_out).max().unwrap_or(0);
+        TangentBuffers {
+            current: vec![0.0; rows * widest],
+            next: vec![0.0; rows * widest],
+        }
+    }
+
+    /// The output's derivative along the parameter direction `tangent` (indexed like `params`),
+    /// J·tangent, `[rows, out]`: forward mode through the activations the last
+    /// [`Mlp::forward`] on `input` left in `buffers`, layer by layer ż = ẋ·Wᵀ + x·Ẇᵀ + ḃ and
+    /// ẏ = (1 − y²)·ż after a Tanh, with ẋ = 0 at the input.
+    pub fn jvp<'t>(
+        &self,
+        params: &[f32],
+        tangent: &[f32],
+        input: &[f32],
+        rows: usize,
+        buffers: &MlpBuffers,
+        tangents: &'t mut TangentBuffers,
+    ) -> &'t [f32] {
+        let TangentBuffers { current, next } = tangents;
+        for (index, layer) in self.layers.iter().enumerate() {
+            let (fan_in, fan_out) = (layer.fan_in, layer.fan_out);
+            let x = if index == 0 {
+                &input[..rows * fan_in]
+            } else {
+                &buffers.outputs[index - 1][..rows * fan_in]
+            };
+            let dz = &mut next[..rows * fan_out];
+            let db = &tangent[layer.bias..layer.bias + fan_out];
+            for row in dz.chunks_exact_mut(fan_out) {
+                row.copy_from_slice(db);
+            }
+            // ż = ḃ + x · Ẇᵀ (+ ẋ · Wᵀ below the first layer, whose input does not move).
+            let dw = &tangent[layer.weight..layer.weight + fan_in * fan_out];
+            gemm(
+                (rows, fan_in, fan_out),
+                (x, fan_in, 1),
+                (dw, 1, fan_in),
+                1.0,
+                (dz, fan_out, 1),
+            );
+            if index > 0 {
+                let weight = &params[layer.weight..layer.weight + fan_in * fan_out];
+                gemm(
+                    (rows, fan_in, fan_out),
+                    (&current[..rows * fan_in], fan_in, 1),
+                    (weight, 1, fan_in),
+                    1.0,
+                    (dz, fan_out, 1),
+                );
+            }
+            if self.tanh_after(index) {
+                for (d, &y) in dz.iter_mut().zip(&buffers.outputs[index][..rows * fan_out]) {
+                    *d *= 1.0 - y * y;
+                }
+            }
+            std::mem::swap(current, next);
+        }
+        let current: &'t Vec<f32> = current;
+        &current[..rows * self.out_dim()]
+    }
 }
 
 /// What one network keeps between its forward and backward pass.
@@ -190,6 +256,13 @@ pub struct MlpBuffers {
     grad_out: Vec<f32>,
     /// ∂L/∂ of the current layer's input, swapped into `grad_out` for the layer below.
     grad_in: Vec<f32>,
+}
+
+/// The tangents of [`Mlp::jvp`]: the current layer's input and output, swapped per layer.
+#[derive(Debug, Clone)]
+pub struct TangentBuffers {
+    current: Vec<f32>,
+    next: Vec<f32>,
 }
 
 /// `C = β·C + A·B` for `A` `[m, k]` and `B` `[k, n]` given as (slice, row stride, column
