@@ -46,6 +46,10 @@ pub enum Objective {
     KlPenalty,
     /// L^KLPEN with β fixed at kl_beta_init (the PPO paper's Table 1 tries 0.3, 1, 3 and 10).
     KlPenaltyFixed,
+    /// TRPO (the study's Algorithm 1): a natural-gradient step on L^CPI within mean KL max_kl,
+    /// found by conjugate gradient and a backtracking line search; the value network is fitted
+    /// as with the others. Runs on the fused update only.
+    Trpo,
 }
 
 /// The loss of the value function against its return targets.

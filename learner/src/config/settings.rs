@@ -145,7 +145,7 @@ settings! {
         /// Which surrogate the policy maximizes.
         objective: Objective, value {
             flag: "Surrogate objective." [value_enum],
-            names: "L^CLIP, L^CPI, L^KLPEN", "— (clip)", "— (clip)", "surrogate objective: clip, cpi, kl-penalty (adaptive β) or kl-penalty-fixed",
+            names: "L^CLIP, L^CPI, L^KLPEN", "— (clip)", "— (clip)", "surrogate objective: clip, cpi, kl-penalty (adaptive β), kl-penalty-fixed or trpo (the TRPO step on L^CPI)",
         }
         /// ε: the probability ratio is clipped to [1 - ε, 1 + ε] in L^CLIP.
         clip: f64, value {
@@ -169,6 +169,45 @@ settings! {
             // NOTE: β only ever doubles or halves, so starting at 0 would switch the penalty off for good.
             check: positive(),
             names: "β", "—", "—", "initial KL penalty coefficient (kl-penalty), the fixed β (kl-penalty-fixed)",
+        }
+        /// δ: TRPO's trust region, the mean KL(π_old ‖ π_θ) the quadratic model allows a step.
+        max_kl: f64, value {
+            flag: "δ: TRPO's trust region, the mean KL of a policy step (trpo).",
+            check: positive(),
+            names: "δ (TRPO)", "target_kl (sb3-contrib TRPO)", "—", "TRPO's trust region: mean KL of a policy step (trpo only; Baselines trpo_mpi max_kl)",
+        }
+        /// Conjugate-gradient iterations of TRPO's solve of F·s = g.
+        cg_iterations: usize, value {
+            flag: "Conjugate-gradient iterations of the TRPO step (trpo).",
+            aliases: ["cg_iters", "cg_max_steps"],
+            check: at_least(1),
+            names: "—", "cg_max_steps (sb3-contrib TRPO)", "—", "conjugate-gradient iterations of the TRPO step (trpo only; Baselines cg_iters)",
+        }
+        /// Added to the Fisher-vector product, F·v + damping·v, so the solve stays well posed.
+        cg_damping: f64, value {
+            flag: "Damping added to TRPO's Fisher-vector product (trpo).",
+            check: non_negative(),
+            names: "—", "cg_damping (sb3-contrib TRPO)", "—", "damping added to the Fisher-vector product (trpo only; Baselines cg_damping)",
+        }
+        /// Trial steps of TRPO's backtracking line search before it keeps θ_old.
+        line_search_steps: usize, value {
+            flag: "Trial steps of TRPO's line search (trpo).",
+            aliases: ["line_search_max_iter"],
+            check: at_least(1),
+            names: "—", "line_search_max_iter (sb3-contrib TRPO)", "—", "trial steps of the TRPO line search before keeping θ_old (trpo only; Baselines 10)",
+        }
+        /// Each trial step of the line search is this times the one before.
+        line_search_shrink: f64, value {
+            flag: "Factor between TRPO's trial steps (trpo).",
+            aliases: ["line_search_shrinking_factor"],
+            check: rule(|&shrink| shrink > 0.0 && shrink < 1.0, "in (0, 1)"),
+            names: "—", "line_search_shrinking_factor (sb3-contrib TRPO)", "—", "factor between the TRPO line search's trial steps (trpo only; Baselines 0.5)",
+        }
+        /// The least share of the linearly expected improvement gᵀ·step a trial step must achieve.
+        line_search_accept_ratio: f64, value {
+            flag: "Least share of the expected improvement a TRPO step must achieve; 0 = any improvement (trpo).",
+            check: rule(|ratio| (0.0..1.0).contains(ratio), "in [0, 1)"),
+            names: "—", "— (0)", "—", "least share of the expected improvement a TRPO step must achieve (trpo only; Baselines 0, modular_rl accept_ratio 0.1)",
         }
         /// Loss of V against the return targets.
         value_loss: ValueLoss, value {

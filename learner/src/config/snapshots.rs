@@ -30,6 +30,8 @@ const CONFIGS: &[(&str, Option<&str>, &[&str])] = &[
     ("run_and_system", None, &["--seed", "7", "--run-id", "fixture", "--run-dir", "/tmp/fixture-run", "--external", "--checkpoint-every", "3", "--log-json", "--progress", "never", "--batch-timeout-s", "30", "--max-actor-restarts", "2", "--learner-threads", "4", "--actors", "4", "--envs-per-actor", "8", "--policy-lag", "1", "--total-steps", "5000"]),
     ("every_other_flag", None, &["--hidden-sizes", "128,64,32", "--tanh-mean", "false", "--log-std-mode", "fixed", "--ortho-init", "--normalize-obs", "false", "--normalize-reward", "true", "--norm-eps", "1e-6", "--advantage", "rewards-to-go", "--objective", "kl-penalty", "--kl-target", "0.02", "--kl-beta-init", "2", "--value-loss", "mse", "--value-clip-style", "cleanrl", "--huber-delta", "2", "--vf-coef", "1", "--ent-coef", "0.01", "--adam-eps", "1e-7", "--adam-beta1", "0.8", "--adam-beta2", "0.99", "--advantage-norm-scope", "batch", "--advantage-std", "population", "--advantage-norm-eps", "1e-6", "--anneal-lr", "--gamma", "0.95", "--gae-lambda", "0.9", "--epochs", "3", "--log-format", "json", "--normalize-advantage", "false", "--external", "false"]),
     ("file_with_aliases", Some("preset = \"sb3\"\n[run]\nenv_id = \"ant\"\ntotal_timesteps = 5000\n[ppo]\nn_steps = 256\nbatch_size = 128\nclip_range = 0.1\nn_epochs = 4\nlr = 1e-3\nlog_std_init = -0.5\nclip_range_vf = 0.3\nnorm_adv = false\nclip_obs = 3\nclip_reward = 2.5\n[system]\nnum_envs = 4\n"), &["--lr", "5e-4", "--num-minibatches", "4"]),
+    ("trpo_sb3_contrib_names", None, &["--objective", "trpo", "--max-kl", "0.02", "--cg-max-steps", "15", "--cg-damping", "0.01", "--line-search-max-iter", "8", "--line-search-shrinking-factor", "0.8", "--line-search-accept-ratio", "0"]),
+    ("trpo_file", Some("[ppo]\nobjective = \"trpo\"\ncg_iters = 12\nline_search_steps = 5\nline_search_shrink = 0.7\n"), &[]),
     ("file_limits", Some("[ppo]\nmax_grad_norm = \"off\"\nvalue_clip = 0.3\ntarget_kl = 0.02\nnum_steps = 128\nupdate_epochs = 2\n"), &["--preset", "cleanrl", "--target-kl", "off"]),
 ];
 
@@ -135,6 +137,14 @@ const ERRORS: &[(Option<&str>, &[&str])] = &[
     (None, &["--envs-per-actor", "3"]),
     (None, &["--policy-lag", "2"]),
     (None, &["--actors", "2", "names"]),
+    (None, &["--objective", "trpo", "--update-backend", "candle"]),
+    (Some("[ppo]\nobjective = \"trpo\"\n[system]\nupdate_backend = \"candle\"\n"), &[]),
+    (None, &["--max-kl", "0"]),
+    (None, &["--cg-iterations", "0"]),
+    (Some("[ppo]\ncg_damping = -1.0"), &[]),
+    (None, &["--line-search-steps", "0"]),
+    (None, &["--line-search-shrink", "1"]),
+    (None, &["--line-search-accept-ratio", "1"]),
 ];
 
 fn cli(file: Option<&Path>, args: &[&str]) -> Result<Cli, clap::Error> {

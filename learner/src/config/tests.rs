@@ -370,6 +370,18 @@ rejects! {
     rejects_non_positive_kl_target: "[ppo]\nkl_target = 0.0" => "ppo.kl_target";
     /// β₀ ≤ 0 is rejected.
     rejects_non_positive_kl_beta: "[ppo]\nkl_beta_init = 0.0" => "ppo.kl_beta_init";
+    /// TRPO's δ ≤ 0 is rejected.
+    rejects_non_positive_max_kl: "[ppo]\nmax_kl = 0.0" => "ppo.max_kl";
+    /// No conjugate-gradient iteration is rejected.
+    rejects_zero_cg_iterations: "[ppo]\ncg_iterations = 0" => "ppo.cg_iterations";
+    /// A negative damping is rejected.
+    rejects_negative_cg_damping: "[ppo]\ncg_damping = -0.1" => "ppo.cg_damping";
+    /// A line search of no steps is rejected.
+    rejects_zero_line_search_steps: "[ppo]\nline_search_steps = 0" => "ppo.line_search_steps";
+    /// A line search that does not shrink the step is rejected.
+    rejects_line_search_shrink_of_one: "[ppo]\nline_search_shrink = 1.0" => "ppo.line_search_shrink";
+    /// An accept ratio of 1 or more (no step would pass) is rejected.
+    rejects_line_search_accept_ratio_of_one: "[ppo]\nline_search_accept_ratio = 1.0" => "ppo.line_search_accept_ratio";
     /// δ ≤ 0 is rejected.
     rejects_non_positive_huber_delta: "[ppo]\nhuber_delta = -1.0" => "ppo.huber_delta";
     /// A value clip ≤ 0 is rejected ("off" is the way to switch it off).
@@ -414,6 +426,21 @@ rejects! {
     rejects_run_id_with_a_slash: "[run]\nrun_id = \"a/b\"" => "run.run_id";
     /// A batch timeout ≤ 0 is rejected.
     rejects_non_positive_batch_timeout: "[system]\nbatch_timeout_s = 0.0" => "system.batch_timeout_s";
+}
+
+/// TRPO on the candle update is refused, naming both settings; on the fused update it is valid.
+#[test]
+fn trpo_needs_the_fused_update() {
+    let error =
+        resolve_text("[ppo]\nobjective = \"trpo\"\n[system]\nupdate_backend = \"candle\"\n")
+            .unwrap_err()
+            .to_string();
+    assert!(
+        error.starts_with("system.update_backend = candle is out of range: must be fused when ppo.objective = trpo"),
+        "{error}"
+    );
+    assert!(resolve_text("[ppo]\nobjective = \"trpo\"\n").is_ok());
+    assert!(resolve_text("[system]\nupdate_backend = \"candle\"\n").is_ok());
 }
 
 /// A seed TOML cannot store is rejected, so the run's config.toml can always be written.

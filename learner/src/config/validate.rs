@@ -1,10 +1,10 @@
 //! The checks across settings and the values derived from them, computed once by
 //! [`Config::validate`]: T from `steps_per_actor` or `samples_per_iteration`, M from
 //! `minibatch_size` or `num_minibatches`, the initial log-std from `init_action_variance` or
-//! `init_log_std`, and the number of iterations.
+//! `init_log_std`, and the number of iterations; and that TRPO runs on the fused update.
 
 use super::rules::require;
-use super::{Config, ConfigError, Derived, PpoConfig};
+use super::{Config, ConfigError, Derived, Objective, PpoConfig, UpdateBackend};
 
 impl Config {
     /// Computes the derived values; the fields are already checked one by one.
@@ -29,6 +29,12 @@ impl Config {
             format!("a divisor of T = ppo.steps_per_actor = {steps_per_actor}, so every environment runs the same T/E steps"),
         )?;
         let (minibatch_size, num_minibatches) = self.ppo.resolve_minibatches(batch_size)?;
+        require(
+            self.ppo.objective != Objective::Trpo || self.system.update_backend != UpdateBackend::Candle,
+            "system.update_backend",
+            "candle",
+            "fused when ppo.objective = trpo: TRPO's Fisher-vector products are written for the fused update only (candle's autograd has no forward mode)",
+        )?;
         Ok(Derived {
             steps_per_actor,
             batch_size,

@@ -5,8 +5,9 @@ use crate::config::{self, ValidConfig};
 use crate::ppo::loss::{self, ValueClipStyle, ValueLossKind};
 use crate::ppo::math::{explained_variance, normalize_advantages, StdEstimator};
 use crate::ppo::optim::{clip_grad_norm, Adam};
+use crate::ppo::trpo::{TrpoSettings, TrpoStats};
 use crate::train::batch::TrainingBatch;
-use candle_core::{Device, Result, Tensor, Var};
+use candle_core::{bail, Device, Result, Tensor, Var};
 use model::policy::ActorCritic;
 use protocol::ParamLayout;
 use rng::Rng;
@@ -23,6 +24,9 @@ pub enum Objective {
     KlPenalty { d_targ: f64 },
     /// L_KLPEN with a constant β (the PPO paper's Table 1, "fixed KL").
     FixedKlPenalty { beta: f64 },
+    /// TRPO (the study's Algorithm 1): one natural-gradient step on L_CPI inside a KL trust
+    /// region, line-searched; the value network is fitted by the K epochs alone. Fused only.
+    Trpo(TrpoSettings),
 }
 
 /// Where advantages are normalized, and by which std (+ eps).
@@ -83,6 +87,14 @@ impl UpdateSettings {
                 config::Objective::KlPenaltyFixed => Objective::FixedKlPenalty {
                     beta: ppo.kl_beta_init,
                 },
+                config::Objective::Trpo => Objective::Trpo(TrpoSettings {
+                    max_kl: ppo.max_kl,
+                    cg_iterations: ppo.cg_iterations,
+                    cg_damping: ppo.cg_damping,
+                    line_search_steps: ppo.line_search_steps,
+                    line_search_shrink: ppo.line_search_shrink,
+                    line_search_accept_ratio: ppo.line_search_accept_ratio,
+                }),
             },
             clip: ppo.clip,
             value_loss: match ppo.value_loss {
@@ -130,7 +142,9 @@ fn advantage_norm(ppo: &config::PpoConfig) -> AdvantageNorm {
     }
 }
 
-/// Diagnostics of one update, averaged over its minibatch steps (PPO.md's names).
+/// Diagnostics of one update, averaged over its minibatch steps (PPO.md's names). A TRPO update
+/// reports its policy step's instead (see [`crate::ppo::fused`]): the policy terms once, the
+/// value terms over the value network's minibatch steps.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct UpdateStats {
     pub policy_loss: f64,
@@ -145,6 +159,8 @@ pub struct UpdateStats {
     pub epochs_run: usize,
     /// Steps skipped because the gradient norm was not finite.
     pub skipped_steps: usize,
+    /// The TRPO policy step's line search; None for the PPO objectives.
+    pub trpo: Option<TrpoStats>,
 }
 
 /// The trainable state: parameters in [`ParamLayout::specs`] order and their optimizer.
@@ -235,6 +251,10 @@ impl Learner {
                         loss::clipped_surrogate_loss(&ratio, &mb_adv, settings.clip)?
                     }
                     Objective::Cpi => loss::cpi_loss(&ratio, &mb_adv)?,
+                    Objective::Trpo(_) => bail!(
+                        "TRPO runs on the fused update only: its Fisher-vector products need a \
+                         forward-mode derivative, which candle's autograd does not have"
+                    ),
                     Objective::KlPenalty { .. } | Objective::FixedKlPenalty { .. } => {
                         let mb_old_means = old_means.index_select(&idx, 0)?;
                         let kl = loss::diag_gaussian_kl(
@@ -556,6 +576,51 @@ mod tests {
         assert_eq!(
             settings(config::Objective::KlPenaltyFixed),
             Objective::FixedKlPenalty { beta: 3.0 }
+        );
+        let mut config = Config::preset(Preset::Study);
+        config.ppo.objective = config::Objective::Trpo;
+        config.ppo.max_kl = 0.02;
+        config.ppo.cg_iterations = 15;
+        config.ppo.cg_damping = 0.01;
+        config.ppo.line_search_steps = 8;
+        config.ppo.line_search_shrink = 0.8;
+        config.ppo.line_search_accept_ratio = 0.0;
+        assert_eq!(
+            UpdateSettings::from_config(&config.validate().unwrap()).objective,
+            Objective::Trpo(TrpoSettings {
+                max_kl: 0.02,
+                cg_iterations: 15,
+                cg_damping: 0.01,
+                line_search_steps: 8,
+                line_search_shrink: 0.8,
+                line_search_accept_ratio: 0.0,
+            })
+        );
+    }
+
+    /// The candle reference refuses TRPO (validation refuses the combination before a run) and
+    /// leaves the parameters as they were.
+    #[test]
+    fn candle_refuses_trpo() {
+        let mut l = learner(2);
+        let before = l.model(true).unwrap().log_std.to_vec1::<f32>().unwrap();
+        let s = UpdateSettings {
+            objective: Objective::Trpo(TrpoSettings {
+                max_kl: 0.01,
+                cg_iterations: 10,
+                cg_damping: 0.1,
+                line_search_steps: 10,
+                line_search_shrink: 0.5,
+                line_search_accept_ratio: 0.1,
+            }),
+            ..settings()
+        };
+        let batch = synthetic_batch(64, &mut Rng::new(3));
+        let error = l.update(&batch, &s, 1e-3, &mut Rng::new(4)).unwrap_err();
+        assert!(error.to_string().contains("fused"), "{error}");
+        assert_eq!(
+            l.model(true).unwrap().log_std.to_vec1::<f32>().unwrap(),
+            before
         );
     }
 

@@ -12,12 +12,17 @@
 //! - [`mlp`]: one network's forward and backward (GEMMs by `matrixmultiply`).
 //! - [`objective`]: the minibatch loss and its gradient with respect to the networks' outputs.
 //! - [`flat_adam`]: gradient-norm clipping and Adam on the flat buffers.
+//! - [`trpo`]: the TRPO objective's update (its policy step, then the value fitting), which has
+//!   no candle reference.
 
 pub mod flat_adam;
 pub mod mlp;
 pub mod objective;
 #[cfg(test)]
 mod tests;
+pub mod trpo;
+#[cfg(test)]
+mod trpo_tests;
 
 use crate::ppo::loss;
 use crate::ppo::math::normalize_advantages;
@@ -181,8 +186,16 @@ impl<'s> FusedUpdate<'s> {
         rng: &mut Rng,
     ) -> UpdateStats {
         let settings = self.settings;
+        if let Objective::Trpo(trpo) = &settings.objective {
+            // β only reported: TRPO has no penalty to adapt.
+            let beta = settings.kl_beta(*kl_beta);
+            return UpdateStats {
+                kl_beta: beta,
+                ..self.run_trpo(trpo, params, adam, batch, lr, rng)
+            };
+        }
         let rows = batch.rows;
-        let (obs_dim, act_dim) = (self.obs_dim, self.act_dim);
+        let act_dim = self.act_dim;
 
         // Advantages: normalized once here, or per minibatch below.
         let mut advantages = batch.advantages.clone();
@@ -214,21 +227,7 @@ impl<'s> FusedUpdate<'s> {
             rng.shuffle(&mut indices);
             for chunk in indices.chunks(settings.minibatch_size) {
                 let n = chunk.len();
-                for (slot, &index) in chunk.iter().enumerate() {
-                    let i = index as usize;
-                    self.obs[slot * obs_dim..(slot + 1) * obs_dim]
-                        .copy_from_slice(&batch.obs[i * obs_dim..(i + 1) * obs_dim]);
-                    self.actions[slot * act_dim..(slot + 1) * act_dim]
-                        .copy_from_slice(&batch.actions[i * act_dim..(i + 1) * act_dim]);
-                    if kl_penalty {
-                        self.old_means[slot * act_dim..(slot + 1) * act_dim]
-                            .copy_from_slice(&old_means[i * act_dim..(i + 1) * act_dim]);
-                    }
-                    self.old_log_probs[slot] = batch.old_log_probs[i];
-                    self.advantages[slot] = advantages[i];
-                    self.returns[slot] = batch.returns[i];
-                    self.old_values[slot] = batch.old_values[i];
-                }
+                self.gather(chunk, batch, &advantages, &old_means);
                 if let AdvantageNorm::Minibatch { std, eps } = settings.advantage_norm {
                     normalize_advantages(&mut self.advantages[..n], std, eps);
                 }
@@ -313,6 +312,33 @@ impl<'s> FusedUpdate<'s> {
         }
         stats.finish(batch);
         stats
+    }
+
+    /// Copies the rows `chunk` of `batch` (its advantages `advantages`, θ_old's means
+    /// `old_means` where given) into the minibatch buffers.
+    fn gather(
+        &mut self,
+        chunk: &[u32],
+        batch: &TrainingBatch,
+        advantages: &[f32],
+        old_means: &[f32],
+    ) {
+        let (obs_dim, act_dim) = (self.obs_dim, self.act_dim);
+        for (slot, &index) in chunk.iter().enumerate() {
+            let i = index as usize;
+            self.obs[slot * obs_dim..(slot + 1) * obs_dim]
+                .copy_from_slice(&batch.obs[i * obs_dim..(i + 1) * obs_dim]);
+            self.actions[slot * act_dim..(slot + 1) * act_dim]
+                .copy_from_slice(&batch.actions[i * act_dim..(i + 1) * act_dim]);
+            if !old_means.is_empty() {
+                self.old_means[slot * act_dim..(slot + 1) * act_dim]
+                    .copy_from_slice(&old_means[i * act_dim..(i + 1) * act_dim]);
+            }
+            self.old_log_probs[slot] = batch.old_log_probs[i];
+            self.advantages[slot] = advantages[i];
+            self.returns[slot] = batch.returns[i];
+            self.old_values[slot] = batch.old_values[i];
+        }
     }
 
     /// The policy's means for all `rows` of `obs`, a minibatch-sized block at a time.

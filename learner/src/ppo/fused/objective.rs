@@ -9,7 +9,7 @@ use crate::ppo::loss::{ValueClipStyle, ValueLossKind};
 use crate::ppo::update::{Objective, UpdateSettings};
 
 /// ln(2π), the Gaussian normalising constant's logarithm.
-const LN_2PI: f64 = 1.837_877_066_409_345_5;
+pub(super) const LN_2PI: f64 = 1.837_877_066_409_345_5;
 
 /// One minibatch's inputs, row `i` of every slice the same sample.
 pub struct Minibatch<'a> {
@@ -134,7 +134,10 @@ pub fn minibatch_loss(
                 scratch.grad_log_prob[i] = -inv_rows * d_term * r;
             }
         }
-        Objective::Cpi | Objective::KlPenalty { .. } | Objective::FixedKlPenalty { .. } => {
+        Objective::Cpi
+        | Objective::KlPenalty { .. }
+        | Objective::FixedKlPenalty { .. }
+        | Objective::Trpo(_) => {
             for i in 0..rows {
                 surrogate_sum += ratio[i] * advantages[i];
                 scratch.grad_log_prob[i] = -inv_rows * advantages[i] * ratio[i];
@@ -156,7 +159,8 @@ pub fn minibatch_loss(
     }
 
     let policy_loss = match settings.objective {
-        Objective::Clip | Objective::Cpi => -surrogate,
+        // TRPO's surrogate is L^CPI (its policy step is `super::trpo`'s, not this loss's).
+        Objective::Clip | Objective::Cpi | Objective::Trpo(_) => -surrogate,
         Objective::KlPenalty { .. } | Objective::FixedKlPenalty { .. } => {
             // KL(π_old ‖ π_θ) = Σ_j log σ − log σ_old + (σ_old² + (μ_old − μ)²)/(2σ²) − ½.
             let coef = kl_beta as f32 * inv_rows;
@@ -188,7 +192,13 @@ pub fn minibatch_loss(
         *g -= ent_coef;
     }
 
-    let value_loss = value_loss(settings, batch, grads.values);
+    let value_loss = value_loss(
+        settings,
+        &batch.values[..rows],
+        &batch.returns[..rows],
+        &batch.old_values[..rows],
+        grads.values,
+    );
 
     let approx_kl = scratch.log_ratio[..rows]
         .iter()
@@ -208,14 +218,21 @@ pub fn minibatch_loss(
     }
 }
 
-/// The value loss, writing c1·∂L_VF/∂V into `grad_values`.
-fn value_loss(settings: &UpdateSettings, batch: &Minibatch<'_>, grad_values: &mut [f32]) -> f32 {
-    let rows = batch.rows;
+/// The value loss of the predictions `values` against `returns` (`old_values`, the rollout's,
+/// for clipping), writing c1·∂L_VF/∂V into `grad_values`.
+pub fn value_loss(
+    settings: &UpdateSettings,
+    values: &[f32],
+    returns: &[f32],
+    old_values: &[f32],
+    grad_values: &mut [f32],
+) -> f32 {
+    let rows = values.len();
     let inv_rows = 1.0 / rows as f32;
     let vf_coef = settings.vf_coef as f32;
     let mut sum = 0.0f32;
     for (i, grad) in grad_values[..rows].iter_mut().enumerate() {
-        let (v, target) = (batch.values[i], batch.returns[i]);
+        let (v, target) = (values[i], returns[i]);
         let (loss, d_loss) = match settings.value_clip {
             None => match settings.value_loss {
                 ValueLossKind::Mse => {
@@ -227,7 +244,7 @@ fn value_loss(settings: &UpdateSettings, batch: &Minibatch<'_>, grad_values: &mu
             Some(clip) if settings.value_clip_style == ValueClipStyle::Sb3 => {
                 // SB3: the plain loss of V_old + clamp(V − V_old, −clip, clip).
                 let clip = clip as f32;
-                let old = batch.old_values[i];
+                let old = old_values[i];
                 let (step, d_step) = clamp_with_grad(v - old, -clip, clip);
                 let e = old + step - target;
                 let (loss, d_loss) = match settings.value_loss {
@@ -239,7 +256,7 @@ fn value_loss(settings: &UpdateSettings, batch: &Minibatch<'_>, grad_values: &mu
             Some(clip) => {
                 // CleanRL: max(error(V), error(V_old + clamp(V − V_old, −clip, clip))).
                 let clip = clip as f32;
-                let old = batch.old_values[i];
+                let old = old_values[i];
                 let (step, d_step) = clamp_with_grad(v - old, -clip, clip);
                 let error = |residual: f32| match settings.value_loss {
                     ValueLossKind::Mse => (residual * residual * 0.5, residual),

@@ -19,7 +19,7 @@ use model::policy::ActorCritic;
 use protocol::ParamLayout;
 use rng::Rng;
 
-fn learner(layout: &ParamLayout, seed: u64) -> Learner {
+pub(super) fn learner(layout: &ParamLayout, seed: u64) -> Learner {
     let flat = initial_params(layout, seed.is_multiple_of(2), -0.35, &mut Rng::new(seed));
     let vars: Vec<Var> = model::policy::split_flat(layout, &flat, &Device::Cpu)
         .unwrap()
@@ -44,7 +44,7 @@ fn learner(layout: &ParamLayout, seed: u64) -> Learner {
 
 /// A batch whose old log-probs and values are the model's own plus noise, so ratios and value
 /// changes spread across the clip bounds from the first step.
-fn batch(learner: &Learner, tanh_mean: bool, rows: usize, seed: u64) -> TrainingBatch {
+pub(super) fn batch(learner: &Learner, tanh_mean: bool, rows: usize, seed: u64) -> TrainingBatch {
     let mut rng = Rng::new(seed);
     let (obs_dim, act_dim) = (learner.layout.obs_dim, learner.layout.act_dim);
     let obs: Vec<f32> = (0..rows * obs_dim).map(|_| rng.normal() as f32).collect();
@@ -77,7 +77,7 @@ fn batch(learner: &Learner, tanh_mean: bool, rows: usize, seed: u64) -> Training
     }
 }
 
-fn base_settings() -> UpdateSettings {
+pub(super) fn base_settings() -> UpdateSettings {
     UpdateSettings {
         epochs: 3,
         minibatch_size: 64,
@@ -323,7 +323,7 @@ fn target_kl_stops_both_after_the_same_epoch() {
 
 /// The log-probabilities of `b`'s actions under `learner`'s policy: old log-probs that make
 /// θ_old exactly the learner's θ, so the first step's ratios are all 1.
-fn own_log_probs(learner: &Learner, tanh_mean: bool, b: &TrainingBatch) -> Vec<f32> {
+pub(super) fn own_log_probs(learner: &Learner, tanh_mean: bool, b: &TrainingBatch) -> Vec<f32> {
     let (obs_dim, act_dim) = (learner.layout.obs_dim, learner.layout.act_dim);
     let model = learner.model(tanh_mean).unwrap();
     let obs = Tensor::from_slice(&b.obs, (b.rows, obs_dim), &Device::Cpu).unwrap();
@@ -402,7 +402,12 @@ fn target_kl_reads_the_last_minibatch_like_cleanrl() {
 
 /// The mean over `b` of the exact KL(π_θ ‖ π_after) between `learner`'s policy and the one of
 /// the flat parameters `after`, by the reference's closed form.
-fn batch_kl(learner: &Learner, after: &[f32], tanh_mean: bool, b: &TrainingBatch) -> f64 {
+pub(super) fn batch_kl(
+    learner: &Learner,
+    after: &[f32],
+    tanh_mean: bool,
+    b: &TrainingBatch,
+) -> f64 {
     let layout = &learner.layout;
     let before = learner.model(tanh_mean).unwrap();
     let after = ActorCritic::from_flat(layout, after, tanh_mean, &Device::Cpu).unwrap();
@@ -683,7 +688,8 @@ fn fast_tanh_is_accurate() {
 
 /// Not a check: prints the median wall time of one update per iteration at the study preset
 /// (N·T = 2048, K = 10, M = 64, hidden 64-64) on the pendulum's and Ant's dimensions, candle
-/// reference against fused, in one process and thread. Run with
+/// reference against fused, and the fused TRPO update (its policy step and the same value
+/// epochs), in one process and thread. Run with
 /// `RAYON_NUM_THREADS=1 cargo test --release -p learner --lib bench_update -- --ignored --nocapture`.
 #[test]
 #[ignore]
@@ -702,16 +708,27 @@ fn bench_update_study_preset() {
     for (env, obs_dim, act_dim) in [("pendulum", 5, 1), ("ant", 28, 8)] {
         let layout = ParamLayout::new(obs_dim, act_dim, &[64, 64]);
         let b = batch(&learner(&layout, 1), settings.tanh_mean, 2048, 2);
-        let median = |fused: bool| {
+        let trpo = UpdateSettings {
+            objective: Objective::Trpo(crate::ppo::trpo::TrpoSettings {
+                max_kl: 0.01,
+                cg_iterations: 10,
+                cg_damping: 0.1,
+                line_search_steps: 10,
+                line_search_shrink: 0.5,
+                line_search_accept_ratio: 0.1,
+            }),
+            ..settings.clone()
+        };
+        let median = |fused: bool, settings: &UpdateSettings| {
             let mut l = learner(&layout, 1);
             let mut rng = Rng::new(3);
             let mut times: Vec<f64> = (0..=repeats)
                 .map(|_| {
                     let start = std::time::Instant::now();
                     if fused {
-                        l.update_fused(&b, &settings, 3e-4, &mut rng).unwrap();
+                        l.update_fused(&b, settings, 3e-4, &mut rng).unwrap();
                     } else {
-                        l.update(&b, &settings, 3e-4, &mut rng).unwrap();
+                        l.update(&b, settings, 3e-4, &mut rng).unwrap();
                     }
                     start.elapsed().as_secs_f64()
                 })
@@ -720,13 +737,15 @@ fn bench_update_study_preset() {
             times.sort_by(f64::total_cmp);
             times[times.len() / 2]
         };
-        let candle = median(false);
-        let fused = median(true);
+        let candle = median(false, &settings);
+        let fused = median(true, &settings);
+        let fused_trpo = median(true, &trpo);
         eprintln!(
-            "{env} (obs {obs_dim}, act {act_dim}): candle {:.1} ms, fused {:.1} ms per update, {:.1}x",
+            "{env} (obs {obs_dim}, act {act_dim}): candle {:.1} ms, fused {:.1} ms per update, {:.1}x; fused TRPO {:.1} ms",
             candle * 1e3,
             fused * 1e3,
-            candle / fused
+            candle / fused,
+            fused_trpo * 1e3
         );
     }
 }
