@@ -33,7 +33,8 @@ pub struct IterationMetrics {
 }
 
 /// One line of `metrics.jsonl`: the names it promises, in the order of the file (sorted, as
-/// earlier versions wrote them). A non-finite value is written as `null`.
+/// earlier versions wrote them). A non-finite value is written as `null`. TRPO's own names are
+/// only in the lines of a TRPO run, so the PPO objectives' lines are as they were.
 #[derive(Serialize)]
 struct Line<'a> {
     #[serde(rename = "charts/episodes")]
@@ -66,6 +67,22 @@ struct Line<'a> {
     policy_loss: f64,
     #[serde(rename = "losses/skipped_steps")]
     skipped_steps: usize,
+    #[serde(
+        rename = "losses/surrogate_improvement",
+        skip_serializing_if = "Option::is_none"
+    )]
+    surrogate_improvement: Option<f64>,
+    #[serde(
+        rename = "losses/trpo_backtracks",
+        skip_serializing_if = "Option::is_none"
+    )]
+    trpo_backtracks: Option<usize>,
+    /// 1 when the line search accepted no step (θ_old kept), else 0.
+    #[serde(
+        rename = "losses/trpo_rejected",
+        skip_serializing_if = "Option::is_none"
+    )]
+    trpo_rejected: Option<u8>,
     #[serde(rename = "losses/value_loss")]
     value_loss: f64,
     policy_version: u64,
@@ -109,6 +126,9 @@ impl IterationMetrics {
             kl_beta: s.kl_beta,
             policy_loss: s.policy_loss,
             skipped_steps: s.skipped_steps,
+            surrogate_improvement: s.trpo.map(|t| t.surrogate_improvement),
+            trpo_backtracks: s.trpo.map(|t| t.backtracks),
+            trpo_rejected: s.trpo.map(|t| u8::from(t.rejected)),
             value_loss: s.value_loss,
             policy_version: self.policy_version,
             actor_pids: &self.actor_pids,
@@ -263,6 +283,37 @@ mod tests {
         assert_eq!(object["charts/episodic_length"], 12.5);
         assert_eq!(object["system/actor_pids"], serde_json::json!([7, 8]));
         assert_eq!(object["iteration"], 3);
+        assert!(!text.contains("trpo"), "no TRPO names in a PPO line");
+    }
+
+    /// A TRPO iteration's line adds its three names, in sorted order with the others.
+    #[test]
+    fn a_trpo_line_has_its_names_sorted() {
+        let metrics = IterationMetrics {
+            stats: crate::ppo::update::UpdateStats {
+                trpo: Some(crate::ppo::trpo::TrpoStats {
+                    backtracks: 2,
+                    rejected: true,
+                    surrogate_improvement: 0.0,
+                }),
+                ..Default::default()
+            },
+            ..Default::default()
+        };
+        let text = serde_json::to_string(&metrics.line()).unwrap();
+        let value: serde_json::Value = serde_json::from_str(&text).unwrap();
+        let object = value.as_object().unwrap();
+        assert_eq!(object.len(), 30);
+        assert_eq!(object["losses/trpo_backtracks"], 2);
+        assert_eq!(object["losses/trpo_rejected"], 1);
+        assert_eq!(object["losses/surrogate_improvement"], 0.0);
+        let keys: Vec<&str> = text
+            .split(',')
+            .filter_map(|field| field.trim_start_matches('{').split('"').nth(1))
+            .collect();
+        let mut sorted = keys.clone();
+        sorted.sort_unstable();
+        assert_eq!(keys, sorted);
     }
 
     /// Invariant: the bottleneck is the side that took longer, and the advice names a change
