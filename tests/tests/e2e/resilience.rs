@@ -178,6 +178,55 @@ fn stopped_halfway_and_resumed_matches_a_straight_run() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+/// A TRPO run resumes exactly too: N iterations straight and N/2, `--resume` and N/2 more give
+/// identical weights (the policy has no Adam moments to carry, the value network's are restored).
+#[test]
+fn trpo_stopped_halfway_and_resumed_matches_a_straight_run() {
+    let dir = scratch_dir();
+    let trpo = ["--objective", "trpo"];
+    let straight_dir = dir.join("straight");
+    let straight_id = run_id("trpo-straight");
+    let mut args = learner_args(&straight_id, straight_dir.to_str().unwrap(), RESUME_STEPS);
+    args.extend(trpo);
+    let straight = run_learner(&args, Duration::from_secs(180));
+    assert!(straight.status.success(), "{}", straight.stderr);
+
+    let run_dir = dir.join("run");
+    let run_dir_s = run_dir.to_str().unwrap().to_owned();
+    let run_id = run_id("trpo-half");
+    let mut args = learner_args(&run_id, &run_dir_s, RESUME_STEPS);
+    args.extend(trpo);
+    args.extend(["--stop-after-iterations", "10"]);
+    let first = run_learner(&args, Duration::from_secs(120));
+    assert!(first.status.success(), "{}", first.stderr);
+    let second = run_learner(
+        &["--resume", &run_dir_s, "--progress", "never"],
+        Duration::from_secs(120),
+    );
+    assert!(second.status.success(), "{}", second.stderr);
+    let metrics = read_metrics(&run_dir);
+    assert_eq!(metrics.len(), RESUME_ITERATIONS);
+    // Every policy step and value fit of the resumed run is the straight run's.
+    let steps = |metrics: &[serde_json::Value]| -> Vec<[serde_json::Value; 3]> {
+        metrics
+            .iter()
+            .map(|m| {
+                [
+                    "losses/surrogate_improvement",
+                    "losses/trpo_backtracks",
+                    "losses/value_loss",
+                ]
+                .map(|name| m[name].clone())
+            })
+            .collect()
+    };
+    assert!(metrics.iter().all(|m| m["losses/trpo_rejected"].is_u64()));
+    assert_eq!(steps(&metrics), steps(&read_metrics(&straight_dir)));
+    assert_same_checkpoint(&straight_dir, &run_dir);
+    assert_no_leftovers(&run_id);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
 /// SIGKILL on an actor while it is collecting: the run still completes its step budget, the
 /// replacement is a new process, and every iteration trained on exactly one complete batch per
 /// actor, none of them from the killed process after its death.

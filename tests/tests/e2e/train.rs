@@ -50,6 +50,64 @@ fn pendulum_learns_over_shared_memory() {
     assert_no_leftovers(&run_id);
 }
 
+/// `--objective trpo` (the study's Algorithm 1 on the same actors, batches and normalizers)
+/// learns the swing-up in 98 iterations (200k env steps, about 5 s): the mean return of the last
+/// ten iterations is far above a random policy's (about −900); every iteration reports its line
+/// search, and the steps it takes stay within 1.5·δ.
+#[test]
+fn pendulum_learns_with_trpo() {
+    let run_id = run_id("trpo");
+    let dir = tempfile::tempdir().unwrap();
+    let run_dir = dir.path().join("run");
+    let output = run_learner(
+        &[
+            "--actors",
+            "2",
+            "--env",
+            "pendulum-swingup",
+            "--objective",
+            "trpo",
+            "--seed",
+            "1",
+            "--total-steps",
+            "200000",
+            "--run-id",
+            &run_id,
+            "--run-dir",
+            run_dir.to_str().unwrap(),
+            "--progress",
+            "never",
+        ],
+        Duration::from_secs(300),
+    );
+    assert!(
+        output.status.success(),
+        "learner failed:\n{}",
+        output.stderr
+    );
+    let metrics = read_metrics(&run_dir);
+    assert_eq!(metrics.len(), 98);
+    for m in &metrics {
+        let kl = m["losses/approx_kl"].as_f64().unwrap();
+        assert!((0.0..=0.015).contains(&kl), "{m}");
+        assert!(m["losses/trpo_backtracks"].as_u64().is_some(), "{m}");
+        assert!(m["losses/surrogate_improvement"].as_f64().is_some(), "{m}");
+    }
+    let rejected: u64 = metrics
+        .iter()
+        .map(|m| m["losses/trpo_rejected"].as_u64().unwrap())
+        .sum();
+    assert!(rejected < 10, "{rejected} iterations kept θ_old");
+    let first = mean_recent_return(&metrics[..5], 5).expect("early episodes finished");
+    let last = mean_recent_return(&metrics, 10).expect("episodes finished");
+    assert!(last > -300.0, "mean return of the last iterations is {last:.1} (first {first:.1}); a random policy gets about -900");
+    assert!(
+        last > first + 300.0,
+        "return did not improve: {first:.1} -> {last:.1}"
+    );
+    assert_no_leftovers(&run_id);
+}
+
 /// `learner --actors 2 --env ant` learns: after 60 iterations (123k env steps) the mean return
 /// of the last ten is far above a uniformly random policy's (about 380 in this environment, as
 /// in PyBullet) and above where it started.
