@@ -17,7 +17,7 @@ pub(super) const SIZE: (u32, u32) = (1200, 720);
 /// the font may not be sold by itself or modified under its name): see
 /// `learner/assets/fonts/LICENSE-DejaVu.txt`.
 pub(super) const FONT: &[u8] = include_bytes!("../../../assets/fonts/DejaVuSans.ttf");
-const FONT_FAMILY: &str = "sans-serif";
+pub(crate) const FONT_FAMILY: &str = "sans-serif";
 
 /// Tableau's ten colours (matplotlib's default cycle), so the figures look like the field's.
 const PALETTE: [RGBColor; 10] = [
@@ -36,14 +36,23 @@ const PALETTE: [RGBColor; 10] = [
 const REFERENCE_COLOURS: [RGBColor; 2] = [RGBColor(0, 0, 0), RGBColor(110, 110, 110)];
 
 pub fn png(figure: &Figure) -> Result<Vec<u8>, PlotError> {
+    png_with(SIZE, |root| draw(root, figure).map_err(|e| e.to_string()))
+}
+
+/// A PNG of `size` pixels as `paint` draws it, its text through [`GlyphText`] with the
+/// embedded font (registered as [`FONT_FAMILY`]); for the figures of other tools too.
+pub(crate) fn png_with(
+    size: (u32, u32),
+    paint: impl FnOnce(&DrawingArea<GlyphText<BitMapBackend<'_>>, Shift>) -> Result<(), String>,
+) -> Result<Vec<u8>, PlotError> {
     register()?;
     let font = ab_glyph::FontRef::try_from_slice(FONT).map_err(|_| font_error())?;
-    let (width, height) = SIZE;
+    let (width, height) = size;
     let mut rgb = vec![0u8; width as usize * height as usize * 3];
     {
-        let bitmap = BitMapBackend::with_buffer(&mut rgb, SIZE);
+        let bitmap = BitMapBackend::with_buffer(&mut rgb, size);
         let root = GlyphText::new(bitmap, font).into_drawing_area();
-        draw(&root, figure).map_err(|e| PlotError::Draw(e.to_string()))?;
+        paint(&root).map_err(PlotError::Draw)?;
         root.present().map_err(|e| PlotError::Draw(e.to_string()))?;
     }
     let mut out = Vec::new();

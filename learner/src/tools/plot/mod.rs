@@ -20,7 +20,7 @@ use crate::cli::PlotArgs;
 use protocol::EnvId;
 
 pub mod band;
-mod draw;
+pub(crate) mod draw;
 pub mod groups;
 pub mod runs;
 mod text;
@@ -184,16 +184,21 @@ pub struct Figure {
 pub fn run(args: &PlotArgs) -> Result<String, PlotError> {
     let format = Format::of(&args.output)?;
     let figure = figure(&args.runs, args.x, &args.metric)?;
-    match format {
-        Format::Png => write(&args.output, &draw::png(&figure)?)?,
-        Format::Svg => write(&args.output, draw::svg(&figure)?.as_bytes())?,
-    }
+    write(&args.output, &encode(&figure, format)?)?;
     Ok(format!(
         "wrote {}: {} runs in {} groups",
         args.output.display(),
         args.runs.len(),
         figure.groups.len()
     ))
+}
+
+/// The bytes of `figure` drawn as a file of `format`.
+pub fn encode(figure: &Figure, format: Format) -> Result<Vec<u8>, PlotError> {
+    match format {
+        Format::Png => draw::png(figure),
+        Format::Svg => Ok(draw::svg(figure)?.into_bytes()),
+    }
 }
 
 /// The figure of `metric` over `x` for the run directories `dirs`.
