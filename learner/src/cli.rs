@@ -1,7 +1,7 @@
 //! The `learner` command line.
 //!
-//! `learner [TRAIN FLAGS]` trains; the subcommands `names`, `bench`, `eval`, `plot` and
-//! `trajectory` do the rest. The train flags are the config's fields in kebab-case (`ppo.minibatch_size` is `--minibatch-size`),
+//! `learner [TRAIN FLAGS]` trains; the subcommands `names`, `bench`, `eval`, `plot`, `study`
+//! and `trajectory` do the rest. The train flags are the config's fields in kebab-case (`ppo.minibatch_size` is `--minibatch-size`),
 //! with SB3's and CleanRL's names as aliases (`--batch-size`, `--n-steps`, `--clip-range`). Every
 //! one is optional: only the flags given override the preset and the config file
 //! ([`TrainArgs::overrides`], layered by [`Config::resolve`]). Enum values are spelled as in
@@ -54,8 +54,26 @@ pub enum Command {
     Eval(EvalArgs),
     /// Draw learning curves of run directories: the mean over seeds with a min–max band.
     Plot(PlotArgs),
+    /// Train a grid of settings × environments × seeds (resumably) and write its results chapter.
+    Study(StudyArgs),
     /// Run an environment open-loop from a forced state; one JSON line per step.
     Trajectory(TrajectoryArgs),
+}
+
+/// Arguments of `learner study`.
+#[derive(Debug, Clone, PartialEq, Args)]
+pub struct StudyArgs {
+    /// The grid file (`studies/*.toml`): seeds, environments and settings.
+    pub grid: PathBuf,
+    /// Where the runs live [default: runs/study/<grid name>].
+    #[arg(long, value_name = "DIR")]
+    pub runs: Option<PathBuf>,
+    /// Where the chapter (`<grid name>.md`), its figures and its raw data go.
+    #[arg(long, value_name = "DIR", default_value = crate::tools::study::DEFAULT_OUT)]
+    pub out: PathBuf,
+    /// Train nothing: write the chapter from the runs finished so far.
+    #[arg(long)]
+    pub aggregate_only: bool,
 }
 
 /// Arguments of `learner trajectory` (checked by [`crate::tools::trajectory`], so a bad value
@@ -335,6 +353,28 @@ mod tests {
                 x: crate::tools::plot::XAxis::Wall,
                 metric: "charts/episodic_return".into()
             }))
+        );
+        assert_eq!(
+            parse(&["study", "studies/a.toml", "--aggregate-only"]).command,
+            Some(Command::Study(StudyArgs {
+                grid: "studies/a.toml".into(),
+                runs: None,
+                out: "docs/results".into(),
+                aggregate_only: true
+            }))
+        );
+        assert_eq!(
+            parse(&["study", "a.toml", "--runs", "r", "--out", "o"]).command,
+            Some(Command::Study(StudyArgs {
+                grid: "a.toml".into(),
+                runs: Some("r".into()),
+                out: "o".into(),
+                aggregate_only: false
+            }))
+        );
+        assert_eq!(
+            parse_error(&["study"]).kind(),
+            ErrorKind::MissingRequiredArgument
         );
         assert_eq!(
             parse_error(&["plot", "-o", "c.png"]).kind(),

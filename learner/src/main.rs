@@ -1,4 +1,5 @@
-//! `learner`: parses arguments, sets up logging and signals, calls [`learner::train::train`].
+//! `learner`: parses arguments, sets up logging and signals, calls [`learner::train::train`]
+//! (or the subcommand's tool).
 
 use clap::Parser;
 use learner::cli::{Cli, Command};
@@ -48,6 +49,7 @@ fn main() -> ExitCode {
             }
             Err(e) => fail(&format!("plot failed: {e}")),
         },
+        Some(Command::Study(args)) => study_command(&args),
         Some(Command::Trajectory(args)) => {
             match learner::tools::trajectory::run(&args, &mut std::io::stdout().lock()) {
                 Ok(()) => ExitCode::SUCCESS,
@@ -138,6 +140,43 @@ fn train_command(cli: &Cli) -> ExitCode {
             ExitCode::FAILURE
         }
         Err(e) => fail(&format!("the training thread failed: {e}")),
+    }
+}
+
+/// `learner study`: the study on this thread, SIGINT and SIGTERM turned into its stop request
+/// (the current run is checkpointed, the study ends before the next one).
+fn study_command(args: &learner::cli::StudyArgs) -> ExitCode {
+    let runtime = match tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(1)
+        .enable_all()
+        .build()
+    {
+        Ok(rt) => rt,
+        Err(e) => return fail(&format!("cannot start the runtime: {e}")),
+    };
+    let (stop_tx, stop_rx) = tokio::sync::watch::channel(false);
+    let result = runtime.block_on(async {
+        tokio::spawn(async move {
+            wait_for_termination().await;
+            eprintln!("stop requested: the current run checkpoints, then the study stops");
+            let _ = stop_tx.send(true);
+        });
+        learner::tools::study::run(args, stop_rx, &mut std::io::stdout()).await
+    });
+    runtime.shutdown_background();
+    match result {
+        Ok(summary) => {
+            print!("{summary}");
+            match summary.outcome {
+                learner::tools::study::runner::Outcome::Complete => ExitCode::SUCCESS,
+                learner::tools::study::runner::Outcome::Stopped { .. } => ExitCode::from(130),
+            }
+        }
+        Err(learner::tools::study::StudyError::Grid(e)) => {
+            eprintln!("error: {e}");
+            ExitCode::from(2)
+        }
+        Err(e) => fail(&format!("study failed: {e}")),
     }
 }
 

@@ -4,6 +4,8 @@
 //! - [`eval`]: `learner eval`, a checkpoint's deterministic policy in-process.
 //! - [`plot`]: `learner plot`, learning curves of run directories (mean and min–max over seeds).
 //! - [`render`]: the film strip of an evaluated episode, as a PNG.
+//! - [`study`]: `learner study`, a grid of runs trained one after another and its results
+//!   chapter; it spawns training runs, but as child processes of its own.
 //! - [`trajectory`]: `learner trajectory`, an env open-loop from a forced state, for
 //!   cross-engine checks (`tools/pybullet-check/`).
 
@@ -11,4 +13,5 @@ pub mod bench;
 pub mod eval;
 pub mod plot;
 pub mod render;
+pub mod study;
 pub mod trajectory;

@@ -1,0 +1,211 @@
+//! A run's metrics.jsonl as the study reads it: per iteration the env steps, the wall seconds
+//! since the run started (added up over resumed sessions), the training return and, where the
+//! run evaluated, the evaluation return.
+
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+use thiserror::Error;
+
+use crate::tools::plot::runs::METRICS_FILE;
+use crate::tools::plot::{EVAL_RETURN, TRAIN_RETURN};
+
+const STEP: &str = "global_step";
+const ITERATION: &str = "iteration";
+const WALL: &str = "system/wall_s";
+
+/// Why a metrics file could not be read.
+#[derive(Debug, Error)]
+pub enum SeriesError {
+    #[error("cannot read {}: {source}", path.display())]
+    Read {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("{}, line {line}: {why}", path.display())]
+    BadLine {
+        path: PathBuf,
+        line: usize,
+        why: String,
+    },
+}
+
+/// One iteration.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Point {
+    pub iteration: u64,
+    pub global_step: u64,
+    /// Seconds since the run's first session started, the sessions' times added up.
+    pub wall_s: f64,
+    /// Mean return of the training episodes that ended in the iteration.
+    pub train: Option<f64>,
+    /// The deterministic evaluation logged at this iteration, if one was.
+    pub eval: Option<f64>,
+}
+
+/// The iterations of one run, steps strictly increasing.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Series {
+    pub points: Vec<Point>,
+}
+
+impl Series {
+    /// `dir`'s metrics.jsonl; an empty series when the run has none yet.
+    pub fn read(dir: &Path) -> Result<Self, SeriesError> {
+        let path = dir.join(METRICS_FILE);
+        match std::fs::read_to_string(&path) {
+            Ok(text) => Self::parse(&text, &path),
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(Self::default()),
+            Err(source) => Err(SeriesError::Read { path, source }),
+        }
+    }
+
+    /// The lines of a metrics.jsonl; `path` names it in errors.
+    ///
+    /// As `learner plot` reads it: a resumed run appends, so the iterations after its last
+    /// checkpoint appear twice and `system/wall_s` restarts with each session. A step that does
+    /// not advance drops the points it repeats (the run continued from the later ones); each
+    /// session's last wall time is added to the ones after. A line cut off by a crash (the last,
+    /// without its newline) is skipped, as the resume redoes that iteration.
+    pub fn parse(text: &str, path: &Path) -> Result<Self, SeriesError> {
+        let mut points: Vec<Point> = Vec::new();
+        let (mut offset, mut last_wall) = (0.0, None::<f64>);
+        let complete = text.rfind('\n').map_or("", |end| &text[..=end]);
+        for (index, line) in complete.lines().enumerate() {
+            if line.trim().is_empty() {
+                continue;
+            }
+            let bad = |why: String| SeriesError::BadLine {
+                path: path.to_path_buf(),
+                line: index + 1,
+                why,
+            };
+            let object: serde_json::Map<String, serde_json::Value> =
+                serde_json::from_str(line).map_err(|e| bad(e.to_string()))?;
+            let integer = |key: &str| {
+                object
+                    .get(key)
+                    .and_then(serde_json::Value::as_u64)
+                    .ok_or_else(|| bad(format!("no integer `{key}`")))
+            };
+            let step = integer(STEP)?;
+            // Only the step is required: a line of another kind (an evaluation written on its
+            // own) keeps the iteration and wall time of the one before.
+            let last = points.last();
+            let iteration = object.get(ITERATION).and_then(serde_json::Value::as_u64);
+            let iteration = iteration.unwrap_or(last.map_or(0, |p| p.iteration));
+            let wall = object.get(WALL).and_then(serde_json::Value::as_f64);
+            let wall = wall.unwrap_or(last_wall.unwrap_or(0.0));
+            if last_wall.is_some_and(|last| wall < last) {
+                offset += last_wall.unwrap_or(0.0);
+            }
+            last_wall = Some(wall);
+            while points.last().is_some_and(|p| p.global_step >= step) {
+                points.pop();
+            }
+            let number = |key: &str| object.get(key).and_then(serde_json::Value::as_f64);
+            points.push(Point {
+                iteration,
+                global_step: step,
+                wall_s: offset + wall,
+                train: number(TRAIN_RETURN),
+                eval: number(EVAL_RETURN),
+            });
+        }
+        Ok(Self { points })
+    }
+
+    /// Env steps of the last iteration (0 before the first).
+    pub fn steps(&self) -> u64 {
+        self.points.last().map_or(0, |p| p.global_step)
+    }
+
+    /// Wall seconds of the run, all sessions (0 before the first iteration).
+    pub fn wall_s(&self) -> f64 {
+        self.points.last().map_or(0.0, |p| p.wall_s)
+    }
+
+    /// Whether any iteration logged an evaluation.
+    pub fn evaluated(&self) -> bool {
+        self.points.iter().any(|p| p.eval.is_some())
+    }
+
+    /// The series as CSV: what the chapter's numbers were computed from, in a compact form.
+    pub fn csv(&self) -> String {
+        let mut out = String::from("iteration,global_step,wall_s,train_return,eval_return\n");
+        let cell = |value: Option<f64>| value.map_or(String::new(), |v| format!("{v:.3}"));
+        for p in &self.points {
+            let _ = writeln!(
+                out,
+                "{},{},{:.3},{},{}",
+                p.iteration,
+                p.global_step,
+                p.wall_s,
+                cell(p.train),
+                cell(p.eval)
+            );
+        }
+        out
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn parse(text: &str) -> Series {
+        Series::parse(text, Path::new("m.jsonl")).unwrap()
+    }
+
+    /// Invariant: a resumed run's repeated iterations keep the later session's values, wall
+    /// seconds add up over sessions, and a line cut off by a crash is left out.
+    #[test]
+    fn a_resume_is_followed() {
+        let text = r#"{"iteration":0,"global_step":10,"system/wall_s":1.0,"charts/episodic_return":-5}
+{"iteration":1,"global_step":20,"system/wall_s":2.0,"charts/episodic_return":null}
+{"iteration":2,"global_step":30,"system/wall_s":3.0,"charts/episodic_return":7}
+{"iteration":1,"global_step":20,"system/wall_s":0.5,"charts/episodic_return":1,"eval/episodic_return":9}
+{"iteration":2,"global_step":30,"system/wall_s":1.5,"charts/episodic_return":2}
+{"iteration":3,"global_step":40,"system/wa"#;
+        let series = parse(text);
+        let steps: Vec<u64> = series.points.iter().map(|p| p.global_step).collect();
+        assert_eq!(steps, [10, 20, 30]);
+        let walls: Vec<f64> = series.points.iter().map(|p| p.wall_s).collect();
+        assert_eq!(walls, [1.0, 3.5, 4.5]);
+        assert_eq!(series.points[1].train, Some(1.0));
+        assert_eq!(series.points[1].eval, Some(9.0));
+        assert_eq!((series.steps(), series.wall_s()), (30, 4.5));
+        assert!(series.evaluated());
+        assert_eq!(
+            series.csv(),
+            "iteration,global_step,wall_s,train_return,eval_return\n\
+             0,10,1.000,-5.000,\n1,20,3.500,1.000,9.000\n2,30,4.500,2.000,\n"
+        );
+    }
+
+    /// A complete line without a step or not JSON is refused with its number.
+    #[test]
+    fn bad_lines_are_named() {
+        let error = Series::parse(
+            "{\"iteration\":0,\"global_step\":1,\"system/wall_s\":1}\n{\"iteration\":1,\"system/wall_s\":2}\n",
+            Path::new("m.jsonl"),
+        )
+        .unwrap_err();
+        assert_eq!(
+            error.to_string(),
+            "m.jsonl, line 2: no integer `global_step`"
+        );
+        let error = Series::parse("[1]\n", Path::new("m.jsonl")).unwrap_err();
+        assert!(
+            error.to_string().starts_with("m.jsonl, line 1: "),
+            "{error}"
+        );
+    }
+
+    /// A run without metrics is an empty series, not an error.
+    #[test]
+    fn no_metrics_is_empty() {
+        let dir = tempfile::tempdir().unwrap();
+        assert_eq!(Series::read(dir.path()).unwrap(), Series::default());
+    }
+}

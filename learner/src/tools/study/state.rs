@@ -1,0 +1,199 @@
+//! Where each run of a grid stands, read from its directory: finished (skipped), interrupted
+//! (resumed from its checkpoint) or not started (trained from scratch).
+
+use std::path::{Path, PathBuf};
+
+use thiserror::Error;
+
+use super::series::{Series, SeriesError};
+use crate::config::{Config, ConfigError, Overrides, ValidConfig, CONFIG_FILE_NAME};
+use crate::train::checkpoint::{self, CheckpointError};
+use crate::train::CHECKPOINT_FILE;
+use protocol::ParamLayout;
+
+/// Why a run directory cannot be continued.
+#[derive(Debug, Error)]
+pub enum StateError {
+    #[error(transparent)]
+    Config(#[from] ConfigError),
+    #[error(transparent)]
+    Checkpoint(#[from] CheckpointError),
+    #[error(transparent)]
+    Series(#[from] SeriesError),
+    /// The run was trained with another config than the grid now gives it.
+    #[error("{} was trained with another config than the grid gives it ({differences}): move the run directory away to retrain it, or restore the setting", path.display())]
+    ConfigChanged { path: PathBuf, differences: String },
+    /// The checkpoint has spent the budget but the metrics do not reach it.
+    #[error("{}: the checkpoint is at step {checkpoint} but metrics.jsonl ends at step {metrics}: the metrics are incomplete; move the run directory away to retrain it", path.display())]
+    MetricsBehind {
+        path: PathBuf,
+        checkpoint: u64,
+        metrics: u64,
+    },
+}
+
+/// Where a run stands.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum RunState {
+    /// No checkpoint: trained from scratch (what a run without one wrote is discarded).
+    Fresh,
+    /// A checkpoint short of the budget: resumed from it.
+    Interrupted { step: u64 },
+    /// The checkpoint and the metrics reach the budget.
+    Finished { step: u64 },
+}
+
+/// Where the run in `dir` stands, for `expected`, the config the grid gives it.
+///
+/// The checkpoint decides, since a resume starts from it and the evaluation reads it; the
+/// metrics must reach it too, as the chapter is computed from them. The budget is reached at
+/// the first iteration whose step count is at least `run.total_steps`.
+pub fn classify(dir: &Path, expected: &ValidConfig) -> Result<RunState, StateError> {
+    let checkpoint_path = dir.join(CHECKPOINT_FILE);
+    if !checkpoint_path.exists() {
+        return Ok(RunState::Fresh);
+    }
+    let stored = Config::resolve(
+        None,
+        Some(&dir.join(CONFIG_FILE_NAME)),
+        &Overrides::default(),
+    )?;
+    let differences = differences(&stored, expected)?;
+    if !differences.is_empty() {
+        return Err(StateError::ConfigChanged {
+            path: dir.join(CONFIG_FILE_NAME),
+            differences: differences.join(", "),
+        });
+    }
+    let env = stored.run().env;
+    let layout = ParamLayout::new(env.obs_dim(), env.act_dim(), &stored.ppo().hidden_sizes);
+    let (_, stats) = checkpoint::load(&checkpoint_path, &layout)?;
+    let step = stats.global_step;
+    let total = expected.run().total_steps;
+    if step < total {
+        return Ok(RunState::Interrupted { step });
+    }
+    let metrics = Series::read(dir)?.steps();
+    if metrics < step {
+        return Err(StateError::MetricsBehind {
+            path: dir.to_path_buf(),
+            checkpoint: step,
+            metrics,
+        });
+    }
+    Ok(RunState::Finished { step })
+}
+
+/// The fields in which two configs differ, as `table.key (run value, grid value)`; the run's
+/// names do not count (each session of a study run names its own).
+fn differences(stored: &ValidConfig, expected: &ValidConfig) -> Result<Vec<String>, ConfigError> {
+    let table = |config: &ValidConfig| -> Result<toml::Table, ConfigError> {
+        let mut config = config.config().clone();
+        config.run.run_id = None;
+        config.run.run_dir = None;
+        Ok(toml::Table::try_from(&config)?)
+    };
+    let (stored, expected) = (table(stored)?, table(expected)?);
+    let mut differences = Vec::new();
+    let empty = toml::Table::new();
+    let sections: std::collections::BTreeSet<&String> =
+        stored.keys().chain(expected.keys()).collect();
+    for section in sections {
+        let of = |t: &'_ toml::Table| {
+            t.get(section)
+                .and_then(toml::Value::as_table)
+                .cloned()
+                .unwrap_or_else(|| empty.clone())
+        };
+        let (a, b) = (of(&stored), of(&expected));
+        let keys: std::collections::BTreeSet<&String> = a.keys().chain(b.keys()).collect();
+        for key in keys {
+            let show =
+                |v: Option<&toml::Value>| v.map_or("unset".to_string(), toml::Value::to_string);
+            if a.get(key) != b.get(key) {
+                differences.push(format!(
+                    "{section}.{key}: {} in the run, {} in the grid",
+                    show(a.get(key)),
+                    show(b.get(key))
+                ));
+            }
+        }
+    }
+    Ok(differences)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::tools::study::tests::{fabricate_run, pendulum_config};
+
+    /// No directory, or one with metrics but no checkpoint, is fresh; a checkpoint short of
+    /// the budget is interrupted; one at the budget with the metrics there is finished.
+    #[test]
+    fn runs_are_classified_by_checkpoint_and_metrics() {
+        let root = tempfile::tempdir().unwrap();
+        let config = pendulum_config(8192, 1);
+        let missing = root.path().join("missing");
+        assert_eq!(classify(&missing, &config).unwrap(), RunState::Fresh);
+        let no_checkpoint = fabricate_run(&root.path().join("a"), &config, None, 4);
+        assert_eq!(classify(&no_checkpoint, &config).unwrap(), RunState::Fresh);
+        let halfway = fabricate_run(&root.path().join("b"), &config, Some(4096), 3);
+        assert_eq!(
+            classify(&halfway, &config).unwrap(),
+            RunState::Interrupted { step: 4096 }
+        );
+        let done = fabricate_run(&root.path().join("c"), &config, Some(8192), 4);
+        assert_eq!(
+            classify(&done, &config).unwrap(),
+            RunState::Finished { step: 8192 }
+        );
+    }
+
+    /// A finished checkpoint whose metrics stop short is refused, not skipped or retrained.
+    #[test]
+    fn metrics_behind_the_checkpoint_are_refused() {
+        let root = tempfile::tempdir().unwrap();
+        let config = pendulum_config(8192, 1);
+        let dir = fabricate_run(&root.path().join("a"), &config, Some(8192), 2);
+        let error = classify(&dir, &config).unwrap_err();
+        assert!(
+            matches!(
+                error,
+                StateError::MetricsBehind {
+                    checkpoint: 8192,
+                    metrics: 4096,
+                    ..
+                }
+            ),
+            "{error}"
+        );
+    }
+
+    /// A run trained with another config is refused with the differing fields named; its
+    /// names (run id, directory) do not count.
+    #[test]
+    fn a_changed_setting_is_refused() {
+        let root = tempfile::tempdir().unwrap();
+        let config = pendulum_config(8192, 1);
+        let dir = fabricate_run(&root.path().join("a"), &config, Some(4096), 2);
+        let mut renamed = config.clone().into_config();
+        renamed.run.run_id = Some("other".into());
+        renamed.run.run_dir = Some("elsewhere".into());
+        assert_eq!(
+            classify(&dir, &renamed.validate().unwrap()).unwrap(),
+            RunState::Interrupted { step: 4096 }
+        );
+        let mut changed = config.into_config();
+        changed.ppo.clip = 0.3;
+        let error = classify(&dir, &changed.validate().unwrap()).unwrap_err();
+        let message = error.to_string();
+        assert!(
+            matches!(error, StateError::ConfigChanged { .. }),
+            "{message}"
+        );
+        assert!(
+            message.contains("ppo.clip: 0.2 in the run, 0.3 in the grid"),
+            "{message}"
+        );
+    }
+}
