@@ -5,4 +5,5 @@
 mod bad_input;
 mod resilience;
 mod rogue;
+mod study;
 mod train;
