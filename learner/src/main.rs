@@ -5,7 +5,7 @@ use clap::Parser;
 use learner::cli::{Cli, Command};
 use learner::config::{LogFormat, Progress};
 use learner::train::{actor_binary, train, RunContext};
-use std::io::IsTerminal;
+use std::io::{IsTerminal, Write};
 use std::process::ExitCode;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
@@ -166,7 +166,8 @@ fn study_command(args: &learner::cli::StudyArgs) -> ExitCode {
     runtime.shutdown_background();
     match result {
         Ok(summary) => {
-            print!("{summary}");
+            // The runs and files are done; stdout closed early (`| head`) loses only this list.
+            let _ = write!(std::io::stdout(), "{summary}");
             match summary.outcome {
                 learner::tools::study::runner::Outcome::Complete => ExitCode::SUCCESS,
                 learner::tools::study::runner::Outcome::Stopped { .. } => ExitCode::from(130),
