@@ -178,7 +178,8 @@ fn a_stopped_study_resumes() {
 fn a_bad_grid_is_refused_before_training() {
     let dir = tempfile::tempdir().unwrap();
     let path = grid(dir.path(), "bad", 8192);
-    let text = std::fs::read_to_string(&path).unwrap() + "config.ppo = { objective = \"trpo\" }\n";
+    let text = std::fs::read_to_string(&path).unwrap()
+        + "config.ppo = { objective = \"natural-gradient\" }\n";
     std::fs::write(&path, text).unwrap();
     let output = study(&study_args(&path, dir.path()));
     assert_eq!(output.status.code(), Some(2), "{}", output.stderr);
@@ -188,7 +189,7 @@ fn a_bad_grid_is_refused_before_training() {
         output.stderr
     );
     assert!(
-        output.stderr.contains("unknown variant `trpo`"),
+        output.stderr.contains("unknown variant `natural-gradient`"),
         "{}",
         output.stderr
     );
