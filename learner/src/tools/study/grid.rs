@@ -23,7 +23,7 @@
 //!
 //! A setting's `config` is the config file's own `[run]`/`[ppo]`/`[system]` tables
 //! ([`Overrides`]), so every config field, also one added after this module, is a grid field,
-//! and an unknown key or value (`objective = "trpo"` before TRPO exists) is refused by the
+//! and an unknown key or value (an objective this build does not know) is refused by the
 //! config's own parser, with the file, line and allowed values named.
 
 use std::collections::BTreeSet;
@@ -611,8 +611,11 @@ config.ppo = { objective = "cpi" }
     /// naming the file, the line and the allowed values.
     #[test]
     fn an_unknown_objective_is_refused_at_load() {
-        let message = error(&GOOD.replace("\"cpi\" }", "\"trpo\" }"));
-        assert!(message.contains("unknown variant `trpo`"), "{message}");
+        let message = error(&GOOD.replace("\"cpi\" }", "\"natural-gradient\" }"));
+        assert!(
+            message.contains("unknown variant `natural-gradient`"),
+            "{message}"
+        );
         assert!(message.contains("kl-penalty-fixed"), "{message}");
         assert!(message.contains("line 14"), "{message}");
     }
