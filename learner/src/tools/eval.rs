@@ -1,17 +1,15 @@
-//! `learner eval`: runs a run's latest checkpoint with the deterministic policy (the Gaussian
-//! mean; the env clips it to [−1, 1] as in training) in one env in this process, no actors, and
-//! reports each episode's return and length. With `--render` it films the first episode
+//! `learner eval`: runs a run's latest checkpoint with the deterministic policy in one env in this
+//! process, no actors, and reports each episode's return and length; the episodes are run by
+//! [`crate::train::evaluation`]. With `--render` it films the first episode
 //! ([`crate::tools::render`]).
 
 use crate::cli::EvalArgs;
 use crate::config::{Config, ConfigError, Overrides, CONFIG_FILE_NAME};
 use crate::tools::render::{self, Snapshot};
 use crate::train::checkpoint::{self, CheckpointError};
-use envs::Env;
-use model::normalize::ObsNormalization;
-use model::policy::{ActorCritic, PolicyRunner};
+pub use crate::train::evaluation::EpisodeOutcome;
+use crate::train::evaluation::{mean, DeterministicPolicy, EvalSummary};
 use protocol::{EnvId, ParamLayout};
-use rng::Rng;
 use std::fmt;
 use std::path::PathBuf;
 use thiserror::Error;
@@ -42,18 +40,12 @@ pub enum EvalError {
     },
 }
 
-/// One evaluated episode.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct EpisodeOutcome {
-    /// Undiscounted sum of the raw rewards.
-    pub episode_return: f64,
-    pub length: u32,
-}
-
 /// What `learner eval` found.
 #[derive(Debug, Clone, PartialEq)]
 pub struct EvalReport {
     pub run_dir: PathBuf,
+    /// The checkpoint file evaluated.
+    pub checkpoint: PathBuf,
     pub env: EnvId,
     /// The checkpoint's policy version and training steps, so a report says what it measured.
     pub policy_version: u64,
@@ -66,13 +58,12 @@ pub struct EvalReport {
 
 impl EvalReport {
     pub fn mean_return(&self) -> f64 {
-        mean(self.episodes.iter().map(|e| e.episode_return))
+        EvalSummary::of(&self.episodes).mean
     }
 
     /// Population standard deviation of the returns (NumPy's default, as SB3 reports it).
     pub fn std_return(&self) -> f64 {
-        let m = self.mean_return();
-        mean(self.episodes.iter().map(|e| (e.episode_return - m).powi(2))).sqrt()
+        EvalSummary::of(&self.episodes).std
     }
 
     pub fn mean_length(&self) -> f64 {
@@ -80,20 +71,12 @@ impl EvalReport {
     }
 }
 
-fn mean(values: impl ExactSizeIterator<Item = f64>) -> f64 {
-    let n = values.len();
-    if n == 0 {
-        return f64::NAN;
-    }
-    values.sum::<f64>() / n as f64
-}
-
 impl fmt::Display for EvalReport {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         writeln!(
             f,
             "{} ({}): policy version {}, {} training steps; deterministic policy, seed {}",
-            self.run_dir.display(),
+            self.checkpoint.display(),
             self.env.name(),
             self.policy_version,
             self.global_step,
@@ -143,31 +126,22 @@ pub fn run(args: &EvalArgs) -> Result<EvalReport, EvalError> {
         path: checkpoint_path.clone(),
         source,
     };
-    let model = ActorCritic::from_tensors(&layout, &tensors, ppo.tanh_mean).map_err(model_error)?;
-    let policy = PolicyRunner::new(model, env_id.obs_dim()).map_err(model_error)?;
-    let norm = ObsNormalization {
-        enabled: ppo.normalize_obs,
-        mean: stats.obs.mean_f32(),
-        var: stats.obs.var_f32(),
-        eps: ppo.norm_eps as f32,
-        clip: ppo.obs_clip as f32,
-    };
-
-    let mut env = envs::make(env_id);
-    let mut rng = Rng::new(args.seed);
-    let mut episodes = Vec::with_capacity(args.episodes as usize);
-    let mut film = None;
-    for i in 0..args.episodes {
-        let record = i == 0 && args.render.is_some();
-        let (outcome, snapshots) =
-            run_episode(env.as_mut(), &policy, &norm, &mut rng, record).map_err(model_error)?;
-        episodes.push(outcome);
-        if record {
-            film = Some(snapshots);
-        }
-    }
-    if let (Some(path), Some(snapshots)) = (&args.render, film) {
-        let image = render::film_strip(env_id, &snapshots, args.frames as usize);
+    let policy = DeterministicPolicy::new(env_id, &layout, &tensors, &stats.obs, ppo)
+        .map_err(model_error)?;
+    let mut film = Vec::new();
+    let episodes = policy
+        .run(args.seed, args.episodes, |episode, env, outcome| {
+            if episode == 0 && args.render.is_some() {
+                film.push(Snapshot {
+                    step: outcome.length,
+                    episode_return: outcome.episode_return,
+                    segments: env.segments(),
+                });
+            }
+        })
+        .map_err(model_error)?;
+    if let Some(path) = &args.render {
+        let image = render::film_strip(env_id, &film, args.frames as usize);
         render::write_png(path, &image).map_err(|source| EvalError::Render {
             path: path.clone(),
             source,
@@ -175,6 +149,7 @@ pub fn run(args: &EvalArgs) -> Result<EvalReport, EvalError> {
     }
     Ok(EvalReport {
         run_dir: run_dir.clone(),
+        checkpoint: checkpoint_path,
         env: env_id,
         policy_version: stats.policy_version,
         global_step: stats.global_step,
@@ -182,48 +157,6 @@ pub fn run(args: &EvalArgs) -> Result<EvalReport, EvalError> {
         episodes,
         render: args.render.clone(),
     })
-}
-
-/// One episode with the mean action until it terminates or is truncated; with `record`, the
-/// state after reset and after every step.
-fn run_episode(
-    env: &mut dyn Env,
-    policy: &PolicyRunner,
-    norm: &ObsNormalization,
-    rng: &mut Rng,
-    record: bool,
-) -> candle_core::Result<(EpisodeOutcome, Vec<Snapshot>)> {
-    let id = env.id();
-    let mut obs = vec![0.0; id.obs_dim()];
-    let mut obs_norm = vec![0.0; id.obs_dim()];
-    let mut action = vec![0.0; id.act_dim()];
-    env.reset(rng, &mut obs);
-    let mut outcome = EpisodeOutcome {
-        episode_return: 0.0,
-        length: 0,
-    };
-    let mut snapshots = Vec::new();
-    let mut snapshot = |env: &dyn Env, outcome: &EpisodeOutcome| {
-        if record {
-            snapshots.push(Snapshot {
-                step: outcome.length,
-                episode_return: outcome.episode_return,
-                segments: env.segments(),
-            });
-        }
-    };
-    snapshot(env, &outcome);
-    loop {
-        norm.apply(&obs, &mut obs_norm);
-        policy.mean_action(&obs_norm, &mut action)?;
-        let step = env.step(&action, &mut obs);
-        outcome.episode_return += f64::from(step.reward);
-        outcome.length += 1;
-        snapshot(env, &outcome);
-        if step.terminated || step.truncated {
-            return Ok((outcome, snapshots));
-        }
-    }
 }
 
 #[cfg(test)]

@@ -5,6 +5,7 @@
 //! - [`state`]: the loop's state, one value, which is also what a checkpoint holds.
 //! - [`batch`]: N rollouts → one training batch (normalization, rewards, advantages).
 //! - [`checkpoint`], [`metrics`]: safetensors checkpoints and `metrics.jsonl`.
+//! - [`evaluation`]: the deterministic policy's episodes, for `learner eval`.
 //!
 //! All wiring happens in [`train`], once, at start-up. Shutdown is injected (`stop`), so tests
 //! can drive it; iceoryx2 and candle live on this (blocking) thread, tokio owns children and
@@ -12,6 +13,7 @@
 
 pub mod batch;
 pub mod checkpoint;
+pub mod evaluation;
 pub mod metrics;
 pub mod state;
 
