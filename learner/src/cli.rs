@@ -465,6 +465,27 @@ mod tests {
         );
     }
 
+    /// --eval-every takes a step count from 1; 0, a negative or a fractional count is refused
+    /// with a message saying what it takes.
+    #[test]
+    fn eval_every_takes_a_positive_step_count() {
+        let system = parse(&["--eval-every", "20480", "--eval-episodes", "5"])
+            .train
+            .system;
+        assert_eq!(
+            (system.eval_every, system.eval_episodes),
+            (Some(20480), Some(5))
+        );
+        for bad in ["0", "-5", "1e5"] {
+            let message = parse_error(&["--eval-every", bad]).to_string();
+            assert!(
+                message.contains("--eval-every")
+                    && message.contains("a whole number of env steps from 1"),
+                "{message}"
+            );
+        }
+    }
+
     /// --log-json means --log-format json, and the two cannot be mixed.
     #[test]
     fn log_json_selects_json_lines() {

@@ -28,6 +28,8 @@ impl Default for SystemConfig {
             policy_lag: 0,
             external: false,
             checkpoint_every: 10,
+            eval_every: None,
+            eval_episodes: 10,
             log_format: LogFormat::Text,
             progress: Progress::Auto,
             batch_timeout_s: 60.0,

@@ -23,6 +23,17 @@ fn env_parser() -> impl TypedValueParser<Value = EnvId> {
         .map(|name| EnvId::from_name(&name).expect("the parser admits only EnvId names"))
 }
 
+/// A flag's count of environment steps: a whole number from 1, so that 0 and negative counts get
+/// a message saying so rather than the integer parser's.
+fn step_count(text: &str) -> Result<u64, String> {
+    match text.parse::<i128>() {
+        Ok(steps) if (1..=i128::from(TOML_INT_MAX)).contains(&steps) => Ok(steps as u64),
+        _ => Err(format!(
+            "must be a whole number of env steps from 1 to {TOML_INT_MAX}"
+        )),
+    }
+}
+
 /// Whether a run id can name a directory and prefix services: a plain file name.
 fn usable_run_id(run_id: &str) -> bool {
     !run_id.is_empty() && run_id != "." && run_id != ".." && !run_id.contains(['/', '\\'])
@@ -364,6 +375,21 @@ settings! {
             flag: "Iterations between checkpoints; 0 writes one only at the end.",
             check: at_most(TOML_INT_MAX),
             names: "—", "—", "—", "iterations between checkpoints; 0 = only at the end",
+        }
+        /// Environment steps between evaluations of the deterministic policy, which also runs
+        /// after the last iteration; none (the default) never evaluates.
+        eval_every: u64, optional {
+            flag: "Env steps between evaluations of the deterministic policy [default: none]."
+                [value_parser = step_count, value_name = "STEPS"],
+            check: rule(|&steps| (1..=TOML_INT_MAX).contains(&steps), "a number of env steps >= 1; leave it out to not evaluate"),
+            names: "—", "eval_freq × n_envs", "—", "env steps between evaluations of the deterministic policy (and one at the end); none to not evaluate",
+        }
+        /// Full episodes of each evaluation; EXPERIMENTS.md asks for at least 5, 10 in final tables.
+        eval_episodes: usize, value {
+            flag: "Episodes of each evaluation.",
+            aliases: ["n_eval_episodes"],
+            check: at_least(1),
+            names: "—", "n_eval_episodes", "eval_episodes (evaluate)", "full episodes of each evaluation",
         }
         /// Format of the log lines.
         log_format: LogFormat, value {

@@ -30,6 +30,7 @@ const CONFIGS: &[(&str, Option<&str>, &[&str])] = &[
     ("run_and_system", None, &["--seed", "7", "--run-id", "fixture", "--run-dir", "/tmp/fixture-run", "--external", "--checkpoint-every", "3", "--log-json", "--progress", "never", "--batch-timeout-s", "30", "--max-actor-restarts", "2", "--learner-threads", "4", "--actors", "4", "--envs-per-actor", "8", "--policy-lag", "1", "--total-steps", "5000"]),
     ("every_other_flag", None, &["--hidden-sizes", "128,64,32", "--tanh-mean", "false", "--log-std-mode", "fixed", "--ortho-init", "--normalize-obs", "false", "--normalize-reward", "true", "--norm-eps", "1e-6", "--advantage", "rewards-to-go", "--objective", "kl-penalty", "--kl-target", "0.02", "--kl-beta-init", "2", "--value-loss", "mse", "--value-clip-style", "cleanrl", "--huber-delta", "2", "--vf-coef", "1", "--ent-coef", "0.01", "--adam-eps", "1e-7", "--adam-beta1", "0.8", "--adam-beta2", "0.99", "--advantage-norm-scope", "batch", "--advantage-std", "population", "--advantage-norm-eps", "1e-6", "--anneal-lr", "--gamma", "0.95", "--gae-lambda", "0.9", "--epochs", "3", "--log-format", "json", "--normalize-advantage", "false", "--external", "false"]),
     ("file_with_aliases", Some("preset = \"sb3\"\n[run]\nenv_id = \"ant\"\ntotal_timesteps = 5000\n[ppo]\nn_steps = 256\nbatch_size = 128\nclip_range = 0.1\nn_epochs = 4\nlr = 1e-3\nlog_std_init = -0.5\nclip_range_vf = 0.3\nnorm_adv = false\nclip_obs = 3\nclip_reward = 2.5\n[system]\nnum_envs = 4\n"), &["--lr", "5e-4", "--num-minibatches", "4"]),
+    ("evaluation", Some("[system]\neval_every = 50000\n"), &["--n-eval-episodes", "5"]),
     ("file_limits", Some("[ppo]\nmax_grad_norm = \"off\"\nvalue_clip = 0.3\ntarget_kl = 0.02\nnum_steps = 128\nupdate_epochs = 2\n"), &["--preset", "cleanrl", "--target-kl", "off"]),
 ];
 
@@ -83,6 +84,9 @@ const ERRORS: &[(Option<&str>, &[&str])] = &[
     (Some("[run]\nrun_id = \"..\""), &[]),
     (Some("[system]\nbatch_timeout_s = 0.0"), &[]),
     (Some("[system]\ncheckpoint_every = -1"), &[]),
+    (Some("[system]\neval_every = 0"), &[]),
+    (Some("[system]\neval_every = -1"), &[]),
+    (Some("[system]\neval_episodes = 0"), &[]),
     (Some("[ppo]\ngamma = 0.9\nlearning_rat = 1e-3\n"), &[]),
     (Some("[pppo]\ngamma = 0.9\n"), &[]),
     (Some("[run]\nenv = \"foo\"\n"), &[]),
@@ -134,6 +138,10 @@ const ERRORS: &[(Option<&str>, &[&str])] = &[
     (None, &["--envs-per-actor", "0"]),
     (None, &["--envs-per-actor", "3"]),
     (None, &["--policy-lag", "2"]),
+    (None, &["--eval-every", "0"]),
+    (None, &["--eval-every", "-10000"]),
+    (None, &["--eval-every", "1e5"]),
+    (None, &["--eval-episodes", "0"]),
     (None, &["--actors", "2", "names"]),
 ];
 

@@ -414,6 +414,32 @@ rejects! {
     rejects_run_id_with_a_slash: "[run]\nrun_id = \"a/b\"" => "run.run_id";
     /// A batch timeout ≤ 0 is rejected.
     rejects_non_positive_batch_timeout: "[system]\nbatch_timeout_s = 0.0" => "system.batch_timeout_s";
+    /// Evaluating every 0 steps is rejected (leaving eval_every out is the way not to evaluate).
+    rejects_zero_eval_every: "[system]\neval_every = 0" => "system.eval_every = 0 is out of range: must be a number of env steps >= 1";
+    /// A negative eval_every is rejected, naming the line.
+    rejects_negative_eval_every: "[system]\neval_every = -10000" => "eval_every = -10000";
+    /// Evaluations of no episodes are rejected.
+    rejects_zero_eval_episodes: "[system]\neval_episodes = 0" => "system.eval_episodes = 0 is out of range: must be >= 1";
+}
+
+/// Runs do not evaluate unless eval_every is given, and then run 10 episodes, as
+/// EXPERIMENTS.md's final tables; the config.toml of a run that does not evaluate has no
+/// eval_every, and one that does reads back the same.
+#[test]
+fn evaluation_is_off_unless_given() {
+    let valid = Config::resolve(None, None, &Overrides::default()).unwrap();
+    assert_eq!(valid.system().eval_every, None);
+    assert_eq!(valid.system().eval_episodes, 10);
+    assert!(!valid.to_toml_string().unwrap().contains("eval_every"));
+    let valid = resolve_text("[system]\neval_every = 20480\nn_eval_episodes = 5\n").unwrap();
+    assert_eq!(
+        (valid.system().eval_every, valid.system().eval_episodes),
+        (Some(20480), 5)
+    );
+    let dir = tempfile::tempdir().unwrap();
+    let path = write_file(&dir, &valid.to_toml_string().unwrap());
+    let again = Config::resolve(None, Some(&path), &Overrides::default()).unwrap();
+    assert_eq!(again, valid);
 }
 
 /// A seed TOML cannot store is rejected, so the run's config.toml can always be written.
