@@ -16,7 +16,7 @@
 
 use std::path::PathBuf;
 
-use clap::{Args, Parser, Subcommand};
+use clap::{Args, Parser, Subcommand, ValueEnum};
 
 use crate::config::{
     Config, ConfigError, LogFormat, Overrides, PpoOverrides, Preset, RunOverrides, SystemOverrides,
@@ -84,15 +84,38 @@ pub struct BenchArgs {
     pub quick: bool,
 }
 
+/// Which of a run's checkpoints `learner eval` runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum CheckpointChoice {
+    /// The latest, `checkpoint.safetensors`.
+    Latest,
+    /// The version of the best evaluation during training, `checkpoint-best.safetensors`.
+    Best,
+}
+
+impl CheckpointChoice {
+    /// The checkpoint's file name in a run directory.
+    pub fn file_name(self) -> &'static str {
+        match self {
+            Self::Latest => crate::train::CHECKPOINT_FILE,
+            Self::Best => crate::train::BEST_CHECKPOINT_FILE,
+        }
+    }
+}
+
 /// Arguments of `learner eval`.
 #[derive(Debug, Clone, PartialEq, Args)]
 pub struct EvalArgs {
-    /// The run directory whose latest checkpoint is evaluated.
+    /// The run directory whose checkpoint is evaluated.
     pub run_dir: PathBuf,
+    /// Which checkpoint: the latest, or the best evaluation's (runs with eval_every).
+    #[arg(long, value_enum, default_value_t = CheckpointChoice::Latest)]
+    pub checkpoint: CheckpointChoice,
     /// Episodes to run.
     #[arg(long, default_value_t = 10, value_parser = clap::value_parser!(u32).range(1..))]
     pub episodes: u32,
-    /// Seed of the episodes' initial states.
+    /// Seed of the episodes' initial states; the seed a run's log gives at the start repeats
+    /// its evaluations during training.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
     /// Write a film strip of the first episode to this PNG file.
@@ -265,6 +288,7 @@ mod tests {
             eval,
             Some(Command::Eval(EvalArgs {
                 run_dir: "runs/a".into(),
+                checkpoint: CheckpointChoice::Latest,
                 episodes: 5,
                 seed: 0,
                 render: None,
@@ -275,6 +299,7 @@ mod tests {
             parse(&["eval", "runs/a"]).command,
             Some(Command::Eval(EvalArgs {
                 run_dir: "runs/a".into(),
+                checkpoint: CheckpointChoice::Latest,
                 episodes: 10,
                 seed: 0,
                 render: None,
@@ -285,10 +310,22 @@ mod tests {
             parse(&["eval", "runs/a", "--seed", "3", "--render", "a.png", "--frames", "4"]).command,
             Some(Command::Eval(EvalArgs {
                 run_dir: "runs/a".into(),
+                checkpoint: CheckpointChoice::Latest,
                 episodes: 10,
                 seed: 3,
                 render: Some("a.png".into()),
                 frames: 4
+            }))
+        );
+        assert_eq!(
+            parse(&["eval", "runs/a", "--checkpoint", "best"]).command,
+            Some(Command::Eval(EvalArgs {
+                run_dir: "runs/a".into(),
+                checkpoint: CheckpointChoice::Best,
+                episodes: 10,
+                seed: 0,
+                render: None,
+                frames: 8
             }))
         );
         assert_eq!(

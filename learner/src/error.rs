@@ -39,6 +39,9 @@ pub enum LearnerError {
     /// A fresh run would overwrite the checkpoint of an earlier one.
     #[error("run directory {} already holds a checkpoint: continue that run with `--resume {}` (or `--auto-resume`), or give another --run-dir", path.display(), path.display())]
     RunExists { path: PathBuf },
+    /// An evaluation during training could not run (its thread did not start or panicked).
+    #[error("evaluation: {0}")]
+    Evaluation(String),
     /// Actors did not connect or deliver in time.
     #[error("timed out after {seconds:.0} s waiting for {what}")]
     Timeout { what: String, seconds: f64 },

@@ -1,6 +1,7 @@
-//! `learner eval`: runs a run's latest checkpoint with the deterministic policy in one env in this
-//! process, no actors, and reports each episode's return and length; the episodes are run by
-//! [`crate::train::evaluation`]. With `--render` it films the first episode
+//! `learner eval`: runs a run's latest checkpoint, or the best evaluation's, with the
+//! deterministic policy in one env in this process, no actors, and reports each episode's return
+//! and length; the episodes are those of the evaluations during training
+//! ([`crate::train::evaluation`]). With `--render` it films the first episode
 //! ([`crate::tools::render`]).
 
 use crate::cli::EvalArgs;
@@ -106,7 +107,7 @@ impl fmt::Display for EvalReport {
     }
 }
 
-/// Evaluates the checkpoint in `args.run_dir` with the config it was trained with.
+/// Evaluates the checkpoint `args` names in `args.run_dir`, with the config it was trained with.
 pub fn run(args: &EvalArgs) -> Result<EvalReport, EvalError> {
     let run_dir = &args.run_dir;
     if !run_dir.is_dir() {
@@ -120,7 +121,7 @@ pub fn run(args: &EvalArgs) -> Result<EvalReport, EvalError> {
     let env_id = config.run().env;
     let ppo = config.ppo();
     let layout = ParamLayout::new(env_id.obs_dim(), env_id.act_dim(), &ppo.hidden_sizes);
-    let checkpoint_path = run_dir.join(crate::train::CHECKPOINT_FILE);
+    let checkpoint_path = run_dir.join(args.checkpoint.file_name());
     let (tensors, stats) = checkpoint::load(&checkpoint_path, &layout)?;
     let model_error = |source| EvalError::Model {
         path: checkpoint_path.clone(),
@@ -162,14 +163,16 @@ pub fn run(args: &EvalArgs) -> Result<EvalReport, EvalError> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::cli::CheckpointChoice;
     use crate::config::Preset;
     use crate::train::checkpoint::CheckpointStats;
-    use candle_core::{Device, Tensor, Var};
+    use candle_core::{Device, Tensor};
     use model::normalize::RunningMeanStd;
 
     fn args(run_dir: PathBuf) -> EvalArgs {
         EvalArgs {
             run_dir,
+            checkpoint: CheckpointChoice::Latest,
             episodes: 1,
             seed: 0,
             render: None,
@@ -186,15 +189,11 @@ mod tests {
         std::fs::write(dir.path().join(CONFIG_FILE_NAME), toml).unwrap();
         let env = config.run().env;
         let layout = ParamLayout::new(env.obs_dim(), env.act_dim(), hidden);
-        let vars: Vec<Var> = layout
+        let params: Vec<Tensor> = layout
             .specs()
             .iter()
             .map(|s| {
-                Var::from_tensor(
-                    &Tensor::zeros(s.shape.as_slice(), candle_core::DType::F32, &Device::Cpu)
-                        .unwrap(),
-                )
-                .unwrap()
+                Tensor::zeros(s.shape.as_slice(), candle_core::DType::F32, &Device::Cpu).unwrap()
             })
             .collect();
         let stats = CheckpointStats {
@@ -204,9 +203,10 @@ mod tests {
             global_step: 4096,
             resume_state: Vec::new(),
             actor_snapshots: Vec::new(),
+            eval: None,
         };
         let path = dir.path().join(crate::train::CHECKPOINT_FILE);
-        checkpoint::save(&path, &layout, &vars, &stats).unwrap();
+        checkpoint::save(&path, &layout, &params, &stats).unwrap();
         dir
     }
 
@@ -248,6 +248,25 @@ mod tests {
             assert!(message.contains(&path.display().to_string()), "{message}");
             assert!(!message.contains('\n'), "{message}");
         }
+    }
+
+    /// `--checkpoint best` evaluates the best evaluation's file, and names it when it is missing.
+    #[test]
+    fn best_checkpoint_is_evaluated_by_name() {
+        let dir = run_dir(&Config::preset(Preset::Study).ppo.hidden_sizes);
+        let latest = dir.path().join(crate::train::CHECKPOINT_FILE);
+        let best = dir.path().join(crate::train::BEST_CHECKPOINT_FILE);
+        let mut eval_args = args(dir.path().to_owned());
+        eval_args.checkpoint = CheckpointChoice::Best;
+        let missing = run(&eval_args).unwrap_err();
+        assert!(matches!(missing, EvalError::Checkpoint(_)), "{missing:?}");
+        assert!(missing.to_string().contains(&best.display().to_string()));
+        std::fs::rename(&latest, &best).unwrap();
+        let report = run(&eval_args).unwrap();
+        assert_eq!(report.checkpoint, best);
+        assert!(report
+            .to_string()
+            .contains(crate::train::BEST_CHECKPOINT_FILE));
     }
 
     /// A checkpoint of the config's layout evaluates: a full pendulum episode (1000 steps, never

@@ -2,7 +2,8 @@
 //! written atomically (write to a temporary file, fsync, rename), so a crash mid-write never
 //! leaves a corrupt checkpoint under the final name.
 
-use candle_core::{DType, Device, Tensor, Var};
+use super::evaluator::EvalState;
+use candle_core::{DType, Device, Tensor};
 use model::normalize::RunningMeanStd;
 use protocol::ParamLayout;
 use std::collections::HashMap;
@@ -35,6 +36,24 @@ pub struct CheckpointStats {
     /// Each actor's episode snapshot (indexed by actor id) matching the last trained batch, so
     /// a resumed run's actors continue their episodes; `None` where there is none.
     pub actor_snapshots: Vec<Option<Vec<u8>>>,
+    /// The evaluations' schedule and best, in runs that evaluate (`None` in the others, whose
+    /// files stay as they were before evaluations existed).
+    pub eval: Option<EvalState>,
+}
+
+/// A checkpoint in memory: the parameters (copies, in layout order) and the statistics, to be
+/// written now or once the evaluation it waits for is done.
+#[derive(Debug, Clone)]
+pub struct Checkpoint {
+    pub params: Vec<Tensor>,
+    pub stats: CheckpointStats,
+}
+
+impl Checkpoint {
+    /// Write it to `path` atomically, as [`save`].
+    pub fn save(&self, path: &Path, layout: &ParamLayout) -> Result<(), CheckpointError> {
+        save(path, layout, &self.params, &self.stats)
+    }
 }
 
 const OBS_MEAN: &str = "obs_norm.mean";
@@ -43,6 +62,7 @@ const OBS_COUNT: &str = "obs_norm.count";
 const REWARD_VAR: &str = "reward_norm.var";
 const COUNTERS: &str = "counters.policy_version_global_step";
 const RESUME_STATE: &str = "learner.resume_state";
+const EVAL_STATE: &str = "eval.state";
 
 fn actor_snapshot_name(actor_id: usize) -> String {
     format!("actor.{actor_id}.snapshot")
@@ -55,11 +75,12 @@ fn invalid(path: &Path, detail: impl std::fmt::Display) -> CheckpointError {
     }
 }
 
-/// Write `path` atomically with the parameters (named as the layout names them) and `stats`.
+/// Write `path` atomically with the parameters (in layout order, named as the layout names
+/// them) and `stats`.
 pub fn save(
     path: &Path,
     layout: &ParamLayout,
-    vars: &[Var],
+    params: &[Tensor],
     stats: &CheckpointStats,
 ) -> Result<(), CheckpointError> {
     let io = |source| CheckpointError::Io {
@@ -67,8 +88,8 @@ pub fn save(
         source,
     };
     let mut tensors: HashMap<String, Tensor> = HashMap::new();
-    for (spec, var) in layout.specs().iter().zip(vars) {
-        tensors.insert(spec.name.clone(), var.as_tensor().clone());
+    for (spec, param) in layout.specs().iter().zip(params) {
+        tensors.insert(spec.name.clone(), param.clone());
     }
     let cpu = Device::Cpu;
     let f64s = |v: &[f64]| Tensor::from_slice(v, v.len(), &cpu);
@@ -95,6 +116,15 @@ pub fn save(
                 Tensor::from_slice(bytes, bytes.len(), &cpu),
             )?;
         }
+    }
+    if let Some(eval) = &stats.eval {
+        let bytes = bincode::serde::encode_to_vec(eval, bincode::config::standard())
+            .map_err(|e| invalid(path, e))?;
+        put(
+            &mut tensors,
+            EVAL_STATE,
+            Tensor::from_slice(&bytes, bytes.len(), &cpu),
+        )?;
     }
     let counters = [stats.policy_version as i64, stats.global_step as i64];
     put(
@@ -186,6 +216,15 @@ pub fn load(
             actor_snapshots[id] = Some(t.to_vec1::<u8>().map_err(|e| invalid(path, e))?);
         }
     }
+    let eval = match tensors.get(EVAL_STATE) {
+        Some(t) => {
+            let bytes = t.to_vec1::<u8>().map_err(|e| invalid(path, e))?;
+            let (eval, _) = bincode::serde::decode_from_slice(&bytes, bincode::config::standard())
+                .map_err(|e| invalid(path, format!("evaluation state: {e}")))?;
+            Some(eval)
+        }
+        None => None,
+    };
     let stats = CheckpointStats {
         obs: RunningMeanStd { mean, var, count },
         reward_var,
@@ -193,6 +232,7 @@ pub fn load(
         global_step: counters[1] as u64,
         resume_state,
         actor_snapshots,
+        eval,
     };
     Ok((params, stats))
 }
@@ -202,23 +242,20 @@ mod tests {
     use super::*;
 
     /// Invariant: what `save` writes, `load` reads back exactly, actor snapshots included
-    /// (with the gaps where an actor had none).
+    /// (with the gaps where an actor had none), and the evaluation state where there is one.
     #[test]
     fn round_trip_with_actor_snapshots() {
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("checkpoint.safetensors");
         let layout = ParamLayout::new(5, 1, &[8]);
-        let vars: Vec<Var> = layout
+        let params: Vec<Tensor> = layout
             .specs()
             .iter()
             .enumerate()
             .map(|(i, spec)| {
                 let n: usize = spec.shape.iter().product();
                 let values: Vec<f32> = (0..n).map(|k| (i * 100 + k) as f32 * 0.01).collect();
-                Var::from_tensor(
-                    &Tensor::from_vec(values, spec.shape.as_slice(), &Device::Cpu).unwrap(),
-                )
-                .unwrap()
+                Tensor::from_vec(values, spec.shape.as_slice(), &Device::Cpu).unwrap()
             })
             .collect();
         let stats = CheckpointStats {
@@ -232,14 +269,41 @@ mod tests {
             global_step: 18432,
             resume_state: vec![1, 2, 3],
             actor_snapshots: vec![Some(vec![4, 5]), None, Some(vec![6; 40])],
+            eval: None,
         };
-        save(&path, &layout, &vars, &stats).unwrap();
-        let (params, loaded) = load(&path, &layout).unwrap();
+        save(&path, &layout, &params, &stats).unwrap();
+        let (loaded_params, loaded) = load(&path, &layout).unwrap();
         assert_eq!(loaded, stats);
-        for (var, tensor) in vars.iter().zip(&params) {
-            let a: Vec<f32> = var.as_tensor().flatten_all().unwrap().to_vec1().unwrap();
+        for (param, tensor) in params.iter().zip(&loaded_params) {
+            let a: Vec<f32> = param.flatten_all().unwrap().to_vec1().unwrap();
             let b: Vec<f32> = tensor.flatten_all().unwrap().to_vec1().unwrap();
             assert_eq!(a, b);
         }
+        let names = |path: &Path| {
+            let mut names: Vec<String> = candle_core::safetensors::load(path, &Device::Cpu)
+                .unwrap()
+                .into_keys()
+                .collect();
+            names.sort();
+            names
+        };
+        assert!(!names(&path).iter().any(|n| n.starts_with("eval")));
+        let evaluating = CheckpointStats {
+            eval: Some(EvalState {
+                next_due: 20_000,
+                best: Some(crate::train::evaluator::EvalRecord {
+                    iteration: 4,
+                    global_step: 10_240,
+                    policy_version: 5,
+                    summary: crate::train::evaluation::EvalSummary {
+                        mean: 812.5,
+                        std: 3.25,
+                    },
+                }),
+            }),
+            ..stats
+        };
+        save(&path, &layout, &params, &evaluating).unwrap();
+        assert_eq!(load(&path, &layout).unwrap().1, evaluating);
     }
 }

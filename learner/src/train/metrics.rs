@@ -30,10 +30,16 @@ pub struct IterationMetrics {
     pub actor_restarts: u64,
     /// The process behind each trained batch, in actor order.
     pub actor_pids: Vec<u32>,
+    /// The evaluation of the version this iteration trained, when one was due.
+    pub eval: Option<crate::train::evaluation::EvalSummary>,
+    /// Seconds that evaluation ran (on its own thread); logged, not in `metrics.jsonl`.
+    pub eval_s: Option<f64>,
 }
 
 /// One line of `metrics.jsonl`: the names it promises, in the order of the file (sorted, as
-/// earlier versions wrote them). A non-finite value is written as `null`.
+/// earlier versions wrote them). A non-finite value is written as `null`. The evaluation's
+/// names appear only in the lines of evaluated iterations, so runs that do not evaluate write
+/// the lines they wrote before evaluations existed.
 #[derive(Serialize)]
 struct Line<'a> {
     #[serde(rename = "charts/episodes")]
@@ -46,6 +52,16 @@ struct Line<'a> {
     learning_rate: f64,
     #[serde(rename = "charts/sps")]
     sps: f64,
+    #[serde(
+        rename = "eval/episodic_return",
+        skip_serializing_if = "Option::is_none"
+    )]
+    eval_return: Option<f64>,
+    #[serde(
+        rename = "eval/episodic_return_std",
+        skip_serializing_if = "Option::is_none"
+    )]
+    eval_return_std: Option<f64>,
     global_step: u64,
     iteration: u64,
     #[serde(rename = "losses/approx_kl")]
@@ -98,6 +114,8 @@ impl IterationMetrics {
             episodic_return: self.episodic_return,
             learning_rate: self.learning_rate,
             sps: self.sps,
+            eval_return: self.eval.map(|e| e.mean),
+            eval_return_std: self.eval.map(|e| e.std),
             global_step: self.global_step,
             iteration: self.iteration,
             approx_kl: s.approx_kl,
@@ -144,6 +162,15 @@ impl IterationMetrics {
                     .map_or("-".into(), |r| format!("{r:.1}"))
             ),
             episodes = self.episodes,
+            eval_return = self
+                .eval
+                .map(|e| tracing::field::display(format!("{:.1}", e.mean))),
+            eval_return_std = self
+                .eval
+                .map(|e| tracing::field::display(format!("{:.1}", e.std))),
+            eval_s = self
+                .eval_s
+                .map(|s| tracing::field::display(format!("{s:.3}"))),
             policy_loss = format_args!("{:.4}", self.stats.policy_loss),
             value_loss = format_args!("{:.4}", self.stats.value_loss),
             entropy = format_args!("{:.3}", self.stats.entropy),
@@ -263,6 +290,30 @@ mod tests {
         assert_eq!(object["charts/episodic_length"], 12.5);
         assert_eq!(object["system/actor_pids"], serde_json::json!([7, 8]));
         assert_eq!(object["iteration"], 3);
+        assert!(!text.contains("eval/"), "{text}");
+    }
+
+    /// Invariant: an evaluated iteration's line has the evaluation's two names besides the
+    /// others, still sorted.
+    #[test]
+    fn an_evaluated_line_has_the_evaluation() {
+        let metrics = IterationMetrics {
+            eval: Some(crate::train::evaluation::EvalSummary {
+                mean: 850.5,
+                std: 12.25,
+            }),
+            eval_s: Some(0.5),
+            ..Default::default()
+        };
+        let text = serde_json::to_string(&metrics.line()).unwrap();
+        let value: serde_json::Value = serde_json::from_str(&text).unwrap();
+        let object = value.as_object().unwrap();
+        assert_eq!(object.len(), 29);
+        assert_eq!(object["eval/episodic_return"], 850.5);
+        assert_eq!(object["eval/episodic_return_std"], 12.25);
+        let position = |name: &str| text.find(&format!("\"{name}\"")).unwrap();
+        assert!(position("charts/sps") < position("eval/episodic_return"));
+        assert!(position("eval/episodic_return_std") < position("global_step"));
     }
 
     /// Invariant: the bottleneck is the side that took longer, and the advice names a change

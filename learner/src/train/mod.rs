@@ -5,7 +5,8 @@
 //! - [`state`]: the loop's state, one value, which is also what a checkpoint holds.
 //! - [`batch`]: N rollouts → one training batch (normalization, rewards, advantages).
 //! - [`checkpoint`], [`metrics`]: safetensors checkpoints and `metrics.jsonl`.
-//! - [`evaluation`]: the deterministic policy's episodes, for `learner eval`.
+//! - [`evaluation`]: the deterministic policy's episodes, for `learner eval` and for
+//!   [`evaluator`], which evaluates during training on a thread of its own.
 //!
 //! All wiring happens in [`train`], once, at start-up. Shutdown is injected (`stop`), so tests
 //! can drive it; iceoryx2 and candle live on this (blocking) thread, tokio owns children and
@@ -14,6 +15,7 @@
 pub mod batch;
 pub mod checkpoint;
 pub mod evaluation;
+pub mod evaluator;
 pub mod metrics;
 pub mod state;
 
@@ -26,6 +28,7 @@ use crate::fleet::supervisor::{ActorLaunch, Supervisor};
 use crate::fleet::{Fleet, FleetRun, Received};
 use crate::ppo::update::UpdateSettings;
 use batch::AdvantageEstimator;
+use evaluator::{Evaluator, Released};
 use metrics::{IterationMetrics, MetricsWriter};
 use protocol::weights::WeightsLayout;
 use protocol::{EnvId, ParamLayout, RolloutLayout, RunNames};
@@ -63,6 +66,9 @@ pub struct RunContext {
 
 /// The checkpoint's file name inside a run directory.
 pub const CHECKPOINT_FILE: &str = "checkpoint.safetensors";
+
+/// The file name of the checkpoint of the best evaluation, beside the latest.
+pub const BEST_CHECKPOINT_FILE: &str = "checkpoint-best.safetensors";
 
 /// The run directory a config names: `run.run_dir`, else `runs/<run_id>` when the run id is
 /// fixed; `None` when both are left to the defaults (a new, unique run id).
@@ -127,7 +133,7 @@ pub fn train(
     let ports = LearnerPorts::create(
         &names,
         config.system().actors,
-        WeightsLayout::new(layout).len(),
+        WeightsLayout::new(layout.clone()).len(),
     )?;
     let supervisor = Supervisor::new(
         handle,
@@ -151,6 +157,7 @@ pub fn train(
         config_toml: config.to_toml_string()?,
         settings: UpdateSettings::from_config(&config),
         estimator: AdvantageEstimator::from_config(&config),
+        layout,
         config,
         names,
         run_dir,
@@ -191,6 +198,7 @@ struct Run {
     config_toml: String,
     settings: UpdateSettings,
     estimator: AdvantageEstimator,
+    layout: ParamLayout,
     ctx: RunContext,
     /// When `train` was called: `system/wall_s` counts from here, start-up included.
     command_started: Instant,
@@ -206,15 +214,22 @@ impl Run {
         stop: &AtomicBool,
     ) -> Result<RunSummary, LearnerError> {
         fleet.spawn_all(&self.ctx.actor_binary)?;
-        let mut metrics_out =
-            MetricsWriter::open(&self.run_dir.join("metrics.jsonl")).map_err(|source| {
-                LearnerError::RunDir {
-                    path: self.run_dir.clone(),
-                    source,
-                }
-            })?;
+        let out = MetricsWriter::open(&self.run_dir.join("metrics.jsonl")).map_err(|source| {
+            LearnerError::RunDir {
+                path: self.run_dir.clone(),
+                source,
+            }
+        })?;
         let total_steps = self.config.run().total_steps;
-        let progress = progress_bar(self.ctx.progress, total_steps);
+        let mut lines = Lines {
+            out,
+            progress: progress_bar(self.ctx.progress, total_steps),
+            run_dir: self.run_dir.clone(),
+        };
+        let mut evaluator = Evaluator::new(&self.config, &self.layout, &self.run_dir);
+        if let Some(evaluator) = &evaluator {
+            evaluator.log_plan(&self.run_dir);
+        }
         let first_iteration = state.iteration;
         let iterations = self.config.derived().iterations;
         let started = Instant::now();
@@ -266,30 +281,17 @@ impl Run {
             if metrics.episodic_return.is_some() {
                 last_return = metrics.episodic_return;
             }
-            metrics_out
-                .write(&metrics)
-                .map_err(|source| LearnerError::RunDir {
-                    path: self.run_dir.clone(),
-                    source,
-                })?;
-            match &progress {
-                Some(bar) => {
-                    bar.set_position(state.global_step.min(total_steps));
-                    bar.set_message(format!(
-                        "return {}",
-                        metrics
-                            .episodic_return
-                            .map_or("-".into(), |r| format!("{r:.1}"))
-                    ));
-                    bar.suspend(|| metrics.log());
-                }
-                None => metrics.log(),
+            if let Some(bar) = &lines.progress {
+                bar.set_position(state.global_step.min(total_steps));
+                bar.set_message(format!(
+                    "return {}",
+                    metrics
+                        .episodic_return
+                        .map_or("-".into(), |r| format!("{r:.1}"))
+                ));
             }
             state.iteration += 1;
-            let every = self.config.system().checkpoint_every;
-            if every > 0 && state.iteration.is_multiple_of(every) {
-                state.save(&self.run_dir, &self.config_toml)?;
-            }
+            self.end_iteration(&mut state, metrics, evaluator.as_mut(), &mut lines)?;
             if stop.load(Ordering::SeqCst) {
                 interrupted = true;
                 break;
@@ -305,7 +307,11 @@ impl Run {
                 }
             }
         }
-        if let Some(bar) = progress {
+        if let Some(evaluator) = &mut evaluator {
+            let released = evaluator.release(&mut state)?;
+            self.write_released(released, &mut lines)?;
+        }
+        if let Some(bar) = &lines.progress {
             bar.finish_and_clear();
         }
         throughput.log(pipelined);
@@ -318,6 +324,59 @@ impl Run {
             last_return,
             interrupted,
         })
+    }
+
+    /// After the iteration `metrics` describes (`state` has counted it): starts evaluating the
+    /// version it trained when an evaluation is due, then writes its line and, when due, the
+    /// checkpoint, or leaves them to the running evaluation to hold.
+    fn end_iteration(
+        &self,
+        state: &mut TrainState,
+        metrics: IterationMetrics,
+        evaluator: Option<&mut Evaluator>,
+        lines: &mut Lines,
+    ) -> Result<(), LearnerError> {
+        let every = self.config.system().checkpoint_every;
+        let checkpoint_due = every > 0 && state.iteration.is_multiple_of(every);
+        let Some(evaluator) = evaluator else {
+            lines.write(&metrics)?;
+            if checkpoint_due {
+                state.save(&self.run_dir, &self.config_toml)?;
+            }
+            return Ok(());
+        };
+        if evaluator.is_due(state, state.iteration == self.config.derived().iterations) {
+            // One evaluation at a time: the one before is waited for.
+            let released = evaluator.release(state)?;
+            self.write_released(released, lines)?;
+            evaluator.launch(state, metrics.iteration, &self.config_toml)?;
+        }
+        if let Some(metrics) = evaluator.hold_line(metrics) {
+            lines.write(&metrics)?;
+        }
+        if checkpoint_due {
+            let path = self.run_dir.join(CHECKPOINT_FILE);
+            let checkpoint = state.checkpoint(&path, &self.config_toml)?;
+            if let Some(checkpoint) = evaluator.hold_checkpoint(checkpoint) {
+                checkpoint.save(&path, &self.layout)?;
+            }
+        }
+        if evaluator.is_finished() {
+            let released = evaluator.release(state)?;
+            self.write_released(released, lines)?;
+        }
+        Ok(())
+    }
+
+    /// Writes what a finished evaluation held: the lines, then the checkpoint.
+    fn write_released(&self, released: Released, lines: &mut Lines) -> Result<(), LearnerError> {
+        for metrics in &released.lines {
+            lines.write(metrics)?;
+        }
+        if let Some(checkpoint) = released.checkpoint {
+            checkpoint.save(&self.run_dir.join(CHECKPOINT_FILE), &self.layout)?;
+        }
+        Ok(())
     }
 
     /// Batch `batch`, to collect with the current parameters.
@@ -400,7 +459,32 @@ impl Run {
             non_finite_steps: state.counters.non_finite_steps,
             actor_restarts: state.counters.restarts,
             actor_pids,
+            eval: None,
+            eval_s: None,
         })
+    }
+}
+
+/// Where the iteration lines go: `metrics.jsonl`, and the log around the progress bar.
+struct Lines {
+    out: MetricsWriter,
+    progress: Option<indicatif::ProgressBar>,
+    run_dir: PathBuf,
+}
+
+impl Lines {
+    fn write(&mut self, metrics: &IterationMetrics) -> Result<(), LearnerError> {
+        self.out
+            .write(metrics)
+            .map_err(|source| LearnerError::RunDir {
+                path: self.run_dir.clone(),
+                source,
+            })?;
+        match &self.progress {
+            Some(bar) => bar.suspend(|| metrics.log()),
+            None => metrics.log(),
+        }
+        Ok(())
     }
 }
 

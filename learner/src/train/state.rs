@@ -1,7 +1,8 @@
 //! The training loop's state: one value, the same one a checkpoint saves and a resume loads.
 
 use super::batch::Normalizers;
-use super::checkpoint::{self, CheckpointStats};
+use super::checkpoint::{self, Checkpoint, CheckpointStats};
+use super::evaluator::EvalState;
 use super::CHECKPOINT_FILE;
 use crate::config::ValidConfig;
 use crate::error::LearnerError;
@@ -30,6 +31,8 @@ pub struct TrainState {
     pub counters: Counters,
     /// Each actor's episode snapshot after its batch of the last trained version, by id.
     pub actor_snapshots: Vec<Option<Vec<u8>>>,
+    /// When the next evaluation is due and the best so far, in runs that evaluate.
+    pub eval: Option<EvalState>,
 }
 
 /// What a checkpoint carries beyond parameters and observation statistics, so a resumed run
@@ -78,6 +81,10 @@ impl TrainState {
             },
             counters: Counters::default(),
             actor_snapshots: vec![None; actors],
+            eval: config
+                .system()
+                .eval_every
+                .map(|every| EvalState::new(0, every)),
         })
     }
 
@@ -109,6 +116,13 @@ impl TrainState {
         learner.kl_beta = state.kl_beta;
         let mut actor_snapshots = stats.actor_snapshots;
         actor_snapshots.resize(config.system().actors, None);
+        // A run that starts evaluating at a resume has its first evaluation a full interval on.
+        let eval = stats.eval.or_else(|| {
+            config
+                .system()
+                .eval_every
+                .map(|every| EvalState::new(state.global_step, every))
+        });
         Ok(Self {
             iteration: state.iteration,
             global_step: state.global_step,
@@ -118,12 +132,22 @@ impl TrainState {
             norms: state.norms,
             counters: state.counters,
             actor_snapshots,
+            eval,
         })
     }
 
     /// Write the state as `run_dir`'s checkpoint, atomically; `config_toml` is the run's
     /// resolved config, kept inside so the file is complete by itself.
     pub fn save(&self, run_dir: &Path, config_toml: &str) -> Result<(), LearnerError> {
+        let path = run_dir.join(CHECKPOINT_FILE);
+        self.checkpoint(&path, config_toml)?
+            .save(&path, &self.learner.layout)?;
+        Ok(())
+    }
+
+    /// The checkpoint of this state, in memory, its parameters copied so that later updates
+    /// leave it as it is; `path` names the file in errors.
+    pub fn checkpoint(&self, path: &Path, config_toml: &str) -> Result<Checkpoint, LearnerError> {
         let state = ResumeState {
             iteration: self.iteration,
             global_step: self.global_step,
@@ -137,7 +161,7 @@ impl TrainState {
         };
         let resume_state = bincode::serde::encode_to_vec(&state, bincode::config::standard())
             .map_err(|e| checkpoint::CheckpointError::Invalid {
-                path: run_dir.join(CHECKPOINT_FILE),
+                path: path.to_owned(),
                 detail: e.to_string(),
             })?;
         let stats = CheckpointStats {
@@ -147,14 +171,15 @@ impl TrainState {
             global_step: self.global_step,
             resume_state,
             actor_snapshots: self.actor_snapshots.clone(),
+            eval: self.eval.clone(),
         };
-        checkpoint::save(
-            &run_dir.join(CHECKPOINT_FILE),
-            &self.learner.layout,
-            &self.learner.vars,
-            &stats,
-        )?;
-        Ok(())
+        let params = self
+            .learner
+            .vars
+            .iter()
+            .map(|var| var.as_tensor().copy())
+            .collect::<candle_core::Result<_>>()?;
+        Ok(Checkpoint { params, stats })
     }
 }
 
@@ -184,4 +209,62 @@ pub fn fresh_learner(
         adam,
         kl_beta: ppo.kl_beta_init,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::{Config, Overrides};
+    use crate::train::evaluation::EvalSummary;
+    use crate::train::evaluator::EvalRecord;
+
+    fn config(eval_every: Option<u64>) -> ValidConfig {
+        let mut overrides = Overrides::default();
+        overrides.system.eval_every = eval_every;
+        Config::resolve(None, None, &overrides).unwrap()
+    }
+
+    fn layout(config: &ValidConfig) -> ParamLayout {
+        let env = config.run().env;
+        ParamLayout::new(env.obs_dim(), env.act_dim(), &config.ppo().hidden_sizes)
+    }
+
+    /// Invariant: a checkpoint keeps the evaluations' schedule and best, and a resume restores
+    /// them; a run that does not evaluate keeps none, and one that starts evaluating at a resume
+    /// has its first evaluation one interval after the checkpoint's step.
+    #[test]
+    fn resume_restores_the_evaluation_state() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join(CHECKPOINT_FILE);
+        let evaluating = config(Some(10_000));
+        let layout = layout(&evaluating);
+        let mut state = TrainState::fresh(&evaluating, &layout).unwrap();
+        assert_eq!(state.eval, Some(EvalState::new(0, 10_000)));
+        state.global_step = 30_720;
+        state.eval = Some(EvalState {
+            next_due: 40_000,
+            best: Some(EvalRecord {
+                iteration: 9,
+                global_step: 20_480,
+                policy_version: 10,
+                summary: EvalSummary {
+                    mean: 412.5,
+                    std: 30.0,
+                },
+            }),
+        });
+        state.save(dir.path(), "").unwrap();
+        let resumed = TrainState::resume(&evaluating, &layout, &path).unwrap();
+        assert_eq!(resumed.eval, state.eval);
+
+        let plain = config(None);
+        let mut state = TrainState::fresh(&plain, &layout).unwrap();
+        assert_eq!(state.eval, None);
+        state.global_step = 30_720;
+        state.save(dir.path(), "").unwrap();
+        assert_eq!(checkpoint::load(&path, &layout).unwrap().1.eval, None);
+        let resumed = TrainState::resume(&evaluating, &layout, &path).unwrap();
+        assert_eq!(resumed.eval, Some(EvalState::new(30_720, 10_000)));
+        assert_eq!(resumed.eval.unwrap().next_due, 40_000);
+    }
 }
