@@ -3,6 +3,7 @@
 //! its run is left behind.
 
 mod bad_input;
+mod evaluation;
 mod resilience;
 mod rogue;
 mod train;
