@@ -116,7 +116,7 @@ impl TrainState {
         learner.kl_beta = state.kl_beta;
         let mut actor_snapshots = stats.actor_snapshots;
         actor_snapshots.resize(config.system().actors, None);
-        // A run that starts evaluating at a resume has its first evaluation a full interval on.
+        // A run that starts evaluating at a resume evaluates first at the next multiple.
         let eval = stats.eval.or_else(|| {
             config
                 .system()
@@ -231,7 +231,7 @@ mod tests {
 
     /// Invariant: a checkpoint keeps the evaluations' schedule and best, and a resume restores
     /// them; a run that does not evaluate keeps none, and one that starts evaluating at a resume
-    /// has its first evaluation one interval after the checkpoint's step.
+    /// first evaluates at the next multiple of eval_every after the checkpoint's step.
     #[test]
     fn resume_restores_the_evaluation_state() {
         let dir = tempfile::tempdir().unwrap();
