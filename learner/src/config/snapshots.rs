@@ -32,6 +32,7 @@ const CONFIGS: &[(&str, Option<&str>, &[&str])] = &[
     ("file_with_aliases", Some("preset = \"sb3\"\n[run]\nenv_id = \"ant\"\ntotal_timesteps = 5000\n[ppo]\nn_steps = 256\nbatch_size = 128\nclip_range = 0.1\nn_epochs = 4\nlr = 1e-3\nlog_std_init = -0.5\nclip_range_vf = 0.3\nnorm_adv = false\nclip_obs = 3\nclip_reward = 2.5\n[system]\nnum_envs = 4\n"), &["--lr", "5e-4", "--num-minibatches", "4"]),
     ("trpo_sb3_contrib_names", None, &["--objective", "trpo", "--max-kl", "0.02", "--cg-max-steps", "15", "--cg-damping", "0.01", "--line-search-max-iter", "8", "--line-search-shrinking-factor", "0.8", "--line-search-accept-ratio", "0"]),
     ("trpo_file", Some("[ppo]\nobjective = \"trpo\"\ncg_iters = 12\nline_search_steps = 5\nline_search_shrink = 0.7\n"), &[]),
+    ("evaluation", Some("[system]\neval_every = 50000\n"), &["--n-eval-episodes", "5"]),
     ("file_limits", Some("[ppo]\nmax_grad_norm = \"off\"\nvalue_clip = 0.3\ntarget_kl = 0.02\nnum_steps = 128\nupdate_epochs = 2\n"), &["--preset", "cleanrl", "--target-kl", "off"]),
 ];
 
@@ -85,6 +86,9 @@ const ERRORS: &[(Option<&str>, &[&str])] = &[
     (Some("[run]\nrun_id = \"..\""), &[]),
     (Some("[system]\nbatch_timeout_s = 0.0"), &[]),
     (Some("[system]\ncheckpoint_every = -1"), &[]),
+    (Some("[system]\neval_every = 0"), &[]),
+    (Some("[system]\neval_every = -1"), &[]),
+    (Some("[system]\neval_episodes = 0"), &[]),
     (Some("[ppo]\ngamma = 0.9\nlearning_rat = 1e-3\n"), &[]),
     (Some("[pppo]\ngamma = 0.9\n"), &[]),
     (Some("[run]\nenv = \"foo\"\n"), &[]),
@@ -136,6 +140,10 @@ const ERRORS: &[(Option<&str>, &[&str])] = &[
     (None, &["--envs-per-actor", "0"]),
     (None, &["--envs-per-actor", "3"]),
     (None, &["--policy-lag", "2"]),
+    (None, &["--eval-every", "0"]),
+    (None, &["--eval-every", "-10000"]),
+    (None, &["--eval-every", "1e5"]),
+    (None, &["--eval-episodes", "0"]),
     (None, &["--actors", "2", "names"]),
     (None, &["--objective", "trpo", "--update-backend", "candle"]),
     (Some("[ppo]\nobjective = \"trpo\"\n[system]\nupdate_backend = \"candle\"\n"), &[]),

@@ -30,11 +30,17 @@ pub struct IterationMetrics {
     pub actor_restarts: u64,
     /// The process behind each trained batch, in actor order.
     pub actor_pids: Vec<u32>,
+    /// The evaluation of the version this iteration trained, when one was due.
+    pub eval: Option<crate::train::evaluation::EvalSummary>,
+    /// Seconds that evaluation ran (on its own thread); logged, not in `metrics.jsonl`.
+    pub eval_s: Option<f64>,
 }
 
 /// One line of `metrics.jsonl`: the names it promises, in the order of the file (sorted, as
 /// earlier versions wrote them). A non-finite value is written as `null`. TRPO's own names are
-/// only in the lines of a TRPO run, so the PPO objectives' lines are as they were.
+/// only in the lines of a TRPO run, so the PPO objectives' lines are as they were; the
+/// evaluation's names only in the lines of evaluated iterations, so runs that do not evaluate
+/// write the lines they wrote before evaluations existed.
 #[derive(Serialize)]
 struct Line<'a> {
     #[serde(rename = "charts/episodes")]
@@ -47,6 +53,16 @@ struct Line<'a> {
     learning_rate: f64,
     #[serde(rename = "charts/sps")]
     sps: f64,
+    #[serde(
+        rename = "eval/episodic_return",
+        skip_serializing_if = "Option::is_none"
+    )]
+    eval_return: Option<f64>,
+    #[serde(
+        rename = "eval/episodic_return_std",
+        skip_serializing_if = "Option::is_none"
+    )]
+    eval_return_std: Option<f64>,
     global_step: u64,
     iteration: u64,
     #[serde(rename = "losses/approx_kl")]
@@ -115,6 +131,8 @@ impl IterationMetrics {
             episodic_return: self.episodic_return,
             learning_rate: self.learning_rate,
             sps: self.sps,
+            eval_return: self.eval.map(|e| e.mean),
+            eval_return_std: self.eval.map(|e| e.std),
             global_step: self.global_step,
             iteration: self.iteration,
             approx_kl: s.approx_kl,
@@ -175,6 +193,15 @@ impl IterationMetrics {
                     .map_or("-".into(), |r| format!("{r:.1}"))
             ),
             episodes = self.episodes,
+            eval_return = self
+                .eval
+                .map(|e| tracing::field::display(format!("{:.1}", e.mean))),
+            eval_return_std = self
+                .eval
+                .map(|e| tracing::field::display(format!("{:.1}", e.std))),
+            eval_s = self
+                .eval_s
+                .map(|s| tracing::field::display(format!("{s:.3}"))),
             policy_loss = format_args!("{:.4}", self.stats.policy_loss),
             value_loss = format_args!("{:.4}", self.stats.value_loss),
             entropy = format_args!("{:.3}", self.stats.entropy),
@@ -295,6 +322,7 @@ mod tests {
         assert_eq!(object["system/actor_pids"], serde_json::json!([7, 8]));
         assert_eq!(object["iteration"], 3);
         assert!(!text.contains("trpo"), "no TRPO names in a PPO line");
+        assert!(!text.contains("eval/"), "{text}");
     }
 
     /// A TRPO iteration's line adds its three names, in sorted order with the others.
@@ -344,6 +372,29 @@ mod tests {
         assert_eq!(get("charts/episodic_length"), Some(12.5));
         assert_eq!(get("charts/episodic_return"), None);
         assert_eq!(get("system/actor_pids"), None);
+    }
+
+    /// Invariant: an evaluated iteration's line has the evaluation's two names besides the
+    /// others, still sorted.
+    #[test]
+    fn an_evaluated_line_has_the_evaluation() {
+        let metrics = IterationMetrics {
+            eval: Some(crate::train::evaluation::EvalSummary {
+                mean: 850.5,
+                std: 12.25,
+            }),
+            eval_s: Some(0.5),
+            ..Default::default()
+        };
+        let text = serde_json::to_string(&metrics.line()).unwrap();
+        let value: serde_json::Value = serde_json::from_str(&text).unwrap();
+        let object = value.as_object().unwrap();
+        assert_eq!(object.len(), 29);
+        assert_eq!(object["eval/episodic_return"], 850.5);
+        assert_eq!(object["eval/episodic_return_std"], 12.25);
+        let position = |name: &str| text.find(&format!("\"{name}\"")).unwrap();
+        assert!(position("charts/sps") < position("eval/episodic_return"));
+        assert!(position("eval/episodic_return_std") < position("global_step"));
     }
 
     /// Invariant: the bottleneck is the side that took longer, and the advice names a change

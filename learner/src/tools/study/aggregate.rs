@@ -45,6 +45,7 @@ impl RunResult {
             seed: EVAL_SEED_BASE + run.seed,
             render: None,
             frames: 8,
+            checkpoint: crate::cli::CheckpointChoice::Latest,
         })?;
         let (solved_on, solved) = stats::solved(&series, stats::solved_threshold(run.env));
         Ok(Self {

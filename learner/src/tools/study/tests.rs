@@ -4,7 +4,7 @@
 
 use std::path::{Path, PathBuf};
 
-use candle_core::{DType, Device, Tensor, Var};
+use candle_core::{DType, Device, Tensor};
 use model::normalize::RunningMeanStd;
 use protocol::ParamLayout;
 
@@ -72,12 +72,14 @@ fn fabricate(
     if let Some(step) = checkpoint {
         let env = config.run().env;
         let layout = ParamLayout::new(env.obs_dim(), env.act_dim(), &config.ppo().hidden_sizes);
-        let vars: Vec<Var> = layout
+        let params: Vec<Tensor> = layout
             .specs()
             .iter()
             .map(|s| {
-                let t = Tensor::full(weight as f32, s.shape.as_slice(), &Device::Cpu).unwrap();
-                Var::from_tensor(&t.to_dtype(DType::F32).unwrap()).unwrap()
+                Tensor::full(weight as f32, s.shape.as_slice(), &Device::Cpu)
+                    .unwrap()
+                    .to_dtype(DType::F32)
+                    .unwrap()
             })
             .collect();
         let stats = CheckpointStats {
@@ -87,8 +89,9 @@ fn fabricate(
             global_step: step,
             resume_state: Vec::new(),
             actor_snapshots: Vec::new(),
+            eval: None,
         };
-        checkpoint::save(&dir.join(CHECKPOINT_FILE), &layout, &vars, &stats).unwrap();
+        checkpoint::save(&dir.join(CHECKPOINT_FILE), &layout, &params, &stats).unwrap();
     }
     dir.to_path_buf()
 }
