@@ -178,25 +178,36 @@ fn stopped_halfway_and_resumed_matches_a_straight_run() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
-/// A TRPO run resumes exactly too: N iterations straight and N/2, `--resume` and N/2 more give
-/// identical weights (the policy has no Adam moments to carry, the value network's are restored).
-#[test]
-fn trpo_stopped_halfway_and_resumed_matches_a_straight_run() {
+/// A straight run and its twin stopped after `stop_after` iterations and resumed, both with the
+/// extra flags `extra`; every step asserted to succeed.
+struct ResumedPair {
+    dir: PathBuf,
+    straight_dir: PathBuf,
+    run_dir: PathBuf,
+    run_id: String,
+    second: Finished,
+}
+
+fn straight_and_resumed(
+    label: &str,
+    extra: &[&str],
+    stop_after: &str,
+    straight_limit_s: u64,
+) -> ResumedPair {
     let dir = scratch_dir();
-    let trpo = ["--objective", "trpo"];
     let straight_dir = dir.join("straight");
-    let straight_id = run_id("trpo-straight");
+    let straight_id = run_id(&format!("{label}-straight"));
     let mut args = learner_args(&straight_id, straight_dir.to_str().unwrap(), RESUME_STEPS);
-    args.extend(trpo);
-    let straight = run_learner(&args, Duration::from_secs(180));
+    args.extend(extra);
+    let straight = run_learner(&args, Duration::from_secs(straight_limit_s));
     assert!(straight.status.success(), "{}", straight.stderr);
 
     let run_dir = dir.join("run");
     let run_dir_s = run_dir.to_str().unwrap().to_owned();
-    let run_id = run_id("trpo-half");
+    let run_id = run_id(&format!("{label}-half"));
     let mut args = learner_args(&run_id, &run_dir_s, RESUME_STEPS);
-    args.extend(trpo);
-    args.extend(["--stop-after-iterations", "10"]);
+    args.extend(extra);
+    args.extend(["--stop-after-iterations", stop_after]);
     let first = run_learner(&args, Duration::from_secs(120));
     assert!(first.status.success(), "{}", first.stderr);
     let second = run_learner(
@@ -204,6 +215,26 @@ fn trpo_stopped_halfway_and_resumed_matches_a_straight_run() {
         Duration::from_secs(120),
     );
     assert!(second.status.success(), "{}", second.stderr);
+    ResumedPair {
+        dir,
+        straight_dir,
+        run_dir,
+        run_id,
+        second,
+    }
+}
+
+/// A TRPO run resumes exactly too: N iterations straight and N/2, `--resume` and N/2 more give
+/// identical weights (the policy has no Adam moments to carry, the value network's are restored).
+#[test]
+fn trpo_stopped_halfway_and_resumed_matches_a_straight_run() {
+    let ResumedPair {
+        dir,
+        straight_dir,
+        run_dir,
+        run_id,
+        ..
+    } = straight_and_resumed("trpo", &["--objective", "trpo"], "10", 180);
     let metrics = read_metrics(&run_dir);
     assert_eq!(metrics.len(), RESUME_ITERATIONS);
     // Every policy step and value fit of the resumed run is the straight run's.
@@ -396,28 +427,13 @@ fn stop_by_signal_checkpoints_and_cleans_up(signal_number: Signal) {
 /// than one control message of the initial size holds for a long Ant episode).
 #[test]
 fn environments_per_actor_resume_exactly() {
-    let dir = scratch_dir();
-    let lanes = ["--envs-per-actor", "4"];
-    let straight_dir = dir.join("straight");
-    let straight_id = run_id("lanes-straight");
-    let mut args = learner_args(&straight_id, straight_dir.to_str().unwrap(), RESUME_STEPS);
-    args.extend(lanes);
-    let straight = run_learner(&args, Duration::from_secs(120));
-    assert!(straight.status.success(), "{}", straight.stderr);
-
-    let run_dir = dir.join("run");
-    let run_dir_s = run_dir.to_str().unwrap().to_owned();
-    let run_id = run_id("lanes-half");
-    let mut args = learner_args(&run_id, &run_dir_s, RESUME_STEPS);
-    args.extend(lanes);
-    args.extend(["--stop-after-iterations", "7"]);
-    let first = run_learner(&args, Duration::from_secs(120));
-    assert!(first.status.success(), "{}", first.stderr);
-    let second = run_learner(
-        &["--resume", &run_dir_s, "--progress", "never"],
-        Duration::from_secs(120),
-    );
-    assert!(second.status.success(), "{}", second.stderr);
+    let ResumedPair {
+        dir,
+        straight_dir,
+        run_dir,
+        run_id,
+        second,
+    } = straight_and_resumed("lanes", &["--envs-per-actor", "4"], "7", 120);
     let continued = second
         .stderr
         .lines()
