@@ -19,6 +19,11 @@
 //! the forces supply; with the correction added that fallback would be off by `M⁻¹·dt·D·a_e`.
 //! Measured on the Ant (12 000 substeps of random and bang-bang torques, contacts included): it
 //! never happened, so it is not predicted here.
+//!
+//! The products skip each link's zero Jacobian columns (the DoFs that do not move it) and
+//! otherwise add in nalgebra's order for the same dense products, so the result is the dense
+//! one's bit for bit (a skipped column adds only zeros) at about half the cost; no allocation
+//! per substep.
 
 use rapier3d::na::{DMatrix, DVector, Matrix3, Vector3, Vector6};
 use rapier3d::prelude::*;
@@ -45,6 +50,8 @@ struct Link {
     com: V3,
     /// The joint's anchor on this link.
     anchor: V3,
+    /// This link's nonzero Jacobian columns: `ExplicitVelocityTerms::columns[columns.0..columns.1]`.
+    columns: (usize, usize),
     ang_vel: V3,
     /// Velocity-product accelerations (`J̇·q̇`): the COM's and the angular one.
     acc: V3,
@@ -55,7 +62,13 @@ struct Link {
 pub struct ExplicitVelocityTerms {
     links: Vec<Link>,
     jacobians: Vec<DMatrix<f64>>,
+    /// Every link's nonzero Jacobian columns in ascending order, concatenated.
+    columns: Vec<usize>,
     mass_matrix: DMatrix<f64>,
+    /// The Cholesky factorization's storage, kept between substeps.
+    factor: DMatrix<f64>,
+    /// `I·J_ω` of the link being assembled (its nonzero columns only).
+    inertia_times_angular: DMatrix<f64>,
     /// `Q − c(q̇)`, then the correction `dt·D·a_e`.
     forces: DVector<f64>,
     velocity: DVector<f64>,
@@ -71,7 +84,10 @@ impl ExplicitVelocityTerms {
         Self {
             links: Vec::new(),
             jacobians: Vec::new(),
+            columns: Vec::new(),
             mass_matrix: DMatrix::zeros(ndofs, ndofs),
+            factor: DMatrix::zeros(ndofs, ndofs),
+            inertia_times_angular: DMatrix::zeros(3, ndofs),
             forces: DVector::zeros(ndofs),
             velocity: DVector::zeros(ndofs),
             explicit: DVector::zeros(ndofs),
@@ -102,11 +118,15 @@ impl ExplicitVelocityTerms {
         self.load(multibody, bodies);
         self.assemble(multibody, bodies, v3(gravity));
         self.subtract_velocity_terms();
-        let Some(cholesky) = self.mass_matrix.clone().cholesky() else {
+        let mut factor = std::mem::take(&mut self.factor);
+        factor.copy_from(&self.mass_matrix);
+        let Some(cholesky) = factor.cholesky() else {
+            self.factor = DMatrix::zeros(self.velocity.len(), self.velocity.len());
             return;
         };
         self.explicit.copy_from(&self.forces);
         cholesky.solve_mut(&mut self.explicit);
+        self.factor = cholesky.unpack_dirty();
         self.linearized_terms_times_explicit();
         self.forces *= dt as f64;
         self.apply_generalized_force(multibody, bodies);
@@ -119,6 +139,7 @@ impl ExplicitVelocityTerms {
             *self = Self::new(ndofs);
         }
         self.links.clear();
+        self.columns.clear();
         self.jacobians
             .resize_with(multibody.num_links(), || DMatrix::zeros(6, ndofs));
         for (i, link) in multibody.links().enumerate() {
@@ -138,6 +159,7 @@ impl ExplicitVelocityTerms {
                 inertia: rotation * principal * rotation.transpose(),
                 com: v3(*pose * mprops.local_com),
                 anchor: v3(*pose * link.joint().data.local_frame2.translation),
+                columns: (0, 0),
                 ang_vel: V3::zeros(),
                 acc: V3::zeros(),
                 ang_acc: V3::zeros(),
@@ -148,6 +170,10 @@ impl ExplicitVelocityTerms {
                 *target = DMatrix::zeros(6, ndofs);
             }
             target.zip_apply(jacobian, |t, j| *t = j as f64);
+            let start = self.columns.len();
+            self.columns
+                .extend((0..ndofs).filter(|&k| jacobian.column(k).iter().any(|&x| x != 0.0)));
+            self.links[i].columns = (start, self.columns.len());
         }
         for (v, &q) in self
             .velocity
@@ -158,7 +184,9 @@ impl ExplicitVelocityTerms {
         }
     }
 
-    /// `M` and `Q` (the user forces, drag and torques, plus gravity) from the body Jacobians.
+    /// `M` and `Q` (the user forces, drag and torques, plus gravity) from the body Jacobians:
+    /// per link `Q += Jᵀ·[f; τ]`, `M += m·J_vᵀ·J_v + J_ωᵀ·(I·J_ω)` (its lower triangle), as nalgebra's `gemv_tr` and
+    /// `gemm_tr` add them.
     fn assemble(&mut self, multibody: &Multibody, bodies: &RigidBodySet, gravity: V3) {
         self.mass_matrix.fill(0.0);
         self.forces.fill(0.0);
@@ -166,13 +194,33 @@ impl ExplicitVelocityTerms {
             let rb = &bodies[handle];
             let link = &self.links[i];
             let j = &self.jacobians[i];
+            let columns = &self.columns[link.columns.0..link.columns.1];
             let force = v3(rb.user_force()) + link.mass * gravity;
             let wrench = Vector6::from_iterator(force.iter().chain(&v3(rb.user_torque())).copied());
-            self.forces.gemv_tr(1.0, j, &wrench, 1.0);
-            let (j_lin, j_ang) = (j.rows(0, 3), j.rows(3, 3));
-            self.mass_matrix.gemm_tr(link.mass, &j_lin, &j_lin, 1.0);
-            self.mass_matrix
-                .gemm_tr(1.0, &j_ang, &(link.inertia * j_ang), 1.0);
+            add_transpose_times(&mut self.forces, 1.0, j, columns, &wrench);
+            let ij = &mut self.inertia_times_angular;
+            for &c in columns {
+                for r in 0..3 {
+                    // gemv's column order: I[r,0]·J[3,c], then + I[r,1]·J[4,c], + I[r,2]·J[5,c].
+                    let mut sum = link.inertia[(r, 0)] * j[(3, c)];
+                    sum += link.inertia[(r, 1)] * j[(4, c)];
+                    sum += link.inertia[(r, 2)] * j[(5, c)];
+                    ij[(r, c)] = sum;
+                }
+            }
+            // The lower triangle only: the Cholesky factorization reads no other part.
+            for (n, &c) in columns.iter().enumerate() {
+                for &r in &columns[n..] {
+                    let linear = dot3(|k| j[(k, r)] * j[(k, c)]);
+                    self.mass_matrix[(r, c)] += link.mass * linear;
+                }
+            }
+            for (n, &c) in columns.iter().enumerate() {
+                for &r in &columns[n..] {
+                    let angular = dot3(|k| j[(3 + k, r)] * ij[(k, c)]);
+                    self.mass_matrix[(r, c)] += angular;
+                }
+            }
         }
     }
 
@@ -180,9 +228,10 @@ impl ExplicitVelocityTerms {
     /// link's angular velocity and velocity-product accelerations in `self.links`.
     fn subtract_velocity_terms(&mut self) {
         for i in 0..self.links.len() {
-            let twist = &self.jacobians[i] * &self.velocity;
-            let ang_vel = V3::new(twist[3], twist[4], twist[5]);
             let link = self.links[i];
+            let columns = &self.columns[link.columns.0..link.columns.1];
+            let twist = times(&self.jacobians[i], columns, &self.velocity);
+            let ang_vel = V3::new(twist[3], twist[4], twist[5]);
             let arm = link.com - link.anchor;
             let (anchor_acc, ang_acc) = match link.parent {
                 None => (V3::zeros(), V3::zeros()),
@@ -203,7 +252,7 @@ impl ExplicitVelocityTerms {
             let force = link.mass * acc;
             let torque = link.inertia * ang_acc + ang_vel.cross(&(link.inertia * ang_vel));
             let wrench = Vector6::from_iterator(force.iter().chain(&torque).copied());
-            self.forces.gemv_tr(-1.0, &self.jacobians[i], &wrench, 1.0);
+            add_transpose_times(&mut self.forces, -1.0, &self.jacobians[i], columns, &wrench);
         }
     }
 
@@ -218,10 +267,11 @@ impl ExplicitVelocityTerms {
         self.ang_jacobian_times.resize(n, V3::zeros());
         self.forces.fill(0.0);
         for i in 0..n {
-            let jx = &self.jacobians[i] * &self.explicit;
+            let link = self.links[i];
+            let columns = &self.columns[link.columns.0..link.columns.1];
+            let jx = times(&self.jacobians[i], columns, &self.explicit);
             let jw = V3::new(jx[3], jx[4], jx[5]);
             self.ang_jacobian_times[i] = jw;
-            let link = self.links[i];
             let (mut cv, mut cw) = (V3::zeros(), V3::zeros());
             if let Some(p) = link.parent {
                 let parent = self.links[p];
@@ -255,7 +305,7 @@ impl ExplicitVelocityTerms {
             let force = link.mass * cv;
             let torque = link.inertia * cw + gyroscopic;
             let wrench = Vector6::from_iterator(force.iter().chain(&torque).copied());
-            self.forces.gemv_tr(1.0, &self.jacobians[i], &wrench, 1.0);
+            add_transpose_times(&mut self.forces, 1.0, &self.jacobians[i], columns, &wrench);
         }
     }
 
@@ -292,5 +342,40 @@ impl ExplicitVelocityTerms {
                 _ => {}
             }
         }
+    }
+}
+
+/// `(p(0) + p(1)) + p(2)`: nalgebra's dot product of 3-vectors.
+fn dot3(p: impl Fn(usize) -> f64) -> f64 {
+    p(0) + p(1) + p(2)
+}
+
+/// `J·x` (6 rows) over the nonzero `columns`, accumulated column by column as nalgebra's `gemv`.
+fn times(j: &DMatrix<f64>, columns: &[usize], x: &DVector<f64>) -> Vector6<f64> {
+    let mut y = Vector6::zeros();
+    for (n, &k) in columns.iter().enumerate() {
+        for r in 0..6 {
+            let term = j[(r, k)] * x[k];
+            y[r] = if n == 0 { term } else { term + y[r] };
+        }
+    }
+    y
+}
+
+/// `y += alpha·Jᵀ·w` on the nonzero `columns`: each entry `alpha·(J_c·w) + y_c` with the dot
+/// product summed row by row, as nalgebra's `gemv_tr` with `beta = 1`.
+fn add_transpose_times(
+    y: &mut DVector<f64>,
+    alpha: f64,
+    j: &DMatrix<f64>,
+    columns: &[usize],
+    w: &Vector6<f64>,
+) {
+    for &c in columns {
+        let mut dot = j[(0, c)] * w[0];
+        for r in 1..6 {
+            dot += j[(r, c)] * w[r];
+        }
+        y[c] += alpha * dot;
     }
 }
