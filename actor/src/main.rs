@@ -36,6 +36,12 @@ struct Args {
     /// Log JSON lines instead of human-readable text.
     #[arg(long)]
     log_json: bool,
+    /// Join a learner on another host over zenoh, e.g. tcp/learner-host:7447 (its --listen).
+    #[arg(long, value_name = "ENDPOINT", requires = "key_file")]
+    connect: Option<String>,
+    /// The run's shared secret (the learner's --key-file, copied here; mode 0600).
+    #[arg(long, value_name = "FILE", requires = "connect")]
+    key_file: Option<std::path::PathBuf>,
 }
 
 /// `actor bench`: what `learner bench` runs in an actor process.
@@ -98,7 +104,7 @@ fn main() -> ExitCode {
         );
         return ExitCode::from(2);
     }
-    let opts = ActorOptions {
+    let mut opts = ActorOptions {
         run_id: args.run_id,
         actor_id: args.actor_id,
         incarnation: args.incarnation,
@@ -106,9 +112,13 @@ fn main() -> ExitCode {
         seed: args.seed,
         connect_timeout: Duration::from_secs_f64(args.connect_timeout_s),
         liveness_interval: Duration::from_millis(500),
+        domain: None,
     };
-    let outcome = run(&opts);
-    if let Ok(names) = protocol::RunNames::new(&opts.run_id) {
+    let outcome = match (&args.connect, &args.key_file) {
+        (Some(endpoint), Some(key_file)) => run_remote(&mut opts, endpoint, key_file),
+        _ => run(&opts).map_err(|e| e.to_string()),
+    };
+    if let Ok(names) = opts.names() {
         protocol::transport::remove_run_files_if_unused(&names);
     }
     match outcome {
@@ -130,6 +140,45 @@ fn main() -> ExitCode {
         Err(e) => {
             tracing::error!(actor = opts.actor_id, "actor failed: {e}");
             ExitCode::FAILURE
+        }
+    }
+}
+
+/// An actor on another host than its learner: a bridge plays the learner in a private
+/// iceoryx2 domain and carries everything over zenoh. When the learner goes away (a restart),
+/// the actor waits for it to come back and joins again.
+fn run_remote(
+    opts: &mut ActorOptions,
+    endpoint: &str,
+    key_file: &std::path::Path,
+) -> Result<ActorExit, String> {
+    let secret = remote::read_key_file(key_file).map_err(|e| e.to_string())?;
+    let domain = format!("r{}", std::process::id());
+    opts.domain = Some(domain);
+    let names = opts.names().map_err(|e| e.to_string())?;
+    let bridge = remote::actor_side::ActorBridge::start(
+        remote::actor_side::ActorBridgeOptions {
+            names,
+            connect: vec![endpoint.to_owned()],
+            secret,
+            actor_id: opts.actor_id,
+        },
+        opts.connect_timeout,
+    )
+    .map_err(|e| format!("{endpoint}: {e}"))?;
+    loop {
+        match run(opts).map_err(|e| e.to_string())? {
+            ActorExit::LearnerGone => {
+                tracing::warn!(
+                    actor = opts.actor_id,
+                    "the learner is unreachable; waiting {:.0} s for it to come back",
+                    opts.connect_timeout.as_secs_f64()
+                );
+                if !bridge.wait_for_learner(opts.connect_timeout) {
+                    return Ok(ActorExit::LearnerGone);
+                }
+            }
+            exit => return Ok(exit),
         }
     }
 }

@@ -34,6 +34,20 @@ pub struct ActorOptions {
     pub connect_timeout: Duration,
     /// How often to check, while waiting for weights, that the learner is still alive.
     pub liveness_interval: Duration,
+    /// The private iceoryx2 domain of a remote actor ([`RunNames::in_domain`]), where its bridge
+    /// plays the learner; `None` joins the learner's own services on this host.
+    pub domain: Option<String>,
+}
+
+impl ActorOptions {
+    /// The run's names, in this actor's domain if it has one.
+    pub fn names(&self) -> Result<RunNames, ProtocolError> {
+        let names = RunNames::new(&self.run_id)?;
+        match &self.domain {
+            Some(domain) => names.in_domain(domain),
+            None => Ok(names),
+        }
+    }
 }
 
 /// Why the actor stopped (all are clean exits).
@@ -81,7 +95,7 @@ struct Ports {
 
 /// Run one actor until it is told to stop. `Ok` is a clean exit.
 pub fn run(opts: &ActorOptions) -> Result<ActorExit, ActorError> {
-    let names = RunNames::new(&opts.run_id)?;
+    let names = opts.names()?;
     let mut incarnation = opts.incarnation;
     // Built once the first weights say how many environments to step.
     let mut collector: Option<Collector> = None;

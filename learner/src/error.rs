@@ -13,6 +13,8 @@ pub enum LearnerError {
     #[error(transparent)]
     Protocol(#[from] protocol::ProtocolError),
     #[error(transparent)]
+    Remote(#[from] remote::RemoteError),
+    #[error(transparent)]
     Checkpoint(#[from] crate::train::checkpoint::CheckpointError),
     #[error("model: {0}")]
     Model(#[from] candle_core::Error),

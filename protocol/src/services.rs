@@ -30,6 +30,8 @@ pub const MAX_RUN_ID_LEN: usize = 64;
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct RunNames {
     run_id: String,
+    /// A private iceoryx2 domain of the run (a remote actor's host-local services).
+    domain: Option<String>,
 }
 
 /// FNV-1a of the run id: a compact tag for headers.
@@ -55,7 +57,26 @@ impl RunNames {
         }
         Ok(Self {
             run_id: run_id.to_owned(),
+            domain: None,
         })
+    }
+
+    /// The same run in a private iceoryx2 domain: its own files (another prefix), with the
+    /// run's id, tag and service names. A remote actor's bridge plays the learner there, so
+    /// the actor never touches a shared memory file of the learner's host. `domain` is 1 to 32
+    /// letters and digits.
+    pub fn in_domain(mut self, domain: &str) -> Result<Self, ProtocolError> {
+        if domain.is_empty()
+            || domain.len() > 32
+            || !domain.chars().all(|c| c.is_ascii_alphanumeric())
+        {
+            return Err(ProtocolError::Invalid {
+                field: "domain",
+                detail: format!("{domain:?} must be 1 to 32 letters or digits"),
+            });
+        }
+        self.domain = Some(domain.to_owned());
+        Ok(self)
     }
 
     pub fn run_id(&self) -> &str {
@@ -69,7 +90,12 @@ impl RunNames {
     /// Prefix of every shared-memory and lock file iceoryx2 creates for this run, so leftovers
     /// of one run can be found (and cleaned) without touching another's.
     pub fn file_prefix(&self) -> String {
-        format!("iox2_ppo_{}_", self.run_id)
+        match &self.domain {
+            None => format!("iox2_ppo_{}_", self.run_id),
+            // '.' is in no run id: neither run's prefix is a prefix of the other's, and the
+            // stale-run cleanup never takes a domain's files for another run's.
+            Some(domain) => format!("iox2_ppo_{}.{domain}_", self.run_id),
+        }
     }
 
     fn service(&self, what: &str) -> String {
@@ -138,6 +164,21 @@ mod tests {
             assert!(x.contains("run-a"));
         }
         assert_ne!(a.tag(), b.tag());
+    }
+
+    /// Invariant: a domain changes the files only: same services and tag, a prefix that is
+    /// not an extension of the run's own (so the run's cleanup never matches its files).
+    #[test]
+    fn domains_change_only_the_files() {
+        let run = RunNames::new("run-a").unwrap();
+        let remote = run.clone().in_domain("r42").unwrap();
+        assert_eq!(
+            (remote.rollouts(), remote.weights(), remote.tag()),
+            (run.rollouts(), run.weights(), run.tag())
+        );
+        assert!(!remote.file_prefix().starts_with(&run.file_prefix()));
+        assert!(run.clone().in_domain("a/b").is_err());
+        assert!(run.in_domain("").is_err());
     }
 
     /// Invariant: ids unsafe in file names, empty or too long are refused with the field named.

@@ -409,6 +409,28 @@ settings! {
             flag: "Wait for actors started elsewhere instead of spawning them.",
             names: "—", "—", "—", "actors are started elsewhere instead of spawned",
         }
+        /// R: of the N actor ids, the last R are for actors on other hosts (`actor --connect`),
+        /// which the learner does not spawn; it listens for them on `listen`.
+        remote_actors: usize, value {
+            flag: "R: the last R of the N actor ids are for actors on other hosts (actor --connect).",
+            check: rule(|remote| *remote <= MAX_ACTORS, format!("at most {MAX_ACTORS}")),
+            names: "—", "—", "—", "the last R actor ids are for actors on other hosts, which connect over zenoh",
+        }
+        /// zenoh endpoint to listen on for remote actors, e.g. `tcp/0.0.0.0:7447`; none listens on
+        /// nothing (every actor is on this host).
+        listen: String, optional {
+            flag: "zenoh endpoint for remote actors, e.g. tcp/0.0.0.0:7447 [default: none]."
+                [value_name = "ENDPOINT"],
+            check: rule(|endpoint: &String| endpoint.contains('/') && !endpoint.trim().is_empty(), "a zenoh endpoint such as tcp/0.0.0.0:7447"),
+            names: "—", "—", "—", "zenoh endpoint remote actors connect to; none for a one-host run",
+        }
+        /// The run's shared secret for remote actors (mode 0600; created when missing). Only its
+        /// path is ever logged or saved.
+        key_file: PathBuf, optional {
+            flag: "Shared secret remote actors authenticate with (created, mode 0600, when missing)."
+                [value_name = "FILE"],
+            names: "—", "—", "—", "the run's shared secret for remote actors; created when missing",
+        }
         /// Write a checkpoint every this many iterations; 0 writes one only at the end.
         checkpoint_every: u64, value {
             flag: "Iterations between checkpoints; 0 writes one only at the end.",

@@ -432,6 +432,14 @@ rejects! {
     rejects_negative_eval_every: "[system]\neval_every = -10000" => "eval_every = -10000";
     /// Evaluations of no episodes are rejected.
     rejects_zero_eval_episodes: "[system]\neval_episodes = 0" => "system.eval_episodes = 0 is out of range: must be >= 1";
+    /// More remote actors than actors is rejected.
+    rejects_more_remote_actors_than_actors: "[system]\nactors = 2\nremote_actors = 3\nlisten = \"tcp/0.0.0.0:7447\"\nkey_file = \"k\"" => "system.remote_actors = 3 is out of range: must be at most system.actors = 2";
+    /// Remote actors with nowhere to connect are rejected.
+    rejects_remote_actors_without_listen: "[system]\nremote_actors = 1" => "system.remote_actors = 1 is out of range: must be 0 unless system.listen";
+    /// Listening without a key would admit anyone: rejected.
+    rejects_listen_without_a_key_file: "[system]\nlisten = \"tcp/0.0.0.0:7447\"" => "given only with system.key_file";
+    /// An endpoint that is not one is rejected.
+    rejects_an_endpoint_without_a_protocol: "[system]\nlisten = \"7447\"\nkey_file = \"k\"" => "system.listen";
 }
 
 /// Runs do not evaluate unless eval_every is given, and then run 10 episodes, as

@@ -28,6 +28,25 @@ impl Config {
             envs,
             format!("a divisor of T = ppo.steps_per_actor = {steps_per_actor}, so every environment runs the same T/E steps"),
         )?;
+        let remote = self.system.remote_actors;
+        require(
+            remote <= actors,
+            "system.remote_actors",
+            remote,
+            format!("at most system.actors = {actors}: remote actors take the last R of the N ids"),
+        )?;
+        require(
+            remote == 0 || self.system.listen.is_some(),
+            "system.remote_actors",
+            remote,
+            "0 unless system.listen names an endpoint for the remote actors to connect to",
+        )?;
+        require(
+            self.system.listen.is_none() || self.system.key_file.is_some(),
+            "system.listen",
+            self.system.listen.clone().unwrap_or_default(),
+            "given only with system.key_file (--key-file): remote actors authenticate with the run's key",
+        )?;
         let (minibatch_size, num_minibatches) = self.ppo.resolve_minibatches(batch_size)?;
         require(
             self.ppo.objective != Objective::Trpo || self.system.update_backend != UpdateBackend::Candle,

@@ -132,12 +132,13 @@ impl Fleet {
                         }
                         None => {
                             let id = hello.actor_id as usize;
-                            if self.run.external && self.ever_admitted[id] {
+                            let external = self.is_external(hello.actor_id);
+                            if external && self.ever_admitted[id] {
                                 self.incarnations[id] += 1;
                             }
                             self.ever_admitted[id] = true;
                             // Spawned: the learner chose it; external: the count of admissions.
-                            let incarnation = if self.run.external {
+                            let incarnation = if external {
                                 self.incarnations[id]
                             } else {
                                 hello.incarnation

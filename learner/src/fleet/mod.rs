@@ -58,8 +58,9 @@ pub struct FleetRun {
     pub envs_per_actor: usize,
     /// N: actor ids 0..N.
     pub actors: usize,
-    /// Actors are started elsewhere (systemd, compose): the learner cannot respawn them.
-    pub external: bool,
+    /// Actor ids 0..spawned are the learner's children; the others are started elsewhere
+    /// (systemd, compose, another host): the learner cannot respawn them.
+    pub spawned: usize,
     pub max_restarts: u32,
     /// No batch for this long: the missing actors count as hung.
     pub batch_timeout: Duration,
@@ -129,12 +130,18 @@ impl Fleet {
         }
     }
 
-    /// Start every actor process (spawned runs; external actors are started elsewhere).
+    pub fn names(&self) -> &RunNames {
+        &self.run.names
+    }
+
+    /// Whether actor `id` is started elsewhere rather than spawned by the learner.
+    fn is_external(&self, id: u32) -> bool {
+        id as usize >= self.run.spawned
+    }
+
+    /// Start the actor processes of ids 0..spawned (the others are started elsewhere).
     pub fn spawn_all(&mut self, actor_binary: &std::path::Path) -> Result<(), LearnerError> {
-        if self.run.external {
-            return Ok(());
-        }
-        for id in 0..self.run.actors as u32 {
+        for id in 0..self.run.spawned as u32 {
             let pid = self
                 .supervisor
                 .spawn(id, 0)
@@ -225,9 +232,16 @@ impl Fleet {
             }
             self.check_children(counters)?;
             // Actors started elsewhere are nobody's children: their death shows in iceoryx2.
-            if self.run.external && last_liveness_check.elapsed() >= LIVENESS_CHECK_INTERVAL {
+            if self.run.spawned < self.run.actors
+                && last_liveness_check.elapsed() >= LIVENESS_CHECK_INTERVAL
+            {
                 last_liveness_check = Instant::now();
-                let ids: Vec<u32> = self.connected.keys().copied().collect();
+                let ids: Vec<u32> = self
+                    .connected
+                    .keys()
+                    .copied()
+                    .filter(|&id| self.is_external(id))
+                    .collect();
                 for id in ids {
                     self.forget_if_dead(id);
                 }
@@ -237,15 +251,13 @@ impl Fleet {
                 self.publish(work)?;
             }
             if last_progress.elapsed() > timeout {
-                let missing: Vec<u32> = (0..self.run.actors as u32)
+                let (external, spawned): (Vec<u32>, Vec<u32>) = (0..self.run.actors as u32)
                     .filter(|id| !received.contains_key(id))
-                    .collect();
-                if self.run.external {
-                    self.kill_hung_external(&missing, batch)?;
-                    last_progress = Instant::now();
-                    continue;
+                    .partition(|&id| self.is_external(id));
+                if !external.is_empty() {
+                    self.kill_hung_external(&external, batch)?;
                 }
-                for id in missing {
+                for id in spawned {
                     warn!(
                         actor = id,
                         batch,

@@ -137,6 +137,7 @@ pub fn train(
         config.system().actors,
         WeightsLayout::new(layout.clone()).len(),
     )?;
+    let bridge = start_remote_bridge(&config, &names, &ports.config)?;
     let supervisor = Supervisor::new(
         handle,
         ActorLaunch {
@@ -167,12 +168,48 @@ pub fn train(
         command_started,
     };
     let outcome = run.iterate(state, &mut fleet, &stop);
-    // Whatever happened, stop the actors and reap them before the services go away.
+    // Whatever happened, stop the actors and reap them before the services go away; remote
+    // actors' goodbyes come through the bridge, so it goes last.
+    let names = fleet.names().clone();
     fleet.shut_down();
+    if let Some(bridge) = bridge {
+        drop(bridge);
+        protocol::transport::remove_run_files_if_unused(&names);
+    }
     if let Err(e) = &outcome {
         error!("run failed: {e}");
     }
     outcome
+}
+
+/// The bridge to actors on other hosts, when `system.listen` names an endpoint; the key file
+/// is created (mode 0600) when it does not exist.
+fn start_remote_bridge(
+    config: &ValidConfig,
+    names: &RunNames,
+    iceoryx: &iceoryx2::prelude::Config,
+) -> Result<Option<remote::learner_side::LearnerBridge>, LearnerError> {
+    let system = config.system();
+    let Some(listen) = &system.listen else {
+        return Ok(None);
+    };
+    let key_file = system
+        .key_file
+        .as_ref()
+        .expect("validated: system.listen comes with system.key_file");
+    if !key_file.exists() {
+        remote::create_key_file(key_file)?;
+        info!(key_file = %key_file.display(), "created the run's key: copy this file to every remote actor's host");
+    }
+    let bridge =
+        remote::learner_side::LearnerBridge::start(remote::learner_side::LearnerBridgeOptions {
+            names: names.clone(),
+            iceoryx: iceoryx.clone(),
+            listen: vec![listen.clone()],
+            secret: remote::read_key_file(key_file)?,
+            actors: system.actors,
+        })?;
+    Ok(Some(bridge))
 }
 
 /// The fleet's view of the run.
@@ -185,7 +222,11 @@ fn fleet_run(config: &ValidConfig, names: RunNames) -> FleetRun {
         steps: config.derived().steps_per_actor,
         envs_per_actor: system.envs_per_actor,
         actors: system.actors,
-        external: system.external,
+        spawned: if system.external {
+            0
+        } else {
+            system.actors - system.remote_actors
+        },
         max_restarts: system.max_actor_restarts,
         batch_timeout: Duration::from_secs_f64(system.batch_timeout_s),
     }

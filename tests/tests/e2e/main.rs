@@ -4,6 +4,7 @@
 
 mod bad_input;
 mod evaluation;
+mod remote;
 mod resilience;
 mod rogue;
 mod study;

@@ -1,0 +1,108 @@
+//! The zenoh key expressions of a run, and the session settings both sides use.
+
+use crate::RemoteError;
+use protocol::RunNames;
+
+/// Actor `actor_id` → learner: its control messages and rollout batches.
+pub fn up(names: &RunNames, actor_id: u32) -> String {
+    format!("ppo/{}/up/{actor_id}", names.run_id())
+}
+
+/// What the learner listens to: every run's `up`, so that another run's actor connecting here
+/// is heard, and refused with a reason, rather than ignored.
+pub const ANY_UP: &str = "ppo/*/up/*";
+
+/// Learner → every remote actor: the weights.
+pub fn weights(names: &RunNames) -> String {
+    format!("ppo/{}/down/weights", names.run_id())
+}
+
+/// Learner → remote actor `actor_id`: the episode snapshot of a resumed run.
+pub fn restore(names: &RunNames, actor_id: u32) -> String {
+    format!("ppo/{}/down/restore/{actor_id}", names.run_id())
+}
+
+/// The learner's liveliness token: present while it runs.
+pub fn learner_alive(names: &RunNames) -> String {
+    format!("ppo/{}/alive/learner", names.run_id())
+}
+
+/// A remote actor process's liveliness token: `…/actor/<id>/<node id>`.
+pub fn actor_alive(names: &RunNames, actor_id: u32, node_id: u128) -> String {
+    format!(
+        "ppo/{}/alive/actor/{actor_id}/{node_id:032x}",
+        names.run_id()
+    )
+}
+
+pub fn any_actor_alive(names: &RunNames) -> String {
+    format!("ppo/{}/alive/actor/*/*", names.run_id())
+}
+
+/// The actor id and node id of an [`actor_alive`] key.
+pub fn parse_actor_alive(key: &str) -> Option<(u32, u128)> {
+    let mut parts = key.rsplit('/');
+    let node = u128::from_str_radix(parts.next()?, 16).ok()?;
+    let actor = parts.next()?.parse().ok()?;
+    Some((actor, node))
+}
+
+/// The actor id of an [`up`] key.
+pub fn parse_up(key: &str) -> Option<u32> {
+    key.rsplit('/').next()?.parse().ok()
+}
+
+/// Peer mode on both sides, no scouting (the endpoints are given), and a link lease short
+/// enough that a dead host is noticed within seconds.
+pub fn session_config(listen: &[String], connect: &[String]) -> Result<zenoh::Config, RemoteError> {
+    let mut config = zenoh::Config::default();
+    let mut set = |key: &str, value: String| {
+        config
+            .insert_json5(key, &value)
+            .map_err(|e| RemoteError::Config(format!("zenoh {key} = {value}: {e}")))
+    };
+    let list = |endpoints: &[String]| {
+        let quoted: Vec<String> = endpoints.iter().map(|e| format!("{e:?}")).collect();
+        format!("[{}]", quoted.join(","))
+    };
+    set("mode", "\"peer\"".into())?;
+    set("scouting/multicast/enabled", "false".into())?;
+    set("scouting/gossip/enabled", "false".into())?;
+    set("listen/endpoints", list(listen))?;
+    set("connect/endpoints", list(connect))?;
+    // A remote actor started before its learner keeps trying; so does one whose learner restarted.
+    set("connect/timeout_ms", "-1".into())?;
+    set("connect/exit_on_failure", "false".into())?;
+    set("transport/link/tx/lease", LEASE_MS.to_string())?;
+    set(
+        "transport/link/rx/max_message_size",
+        crate::frame::MAX_FRAME_BYTES.to_string(),
+    )?;
+    Ok(config)
+}
+
+/// How long a silent link lives (zenoh's default is 10 s).
+pub const LEASE_MS: u64 = 3000;
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn keys_parse_back() {
+        let names = RunNames::new("run-a").unwrap();
+        assert_eq!(parse_up(&up(&names, 12)), Some(12));
+        assert_eq!(
+            parse_actor_alive(&actor_alive(&names, 3, 0xabc << 90)),
+            Some((3, 0xabc << 90))
+        );
+        assert_eq!(parse_up("ppo/run-a/up/x"), None);
+    }
+
+    /// Invariant: the session settings are accepted by zenoh's own config parser.
+    #[test]
+    fn session_config_is_valid() {
+        session_config(&["tcp/127.0.0.1:0".into()], &[]).unwrap();
+        session_config(&[], &["tcp/127.0.0.1:7447".into()]).unwrap();
+    }
+}

@@ -1,0 +1,565 @@
+//! The learner's end of the bridge: remote actors' frames into the run's iceoryx2 services
+//! (from one proxy node per remote process), the weights and restore messages out to the
+//! network. See the crate docs.
+
+use crate::codec::{
+    bytes_to_floats, decode_rollout_header, encode_weights_header, floats_to_bytes,
+};
+use crate::frame::{Kind, RunKey};
+use crate::{keys, zenoh_error, BridgeStats, RemoteError};
+use iceoryx2::prelude::*;
+use protocol::transport::*;
+use protocol::{ActorMessage, EventKind, RestoreMessage, RunNames, WeightsHeader};
+use std::collections::HashMap;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{mpsc, Arc, Mutex};
+use std::thread::JoinHandle;
+use std::time::Duration;
+use tracing::{debug, info, warn};
+use zenoh::qos::CongestionControl;
+use zenoh::sample::SampleKind;
+use zenoh::Wait;
+
+pub struct LearnerBridgeOptions {
+    pub names: RunNames,
+    /// The learner's iceoryx2 configuration (its run's prefix).
+    pub iceoryx: Config,
+    /// zenoh endpoints to listen on, e.g. `tcp/0.0.0.0:7447`.
+    pub listen: Vec<String>,
+    /// The run's shared secret (the key file's content).
+    pub secret: Vec<u8>,
+    /// N: the run's actor ids are 0..N.
+    pub actors: usize,
+}
+
+/// The remote processes the learner knows, by the node id it knows each by (its proxy's).
+#[derive(Default)]
+struct Remotes {
+    /// proxy node id → (actor id, the process's own node id)
+    by_proxy: HashMap<u128, (u32, u128)>,
+}
+
+impl Remotes {
+    fn remote_of(&self, proxy: u128) -> Option<u128> {
+        self.by_proxy.get(&proxy).map(|&(_, remote)| remote)
+    }
+}
+
+enum Up {
+    Frame { key: String, bytes: Vec<u8> },
+    Liveliness { key: String, alive: bool },
+    Stop,
+}
+
+/// Runs while it lives: dropping it stops the threads and closes the session.
+pub struct LearnerBridge {
+    stats: Arc<BridgeStats>,
+    stop: Arc<AtomicBool>,
+    up: mpsc::Sender<Up>,
+    threads: Vec<JoinHandle<()>>,
+    // Undeclared before the session closes.
+    _token: zenoh::liveliness::LivelinessToken,
+    _frames: zenoh::pubsub::Subscriber<()>,
+    _liveliness: zenoh::pubsub::Subscriber<()>,
+    session: zenoh::Session,
+}
+
+impl LearnerBridge {
+    pub fn start(opts: LearnerBridgeOptions) -> Result<Self, RemoteError> {
+        let key = RunKey::derive(&opts.secret, opts.names.run_id());
+        let session = zenoh::open(keys::session_config(&opts.listen, &[])?)
+            .wait()
+            .map_err(|e| zenoh_error(&format!("listening on {:?}", opts.listen), e))?;
+        let (up, up_rx) = mpsc::channel();
+        let frames_tx = up.clone();
+        let frames = session
+            .declare_subscriber(keys::ANY_UP)
+            .callback(move |sample| {
+                let _ = frames_tx.send(Up::Frame {
+                    key: sample.key_expr().as_str().to_owned(),
+                    bytes: sample.payload().to_bytes().into_owned(),
+                });
+            })
+            .wait()
+            .map_err(|e| zenoh_error("subscriber", e))?;
+        let liveliness_tx = up.clone();
+        let liveliness = session
+            .liveliness()
+            .declare_subscriber(keys::any_actor_alive(&opts.names))
+            .history(true)
+            .callback(move |sample| {
+                let _ = liveliness_tx.send(Up::Liveliness {
+                    key: sample.key_expr().as_str().to_owned(),
+                    alive: sample.kind() == SampleKind::Put,
+                });
+            })
+            .wait()
+            .map_err(|e| zenoh_error("liveliness subscriber", e))?;
+        let token = session
+            .liveliness()
+            .declare_token(keys::learner_alive(&opts.names))
+            .wait()
+            .map_err(|e| zenoh_error("liveliness token", e))?;
+        let stats = Arc::new(BridgeStats::default());
+        let stop = Arc::new(AtomicBool::new(false));
+        let remotes = Arc::new(Mutex::new(Remotes::default()));
+        let resend = Arc::new(AtomicBool::new(false));
+        info!(listen = ?opts.listen, "listening for remote actors");
+        let opts = Arc::new(opts);
+        let mut threads = Vec::new();
+        {
+            let (opts, key, stats, remotes, resend) = (
+                opts.clone(),
+                key.clone(),
+                stats.clone(),
+                remotes.clone(),
+                resend.clone(),
+            );
+            threads.push(spawn("remote-up", move || {
+                UpLink::new(&opts, key, stats, remotes, resend)?.run(up_rx);
+                Ok(())
+            })?);
+        }
+        {
+            let (session, stop, remotes) = (session.clone(), stop.clone(), remotes.clone());
+            threads.push(spawn("remote-down", move || {
+                down_link(&opts, &key, &session, &stop, &remotes, &resend)
+            })?);
+        }
+        Ok(Self {
+            stats,
+            stop,
+            up,
+            threads,
+            _token: token,
+            _frames: frames,
+            _liveliness: liveliness,
+            session,
+        })
+    }
+
+    pub fn stats(&self) -> Arc<BridgeStats> {
+        self.stats.clone()
+    }
+}
+
+impl Drop for LearnerBridge {
+    fn drop(&mut self) {
+        self.stop.store(true, Ordering::Relaxed);
+        let _ = self.up.send(Up::Stop);
+        for thread in self.threads.drain(..) {
+            let _ = thread.join();
+        }
+        let _ = self.session.close().wait();
+        let stats = &self.stats;
+        info!(
+            batches = stats.batches(),
+            bytes = stats.bytes.load(Ordering::Relaxed),
+            discarded = stats.discarded(),
+            "remote actors: {} batches received over the network, {} messages discarded",
+            stats.batches(),
+            stats.discarded()
+        );
+    }
+}
+
+/// A bridge thread; an error it ends with is logged (the learner goes on with its local actors,
+/// and the remote ones count as silent).
+fn spawn(
+    name: &str,
+    body: impl FnOnce() -> Result<(), RemoteError> + Send + 'static,
+) -> Result<JoinHandle<()>, RemoteError> {
+    let thread_name = name.to_owned();
+    std::thread::Builder::new()
+        .name(name.to_owned())
+        .spawn(move || {
+            if let Err(e) = body() {
+                tracing::error!(thread = thread_name, "remote actor bridge stopped: {e}");
+            }
+        })
+        .map_err(|e| RemoteError::Config(format!("cannot start the {name} thread: {e}")))
+}
+
+/// One remote process in the learner's run: a node of its own, and the ports it sends from.
+struct Proxy {
+    actor_id: u32,
+    // Field order is drop order: ports before their services, services before the node.
+    rollouts: Option<(RolloutPublisher, usize)>,
+    control: ControlPublisher,
+    notifier: EventNotifier,
+    services: RunServices,
+    node: Node<Ipc>,
+}
+
+impl Proxy {
+    fn new(opts: &LearnerBridgeOptions, actor_id: u32) -> Result<Self, TransportError> {
+        let node = learner_process_node(&opts.iceoryx, &opts.names.actor_node(actor_id))?;
+        let services = RunServices::open(&node, &opts.names, actor_id)?;
+        let control = services
+            .control
+            .publisher_builder()
+            .initial_max_slice_len(protocol::control::MAX_CONTROL_BYTES)
+            .allocation_strategy(AllocationStrategy::PowerOfTwo)
+            .create()
+            .map_err(|e| TransportError::new("remote control publisher", e))?;
+        let notifier = services
+            .to_learner
+            .notifier_builder()
+            .create()
+            .map_err(|e| TransportError::new("remote to-learner notifier", e))?;
+        Ok(Self {
+            actor_id,
+            rollouts: None,
+            control,
+            notifier,
+            services,
+            node,
+        })
+    }
+
+    fn node_id(&self) -> u128 {
+        self.node.id().value()
+    }
+
+    fn send_control(&self, bytes: &[u8]) -> Result<(), TransportError> {
+        let mut sample = self
+            .control
+            .loan_slice(bytes.len())
+            .map_err(|e| TransportError::new("remote control loan", e))?;
+        sample.payload_mut().copy_from_slice(bytes);
+        sample
+            .send()
+            .map_err(|e| TransportError::new("remote control send", e))?;
+        self.notifier
+            .notify_with_custom_event_id(event_id(EventKind::Control))
+            .map_err(|e| TransportError::new("remote control notify", e))?;
+        Ok(())
+    }
+
+    fn send_rollout(
+        &mut self,
+        header: protocol::RolloutHeader,
+        payload: &[u8],
+    ) -> Result<(), TransportError> {
+        let len = payload.len() / 4;
+        if self.rollouts.as_ref().is_none_or(|(_, l)| *l != len) {
+            self.rollouts = None;
+            let publisher = self
+                .services
+                .rollouts
+                .publisher_builder()
+                .initial_max_slice_len(len)
+                .max_loaned_samples(1)
+                .backpressure_strategy(BackpressureStrategy::RetryUntilDelivered)
+                .create()
+                .map_err(|e| TransportError::new("remote rollout publisher", e))?;
+            self.rollouts = Some((publisher, len));
+        }
+        let (publisher, _) = self.rollouts.as_ref().expect("created above");
+        let mut sample = publisher
+            .loan_slice(len)
+            .map_err(|e| TransportError::new("remote rollout loan", e))?;
+        *sample.user_header_mut() = header;
+        bytes_to_floats(payload, sample.payload_mut());
+        sample
+            .send()
+            .map_err(|e| TransportError::new("remote rollout send", e))?;
+        self.notifier
+            .notify_with_custom_event_id(event_id(EventKind::RolloutReady))
+            .map_err(|e| TransportError::new("remote rollout notify", e))?;
+        Ok(())
+    }
+}
+
+/// Remote actors → the learner's services.
+struct UpLink<'a> {
+    opts: &'a LearnerBridgeOptions,
+    key: RunKey,
+    stats: Arc<BridgeStats>,
+    remotes: Arc<Mutex<Remotes>>,
+    resend: Arc<AtomicBool>,
+    /// By (actor id, the process's own node id).
+    proxies: HashMap<(u32, u128), Proxy>,
+}
+
+impl<'a> UpLink<'a> {
+    fn new(
+        opts: &'a LearnerBridgeOptions,
+        key: RunKey,
+        stats: Arc<BridgeStats>,
+        remotes: Arc<Mutex<Remotes>>,
+        resend: Arc<AtomicBool>,
+    ) -> Result<Self, RemoteError> {
+        Ok(Self {
+            opts,
+            key,
+            stats,
+            remotes,
+            resend,
+            proxies: HashMap::new(),
+        })
+    }
+
+    fn run(mut self, frames: mpsc::Receiver<Up>) {
+        while let Ok(message) = frames.recv() {
+            match message {
+                Up::Stop => break,
+                Up::Frame { key, bytes } => {
+                    BridgeStats::add(&self.stats.bytes, bytes.len() as u64);
+                    if let Err(reason) = self.forward(&key, &bytes) {
+                        BridgeStats::add(&self.stats.discarded, 1);
+                        warn!(
+                            key,
+                            bytes = bytes.len(),
+                            "discarded a network message: {reason}"
+                        );
+                    }
+                }
+                Up::Liveliness { key, alive } => self.liveliness(&key, alive),
+            }
+        }
+    }
+
+    fn liveliness(&mut self, key: &str, alive: bool) {
+        let Some((actor_id, remote)) = keys::parse_actor_alive(key) else {
+            return;
+        };
+        if alive {
+            debug!(actor = actor_id, "remote actor process reachable");
+            return;
+        }
+        if let Some(proxy) = self.proxies.remove(&(actor_id, remote)) {
+            self.remotes
+                .lock()
+                .expect("remotes")
+                .by_proxy
+                .remove(&proxy.node_id());
+            warn!(
+                actor = actor_id,
+                "remote actor unreachable (its process ended, or its link is lost); the learner sees it as a dead actor"
+            );
+        }
+    }
+
+    /// Checks one frame and hands what it carries to the learner; the error says why not.
+    fn forward(&mut self, key: &str, bytes: &[u8]) -> Result<(), String> {
+        let key_actor = keys::parse_up(key).ok_or("not an actor's key")?;
+        let frame = self.key.decode(bytes).map_err(|e| e.to_string())?;
+        if frame.actor_id != key_actor {
+            return Err(format!(
+                "the frame is actor {}'s, its key actor {key_actor}'s",
+                frame.actor_id
+            ));
+        }
+        if frame.actor_id as usize >= self.opts.actors {
+            return Err(format!(
+                "actor id {} is beyond the run's {} actors (ids 0..{})",
+                frame.actor_id, self.opts.actors, self.opts.actors
+            ));
+        }
+        match frame.kind {
+            Kind::Control => self.control(frame.actor_id, frame.body),
+            Kind::Rollout => self.rollout(frame.actor_id, frame.body),
+            Kind::Weights | Kind::Restore => Err("a learner's message, sent to the learner".into()),
+        }
+    }
+
+    fn control(&mut self, actor_id: u32, body: &[u8]) -> Result<(), String> {
+        let mut message = ActorMessage::decode(body).map_err(|e| e.to_string())?;
+        let proxy_id = match &mut message {
+            ActorMessage::Hello(hello) => {
+                if hello.actor_id != actor_id {
+                    return Err(format!(
+                        "a hello of actor {} from actor {actor_id}",
+                        hello.actor_id
+                    ));
+                }
+                let remote = hello.node_id;
+                if !self.proxies.contains_key(&(actor_id, remote)) {
+                    let proxy = Proxy::new(self.opts, actor_id).map_err(|e| e.to_string())?;
+                    info!(
+                        actor = actor_id,
+                        pid = hello.pid,
+                        "remote actor says hello (pid on its host)"
+                    );
+                    self.remotes
+                        .lock()
+                        .expect("remotes")
+                        .by_proxy
+                        .insert(proxy.node_id(), (actor_id, remote));
+                    self.proxies.insert((actor_id, remote), proxy);
+                }
+                let proxy = &self.proxies[&(actor_id, remote)];
+                hello.node_id = proxy.node_id();
+                // Its pid is another host's: the learner must never signal it.
+                hello.pid_namespace = 0;
+                // Weights published before the proxy existed name nobody of its: send again.
+                self.resend.store(true, Ordering::Relaxed);
+                hello.node_id
+            }
+            ActorMessage::Snapshot { node_id, .. } => {
+                let proxy = self
+                    .proxies
+                    .get(&(actor_id, *node_id))
+                    .ok_or("a snapshot from a process that said no hello")?;
+                *node_id = proxy.node_id();
+                *node_id
+            }
+            ActorMessage::Goodbye { .. } => self
+                .proxies
+                .iter()
+                .find(|((id, _), _)| *id == actor_id)
+                .map(|(_, proxy)| proxy.node_id())
+                .ok_or("a goodbye from an actor that said no hello")?,
+        };
+        let bytes = message.encode().map_err(|e| e.to_string())?;
+        let proxy = self
+            .proxies
+            .values()
+            .find(|p| p.node_id() == proxy_id && p.actor_id == actor_id)
+            .expect("found above");
+        proxy.send_control(&bytes).map_err(|e| e.to_string())
+    }
+
+    fn rollout(&mut self, actor_id: u32, body: &[u8]) -> Result<(), String> {
+        let (mut header, payload) =
+            decode_rollout_header(body).ok_or("a truncated rollout header")?;
+        if payload.len() % 4 != 0 {
+            return Err(format!(
+                "a payload of {} bytes is not whole floats",
+                payload.len()
+            ));
+        }
+        let proxy = self
+            .proxies
+            .get_mut(&(actor_id, header.node_id))
+            .ok_or("a batch from a process that said no hello")?;
+        header.node_id = proxy.node_id();
+        proxy
+            .send_rollout(header, payload)
+            .map_err(|e| e.to_string())?;
+        BridgeStats::add(&self.stats.batches, 1);
+        Ok(())
+    }
+}
+
+/// The learner's weights and restore messages → the remote actors.
+fn down_link(
+    opts: &LearnerBridgeOptions,
+    key: &RunKey,
+    session: &zenoh::Session,
+    stop: &AtomicBool,
+    remotes: &Mutex<Remotes>,
+    resend: &AtomicBool,
+) -> Result<(), RemoteError> {
+    let names = &opts.names;
+    let node = learner_process_node(&opts.iceoryx, "ppo-remote-bridge")?;
+    let services = RunServices::open(&node, names, 0)?;
+    let weights = services
+        .weights
+        .subscriber_builder()
+        .buffer_size(2)
+        .create()
+        .map_err(|e| TransportError::new("bridge weights subscriber", e))?;
+    let listener = services
+        .to_actors
+        .listener_builder()
+        .create()
+        .map_err(|e| TransportError::new("bridge to-actors listener", e))?;
+    let mut restore_services = Vec::new();
+    let mut restores = Vec::new();
+    for id in 0..opts.actors as u32 {
+        let name = names.restore(id);
+        let service = node
+            .service_builder(&service_name(&name)?)
+            .publish_subscribe::<[u8]>()
+            .open()
+            .map_err(|e| TransportError::new(&name, e))?;
+        restores.push(
+            service
+                .subscriber_builder()
+                .buffer_size(1)
+                .create()
+                .map_err(|e| TransportError::new(&name, e))?,
+        );
+        restore_services.push(service);
+    }
+    let publisher = session
+        .declare_publisher(keys::weights(names))
+        .congestion_control(CongestionControl::Block)
+        .wait()
+        .map_err(|e| zenoh_error("weights publisher", e))?;
+    let mut latest: Option<(WeightsHeader, Vec<f32>)> = None;
+    while !stop.load(Ordering::Relaxed) {
+        listener
+            .timed_wait(|_| {}, Duration::from_millis(100))
+            .map_err(|e| TransportError::new("bridge to-actors wait", e))?;
+        let mut fresh = false;
+        loop {
+            match weights.receive() {
+                Ok(Some(sample)) => {
+                    latest = Some((*sample.user_header(), sample.payload().to_vec()));
+                    fresh = true;
+                }
+                Ok(None) => break,
+                Err(e) => {
+                    warn!("bridge weights receive: {e:?}");
+                    break;
+                }
+            }
+        }
+        if resend.swap(false, Ordering::Relaxed) || fresh {
+            if let Some((header, payload)) = &latest {
+                let mut header = *header;
+                let remotes = remotes.lock().expect("remotes");
+                for node in header.admitted_nodes.iter_mut() {
+                    if let Some(remote) = remotes.remote_of(*node) {
+                        *node = remote;
+                    }
+                }
+                drop(remotes);
+                let frame = key.encode(
+                    Kind::Weights,
+                    u32::MAX,
+                    &[&encode_weights_header(&header), &floats_to_bytes(payload)],
+                );
+                publisher
+                    .put(frame)
+                    .wait()
+                    .map_err(|e| zenoh_error("weights put", e))?;
+            }
+        }
+        for (id, restore) in restores.iter().enumerate() {
+            while let Ok(Some(sample)) = restore.receive() {
+                let Ok(mut message) = RestoreMessage::decode(sample.payload()) else {
+                    continue;
+                };
+                let Some(remote) = remotes.lock().expect("remotes").remote_of(message.node_id)
+                else {
+                    // A local actor's.
+                    continue;
+                };
+                message.node_id = remote;
+                let bytes = message.encode()?;
+                let frame = key.encode(Kind::Restore, id as u32, &[&bytes]);
+                session
+                    .put(keys::restore(names, id as u32), frame)
+                    .congestion_control(CongestionControl::Block)
+                    .wait()
+                    .map_err(|e| zenoh_error("restore put", e))?;
+            }
+        }
+    }
+    Ok(())
+}
+
+/// A node of the learner process: signals are tokio's there, so iceoryx2 installs no handler.
+fn learner_process_node(config: &Config, name: &str) -> Result<Node<Ipc>, TransportError> {
+    let node_name = NodeName::new(name).map_err(|e| TransportError::new(name, e))?;
+    NodeBuilder::new()
+        .name(&node_name)
+        .config(config)
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<Ipc>()
+        .map_err(|e| TransportError::new(format!("node {name}"), e))
+}

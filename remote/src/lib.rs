@@ -1,0 +1,161 @@
+//! Actors on other hosts: the run's iceoryx2 channels carried over zenoh (TCP), authenticated.
+//!
+//! Neither the learner nor the actor loop knows about the network. Each side runs a bridge:
+//!
+//! - [`learner_side::LearnerBridge`], in the learner process (`--listen`): for every remote actor
+//!   process it holds a *proxy* iceoryx2 node in the learner's run, publishes that actor's control
+//!   messages and batches into the run's services from it (the learner reads them as a local
+//!   actor's), and forwards the weights and restore messages to the network. When the remote
+//!   process's zenoh liveliness token goes (it died, its host died, its link is cut past the
+//!   lease), the proxy node goes, and the learner sees what it sees when a local actor dies.
+//! - [`actor_side::ActorBridge`], in a remote actor process (`--connect`): it plays the learner
+//!   in a private iceoryx2 domain of its own (the services, and a node of the learner's name
+//!   while the real learner is reachable), so the actor loop runs unchanged.
+//!
+//! The learner's view of a batch does not depend on how it came; local actors stay zero-copy.
+//! Node ids are the one thing rewritten at the boundary: the learner knows a remote actor by its
+//! proxy's node id, the actor itself by its own.
+//!
+//! May depend on: `protocol`, iceoryx2, zenoh. Never on `actor` or `learner`.
+
+pub mod actor_side;
+pub mod codec;
+pub mod frame;
+pub mod keys;
+pub mod learner_side;
+
+use std::path::Path;
+use std::sync::atomic::{AtomicU64, Ordering};
+use thiserror::Error;
+
+#[derive(Debug, Error)]
+pub enum RemoteError {
+    #[error("key file {path}: {detail}")]
+    KeyFile { path: String, detail: String },
+    #[error("remote actors: {0}")]
+    Config(String),
+    #[error("zenoh: {0}")]
+    Zenoh(String),
+    #[error(transparent)]
+    Transport(#[from] protocol::transport::TransportError),
+    #[error("remote actors: {0}")]
+    Protocol(#[from] protocol::ProtocolError),
+}
+
+pub(crate) fn zenoh_error(what: &str, e: impl std::fmt::Display) -> RemoteError {
+    RemoteError::Zenoh(format!("{what}: {e}"))
+}
+
+/// The shortest secret accepted.
+pub const MIN_KEY_BYTES: usize = 16;
+
+/// The run's shared secret: the key file's bytes, trailing whitespace removed. The file must be
+/// readable by its owner only (as ssh asks of private keys) and hold at least
+/// [`MIN_KEY_BYTES`].
+pub fn read_key_file(path: &Path) -> Result<Vec<u8>, RemoteError> {
+    use std::os::unix::fs::PermissionsExt;
+    let error = |detail: String| RemoteError::KeyFile {
+        path: path.display().to_string(),
+        detail,
+    };
+    let metadata = std::fs::metadata(path).map_err(|e| error(e.to_string()))?;
+    let mode = metadata.permissions().mode();
+    if mode & 0o077 != 0 {
+        return Err(error(format!(
+            "mode {:o} lets other users read it; `chmod 600` it",
+            mode & 0o777
+        )));
+    }
+    let mut secret = std::fs::read(path).map_err(|e| error(e.to_string()))?;
+    while secret.last().is_some_and(u8::is_ascii_whitespace) {
+        secret.pop();
+    }
+    if secret.len() < MIN_KEY_BYTES {
+        return Err(error(format!(
+            "{} bytes; a key needs at least {MIN_KEY_BYTES} (the learner writes a fresh one of 64 hex digits when the file does not exist)",
+            secret.len()
+        )));
+    }
+    Ok(secret)
+}
+
+/// Writes a fresh key (32 random bytes as 64 hex digits) to `path`, mode 0600; fails if the file
+/// exists.
+pub fn create_key_file(path: &Path) -> Result<(), RemoteError> {
+    use std::io::{Read, Write};
+    use std::os::unix::fs::OpenOptionsExt;
+    let error = |e: std::io::Error| RemoteError::KeyFile {
+        path: path.display().to_string(),
+        detail: e.to_string(),
+    };
+    let mut random = [0u8; 32];
+    std::fs::File::open("/dev/urandom")
+        .and_then(|mut f| f.read_exact(&mut random))
+        .map_err(error)?;
+    let hex: String = random.iter().map(|b| format!("{b:02x}")).collect();
+    let mut file = std::fs::OpenOptions::new()
+        .write(true)
+        .create_new(true)
+        .mode(0o600)
+        .open(path)
+        .map_err(error)?;
+    writeln!(file, "{hex}").map_err(error)
+}
+
+/// What crossed the network, for the logs and metrics.
+#[derive(Debug, Default)]
+pub struct BridgeStats {
+    /// Rollout batches received from remote actors and handed to the learner.
+    pub batches: AtomicU64,
+    /// Frames discarded: unauthenticated, of another run or version, malformed or oversized.
+    pub discarded: AtomicU64,
+    /// Bytes of the frames received.
+    pub bytes: AtomicU64,
+}
+
+impl BridgeStats {
+    pub fn batches(&self) -> u64 {
+        self.batches.load(Ordering::Relaxed)
+    }
+    pub fn discarded(&self) -> u64 {
+        self.discarded.load(Ordering::Relaxed)
+    }
+    fn add(counter: &AtomicU64, n: u64) {
+        counter.fetch_add(n, Ordering::Relaxed);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::os::unix::fs::PermissionsExt;
+
+    /// Invariant: a created key reads back; a key file others can read, or a short one, is
+    /// refused with the reason and the path, never the key.
+    #[test]
+    fn key_files_are_checked() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("run.key");
+        create_key_file(&path).unwrap();
+        let key = read_key_file(&path).unwrap();
+        assert_eq!(key.len(), 64);
+        assert!(
+            create_key_file(&path).is_err(),
+            "an existing key is never overwritten"
+        );
+
+        std::fs::set_permissions(&path, std::fs::Permissions::from_mode(0o644)).unwrap();
+        let err = read_key_file(&path).unwrap_err().to_string();
+        assert!(
+            err.contains("chmod 600") && err.contains("run.key"),
+            "{err}"
+        );
+        assert!(!err.contains(std::str::from_utf8(&key).unwrap()), "{err}");
+
+        let short = dir.path().join("short.key");
+        std::fs::write(&short, "abc\n").unwrap();
+        std::fs::set_permissions(&short, std::fs::Permissions::from_mode(0o600)).unwrap();
+        let err = read_key_file(&short).unwrap_err().to_string();
+        assert!(err.contains("3 bytes"), "{err}");
+    }
+}
