@@ -174,6 +174,9 @@ fn run_remote(
                     "the learner is unreachable; waiting {:.0} s for it to come back",
                     opts.connect_timeout.as_secs_f64()
                 );
+                if let Some(failure) = bridge.failure() {
+                    return Err(format!("the bridge to the learner failed: {failure}"));
+                }
                 if !bridge.wait_for_learner(opts.connect_timeout) {
                     return Ok(ActorExit::LearnerGone);
                 }

@@ -455,10 +455,9 @@ fn wait_for_weights(
             })
             .map_err(|e| TransportError::new("waitset wait", e))?;
         drained.map_err(|e| TransportError::new("to-actors listener", e))?;
-        if matches!(
-            result,
-            WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt
-        ) {
+        // SIGTERM and SIGINT end the actor; any other signal (SIGCONT after a SIGSTOP) only
+        // interrupted the wait.
+        if matches!(result, WaitSetRunResult::TerminationRequest) {
             return Ok(Next::Exit(ActorExit::Signal));
         }
         if tick && !learner.is_some_and(|id| transport::node_alive(config, &id)) {

@@ -30,6 +30,8 @@ pub struct ActorBridgeOptions {
 enum Down {
     Frame(Vec<u8>),
     Learner(bool),
+    /// The other bridge thread ended with this error: the learner counts as gone for good.
+    Failed,
     Stop,
 }
 
@@ -40,8 +42,10 @@ pub struct ActorBridge {
     down: mpsc::Sender<Down>,
     learner_alive: Arc<AtomicBool>,
     learner_seen: Arc<(std::sync::Mutex<bool>, std::sync::Condvar)>,
+    failure: Arc<std::sync::Mutex<Option<String>>>,
     threads: Vec<JoinHandle<()>>,
     _subscribers: Vec<zenoh::pubsub::Subscriber<()>>,
+    _waiting: zenoh::liveliness::LivelinessToken,
     session: zenoh::Session,
     // Last: the services outlive every port of the bridge and of the actor.
     _services: RunServices,
@@ -94,25 +98,34 @@ impl ActorBridge {
                 .wait()
                 .map_err(|e| zenoh_error("liveliness subscriber", e))?,
         );
+        let waiting = session
+            .liveliness()
+            .declare_token(keys::actor_waiting(&opts.names, opts.actor_id))
+            .wait()
+            .map_err(|e| zenoh_error("liveliness token", e))?;
         let stats = Arc::new(BridgeStats::default());
         let stop = Arc::new(AtomicBool::new(false));
         let learner_alive = Arc::new(AtomicBool::new(false));
         let learner_seen = Arc::new((std::sync::Mutex::new(false), std::sync::Condvar::new()));
+        let failure = Arc::new(std::sync::Mutex::new(None));
         let opts = Arc::new(opts);
         let mut threads = Vec::new();
         {
             let (opts, key, config, stats) =
                 (opts.clone(), key.clone(), config.clone(), stats.clone());
             let (alive, seen) = (learner_alive.clone(), learner_seen.clone());
-            threads.push(spawn("remote-down", move || {
+            threads.push(spawn("remote-down", failure.clone(), None, move || {
                 down_link(&opts, &key, &config, &stats, down_rx, &alive, &seen)
             })?);
         }
         {
             let (session, stop, config) = (session.clone(), stop.clone(), config.clone());
-            threads.push(spawn("remote-up", move || {
-                up_link(&opts, &key, &config, &session, &stop)
-            })?);
+            threads.push(spawn(
+                "remote-up",
+                failure.clone(),
+                Some(down.clone()),
+                move || up_link(&opts, &key, &config, &session, &stop),
+            )?);
         }
         let bridge = Self {
             stats,
@@ -120,8 +133,10 @@ impl ActorBridge {
             down,
             learner_alive,
             learner_seen,
+            failure,
             threads,
             _subscribers: subscribers,
+            _waiting: waiting,
             session,
             _services: services,
             _node: node,
@@ -135,12 +150,21 @@ impl ActorBridge {
         Ok(bridge)
     }
 
-    /// Waits until the learner is reachable (at once if it is); false after `timeout`.
+    /// Why the bridge stopped working, if it did (then the learner never comes back).
+    pub fn failure(&self) -> Option<String> {
+        self.failure.lock().expect("failure").clone()
+    }
+
+    /// Waits until the learner is reachable (at once if it is); false after `timeout`, or at
+    /// once when the bridge failed.
     pub fn wait_for_learner(&self, timeout: Duration) -> bool {
         let (seen, changed) = &*self.learner_seen;
         let deadline = Instant::now() + timeout;
         let mut reachable = seen.lock().expect("learner state");
         while !*reachable {
+            if self.failure().is_some() {
+                return false;
+            }
             let left = deadline.saturating_duration_since(Instant::now());
             if left.is_zero() {
                 return false;
@@ -173,8 +197,12 @@ impl Drop for ActorBridge {
     }
 }
 
+/// A bridge thread. An error it ends with is logged and kept in `failure`, and `tell` (the
+/// down thread's channel) hears of it, so that the actor sees the learner gone for good.
 fn spawn(
     name: &str,
+    failure: Arc<std::sync::Mutex<Option<String>>>,
+    tell: Option<mpsc::Sender<Down>>,
     body: impl FnOnce() -> Result<(), RemoteError> + Send + 'static,
 ) -> Result<JoinHandle<()>, RemoteError> {
     let thread_name = name.to_owned();
@@ -183,6 +211,10 @@ fn spawn(
         .spawn(move || {
             if let Err(e) = body() {
                 tracing::error!(thread = thread_name, "remote bridge stopped: {e}");
+                *failure.lock().expect("failure") = Some(e.to_string());
+                if let Some(down) = tell {
+                    let _ = down.send(Down::Failed);
+                }
             }
         })
         .map_err(|e| RemoteError::Config(format!("cannot start the {name} thread: {e}")))
@@ -230,9 +262,17 @@ fn down_link(
         .map_err(|e| TransportError::new("bridge to-actors notifier", e))?;
     // A node of the learner's name while the learner is reachable: the actor's liveness check.
     let mut presence: Option<Node<Ipc>> = None;
+    let mut discards = crate::learner_side::DiscardLog::default();
     while let Ok(message) = frames.recv() {
         match message {
             Down::Stop => break,
+            Down::Failed => {
+                alive.store(false, Ordering::Relaxed);
+                presence = None;
+                let (state, changed) = seen;
+                *state.lock().expect("learner state") = false;
+                changed.notify_all();
+            }
             Down::Learner(reachable) => {
                 alive.store(reachable, Ordering::Relaxed);
                 if reachable && presence.is_none() {
@@ -286,10 +326,7 @@ fn down_link(
                 };
                 if let Err(reason) = delivered {
                     BridgeStats::add(&stats.discarded, 1);
-                    warn!(
-                        actor = opts.actor_id,
-                        "discarded a network message: {reason}"
-                    );
+                    discards.log("from the learner", bytes.len(), &reason);
                 }
             }
         }
@@ -333,9 +370,7 @@ fn up_link(
         .map_err(|e| zenoh_error("publisher", e))?;
     let mut token: Option<(u128, zenoh::liveliness::LivelinessToken)> = None;
     while !stop.load(Ordering::Relaxed) {
-        listener
-            .timed_wait(|_| {}, Duration::from_millis(100))
-            .map_err(|e| TransportError::new("bridge to-learner wait", e))?;
+        crate::wait_for_event(&listener, "bridge to-learner wait")?;
         while let Ok(Some(sample)) = control.receive() {
             if let Ok(ActorMessage::Hello(hello)) = ActorMessage::decode(sample.payload()) {
                 if token

@@ -35,6 +35,21 @@ pub fn actor_alive(names: &RunNames, actor_id: u32, node_id: u128) -> String {
     )
 }
 
+/// A remote actor's bridge, from its start: lets a learner log an actor of another run that
+/// connected to its endpoint (such an actor never sends a frame, as no learner of its run answers).
+pub fn actor_waiting(names: &RunNames, actor_id: u32) -> String {
+    format!("ppo/{}/waiting/{actor_id}", names.run_id())
+}
+
+pub const ANY_WAITING: &str = "ppo/*/waiting/*";
+
+/// The run id and actor id of an [`actor_waiting`] key.
+pub fn parse_waiting(key: &str) -> Option<(&str, u32)> {
+    let mut parts = key.split('/');
+    let (_, run, _, actor) = (parts.next()?, parts.next()?, parts.next()?, parts.next()?);
+    Some((run, actor.parse().ok()?))
+}
+
 pub fn any_actor_alive(names: &RunNames) -> String {
     format!("ppo/{}/alive/actor/*/*", names.run_id())
 }
@@ -74,9 +89,11 @@ pub fn session_config(listen: &[String], connect: &[String]) -> Result<zenoh::Co
     set("connect/timeout_ms", "-1".into())?;
     set("connect/exit_on_failure", "false".into())?;
     set("transport/link/tx/lease", LEASE_MS.to_string())?;
+    // Above the frame limit, so an oversized message still reaches the bridge to be counted;
+    // beyond this zenoh drops it itself.
     set(
         "transport/link/rx/max_message_size",
-        crate::frame::MAX_FRAME_BYTES.to_string(),
+        (2 * crate::frame::MAX_FRAME_BYTES).to_string(),
     )?;
     Ok(config)
 }
@@ -97,6 +114,7 @@ mod tests {
             Some((3, 0xabc << 90))
         );
         assert_eq!(parse_up("ppo/run-a/up/x"), None);
+        assert_eq!(parse_waiting(&actor_waiting(&names, 4)), Some(("run-a", 4)));
     }
 
     /// Invariant: the session settings are accepted by zenoh's own config parser.

@@ -48,6 +48,7 @@ impl Remotes {
 enum Up {
     Frame { key: String, bytes: Vec<u8> },
     Liveliness { key: String, alive: bool },
+    Waiting { key: String },
     Stop,
 }
 
@@ -61,6 +62,7 @@ pub struct LearnerBridge {
     _token: zenoh::liveliness::LivelinessToken,
     _frames: zenoh::pubsub::Subscriber<()>,
     _liveliness: zenoh::pubsub::Subscriber<()>,
+    _waiting: zenoh::pubsub::Subscriber<()>,
     session: zenoh::Session,
 }
 
@@ -92,6 +94,20 @@ impl LearnerBridge {
                     key: sample.key_expr().as_str().to_owned(),
                     alive: sample.kind() == SampleKind::Put,
                 });
+            })
+            .wait()
+            .map_err(|e| zenoh_error("liveliness subscriber", e))?;
+        let waiting_tx = up.clone();
+        let waiting = session
+            .liveliness()
+            .declare_subscriber(keys::ANY_WAITING)
+            .history(true)
+            .callback(move |sample| {
+                if sample.kind() == SampleKind::Put {
+                    let _ = waiting_tx.send(Up::Waiting {
+                        key: sample.key_expr().as_str().to_owned(),
+                    });
+                }
             })
             .wait()
             .map_err(|e| zenoh_error("liveliness subscriber", e))?;
@@ -134,6 +150,7 @@ impl LearnerBridge {
             _token: token,
             _frames: frames,
             _liveliness: liveliness,
+            _waiting: waiting,
             session,
         })
     }
@@ -280,6 +297,37 @@ struct UpLink<'a> {
     resend: Arc<AtomicBool>,
     /// By (actor id, the process's own node id).
     proxies: HashMap<(u32, u128), Proxy>,
+    discards: DiscardLog,
+}
+
+/// Logs a discarded message, but one sender repeating the same fault (an actor with a wrong
+/// key repeats its hello twice a second) at most every [`DiscardLog::EVERY`], with the count.
+#[derive(Default)]
+pub(crate) struct DiscardLog {
+    /// (sender key, reason) → (when last logged, discards since).
+    seen: HashMap<(String, String), (std::time::Instant, u64)>,
+}
+
+impl DiscardLog {
+    const EVERY: Duration = Duration::from_secs(10);
+
+    pub(crate) fn log(&mut self, key: &str, bytes: usize, reason: &str) {
+        let now = std::time::Instant::now();
+        let entry = self
+            .seen
+            .entry((key.to_owned(), reason.to_owned()))
+            .or_insert((now - Self::EVERY, 0));
+        entry.1 += 1;
+        if now.duration_since(entry.0) >= Self::EVERY {
+            warn!(
+                key,
+                bytes,
+                repeats = entry.1,
+                "discarded a network message: {reason}"
+            );
+            *entry = (now, 0);
+        }
+    }
 }
 
 impl<'a> UpLink<'a> {
@@ -297,6 +345,7 @@ impl<'a> UpLink<'a> {
             remotes,
             resend,
             proxies: HashMap::new(),
+            discards: DiscardLog::default(),
         })
     }
 
@@ -308,14 +357,22 @@ impl<'a> UpLink<'a> {
                     BridgeStats::add(&self.stats.bytes, bytes.len() as u64);
                     if let Err(reason) = self.forward(&key, &bytes) {
                         BridgeStats::add(&self.stats.discarded, 1);
-                        warn!(
-                            key,
-                            bytes = bytes.len(),
-                            "discarded a network message: {reason}"
-                        );
+                        self.discards.log(&key, bytes.len(), &reason);
                     }
                 }
                 Up::Liveliness { key, alive } => self.liveliness(&key, alive),
+                Up::Waiting { key } => match keys::parse_waiting(&key) {
+                    Some((run, actor)) if run != self.opts.names.run_id() => {
+                        BridgeStats::add(&self.stats.discarded, 1);
+                        warn!(
+                            actor,
+                            other_run = run,
+                            "refused a remote actor of another run: it connected to this learner's endpoint, and nothing of it is read"
+                        );
+                    }
+                    Some((_, actor)) => debug!(actor, "a remote actor of this run connected"),
+                    None => {}
+                },
             }
         }
     }
@@ -491,9 +548,7 @@ fn down_link(
         .map_err(|e| zenoh_error("weights publisher", e))?;
     let mut latest: Option<(WeightsHeader, Vec<f32>)> = None;
     while !stop.load(Ordering::Relaxed) {
-        listener
-            .timed_wait(|_| {}, Duration::from_millis(100))
-            .map_err(|e| TransportError::new("bridge to-actors wait", e))?;
+        crate::wait_for_event(&listener, "bridge to-actors wait")?;
         let mut fresh = false;
         loop {
             match weights.receive() {

@@ -46,6 +46,20 @@ pub(crate) fn zenoh_error(what: &str, e: impl std::fmt::Display) -> RemoteError 
     RemoteError::Zenoh(format!("{what}: {e}"))
 }
 
+/// Waits up to 100 ms for an event on `listener` (the bridge threads check their stop flag
+/// between waits). A signal arriving meanwhile (SIGSTOP/SIGCONT, SIGTERM for the main thread)
+/// only ends the wait early.
+pub(crate) fn wait_for_event(
+    listener: &protocol::transport::EventListener,
+    what: &str,
+) -> Result<(), protocol::transport::TransportError> {
+    use iceoryx2::port::listener::ListenerWaitError;
+    match listener.timed_wait(|_| {}, std::time::Duration::from_millis(100)) {
+        Ok(_) | Err(ListenerWaitError::InterruptSignal) => Ok(()),
+        Err(e) => Err(protocol::transport::TransportError::new(what, e)),
+    }
+}
+
 /// The shortest secret accepted.
 pub const MIN_KEY_BYTES: usize = 16;
 

@@ -53,8 +53,9 @@ impl Fleet {
 
     /// Actors started elsewhere that sent no batch of `version` within `timeout`: killed when
     /// they are on this host's PID namespace (their service manager restarts them and the
-    /// replacement is admitted once the node is seen dead), within the restart budget;
-    /// otherwise the run ends with the timeout, since nothing here can replace them.
+    /// replacement is admitted once the node is seen dead), within the restart budget. One
+    /// already gone keeps the run waiting for its replacement; one that never connected, or a
+    /// live one in another PID namespace (nothing here can stop it), ends the run.
     pub(super) fn kill_hung_external(
         &mut self,
         missing: &[u32],
@@ -67,6 +68,17 @@ impl Fleet {
         };
         for &id in missing {
             let Some(admitted) = self.connected.get(&id).copied() else {
+                // Gone (dead, or a remote link lost): its replacement, or the same process
+                // once its link is back, is admitted as the id's next incarnation.
+                if self.ever_admitted[id as usize] {
+                    warn!(
+                        actor = id,
+                        batch,
+                        "actor {id} is gone and no process has taken its place within {:.0} s; still waiting for one",
+                        timeout.as_secs_f64()
+                    );
+                    continue;
+                }
                 return Err(timed_out(format!(" (actor {id} never connected)")));
             };
             if !admitted.same_pid_namespace {

@@ -147,3 +147,131 @@ fn pendulum_learns_with_a_remote_actor() {
     assert_eq!(domain_files(&run_id), Vec::<String>::new());
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// What reaches the learner's endpoint without the run's key, from another run, or malformed
+/// never trains anything: each is discarded and logged with its reason, the run trains on with
+/// its admitted actors only, and the closing line counts the discards.
+///
+/// In order: a remote actor holding another key (its hellos fail authentication, as do, on its
+/// side, the learner's weights); a remote actor of another run (refused by name); raw messages
+/// from a zenoh session of the test (garbage, an oversized message, a correctly keyed frame with
+/// a malformed body); then the run's own remote actor, which is admitted and finishes the run.
+#[test]
+fn remote_actors_without_the_key_or_of_another_run_are_refused() {
+    use zenoh::Wait;
+    let run_id = run_id("refuse");
+    let dir = scratch_dir();
+    let run_dir = dir.join("run");
+    let key = dir.join("run.key");
+    let wrong_key = dir.join("wrong.key");
+    std::fs::write(&wrong_key, "another secret of sixteen bytes or more\n").unwrap();
+    std::fs::set_permissions(
+        &wrong_key,
+        std::os::unix::fs::PermissionsExt::from_mode(0o600),
+    )
+    .unwrap();
+    let endpoint = format!("tcp/127.0.0.1:{}", free_port());
+    let (run_dir_s, key_s) = (run_dir.to_str().unwrap(), key.to_str().unwrap());
+    let (learner, out, err) = spawn_logged(
+        &learner_bin(),
+        &learner_args(&run_id, run_dir_s, &endpoint, key_s, "20480"),
+        &dir,
+        "learner",
+    );
+    wait_for_line(&err, "listening for remote actors", Duration::from_secs(60));
+
+    let (_intruder, _, _) = spawn_logged(
+        &actor_bin(),
+        &remote_actor_args(&run_id, &endpoint, wrong_key.to_str().unwrap()),
+        &dir,
+        "intruder",
+    );
+    wait_for_line(&err, "authentication failed", Duration::from_secs(60));
+
+    let other_run = format!("{run_id}-other");
+    let mut other_args = remote_actor_args(&other_run, &endpoint, key_s);
+    other_args.extend(["--connect-timeout-s", "2"]);
+    let (other, other_out, other_err) = spawn_logged(&actor_bin(), &other_args, &dir, "other-run");
+    wait_for_line(
+        &err,
+        "refused a remote actor of another run",
+        Duration::from_secs(60),
+    );
+    let other = wait_with_timeout(other, Duration::from_secs(60), &other_out, &other_err);
+    assert!(
+        !other.status.success(),
+        "the other run's actor found no learner, and says so"
+    );
+    assert!(
+        other.stderr.contains("no learner of this run answered"),
+        "{}",
+        other.stderr
+    );
+
+    let session =
+        zenoh::open(remote::keys::session_config(&[], std::slice::from_ref(&endpoint)).unwrap())
+            .wait()
+            .unwrap();
+    let up = format!("ppo/{run_id}/up/1");
+    let secret = std::fs::read(&key).unwrap();
+    let run_key = remote::frame::RunKey::derive(secret.trim_ascii_end(), &run_id);
+    let keyed_garbage = run_key.encode(remote::frame::Kind::Control, 1, &[b"not bincode"]);
+    let oversized = vec![7u8; remote::frame::MAX_FRAME_BYTES + 1];
+    for message in [vec![b'x'; 80], oversized, keyed_garbage] {
+        session
+            .put(&up, message)
+            .congestion_control(zenoh::qos::CongestionControl::Block)
+            .wait()
+            .unwrap();
+    }
+    wait_for_line(&err, "malformed control message", Duration::from_secs(60));
+    let text = std::fs::read_to_string(&err).unwrap();
+    assert!(
+        text.contains("larger than the"),
+        "the oversized message is named:\n{text}"
+    );
+    assert!(
+        text.contains("no PPOZ magic"),
+        "the garbage is named:\n{text}"
+    );
+    session.close().wait().unwrap();
+
+    let (actor, actor_out, actor_err) = spawn_logged(
+        &actor_bin(),
+        &remote_actor_args(&run_id, &endpoint, key_s),
+        &dir,
+        "remote",
+    );
+    let learner = wait_with_timeout(learner, Duration::from_secs(300), &out, &err);
+    let stderr = &learner.stderr;
+    assert!(learner.status.success(), "learner failed:\n{stderr}");
+    let actor = wait_with_timeout(actor, Duration::from_secs(60), &actor_out, &actor_err);
+    assert!(
+        actor.status.success(),
+        "remote actor failed:\n{}",
+        actor.stderr
+    );
+    // The intruder said hello many times; only the two actors of the run were ever admitted.
+    assert_eq!(stderr.matches("actor admitted").count(), 2, "{stderr}");
+    assert_eq!(read_metrics(&run_dir).len(), 10);
+    let discarded: u64 = stderr
+        .lines()
+        .find_map(|l| l.split(" batches received over the network, ").nth(1))
+        .and_then(|rest| rest.split_whitespace().next()?.parse().ok())
+        .unwrap_or_else(|| panic!("no closing bridge line:\n{stderr}"));
+    assert!(discarded >= 5, "{discarded} discards counted:\n{stderr}");
+    assert!(
+        !stderr.contains(
+            secret
+                .trim_ascii_end()
+                .iter()
+                .map(|&b| b as char)
+                .collect::<String>()
+                .as_str()
+        ),
+        "the key was logged"
+    );
+    drop(_intruder);
+    assert_no_leftovers(&run_id);
+    let _ = std::fs::remove_dir_all(&dir);
+}
