@@ -88,6 +88,12 @@ pub fn session_config(listen: &[String], connect: &[String]) -> Result<zenoh::Co
     // A remote actor started before its learner keeps trying; so does one whose learner restarted.
     set("connect/timeout_ms", "-1".into())?;
     set("connect/exit_on_failure", "false".into())?;
+    // Retry soon (zenoh waits 1 s, then up to 4 s): an actor started with its learner joins at
+    // once, and a restarted learner is found within a second.
+    set(
+        "connect/retry",
+        "{ period_init_ms: 100, period_max_ms: 1000, period_increase_factor: 2 }".into(),
+    )?;
     set("transport/link/tx/lease", LEASE_MS.to_string())?;
     // Above the frame limit, so an oversized message still reaches the bridge to be counted;
     // beyond this zenoh drops it itself.

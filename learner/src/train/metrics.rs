@@ -30,17 +30,27 @@ pub struct IterationMetrics {
     pub actor_restarts: u64,
     /// The process behind each trained batch, in actor order.
     pub actor_pids: Vec<u32>,
+    /// With remote actors: batches received over the network, and network messages discarded
+    /// (unauthenticated, of another run, malformed, oversized), both since the start.
+    pub remote: Option<RemoteCounts>,
     /// The evaluation of the version this iteration trained, when one was due.
     pub eval: Option<crate::train::evaluation::EvalSummary>,
     /// Seconds that evaluation ran (on its own thread); logged, not in `metrics.jsonl`.
     pub eval_s: Option<f64>,
 }
 
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct RemoteCounts {
+    pub batches: u64,
+    pub discarded: u64,
+}
+
 /// One line of `metrics.jsonl`: the names it promises, in the order of the file (sorted, as
 /// earlier versions wrote them). A non-finite value is written as `null`. TRPO's own names are
 /// only in the lines of a TRPO run, so the PPO objectives' lines are as they were; the
 /// evaluation's names only in the lines of evaluated iterations, so runs that do not evaluate
-/// write the lines they wrote before evaluations existed.
+/// write the lines they wrote before evaluations existed; the remote actors' names only in the
+/// lines of a run that listens for them.
 #[derive(Serialize)]
 struct Line<'a> {
     #[serde(rename = "charts/episodes")]
@@ -116,6 +126,16 @@ struct Line<'a> {
     non_finite_steps: u64,
     #[serde(rename = "system/policy_lag")]
     policy_lag: f64,
+    #[serde(
+        rename = "system/remote_batches",
+        skip_serializing_if = "Option::is_none"
+    )]
+    remote_batches: Option<u64>,
+    #[serde(
+        rename = "system/remote_discarded",
+        skip_serializing_if = "Option::is_none"
+    )]
+    remote_discarded: Option<u64>,
     #[serde(rename = "system/update_s")]
     update_s: f64,
     #[serde(rename = "system/wall_s")]
@@ -156,6 +176,8 @@ impl IterationMetrics {
             collect_s: self.collect_s,
             non_finite_steps: self.non_finite_steps,
             policy_lag: self.policy_lag,
+            remote_batches: self.remote.map(|r| r.batches),
+            remote_discarded: self.remote.map(|r| r.discarded),
             update_s: self.update_s,
             wall_s: self.wall_s,
         }

@@ -166,6 +166,7 @@ pub fn train(
         run_dir,
         ctx,
         command_started,
+        remote: bridge.as_ref().map(|b| b.stats()),
     };
     let outcome = run.iterate(state, &mut fleet, &stop);
     // Whatever happened, stop the actors and reap them before the services go away; remote
@@ -239,6 +240,8 @@ struct Run {
     run_dir: PathBuf,
     /// The resolved config as written into every checkpoint.
     config_toml: String,
+    /// What the bridge to remote actors counted, when the run listens for them.
+    remote: Option<std::sync::Arc<remote::BridgeStats>>,
     settings: UpdateSettings,
     estimator: AdvantageEstimator,
     layout: ParamLayout,
@@ -514,6 +517,10 @@ impl Run {
             non_finite_steps: state.counters.non_finite_steps,
             actor_restarts: state.counters.restarts,
             actor_pids,
+            remote: self.remote.as_ref().map(|r| metrics::RemoteCounts {
+                batches: r.batches(),
+                discarded: r.discarded(),
+            }),
             eval: None,
             eval_s: None,
         })

@@ -143,6 +143,12 @@ fn pendulum_learns_with_a_remote_actor() {
         "{batches} remote batches for {} iterations",
         metrics.len()
     );
+    // metrics.jsonl counts them too (one per iteration, so the last line has all but none).
+    let counted = metrics.last().unwrap()["system/remote_batches"]
+        .as_u64()
+        .unwrap();
+    assert_eq!(counted as usize, metrics.len());
+    assert_eq!(metrics[0]["system/remote_discarded"], 0);
     assert_no_leftovers(&run_id);
     assert_eq!(domain_files(&run_id), Vec::<String>::new());
     let _ = std::fs::remove_dir_all(&dir);
@@ -253,7 +259,9 @@ fn remote_actors_without_the_key_or_of_another_run_are_refused() {
     );
     // The intruder said hello many times; only the two actors of the run were ever admitted.
     assert_eq!(stderr.matches("actor admitted").count(), 2, "{stderr}");
-    assert_eq!(read_metrics(&run_dir).len(), 10);
+    let metrics = read_metrics(&run_dir);
+    assert_eq!(metrics.len(), 10);
+    assert!(metrics[0]["system/remote_discarded"].as_u64().unwrap() >= 5);
     let discarded: u64 = stderr
         .lines()
         .find_map(|l| l.split(" batches received over the network, ").nth(1))

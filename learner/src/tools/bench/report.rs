@@ -75,10 +75,14 @@ pub struct TransportTiming {
     pub memcpy_us: f64,
     pub memcpy_gb_per_s: f64,
     pub publish_over_memcpy: f64,
+    /// A remote actor's batch: framed and authenticated, over zenoh (TCP on loopback),
+    /// verified and decoded back into floats.
+    pub zenoh_us: f64,
+    pub zenoh_over_publish: f64,
 }
 
 impl TransportTiming {
-    pub fn new(payload_bytes: usize, publish_us: f64, memcpy_us: f64) -> Self {
+    pub fn new(payload_bytes: usize, publish_us: f64, memcpy_us: f64, zenoh_us: f64) -> Self {
         Self {
             payload_bytes,
             publish_us,
@@ -86,6 +90,8 @@ impl TransportTiming {
             memcpy_us,
             memcpy_gb_per_s: payload_bytes as f64 / memcpy_us / 1e3,
             publish_over_memcpy: publish_us / memcpy_us,
+            zenoh_us,
+            zenoh_over_publish: zenoh_us / publish_us,
         }
     }
 }
@@ -116,6 +122,8 @@ pub struct UpdateTiming {
 pub struct TrainThroughput {
     pub env: EnvId,
     pub actors: usize,
+    /// Of the actors, those that joined over zenoh (TCP on loopback).
+    pub remote_actors: usize,
     pub envs_per_actor: usize,
     pub policy_lag: u64,
     pub iterations: u64,
@@ -129,7 +137,7 @@ pub struct TrainThroughput {
 
 impl TrainThroughput {
     pub fn new(
-        (env, actors, envs_per_actor, policy_lag): (EnvId, usize, usize, u64),
+        (env, actors, remote_actors, envs_per_actor, policy_lag): (EnvId, usize, usize, usize, u64),
         iterations: u64,
         global_step: u64,
         wall_s: f64,
@@ -138,6 +146,7 @@ impl TrainThroughput {
         Self {
             env,
             actors,
+            remote_actors,
             envs_per_actor,
             policy_lag,
             iterations,
@@ -331,13 +340,27 @@ impl BenchReport {
         };
         writeln!(
             f,
-            "Training: study preset, {} actor processes, {} iterations each, start-up and shutdown included",
-            first.actors, first.iterations
+            "Training: study preset, N actor processes (R of them remote), {} iterations each, start-up and shutdown included",
+            first.iterations
         )?;
         for r in &self.train {
             let baseline = self.train.iter().find(|b| b.env == r.env);
-            let versus = match baseline {
-                Some(b) if !std::ptr::eq(b, r) => {
+            let all_local = self.train.iter().find(|b| {
+                (
+                    b.env,
+                    b.actors,
+                    b.envs_per_actor,
+                    b.policy_lag,
+                    b.remote_actors,
+                ) == (r.env, r.actors, r.envs_per_actor, r.policy_lag, 0)
+            });
+            let versus = match (baseline, all_local) {
+                (_, Some(b)) if r.remote_actors > 0 => format!(
+                    "{:.2}x the same {} actors all local; ",
+                    r.steps_per_s / b.steps_per_s,
+                    r.actors
+                ),
+                (Some(b), _) if !std::ptr::eq(b, r) => {
                     format!(
                         "{:.1}x the default command; ",
                         r.steps_per_s / b.steps_per_s
@@ -356,7 +379,14 @@ impl BenchReport {
             };
             row(
                 f,
-                &format!("{} E={} L={}", r.env.name(), r.envs_per_actor, r.policy_lag),
+                &format!(
+                    "{} N={} R={} E={} L={}",
+                    r.env.name(),
+                    r.actors,
+                    r.remote_actors,
+                    r.envs_per_actor,
+                    r.policy_lag
+                ),
                 &format!("{} steps/s", si(r.steps_per_s)),
                 &format!("{versus}{sb3}"),
             )?;
@@ -385,6 +415,15 @@ impl fmt::Display for BenchReport {
                 &format!(
                     "{:.1} GB/s; memcpy {:.1} µs, {:.1} GB/s ({:.1}x faster)",
                     x.publish_gb_per_s, x.memcpy_us, x.memcpy_gb_per_s, x.publish_over_memcpy
+                ),
+            )?;
+            row(
+                f,
+                "  over zenoh (TCP loopback)",
+                &format!("{:.1} µs", x.zenoh_us),
+                &format!(
+                    "a remote actor's batch: framed, HMAC, sent, verified, decoded; {:.1}x iceoryx2",
+                    x.zenoh_over_publish
                 ),
             )?;
         }

@@ -30,31 +30,22 @@ const SEED: u64 = 1;
 /// The training runs, each `learner --actors 2` with these flags: per environment the first is
 /// the default command (Algorithm 2 exactly, one environment per actor), the baseline of the
 /// others.
-const TRAIN_MODES: [TrainMode; 5] = [
+const TRAIN_MODES: [TrainMode; 7] = [
+    TrainMode::local(EnvId::PendulumSwingup, 1, 0),
+    TrainMode::local(EnvId::PendulumSwingup, 16, 0),
+    TrainMode::local(EnvId::PendulumSwingup, 16, 1),
+    TrainMode::local(EnvId::Ant, 1, 0),
+    TrainMode::local(EnvId::Ant, 4, 1),
+    // Remote actors (zenoh over TCP on loopback) against as many local ones: 4 actors, the
+    // last 2 remote, beside 4 local.
     TrainMode {
-        env: EnvId::PendulumSwingup,
-        envs_per_actor: 1,
-        policy_lag: 0,
+        actors: 4,
+        ..TrainMode::local(EnvId::Ant, 1, 0)
     },
     TrainMode {
-        env: EnvId::PendulumSwingup,
-        envs_per_actor: 16,
-        policy_lag: 0,
-    },
-    TrainMode {
-        env: EnvId::PendulumSwingup,
-        envs_per_actor: 16,
-        policy_lag: 1,
-    },
-    TrainMode {
-        env: EnvId::Ant,
-        envs_per_actor: 1,
-        policy_lag: 0,
-    },
-    TrainMode {
-        env: EnvId::Ant,
-        envs_per_actor: 4,
-        policy_lag: 1,
+        actors: 4,
+        remote_actors: 2,
+        ..TrainMode::local(EnvId::Ant, 1, 0)
     },
 ];
 
@@ -62,8 +53,23 @@ const TRAIN_MODES: [TrainMode; 5] = [
 #[derive(Debug, Clone, Copy)]
 struct TrainMode {
     env: EnvId,
+    actors: usize,
+    /// Of the actors, how many join over zenoh (`actor --connect`) instead of being spawned.
+    remote_actors: usize,
     envs_per_actor: usize,
     policy_lag: u64,
+}
+
+impl TrainMode {
+    const fn local(env: EnvId, envs_per_actor: usize, policy_lag: u64) -> Self {
+        Self {
+            env,
+            actors: 2,
+            remote_actors: 0,
+            envs_per_actor,
+            policy_lag,
+        }
+    }
 }
 
 /// The actor loop is measured for each of these environments per actor (1 is the baseline).
@@ -102,6 +108,9 @@ pub enum BenchError {
     /// The subscriber found nothing right after the publisher sent a batch.
     #[error("the rollout batch just published was not received")]
     NotReceived,
+    /// The zenoh measurement or the remote actors of a training run failed.
+    #[error("{0}")]
+    Zenoh(String),
 }
 
 /// How long each stage runs: the full bench, `--quick`, and the unit test.
@@ -429,6 +438,90 @@ fn publish_and_receive_us(names: &RunNames, len: usize, reps: usize) -> Result<f
     })
 }
 
+/// A free TCP port on loopback.
+fn free_port() -> Result<u16, BenchError> {
+    let io = |source| BenchError::Io {
+        what: "cannot find a free TCP port".into(),
+        source,
+    };
+    let listener = std::net::TcpListener::bind("127.0.0.1:0").map_err(io)?;
+    Ok(listener.local_addr().map_err(io)?.port())
+}
+
+/// Median µs of one rollout batch of `layout` from a remote actor's bridge to the learner's, as
+/// they send it: frame (header fields, payload floats, HMAC), a zenoh put over TCP on loopback
+/// between two sessions of this process, then verify and decode back into floats.
+fn zenoh_us(layout: &RolloutLayout, reps: usize) -> Result<f64, BenchError> {
+    use remote::codec::{bytes_to_floats, decode_rollout_header, encode_rollout_header};
+    use remote::frame::{Kind, RunKey};
+    use zenoh::Wait;
+    let zenoh = |e: zenoh::Error| BenchError::Zenoh(e.to_string());
+    let endpoint = format!("tcp/127.0.0.1:{}", free_port()?);
+    let config = |listen: &[String], connect: &[String]| {
+        remote::keys::session_config(listen, connect).map_err(|e| BenchError::Zenoh(e.to_string()))
+    };
+    let learner = zenoh::open(config(std::slice::from_ref(&endpoint), &[])?)
+        .wait()
+        .map_err(zenoh)?;
+    let actor = zenoh::open(config(&[], std::slice::from_ref(&endpoint))?)
+        .wait()
+        .map_err(zenoh)?;
+    let key_expr = "ppo/bench/up/0";
+    let (tx, rx) = std::sync::mpsc::channel::<Vec<u8>>();
+    let _subscriber = learner
+        .declare_subscriber(key_expr)
+        .callback(move |sample| {
+            let _ = tx.send(sample.payload().to_bytes().into_owned());
+        })
+        .wait()
+        .map_err(zenoh)?;
+    let publisher = actor
+        .declare_publisher(key_expr)
+        .congestion_control(zenoh::qos::CongestionControl::Block)
+        .wait()
+        .map_err(zenoh)?;
+    let key = RunKey::derive(b"the bench's secret, 16 bytes or more", "bench");
+    let header = RolloutHeader::default();
+    let payload = payload_pattern(layout.len());
+    let mut received = vec![0.0f32; layout.len()];
+    // The subscription reaches the publisher's session a moment after it is declared.
+    let deadline = Instant::now() + Duration::from_secs(10);
+    loop {
+        publisher.put(vec![0u8]).wait().map_err(zenoh)?;
+        if rx.recv_timeout(Duration::from_millis(50)).is_ok() {
+            break;
+        }
+        if Instant::now() > deadline {
+            return Err(BenchError::NotReceived);
+        }
+    }
+    while rx.try_recv().is_ok() {}
+    let timed = median_us::<BenchError>(reps, || {
+        let frame = key.encode(
+            Kind::Rollout,
+            0,
+            &[
+                &encode_rollout_header(&header),
+                &remote::codec::floats_to_bytes(&payload),
+            ],
+        );
+        publisher.put(frame).wait().map_err(zenoh)?;
+        let bytes = rx
+            .recv_timeout(Duration::from_secs(10))
+            .map_err(|_| BenchError::NotReceived)?;
+        let frame = key
+            .decode(&bytes)
+            .map_err(|e| BenchError::Zenoh(e.to_string()))?;
+        let (_, floats) = decode_rollout_header(frame.body).ok_or(BenchError::NotReceived)?;
+        bytes_to_floats(floats, &mut received);
+        std::hint::black_box(&mut received);
+        Ok(())
+    });
+    let _ = actor.close().wait();
+    let _ = learner.close().wait();
+    timed
+}
+
 /// Transport and memcpy of one batch of T steps, at each environment's size.
 fn transport_timings(
     steps: usize,
@@ -442,6 +535,7 @@ fn transport_timings(
                 layout.len() * std::mem::size_of::<f32>(),
                 publish_us(&layout, reps)?,
                 memcpy_us(layout.len(), reps),
+                zenoh_us(&layout, reps)?,
             );
             Ok((env, timing))
         })
@@ -539,6 +633,14 @@ fn train_throughput(
     config.run.env = env;
     config.system.envs_per_actor = mode.envs_per_actor;
     config.system.policy_lag = mode.policy_lag;
+    config.system.actors = mode.actors;
+    config.system.remote_actors = mode.remote_actors;
+    let key_file = run_dir.with_extension("key");
+    if mode.remote_actors > 0 {
+        config.system.listen = Some(format!("tcp/127.0.0.1:{}", free_port()?));
+        config.system.key_file = Some(key_file.clone());
+        remote::create_key_file(&key_file).map_err(|e| BenchError::Zenoh(e.to_string()))?;
+    }
     config.run.total_steps = iterations * samples;
     config.run.run_id = Some(run_id);
     config.run.run_dir = Some(run_dir.clone());
@@ -549,7 +651,7 @@ fn train_throughput(
     // The actors inherit the environment: keep their info lines out of the report.
     let actor_logs = ScopedVar::capture("RUST_LOG");
     if actor_logs.original.is_none() {
-        actor_logs.set("warn");
+        actor_logs.set("warn,zenoh=error");
     }
     let runtime = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(1)
@@ -567,6 +669,7 @@ fn train_throughput(
         stop_after_iterations: None,
     };
     let start = Instant::now();
+    let remote_actors = start_remote_actors(&config, actor_binary, &key_file)?;
     let summary = train(
         config,
         ctx,
@@ -574,6 +677,16 @@ fn train_throughput(
         Arc::new(AtomicBool::new(false)),
     );
     let wall_s = start.elapsed().as_secs_f64();
+    for mut actor in remote_actors {
+        // Stopped by the learner at the end of the run; one that is not is not waited for.
+        let deadline = Instant::now() + Duration::from_secs(10);
+        while matches!(actor.try_wait(), Ok(None)) && Instant::now() < deadline {
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        let _ = actor.kill();
+        let _ = actor.wait();
+    }
+    let _ = std::fs::remove_file(&key_file);
     // Waits for the runtime's threads, so the environment is put back with no reader left.
     runtime.shutdown_timeout(Duration::from_secs(1));
     // `train` cleans up after itself except when it fails before its actors are up.
@@ -585,11 +698,48 @@ fn train_throughput(
         source,
     })?;
     Ok(TrainThroughput::new(
-        (env, actors, mode.envs_per_actor, mode.policy_lag),
+        (
+            env,
+            actors,
+            mode.remote_actors,
+            mode.envs_per_actor,
+            mode.policy_lag,
+        ),
         summary.iterations,
         summary.global_step,
         wall_s,
     ))
+}
+
+/// The remote actors of a training run (its last `remote_actors` ids), as another host would
+/// start them: `actor --connect` with the run's key; they wait for the learner to listen.
+fn start_remote_actors(
+    config: &ValidConfig,
+    actor_binary: &Path,
+    key_file: &Path,
+) -> Result<Vec<std::process::Child>, BenchError> {
+    let system = config.system();
+    let Some(endpoint) = &system.listen else {
+        return Ok(Vec::new());
+    };
+    let run_id = config.run().run_id.clone().unwrap_or_default();
+    (system.actors - system.remote_actors..system.actors)
+        .map(|id| {
+            std::process::Command::new(actor_binary)
+                .args(["--run-id", &run_id, "--actor-id", &id.to_string()])
+                .args(["--env", config.run().env.name()])
+                .args(["--seed", &config.run().seed.to_string()])
+                .args(["--connect", endpoint])
+                .arg("--key-file")
+                .arg(key_file)
+                .stdin(std::process::Stdio::null())
+                .spawn()
+                .map_err(|source| BenchError::Io {
+                    what: format!("cannot start remote actor {id}"),
+                    source,
+                })
+        })
+        .collect()
 }
 
 #[cfg(test)]
@@ -658,7 +808,7 @@ mod tests {
             .map(|e| (e, timing.clone()))
             .collect();
         let train = vec![TrainThroughput::new(
-            (EnvId::PendulumSwingup, 2, 1, 0),
+            (EnvId::PendulumSwingup, 2, 0, 1, 0),
             1,
             128,
             0.5,
