@@ -5,7 +5,7 @@
 
 use crate::codec::{decode_weights_header, encode_rollout_header, floats_to_bytes};
 use crate::frame::{Kind, RunKey};
-use crate::{keys, zenoh_error, BridgeStats, RemoteError};
+use crate::{keys, spawn_thread, zenoh_error, BridgeStats, RemoteError};
 use iceoryx2::prelude::*;
 use protocol::transport::*;
 use protocol::{ActorMessage, EventKind, RunNames};
@@ -114,17 +114,24 @@ impl ActorBridge {
             let (opts, key, config, stats) =
                 (opts.clone(), key.clone(), config.clone(), stats.clone());
             let (alive, seen) = (learner_alive.clone(), learner_seen.clone());
-            threads.push(spawn("remote-down", failure.clone(), None, move || {
-                down_link(&opts, &key, &config, &stats, down_rx, &alive, &seen)
-            })?);
+            let failed = failure.clone();
+            threads.push(spawn_thread(
+                "remote-down",
+                move || down_link(&opts, &key, &config, &stats, down_rx, &alive, &seen),
+                move |e| *failed.lock().expect("failure") = Some(e.to_string()),
+            )?);
         }
         {
             let (session, stop, config) = (session.clone(), stop.clone(), config.clone());
-            threads.push(spawn(
+            let (failed, down) = (failure.clone(), down.clone());
+            threads.push(spawn_thread(
                 "remote-up",
-                failure.clone(),
-                Some(down.clone()),
                 move || up_link(&opts, &key, &config, &session, &stop),
+                // The down thread drops the learner's presence: the actor sees it gone for good.
+                move |e| {
+                    *failed.lock().expect("failure") = Some(e.to_string());
+                    let _ = down.send(Down::Failed);
+                },
             )?);
         }
         let bridge = Self {
@@ -195,29 +202,6 @@ impl Drop for ActorBridge {
         }
         let _ = self.session.close().wait();
     }
-}
-
-/// A bridge thread. An error it ends with is logged and kept in `failure`, and `tell` (the
-/// down thread's channel) hears of it, so that the actor sees the learner gone for good.
-fn spawn(
-    name: &str,
-    failure: Arc<std::sync::Mutex<Option<String>>>,
-    tell: Option<mpsc::Sender<Down>>,
-    body: impl FnOnce() -> Result<(), RemoteError> + Send + 'static,
-) -> Result<JoinHandle<()>, RemoteError> {
-    let thread_name = name.to_owned();
-    std::thread::Builder::new()
-        .name(name.to_owned())
-        .spawn(move || {
-            if let Err(e) = body() {
-                tracing::error!(thread = thread_name, "remote bridge stopped: {e}");
-                *failure.lock().expect("failure") = Some(e.to_string());
-                if let Some(down) = tell {
-                    let _ = down.send(Down::Failed);
-                }
-            }
-        })
-        .map_err(|e| RemoteError::Config(format!("cannot start the {name} thread: {e}")))
 }
 
 /// The learner's frames → the domain's weights and restore services; the learner's presence

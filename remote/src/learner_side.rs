@@ -6,7 +6,7 @@ use crate::codec::{
     bytes_to_floats, decode_rollout_header, encode_weights_header, floats_to_bytes,
 };
 use crate::frame::{Kind, RunKey};
-use crate::{keys, zenoh_error, BridgeStats, RemoteError};
+use crate::{keys, spawn_thread, zenoh_error, BridgeStats, RemoteError};
 use iceoryx2::prelude::*;
 use protocol::transport::*;
 use protocol::{ActorMessage, EventKind, RestoreMessage, RunNames, WeightsHeader};
@@ -30,6 +30,10 @@ pub struct LearnerBridgeOptions {
     pub secret: Vec<u8>,
     /// N: the run's actor ids are 0..N.
     pub actors: usize,
+    /// Raised when a bridge thread fails (its error is then [`BridgeStats::failure`]): the
+    /// learner's stop flag, so the run ends (with a checkpoint) instead of waiting for remote
+    /// actors that can no longer be heard.
+    pub abort: Arc<AtomicBool>,
 }
 
 /// The remote processes the learner knows, by the node id it knows each by (its proxy's).
@@ -123,6 +127,12 @@ impl LearnerBridge {
         info!(listen = ?opts.listen, "listening for remote actors");
         let opts = Arc::new(opts);
         let mut threads = Vec::new();
+        let on_error = |stats: Arc<BridgeStats>, abort: Arc<AtomicBool>| {
+            move |e: &RemoteError| {
+                stats.fail(e);
+                abort.store(true, Ordering::SeqCst);
+            }
+        };
         {
             let (opts, key, stats, remotes, resend) = (
                 opts.clone(),
@@ -131,16 +141,24 @@ impl LearnerBridge {
                 remotes.clone(),
                 resend.clone(),
             );
-            threads.push(spawn("remote-up", move || {
-                UpLink::new(&opts, key, stats, remotes, resend)?.run(up_rx);
-                Ok(())
-            })?);
+            let failed = on_error(stats.clone(), opts.abort.clone());
+            threads.push(spawn_thread(
+                "remote-up",
+                move || {
+                    UpLink::new(&opts, key, stats, remotes, resend)?.run(up_rx);
+                    Ok(())
+                },
+                failed,
+            )?);
         }
         {
             let (session, stop, remotes) = (session.clone(), stop.clone(), remotes.clone());
-            threads.push(spawn("remote-down", move || {
-                down_link(&opts, &key, &session, &stop, &remotes, &resend)
-            })?);
+            let failed = on_error(stats.clone(), opts.abort.clone());
+            threads.push(spawn_thread(
+                "remote-down",
+                move || down_link(&opts, &key, &session, &stop, &remotes, &resend),
+                failed,
+            )?);
         }
         Ok(Self {
             stats,
@@ -178,23 +196,6 @@ impl Drop for LearnerBridge {
             stats.discarded()
         );
     }
-}
-
-/// A bridge thread; an error it ends with is logged (the learner goes on with its local actors,
-/// and the remote ones count as silent).
-fn spawn(
-    name: &str,
-    body: impl FnOnce() -> Result<(), RemoteError> + Send + 'static,
-) -> Result<JoinHandle<()>, RemoteError> {
-    let thread_name = name.to_owned();
-    std::thread::Builder::new()
-        .name(name.to_owned())
-        .spawn(move || {
-            if let Err(e) = body() {
-                tracing::error!(thread = thread_name, "remote actor bridge stopped: {e}");
-            }
-        })
-        .map_err(|e| RemoteError::Config(format!("cannot start the {name} thread: {e}")))
 }
 
 /// One remote process in the learner's run: a node of its own, and the ports it sends from.

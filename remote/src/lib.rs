@@ -40,6 +40,9 @@ pub enum RemoteError {
     Transport(#[from] protocol::transport::TransportError),
     #[error("remote actors: {0}")]
     Protocol(#[from] protocol::ProtocolError),
+    /// A thread of the learner's bridge ended with this error: no remote actor can be heard.
+    #[error("the bridge to remote actors stopped: {0}; the run stopped with a checkpoint, continue it with --resume")]
+    BridgeFailed(String),
 }
 
 pub(crate) fn zenoh_error(what: &str, e: impl std::fmt::Display) -> RemoteError {
@@ -58,6 +61,25 @@ pub(crate) fn wait_for_event(
         Ok(_) | Err(ListenerWaitError::InterruptSignal) => Ok(()),
         Err(e) => Err(protocol::transport::TransportError::new(what, e)),
     }
+}
+
+/// A bridge thread: `body` runs until it returns; an error it ends with is logged and handed to
+/// `on_error`.
+pub(crate) fn spawn_thread(
+    name: &str,
+    body: impl FnOnce() -> Result<(), RemoteError> + Send + 'static,
+    on_error: impl FnOnce(&RemoteError) + Send + 'static,
+) -> Result<std::thread::JoinHandle<()>, RemoteError> {
+    let thread_name = name.to_owned();
+    std::thread::Builder::new()
+        .name(name.to_owned())
+        .spawn(move || {
+            if let Err(e) = body() {
+                tracing::error!(thread = thread_name, "remote actor bridge stopped: {e}");
+                on_error(&e);
+            }
+        })
+        .map_err(|e| RemoteError::Config(format!("cannot start the {name} thread: {e}")))
 }
 
 /// The shortest secret accepted.
@@ -125,6 +147,8 @@ pub struct BridgeStats {
     pub discarded: AtomicU64,
     /// Bytes of the frames received.
     pub bytes: AtomicU64,
+    /// Why a bridge thread ended, if one did.
+    failure: std::sync::Mutex<Option<String>>,
 }
 
 impl BridgeStats {
@@ -133,6 +157,13 @@ impl BridgeStats {
     }
     pub fn discarded(&self) -> u64 {
         self.discarded.load(Ordering::Relaxed)
+    }
+    /// The error a bridge thread ended with, if one did.
+    pub fn failure(&self) -> Option<String> {
+        self.failure.lock().expect("bridge failure").clone()
+    }
+    fn fail(&self, e: &RemoteError) {
+        *self.failure.lock().expect("bridge failure") = Some(e.to_string());
     }
     fn add(counter: &AtomicU64, n: u64) {
         counter.fetch_add(n, Ordering::Relaxed);

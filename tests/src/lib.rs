@@ -279,3 +279,10 @@ pub fn try_signal(pid: u32, signal: Signal) -> bool {
 pub fn scratch_dir() -> PathBuf {
     tempfile_dir()
 }
+
+/// A free TCP port on loopback, for a learner to listen on (free when asked; the learner binds
+/// it a moment later).
+pub fn free_tcp_port() -> u16 {
+    let listener = std::net::TcpListener::bind("127.0.0.1:0").expect("bind");
+    listener.local_addr().expect("address").port()
+}

@@ -137,7 +137,7 @@ pub fn train(
         config.system().actors,
         WeightsLayout::new(layout.clone()).len(),
     )?;
-    let bridge = start_remote_bridge(&config, &names, &ports.config)?;
+    let bridge = start_remote_bridge(&config, &names, &ports.config, &stop)?;
     let supervisor = Supervisor::new(
         handle,
         ActorLaunch {
@@ -189,6 +189,7 @@ fn start_remote_bridge(
     config: &ValidConfig,
     names: &RunNames,
     iceoryx: &iceoryx2::prelude::Config,
+    stop: &Arc<AtomicBool>,
 ) -> Result<Option<remote::learner_side::LearnerBridge>, LearnerError> {
     let system = config.system();
     let Some(listen) = &system.listen else {
@@ -209,6 +210,7 @@ fn start_remote_bridge(
             listen: vec![listen.clone()],
             secret: remote::read_key_file(key_file)?,
             actors: system.actors,
+            abort: stop.clone(),
         })?;
     Ok(Some(bridge))
 }
@@ -374,6 +376,9 @@ impl Run {
         }
         throughput.log(pipelined);
         state.save(&self.run_dir, &self.config_toml)?;
+        if let Some(failure) = self.remote.as_ref().and_then(|r| r.failure()) {
+            return Err(remote::RemoteError::BridgeFailed(failure).into());
+        }
         Ok(RunSummary {
             run_id: self.names.run_id().to_owned(),
             run_dir: self.run_dir.clone(),

@@ -5,12 +5,6 @@ use e2e::*;
 
 use std::time::Duration;
 
-/// A free TCP port on loopback for the learner to listen on.
-fn free_port() -> u16 {
-    let listener = std::net::TcpListener::bind("127.0.0.1:0").expect("bind");
-    listener.local_addr().expect("address").port()
-}
-
 fn learner_args<'a>(
     run_id: &'a str,
     run_dir: &'a str,
@@ -89,7 +83,7 @@ fn pendulum_learns_with_a_remote_actor() {
     let dir = scratch_dir();
     let run_dir = dir.join("run");
     let key = dir.join("run.key");
-    let endpoint = format!("tcp/127.0.0.1:{}", free_port());
+    let endpoint = format!("tcp/127.0.0.1:{}", free_tcp_port());
     let (run_dir_s, key_s) = (run_dir.to_str().unwrap(), key.to_str().unwrap());
     let (learner, out, err) = spawn_logged(
         &learner_bin(),
@@ -176,7 +170,7 @@ fn remote_actors_without_the_key_or_of_another_run_are_refused() {
         std::os::unix::fs::PermissionsExt::from_mode(0o600),
     )
     .unwrap();
-    let endpoint = format!("tcp/127.0.0.1:{}", free_port());
+    let endpoint = format!("tcp/127.0.0.1:{}", free_tcp_port());
     let (run_dir_s, key_s) = (run_dir.to_str().unwrap(), key.to_str().unwrap());
     let (learner, out, err) = spawn_logged(
         &learner_bin(),

@@ -911,12 +911,6 @@ fn concurrent_runs_never_mix() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
-/// A free TCP port on loopback for a learner to listen on.
-fn free_port() -> u16 {
-    let listener = std::net::TcpListener::bind("127.0.0.1:0").expect("bind");
-    listener.local_addr().expect("address").port()
-}
-
 /// A run of `learner_args` whose actor 1 is remote: where it listens, the key file, and the
 /// flags to add to the learner's and to the remote actor's (`unit_actor_args`) arguments.
 struct RemoteRun {
@@ -927,7 +921,7 @@ struct RemoteRun {
 impl RemoteRun {
     fn new(dir: &Path) -> Self {
         Self {
-            endpoint: format!("tcp/127.0.0.1:{}", free_port()),
+            endpoint: format!("tcp/127.0.0.1:{}", free_tcp_port()),
             key: dir.join("run.key").to_str().unwrap().to_owned(),
         }
     }
