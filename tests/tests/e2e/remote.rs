@@ -3,6 +3,7 @@
 
 use e2e::*;
 
+use std::path::{Path, PathBuf};
 use std::time::Duration;
 
 fn learner_args<'a>(
@@ -49,6 +50,35 @@ fn remote_actor_args<'a>(run_id: &'a str, endpoint: &'a str, key: &'a str) -> Ve
     ]
 }
 
+/// A learner of `run_id` with actor 1 remote, listening on a free port of loopback: its child,
+/// the paths of its logs, and the endpoint and key file a remote actor needs. Returns once it
+/// listens.
+struct ListeningLearner {
+    learner: Spawned,
+    out: PathBuf,
+    err: PathBuf,
+    run_dir: PathBuf,
+    endpoint: String,
+    key: String,
+}
+
+fn start_listening_learner(run_id: &str, dir: &Path, steps: &str) -> ListeningLearner {
+    let run_dir = dir.join("run");
+    let key = dir.join("run.key").to_str().unwrap().to_owned();
+    let endpoint = format!("tcp/127.0.0.1:{}", free_tcp_port());
+    let args = learner_args(run_id, run_dir.to_str().unwrap(), &endpoint, &key, steps);
+    let (learner, out, err) = spawn_logged(&learner_bin(), &args, dir, "learner");
+    wait_for_line(&err, "listening for remote actors", Duration::from_secs(60));
+    ListeningLearner {
+        learner,
+        out,
+        err,
+        run_dir,
+        endpoint,
+        key,
+    }
+}
+
 /// Shared-memory files of the remote actors' private domains of this run (`iox2_ppo_<run>.`).
 fn domain_files(run_id: &str) -> Vec<String> {
     let prefix = format!("iox2_ppo_{run_id}.");
@@ -81,17 +111,15 @@ fn remote_batches(stderr: &str) -> u64 {
 fn pendulum_learns_with_a_remote_actor() {
     let run_id = run_id("remote");
     let dir = scratch_dir();
-    let run_dir = dir.join("run");
-    let key = dir.join("run.key");
-    let endpoint = format!("tcp/127.0.0.1:{}", free_tcp_port());
-    let (run_dir_s, key_s) = (run_dir.to_str().unwrap(), key.to_str().unwrap());
-    let (learner, out, err) = spawn_logged(
-        &learner_bin(),
-        &learner_args(&run_id, run_dir_s, &endpoint, key_s, "200000"),
-        &dir,
-        "learner",
-    );
-    wait_for_line(&err, "listening for remote actors", Duration::from_secs(60));
+    let ListeningLearner {
+        learner,
+        out,
+        err,
+        run_dir,
+        endpoint,
+        key,
+    } = start_listening_learner(&run_id, &dir, "200000");
+    let key_s = key.as_str();
     let (actor, actor_out, actor_err) = spawn_logged(
         &actor_bin(),
         &remote_actor_args(&run_id, &endpoint, key_s),
@@ -161,8 +189,6 @@ fn remote_actors_without_the_key_or_of_another_run_are_refused() {
     use zenoh::Wait;
     let run_id = run_id("refuse");
     let dir = scratch_dir();
-    let run_dir = dir.join("run");
-    let key = dir.join("run.key");
     let wrong_key = dir.join("wrong.key");
     std::fs::write(&wrong_key, "another secret of sixteen bytes or more\n").unwrap();
     std::fs::set_permissions(
@@ -170,15 +196,15 @@ fn remote_actors_without_the_key_or_of_another_run_are_refused() {
         std::os::unix::fs::PermissionsExt::from_mode(0o600),
     )
     .unwrap();
-    let endpoint = format!("tcp/127.0.0.1:{}", free_tcp_port());
-    let (run_dir_s, key_s) = (run_dir.to_str().unwrap(), key.to_str().unwrap());
-    let (learner, out, err) = spawn_logged(
-        &learner_bin(),
-        &learner_args(&run_id, run_dir_s, &endpoint, key_s, "20480"),
-        &dir,
-        "learner",
-    );
-    wait_for_line(&err, "listening for remote actors", Duration::from_secs(60));
+    let ListeningLearner {
+        learner,
+        out,
+        err,
+        run_dir,
+        endpoint,
+        key,
+    } = start_listening_learner(&run_id, &dir, "20480");
+    let key_s = key.as_str();
 
     let (_intruder, _, _) = spawn_logged(
         &actor_bin(),
