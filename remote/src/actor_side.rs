@@ -353,8 +353,13 @@ fn up_link(
         .wait()
         .map_err(|e| zenoh_error("publisher", e))?;
     let mut token: Option<(u128, zenoh::liveliness::LivelinessToken)> = None;
-    while !stop.load(Ordering::Relaxed) {
-        crate::wait_for_event(&listener, "bridge to-learner wait")?;
+    // The stop is checked after a last drain: what the actor sent before the bridge is dropped
+    // (its goodbye) still goes out.
+    loop {
+        let stopping = stop.load(Ordering::Relaxed);
+        if !stopping {
+            crate::wait_for_event(&listener, "bridge to-learner wait")?;
+        }
         while let Ok(Some(sample)) = control.receive() {
             if let Ok(ActorMessage::Hello(hello)) = ActorMessage::decode(sample.payload()) {
                 if token
@@ -389,6 +394,9 @@ fn up_link(
                 .put(frame)
                 .wait()
                 .map_err(|e| zenoh_error("rollout put", e))?;
+        }
+        if stopping {
+            break;
         }
     }
     Ok(())

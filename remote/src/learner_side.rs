@@ -298,8 +298,13 @@ struct UpLink<'a> {
     resend: Arc<AtomicBool>,
     /// By (actor id, the process's own node id).
     proxies: HashMap<(u32, u128), Proxy>,
+    /// Processes whose liveliness went, oldest first: when each proxy goes.
+    gone: Vec<(std::time::Instant, (u32, u128))>,
     discards: DiscardLog,
 }
+
+/// How long a remote process's proxy outlives its liveliness, for its last messages.
+const GONE_GRACE: Duration = Duration::from_millis(300);
 
 /// Logs a discarded message, but one sender repeating the same fault (an actor with a wrong
 /// key repeats its hello twice a second) at most every [`DiscardLog::EVERY`], with the count.
@@ -346,12 +351,32 @@ impl<'a> UpLink<'a> {
             remotes,
             resend,
             proxies: HashMap::new(),
+            gone: Vec::new(),
             discards: DiscardLog::default(),
         })
     }
 
     fn run(mut self, frames: mpsc::Receiver<Up>) {
-        while let Ok(message) = frames.recv() {
+        loop {
+            // A process's last messages (its goodbye) can arrive after its liveliness is gone:
+            // zenoh sends the undeclaration ahead of queued data. Its proxy goes a moment later.
+            let message = match self.gone.first() {
+                None => frames
+                    .recv()
+                    .map_err(|_| mpsc::RecvTimeoutError::Disconnected),
+                Some(&(due, _)) => {
+                    frames.recv_timeout(due.saturating_duration_since(std::time::Instant::now()))
+                }
+            };
+            let message = match message {
+                Ok(message) => message,
+                Err(mpsc::RecvTimeoutError::Timeout) => {
+                    let (_, process) = self.gone.remove(0);
+                    self.remove_proxy(process);
+                    continue;
+                }
+                Err(mpsc::RecvTimeoutError::Disconnected) => break,
+            };
             match message {
                 Up::Stop => break,
                 Up::Frame { key, bytes } => {
@@ -384,8 +409,18 @@ impl<'a> UpLink<'a> {
         };
         if alive {
             debug!(actor = actor_id, "remote actor process reachable");
+            // Back within the grace (a link that flapped): it stays.
+            self.gone
+                .retain(|&(_, process)| process != (actor_id, remote));
             return;
         }
+        if self.proxies.contains_key(&(actor_id, remote)) {
+            self.gone
+                .push((std::time::Instant::now() + GONE_GRACE, (actor_id, remote)));
+        }
+    }
+
+    fn remove_proxy(&mut self, (actor_id, remote): (u32, u128)) {
         if let Some(proxy) = self.proxies.remove(&(actor_id, remote)) {
             self.remotes
                 .lock()

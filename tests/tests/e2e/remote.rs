@@ -159,6 +159,9 @@ fn pendulum_learns_with_a_remote_actor() {
     );
     assert_eq!(stderr.matches("actor admitted").count(), 2, "{stderr}");
     assert!(stderr.contains("remote actor says hello"), "{stderr}");
+    // Its goodbye came through before its link went: a clean end, nothing discarded.
+    assert!(stderr.contains("actor said goodbye actor=1"), "{stderr}");
+    assert!(stderr.contains(", 0 messages discarded"), "{stderr}");
     let batches = remote_batches(stderr);
     assert!(
         batches as usize >= metrics.len(),
