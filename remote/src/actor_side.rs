@@ -246,7 +246,7 @@ fn down_link(
         .map_err(|e| TransportError::new("bridge to-actors notifier", e))?;
     // A node of the learner's name while the learner is reachable: the actor's liveness check.
     let mut presence: Option<Node<Ipc>> = None;
-    let mut discards = crate::learner_side::DiscardLog::default();
+    let mut discards = crate::DiscardLog::default();
     while let Ok(message) = frames.recv() {
         match message {
             Down::Stop => break,

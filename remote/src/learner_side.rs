@@ -6,7 +6,7 @@ use crate::codec::{
     bytes_to_floats, decode_rollout_header, encode_weights_header, floats_to_bytes,
 };
 use crate::frame::{Kind, RunKey};
-use crate::{keys, spawn_thread, zenoh_error, BridgeStats, RemoteError};
+use crate::{keys, spawn_thread, zenoh_error, BridgeStats, DiscardLog, RemoteError};
 use iceoryx2::prelude::*;
 use protocol::transport::*;
 use protocol::{ActorMessage, EventKind, RestoreMessage, RunNames, WeightsHeader};
@@ -145,7 +145,7 @@ impl LearnerBridge {
             threads.push(spawn_thread(
                 "remote-up",
                 move || {
-                    UpLink::new(&opts, key, stats, remotes, resend)?.run(up_rx);
+                    UpLink::new(&opts, key, stats, remotes, resend).run(up_rx);
                     Ok(())
                 },
                 failed,
@@ -200,7 +200,6 @@ impl Drop for LearnerBridge {
 
 /// One remote process in the learner's run: a node of its own, and the ports it sends from.
 struct Proxy {
-    actor_id: u32,
     // Field order is drop order: ports before their services, services before the node.
     rollouts: Option<(RolloutPublisher, usize)>,
     control: ControlPublisher,
@@ -226,7 +225,6 @@ impl Proxy {
             .create()
             .map_err(|e| TransportError::new("remote to-learner notifier", e))?;
         Ok(Self {
-            actor_id,
             rollouts: None,
             control,
             notifier,
@@ -306,36 +304,6 @@ struct UpLink<'a> {
 /// How long a remote process's proxy outlives its liveliness, for its last messages.
 const GONE_GRACE: Duration = Duration::from_millis(300);
 
-/// Logs a discarded message, but one sender repeating the same fault (an actor with a wrong
-/// key repeats its hello twice a second) at most every [`DiscardLog::EVERY`], with the count.
-#[derive(Default)]
-pub(crate) struct DiscardLog {
-    /// (sender key, reason) → (when last logged, discards since).
-    seen: HashMap<(String, String), (std::time::Instant, u64)>,
-}
-
-impl DiscardLog {
-    const EVERY: Duration = Duration::from_secs(10);
-
-    pub(crate) fn log(&mut self, key: &str, bytes: usize, reason: &str) {
-        let now = std::time::Instant::now();
-        let entry = self
-            .seen
-            .entry((key.to_owned(), reason.to_owned()))
-            .or_insert((now - Self::EVERY, 0));
-        entry.1 += 1;
-        if now.duration_since(entry.0) >= Self::EVERY {
-            warn!(
-                key,
-                bytes,
-                repeats = entry.1,
-                "discarded a network message: {reason}"
-            );
-            *entry = (now, 0);
-        }
-    }
-}
-
 impl<'a> UpLink<'a> {
     fn new(
         opts: &'a LearnerBridgeOptions,
@@ -343,8 +311,8 @@ impl<'a> UpLink<'a> {
         stats: Arc<BridgeStats>,
         remotes: Arc<Mutex<Remotes>>,
         resend: Arc<AtomicBool>,
-    ) -> Result<Self, RemoteError> {
-        Ok(Self {
+    ) -> Self {
+        Self {
             opts,
             key,
             stats,
@@ -353,7 +321,7 @@ impl<'a> UpLink<'a> {
             proxies: HashMap::new(),
             gone: Vec::new(),
             discards: DiscardLog::default(),
-        })
+        }
     }
 
     fn run(mut self, frames: mpsc::Receiver<Up>) {
@@ -459,7 +427,8 @@ impl<'a> UpLink<'a> {
 
     fn control(&mut self, actor_id: u32, body: &[u8]) -> Result<(), String> {
         let mut message = ActorMessage::decode(body).map_err(|e| e.to_string())?;
-        let proxy_id = match &mut message {
+        // The (actor id, own node id) of the process whose proxy sends it on.
+        let process = match &mut message {
             ActorMessage::Hello(hello) => {
                 if hello.actor_id != actor_id {
                     return Err(format!(
@@ -488,30 +457,27 @@ impl<'a> UpLink<'a> {
                 hello.pid_namespace = 0;
                 // Weights published before the proxy existed name nobody of its: send again.
                 self.resend.store(true, Ordering::Relaxed);
-                hello.node_id
+                (actor_id, remote)
             }
             ActorMessage::Snapshot { node_id, .. } => {
+                let process = (actor_id, *node_id);
                 let proxy = self
                     .proxies
-                    .get(&(actor_id, *node_id))
+                    .get(&process)
                     .ok_or("a snapshot from a process that said no hello")?;
                 *node_id = proxy.node_id();
-                *node_id
+                process
             }
-            ActorMessage::Goodbye { .. } => self
+            ActorMessage::Goodbye { .. } => *self
                 .proxies
-                .iter()
-                .find(|((id, _), _)| *id == actor_id)
-                .map(|(_, proxy)| proxy.node_id())
+                .keys()
+                .find(|(id, _)| *id == actor_id)
                 .ok_or("a goodbye from an actor that said no hello")?,
         };
         let bytes = message.encode().map_err(|e| e.to_string())?;
-        let proxy = self
-            .proxies
-            .values()
-            .find(|p| p.node_id() == proxy_id && p.actor_id == actor_id)
-            .expect("found above");
-        proxy.send_control(&bytes).map_err(|e| e.to_string())
+        self.proxies[&process]
+            .send_control(&bytes)
+            .map_err(|e| e.to_string())
     }
 
     fn rollout(&mut self, actor_id: u32, body: &[u8]) -> Result<(), String> {

@@ -82,6 +82,36 @@ pub(crate) fn spawn_thread(
         .map_err(|e| RemoteError::Config(format!("cannot start the {name} thread: {e}")))
 }
 
+/// Logs a discarded message, but one sender repeating the same fault (an actor with a wrong
+/// key repeats its hello twice a second) at most every [`DiscardLog::EVERY`], with the count.
+#[derive(Default)]
+pub(crate) struct DiscardLog {
+    /// (sender key, reason) → (when last logged, discards since).
+    seen: std::collections::HashMap<(String, String), (std::time::Instant, u64)>,
+}
+
+impl DiscardLog {
+    const EVERY: std::time::Duration = std::time::Duration::from_secs(10);
+
+    pub(crate) fn log(&mut self, key: &str, bytes: usize, reason: &str) {
+        let now = std::time::Instant::now();
+        let entry = self
+            .seen
+            .entry((key.to_owned(), reason.to_owned()))
+            .or_insert((now - Self::EVERY, 0));
+        entry.1 += 1;
+        if now.duration_since(entry.0) >= Self::EVERY {
+            tracing::warn!(
+                key,
+                bytes,
+                repeats = entry.1,
+                "discarded a network message: {reason}"
+            );
+            *entry = (now, 0);
+        }
+    }
+}
+
 /// The shortest secret accepted.
 pub const MIN_KEY_BYTES: usize = 16;
 
