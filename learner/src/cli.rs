@@ -85,11 +85,20 @@ pub struct TrajectoryArgs {
     pub env: String,
     /// The forced start, comma-separated: pendulum-swingup x,xdot,theta,thetadot; ant the 8
     /// joint angles in action order (torso at its reset pose, at rest).
-    #[arg(long, allow_hyphen_values = true)]
-    pub state: String,
+    #[arg(
+        long,
+        allow_hyphen_values = true,
+        required_unless_present = "from_states"
+    )]
+    pub state: Option<String>,
     /// One action per line, comma-separated for several dimensions.
-    #[arg(long, value_name = "FILE")]
-    pub actions: PathBuf,
+    #[arg(long, value_name = "FILE", required_unless_present = "from_states")]
+    pub actions: Option<PathBuf>,
+    /// Instead of one open-loop run: one step from each full state of this JSON-lines file
+    /// (ant only; each line the fields `torso_pos`, `torso_quat_xyzw`, `torso_vel`,
+    /// `torso_angvel`, `q`, `qd` and the `action` taken there), printing the state after it.
+    #[arg(long, value_name = "FILE", conflicts_with_all = ["state", "actions"])]
+    pub from_states: Option<PathBuf>,
 }
 
 /// Arguments of `learner bench`.
@@ -378,8 +387,9 @@ mod tests {
             .command,
             Some(Command::Trajectory(TrajectoryArgs {
                 env: "ant".into(),
-                state: "-0.1,0".into(),
-                actions: "a.txt".into()
+                state: Some("-0.1,0".into()),
+                actions: Some("a.txt".into()),
+                from_states: None,
             }))
         );
         assert_eq!(

@@ -169,6 +169,12 @@ def main():
                    help="PyBullet episode i: env.seed(seed + i); ours: learner eval --seed")
     r.add_argument("--no-verify", dest="verify", action="store_false",
                    help="skip the replay of eval's episode 1 with the numpy policy")
+    o = sub.add_parser("onestep", help="ours stepped once from each state a policy visits in PyBullet")
+    learner_flag(o)
+    o.add_argument("run_dirs", nargs="+", metavar="RUN_DIR")
+    o.add_argument("--episodes", type=int, default=3, help="PyBullet episodes per run")
+    o.add_argument("--steps", type=int, default=1000, help="at most, per episode")
+    o.add_argument("--seed", type=int, default=0, help="PyBullet episode i: env.seed(seed + i)")
     args = parser.parse_args()
     if args.command == "trajectories":
         trajectories(args)
@@ -176,6 +182,10 @@ def main():
         import ant_statistics
 
         ant_statistics.statistics(args)
+    elif args.command == "onestep":
+        import onestep
+
+        onestep.onestep(args)
     elif args.command == "transfer":
         import transfer
 

@@ -104,6 +104,10 @@ fn build_world(config: &AntConfig) -> World {
     // Every contact is with the (fixed) floor.
     world.params.static_contact_softness = erp_softness(CONTACT_ERP, SUBSTEP_DT);
     world.params.contact_softness = erp_softness(CONTACT_ERP, SUBSTEP_DT);
+    // Contacts within this gap are speculative rows (allowed to close, not to penetrate), as
+    // Bullet's points within its contact threshold; a foot landing from further away within
+    // one substep penetrates and is pushed out, in both engines. The length unit is 1 m.
+    world.params.normalized_prediction_distance = config.contact_threshold;
     world
 }
 

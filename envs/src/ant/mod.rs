@@ -102,6 +102,26 @@ use spec::{LEG_RADIUS, TORSO_RADIUS};
 use state::write_obs;
 use step::reward_terms;
 
+/// The Ant's full state: the torso's pose and world-frame COM velocity, the joint angles and
+/// velocities (action order, Bullet's coordinates and q̇, see [`ANKLE_AXIS_LENGTH`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FullState {
+    pub torso_pos: [Real; 3],
+    pub torso_quat_xyzw: [Real; 4],
+    pub torso_vel: [Real; 3],
+    pub torso_angvel: [Real; 3],
+    pub q: [Real; ACT_DIM],
+    pub qd: [Real; ACT_DIM],
+}
+
+impl FullState {
+    /// The torso's Euler angles, Bullet's `getEulerFromQuaternion` (roll, pitch, yaw).
+    pub fn torso_rpy(&self) -> [Real; 3] {
+        let [x, y, z, w] = self.torso_quat_xyzw;
+        euler_from_quaternion(Rotation::from_xyzw(x, y, z, w))
+    }
+}
+
 /// The Ant. Owns its rapier world.
 pub struct Ant {
     /// The world and the handles of the ant's parts.
@@ -191,6 +211,45 @@ impl Ant {
         write_obs(&s, &self.feet_contact, &mut first);
         self.last_obs = first;
         obs[..OBS_DIM].copy_from_slice(&first);
+    }
+
+    /// Starts a new episode in the full state `state` (the quaternion is normalized). Writes
+    /// its observation (foot contacts 0, as after a reset). With [`Ant::full_state`] the way to
+    /// step from another engine's state (`learner trajectory --from-states`): one step from each
+    /// state of a recorded episode measures the engines' difference where a policy goes, without
+    /// the chaos of a long open-loop run.
+    pub fn reset_to_state(&mut self, state: &FullState, obs: &mut [f32]) {
+        self.reset_with_joints(&state.q, obs);
+        let [x, y, z, w] = state.torso_quat_xyzw;
+        let torso = Pose::from_parts(
+            Vector::from_array(state.torso_pos),
+            Rotation::from_xyzw(x, y, z, w).normalize(),
+        );
+        let velocity = [state.torso_vel, state.torso_angvel].map(Vector::from_array);
+        self.sim
+            .set_full_state(torso, velocity, &state.q, &state.qd);
+        let s = self.sim.state();
+        self.potential = s.potential();
+        let mut first = [0.0f32; OBS_DIM];
+        write_obs(&s, &self.feet_contact, &mut first);
+        self.last_obs = first;
+        obs[..OBS_DIM].copy_from_slice(&first);
+    }
+
+    /// The full state (what [`Ant::reset_to_state`] sets).
+    pub fn full_state(&self) -> FullState {
+        let pose = self.sim.torso_pose();
+        let r = pose.rotation;
+        let (v, w) = self.sim.world.body_velocity(self.sim.torso);
+        let s = self.sim.state();
+        FullState {
+            torso_pos: pose.translation.to_array(),
+            torso_quat_xyzw: [r.x, r.y, r.z, r.w],
+            torso_vel: v.to_array(),
+            torso_angvel: w.to_array(),
+            q: s.q,
+            qd: s.qd,
+        }
     }
 
     fn non_finite_result(&mut self, obs: &mut [f32]) -> StepResult {

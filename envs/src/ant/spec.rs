@@ -53,6 +53,12 @@ pub(super) const FLOOR_FRICTION: Real = 0.8;
 pub(super) const FLOOR_RESTITUTION: Real = 0.5;
 /// PyBullet's `setDefaultContactERP(0.9)`.
 pub(super) const CONTACT_ERP: Real = 0.9;
+/// Bullet's contact threshold for a foot on the floor (m): a foot–floor contact point exists,
+/// and joins the solve, while the gap is below it. Measured in PyBullet 3.2.7 (a foot is
+/// in contact at a gap of 0.00936 m and not at 0.00938); Bullet derives it from the shape, as
+/// `gContactBreakingThreshold` (0.02) times the foot compound's bounding-sphere "angular motion
+/// disc", so it is not a round number.
+pub(super) const CONTACT_THRESHOLD: Real = 0.009_37;
 /// Bullet's solver iterations per physics step (`numSolverIterations`).
 pub(super) const SOLVER_ITERATIONS: usize = 5;
 /// The hip range (rad), ±40°.
@@ -153,6 +159,8 @@ pub struct AntConfig {
     /// Bullet's explicit velocity-product terms (`crate::velocity_terms`); false: rapier's
     /// semi-implicit ones.
     pub explicit_velocity_terms: bool,
+    /// Gap below which a contact joins the solve (m; rapier's prediction distance).
+    pub contact_threshold: Real,
 }
 
 impl Default for AntConfig {
@@ -162,6 +170,7 @@ impl Default for AntConfig {
             stabilization_iterations: 0,
             warmstart: 0.0,
             explicit_velocity_terms: true,
+            contact_threshold: CONTACT_THRESHOLD,
         }
     }
 }

@@ -11,7 +11,7 @@
 //! rest (`Ant::reset_with_joints`).
 
 use crate::cli::TrajectoryArgs;
-use envs::ant::{euler_from_quaternion, Ant};
+use envs::ant::{Ant, FullState};
 use envs::pendulum::PendulumSwingup;
 use envs::{Env, StepResult};
 use protocol::EnvId;
@@ -54,6 +54,25 @@ pub enum TrajectoryError {
         expected: usize,
         got: usize,
     },
+    /// The states file cannot be read.
+    #[error("cannot read the states file {path}: {source}")]
+    StatesFile {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    /// A line of the states file is not a full ant state with its action.
+    #[error("{path} line {line}: {problem}")]
+    StateLine {
+        path: PathBuf,
+        line: usize,
+        problem: String,
+    },
+    /// `--from-states` is given for an env that has no full-state forcing.
+    #[error("--from-states is implemented for ant only, not {env}")]
+    FromStatesEnv { env: EnvId },
+    /// `--state` and `--actions` are both needed without `--from-states`.
+    #[error("--state and --actions are needed unless --from-states is given")]
+    MissingStart,
     /// The output could not be written (e.g. a closed pipe).
     #[error("cannot write the trajectory: {0}")]
     Output(#[from] std::io::Error),
@@ -133,6 +152,20 @@ pub fn parse_actions(
     Ok(actions)
 }
 
+/// The Ant's full state as JSON fields (the torso's Euler angles added, Bullet's convention).
+fn ant_state(a: &Ant) -> Value {
+    let full = a.full_state();
+    json!({
+        "torso_pos": full.torso_pos,
+        "torso_quat_xyzw": full.torso_quat_xyzw,
+        "torso_rpy": full.torso_rpy(),
+        "q": full.q,
+        "torso_vel": full.torso_vel,
+        "torso_angvel": full.torso_angvel,
+        "qd": full.qd,
+    })
+}
+
 /// One of our envs, forced to a state, with what a line reports of it.
 enum Forced {
     Pendulum(Box<PendulumSwingup>),
@@ -176,16 +209,7 @@ impl Forced {
                 let (x, xdot, theta, thetadot) = p.joint_state();
                 json!({ "x": x, "xdot": xdot, "theta": theta, "thetadot": thetadot })
             }
-            Forced::Ant(a) => {
-                let pose = a.torso_pose();
-                let r = pose.rotation;
-                json!({
-                    "torso_pos": pose.translation.to_array(),
-                    "torso_quat_xyzw": [r.x, r.y, r.z, r.w],
-                    "torso_rpy": euler_from_quaternion(r),
-                    "q": a.joint_positions(),
-                })
-            }
+            Forced::Ant(a) => ant_state(a),
         }
     }
 
@@ -198,18 +222,133 @@ impl Forced {
     }
 }
 
+/// One full ant state and the action taken in it: a line of a `--from-states` file.
+#[derive(Debug, Clone, PartialEq, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct AntStateAction {
+    pub torso_pos: [f32; 3],
+    pub torso_quat_xyzw: [f32; 4],
+    pub torso_vel: [f32; 3],
+    pub torso_angvel: [f32; 3],
+    pub q: [f32; envs::ant::ACT_DIM],
+    pub qd: [f32; envs::ant::ACT_DIM],
+    pub action: [f32; envs::ant::ACT_DIM],
+}
+
+impl AntStateAction {
+    fn full_state(&self) -> FullState {
+        FullState {
+            torso_pos: self.torso_pos,
+            torso_quat_xyzw: self.torso_quat_xyzw,
+            torso_vel: self.torso_vel,
+            torso_angvel: self.torso_angvel,
+            q: self.q,
+            qd: self.qd,
+        }
+    }
+
+    /// Every value finite and the quaternion of unit length (to 1e-3), or what is wrong.
+    fn check(&self) -> Result<(), String> {
+        let arrays: [&[f32]; 7] = [
+            &self.torso_pos,
+            &self.torso_quat_xyzw,
+            &self.torso_vel,
+            &self.torso_angvel,
+            &self.q,
+            &self.qd,
+            &self.action,
+        ];
+        if !arrays.iter().all(|a| a.iter().all(|v| v.is_finite())) {
+            return Err("a value is not a finite number".into());
+        }
+        let norm = self
+            .torso_quat_xyzw
+            .iter()
+            .map(|v| v * v)
+            .sum::<f32>()
+            .sqrt();
+        if (norm - 1.0).abs() > 1e-3 {
+            return Err(format!("torso_quat_xyzw has length {norm}, not 1"));
+        }
+        Ok(())
+    }
+}
+
+/// Parses a `--from-states` file's text (blank lines skipped).
+pub fn parse_state_lines(
+    text: &str,
+    path: &std::path::Path,
+) -> Result<Vec<AntStateAction>, TrajectoryError> {
+    let mut lines = Vec::new();
+    for (i, line) in text.lines().enumerate() {
+        if line.trim().is_empty() {
+            continue;
+        }
+        let problem = |problem: String| TrajectoryError::StateLine {
+            path: path.to_owned(),
+            line: i + 1,
+            problem,
+        };
+        let parsed: AntStateAction =
+            serde_json::from_str(line).map_err(|e| problem(e.to_string()))?;
+        parsed.check().map_err(problem)?;
+        lines.push(parsed);
+    }
+    Ok(lines)
+}
+
+/// `--from-states`: one step of a fresh ant from each line's state under its action; one JSON
+/// line per input line, its `state` the state after the step.
+fn run_from_states(
+    env: EnvId,
+    path: &std::path::Path,
+    out: &mut impl Write,
+) -> Result<(), TrajectoryError> {
+    if env != EnvId::Ant {
+        return Err(TrajectoryError::FromStatesEnv { env });
+    }
+    let text = std::fs::read_to_string(path).map_err(|source| TrajectoryError::StatesFile {
+        path: path.to_owned(),
+        source,
+    })?;
+    let lines = parse_state_lines(&text, path)?;
+    let mut obs = vec![0.0f32; env.obs_dim()];
+    let mut ant = Box::new(Ant::new());
+    for (i, line) in lines.iter().enumerate() {
+        ant.reset_to_state(&line.full_state(), &mut obs);
+        let r = ant.step(&line.action, &mut obs);
+        let record = json!({
+            "line": i + 1,
+            "state": ant_state(&ant),
+            "obs": obs,
+            "reward": r.reward,
+            "terms": ant.reward_terms(),
+            "terminated": r.terminated,
+        });
+        writeln!(out, "{record}")?;
+    }
+    out.flush()?;
+    Ok(())
+}
+
 /// Runs `args` and writes the JSON lines to `out`.
 pub fn run(args: &TrajectoryArgs, out: &mut impl Write) -> Result<(), TrajectoryError> {
     let env = EnvId::from_name(&args.env).ok_or_else(|| TrajectoryError::UnknownEnv {
         name: args.env.clone(),
     })?;
-    let state = parse_state(env, &args.state)?;
+    if let Some(path) = &args.from_states {
+        return run_from_states(env, path, out);
+    }
+    let (Some(state_text), Some(actions_path)) = (&args.state, &args.actions) else {
+        return Err(TrajectoryError::MissingStart);
+    };
+    let state = parse_state(env, state_text)?;
     let text =
-        std::fs::read_to_string(&args.actions).map_err(|source| TrajectoryError::ActionsFile {
-            path: args.actions.clone(),
+        std::fs::read_to_string(actions_path).map_err(|source| TrajectoryError::ActionsFile {
+            path: actions_path.clone(),
             source,
         })?;
-    let actions = parse_actions(env, &text, &args.actions)?;
+    let actions = parse_actions(env, &text, actions_path)?;
 
     let mut obs = vec![0.0f32; env.obs_dim()];
     let mut forced = Forced::new(env, &state, &mut obs);
@@ -245,8 +384,9 @@ mod tests {
     fn args(env: &str, state: &str, actions: &Path) -> TrajectoryArgs {
         TrajectoryArgs {
             env: env.into(),
-            state: state.into(),
-            actions: actions.to_owned(),
+            state: Some(state.into()),
+            actions: Some(actions.to_owned()),
+            from_states: None,
         }
     }
 
@@ -324,6 +464,158 @@ mod tests {
             out.len()
         );
         assert_eq!(last["terms"].as_array().unwrap().len(), 5);
+    }
+
+    fn floats(v: &Value) -> Vec<f64> {
+        v.as_array()
+            .unwrap()
+            .iter()
+            .map(|x| x.as_f64().unwrap())
+            .collect()
+    }
+
+    /// A `--from-states` line: `state`'s fields (as `learner trajectory` prints them) and `action`.
+    fn state_line(state: &Value, action: &[f32]) -> String {
+        let mut line = serde_json::Map::new();
+        for key in [
+            "torso_pos",
+            "torso_quat_xyzw",
+            "torso_vel",
+            "torso_angvel",
+            "q",
+            "qd",
+        ] {
+            line.insert(key.into(), state[key].clone());
+        }
+        line.insert("action".into(), json!(action));
+        Value::Object(line).to_string()
+    }
+
+    fn from_states(path: &Path) -> TrajectoryArgs {
+        TrajectoryArgs {
+            env: "ant".into(),
+            state: None,
+            actions: None,
+            from_states: Some(path.to_owned()),
+        }
+    }
+
+    /// Invariant: `--from-states` steps each line's full state once under its action: fed the
+    /// states of an open-loop run (landing and walking on random actions, so contacts, limits and
+    /// velocities all matter), it reproduces that run's next states, and another action gives
+    /// another state.
+    #[test]
+    fn from_states_steps_each_state_once() {
+        let dir = tempfile::tempdir().unwrap();
+        let actions_path = dir.path().join("actions.txt");
+        let mut x = 0x2545_f491_4f6c_dd1du64;
+        let mut uniform = || {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            (x >> 40) as f32 / (1u64 << 24) as f32 * 2.0 - 1.0
+        };
+        let actions: Vec<Vec<f32>> = (0..60)
+            .map(|_| (0..8).map(|_| uniform()).collect())
+            .collect();
+        let text: String = actions
+            .iter()
+            .map(|a| a.iter().map(f32::to_string).collect::<Vec<_>>().join(",") + "\n")
+            .collect();
+        std::fs::write(&actions_path, text).unwrap();
+        let q = "0.05,0.6,0.02,-0.6,-0.03,-0.6,0.04,0.6";
+        let run = lines(&args("ant", q, &actions_path));
+        assert_eq!(run.len(), 61, "the ant stands through 60 random steps");
+
+        let states_path = dir.path().join("states.jsonl");
+        let states: String = (0..60)
+            .map(|t| state_line(&run[t]["state"], &actions[t]) + "\n")
+            .collect();
+        std::fs::write(&states_path, states).unwrap();
+        let stepped = lines(&from_states(&states_path));
+        assert_eq!(stepped.len(), 60);
+        // Per step, the largest difference relative to 1 + |value|.
+        let mut per_step: Vec<f64> = stepped
+            .iter()
+            .enumerate()
+            .map(|(t, line)| {
+                assert_eq!(line["line"], t + 1);
+                ["torso_pos", "torso_vel", "torso_angvel", "q", "qd"]
+                    .iter()
+                    .flat_map(|key| {
+                        let got = floats(&line["state"][*key]);
+                        let want = floats(&run[t + 1]["state"][*key]);
+                        got.into_iter()
+                            .zip(want)
+                            .map(|(g, w)| (g - w).abs() / (1.0 + w.abs()))
+                            .collect::<Vec<_>>()
+                    })
+                    .fold(0.0, f64::max)
+            })
+            .collect();
+        // In the air (the first steps) a fresh world reproduces the run to f32 rounding; once
+        // the feet touch, to ~1e-4 (rapier's contact manifolds keep their points' order from
+        // step to step, a fresh world starts it anew), rarely more where a contact or a joint
+        // limit row comes and goes on a hair's breadth.
+        per_step.sort_by(f64::total_cmp);
+        assert!(per_step[30] < 1e-3 && per_step[59] < 0.1, "{per_step:?}");
+
+        let other = dir.path().join("other.jsonl");
+        std::fs::write(&other, state_line(&run[10]["state"], &[-1.0; 8])).unwrap();
+        let moved = lines(&from_states(&other));
+        let (got, want) = (
+            floats(&moved[0]["state"]["qd"]),
+            floats(&run[11]["state"]["qd"]),
+        );
+        assert!(got.iter().zip(&want).any(|(g, w)| (g - w).abs() > 0.1));
+    }
+
+    /// Invariant: a bad `--from-states` file is refused with an error naming the line and the
+    /// problem, and only the ant can be forced to a full state.
+    #[test]
+    fn bad_state_lines_are_named() {
+        let dir = tempfile::tempdir().unwrap();
+        let good = r#"{"torso_pos":[0,0,0.5],"torso_quat_xyzw":[0,0,0,1],"torso_vel":[0,0,0],"torso_angvel":[0,0,0],"q":[0,0,0,0,0,0,0,0],"qd":[0,0,0,0,0,0,0,0],"action":[0,0,0,0,0,0,0,0]}"#;
+        let cases = [
+            (
+                good.replace("[0,0,0,1]", "[0,0,0,2]"),
+                "line 2: torso_quat_xyzw has length 2",
+            ),
+            (
+                good.replace(r#""q":[0,0,0,0,0,0,0,0]"#, r#""q":[0,0,0]"#),
+                "line 2:",
+            ),
+            (
+                good.replace(r#""action""#, r#""actions""#),
+                "line 2: unknown field `actions`",
+            ),
+            (good.replace("0.5", "1e39"), "line 2:"),
+            ("not json".to_owned(), "line 2:"),
+        ];
+        for (i, (bad, expected)) in cases.iter().enumerate() {
+            let path = dir.path().join(format!("bad{i}.jsonl"));
+            std::fs::write(&path, format!("{good}\n{bad}\n")).unwrap();
+            let message = run(&from_states(&path), &mut Vec::new())
+                .unwrap_err()
+                .to_string();
+            assert!(message.contains(expected), "{bad}: {message}");
+        }
+        let path = dir.path().join("good.jsonl");
+        std::fs::write(&path, good).unwrap();
+        let mut pendulum = from_states(&path);
+        pendulum.env = "pendulum-swingup".into();
+        let message = run(&pendulum, &mut Vec::new()).unwrap_err().to_string();
+        assert!(message.contains("ant only"), "{message}");
+        let missing = TrajectoryArgs {
+            from_states: None,
+            ..from_states(&path)
+        };
+        let message = run(&missing, &mut Vec::new()).unwrap_err().to_string();
+        assert!(message.contains("--state and --actions"), "{message}");
+        let message = run(&from_states(&dir.path().join("none")), &mut Vec::new())
+            .unwrap_err()
+            .to_string();
+        assert!(message.contains("cannot read the states file"), "{message}");
     }
 
     /// Invariant: bad input is refused with an error naming the problem.

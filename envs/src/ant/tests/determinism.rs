@@ -122,7 +122,7 @@ fn trajectory_hash_is_pinned() {
     }
     assert!(ends >= 1, "the zero-action start ends an episode");
     assert_eq!(
-        hash.0, 0xaf32_a344_293c_f255,
+        hash.0, 0x75e2_efbb_ea86_26cc,
         "trajectory hash {:#018x}",
         hash.0
     );

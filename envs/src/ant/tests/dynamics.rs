@@ -310,3 +310,49 @@ fn walking_motion_integrates_velocity_terms_explicitly() {
     }
     assert!(worst < 1e-3, "relative error {worst}");
 }
+
+/// The ant at rest in `standing_q`, its lowest foot `gap` above the floor, stepped one substep:
+/// whether each foot has a contact in the solve.
+fn contacts_at_gap(config: AntConfig, gap: Real) -> [f32; 4] {
+    let mut env = Ant::with_config(config);
+    let q = standing_q();
+    env.sim.set_full_state(
+        Pose::from_translation(Vector::new(0.0, 0.0, 1.0)),
+        [Vector::ZERO; 2],
+        &q,
+        &[0.0; ACT_DIM],
+    );
+    let lowest = env
+        .segments()
+        .iter()
+        .map(|s| s.a[2].min(s.b[2]) - s.radius)
+        .fold(Real::INFINITY, Real::min);
+    let torso = Pose::from_translation(Vector::new(0.0, 0.0, 1.0 - lowest + gap));
+    env.sim
+        .set_full_state(torso, [Vector::ZERO; 2], &q, &[0.0; ACT_DIM]);
+    env.sim.world.step(1, |_| {});
+    env.sim.foot_contacts()
+}
+
+/// Invariant: a foot joins the contact solve while its gap to the floor is below Bullet's
+/// contact threshold (PyBullet 3.2.7: in contact at 9.36 mm, not at 9.38 mm), as a speculative
+/// row; further away it has none. (rapier's default, 20 mm, made feet that land fast stop short
+/// of the floor where Bullet's penetrate and are pushed out.)
+#[test]
+fn feet_join_the_solve_within_bullets_contact_threshold() {
+    let config = AntConfig::default();
+    // One substep from rest lowers the ant by g·dt²/2 ≈ 0.08 mm.
+    assert_eq!(
+        contacts_at_gap(config, CONTACT_THRESHOLD - 0.000_3),
+        [1.0; 4]
+    );
+    assert_eq!(
+        contacts_at_gap(config, CONTACT_THRESHOLD + 0.000_3),
+        [0.0; 4]
+    );
+    let wide = AntConfig {
+        contact_threshold: 0.02,
+        ..config
+    };
+    assert_eq!(contacts_at_gap(wide, CONTACT_THRESHOLD + 0.000_3), [1.0; 4]);
+}

@@ -86,7 +86,7 @@ fn diagnostics(config: AntConfig, episodes: u64, seed: u64) {
     );
 }
 
-/// The simulator settings of the report tests: the default, or `PGS`, `STAB`, `WARM`, `EXPLICIT` from the
+/// The simulator settings of the report tests: the default, or `PGS`, `STAB`, `WARM`, `EXPLICIT`, `THRESHOLD` from the
 /// environment (to rerun the NOTE's comparisons).
 fn config_from_env() -> AntConfig {
     let var = |k: &str, d: f64| std::env::var(k).map_or(d, |s| s.parse().unwrap());
@@ -96,6 +96,7 @@ fn config_from_env() -> AntConfig {
         stabilization_iterations: var("STAB", base.stabilization_iterations as f64) as usize,
         warmstart: var("WARM", base.warmstart as f64) as Real,
         explicit_velocity_terms: var("EXPLICIT", 1.0) != 0.0,
+        contact_threshold: var("THRESHOLD", base.contact_threshold as f64) as Real,
     }
 }
 
