@@ -565,6 +565,29 @@ fn down_link(
                 }
             }
         }
+        // Restores first: the learner writes an actor's snapshot before the weights it is
+        // for, and the actor takes it when those weights arrive; zenoh keeps one session's
+        // puts in order, so sent in this order it is there in time on the actor's side.
+        for (id, restore) in restores.iter().enumerate() {
+            while let Ok(Some(sample)) = restore.receive() {
+                let Ok(mut message) = RestoreMessage::decode(sample.payload()) else {
+                    continue;
+                };
+                let Some(remote) = remotes.lock().expect("remotes").remote_of(message.node_id)
+                else {
+                    // A local actor's.
+                    continue;
+                };
+                message.node_id = remote;
+                let bytes = message.encode()?;
+                let frame = key.encode(Kind::Restore, id as u32, &[&bytes]);
+                session
+                    .put(keys::restore(names, id as u32), frame)
+                    .congestion_control(CongestionControl::Block)
+                    .wait()
+                    .map_err(|e| zenoh_error("restore put", e))?;
+            }
+        }
         if resend.swap(false, Ordering::Relaxed) || fresh {
             if let Some((header, payload)) = &latest {
                 let mut header = *header;
@@ -584,26 +607,6 @@ fn down_link(
                     .put(frame)
                     .wait()
                     .map_err(|e| zenoh_error("weights put", e))?;
-            }
-        }
-        for (id, restore) in restores.iter().enumerate() {
-            while let Ok(Some(sample)) = restore.receive() {
-                let Ok(mut message) = RestoreMessage::decode(sample.payload()) else {
-                    continue;
-                };
-                let Some(remote) = remotes.lock().expect("remotes").remote_of(message.node_id)
-                else {
-                    // A local actor's.
-                    continue;
-                };
-                message.node_id = remote;
-                let bytes = message.encode()?;
-                let frame = key.encode(Kind::Restore, id as u32, &[&bytes]);
-                session
-                    .put(keys::restore(names, id as u32), frame)
-                    .congestion_control(CongestionControl::Block)
-                    .wait()
-                    .map_err(|e| zenoh_error("restore put", e))?;
             }
         }
     }

@@ -45,6 +45,18 @@
 //! actions agree either way (387 / 390 against 386). A constant half push still parts (235 against
 //! 261: the static crouch it ends in settles on other joints' limits).
 //!
+//! NOTE: Bullet's contact threshold ([`AntConfig`]'s `contact_threshold`, 9.37 mm measured in
+//! PyBullet 3.2.7), not rapier's default prediction distance of 20 mm: with 20 mm a foot that
+//! lands fast met the floor in a speculative row and stopped on it, where Bullet's, seeing the
+//! floor only within 9.37 mm, penetrates and is pushed out. Chosen by the one-step check
+//! (`tools/pybullet-check/check.py onestep`: ours stepped once from each state a trained policy
+//! visits in PyBullet, 3 episodes, `docs/fidelity.md`): RMS error of the torso velocity
+//! 0.025 → 0.0069 m/s and of the joint velocities 0.188 → 0.090 rad/s (the other policy: 0.018
+//! → 0.0039, 0.149 → 0.054); 5, 15 and 20 mm are all worse, the optimum lies between 9 and 10 mm.
+//! Policies trained with 20 mm scored 60–80% of their return in PyBullet; trained with 9.37 mm,
+//! 99% and 108% (median over 50 episodes, seeds 1 and 2). The trot's statistics now agree in
+//! every term (joints at limit: 2.9 → 0.9 SE); uniform random actions as before.
+//!
 //! NOTE: speed: 6.5k–7.5k env steps/s with uniform random actions in release on one core
 //! (`tests::reports::steps_per_second`; PyBullet's AntBulletEnv-v0 measured on this machine: 1.9k–2.1k;
 //! MuJoCo Ant-v5 ~5k). ~40% of the time is rapier's dense multibody mass matrix (two 14×14
