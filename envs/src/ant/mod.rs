@@ -51,7 +51,7 @@
 //! floor only within 9.37 mm, penetrates and is pushed out. Chosen by the one-step check
 //! (`tools/pybullet-check/check.py onestep`: ours stepped once from each state a trained policy
 //! visits in PyBullet, 3 episodes, `docs/fidelity.md`): RMS error of the torso velocity
-//! 0.025 → 0.0069 m/s and of the joint velocities 0.188 → 0.090 rad/s (the other policy: 0.018
+//! 0.025 → 0.0061 m/s and of the joint velocities 0.188 → 0.089 rad/s (the other policy: 0.018
 //! → 0.0039, 0.149 → 0.054); 5, 15 and 20 mm are all worse, the optimum lies between 9 and 10 mm.
 //! Policies trained with 20 mm scored 60–80% of their return in PyBullet; trained with 9.37 mm,
 //! 99% and 108% (median over 50 episodes, seeds 1 and 2). The trot's statistics now agree in
