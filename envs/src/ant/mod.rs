@@ -217,12 +217,7 @@ impl Ant {
         self.steps = 0;
         self.feet_contact = [0.0; 4];
         self.terms = [0.0; 5];
-        let s = self.sim.state();
-        self.potential = s.potential();
-        let mut first = [0.0f32; OBS_DIM];
-        write_obs(&s, &self.feet_contact, &mut first);
-        self.last_obs = first;
-        obs[..OBS_DIM].copy_from_slice(&first);
+        self.observe_start(obs);
     }
 
     /// Starts a new episode in the full state `state` (the quaternion is normalized). Writes
@@ -240,12 +235,7 @@ impl Ant {
         let velocity = [state.torso_vel, state.torso_angvel].map(Vector::from_array);
         self.sim
             .set_full_state(torso, velocity, &state.q, &state.qd);
-        let s = self.sim.state();
-        self.potential = s.potential();
-        let mut first = [0.0f32; OBS_DIM];
-        write_obs(&s, &self.feet_contact, &mut first);
-        self.last_obs = first;
-        obs[..OBS_DIM].copy_from_slice(&first);
+        self.observe_start(obs);
     }
 
     /// The full state (what [`Ant::reset_to_state`] sets).
@@ -262,6 +252,17 @@ impl Ant {
             q: s.q,
             qd: s.qd,
         }
+    }
+
+    /// Takes the current state as an episode's first: its potential, and its observation
+    /// (written to `obs` and kept as the last finite one).
+    fn observe_start(&mut self, obs: &mut [f32]) {
+        let s = self.sim.state();
+        self.potential = s.potential();
+        let mut first = [0.0f32; OBS_DIM];
+        write_obs(&s, &self.feet_contact, &mut first);
+        self.last_obs = first;
+        obs[..OBS_DIM].copy_from_slice(&first);
     }
 
     fn non_finite_result(&mut self, obs: &mut [f32]) -> StepResult {
