@@ -97,7 +97,7 @@ fn draw<DB: DrawingBackend>(
         .margin(16)
         .x_label_area_size(48)
         .y_label_area_size(72)
-        .build_cartesian_2d(x_range.clone(), y_range)?;
+        .build_cartesian_2d(x_range.clone(), y_range.clone())?;
     chart
         .configure_mesh()
         .x_desc(figure.x_label)
@@ -178,12 +178,92 @@ fn draw<DB: DrawingBackend>(
 
     chart
         .configure_series_labels()
-        .position(SeriesLabelPosition::LowerRight)
+        .position(legend_corner(figure, &x_range, &y_range))
         .label_font((FONT_FAMILY, 15))
         .background_style(WHITE.mix(0.9))
         .border_style(RGBColor(180, 180, 180))
         .draw()?;
     Ok(())
+}
+
+/// The legend's entries: per group its band (several runs), its mean and its eval curve; the
+/// references.
+fn legend_entries(figure: &Figure) -> usize {
+    let groups: usize = figure
+        .groups
+        .iter()
+        .map(|g| 1 + usize::from(g.runs > 1) + usize::from(!g.eval.is_empty()))
+        .sum();
+    groups + figure.references.len()
+}
+
+/// The corner where the legend hides the least of the curves: each corner's box (the legend's
+/// approximate size, as fractions of the plot) is scored by the mean-curve points inside it
+/// (weight 3: a hidden mean line is the worst), the band samples whose min–max crosses it
+/// (weight 1) and the reference lines through it; the lowest score wins, lower right on a tie.
+fn legend_corner(
+    figure: &Figure,
+    x_range: &std::ops::Range<f64>,
+    y_range: &std::ops::Range<f64>,
+) -> SeriesLabelPosition {
+    // The legend box: ~40% of the plot's width; 19 px per entry and a frame, of ~560 px.
+    let width = 0.42;
+    let height = ((legend_entries(figure) as f64 * 19.0 + 16.0) / 560.0).min(1.0);
+    let fx = |x: f64| (x - x_range.start) / (x_range.end - x_range.start);
+    let fy = |y: f64| (y - y_range.start) / (y_range.end - y_range.start);
+    let corners = [
+        (
+            SeriesLabelPosition::LowerRight,
+            1.0 - width..1.0,
+            0.0..height,
+        ),
+        (
+            SeriesLabelPosition::UpperLeft,
+            0.0..width,
+            1.0 - height..1.0,
+        ),
+        (SeriesLabelPosition::LowerLeft, 0.0..width, 0.0..height),
+        (
+            SeriesLabelPosition::UpperRight,
+            1.0 - width..1.0,
+            1.0 - height..1.0,
+        ),
+    ];
+    let score = |xs: &std::ops::Range<f64>, ys: &std::ops::Range<f64>| {
+        let mut total = 0.0;
+        for band in figure
+            .groups
+            .iter()
+            .flat_map(|g| [&g.train, &g.eval])
+            .filter(|b| !b.is_empty())
+        {
+            for i in 0..band.x.len() {
+                if !xs.contains(&fx(band.x[i])) {
+                    continue;
+                }
+                if ys.contains(&fy(band.mean[i])) {
+                    total += 3.0;
+                }
+                if fy(band.min[i]) < ys.end && fy(band.max[i]) >= ys.start {
+                    total += 1.0;
+                }
+            }
+        }
+        for reference in &figure.references {
+            if ys.contains(&fy(reference.value)) {
+                total += 1.0;
+            }
+        }
+        total
+    };
+    let mut best = (f64::INFINITY, SeriesLabelPosition::LowerRight);
+    for (corner, xs, ys) in corners {
+        let s = score(&xs, &ys);
+        if s < best.0 {
+            best = (s, corner);
+        }
+    }
+    best.1
 }
 
 /// The shaded area between a band's min and max.
@@ -251,6 +331,55 @@ fn short_number(value: f64) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    fn group(label: &str, mean: impl Fn(f64) -> f64) -> super::super::GroupCurves {
+        let x: Vec<f64> = (0..=100).map(|i| f64::from(i) * 1e4).collect();
+        let mean: Vec<f64> = x.iter().map(|&x| mean(x / 1e6)).collect();
+        super::super::GroupCurves {
+            label: label.into(),
+            runs: 3,
+            train: Band {
+                min: mean.iter().map(|m| m - 50.0).collect(),
+                max: mean.iter().map(|m| m + 50.0).collect(),
+                x,
+                mean,
+            },
+            eval: Band::default(),
+        }
+    }
+
+    fn legend_for(groups: Vec<super::super::GroupCurves>) -> SeriesLabelPosition {
+        let figure = Figure {
+            title: "t".into(),
+            x_label: "env steps",
+            y_label: "return".into(),
+            metric_name: String::new(),
+            groups,
+            references: vec![],
+        };
+        let (x, y) = ranges(&figure);
+        legend_corner(&figure, &x, &y)
+    }
+
+    /// Invariant: the legend goes where it hides the least: lower right above rising curves
+    /// (empty there), elsewhere when a flat low curve runs along the bottom (the Ant's L^CPI
+    /// under the lower-right legend before), and never over a curve's points when a free corner
+    /// exists.
+    #[test]
+    fn legend_avoids_the_curves() {
+        let rising = |x: f64| 3000.0 * x;
+        assert_eq!(
+            legend_for(vec![group("a", rising), group("b", |x| 2500.0 * x)]),
+            SeriesLabelPosition::LowerRight
+        );
+        let chosen = legend_for(vec![group("a", rising), group("flat", |_| 400.0)]);
+        assert_eq!(chosen, SeriesLabelPosition::UpperLeft);
+        let falling = |x: f64| 3000.0 * (1.0 - x);
+        assert_eq!(
+            legend_for(vec![group("a", falling), group("flat", |_| 0.0)]),
+            SeriesLabelPosition::UpperRight
+        );
+    }
 
     /// Tick labels: millions and thousands abbreviated, small numbers with their decimals.
     #[test]
