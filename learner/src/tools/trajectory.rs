@@ -9,6 +9,11 @@
 //! Forced states: `pendulum-swingup` takes `x,xdot,theta,thetadot` (`PendulumSwingup::set_state`);
 //! `ant` takes the 8 joint angles in action order, the torso at its reset pose, everything at
 //! rest (`Ant::reset_with_joints`).
+//!
+//! `--from-states FILE` (ant only) instead steps a fresh ant once from each line's full state
+//! under that line's action (`Ant::reset_to_state`) and prints one line per input line: how
+//! `check.py onestep` measures the engines' one-step difference on the states a policy visits in
+//! PyBullet.
 
 use crate::cli::TrajectoryArgs;
 use envs::ant::{Ant, FullState};
