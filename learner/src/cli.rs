@@ -91,7 +91,8 @@ pub struct TrajectoryArgs {
         required_unless_present = "from_states"
     )]
     pub state: Option<String>,
-    /// One action per line, comma-separated for several dimensions.
+    /// One action per line, comma-separated for several dimensions; `-` reads them from stdin
+    /// as they come, writing each step's line before reading the next (closed loop).
     #[arg(long, value_name = "FILE", required_unless_present = "from_states")]
     pub actions: Option<PathBuf>,
     /// Instead of one open-loop run: one step from each full state of this JSON-lines file

@@ -51,7 +51,11 @@ fn main() -> ExitCode {
         },
         Some(Command::Study(args)) => study_command(&args),
         Some(Command::Trajectory(args)) => {
-            match learner::tools::trajectory::run(&args, &mut std::io::stdout().lock()) {
+            match learner::tools::trajectory::run(
+                &args,
+                &mut std::io::stdin().lock(),
+                &mut std::io::stdout().lock(),
+            ) {
                 Ok(()) => ExitCode::SUCCESS,
                 Err(e) => {
                     eprintln!("error: {e}");

@@ -73,6 +73,17 @@ impl Spawned {
     pub fn id(&self) -> u32 {
         self.0.as_ref().map_or(0, Child::id)
     }
+
+    /// The child, for its pipes and to wait for it (it is still killed if the test fails).
+    pub fn child(&mut self) -> &mut Child {
+        self.0.as_mut().expect("not waited for yet")
+    }
+}
+
+impl From<Child> for Spawned {
+    fn from(child: Child) -> Self {
+        Spawned(Some(child))
+    }
 }
 
 impl Drop for Spawned {

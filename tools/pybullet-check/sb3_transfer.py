@@ -1,21 +1,29 @@
-"""The other direction of `transfer`: Stable-Baselines3 PPO trained in PyBullet's swing-up with the
-study's hyperparameters, its deterministic policy evaluated in PyBullet and in ours from the same
-start states.
+"""The other direction of `transfer`: Stable-Baselines3 PPO trained in PyBullet with the study's
+hyperparameters, its deterministic policy evaluated in PyBullet and in ours from the same start
+states.
 
     VENV/bin/pip install torch stable-baselines3 gymnasium shimmy "setuptools<81"
-    VENV/bin/python tools/pybullet-check/sb3_transfer.py --steps 300000 --seed 1 --learner target/release/learner
+    VENV/bin/python tools/pybullet-check/sb3_transfer.py --env pendulum-swingup --steps 300000 --seed 1
+    VENV/bin/python tools/pybullet-check/sb3_transfer.py --env ant --steps 2000000 --seed 1 --save DIR
+    VENV/bin/python tools/pybullet-check/sb3_transfer.py --env ant --load DIR --episodes 20
 
 SB3's settings: PPO, 2 environments (DummyVecEnv) of 1024 steps (N·T = 2048), minibatch 64, 10
 epochs, lr 2e-4, γ 0.99, GAE λ 0.95, clip 0.2, no entropy bonus, value coefficient 0.5, max
 grad norm 0.5, separate 64-64 Tanh networks, initial action variance 0.5 (log σ = log √0.5),
-VecNormalize on observations and rewards (clip 10); one torch thread. SB3 has no Tanh on the
-mean; the action is clipped to [−1, 1].
+VecNormalize on observations and rewards (clip 10); one torch thread. The rest is SB3's own: no
+Tanh on the mean (the action is clipped to [−1, 1]), MSE value loss, orthogonal initialization,
+Adam ε 1e-5, where the study preset has a Tanh mean, Huber, PyTorch's default initialization and
+ε 1e-8 (`learner --value-loss mse --tanh-mean false --ortho-init true --adam-eps 1e-5` trains
+ours as SB3 trains here). Episodes are truncated at 1000 steps, as the registered
+PyBullet envs are. `--save DIR` keeps the model and its normalizer (`model.zip`,
+`vecnormalize.pkl`) and the training episodes (`monitor-*.monitor.csv`); `--load DIR` evaluates
+a saved one without training.
 
 Evaluation: episode i starts from PyBullet's `env.seed(10000 + i); env.reset()`; ours from the
-same (x, ẋ, θ, θ̇) through `learner trajectory --state`, closed loop: each step reruns the episode's
-actions so far (our env is deterministic) and reads the last observation, so the SB3 policy
-(its VecNormalize statistics frozen) sees our observations. Prints each episode's return in both
-engines and a JSON summary line.
+same state through `learner trajectory --state … --actions -` (the swing-up's x, ẋ, θ, θ̇; the
+Ant's 8 joint angles, at rest, as PyBullet's reset leaves it), closed loop: the SB3 policy (its
+VecNormalize statistics frozen) reads each of our observations and writes the next action to
+the trajectory's stdin. Prints each episode's return in both engines and a JSON summary line.
 """
 
 import argparse
@@ -23,7 +31,6 @@ import json
 import math
 import os
 import subprocess
-import tempfile
 import time
 
 import numpy as np
@@ -31,19 +38,22 @@ import numpy as np
 import pybullet_shim
 
 MAX_STEPS = 1000
+DIMS = {"pendulum-swingup": (5, 1), "ant": (28, 8)}
 
 
-def make_env_class():
+def make_env_class(env_name):
     import gymnasium
     from gymnasium import spaces
 
-    class Swingup(gymnasium.Env):
-        """PyBullet's swing-up under gymnasium's API, truncated at 1000 steps."""
+    obs_dim, act_dim = DIMS[env_name]
+
+    class Bullet(gymnasium.Env):
+        """A PyBullet env under gymnasium's API, truncated at 1000 steps."""
 
         def __init__(self):
-            self.env = pybullet_shim.make_connected("pendulum-swingup")
-            self.observation_space = spaces.Box(-np.inf, np.inf, (5,), np.float32)
-            self.action_space = spaces.Box(-1.0, 1.0, (1,), np.float32)
+            self.env = pybullet_shim.make_connected(env_name)
+            self.observation_space = spaces.Box(-np.inf, np.inf, (obs_dim,), np.float32)
+            self.action_space = spaces.Box(-1.0, 1.0, (act_dim,), np.float32)
             self.t = 0
 
         def reset(self, seed=None, options=None):
@@ -57,17 +67,25 @@ def make_env_class():
             self.t += 1
             return np.asarray(obs, np.float32), float(r), bool(done), self.t >= MAX_STEPS, {}
 
-    return Swingup
+    return Bullet
 
 
-def train(steps, seed):
+def train(env_name, steps, seed, save):
     import torch
     from stable_baselines3 import PPO
+    from stable_baselines3.common.monitor import Monitor
     from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
     torch.set_num_threads(1)
-    swingup = make_env_class()
-    venv = VecNormalize(DummyVecEnv([swingup, swingup]), norm_obs=True, norm_reward=True,
+    bullet = make_env_class(env_name)
+    if save:
+        os.makedirs(save, exist_ok=True)
+
+    def monitored(i):
+        # The training curve (episode returns, lengths, wall time) when the model is kept.
+        return lambda: Monitor(bullet(), os.path.join(save, f"monitor-{i}") if save else None)
+
+    venv = VecNormalize(DummyVecEnv([monitored(0), monitored(1)]), norm_obs=True, norm_reward=True,
                         clip_obs=10.0, clip_reward=10.0, gamma=0.99)
     venv.seed(seed)
     model = PPO("MlpPolicy", venv, n_steps=1024, batch_size=64, n_epochs=10, learning_rate=2e-4,
@@ -78,61 +96,98 @@ def train(steps, seed):
                                    log_std_init=math.log(math.sqrt(0.5))))
     start = time.time()
     model.learn(steps)
-    print(f"trained {steps} steps in {time.time() - start:.0f} s", flush=True)
+    seconds = time.time() - start
+    print(f"trained {steps} steps in {seconds:.0f} s ({steps / seconds:.0f} steps/s)", flush=True)
+    if save:
+        model.save(os.path.join(save, "model.zip"))
+        venv.save(os.path.join(save, "vecnormalize.pkl"))
+    return model, venv
+
+
+def load(env_name, directory):
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+
+    bullet = make_env_class(env_name)
+    venv = VecNormalize.load(os.path.join(directory, "vecnormalize.pkl"), DummyVecEnv([bullet]))
+    return PPO.load(os.path.join(directory, "model.zip")), venv
+
+
+def actor(model, venv):
     venv.training = False
 
     def act(obs):
         o = venv.normalize_obs(np.asarray(obs, np.float32)[None])
         a, _ = model.predict(o, deterministic=True)
-        return float(np.clip(a[0][0], -1.0, 1.0))
+        return np.clip(np.asarray(a[0], np.float32), -1.0, 1.0)
 
-    return act, swingup
+    return act
 
 
-def our_return(learner, start, act):
-    """Our closed-loop episode from `start` = (x, ẋ, θ, θ̇)."""
-    x, xd, th, thd = start
-    obs = [x, xd, math.cos(th), math.sin(th), thd]
-    actions, total = [], 0.0
-    with tempfile.TemporaryDirectory() as d:
-        path = os.path.join(d, "actions.txt")
+def start_state(env_name, env):
+    """What `learner trajectory --state` needs of PyBullet's state just after reset."""
+    robot = env.robot
+    if env_name == "pendulum-swingup":
+        return list(robot.slider.current_position()) + list(robot.j1.current_position())
+    return [float(j.current_position()[0]) for j in robot.ordered_joints]
+
+
+def our_return(learner, env_name, start, act):
+    """Our closed-loop episode from `start`, stepped one action at a time through stdin."""
+    proc = subprocess.Popen([learner, "trajectory", "--env", env_name, "--state",
+                             ",".join(map(repr, start)), "--actions", "-"],
+                            stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, bufsize=1)
+    try:
+        line = json.loads(proc.stdout.readline())
+        total = 0.0
         for _ in range(MAX_STEPS):
-            actions.append(act(obs))
-            with open(path, "w") as f:
-                f.write("\n".join(repr(float(np.float32(a))) for a in actions) + "\n")
-            out = subprocess.run([learner, "trajectory", "--env", "pendulum-swingup", "--state",
-                                  ",".join(map(repr, start)), "--actions", path],
-                                 check=True, capture_output=True, text=True).stdout
-            last = json.loads(out.splitlines()[-1])
-            obs, total = last["obs"], total + last["reward"]
+            a = act(line["obs"])
+            proc.stdin.write(",".join(repr(float(v)) for v in a) + "\n")
+            proc.stdin.flush()
+            line = json.loads(proc.stdout.readline())
+            total += line["reward"]
+            if line["terminated"] or line["truncated"]:
+                break
+        proc.stdin.close()
+        if proc.wait() != 0:
+            raise RuntimeError(f"learner trajectory exited with {proc.returncode}")
+    finally:
+        proc.kill()
     return total
 
 
 def main():
     parser = argparse.ArgumentParser(description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--env", choices=sorted(DIMS), default="pendulum-swingup")
     parser.add_argument("--steps", type=int, default=300_000)
     parser.add_argument("--seed", type=int, default=1)
     parser.add_argument("--episodes", type=int, default=10)
     parser.add_argument("--learner", default="target/release/learner")
+    parser.add_argument("--save", metavar="DIR", help="keep the trained model and normalizer")
+    parser.add_argument("--load", metavar="DIR", help="evaluate a saved model, train nothing")
     args = parser.parse_args()
-    act, swingup = train(args.steps, args.seed)
-    env = swingup()
+    if args.load:
+        model, venv = load(args.env, args.load)
+    else:
+        model, venv = train(args.env, args.steps, args.seed, args.save)
+    act = actor(model, venv)
+    env = make_env_class(args.env)()
     pyb, ours = [], []
     for i in range(args.episodes):
         obs, _ = env.reset(seed=10_000 + i)
-        robot = env.env.robot
-        start = list(robot.slider.current_position()) + list(robot.j1.current_position())
+        start = start_state(args.env, env.env)
         total = 0.0
         for _ in range(MAX_STEPS):
-            obs, r, terminated, truncated, _ = env.step(np.array([act(obs)], np.float32))
+            obs, r, terminated, truncated, _ = env.step(act(obs))
             total += r
             if terminated or truncated:
                 break
         pyb.append(total)
-        ours.append(our_return(args.learner, start, act))
+        ours.append(our_return(args.learner, args.env, start, act))
         print(f"episode {i}: PyBullet {pyb[-1]:.2f}, ours {ours[-1]:.2f}", flush=True)
-    print(json.dumps({"steps": args.steps, "seed": args.seed, "pybullet": pyb, "ours": ours,
+    print(json.dumps({"env": args.env, "steps": args.steps, "seed": args.seed,
+                      "pybullet": pyb, "ours": ours,
                       "median_pybullet": float(np.median(pyb)),
                       "median_ours": float(np.median(ours))}))
 

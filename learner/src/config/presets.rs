@@ -141,7 +141,9 @@ impl PpoConfig {
             vf_coef: 0.5,
             ent_coef: 0.0,
             max_grad_norm: Some(0.5),
-            adam_eps: 1e-8,
+            // NOTE: not torch's default 1e-8: SB3's `ActorCriticPolicy` (MlpPolicy) passes
+            // `eps = 1e-5` to Adam when no optimizer arguments are given (2.3.2, policies.py).
+            adam_eps: 1e-5,
             adam_beta1: 0.9,
             adam_beta2: 0.999,
             normalize_advantage: true,

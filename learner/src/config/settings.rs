@@ -267,7 +267,7 @@ settings! {
         adam_eps: f64, value {
             flag: "Adam's epsilon.",
             check: positive(),
-            names: "—", "— (torch 1e-8)", "— (1e-5)", "Adam's epsilon",
+            names: "—", "— (1e-5: MlpPolicy's, not torch's 1e-8)", "— (1e-5)", "Adam's epsilon",
         }
         /// Adam's β1: decay rate of the gradient's running mean.
         adam_beta1: f64, value {

@@ -95,7 +95,7 @@ fn sb3_preset_is_sb3_defaults() {
     assert_eq!(ppo.value_clip_style, ValueClipStyle::Sb3);
     assert!(!ppo.tanh_mean);
     assert_eq!((ppo.vf_coef, ppo.ent_coef), (0.5, 0.0));
-    assert_eq!(ppo.adam_eps, 1e-8);
+    assert_eq!(ppo.adam_eps, 1e-5);
     assert!(ppo.ortho_init);
     let scope = (ppo.advantage_norm_scope, ppo.advantage_std);
     assert_eq!(scope, (AdvantageNormScope::Minibatch, AdvantageStd::Sample));

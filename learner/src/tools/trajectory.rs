@@ -10,6 +10,11 @@
 //! `ant` takes the 8 joint angles in action order, the torso at its reset pose, everything at
 //! rest (`Ant::reset_with_joints`).
 //!
+//! `--actions -` reads the actions from stdin instead, one line at a time, and writes (and
+//! flushes) each step's line before it reads the next action: a policy outside this program
+//! (`tools/pybullet-check/sb3_transfer.py`) drives the env closed loop through a pipe, reading
+//! each observation before it chooses the next action.
+//!
 //! `--from-states FILE` (ant only) instead steps a fresh ant once from each line's full state
 //! under that line's action (`Ant::reset_to_state`) and prints one line per input line: how
 //! `check.py onestep` measures the engines' one-step difference on the states a policy visits in
@@ -21,8 +26,8 @@ use envs::pendulum::PendulumSwingup;
 use envs::{Env, StepResult};
 use protocol::EnvId;
 use serde_json::{json, Value};
-use std::io::Write;
-use std::path::PathBuf;
+use std::io::{BufRead, Write};
+use std::path::{Path, PathBuf};
 use thiserror::Error;
 
 /// Why a trajectory could not be run; each message names the input at fault.
@@ -42,7 +47,7 @@ pub enum TrajectoryError {
     /// A value is not a number, or not a finite one.
     #[error("{place}: {value:?} is not a finite number")]
     NotFinite { place: String, value: String },
-    /// The actions file cannot be read.
+    /// The actions file (or stdin, for `--actions -`) cannot be read.
     #[error("cannot read the actions file {path}: {source}")]
     ActionsFile {
         path: PathBuf,
@@ -129,32 +134,88 @@ pub fn parse_state(env: EnvId, text: &str) -> Result<Vec<f32>, TrajectoryError> 
     Ok(values)
 }
 
-/// Parses an actions file's text: one action per line, `act_dim` comma-separated finite numbers;
-/// blank lines are skipped.
+/// Parses one action line (`line_number` from 1, for the error): `act_dim` comma-separated
+/// finite numbers.
+fn parse_action(
+    env: EnvId,
+    line: &str,
+    path: &Path,
+    line_number: usize,
+) -> Result<Vec<f32>, TrajectoryError> {
+    let place = format!("{} line {line_number}", path.display());
+    let a = parse_numbers(line, &place)?;
+    if a.len() != env.act_dim() {
+        return Err(TrajectoryError::ActionLength {
+            path: path.to_owned(),
+            line: line_number,
+            env,
+            expected: env.act_dim(),
+            got: a.len(),
+        });
+    }
+    Ok(a)
+}
+
+/// Parses an actions file's text: one action per line; blank lines are skipped.
 pub fn parse_actions(
     env: EnvId,
     text: &str,
-    path: &std::path::Path,
+    path: &Path,
 ) -> Result<Vec<Vec<f32>>, TrajectoryError> {
-    let mut actions = Vec::new();
-    for (i, line) in text.lines().enumerate() {
-        if line.trim().is_empty() {
-            continue;
+    text.lines()
+        .enumerate()
+        .filter(|(_, line)| !line.trim().is_empty())
+        .map(|(i, line)| parse_action(env, line, path, i + 1))
+        .collect()
+}
+
+/// Where `--actions -` names its input in errors.
+const STDIN_NAME: &str = "stdin";
+
+/// The actions of an open-loop run: a file, read and checked whole before the first step, or
+/// stdin, read one line per step (blank lines skipped) so a driver can close the loop.
+enum ActionSource<'a, R: BufRead> {
+    File(std::vec::IntoIter<Vec<f32>>),
+    Stream {
+        input: &'a mut R,
+        lines_read: usize,
+        line: String,
+    },
+}
+
+impl<R: BufRead> ActionSource<'_, R> {
+    /// The next action, or `None` at the end of the input.
+    fn next(&mut self, env: EnvId) -> Result<Option<Vec<f32>>, TrajectoryError> {
+        match self {
+            ActionSource::File(actions) => Ok(actions.next()),
+            ActionSource::Stream {
+                input,
+                lines_read,
+                line,
+            } => loop {
+                line.clear();
+                let read =
+                    input
+                        .read_line(line)
+                        .map_err(|source| TrajectoryError::ActionsFile {
+                            path: STDIN_NAME.into(),
+                            source,
+                        })?;
+                if read == 0 {
+                    return Ok(None);
+                }
+                *lines_read += 1;
+                if !line.trim().is_empty() {
+                    return parse_action(env, line.trim_end(), Path::new(STDIN_NAME), *lines_read)
+                        .map(Some);
+                }
+            },
         }
-        let place = format!("{} line {}", path.display(), i + 1);
-        let a = parse_numbers(line, &place)?;
-        if a.len() != env.act_dim() {
-            return Err(TrajectoryError::ActionLength {
-                path: path.to_owned(),
-                line: i + 1,
-                env,
-                expected: env.act_dim(),
-                got: a.len(),
-            });
-        }
-        actions.push(a);
     }
-    Ok(actions)
+
+    fn is_stream(&self) -> bool {
+        matches!(self, ActionSource::Stream { .. })
+    }
 }
 
 /// The Ant's full state as JSON fields (the torso's Euler angles added, Bullet's convention).
@@ -280,10 +341,7 @@ impl AntStateAction {
 }
 
 /// Parses a `--from-states` file's text (blank lines skipped).
-pub fn parse_state_lines(
-    text: &str,
-    path: &std::path::Path,
-) -> Result<Vec<AntStateAction>, TrajectoryError> {
+pub fn parse_state_lines(text: &str, path: &Path) -> Result<Vec<AntStateAction>, TrajectoryError> {
     let mut lines = Vec::new();
     for (i, line) in text.lines().enumerate() {
         if line.trim().is_empty() {
@@ -304,11 +362,7 @@ pub fn parse_state_lines(
 
 /// `--from-states`: one step of a fresh ant from each line's state under its action; one JSON
 /// line per input line, its `state` the state after the step.
-fn run_from_states(
-    env: EnvId,
-    path: &std::path::Path,
-    out: &mut impl Write,
-) -> Result<(), TrajectoryError> {
+fn run_from_states(env: EnvId, path: &Path, out: &mut impl Write) -> Result<(), TrajectoryError> {
     if env != EnvId::Ant {
         return Err(TrajectoryError::FromStatesEnv { env });
     }
@@ -336,8 +390,12 @@ fn run_from_states(
     Ok(())
 }
 
-/// Runs `args` and writes the JSON lines to `out`.
-pub fn run(args: &TrajectoryArgs, out: &mut impl Write) -> Result<(), TrajectoryError> {
+/// Runs `args` and writes the JSON lines to `out`; `input` is what `--actions -` reads (stdin).
+pub fn run(
+    args: &TrajectoryArgs,
+    input: &mut impl BufRead,
+    out: &mut impl Write,
+) -> Result<(), TrajectoryError> {
     let env = EnvId::from_name(&args.env).ok_or_else(|| TrajectoryError::UnknownEnv {
         name: args.env.clone(),
     })?;
@@ -348,21 +406,39 @@ pub fn run(args: &TrajectoryArgs, out: &mut impl Write) -> Result<(), Trajectory
         return Err(TrajectoryError::MissingStart);
     };
     let state = parse_state(env, state_text)?;
-    let text =
-        std::fs::read_to_string(actions_path).map_err(|source| TrajectoryError::ActionsFile {
-            path: actions_path.clone(),
-            source,
+    let mut actions = if actions_path.as_os_str() == "-" {
+        ActionSource::Stream {
+            input,
+            lines_read: 0,
+            line: String::new(),
+        }
+    } else {
+        let text = std::fs::read_to_string(actions_path).map_err(|source| {
+            TrajectoryError::ActionsFile {
+                path: actions_path.clone(),
+                source,
+            }
         })?;
-    let actions = parse_actions(env, &text, actions_path)?;
+        ActionSource::File(parse_actions(env, &text, actions_path)?.into_iter())
+    };
 
     let mut obs = vec![0.0f32; env.obs_dim()];
     let mut forced = Forced::new(env, &state, &mut obs);
     let first = json!({ "step": 0, "state": forced.state(), "obs": obs });
     writeln!(out, "{first}")?;
-    for (i, action) in actions.iter().enumerate() {
-        let r: StepResult = forced.env().step(action, &mut obs);
+    let mut step = 0;
+    loop {
+        if actions.is_stream() {
+            // The driver waits for this line before it sends the next action.
+            out.flush()?;
+        }
+        let Some(action) = actions.next(env)? else {
+            break;
+        };
+        step += 1;
+        let r: StepResult = forced.env().step(&action, &mut obs);
         let mut line = json!({
-            "step": i + 1,
+            "step": step,
             "state": forced.state(),
             "obs": obs,
             "reward": r.reward,
@@ -397,7 +473,7 @@ mod tests {
 
     fn lines(args: &TrajectoryArgs) -> Vec<Value> {
         let mut out = Vec::new();
-        run(args, &mut out).unwrap();
+        run(args, &mut std::io::empty(), &mut out).unwrap();
         String::from_utf8(out)
             .unwrap()
             .lines()
@@ -440,6 +516,53 @@ mod tests {
             );
         }
         assert_eq!(lines(&a), out);
+    }
+
+    /// Invariant: `--actions -` gives the lines the same actions from a file give, reads no
+    /// further than the episode's end, and names a bad line of stdin by its number.
+    #[test]
+    fn stdin_actions_step_like_a_file() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("actions.txt");
+        let text = "0.5\n-1\n\n2\n";
+        std::fs::write(&path, text).unwrap();
+        let from_file = lines(&args("pendulum-swingup", "0.1, -0.2, 3.0, 0.5", &path));
+        let streamed = args("pendulum-swingup", "0.1, -0.2, 3.0, 0.5", Path::new("-"));
+        let mut out = Vec::new();
+        run(&streamed, &mut text.as_bytes(), &mut out).unwrap();
+        let from_stdin: Vec<Value> = String::from_utf8(out)
+            .unwrap()
+            .lines()
+            .map(|l| serde_json::from_str(l).unwrap())
+            .collect();
+        assert_eq!(from_stdin, from_file);
+
+        // The zero-action ant falls within 300 steps; what follows its end stays unread.
+        let zero = "0,0,0,0,0,0,0,0\n";
+        let input = zero.repeat(300) + "not an action\n";
+        let mut input = std::io::Cursor::new(input);
+        let mut out = Vec::new();
+        run(
+            &args("ant", "0,0,0,0,0,0,0,0", Path::new("-")),
+            &mut input,
+            &mut out,
+        )
+        .unwrap();
+        let steps = String::from_utf8(out).unwrap().lines().count() - 1;
+        assert!(steps < 300);
+        assert_eq!(input.position() as usize, steps * zero.len());
+
+        let message = run(
+            &streamed,
+            &mut "0.5\n\n0.1,0.2\n".as_bytes(),
+            &mut Vec::new(),
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(
+            message.contains("stdin line 3: pendulum-swingup needs 1"),
+            "{message}"
+        );
     }
 
     /// Invariant: the Ant starts from the given joint angles at the reset pose and stops at
@@ -600,7 +723,7 @@ mod tests {
         for (i, (bad, expected)) in cases.iter().enumerate() {
             let path = dir.path().join(format!("bad{i}.jsonl"));
             std::fs::write(&path, format!("{good}\n{bad}\n")).unwrap();
-            let message = run(&from_states(&path), &mut Vec::new())
+            let message = run(&from_states(&path), &mut std::io::empty(), &mut Vec::new())
                 .unwrap_err()
                 .to_string();
             assert!(message.contains(expected), "{bad}: {message}");
@@ -609,17 +732,25 @@ mod tests {
         std::fs::write(&path, good).unwrap();
         let mut pendulum = from_states(&path);
         pendulum.env = "pendulum-swingup".into();
-        let message = run(&pendulum, &mut Vec::new()).unwrap_err().to_string();
+        let message = run(&pendulum, &mut std::io::empty(), &mut Vec::new())
+            .unwrap_err()
+            .to_string();
         assert!(message.contains("ant only"), "{message}");
         let missing = TrajectoryArgs {
             from_states: None,
             ..from_states(&path)
         };
-        let message = run(&missing, &mut Vec::new()).unwrap_err().to_string();
-        assert!(message.contains("--state and --actions"), "{message}");
-        let message = run(&from_states(&dir.path().join("none")), &mut Vec::new())
+        let message = run(&missing, &mut std::io::empty(), &mut Vec::new())
             .unwrap_err()
             .to_string();
+        assert!(message.contains("--state and --actions"), "{message}");
+        let message = run(
+            &from_states(&dir.path().join("none")),
+            &mut std::io::empty(),
+            &mut Vec::new(),
+        )
+        .unwrap_err()
+        .to_string();
         assert!(message.contains("cannot read the states file"), "{message}");
     }
 
@@ -653,7 +784,9 @@ mod tests {
             (args("ant", "0,0,0,0", &good), "needs 8"),
         ];
         for (a, expected) in cases {
-            let message = run(&a, &mut Vec::new()).unwrap_err().to_string();
+            let message = run(&a, &mut std::io::empty(), &mut Vec::new())
+                .unwrap_err()
+                .to_string();
             assert!(message.contains(expected), "{a:?}: {message}");
         }
     }

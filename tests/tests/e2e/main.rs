@@ -9,3 +9,4 @@ mod resilience;
 mod rogue;
 mod study;
 mod train;
+mod trajectory;
