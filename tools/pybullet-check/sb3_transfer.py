@@ -16,8 +16,8 @@ Adam ε 1e-5, where the study preset has a Tanh mean, Huber, PyTorch's default i
 ε 1e-8 (`learner --value-loss mse --tanh-mean false --ortho-init true --adam-eps 1e-5` trains
 ours as SB3 trains here). Episodes are truncated at 1000 steps, as the registered
 PyBullet envs are. `--save DIR` keeps the model and its normalizer (`model.zip`,
-`vecnormalize.pkl`) and the training episodes (`monitor-*.monitor.csv`); `--load DIR` evaluates
-a saved one without training.
+`vecnormalize.pkl`), how it was trained (`training.json`) and its training episodes
+(`monitor-*.monitor.csv`); `--load DIR` evaluates a saved one without training.
 
 Evaluation: episode i starts from PyBullet's `env.seed(10000 + i); env.reset()`; ours from the
 same state through `learner trajectory --state … --actions -` (the swing-up's x, ẋ, θ, θ̇; the
@@ -38,6 +38,7 @@ import numpy as np
 import pybullet_shim
 
 MAX_STEPS = 1000
+TRAINING_FILE = "training.json"
 DIMS = {"pendulum-swingup": (5, 1), "ant": (28, 8)}
 
 
@@ -101,16 +102,27 @@ def train(env_name, steps, seed, save):
     if save:
         model.save(os.path.join(save, "model.zip"))
         venv.save(os.path.join(save, "vecnormalize.pkl"))
+        with open(os.path.join(save, TRAINING_FILE), "w") as f:
+            json.dump({"env": env_name, "steps": steps, "seed": seed, "seconds": seconds}, f)
     return model, venv
 
 
 def load(env_name, directory):
+    """A kept model, its normalizer and how it was trained (None where not recorded)."""
     from stable_baselines3 import PPO
     from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
+    training = {"env": env_name, "steps": None, "seed": None}
+    path = os.path.join(directory, TRAINING_FILE)
+    if os.path.exists(path):
+        with open(path) as f:
+            training = json.load(f)
+        if training["env"] != env_name:
+            raise SystemExit(f"{directory} holds a model trained on {training['env']}, "
+                             f"not {env_name}")
     bullet = make_env_class(env_name)
     venv = VecNormalize.load(os.path.join(directory, "vecnormalize.pkl"), DummyVecEnv([bullet]))
-    return PPO.load(os.path.join(directory, "model.zip")), venv
+    return PPO.load(os.path.join(directory, "model.zip")), venv, training
 
 
 def actor(model, venv):
@@ -168,9 +180,10 @@ def main():
     parser.add_argument("--load", metavar="DIR", help="evaluate a saved model, train nothing")
     args = parser.parse_args()
     if args.load:
-        model, venv = load(args.env, args.load)
+        model, venv, training = load(args.env, args.load)
     else:
         model, venv = train(args.env, args.steps, args.seed, args.save)
+        training = {"env": args.env, "steps": args.steps, "seed": args.seed}
     act = actor(model, venv)
     env = make_env_class(args.env)()
     pyb, ours = [], []
@@ -186,7 +199,7 @@ def main():
         pyb.append(total)
         ours.append(our_return(args.learner, args.env, start, act))
         print(f"episode {i}: PyBullet {pyb[-1]:.2f}, ours {ours[-1]:.2f}", flush=True)
-    print(json.dumps({"env": args.env, "steps": args.steps, "seed": args.seed,
+    print(json.dumps({"env": args.env, "steps": training["steps"], "seed": training["seed"],
                       "pybullet": pyb, "ours": ours,
                       "median_pybullet": float(np.median(pyb)),
                       "median_ours": float(np.median(ours))}))
