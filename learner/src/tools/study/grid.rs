@@ -562,6 +562,22 @@ config.ppo = { objective = "cpi" }
         message
     }
 
+    /// Invariant: every grid shipped in `studies/` loads, each run's config valid, so a user's
+    /// `learner study` never meets a broken one first.
+    #[test]
+    fn the_shipped_grids_load() {
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../studies");
+        let mut loaded = 0;
+        for entry in std::fs::read_dir(&dir).unwrap() {
+            let path = entry.unwrap().path();
+            if path.extension().is_some_and(|e| e == "toml") {
+                Grid::load(&path).unwrap_or_else(|e| panic!("{e}"));
+                loaded += 1;
+            }
+        }
+        assert!(loaded >= 5, "{loaded} grids in {}", dir.display());
+    }
+
     /// A good grid parses; each run's config is the study preset with the grid's env, seed,
     /// budget and the setting's overrides, and no progress bar.
     #[test]
