@@ -472,8 +472,13 @@ mod tests {
     }
 
     fn lines(args: &TrajectoryArgs) -> Vec<Value> {
+        lines_with_input(args, &mut std::io::empty())
+    }
+
+    /// The JSON lines of `args` run with `input` as its stdin.
+    fn lines_with_input(args: &TrajectoryArgs, input: &mut impl BufRead) -> Vec<Value> {
         let mut out = Vec::new();
-        run(args, &mut std::io::empty(), &mut out).unwrap();
+        run(args, input, &mut out).unwrap();
         String::from_utf8(out)
             .unwrap()
             .lines()
@@ -528,27 +533,14 @@ mod tests {
         std::fs::write(&path, text).unwrap();
         let from_file = lines(&args("pendulum-swingup", "0.1, -0.2, 3.0, 0.5", &path));
         let streamed = args("pendulum-swingup", "0.1, -0.2, 3.0, 0.5", Path::new("-"));
-        let mut out = Vec::new();
-        run(&streamed, &mut text.as_bytes(), &mut out).unwrap();
-        let from_stdin: Vec<Value> = String::from_utf8(out)
-            .unwrap()
-            .lines()
-            .map(|l| serde_json::from_str(l).unwrap())
-            .collect();
-        assert_eq!(from_stdin, from_file);
+        assert_eq!(lines_with_input(&streamed, &mut text.as_bytes()), from_file);
 
         // The zero-action ant falls within 300 steps; what follows its end stays unread.
         let zero = "0,0,0,0,0,0,0,0\n";
         let input = zero.repeat(300) + "not an action\n";
         let mut input = std::io::Cursor::new(input);
-        let mut out = Vec::new();
-        run(
-            &args("ant", "0,0,0,0,0,0,0,0", Path::new("-")),
-            &mut input,
-            &mut out,
-        )
-        .unwrap();
-        let steps = String::from_utf8(out).unwrap().lines().count() - 1;
+        let ant = args("ant", "0,0,0,0,0,0,0,0", Path::new("-"));
+        let steps = lines_with_input(&ant, &mut input).len() - 1;
         assert!(steps < 300);
         assert_eq!(input.position() as usize, steps * zero.len());
 
