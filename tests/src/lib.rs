@@ -287,8 +287,40 @@ pub fn try_signal(pid: u32, signal: Signal) -> bool {
 }
 
 /// A temporary directory for one test's run directory and logs.
-pub fn scratch_dir() -> PathBuf {
-    tempfile_dir()
+pub fn scratch_dir() -> ScratchDir {
+    ScratchDir(tempfile_dir())
+}
+
+/// A test's temporary directory: removed when it goes out of scope, except while the test is
+/// panicking, when it is kept (its path printed) so that the run's logs can be read.
+pub struct ScratchDir(PathBuf);
+
+impl std::ops::Deref for ScratchDir {
+    type Target = Path;
+
+    fn deref(&self) -> &Path {
+        &self.0
+    }
+}
+
+impl Drop for ScratchDir {
+    fn drop(&mut self) {
+        if std::thread::panicking() {
+            eprintln!("kept for inspection: {}", self.0.display());
+        } else {
+            let _ = std::fs::remove_dir_all(&self.0);
+        }
+    }
+}
+
+/// A directory under `base` that outlives every test of the binary (a run shared through a
+/// static, which is never dropped): emptied when made, so that each test run overwrites the last
+/// one's instead of leaving another behind. `base` is the test crate's `CARGO_TARGET_TMPDIR`.
+pub fn shared_dir(base: &Path, name: &str) -> PathBuf {
+    let dir = base.join(name);
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).expect("shared test dir");
+    dir
 }
 
 /// A free TCP port on loopback, for a learner to listen on (free when asked; the learner binds
@@ -296,4 +328,43 @@ pub fn scratch_dir() -> PathBuf {
 pub fn free_tcp_port() -> u16 {
     let listener = std::net::TcpListener::bind("127.0.0.1:0").expect("bind");
     listener.local_addr().expect("address").port()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_scratch_dir_is_removed_after_a_pass_and_kept_after_a_panic() {
+        let passed = scratch_dir();
+        std::fs::write(passed.join("log"), "x").unwrap();
+        let passed_path = passed.to_path_buf();
+        drop(passed);
+        assert!(!passed_path.exists());
+
+        let failed_path = std::thread::spawn(|| {
+            let failed = scratch_dir();
+            let path = failed.to_path_buf();
+            let result = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+                let _held = failed;
+                panic!("a failing test");
+            }));
+            assert!(result.is_err());
+            path
+        })
+        .join()
+        .unwrap();
+        assert!(failed_path.exists(), "kept for its logs");
+        std::fs::remove_dir_all(failed_path).unwrap();
+    }
+
+    #[test]
+    fn a_shared_dir_starts_empty() {
+        let base = scratch_dir();
+        let first = shared_dir(&base, "run");
+        std::fs::write(first.join("metrics.jsonl"), "{}").unwrap();
+        let again = shared_dir(&base, "run");
+        assert_eq!(first, again);
+        assert_eq!(std::fs::read_dir(&again).unwrap().count(), 0);
+    }
 }

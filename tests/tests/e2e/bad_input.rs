@@ -221,7 +221,6 @@ fn assert_actor_rejected(args: &[&str], expected: &str) {
         "{args:?} panicked:\n{}",
         output.stderr
     );
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 /// Starting a new run in a directory that holds another run's checkpoint is refused, naming
@@ -255,7 +254,6 @@ fn fresh_run_over_an_existing_checkpoint() {
     );
     assert_eq!(std::fs::read(&checkpoint).unwrap(), before);
     assert_no_leftovers(&run_id);
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 /// `--auto-resume` with a fresh, generated run id has no run to look for: refused.
@@ -418,5 +416,4 @@ fn actor_for_another_observation_dimension() {
     let right = wait_with_timeout(right, Duration::from_secs(30), &r_out, &r_err);
     assert!(right.status.success(), "{}", right.stderr);
     assert_no_leftovers(&run);
-    let _ = std::fs::remove_dir_all(&dir);
 }

@@ -49,10 +49,9 @@ fn args<'a>(run_id: &'a str, run_dir: &'a str, extra: &[&'a str]) -> Vec<&'a str
     args
 }
 
-/// Train a fresh run with `extra` flags to the end; its run directory.
-fn train(name: &str, extra: &[&str]) -> PathBuf {
+/// Train a fresh run with `extra` flags to the end in `run_dir`; returns `run_dir`.
+fn train(name: &str, run_dir: PathBuf, extra: &[&str]) -> PathBuf {
     let run_id = run_id(name);
-    let run_dir = scratch_dir().join("run");
     let finished = run_learner(
         &args(&run_id, run_dir.to_str().unwrap(), extra),
         Duration::from_secs(180),
@@ -69,7 +68,10 @@ fn train(name: &str, extra: &[&str]) -> PathBuf {
 /// The run with evaluations, trained straight through once per test binary.
 fn evaluated_run() -> &'static Path {
     static RUN_DIR: OnceLock<PathBuf> = OnceLock::new();
-    RUN_DIR.get_or_init(|| train("evaluated", &["--eval-every", EVAL_EVERY]))
+    RUN_DIR.get_or_init(|| {
+        let run_dir = shared_dir(Path::new(env!("CARGO_TARGET_TMPDIR")), "evaluated-run");
+        train("evaluated", run_dir, &["--eval-every", EVAL_EVERY])
+    })
 }
 
 /// Each line without the fields that measure time.
@@ -121,7 +123,8 @@ fn evaluations(metrics: &[serde_json::Value]) -> Vec<(u64, f64, f64)> {
 /// tensor of the final checkpoint is the same.
 #[test]
 fn evaluations_are_due_on_schedule_and_leave_training_alone() {
-    let plain = train("plain", &[]);
+    let scratch = scratch_dir();
+    let plain = train("plain", scratch.join("run"), &[]);
     let evaluated = evaluated_run();
     let with = read_metrics(evaluated);
     let without = read_metrics(&plain);
@@ -142,7 +145,6 @@ fn evaluations_are_due_on_schedule_and_leave_training_alone() {
     assert_eq!(stats.actor_snapshots, plain_stats.actor_snapshots);
     assert_eq!(plain_stats.eval, None);
     assert!(!plain.join(BEST_CHECKPOINT_FILE).exists());
-    let _ = std::fs::remove_dir_all(plain.parent().unwrap());
 }
 
 /// The best checkpoint holds the version of the first evaluation with the highest mean, and
@@ -213,7 +215,8 @@ fn a_resumed_run_keeps_the_schedule_and_the_best() {
         stops.push(best.0 + 1);
     }
     let run_id = run_id("eval-resume");
-    let run_dir = scratch_dir().join("run");
+    let scratch = scratch_dir();
+    let run_dir = scratch.join("run");
     let run_dir_s = run_dir.to_str().unwrap().to_owned();
     let mut done = 0;
     for stop in stops.iter().copied().chain([iterations]) {
@@ -247,5 +250,4 @@ fn a_resumed_run_keeps_the_schedule_and_the_best() {
         );
     }
     assert_no_leftovers(&run_id);
-    let _ = std::fs::remove_dir_all(run_dir.parent().unwrap());
 }

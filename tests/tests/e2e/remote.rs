@@ -176,7 +176,6 @@ fn pendulum_learns_with_a_remote_actor() {
     assert_eq!(metrics[0]["system/remote_discarded"], 0);
     assert_no_leftovers(&run_id);
     assert_eq!(domain_files(&run_id), Vec::<String>::new());
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 /// What reaches the learner's endpoint without the run's key, from another run, or malformed
@@ -304,5 +303,4 @@ fn remote_actors_without_the_key_or_of_another_run_are_refused() {
     );
     drop(_intruder);
     assert_no_leftovers(&run_id);
-    let _ = std::fs::remove_dir_all(&dir);
 }

@@ -71,7 +71,7 @@ fn straight_run() -> &'static Path {
     static RUN_DIR: OnceLock<PathBuf> = OnceLock::new();
     RUN_DIR.get_or_init(|| {
         let run_id = run_id("straight");
-        let run_dir = scratch_dir().join("run");
+        let run_dir = shared_dir(Path::new(env!("CARGO_TARGET_TMPDIR")), "straight-run");
         let finished = run_learner(
             &learner_args(&run_id, run_dir.to_str().unwrap(), RESUME_STEPS),
             Duration::from_secs(180),
@@ -175,13 +175,13 @@ fn stopped_halfway_and_resumed_matches_a_straight_run() {
     assert_eq!(read_metrics(&run_dir).len(), RESUME_ITERATIONS);
     assert_same_checkpoint(straight, &run_dir);
     assert_no_leftovers(&run_id);
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 /// A straight run and its twin stopped after `stop_after` iterations and resumed, both with the
 /// extra flags `extra`; every step asserted to succeed.
 struct ResumedPair {
-    dir: PathBuf,
+    /// Holds both runs' directories; bound for as long as they are read.
+    scratch: ScratchDir,
     straight_dir: PathBuf,
     run_dir: PathBuf,
     run_id: String,
@@ -216,7 +216,7 @@ fn straight_and_resumed(
     );
     assert!(second.status.success(), "{}", second.stderr);
     ResumedPair {
-        dir,
+        scratch: dir,
         straight_dir,
         run_dir,
         run_id,
@@ -229,7 +229,7 @@ fn straight_and_resumed(
 #[test]
 fn trpo_stopped_halfway_and_resumed_matches_a_straight_run() {
     let ResumedPair {
-        dir,
+        scratch: _scratch,
         straight_dir,
         run_dir,
         run_id,
@@ -255,7 +255,6 @@ fn trpo_stopped_halfway_and_resumed_matches_a_straight_run() {
     assert_eq!(steps(&metrics), steps(&read_metrics(&straight_dir)));
     assert_same_checkpoint(&straight_dir, &run_dir);
     assert_no_leftovers(&run_id);
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 /// SIGKILL on an actor while it is collecting: the run still completes its step budget, the
@@ -352,7 +351,6 @@ fn actor_killed_mid_rollout(extra: &[&str]) -> Vec<serde_json::Value> {
         "the replacement is a new process"
     );
     assert_no_leftovers(&run_id);
-    let _ = std::fs::remove_dir_all(&dir);
     metrics
 }
 
@@ -381,7 +379,6 @@ fn hung_actor_is_replaced() {
     );
     assert_eq!(last_metrics(&run_dir)["global_step"], 204800);
     assert_no_leftovers(&run_id);
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 /// SIGTERM on the learner: it writes a checkpoint, stops every actor, removes the run's
@@ -419,7 +416,6 @@ fn stop_by_signal_checkpoints_and_cleans_up(signal_number: Signal) {
     assert!(run_dir.join("checkpoint.safetensors").exists());
     assert!(last_metrics(&run_dir)["global_step"].as_u64().unwrap() < 10_000_000);
     assert_no_leftovers(&run_id);
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 /// With E environments per actor, every environment's episode survives a stop and resume: the
@@ -428,7 +424,7 @@ fn stop_by_signal_checkpoints_and_cleans_up(signal_number: Signal) {
 #[test]
 fn environments_per_actor_resume_exactly() {
     let ResumedPair {
-        dir,
+        scratch: _scratch,
         straight_dir,
         run_dir,
         run_id,
@@ -446,7 +442,6 @@ fn environments_per_actor_resume_exactly() {
     );
     assert_same_checkpoint(&straight_dir, &run_dir);
     assert_no_leftovers(&run_id);
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 /// An actor that keeps dying ends the run with a clear error once the restart budget is spent.
@@ -483,7 +478,6 @@ fn restart_budget_ends_the_run() {
     );
     assert!(!status.stderr.contains("panicked"));
     assert_no_leftovers(&run_id);
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 /// `learner --external` waits for actors started separately, exactly as the systemd units
@@ -527,7 +521,6 @@ fn external_actors_as_systemd_starts_them() {
     }
     assert_eq!(last_metrics(&run_dir)["global_step"], 20480);
     assert_no_leftovers(&run_id);
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 /// The systemd deployment through a learner crash: the learner (`--external --auto-resume`, as
@@ -595,7 +588,6 @@ fn external_run_survives_a_learner_crash() {
     );
     assert_same_checkpoint(straight, &run_dir);
     assert_no_leftovers(&run_id);
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 /// The systemd deployment through an actor crash: an external actor killed with SIGKILL is
@@ -646,7 +638,6 @@ fn external_actor_crash_and_restart() {
     assert_eq!(pids.len(), 2, "actor 0's batches came from {pids:?}");
     assert!(pids.contains(&u64::from(killed)));
     assert_no_leftovers(&run_id);
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 /// The systemd deployment with a hung actor: an external actor stopped with SIGSTOP misses the
@@ -698,7 +689,6 @@ fn external_hung_actor_is_killed_and_replaced() {
     }
     assert_eq!(last_metrics(&run_dir)["global_step"], 102400);
     assert_no_leftovers(&run_id);
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 /// `--auto-resume`, as the service units start the learner: the same command starts the run
@@ -738,7 +728,6 @@ fn auto_resume_starts_then_continues_the_run() {
     assert_eq!(read_metrics(&run_dir).len(), RESUME_ITERATIONS);
     assert_same_checkpoint(straight, &run_dir);
     assert_no_leftovers(&run_id);
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 /// SIGKILL on the learner, then `learner --resume RUN_DIR`: the run continues from its last
@@ -795,7 +784,6 @@ fn learner_killed_then_resumed_finishes() {
     // Resumed from the last complete checkpoint, wherever the kill fell: the same result.
     assert_same_checkpoint(straight, &run_dir);
     assert_no_leftovers(&run_id);
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 /// What a crashed run leaves in shared memory (learner and actors killed with SIGKILL) is
@@ -852,7 +840,6 @@ fn leftovers_of_a_crashed_run_are_cleaned_at_start() {
     );
     assert_no_leftovers(&crashed);
     assert_no_leftovers(&next);
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 /// Two runs on one host at once never mix: each trains on exactly one batch per actor and
@@ -908,7 +895,6 @@ fn concurrent_runs_never_mix() {
     for run in &runs {
         assert_no_leftovers(run);
     }
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 /// A run of `learner_args` whose actor 1 is remote: where it listens, the key file, and the
@@ -985,7 +971,6 @@ fn remote_actor_killed_and_restarted() {
     assert_eq!(pids.len(), 2, "actor 1's batches came from {pids:?}");
     assert!(pids.contains(&u64::from(killed)));
     assert_no_leftovers(&run_id);
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 /// The link of a remote actor cut past the batch deadline (the process stopped with SIGSTOP, so
@@ -1023,7 +1008,6 @@ fn remote_actor_link_cut_past_the_deadline_and_restored() {
     assert_actor_exits_cleanly(actor, &["waiting", "stopped by the learner"]);
     assert_eq!(last_metrics(&run_dir)["global_step"], 102400);
     assert_no_leftovers(&run_id);
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 /// A learner crash (SIGKILL) with a remote actor: the remote process stays, waits for the
@@ -1075,5 +1059,4 @@ fn remote_actor_rejoins_a_restarted_learner_and_resumes_exactly() {
     );
     assert_same_checkpoint(straight, &run_dir);
     assert_no_leftovers(&run_id);
-    let _ = std::fs::remove_dir_all(&dir);
 }

@@ -92,5 +92,4 @@ fn nan_batch_is_discarded_and_counted() {
         "{last}"
     );
     assert_no_leftovers(&run_id);
-    let _ = std::fs::remove_dir_all(&dir);
 }

@@ -169,7 +169,6 @@ fn a_stopped_study_resumes() {
     assert!(steps.windows(2).all(|w| w[0] < w[1]), "{steps:?}");
     assert!(dir.join("out/stop.md").exists());
     assert_no_leftovers(&child_run_id(&run_dir));
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 /// A grid the build cannot run (an objective it does not know) is refused before anything
