@@ -149,9 +149,7 @@ pub fn run(opts: &ActorOptions) -> Result<ActorExit, ActorError> {
         node_id: ports.node_id,
         pid_namespace: transport::pid_namespace(),
     });
-    // The learner this actor serves: once it is gone, so is the actor (even if a restarted
-    // learner takes the same name).
-    let learner = transport::find_alive_node(&config, &names.learner_node());
+    let mut learner = LearnerWatch::find(&config, &names);
     send_control(&ports, &hello)?;
     info!(actor = opts.actor_id, run_id = %opts.run_id, env = %opts.env, "actor connected");
 
@@ -169,7 +167,7 @@ pub fn run(opts: &ActorOptions) -> Result<ActorExit, ActorError> {
             &ports,
             last_batch,
             unanswered_hello,
-            learner,
+            &mut learner,
         )? {
             Next::Exit(exit) => break exit,
             Next::Collect {
@@ -396,6 +394,58 @@ fn take_restore(
     }
 }
 
+/// How long the learner may be out of sight (not found, or its state unreadable) before the
+/// actor counts it as gone: four liveness ticks at the default interval.
+const LEARNER_GRACE: Duration = Duration::from_secs(2);
+
+/// The learner this actor serves: once it is gone, so is the actor, even if a restarted learner
+/// takes the same name (that one hands out its own ids and snapshots to its own actors).
+struct LearnerWatch {
+    id: Option<UniqueNodeId>,
+    /// Since when the learner has been out of sight, if it is.
+    unseen_since: Option<Instant>,
+    grace: Duration,
+}
+
+impl LearnerWatch {
+    fn find(config: &Config, names: &RunNames) -> Self {
+        Self {
+            id: transport::find_alive_node(config, &names.learner_node()),
+            unseen_since: None,
+            grace: LEARNER_GRACE,
+        }
+    }
+
+    /// Whether the learner is gone: its node dead or removed, or out of sight for the grace
+    /// ([`LEARNER_GRACE`]). A learner not found at the start is looked for again (listing the
+    /// nodes can miss one while another process removes a dead node's files), and a state
+    /// that cannot be read is asked again, so neither ends the actor at once.
+    fn gone(&mut self, config: &Config, names: &RunNames) -> bool {
+        if self.id.is_none() {
+            self.id = transport::find_alive_node(config, &names.learner_node());
+        }
+        let liveness = self.id.map_or(NodeLiveness::Unknown, |id| {
+            transport::node_liveness(config, &id)
+        });
+        match liveness {
+            NodeLiveness::Alive => {
+                self.unseen_since = None;
+                false
+            }
+            NodeLiveness::Gone => true,
+            NodeLiveness::Unknown => {
+                let unseen = self.unseen_since.get_or_insert_with(Instant::now).elapsed();
+                debug!(
+                    unseen_s = unseen.as_secs_f32(),
+                    found = self.id.is_some(),
+                    "the learner is out of sight; asking again"
+                );
+                unseen >= self.grace
+            }
+        }
+    }
+}
+
 /// How long another process may hold this actor's id, while this one waits for admission,
 /// before this one counts as a duplicate: four hello repeats at the default liveness interval.
 const DUPLICATE_GRACE: Duration = Duration::from_secs(2);
@@ -408,7 +458,7 @@ fn wait_for_weights(
     ports: &Ports,
     last_batch: Option<u64>,
     unanswered_hello: Option<&ActorMessage>,
-    learner: Option<UniqueNodeId>,
+    learner: &mut LearnerWatch,
 ) -> Result<Next, ActorError> {
     let waitset = WaitSetBuilder::new()
         .create::<Ipc>()
@@ -460,7 +510,7 @@ fn wait_for_weights(
         if matches!(result, WaitSetRunResult::TerminationRequest) {
             return Ok(Next::Exit(ActorExit::Signal));
         }
-        if tick && !learner.is_some_and(|id| transport::node_alive(config, &id)) {
+        if tick && learner.gone(config, names) {
             warn!(actor = opts.actor_id, "the learner is gone; exiting");
             return Ok(Next::Exit(ActorExit::LearnerGone));
         }
@@ -538,4 +588,56 @@ fn receive_latest_weights(
         runner,
         norm,
     }))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn run(name: &str) -> (RunNames, Config) {
+        let names = RunNames::new(&format!("t-watch-{name}-{}", std::process::id())).unwrap();
+        let config = iceoryx_config(&names).unwrap();
+        (names, config)
+    }
+
+    #[test]
+    fn a_learner_found_late_is_followed_until_its_node_goes() {
+        let (names, config) = run("late");
+        let mut watch = LearnerWatch::find(&config, &names);
+        assert!(watch.id.is_none());
+        assert!(!watch.gone(&config, &names), "within the grace");
+        let learner = transport::create_node(&config, &names.learner_node()).unwrap();
+        assert!(!watch.gone(&config, &names));
+        assert_eq!(watch.id, Some(*learner.id()));
+        assert!(
+            watch.unseen_since.is_none(),
+            "seen again: the grace starts over"
+        );
+        drop(learner);
+        assert!(watch.gone(&config, &names));
+        transport::remove_run_files_if_unused(&names);
+    }
+
+    #[test]
+    fn a_restarted_learner_of_the_same_name_is_not_the_one_served() {
+        let (names, config) = run("restart");
+        let first = transport::create_node(&config, &names.learner_node()).unwrap();
+        let mut watch = LearnerWatch::find(&config, &names);
+        assert!(!watch.gone(&config, &names));
+        drop(first);
+        let _second = transport::create_node(&config, &names.learner_node()).unwrap();
+        assert!(watch.gone(&config, &names));
+        transport::remove_run_files_if_unused(&names);
+    }
+
+    #[test]
+    fn a_learner_out_of_sight_past_the_grace_is_gone() {
+        let (names, config) = run("never");
+        let mut watch = LearnerWatch::find(&config, &names);
+        watch.grace = Duration::ZERO;
+        assert!(watch.gone(&config, &names));
+        watch.grace = Duration::from_secs(3600);
+        watch.unseen_since = None;
+        assert!(!watch.gone(&config, &names));
+    }
 }

@@ -318,13 +318,28 @@ pub fn node_value_alive(config: &Config, value: u128) -> bool {
     find_alive(config, |view| view.id().value() == value).is_some()
 }
 
-/// Is this very node (not merely one of the same name: a restarted learner reuses the name)
-/// still alive? A dead node's process is gone even if its files remain.
-pub fn node_alive(config: &Config, id: &UniqueNodeId) -> bool {
-    matches!(
-        Node::<Ipc>::state_of(config, *id),
-        Ok(Some(NodeState::Alive(_)))
-    )
+/// What iceoryx2 says of one node's process.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum NodeLiveness {
+    Alive,
+    /// Dead (its files may remain) or already cleaned up.
+    Gone,
+    /// Its state could not be read this time: listing the nodes failed (another process was
+    /// removing a dead node's files meanwhile, or a signal interrupted it), or its monitor is
+    /// in an undefined or inaccessible state. Ask again.
+    Unknown,
+}
+
+/// The liveness of this very node (not merely one of the same name: a restarted learner
+/// reuses the name).
+pub fn node_liveness(config: &Config, id: &UniqueNodeId) -> NodeLiveness {
+    match Node::<Ipc>::state_of(config, *id) {
+        Ok(Some(NodeState::Alive(_))) => NodeLiveness::Alive,
+        Ok(Some(NodeState::Dead(_))) | Ok(None) => NodeLiveness::Gone,
+        Ok(Some(NodeState::Inaccessible(_) | NodeState::Undefined(_))) | Err(_) => {
+            NodeLiveness::Unknown
+        }
+    }
 }
 
 pub fn create_node(config: &Config, name: &str) -> Result<Node<Ipc>, TransportError> {
