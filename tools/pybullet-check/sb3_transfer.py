@@ -6,6 +6,11 @@ states.
     VENV/bin/python tools/pybullet-check/sb3_transfer.py --env pendulum-swingup --steps 300000 --seed 1
     VENV/bin/python tools/pybullet-check/sb3_transfer.py --env ant --steps 2000000 --seed 1 --save DIR
     VENV/bin/python tools/pybullet-check/sb3_transfer.py --env ant --load DIR --episodes 20
+    VENV/bin/python tools/pybullet-check/sb3_transfer.py --env ant --engine ours --steps 2000000 --save DIR
+
+`--engine ours` trains SB3 in ours instead of PyBullet (evaluation as below), to tell what SB3's
+algorithm does from what PyBullet's simulator does; `--obs-stats per-rollout` has VecNormalize
+keep its observation statistics as ours does (frozen during a rollout, updated after it).
 
 SB3's settings: PPO, 2 environments (DummyVecEnv) of 1024 steps (N·T = 2048), minibatch 64, 10
 epochs, lr 2e-4, γ 0.99, GAE λ 0.95, clip 0.2, no entropy bonus, value coefficient 0.5, max
@@ -71,14 +76,90 @@ def make_env_class(env_name):
     return Bullet
 
 
-def train(env_name, steps, seed, save):
+def make_our_env_class(env_name, learner):
+    """Ours under gymnasium's API: each episode one `learner trajectory --actions -` process,
+    stepped closed loop through its stdin, from the reset distribution of ours and PyBullet's
+    (joint angles uniform in ±0.1 rad about the rest pose, at rest) or from
+    `reset(options={"state": …})`, a `learner trajectory --state`."""
+    import gymnasium
+    from gymnasium import spaces
+
+    obs_dim, act_dim = DIMS[env_name]
+
+    class Ours(gymnasium.Env):
+        def __init__(self):
+            self.observation_space = spaces.Box(-np.inf, np.inf, (obs_dim,), np.float32)
+            self.action_space = spaces.Box(-1.0, 1.0, (act_dim,), np.float32)
+            self.rng = np.random.default_rng()
+            self.proc = None
+
+        def start(self):
+            if env_name == "ant":
+                return self.rng.uniform(-0.1, 0.1, 8).tolist()
+            # PyBullet's swing-up reset: the cart at rest at 0, the hinge at rest at
+            # 3.1415 + U(−0.1, 0.1) (its literal, not π).
+            return [0.0, 0.0, 3.1415 + self.rng.uniform(-0.1, 0.1), 0.0]
+
+        def reset(self, seed=None, options=None):
+            if seed is not None:
+                self.rng = np.random.default_rng(seed)
+            self.close()
+            state = (options or {}).get("state") or self.start()
+            self.proc = subprocess.Popen(
+                [learner, "trajectory", "--env", env_name, "--state",
+                 ",".join(map(repr, state)), "--actions", "-"],
+                stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, bufsize=1)
+            return np.asarray(json.loads(self.proc.stdout.readline())["obs"], np.float32), {}
+
+        def step(self, a):
+            a = np.clip(a, -1.0, 1.0)
+            self.proc.stdin.write(",".join(repr(float(v)) for v in a) + "\n")
+            self.proc.stdin.flush()
+            line = json.loads(self.proc.stdout.readline())
+            return (np.asarray(line["obs"], np.float32), float(line["reward"]),
+                    bool(line["terminated"]), bool(line["truncated"]), {})
+
+        def close(self):
+            """Ends the episode's process; an error if it failed rather than being cut short."""
+            if self.proc is not None:
+                self.proc.kill()
+                code = self.proc.wait()
+                self.proc = None
+                if code not in (0, -9):
+                    raise RuntimeError(f"learner trajectory exited with {code}")
+
+    return Ours
+
+
+def rollout_obs_stats(rms):
+    """VecNormalize's observation statistics `rms` kept as ours keeps them: frozen while a
+    rollout is collected, then updated from all of its raw observations at once (SB3 updates
+    them every step); `flush()` at the end of each rollout."""
+    from stable_baselines3.common.running_mean_std import RunningMeanStd
+
+    class RolloutObsStats(RunningMeanStd):
+        def update(self, obs):
+            self.pending.append(np.array(obs, copy=True))
+
+        def flush(self):
+            if self.pending:
+                RunningMeanStd.update(self, np.concatenate(self.pending))
+                self.pending = []
+
+    stats = RolloutObsStats(shape=rms.mean.shape)
+    stats.mean, stats.var, stats.count, stats.pending = rms.mean, rms.var, rms.count, []
+    return stats
+
+
+def train(env_name, steps, seed, save, engine="pybullet", learner=None, obs_stats="per-step"):
     import torch
     from stable_baselines3 import PPO
     from stable_baselines3.common.monitor import Monitor
     from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
     torch.set_num_threads(1)
-    bullet = make_env_class(env_name)
+    bullet = make_env_class(env_name) if engine == "pybullet" else make_our_env_class(env_name,
+                                                                                        learner)
     if save:
         os.makedirs(save, exist_ok=True)
 
@@ -89,6 +170,20 @@ def train(env_name, steps, seed, save):
     venv = VecNormalize(DummyVecEnv([monitored(0), monitored(1)]), norm_obs=True, norm_reward=True,
                         clip_obs=10.0, clip_reward=10.0, gamma=0.99)
     venv.seed(seed)
+    callback = None
+    if obs_stats == "per-rollout":
+        from stable_baselines3.common.callbacks import BaseCallback
+
+        venv.obs_rms = rollout_obs_stats(venv.obs_rms)
+
+        class Flush(BaseCallback):
+            def _on_step(self):
+                return True
+
+            def _on_rollout_end(self):
+                venv.obs_rms.flush()
+
+        callback = Flush()
     model = PPO("MlpPolicy", venv, n_steps=1024, batch_size=64, n_epochs=10, learning_rate=2e-4,
                 gamma=0.99, gae_lambda=0.95, clip_range=0.2, ent_coef=0.0, vf_coef=0.5,
                 max_grad_norm=0.5, seed=seed, verbose=0,
@@ -96,14 +191,24 @@ def train(env_name, steps, seed, save):
                                    activation_fn=torch.nn.Tanh,
                                    log_std_init=math.log(math.sqrt(0.5))))
     start = time.time()
-    model.learn(steps)
+    model.learn(steps, callback=callback)
     seconds = time.time() - start
     print(f"trained {steps} steps in {seconds:.0f} s ({steps / seconds:.0f} steps/s)", flush=True)
     if save:
+        if hasattr(venv.obs_rms, "flush"):
+            # Saved as SB3's own class, which loads anywhere.
+            from stable_baselines3.common.running_mean_std import RunningMeanStd
+
+            venv.obs_rms.flush()
+            plain = RunningMeanStd(shape=venv.obs_rms.mean.shape)
+            plain.mean, plain.var, plain.count = (venv.obs_rms.mean, venv.obs_rms.var,
+                                                  venv.obs_rms.count)
+            venv.obs_rms = plain
         model.save(os.path.join(save, "model.zip"))
         venv.save(os.path.join(save, "vecnormalize.pkl"))
         with open(os.path.join(save, TRAINING_FILE), "w") as f:
-            json.dump({"env": env_name, "steps": steps, "seed": seed, "seconds": seconds}, f)
+            json.dump({"env": env_name, "engine": engine, "steps": steps, "seed": seed,
+                       "seconds": seconds}, f)
     return model, venv
 
 
@@ -146,25 +251,17 @@ def start_state(env_name, env):
 
 def our_return(learner, env_name, start, act):
     """Our closed-loop episode from `start`, stepped one action at a time through stdin."""
-    proc = subprocess.Popen([learner, "trajectory", "--env", env_name, "--state",
-                             ",".join(map(repr, start)), "--actions", "-"],
-                            stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, bufsize=1)
+    env = make_our_env_class(env_name, learner)()
     try:
-        line = json.loads(proc.stdout.readline())
+        obs, _ = env.reset(options={"state": start})
         total = 0.0
         for _ in range(MAX_STEPS):
-            a = act(line["obs"])
-            proc.stdin.write(",".join(repr(float(v)) for v in a) + "\n")
-            proc.stdin.flush()
-            line = json.loads(proc.stdout.readline())
-            total += line["reward"]
-            if line["terminated"] or line["truncated"]:
+            obs, r, terminated, truncated, _ = env.step(act(obs))
+            total += r
+            if terminated or truncated:
                 break
-        proc.stdin.close()
-        if proc.wait() != 0:
-            raise RuntimeError(f"learner trajectory exited with {proc.returncode}")
     finally:
-        proc.kill()
+        env.close()
     return total
 
 
@@ -176,13 +273,19 @@ def main():
     parser.add_argument("--seed", type=int, default=1)
     parser.add_argument("--episodes", type=int, default=10)
     parser.add_argument("--learner", default="target/release/learner")
+    parser.add_argument("--engine", choices=["pybullet", "ours"], default="pybullet",
+                        help="the simulator SB3 trains in (ours: through `learner trajectory`)")
+    parser.add_argument("--obs-stats", choices=["per-step", "per-rollout"], default="per-step",
+                        help="when VecNormalize updates its observation statistics (per-rollout: "
+                             "as ours does)")
     parser.add_argument("--save", metavar="DIR", help="keep the trained model and normalizer")
     parser.add_argument("--load", metavar="DIR", help="evaluate a saved model, train nothing")
     args = parser.parse_args()
     if args.load:
         model, venv, training = load(args.env, args.load)
     else:
-        model, venv = train(args.env, args.steps, args.seed, args.save)
+        model, venv = train(args.env, args.steps, args.seed, args.save, args.engine, args.learner,
+                            args.obs_stats)
         training = {"env": args.env, "steps": args.steps, "seed": args.seed}
     act = actor(model, venv)
     env = make_env_class(args.env)()
