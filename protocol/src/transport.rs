@@ -313,9 +313,33 @@ pub fn pid_namespace() -> u64 {
 }
 
 /// Whether the node with id `value` (a [`UniqueNodeId::value`]) is alive; a node that is dead
-/// or already cleaned up is not.
+/// or already cleaned up is not, nor one whose state cannot be read now.
 pub fn node_value_alive(config: &Config, value: u128) -> bool {
-    find_alive(config, |view| view.id().value() == value).is_some()
+    node_value_liveness(config, value) == NodeLiveness::Alive
+}
+
+/// The liveness of the node with id `value` (a [`UniqueNodeId::value`]).
+pub fn node_value_liveness(config: &Config, value: u128) -> NodeLiveness {
+    let mut liveness = NodeLiveness::Gone;
+    let listed = Node::<Ipc>::list(config, |state| {
+        if state.node_id().value() != value {
+            return CallbackProgression::Continue;
+        }
+        liveness = state_liveness(&state);
+        CallbackProgression::Stop
+    });
+    if listed.is_err() {
+        return NodeLiveness::Unknown;
+    }
+    liveness
+}
+
+fn state_liveness(state: &NodeState<Ipc>) -> NodeLiveness {
+    match state {
+        NodeState::Alive(_) => NodeLiveness::Alive,
+        NodeState::Dead(_) => NodeLiveness::Gone,
+        NodeState::Inaccessible(_) | NodeState::Undefined(_) => NodeLiveness::Unknown,
+    }
 }
 
 /// What iceoryx2 says of one node's process.
@@ -334,11 +358,9 @@ pub enum NodeLiveness {
 /// reuses the name).
 pub fn node_liveness(config: &Config, id: &UniqueNodeId) -> NodeLiveness {
     match Node::<Ipc>::state_of(config, *id) {
-        Ok(Some(NodeState::Alive(_))) => NodeLiveness::Alive,
-        Ok(Some(NodeState::Dead(_))) | Ok(None) => NodeLiveness::Gone,
-        Ok(Some(NodeState::Inaccessible(_) | NodeState::Undefined(_))) | Err(_) => {
-            NodeLiveness::Unknown
-        }
+        Ok(Some(state)) => state_liveness(&state),
+        Ok(None) => NodeLiveness::Gone,
+        Err(_) => NodeLiveness::Unknown,
     }
 }
 
@@ -449,9 +471,11 @@ pub fn remove_run_files_if_unused(names: &RunNames) -> usize {
     let Ok(config) = iceoryx_config(names) else {
         return 0;
     };
+    // A node whose state cannot be read now may be alive: its files stay (a later run's
+    // stale-run cleanup takes them once nothing of the run is alive).
     let mut any_alive = false;
     let listed = Node::<Ipc>::list(&config, |state| {
-        if matches!(state, NodeState::Alive(_)) {
+        if state_liveness(&state) != NodeLiveness::Gone {
             any_alive = true;
             CallbackProgression::Stop
         } else {
@@ -539,6 +563,29 @@ pub fn clean_stale_runs(own: &RunNames) -> Vec<String> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_node_is_alive_until_it_goes_and_its_id_stays_its_own() {
+        let names = RunNames::new(&format!("live-{}", std::process::id())).unwrap();
+        let config = iceoryx_config(&names).unwrap();
+        let node = create_node(&config, "live-test").unwrap();
+        let id = *node.id();
+        assert_eq!(node_liveness(&config, &id), NodeLiveness::Alive);
+        assert_eq!(
+            node_value_liveness(&config, id.value()),
+            NodeLiveness::Alive
+        );
+        assert!(node_value_alive(&config, id.value()));
+        assert_eq!(
+            node_value_liveness(&config, id.value() ^ 1),
+            NodeLiveness::Gone,
+            "no node has that id"
+        );
+        drop(node);
+        assert_eq!(node_liveness(&config, &id), NodeLiveness::Gone);
+        assert_eq!(node_value_liveness(&config, id.value()), NodeLiveness::Gone);
+        remove_run_files(&names);
+    }
 
     /// Invariant: no file of a run is accessible to other users: a node's global management
     /// segment, which iceoryx2 creates world-writable, is owner-only once the node exists.

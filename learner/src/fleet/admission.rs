@@ -33,7 +33,11 @@ impl Fleet {
         let Some(admitted) = self.connected.get(&actor_id).copied() else {
             return false;
         };
-        if protocol::transport::node_value_alive(&self.ports.config, admitted.node_id) {
+        // A node whose state cannot be read now (another process removing a dead node's files
+        // meanwhile) is asked again at the next check, not taken for dead.
+        let liveness =
+            protocol::transport::node_value_liveness(&self.ports.config, admitted.node_id);
+        if liveness != protocol::transport::NodeLiveness::Gone {
             return false;
         }
         warn!(
