@@ -156,6 +156,11 @@ fn run_remote(
     let domain = format!("r{}", std::process::id());
     opts.domain = Some(domain);
     let names = opts.names().map_err(|e| e.to_string())?;
+    // Each remote actor makes its own domain: one killed on this host (no learner here cleans
+    // up) leaves its files, so each start removes those that no live process uses.
+    for stale in protocol::transport::clean_stale_runs(&names) {
+        tracing::info!(run_id = %stale, "removed the shared memory a killed earlier process left behind");
+    }
     let bridge = remote::actor_side::ActorBridge::start(
         remote::actor_side::ActorBridgeOptions {
             names,

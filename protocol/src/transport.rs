@@ -489,9 +489,10 @@ pub fn remove_run_files_if_unused(names: &RunNames) -> usize {
     }
 }
 
-/// The run id of a file iceoryx2 made for one of our runs: the part of the name between
-/// `iox2_ppo_` and the 40-hex-digit hash that follows every prefix.
-fn run_id_of_file(file_name: &str) -> Option<&str> {
+/// The run id of a file iceoryx2 made for one of our runs, with its domain where it has one
+/// (`run.domain`): the part of the name between `iox2_ppo_` and the 40-hex-digit hash that
+/// follows every prefix.
+fn run_key_of_file(file_name: &str) -> Option<&str> {
     let rest = file_name.strip_prefix("iox2_ppo_")?;
     let bytes = rest.as_bytes();
     (0..bytes.len()).find_map(|i| {
@@ -500,12 +501,22 @@ fn run_id_of_file(file_name: &str) -> Option<&str> {
     })
 }
 
+/// The run (in its domain, if any) whose files are named by `key`, a [`run_key_of_file`].
+fn names_of_key(key: &str) -> Option<RunNames> {
+    match key.split_once('.') {
+        None => RunNames::new(key).ok(),
+        Some((run_id, domain)) => RunNames::new(run_id).ok()?.in_domain(domain).ok(),
+    }
+}
+
 /// Files younger than this are never taken for leftovers.
 const STALE_AGE: Duration = Duration::from_secs(30);
 
 /// Clean up what crashed earlier runs left on this host: for every other run id with files in
 /// `/dev/shm` but no live node, remove its dead nodes' stale resources (iceoryx2's cleanup) and
-/// then its files. Returns the run ids cleaned.
+/// then its files. A remote actor's private domain counts as a run of its own (`run.domain`):
+/// a remote actor killed on its host leaves one, and every restart makes a new one. Returns the
+/// run ids (`run` or `run.domain`) cleaned.
 pub fn clean_stale_runs(own: &RunNames) -> Vec<String> {
     let Ok(entries) = std::fs::read_dir("/dev/shm") else {
         return Vec::new();
@@ -516,48 +527,48 @@ pub fn clean_stale_runs(own: &RunNames) -> Vec<String> {
             .and_then(|m| m.modified())
             .is_ok_and(|t| t.elapsed().is_ok_and(|age| age > STALE_AGE))
     };
-    let mut run_ids: Vec<String> = entries
+    let own_prefix = own.file_prefix();
+    let mut keys: Vec<String> = entries
         .flatten()
         .filter(settled)
         .filter_map(|e| {
             e.file_name()
                 .to_str()
-                .and_then(run_id_of_file)
+                .and_then(run_key_of_file)
                 .map(str::to_owned)
         })
-        .filter(|id| id != own.run_id())
+        .filter(|key| format!("iox2_ppo_{key}_") != own_prefix)
         .collect();
-    run_ids.sort();
-    run_ids.dedup();
-    let mut cleaned = Vec::new();
-    for run_id in run_ids {
-        let Ok(names) = RunNames::new(&run_id) else {
-            continue;
-        };
-        let Ok(config) = iceoryx_config(&names) else {
-            continue;
-        };
-        let mut alive = false;
-        let mut dead = Vec::new();
-        let listed = Node::<Ipc>::list(&config, |state| {
-            match state {
-                NodeState::Alive(_) | NodeState::Inaccessible(_) => alive = true,
-                NodeState::Dead(view) => dead.push(view),
-                NodeState::Undefined(_) => {}
-            }
-            CallbackProgression::Continue
-        });
-        if listed.is_err() || alive {
-            continue;
+    keys.sort();
+    keys.dedup();
+    keys.into_iter()
+        .filter(|key| names_of_key(key).is_some_and(|names| remove_if_stale(&names)))
+        .collect()
+}
+
+/// If no node of `names` is alive: remove its dead nodes' stale resources and its files; true
+/// when files were removed.
+fn remove_if_stale(names: &RunNames) -> bool {
+    let Ok(config) = iceoryx_config(names) else {
+        return false;
+    };
+    let mut alive = false;
+    let mut dead = Vec::new();
+    let listed = Node::<Ipc>::list(&config, |state| {
+        match state {
+            NodeState::Alive(_) | NodeState::Inaccessible(_) => alive = true,
+            NodeState::Dead(view) => dead.push(view),
+            NodeState::Undefined(_) => {}
         }
-        for view in dead {
-            let _ = view.try_remove_stale_resources();
-        }
-        if remove_run_files(&names) > 0 {
-            cleaned.push(run_id);
-        }
+        CallbackProgression::Continue
+    });
+    if listed.is_err() || alive {
+        return false;
     }
-    cleaned
+    for view in dead {
+        let _ = view.try_remove_stale_resources();
+    }
+    remove_run_files(names) > 0
 }
 
 #[cfg(test)]
@@ -614,14 +625,80 @@ mod tests {
     fn run_ids_are_read_back_from_file_names() {
         let hash = "9204dd183d1c4d8e1ff592a30766ffa6765aa8b5";
         assert_eq!(
-            run_id_of_file(&format!("iox2_ppo_smoke1_{hash}_node.0_10_0.global_mgmt")),
+            run_key_of_file(&format!("iox2_ppo_smoke1_{hash}_node.0_10_0.global_mgmt")),
             Some("smoke1")
         );
         assert_eq!(
-            run_id_of_file(&format!("iox2_ppo_my_run_2_{hash}_x.data")),
+            run_key_of_file(&format!("iox2_ppo_my_run_2_{hash}_x.data")),
             Some("my_run_2")
         );
-        assert_eq!(run_id_of_file("iox2_other_thing"), None);
-        assert_eq!(run_id_of_file("iox2_ppo_nohash_here"), None);
+        assert_eq!(run_key_of_file("iox2_other_thing"), None);
+        assert_eq!(run_key_of_file("iox2_ppo_nohash_here"), None);
+        let domain_file = format!("iox2_ppo_rem-kill-7.r4249_{hash}_1267__0.data");
+        let key = run_key_of_file(&domain_file);
+        assert_eq!(key, Some("rem-kill-7.r4249"));
+        let names = names_of_key(key.unwrap()).unwrap();
+        assert_eq!(names.file_prefix(), "iox2_ppo_rem-kill-7.r4249_");
+        assert_eq!(
+            names_of_key("smoke1").unwrap().file_prefix(),
+            "iox2_ppo_smoke1_"
+        );
+        assert!(
+            names_of_key("bad.dom-ain").is_none(),
+            "not a domain iceoryx2 was given"
+        );
+    }
+
+    /// Not a test on its own: the child process of `a_killed_process_leaves_a_stale_domain`, which
+    /// runs it with `PPO_TEST_DIE_IN_DOMAIN=run.domain`: it makes a node there and exits
+    /// without dropping it, as a killed remote actor does.
+    #[test]
+    #[ignore]
+    fn exit_holding_a_node() {
+        let Ok(key) = std::env::var("PPO_TEST_DIE_IN_DOMAIN") else {
+            return;
+        };
+        let config = iceoryx_config(&names_of_key(&key).unwrap()).unwrap();
+        let node = create_node(&config, "dying").unwrap();
+        std::mem::forget(node);
+        std::process::exit(3);
+    }
+
+    #[test]
+    fn a_killed_process_leaves_a_stale_domain() {
+        let key = format!("dead-{}.r1", std::process::id());
+        let status = std::process::Command::new(std::env::current_exe().unwrap())
+            .args([
+                "--exact",
+                "transport::tests::exit_holding_a_node",
+                "--ignored",
+            ])
+            .env("PPO_TEST_DIE_IN_DOMAIN", &key)
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::null())
+            .status()
+            .unwrap();
+        assert_eq!(status.code(), Some(3), "the child made its node and exited");
+        let names = names_of_key(&key).unwrap();
+        assert!(
+            !run_files(&names).is_empty(),
+            "the dead node left its files"
+        );
+        assert!(remove_if_stale(&names));
+        assert!(run_files(&names).is_empty());
+
+        let live = RunNames::new(&format!("alive-{}", std::process::id()))
+            .unwrap()
+            .in_domain("r2")
+            .unwrap();
+        let config = iceoryx_config(&live).unwrap();
+        let node = create_node(&config, "living").unwrap();
+        assert!(
+            !remove_if_stale(&live),
+            "a domain with a live node is not stale"
+        );
+        assert!(!run_files(&live).is_empty());
+        drop(node);
+        remove_run_files(&live);
     }
 }
