@@ -21,6 +21,7 @@ use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use iceoryx2::service::port_factory::{event, publish_subscribe};
+use std::path::Path;
 use std::time::Duration;
 use thiserror::Error;
 
@@ -427,11 +428,25 @@ pub fn restrict_global_segment(config: &Config) -> Result<(), TransportError> {
 /// management segment under `/dev/shm` and any file of the run's prefix. Returns how many
 /// files were removed.
 pub fn remove_run_files(names: &RunNames) -> usize {
-    run_files(names)
-        .iter()
-        .filter(|path| std::fs::remove_file(path).is_ok())
-        .count()
+    let mut removed = 0;
+    for path in run_files(names) {
+        if std::fs::remove_file(&path).is_err() {
+            continue;
+        }
+        removed += 1;
+        // A dead node's directory goes with its last file (remove_dir fails on one not empty).
+        if let Some(dir) = path
+            .parent()
+            .filter(|d| d.parent() == Some(Path::new(NODES_DIR)))
+        {
+            let _ = std::fs::remove_dir(dir);
+        }
+    }
+    removed
 }
+
+/// Where iceoryx2 keeps one directory per node (named by its id) with the node's details.
+const NODES_DIR: &str = "/tmp/iceoryx2/nodes";
 
 /// Files of this run that exist now, wherever iceoryx2 puts them.
 pub fn run_files(names: &RunNames) -> Vec<std::path::PathBuf> {
@@ -455,6 +470,23 @@ pub fn run_files(names: &RunNames) -> Vec<std::path::PathBuf> {
                 found.push(entry.path());
             }
         }
+    }
+    // Inside each node's directory: a node that died uncleaned leaves its details there.
+    let node_dirs = std::fs::read_dir(NODES_DIR).into_iter().flatten().flatten();
+    for node_dir in node_dirs.filter(|e| e.file_type().is_ok_and(|t| t.is_dir())) {
+        let Ok(entries) = std::fs::read_dir(node_dir.path()) else {
+            continue;
+        };
+        found.extend(
+            entries
+                .flatten()
+                .filter(|e| {
+                    e.file_name()
+                        .to_str()
+                        .is_some_and(|n| n.starts_with(&prefix))
+                })
+                .map(|e| e.path()),
+        );
     }
     found
 }
@@ -518,9 +550,12 @@ const STALE_AGE: Duration = Duration::from_secs(30);
 /// a remote actor killed on its host leaves one, and every restart makes a new one. Returns the
 /// run ids (`run` or `run.domain`) cleaned.
 pub fn clean_stale_runs(own: &RunNames) -> Vec<String> {
-    let Ok(entries) = std::fs::read_dir("/dev/shm") else {
-        return Vec::new();
-    };
+    // Shared memory, and what dead nodes left in their directories (a run can leave only that).
+    let node_dirs = std::fs::read_dir(NODES_DIR).into_iter().flatten().flatten();
+    let entries = std::fs::read_dir("/dev/shm")
+        .into_iter()
+        .chain(node_dirs.filter_map(|dir| std::fs::read_dir(dir.path()).ok()))
+        .flatten();
     // A run that is just starting has files before its first node is listed: leave young ones.
     let settled = |e: &std::fs::DirEntry| {
         e.metadata()
@@ -680,12 +715,16 @@ mod tests {
             .unwrap();
         assert_eq!(status.code(), Some(3), "the child made its node and exited");
         let names = names_of_key(&key).unwrap();
-        assert!(
-            !run_files(&names).is_empty(),
-            "the dead node left its files"
-        );
+        let left = run_files(&names);
+        let node_dir = left
+            .iter()
+            .filter_map(|p| p.parent())
+            .find(|d| d.parent() == Some(Path::new(NODES_DIR)))
+            .expect("the dead node left its directory")
+            .to_path_buf();
         assert!(remove_if_stale(&names));
         assert!(run_files(&names).is_empty());
+        assert!(!node_dir.exists(), "its directory went with its files");
 
         let live = RunNames::new(&format!("alive-{}", std::process::id()))
             .unwrap()
