@@ -448,47 +448,38 @@ pub fn remove_run_files(names: &RunNames) -> usize {
 /// Where iceoryx2 keeps one directory per node (named by its id) with the node's details.
 const NODES_DIR: &str = "/tmp/iceoryx2/nodes";
 
+/// The files inside every node's directory: a node that died uncleaned leaves its details
+/// there, under its run's prefix.
+fn node_dir_entries() -> impl Iterator<Item = std::fs::DirEntry> {
+    let node_dirs = std::fs::read_dir(NODES_DIR).into_iter().flatten().flatten();
+    node_dirs
+        .filter_map(|dir| std::fs::read_dir(dir.path()).ok())
+        .flatten()
+        .flatten()
+}
+
 /// Files of this run that exist now, wherever iceoryx2 puts them.
 pub fn run_files(names: &RunNames) -> Vec<std::path::PathBuf> {
     let prefix = names.file_prefix();
-    let mut found = Vec::new();
-    for dir in [
+    let top_level = [
         "/dev/shm",
         "/tmp/iceoryx2",
-        "/tmp/iceoryx2/nodes",
+        NODES_DIR,
         "/tmp/iceoryx2/services",
-    ] {
-        let Ok(entries) = std::fs::read_dir(dir) else {
-            continue;
-        };
-        for entry in entries.flatten() {
-            if entry
-                .file_name()
+    ]
+    .into_iter()
+    .filter_map(|dir| std::fs::read_dir(dir).ok())
+    .flatten()
+    .flatten();
+    top_level
+        .chain(node_dir_entries())
+        .filter(|e| {
+            e.file_name()
                 .to_str()
                 .is_some_and(|n| n.starts_with(&prefix))
-            {
-                found.push(entry.path());
-            }
-        }
-    }
-    // Inside each node's directory: a node that died uncleaned leaves its details there.
-    let node_dirs = std::fs::read_dir(NODES_DIR).into_iter().flatten().flatten();
-    for node_dir in node_dirs.filter(|e| e.file_type().is_ok_and(|t| t.is_dir())) {
-        let Ok(entries) = std::fs::read_dir(node_dir.path()) else {
-            continue;
-        };
-        found.extend(
-            entries
-                .flatten()
-                .filter(|e| {
-                    e.file_name()
-                        .to_str()
-                        .is_some_and(|n| n.starts_with(&prefix))
-                })
-                .map(|e| e.path()),
-        );
-    }
-    found
+        })
+        .map(|e| e.path())
+        .collect()
 }
 
 /// Quiet iceoryx2's own logger (it warns about a missing config file on every start); our
@@ -551,11 +542,11 @@ const STALE_AGE: Duration = Duration::from_secs(30);
 /// run ids (`run` or `run.domain`) cleaned.
 pub fn clean_stale_runs(own: &RunNames) -> Vec<String> {
     // Shared memory, and what dead nodes left in their directories (a run can leave only that).
-    let node_dirs = std::fs::read_dir(NODES_DIR).into_iter().flatten().flatten();
-    let entries = std::fs::read_dir("/dev/shm")
+    let shm = std::fs::read_dir("/dev/shm")
         .into_iter()
-        .chain(node_dirs.filter_map(|dir| std::fs::read_dir(dir.path()).ok()))
+        .flatten()
         .flatten();
+    let entries = shm.chain(node_dir_entries());
     // A run that is just starting has files before its first node is listed: leave young ones.
     let settled = |e: &std::fs::DirEntry| {
         e.metadata()
@@ -564,7 +555,6 @@ pub fn clean_stale_runs(own: &RunNames) -> Vec<String> {
     };
     let own_prefix = own.file_prefix();
     let mut keys: Vec<String> = entries
-        .flatten()
         .filter(settled)
         .filter_map(|e| {
             e.file_name()
