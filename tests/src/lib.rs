@@ -242,6 +242,21 @@ pub fn mean_recent_return(metrics: &[serde_json::Value], n: usize) -> Option<f64
     (!recent.is_empty()).then(|| recent.iter().sum::<f64>() / recent.len() as f64)
 }
 
+/// Assert that a swing-up run learned: the mean return of its last ten iterations is above
+/// `floor` (a random policy gets about -900) and at least `gain` above that of its first five.
+pub fn assert_swingup_learned(metrics: &[serde_json::Value], floor: f64, gain: f64) {
+    let first = mean_recent_return(&metrics[..5], 5).expect("early episodes finished");
+    let last = mean_recent_return(metrics, 10).expect("episodes finished");
+    assert!(
+        last > floor,
+        "mean return of the last iterations is {last:.1} (first {first:.1}); a random policy gets about -900"
+    );
+    assert!(
+        last > first + gain,
+        "return did not improve: {first:.1} -> {last:.1}"
+    );
+}
+
 /// Poll `path` until it contains `needle` (a log line the test waits for), up to `limit`.
 pub fn wait_for_line(path: &Path, needle: &str, limit: Duration) -> String {
     let start = Instant::now();

@@ -150,13 +150,7 @@ fn pendulum_learns_with_a_remote_actor() {
         "expected ~97 iterations, got {}",
         metrics.len()
     );
-    let last = mean_recent_return(&metrics, 10).expect("episodes finished");
-    let first = mean_recent_return(&metrics[..5], 5).expect("early episodes finished");
-    assert!(last > -500.0, "mean return of the last iterations is {last:.1} (first {first:.1}); a random policy gets about -900");
-    assert!(
-        last > first + 200.0,
-        "return did not improve: {first:.1} -> {last:.1}"
-    );
+    assert_swingup_learned(&metrics, -500.0, 200.0);
     assert_eq!(stderr.matches("actor admitted").count(), 2, "{stderr}");
     assert!(stderr.contains("remote actor says hello"), "{stderr}");
     // Its goodbye came through before its link went: a clean end, nothing discarded.

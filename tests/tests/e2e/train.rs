@@ -36,13 +36,7 @@ fn pendulum_learns_over_shared_memory() {
         "expected ~97 iterations, got {}",
         metrics.len()
     );
-    let last = mean_recent_return(&metrics, 10).expect("episodes finished");
-    let first = mean_recent_return(&metrics[..5], 5).expect("early episodes finished");
-    assert!(last > -500.0, "mean return of the last iterations is {last:.1} (first {first:.1}); a random policy gets about -900");
-    assert!(
-        last > first + 200.0,
-        "return did not improve: {first:.1} -> {last:.1}"
-    );
+    assert_swingup_learned(&metrics, -500.0, 200.0);
     assert!(run_dir.join("checkpoint.safetensors").exists());
     assert!(run_dir.join("config.toml").exists());
     // Both actors were separate processes that connected over iceoryx2.
@@ -98,13 +92,7 @@ fn pendulum_learns_with_trpo() {
         .map(|m| m["losses/trpo_rejected"].as_u64().unwrap())
         .sum();
     assert!(rejected < 10, "{rejected} iterations kept θ_old");
-    let first = mean_recent_return(&metrics[..5], 5).expect("early episodes finished");
-    let last = mean_recent_return(&metrics, 10).expect("episodes finished");
-    assert!(last > -300.0, "mean return of the last iterations is {last:.1} (first {first:.1}); a random policy gets about -900");
-    assert!(
-        last > first + 300.0,
-        "return did not improve: {first:.1} -> {last:.1}"
-    );
+    assert_swingup_learned(&metrics, -300.0, 300.0);
     assert_no_leftovers(&run_id);
 }
 
