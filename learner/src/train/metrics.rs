@@ -264,10 +264,10 @@ impl Throughput {
     /// What to change to go faster, given which side was the bottleneck.
     pub fn advice(&self, pipelined: bool) -> &'static str {
         match (bottleneck(self.collect_s, self.update_s), pipelined) {
-            ("learner", false) => "the update dominates: try --policy-lag 1 (collect while training), a larger M or a smaller K (and --update-backend fused on a candle run)",
-            ("learner", true) => "the update dominates: try a larger M or a smaller K (and --update-backend fused on a candle run); more actors would only wait",
-            (_, false) => "collection dominates: try --envs-per-actor E (batched inference), more --actors (up to the cores), or --policy-lag 1",
-            (_, true) => "collection dominates: try --envs-per-actor E (batched inference) or more --actors (up to the cores)",
+            ("learner", false) => "the update dominates: try --policy-lag 1 (collect while training), a larger M or a smaller K (and --update-backend fused on a candle run); all but the backend change what is learned per env step, so compare returns, not steps/s alone",
+            ("learner", true) => "the update dominates: try a larger M or a smaller K (and --update-backend fused on a candle run; M and K change what is learned per env step); more actors would only wait",
+            (_, false) => "collection dominates: try --envs-per-actor E (batched inference), more --actors (up to the cores), or --policy-lag 1; each changes what is learned per env step (shorter rollouts, staler data), so compare returns, not steps/s alone",
+            (_, true) => "collection dominates: try --envs-per-actor E (batched inference) or more --actors (up to the cores); both shorten each rollout, so compare returns, not steps/s alone",
         }
     }
 
