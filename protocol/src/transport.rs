@@ -562,12 +562,14 @@ pub fn clean_stale_runs(own: &RunNames) -> Vec<String> {
                 .and_then(run_key_of_file)
                 .map(str::to_owned)
         })
-        .filter(|key| format!("iox2_ppo_{key}_") != own_prefix)
         .collect();
     keys.sort();
     keys.dedup();
     keys.into_iter()
-        .filter(|key| names_of_key(key).is_some_and(|names| remove_if_stale(&names)))
+        .filter(|key| {
+            names_of_key(key)
+                .is_some_and(|names| names.file_prefix() != own_prefix && remove_if_stale(&names))
+        })
         .collect()
 }
 
