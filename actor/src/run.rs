@@ -510,8 +510,8 @@ fn wait_for_weights(
         if matches!(result, WaitSetRunResult::TerminationRequest) {
             return Ok(Next::Exit(ActorExit::Signal));
         }
+        // The caller says what follows (exit, or wait for a remote learner to come back).
         if tick && learner.gone(config, names) {
-            warn!(actor = opts.actor_id, "the learner is gone; exiting");
             return Ok(Next::Exit(ActorExit::LearnerGone));
         }
         if let (true, Some(hello)) = (tick, unanswered_hello) {

@@ -11,7 +11,9 @@ x-common: &common
   volumes:
     - ppo-runs:/home/ppo/runs
     # iceoryx2 keeps its node and service registry here; all containers must see the same one.
-    - /tmp/iceoryx2:/tmp/iceoryx2
+    # A named volume, not the host's /tmp/iceoryx2: it starts owned by the image's user (a host
+    # directory docker creates is root's, and no node could be created in it).
+    - iceoryx2:/tmp/iceoryx2
 
 services:
   learner:
@@ -42,3 +44,4 @@ services:
 
 volumes:
   ppo-runs:
+  iceoryx2:

@@ -365,16 +365,78 @@ pub fn node_liveness(config: &Config, id: &UniqueNodeId) -> NodeLiveness {
     }
 }
 
+/// A node of an actor process: iceoryx2 handles its termination signals.
 pub fn create_node(config: &Config, name: &str) -> Result<Node<Ipc>, TransportError> {
-    let node_name = NodeName::new(name).map_err(|e| TransportError::new(name, e))?;
-    let node = NodeBuilder::new()
-        .name(&node_name)
-        .config(config)
-        .signal_handling_mode(SignalHandlingMode::HandleTerminationRequests)
-        .create::<Ipc>()
-        .map_err(|e| TransportError::new(format!("node {name}"), e))?;
+    let node = build_node(config, name, SignalHandlingMode::HandleTerminationRequests)?;
     restrict_global_segment(config)?;
     Ok(node)
+}
+
+/// The node `name` of a run. A failure iceoryx2 reports only as `InternalError` is, most
+/// often, a directory it must write that this user cannot (a docker volume or a `/tmp/iceoryx2`
+/// created by another user): the error then names that directory.
+pub fn build_node(
+    config: &Config,
+    name: &str,
+    signals: SignalHandlingMode,
+) -> Result<Node<Ipc>, TransportError> {
+    let node_name = NodeName::new(name).map_err(|e| TransportError::new(name, e))?;
+    NodeBuilder::new()
+        .name(&node_name)
+        .config(config)
+        .signal_handling_mode(signals)
+        .create::<Ipc>()
+        .map_err(|e| match unwritable_directory(config) {
+            Some(detail) => TransportError {
+                what: format!("node {name}"),
+                detail,
+            },
+            None => TransportError::new(format!("node {name}"), e),
+        })
+}
+
+/// The first directory iceoryx2 writes a node's files to that this process cannot write, and
+/// why; `None` when each can be written (or created).
+fn unwritable_directory(config: &Config) -> Option<String> {
+    let root = config.global.root_path().to_string();
+    let dirs = [
+        root.clone(),
+        config.global.node_dir().to_string(),
+        config.global.service_dir().to_string(),
+        "/dev/shm".to_owned(),
+    ];
+    dirs.iter().find_map(|dir| {
+        let dir = Path::new(dir);
+        // A directory still to be created is as writable as its nearest existing ancestor.
+        let existing = dir.ancestors().find(|d| d.exists())?;
+        let probe = existing.join(format!(".ppo-write-probe-{}", std::process::id()));
+        match std::fs::OpenOptions::new()
+            .write(true)
+            .create_new(true)
+            .open(&probe)
+        {
+            Ok(_) => {
+                // Best effort: a leftover probe is an empty file named after this pid.
+                let _ = std::fs::remove_file(&probe);
+                None
+            }
+            Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => None,
+            Err(e) => Some(format!(
+                "iceoryx2 cannot write {} ({e}) as uid {}: {} and /dev/shm must be writable by \
+                 the user that runs the learner and its actors (under docker: volumes owned by \
+                 that user)",
+                existing.display(),
+                current_uid(),
+                root,
+            )),
+        }
+    })
+}
+
+/// The effective uid: /proc/self belongs to it.
+fn current_uid() -> u32 {
+    use std::os::unix::fs::MetadataExt;
+    std::fs::metadata("/proc/self").map_or(u32::MAX, |m| m.uid())
 }
 
 /// Makes the run's iceoryx2 global management segment readable and writable by its owner only,
@@ -390,10 +452,7 @@ pub fn create_node(config: &Config, name: &str) -> Result<Node<Ipc>, TransportEr
 pub fn restrict_global_segment(config: &Config) -> Result<(), TransportError> {
     use std::os::unix::fs::{MetadataExt, PermissionsExt};
     let prefix = config.global.prefix.to_string();
-    // The euid: /proc/self belongs to it.
-    let me = std::fs::metadata("/proc/self")
-        .map_err(|e| TransportError::new("/proc/self", e))?
-        .uid();
+    let me = current_uid();
     let Ok(entries) = std::fs::read_dir("/dev/shm") else {
         return Ok(());
     };
@@ -645,6 +704,28 @@ mod tests {
         remove_run_files(&names);
         assert_eq!(segments.len(), 1, "{segments:?}");
         assert_eq!(modes, [0o600]);
+    }
+
+    #[test]
+    fn a_node_that_cannot_write_its_directory_names_it() {
+        // Under a regular file nothing can be created, not even by root (CI runs as root).
+        let blocker = std::env::temp_dir().join(format!("ppo-not-a-dir-{}", std::process::id()));
+        std::fs::write(&blocker, b"").unwrap();
+        let names = RunNames::new(&format!("unwritable-{}", std::process::id())).unwrap();
+        let mut config = iceoryx_config(&names).unwrap();
+        let root = format!("{}/iceoryx2", blocker.display());
+        config
+            .global
+            .set_root_path(&iceoryx2::prelude::Path::new(root.as_bytes()).unwrap());
+        let error = build_node(&config, "blocked", SignalHandlingMode::Disabled).unwrap_err();
+        std::fs::remove_file(&blocker).unwrap();
+        let message = error.to_string();
+        assert!(
+            message.contains(&format!("cannot write {}", blocker.display()))
+                && message.contains(&root)
+                && message.contains("/dev/shm"),
+            "{message}"
+        );
     }
 
     /// Invariant: the run id is recovered from iceoryx2's file names, underscores included.

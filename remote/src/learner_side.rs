@@ -615,11 +615,5 @@ fn down_link(
 
 /// A node of the learner process: signals are tokio's there, so iceoryx2 installs no handler.
 fn learner_process_node(config: &Config, name: &str) -> Result<Node<Ipc>, TransportError> {
-    let node_name = NodeName::new(name).map_err(|e| TransportError::new(name, e))?;
-    NodeBuilder::new()
-        .name(&node_name)
-        .config(config)
-        .signal_handling_mode(SignalHandlingMode::Disabled)
-        .create::<Ipc>()
-        .map_err(|e| TransportError::new(format!("node {name}"), e))
+    build_node(config, name, SignalHandlingMode::Disabled)
 }

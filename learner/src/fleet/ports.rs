@@ -91,15 +91,12 @@ impl LearnerPorts {
                 ),
             });
         }
-        let node_name = NodeName::new(&names.learner_node())
-            .map_err(|e| TransportError::new("node name", e))?;
-        let node = NodeBuilder::new()
-            .name(&node_name)
-            .config(&config)
-            // Signals belong to tokio in the learner; iceoryx2 must not install its own handlers.
-            .signal_handling_mode(SignalHandlingMode::Disabled)
-            .create::<Ipc>()
-            .map_err(|e| TransportError::new("learner node", e))?;
+        // Signals belong to tokio in the learner; iceoryx2 must not install its own handlers.
+        let node = protocol::transport::build_node(
+            &config,
+            &names.learner_node(),
+            SignalHandlingMode::Disabled,
+        )?;
         protocol::transport::restrict_global_segment(&config)?;
         for stale in protocol::transport::clean_stale_runs(names) {
             tracing::info!(run_id = %stale, "removed the shared memory a crashed earlier run left behind");

@@ -1,0 +1,169 @@
+#!/usr/bin/env bash
+# Runs both compose set-ups as a user would, with the faults the README says they survive, and
+# checks that each run completes and learns. Needs a Linux Docker host with compose (v2 plugin or
+# docker-compose v1); faults are SIGKILLs sent from the host to a container's process, as a crash
+# or the OOM killer would. Not part of CI (CI has no Docker engine); about 5 minutes after the
+# image is built.
+#
+#   deploy/compose/check.sh local    compose.yaml: learner and 2 actor containers on the host's
+#                                    shared memory; actor-1 killed mid-run (restarted by docker)
+#   deploy/compose/check.sh remote   remote.yaml: a learner host and an actor host sharing no
+#                                    IPC; the actor host killed, its network link cut past the
+#                                    lease, then the learner host killed (auto-resumed)
+#   deploy/compose/check.sh          both
+#
+# Each run is the swing-up's full 2M steps (977 iterations); it must end with "run finished",
+# not interrupted, and a last return of at least 800 (a random policy scores about -900). Every
+# container's log is kept in $CHECK_LOGS (default: a new temporary directory).
+set -euo pipefail
+cd "$(dirname "$0")"
+
+if docker compose version >/dev/null 2>&1; then
+    compose=(docker compose)
+else
+    compose=(docker-compose)
+fi
+iterations=977
+min_return=800
+logs=${CHECK_LOGS:-$(mktemp -d)}
+project=
+
+fail() {
+    echo "check FAILED: $*" >&2
+    [ -z "$project" ] || echo "the containers of $project are left up to inspect" >&2
+    exit 1
+}
+
+# compose FILE PROJECT ARGS...
+dc() {
+    local file=$1 project=$2
+    shift 2
+    "${compose[@]}" -p "$project" -f "$file" "$@"
+}
+
+container() { dc "$1" "$2" ps -q "$3"; }
+
+# await CONTAINER PATTERN: blocks until the container's log has a line matching PATTERN. The
+# log is followed while the container runs; while docker restarts it, looked at each second.
+await() {
+    local deadline=$((SECONDS + 300))
+    until timeout $((deadline - SECONDS + 1)) sh -c "docker logs -f '$1' 2>&1 | grep -m1 -qE '$2'"; do
+        ((SECONDS < deadline)) ||
+            fail "no log line matching '$2' in $(docker inspect -f '{{.Name}}' "$1") within 300 s"
+        sleep 1
+    done
+}
+
+# await_iteration CONTAINER N
+await_iteration() { await "$1" "\"message\":\"iteration\",\"iteration\":$2,"; }
+
+# kill_process CONTAINER: SIGKILL to the container's main process, from the host.
+kill_process() {
+    local pid
+    pid=$(docker inspect -f '{{.State.Pid}}' "$1")
+    [ "$pid" -gt 0 ] || fail "container $1 has no running process"
+    kill -KILL "$pid"
+}
+
+# finish FILE: keeps every container's log, then takes the set-up down.
+finish() {
+    dc "$1" $project logs --no-color >"$logs/$project.log" 2>&1
+    echo "  logs: $logs/$project.log"
+    dc "$1" $project down -v >/dev/null 2>&1
+    project=
+}
+
+# finished LEARNER: waits for the run's end and checks its summary line.
+finished() {
+    await "$1" '"message":"run finished"'
+    local line
+    line=$(docker logs "$1" 2>&1 | grep '"message":"run finished"' | tail -1)
+    grep -q "\"iterations\":$iterations," <<<"$line" || fail "run ended early: $line"
+    grep -q '"interrupted":false' <<<"$line" || fail "run interrupted: $line"
+    local last
+    last=$(grep -oE '"last_return":-?[0-9.]+' <<<"$line" | cut -d: -f2)
+    [ -n "$last" ] || fail "no last return in: $line"
+    awk -v r="$last" -v m="$min_return" 'BEGIN { exit !(r >= m) }' ||
+        fail "last return $last below $min_return"
+    echo "  run finished: $iterations iterations, last return $last"
+}
+
+# admitted LEARNER ACTOR INCARNATION: waits for that admission line.
+admitted() {
+    await "$1" "\"message\":\"actor admitted\",\"actor\":$2,\"pid\":[0-9]+,\"incarnation\":$3"
+    echo "  actor $2 admitted as incarnation $3"
+}
+
+check_local() {
+    project=ppo-check-local
+    local file=compose.yaml
+    echo "local: $file"
+    dc $file $project down -v --remove-orphans >/dev/null 2>&1 || true
+    dc $file $project up -d --build
+    local learner actor
+    learner=$(container $file $project learner)
+    admitted "$learner" 0 0
+    admitted "$learner" 1 0
+    await_iteration "$learner" 100
+    actor=$(container $file $project actor-1)
+    echo "  killing actor-1 at iteration 100"
+    kill_process "$actor"
+    admitted "$learner" 1 1
+    finished "$learner"
+    finish $file
+}
+
+check_remote() {
+    project=ppo-check-remote
+    local file=remote.yaml
+    echo "remote: $file"
+    [ -f ppo.key ] || fail "deploy/compose/ppo.key is missing: create it as remote.yaml says"
+    dc $file $project down -v --remove-orphans >/dev/null 2>&1 || true
+    dc $file $project up -d --build
+    local learner actor network
+    learner=$(container $file $project learner)
+    actor=$(container $file $project actor-host-1)
+    network="${project}_wan"
+    admitted "$learner" 1 0
+    # No IPC in common: the actor host holds its own domain's files, none of the learner's.
+    local shared
+    shared=$(docker exec "$actor" ls /dev/shm | grep -c '^iox2_ppo_ppo-main_' || true)
+    [ "$shared" -eq 0 ] || fail "the actor host sees $shared of the learner's shared-memory files"
+    echo "  the actor host maps none of the learner's shared memory"
+
+    await_iteration "$learner" 100
+    echo "  killing the actor host's process at iteration 100"
+    kill_process "$actor"
+    admitted "$learner" 1 1
+
+    await_iteration "$learner" 300
+    echo "  cutting the actor host's link for 10 s at iteration 300"
+    docker network disconnect "$network" "$actor"
+    sleep 10 # the outage itself: longer than the 3 s lease
+    docker network connect --alias actor-host-1 "$network" "$actor"
+    admitted "$learner" 1 2
+
+    await_iteration "$learner" 500
+    echo "  killing the learner host's process at iteration 500"
+    kill_process "$learner"
+    await "$learner" '"message":"resuming from the checkpoint"'
+    echo "  the learner host restarted and resumed"
+    finished "$learner"
+    local batches
+    batches=$(docker logs "$learner" 2>&1 | grep 'batches received over the network' | tail -1 |
+        grep -oE '"batches":[0-9]+' | cut -d: -f2)
+    [ "${batches:-0}" -gt 0 ] || fail "no batch came over the network"
+    echo "  $batches batches came over TCP since the learner's restart"
+    finish $file
+}
+
+case "${1:-all}" in
+local) check_local ;;
+remote) check_remote ;;
+all)
+    check_local
+    check_remote
+    ;;
+*) fail "unknown set-up '$1' (local, remote or nothing for both)" ;;
+esac
+echo "check passed"
