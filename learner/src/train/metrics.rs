@@ -205,35 +205,32 @@ impl IterationMetrics {
         tracing::info!(
             iteration = self.iteration,
             global_step = self.global_step,
-            sps = format_args!("{:.0}", self.sps),
-            collect_s = format_args!("{:.3}", self.collect_s),
-            update_s = format_args!("{:.3}", self.update_s),
+            sps = self.sps.round() as u64,
+            collect_s = rounded(self.collect_s, 3),
+            update_s = rounded(self.update_s, 3),
             bottleneck = self.bottleneck(),
-            episodic_return = format_args!(
-                "{}",
-                self.episodic_return
-                    .map_or("-".into(), |r| format!("{r:.1}"))
-            ),
+            episodic_return = self.episodic_return.map(|r| rounded(r, 1)),
             episodes = self.episodes,
-            eval_return = self
-                .eval
-                .map(|e| tracing::field::display(format!("{:.1}", e.mean))),
-            eval_return_std = self
-                .eval
-                .map(|e| tracing::field::display(format!("{:.1}", e.std))),
-            eval_s = self
-                .eval_s
-                .map(|s| tracing::field::display(format!("{s:.3}"))),
-            policy_loss = format_args!("{:.4}", self.stats.policy_loss),
-            value_loss = format_args!("{:.4}", self.stats.value_loss),
-            entropy = format_args!("{:.3}", self.stats.entropy),
-            approx_kl = format_args!("{:.4}", self.stats.approx_kl),
-            clipfrac = format_args!("{:.3}", self.stats.clipfrac),
-            explained_variance = format_args!("{:.3}", self.stats.explained_variance),
-            grad_norm = format_args!("{:.3}", self.stats.grad_norm),
+            eval_return = self.eval.map(|e| rounded(e.mean, 1)),
+            eval_return_std = self.eval.map(|e| rounded(e.std, 1)),
+            eval_s = self.eval_s.map(|s| rounded(s, 3)),
+            policy_loss = rounded(self.stats.policy_loss, 4),
+            value_loss = rounded(self.stats.value_loss, 4),
+            entropy = rounded(self.stats.entropy, 3),
+            approx_kl = rounded(self.stats.approx_kl, 4),
+            clipfrac = rounded(self.stats.clipfrac, 3),
+            explained_variance = rounded(self.stats.explained_variance, 3),
+            grad_norm = rounded(self.stats.grad_norm, 3),
             "iteration"
         );
     }
+}
+
+/// `x` to `decimals` places, so a log line shows what matters and `--log-json` carries numbers
+/// (the full values are in `metrics.jsonl`).
+fn rounded(x: f64, decimals: i32) -> f64 {
+    let scale = 10f64.powi(decimals);
+    (x * scale).round() / scale
 }
 
 /// `learner` when `update_s` exceeds `collect_s` (the actors waited for weights), else `actors`
@@ -274,9 +271,9 @@ impl Throughput {
     pub fn log(&self, pipelined: bool) {
         let total = (self.collect_s + self.update_s).max(1e-9);
         tracing::info!(
-            collect_s = format_args!("{:.1}", self.collect_s),
-            update_s = format_args!("{:.1}", self.update_s),
-            update_share = format_args!("{:.0}%", 100.0 * self.update_s / total),
+            collect_s = rounded(self.collect_s, 1),
+            update_s = rounded(self.update_s, 1),
+            update_share = rounded(self.update_s / total, 2),
             bottleneck = bottleneck(self.collect_s, self.update_s),
             "throughput: {}",
             self.advice(pipelined)
@@ -345,6 +342,53 @@ mod tests {
         assert_eq!(object["iteration"], 3);
         assert!(!text.contains("trpo"), "no TRPO names in a PPO line");
         assert!(!text.contains("eval/"), "{text}");
+    }
+
+    /// The iteration's log line under `--log-json` carries numbers (rounded as the text line
+    /// shows them), and leaves out a return no episode produced.
+    #[test]
+    fn the_json_log_line_carries_numbers() {
+        use std::sync::{Arc, Mutex};
+        #[derive(Clone, Default)]
+        struct Buffer(Arc<Mutex<Vec<u8>>>);
+        impl std::io::Write for Buffer {
+            fn write(&mut self, bytes: &[u8]) -> std::io::Result<usize> {
+                self.0.lock().unwrap().extend_from_slice(bytes);
+                Ok(bytes.len())
+            }
+            fn flush(&mut self) -> std::io::Result<()> {
+                Ok(())
+            }
+        }
+        let buffer = Buffer::default();
+        let writer = buffer.clone();
+        let subscriber = tracing_subscriber::fmt()
+            .json()
+            .with_writer(move || writer.clone())
+            .finish();
+        let metrics = IterationMetrics {
+            iteration: 4,
+            sps: 4843.6,
+            collect_s: 0.40249,
+            episodic_return: None,
+            stats: crate::ppo::update::UpdateStats {
+                policy_loss: -0.002_249,
+                approx_kl: f64::NAN,
+                ..Default::default()
+            },
+            ..Default::default()
+        };
+        tracing::subscriber::with_default(subscriber, || metrics.log());
+        let text = String::from_utf8(buffer.0.lock().unwrap().clone()).unwrap();
+        let line: serde_json::Value = serde_json::from_str(text.trim()).unwrap();
+        let fields = &line["fields"];
+        assert_eq!(fields["message"], "iteration", "{text}");
+        assert_eq!(fields["iteration"], 4);
+        assert_eq!(fields["sps"], 4844);
+        assert_eq!(fields["collect_s"], 0.402);
+        assert_eq!(fields["policy_loss"], -0.0022);
+        assert!(fields["approx_kl"].is_null(), "NaN is null: {text}");
+        assert!(fields.get("episodic_return").is_none(), "{text}");
     }
 
     /// A TRPO iteration's line adds its three names, in sorted order with the others.
