@@ -13,8 +13,9 @@
 #   deploy/compose/check.sh          both
 #
 # Each run is the swing-up's full 2M steps (977 iterations); it must end with "run finished",
-# not interrupted, and a last return of at least 800 (a random policy scores about -900). Every
-# container's log is kept in $CHECK_LOGS (default: a new temporary directory).
+# not interrupted, and must have solved the task: a 10-iteration mean return of 800 (a random
+# policy scores about -900). Every container's log and the run's metrics.jsonl are kept in
+# $CHECK_LOGS (default: a new temporary directory).
 set -euo pipefail
 cd "$(dirname "$0")"
 
@@ -24,7 +25,7 @@ else
     compose=(docker-compose)
 fi
 iterations=977
-min_return=800
+solve_threshold=800
 logs=${CHECK_LOGS:-$(mktemp -d)}
 project=
 
@@ -80,12 +81,23 @@ finished() {
     line=$(docker logs "$1" 2>&1 | grep '"message":"run finished"' | tail -1)
     grep -q "\"iterations\":$iterations," <<<"$line" || fail "run ended early: $line"
     grep -q '"interrupted":false' <<<"$line" || fail "run interrupted: $line"
-    local last
-    last=$(grep -oE '"last_return":-?[0-9.]+' <<<"$line" | cut -d: -f2)
-    [ -n "$last" ] || fail "no last return in: $line"
-    awk -v r="$last" -v m="$min_return" 'BEGIN { exit !(r >= m) }' ||
-        fail "last return $last below $min_return"
-    echo "  run finished: $iterations iterations, last return $last"
+    local metrics="$logs/$project.metrics.jsonl" solved
+    docker cp "$1:/home/ppo/runs/ppo-main/metrics.jsonl" "$metrics"
+    # The README's solve criterion: the mean return of 10 consecutive iterations reaches 800.
+    solved=$(awk -v threshold="$solve_threshold" '
+        match($0, /"charts\/episodic_return":-?[0-9.eE+-]+/) {
+            window[n++ % 10] = substr($0, RSTART + 25, RLENGTH - 25) + 0
+            if (n >= 10 && step == "") {
+                sum = 0
+                for (i in window) sum += window[i]
+                if (sum / 10 >= threshold && match($0, /"global_step":[0-9]+/))
+                    step = substr($0, RSTART + 14, RLENGTH - 14)
+            }
+        }
+        END { print step }' "$metrics")
+    [ -n "$solved" ] || fail "the 10-iteration mean return never reached $solve_threshold ($metrics)"
+    echo "  run finished: $iterations iterations; 10-iteration mean ≥ $solve_threshold at step" \
+        "$solved; last return $(grep -oE '"last_return":-?[0-9.]+' <<<"$line" | cut -d: -f2)"
 }
 
 # admitted LEARNER ACTOR INCARNATION: waits for that admission line.
