@@ -2,7 +2,7 @@
 # Runs both compose set-ups as a user would, with the faults the README says they survive, and
 # checks that each run completes and learns. Needs a Linux Docker host with compose (v2 plugin or
 # docker-compose v1); faults are SIGKILLs sent from the host to a container's process, as a crash
-# or the OOM killer would. Not part of CI (CI has no Docker engine); about 5 minutes after the
+# or the OOM killer would. Not part of CI (CI has no Docker engine); about 2 minutes after the
 # image is built.
 #
 #   deploy/compose/check.sh local    compose.yaml: learner and 2 actor containers on the host's
