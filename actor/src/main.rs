@@ -7,6 +7,12 @@ use protocol::EnvId;
 use std::process::ExitCode;
 use std::time::Duration;
 
+/// The exit status of an actor whose learner went away before the run's end (sysexits'
+/// EX_TEMPFAIL): not a failure of the actor, but a supervisor that restarts on failure
+/// (`Restart=on-failure`, `restart: on-failure`) must start it again, while an actor whose run
+/// is over exits 0 and stays down.
+const EXIT_REJOIN: u8 = 75;
+
 /// An actor of a PPO run: steps its own simulator with the learner's current policy.
 #[derive(Debug, Parser)]
 #[command(
@@ -122,20 +128,32 @@ fn main() -> ExitCode {
         protocol::transport::remove_run_files_if_unused(&names);
     }
     match outcome {
-        Ok(exit) => {
-            match exit {
-                ActorExit::Stopped => {
-                    tracing::info!(actor = opts.actor_id, "stopped by the learner")
-                }
-                ActorExit::Signal => tracing::info!(actor = opts.actor_id, "stopped by a signal"),
-                ActorExit::LearnerGone => {
-                    tracing::warn!(
-                        actor = opts.actor_id,
-                        "the learner vanished; exiting cleanly"
-                    )
-                }
-            }
+        Ok(ActorExit::Stopped) => {
+            tracing::info!(
+                actor = opts.actor_id,
+                "stopped by the learner: the run is over"
+            );
             ExitCode::SUCCESS
+        }
+        Ok(ActorExit::Signal) => {
+            tracing::info!(actor = opts.actor_id, "stopped by a signal");
+            ExitCode::SUCCESS
+        }
+        Ok(ActorExit::Suspended) => {
+            tracing::info!(
+                actor = opts.actor_id,
+                "stopped by the learner before the run's end; exiting with {EXIT_REJOIN} so \
+                 a supervisor starts this actor again for the resumed run"
+            );
+            ExitCode::from(EXIT_REJOIN)
+        }
+        Ok(ActorExit::LearnerGone) => {
+            tracing::warn!(
+                actor = opts.actor_id,
+                "the learner vanished; exiting with {EXIT_REJOIN} so a supervisor starts this \
+                 actor again to join the restarted learner"
+            );
+            ExitCode::from(EXIT_REJOIN)
         }
         Err(e) => {
             tracing::error!(actor = opts.actor_id, "actor failed: {e}");
@@ -173,10 +191,11 @@ fn run_remote(
     .map_err(|e| format!("{endpoint}: {e}"))?;
     loop {
         match run(opts).map_err(|e| e.to_string())? {
-            ActorExit::LearnerGone => {
+            // A suspended run's learner is about to go; it comes back as a restarted one.
+            ActorExit::LearnerGone | ActorExit::Suspended => {
                 tracing::warn!(
                     actor = opts.actor_id,
-                    "the learner is unreachable; waiting {:.0} s for it to come back",
+                    "the learner is unreachable or stopping; waiting {:.0} s for it to come back",
                     opts.connect_timeout.as_secs_f64()
                 );
                 if let Some(failure) = bridge.failure() {

@@ -53,7 +53,10 @@ impl ActorOptions {
 /// Why the actor stopped (all are clean exits).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum ActorExit {
+    /// The run is over.
     Stopped,
+    /// The learner stopped before the run's end; it will be resumed.
+    Suspended,
     LearnerGone,
     Signal,
 }
@@ -289,7 +292,7 @@ pub fn run(opts: &ActorOptions) -> Result<ActorExit, ActorError> {
     };
 
     let reason = match exit {
-        ActorExit::Stopped => GoodbyeReason::Stopped,
+        ActorExit::Stopped | ActorExit::Suspended => GoodbyeReason::Stopped,
         ActorExit::Signal => GoodbyeReason::Signal,
         ActorExit::LearnerGone => GoodbyeReason::Error("learner gone".into()),
     };
@@ -544,8 +547,10 @@ fn receive_latest_weights(
     };
     let header = *sample.user_header();
     header.validate(names.tag(), opts.env)?;
-    if header.command()? == Command::Stop {
-        return Ok(Some(Next::Exit(ActorExit::Stopped)));
+    match header.command()? {
+        Command::Stop => return Ok(Some(Next::Exit(ActorExit::Stopped))),
+        Command::Suspend => return Ok(Some(Next::Exit(ActorExit::Suspended))),
+        Command::Collect => {}
     }
     if opts.actor_id >= header.actors {
         return Err(ActorError::IdOutOfRange {

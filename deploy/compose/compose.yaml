@@ -33,14 +33,16 @@ services:
     entrypoint: ["actor"]
     command: ["--run-id", "ppo-main", "--actor-id", "0", "--env", "pendulum-swingup", "--connect-timeout-s", "120", "--log-json"]
     depends_on: [learner]
-    restart: always
+    # An actor whose learner went before the run's end exits 75 and is started again; when the
+    # run is over it exits 0 and stays down.
+    restart: on-failure
 
   actor-1:
     <<: *common
     entrypoint: ["actor"]
     command: ["--run-id", "ppo-main", "--actor-id", "1", "--env", "pendulum-swingup", "--connect-timeout-s", "120", "--log-json"]
     depends_on: [learner]
-    restart: always
+    restart: on-failure
 
 volumes:
   ppo-runs:

@@ -41,13 +41,13 @@ services:
     <<: *common
     ipc: private
     entrypoint: ["actor"]
-    # A learner restart is rejoined by the same process; a lost one (120 s) ends it, and
-    # `restart: always` starts it again.
+    # A learner restart is rejoined by the same process; a lost one (120 s) ends it (exit 75),
+    # and `restart: on-failure` starts it again; when the run is over it exits 0 and stays down.
     command: ["--run-id", "ppo-main", "--actor-id", "1", "--env", "pendulum-swingup",
               "--connect", "tcp/learner:7447", "--key-file", "/run/secrets/ppo_key",
               "--connect-timeout-s", "120", "--log-json"]
     depends_on: [learner]
-    restart: always
+    restart: on-failure
 
 networks:
   wan: {}

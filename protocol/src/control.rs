@@ -37,7 +37,7 @@ pub struct ActorHello {
 /// Why an actor leaves.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub enum GoodbyeReason {
-    /// The learner sent `Stop`.
+    /// The learner sent `Stop` or `Suspend`.
     Stopped,
     /// A termination signal arrived.
     Signal,

@@ -20,8 +20,11 @@ pub const MAX_ACTORS: usize = 64;
 pub enum Command {
     /// Collect T steps with these weights and publish them.
     Collect = 0,
-    /// The run is over: exit cleanly. The payload is empty.
+    /// The run is over (its budget is spent): exit for good. The payload is empty.
     Stop = 1,
+    /// The learner stops before the run's end (a signal, a failure, `--stop-after-iterations`):
+    /// exit, to be started again when the run resumes. The payload is empty.
+    Suspend = 2,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
@@ -116,6 +119,7 @@ impl WeightsHeader {
         match self.command {
             0 => Ok(Command::Collect),
             1 => Ok(Command::Stop),
+            2 => Ok(Command::Suspend),
             other => Err(ProtocolError::Invalid {
                 field: "command",
                 detail: format!("unknown command {other}"),
@@ -358,6 +362,11 @@ mod tests {
                 got: 8
             }
         );
+        for (value, command) in [(1, Command::Stop), (2, Command::Suspend)] {
+            let mut h = header();
+            h.command = value;
+            assert_eq!(h.command(), Ok(command));
+        }
         let mut h = header();
         h.command = 7;
         assert!(matches!(

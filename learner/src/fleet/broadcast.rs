@@ -83,8 +83,14 @@ impl Fleet {
         Ok(())
     }
 
-    pub(super) fn publish_stop(&self) -> Result<(), LearnerError> {
-        self.ports.publish_weights(self.run.stop, 0, |_| Ok(()))?;
+    /// `Stop` when the run is over, else `Suspend`: an actor a supervisor restarts on failure
+    /// then exits for good only when nothing is left to collect.
+    pub(super) fn publish_stop(&self, run_over: bool) -> Result<(), LearnerError> {
+        let mut header = self.run.stop;
+        if !run_over {
+            header.command = Command::Suspend as u32;
+        }
+        self.ports.publish_weights(header, 0, |_| Ok(()))?;
         Ok(())
     }
 }

@@ -274,10 +274,11 @@ impl Fleet {
         Ok(Some(received.into_values().collect()))
     }
 
-    /// Stop every actor, wait for their goodbyes, reap them, and release the run's shared
-    /// memory: whatever happened, before the services go away.
-    pub fn shut_down(mut self) {
-        if let Err(e) = self.publish_stop() {
+    /// Stop every actor (for good when `run_over`, else until the run resumes), wait for their
+    /// goodbyes, reap them, and release the run's shared memory: whatever happened, before the
+    /// services go away.
+    pub fn shut_down(mut self, run_over: bool) {
+        if let Err(e) = self.publish_stop(run_over) {
             warn!("could not broadcast stop: {e}");
         }
         // The stop must be read before this publisher goes away, or it goes away with it.

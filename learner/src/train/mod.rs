@@ -172,7 +172,7 @@ pub fn train(
     // Whatever happened, stop the actors and reap them before the services go away; remote
     // actors' goodbyes come through the bridge, so it goes last.
     let names = fleet.names().clone();
-    fleet.shut_down();
+    fleet.shut_down(matches!(&outcome, Ok(summary) if !summary.interrupted));
     if let Some(bridge) = bridge {
         drop(bridge);
         protocol::transport::remove_run_files_if_unused(&names);

@@ -43,11 +43,20 @@ fn unit_actor_args<'a>(run_id: &'a str, actor_id: &'a str) -> Vec<&'a str> {
 
 /// Wait for an actor to exit; it must exit 0 and have logged every one of `lines`.
 fn assert_actor_exits_cleanly(actor: (Spawned, PathBuf, PathBuf), lines: &[&str]) {
+    assert_actor_exits_with(actor, 0, lines);
+}
+
+/// The actor's exit status when its learner went away before the run's end: a supervisor
+/// that restarts on failure starts it again.
+const EXIT_REJOIN: i32 = 75;
+
+fn assert_actor_exits_with(actor: (Spawned, PathBuf, PathBuf), code: i32, lines: &[&str]) {
     let (child, out, err) = actor;
     let finished = wait_with_timeout(child, Duration::from_secs(30), &out, &err);
-    assert!(
-        finished.status.success(),
-        "actor failed:\n{}",
+    assert_eq!(
+        finished.status.code(),
+        Some(code),
+        "actor exit status:\n{}",
         finished.stderr
     );
     for line in lines {
@@ -524,10 +533,10 @@ fn external_actors_as_systemd_starts_them() {
 }
 
 /// The systemd deployment through a learner crash: the learner (`--external --auto-resume`, as
-/// learner.service starts it) is killed with SIGKILL; its actors notice, exit 0 and are started
-/// again (Restart=always), as is the learner (Restart=on-failure); the run resumes from its
-/// checkpoint, hands the new actors their episodes, and ends with the weights of an
-/// uninterrupted run (spawned actors with the same seed collect the same data).
+/// learner.service starts it) is killed with SIGKILL; its actors notice, exit 75 and are started
+/// again (Restart=on-failure), as is the learner; the run resumes from its checkpoint, hands the
+/// new actors their episodes, and ends with the weights of an uninterrupted run (spawned actors
+/// with the same seed collect the same data); then the actors exit 0, to stay down.
 #[test]
 fn external_run_survives_a_learner_crash() {
     let straight = straight_run();
@@ -553,7 +562,7 @@ fn external_run_survives_a_learner_crash() {
     signal(learner.id(), Signal::SIGKILL);
     drop(learner);
     for actor in actors {
-        assert_actor_exits_cleanly(actor, &["the learner vanished"]);
+        assert_actor_exits_with(actor, EXIT_REJOIN, &["the learner vanished"]);
     }
 
     let (learner, out, err) = spawn_logged(&learner_bin(), &args, &dir, "learner-2");
@@ -569,17 +578,13 @@ fn external_run_survives_a_learner_crash() {
         "{}",
         finished.stderr
     );
-    for (child, out, err) in actors {
-        let actor = wait_with_timeout(child, Duration::from_secs(30), &out, &err);
-        assert!(
-            actor.stderr.contains("stopped by the learner"),
-            "{}",
-            actor.stderr
-        );
-        assert!(
-            actor.stderr.contains("continuing the episode in progress"),
-            "{}",
-            actor.stderr
+    for actor in actors {
+        assert_actor_exits_cleanly(
+            actor,
+            &[
+                "stopped by the learner: the run is over",
+                "continuing the episode in progress",
+            ],
         );
     }
     assert_eq!(
@@ -587,6 +592,54 @@ fn external_run_survives_a_learner_crash() {
         RESUME_STEPS.parse::<u64>().unwrap()
     );
     assert_same_checkpoint(straight, &run_dir);
+    assert_no_leftovers(&run_id);
+}
+
+/// A learner that stops before the run's end (here `--stop-after-iterations`; a signal alike)
+/// suspends its external actors: they exit 75, so a supervisor that restarts on failure starts
+/// them for the resumed run; once the run is over they exit 0 and stay down, rather than
+/// waiting for a learner that will not come.
+#[test]
+fn external_actors_exit_to_rejoin_until_the_run_is_over() {
+    let run_id = run_id("ext-suspend");
+    let dir = scratch_dir();
+    let run_dir = dir.join("run");
+    let mut args = learner_args(&run_id, run_dir.to_str().unwrap(), "12288");
+    args.extend(["--external", "--auto-resume"]);
+    let mut first_args = args.clone();
+    first_args.extend(["--stop-after-iterations", "2"]);
+    let start_actors = |session: &str| {
+        ["0", "1"].map(|id| {
+            spawn_logged(
+                &actor_bin(),
+                &unit_actor_args(&run_id, id),
+                &dir,
+                &format!("{session}-actor{id}"),
+            )
+        })
+    };
+    for (session, learner_args, code, line) in [
+        ("first", &first_args, EXIT_REJOIN, "before the run's end"),
+        ("second", &args, 0, "the run is over"),
+    ] {
+        let (learner, out, err) = spawn_logged(
+            &learner_bin(),
+            learner_args,
+            &dir,
+            &format!("{session}-learner"),
+        );
+        let actors = start_actors(session);
+        let finished = wait_with_timeout(learner, Duration::from_secs(120), &out, &err);
+        assert!(
+            finished.status.success(),
+            "{session} learner failed:\n{}",
+            finished.stderr
+        );
+        for actor in actors {
+            assert_actor_exits_with(actor, code, &[line]);
+        }
+    }
+    assert_eq!(last_metrics(&run_dir)["global_step"], 12288);
     assert_no_leftovers(&run_id);
 }
 
