@@ -14,7 +14,7 @@
 #
 # Each run is the swing-up's full 2M steps (977 iterations); it must end with "run finished",
 # not interrupted, and must have solved the task: a 10-iteration mean return of 800 (a random
-# policy scores about -900). Every container's log and the run's metrics.jsonl are kept in
+# policy scores about -900); then every actor must exit 0 and stay down. Every container's log and the run's metrics.jsonl are kept in
 # $CHECK_LOGS (default: a new temporary directory).
 set -euo pipefail
 cd "$(dirname "$0")"
@@ -100,6 +100,17 @@ finished() {
         "$solved; last return $(grep -oE '"last_return":-?[0-9.]+' <<<"$line" | cut -d: -f2)"
 }
 
+# stays_down ACTOR...: once the run is over each actor exits 0, which restart: on-failure leaves
+# down (an actor that waited for a learner that will not come would exit 75 and start again).
+stays_down() {
+    local actor code
+    for actor in "$@"; do
+        code=$(timeout 60 docker wait "$actor") || fail "$actor still runs 60 s after the run ended"
+        [ "$code" -eq 0 ] || fail "$actor exited $code after the run ended"
+    done
+    echo "  the actors exited 0 after the run and stay down"
+}
+
 # admitted LEARNER ACTOR INCARNATION: waits for that admission line.
 admitted() {
     await "$1" "\"message\":\"actor admitted\",\"actor\":$2,\"pid\":[0-9]+,\"incarnation\":$3"
@@ -112,16 +123,18 @@ check_local() {
     echo "local: $file"
     dc $file $project down -v --remove-orphans >/dev/null 2>&1 || true
     dc $file $project up -d --build
-    local learner actor
+    local learner actor0 actor1
     learner=$(container $file $project learner)
+    actor0=$(container $file $project actor-0)
+    actor1=$(container $file $project actor-1)
     admitted "$learner" 0 0
     admitted "$learner" 1 0
     await_iteration "$learner" 100
-    actor=$(container $file $project actor-1)
     echo "  killing actor-1 at iteration 100"
-    kill_process "$actor"
+    kill_process "$actor1"
     admitted "$learner" 1 1
     finished "$learner"
+    stays_down "$actor0" "$actor1"
     finish $file
 }
 
@@ -166,6 +179,7 @@ check_remote() {
         grep -oE '"batches":[0-9]+' | cut -d: -f2)
     [ "${batches:-0}" -gt 0 ] || fail "no batch came over the network"
     echo "  $batches batches came over TCP since the learner's restart"
+    stays_down "$actor"
     finish $file
 }
 
