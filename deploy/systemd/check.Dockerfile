@@ -1,6 +1,6 @@
 # A machine for deploy/systemd/check.sh (built with deploy/systemd as its context): systemd as
-# PID 1, with the units installed as learner.service's notes say (the units, the user `ppo`,
-# the binaries in /opt/ppo/bin).
+# PID 1, with the units installed as their notes say (the units, the user `ppo`, the binaries
+# in /opt/ppo/bin).
 FROM ppo-shm:latest AS binaries
 
 FROM debian:bookworm-slim
@@ -8,7 +8,7 @@ RUN apt-get update \
     && apt-get install -y --no-install-recommends systemd systemd-sysv \
     && rm -rf /var/lib/apt/lists/*
 RUN useradd --system ppo
-COPY learner.service actor@.service /etc/systemd/system/
+COPY learner.service actor@.service remote-actor@.service /etc/systemd/system/
 COPY --from=binaries /usr/local/bin/learner /usr/local/bin/actor /opt/ppo/bin/
 STOPSIGNAL SIGRTMIN+3
 CMD ["/lib/systemd/systemd"]
