@@ -28,12 +28,7 @@ iterations=977
 solve_threshold=800
 logs=${CHECK_LOGS:-$(mktemp -d)}
 project=
-
-fail() {
-    echo "check FAILED: $*" >&2
-    [ -z "$project" ] || echo "the containers of $project are left up to inspect" >&2
-    exit 1
-}
+source ../check-common.sh
 
 # compose FILE PROJECT ARGS...
 dc() {
@@ -72,6 +67,7 @@ finish() {
     echo "  logs: $logs/$project.log"
     dc "$1" $project down -v >/dev/null 2>&1
     project=
+    left_up=
 }
 
 # finished LEARNER: waits for the run's end and checks its summary line.
@@ -119,6 +115,7 @@ admitted() {
 
 check_local() {
     project=ppo-check-local
+    left_up="the containers of $project"
     local file=compose.yaml
     echo "local: $file"
     dc $file $project down -v --remove-orphans >/dev/null 2>&1 || true
@@ -140,6 +137,7 @@ check_local() {
 
 check_remote() {
     project=ppo-check-remote
+    left_up="the containers of $project"
     local file=remote.yaml
     echo "remote: $file"
     [ -f ppo.key ] || fail "deploy/compose/ppo.key is missing: create it as remote.yaml says"
@@ -175,21 +173,10 @@ check_remote() {
     echo "  the learner host restarted and resumed"
     finished "$learner"
     local batches
-    batches=$(docker logs "$learner" 2>&1 | grep 'batches received over the network' | tail -1 |
-        grep -oE '"batches":[0-9]+' | cut -d: -f2)
-    [ "${batches:-0}" -gt 0 ] || fail "no batch came over the network"
+    batches=$(remote_batches "$learner") # set -e: a failure there ends the check
     echo "  $batches batches came over TCP since the learner's restart"
     stays_down "$actor"
     finish $file
 }
 
-case "${1:-all}" in
-local) check_local ;;
-remote) check_remote ;;
-all)
-    check_local
-    check_remote
-    ;;
-*) fail "unknown set-up '$1' (local, remote or nothing for both)" ;;
-esac
-echo "check passed"
+run_checks "$@"

@@ -21,12 +21,7 @@ cd "$(dirname "$0")/../.."
 image=ppo-systemd-check
 logs=${CHECK_LOGS:-$(mktemp -d)}
 name=
-
-fail() {
-    echo "check FAILED: $*" >&2
-    [ -z "$name" ] || echo "the container $name is left up to inspect (docker exec -it $name journalctl)" >&2
-    exit 1
-}
+source deploy/check-common.sh
 
 x() { docker exec "$name" "$@"; }
 
@@ -55,6 +50,7 @@ unit_state() {
 # start_machine NAME [docker run flags]: a container of the check image with systemd up.
 start_machine() {
     name=$1
+    left_up="the container $name (docker exec -it $name journalctl)"
     shift
     docker rm -f "$name" >/dev/null 2>&1 || true
     docker run -d --name "$name" --cap-add SYS_ADMIN --security-opt seccomp=unconfined \
@@ -122,6 +118,7 @@ check_local() {
     echo "  journal: $logs/systemd-local.log"
     docker rm -f "$name" >/dev/null
     name=
+    left_up=
 }
 
 check_remote() {
@@ -143,6 +140,7 @@ check_remote() {
     x chown ppo:ppo /etc/ppo/run.key
     x chmod 600 /etc/ppo/run.key
     x sh -c "echo PPO_LEARNER=tcp/$learner:7447 > /etc/ppo/remote.env"
+    left_up="$left_up and the learner's container $learner"
     x systemctl enable --now remote-actor@1.service 2>/dev/null
     echo "systemd: remote-actor@1 on an actor host; the learner on another container"
 
@@ -158,9 +156,7 @@ check_remote() {
     [ "$code" -eq 0 ] || fail "the learner exited $code"
     finished "$(docker logs "$learner" 2>&1 | grep '"message":"run finished"' | tail -1)"
     local batches
-    batches=$(docker logs "$learner" 2>&1 | grep 'batches received over the network' |
-        grep -oE '"batches":[0-9]+' | cut -d: -f2)
-    [ "${batches:-0}" -gt 0 ] || fail "no batch came over the network"
+    batches=$(remote_batches "$learner") # set -e: a failure there ends the check
     echo "  $batches batches came over TCP"
     stays_down remote-actor@1
     x journalctl -o cat --no-pager >"$logs/systemd-remote-actor-host.log"
@@ -168,18 +164,10 @@ check_remote() {
     echo "  logs: $logs/systemd-remote-*.log"
     docker rm -f "$name" "$learner" >/dev/null
     name=
+    left_up=
     docker network rm "$network" >/dev/null
 }
 
 docker build -q -t ppo-shm:latest -f deploy/Dockerfile . >/dev/null
 docker build -q -t "$image" -f deploy/systemd/check.Dockerfile deploy/systemd >/dev/null
-case "${1:-all}" in
-local) check_local ;;
-remote) check_remote ;;
-all)
-    check_local
-    check_remote
-    ;;
-*) fail "unknown set-up '$1' (local, remote or nothing for both)" ;;
-esac
-echo "check passed"
+run_checks "$@"
