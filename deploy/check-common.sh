@@ -8,6 +8,17 @@ fail() {
     exit 1
 }
 
+# await_log CONTAINER PATTERN: blocks until the container's log has a line matching PATTERN. The
+# log is followed while the container runs; while docker restarts it, looked at each second.
+await_log() {
+    local deadline=$((SECONDS + 300))
+    until timeout $((deadline - SECONDS + 1)) sh -c "docker logs -f '$1' 2>&1 | grep -m1 -qE '$2'"; do
+        ((SECONDS < deadline)) ||
+            fail "no log line matching '$2' in $(docker inspect -f '{{.Name}}' "$1") within 300 s"
+        sleep 1
+    done
+}
+
 # remote_batches CONTAINER: the batches its learner received over the network (its last count,
 # logged when the learner closes); fails when none came.
 remote_batches() {

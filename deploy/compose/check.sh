@@ -39,19 +39,8 @@ dc() {
 
 container() { dc "$1" "$2" ps -q "$3"; }
 
-# await CONTAINER PATTERN: blocks until the container's log has a line matching PATTERN. The
-# log is followed while the container runs; while docker restarts it, looked at each second.
-await() {
-    local deadline=$((SECONDS + 300))
-    until timeout $((deadline - SECONDS + 1)) sh -c "docker logs -f '$1' 2>&1 | grep -m1 -qE '$2'"; do
-        ((SECONDS < deadline)) ||
-            fail "no log line matching '$2' in $(docker inspect -f '{{.Name}}' "$1") within 300 s"
-        sleep 1
-    done
-}
-
 # await_iteration CONTAINER N
-await_iteration() { await "$1" "\"message\":\"iteration\",\"iteration\":$2,"; }
+await_iteration() { await_log "$1" "\"message\":\"iteration\",\"iteration\":$2,"; }
 
 # kill_process CONTAINER: SIGKILL to the container's main process, from the host.
 kill_process() {
@@ -72,7 +61,7 @@ finish() {
 
 # finished LEARNER: waits for the run's end and checks its summary line.
 finished() {
-    await "$1" '"message":"run finished"'
+    await_log "$1" '"message":"run finished"'
     local line
     line=$(docker logs "$1" 2>&1 | grep '"message":"run finished"' | tail -1)
     grep -q "\"iterations\":$iterations," <<<"$line" || fail "run ended early: $line"
@@ -109,7 +98,7 @@ stays_down() {
 
 # admitted LEARNER ACTOR INCARNATION: waits for that admission line.
 admitted() {
-    await "$1" "\"message\":\"actor admitted\",\"actor\":$2,\"pid\":[0-9]+,\"incarnation\":$3"
+    await_log "$1" "\"message\":\"actor admitted\",\"actor\":$2,\"pid\":[0-9]+,\"incarnation\":$3"
     echo "  actor $2 admitted as incarnation $3"
 }
 
@@ -169,7 +158,7 @@ check_remote() {
     await_iteration "$learner" 500
     echo "  killing the learner host's process at iteration 500"
     kill_process "$learner"
-    await "$learner" '"message":"resuming from the checkpoint"'
+    await_log "$learner" '"message":"resuming from the checkpoint"'
     echo "  the learner host restarted and resumed"
     finished "$learner"
     local batches

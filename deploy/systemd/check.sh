@@ -35,12 +35,6 @@ await() {
         fail "no journal line matching '$pattern' within 300 s"
 }
 
-# await_log CONTAINER PATTERN: the same for a container's own log.
-await_log() {
-    timeout 300 sh -c "docker logs -f '$1' 2>&1 | grep -m1 -qE '$2'" ||
-        fail "no log line matching '$2' in $1 within 300 s"
-}
-
 # unit_state UNIT: "ActiveState=… ExecMainStatus=… InvocationID=…" (a restart is a new
 # invocation).
 unit_state() {
