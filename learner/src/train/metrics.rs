@@ -309,6 +309,40 @@ impl MetricsWriter {
 mod tests {
     use super::*;
 
+    /// Invariant: the README's list of `metrics.jsonl` names has every name a line can carry
+    /// (an evaluated iteration of a TRPO run with remote actors has them all), so a new metric
+    /// cannot go undocumented.
+    #[test]
+    fn the_readme_names_every_metric() {
+        let readme = include_str!("../../../README.md");
+        let metrics = IterationMetrics {
+            stats: crate::ppo::update::UpdateStats {
+                trpo: Some(crate::ppo::trpo::TrpoStats {
+                    backtracks: 1,
+                    rejected: false,
+                    surrogate_improvement: 0.5,
+                }),
+                ..Default::default()
+            },
+            remote: Some(RemoteCounts {
+                batches: 1,
+                discarded: 0,
+            }),
+            eval: Some(crate::train::evaluation::EvalSummary {
+                mean: 1.0,
+                std: 0.0,
+            }),
+            ..Default::default()
+        };
+        let line = serde_json::to_value(metrics.line()).unwrap();
+        let names = line.as_object().unwrap().keys();
+        assert_eq!(names.len(), 34);
+        let missing: Vec<&String> = names
+            .filter(|name| !readme.contains(&format!("`{name}`")))
+            .collect();
+        assert!(missing.is_empty(), "README.md does not name {missing:?}");
+    }
+
     /// Invariant: a line carries every promised name, sorted, with non-finite values as null
     /// (JSON has no NaN) and a missing return as null.
     #[test]

@@ -7,8 +7,14 @@ use serde::Serialize;
 use std::collections::BTreeMap;
 use std::fmt;
 
-/// Stable-Baselines3's PPO on pendulum-swingup with the study's hyperparameters, on this machine.
-pub const SB3_TRAIN_STEPS_PER_S: f64 = 1_100.0;
+/// Env steps per second of Stable-Baselines3's PPO with the study's hyperparameters and PyBullet
+/// on this machine (`shared/reference/PYBULLET.md`). Not measured by this bench.
+pub fn sb3_train_steps_per_s(env: EnvId) -> f64 {
+    match env {
+        EnvId::PendulumSwingup => 1_100.0,
+        EnvId::Ant => 720.0,
+    }
+}
 
 /// Env steps per second on one core of this machine, quoted from `shared/specs/ENVS.md`:
 /// (JSON name, label, figure). Not measured by this bench.
@@ -153,8 +159,8 @@ impl TrainThroughput {
             global_step,
             wall_s,
             steps_per_s,
-            reference_sb3_steps_per_s: SB3_TRAIN_STEPS_PER_S,
-            speedup_vs_sb3: steps_per_s / SB3_TRAIN_STEPS_PER_S,
+            reference_sb3_steps_per_s: sb3_train_steps_per_s(env),
+            speedup_vs_sb3: steps_per_s / sb3_train_steps_per_s(env),
         }
     }
 }
@@ -245,7 +251,7 @@ impl BenchReport {
                     )
                 })
                 .collect();
-            let quoted = format!("reference, quoted from ENVS.md: {}", quoted.join(", "));
+            let quoted = format!("reference, measured on this machine: {}", quoted.join(", "));
             row(
                 f,
                 env.name(),
@@ -368,15 +374,11 @@ impl BenchReport {
                 }
                 _ => "the default command; ".to_string(),
             };
-            let sb3 = if r.env == EnvId::PendulumSwingup {
-                format!(
-                    "SB3 {} steps/s here ({:.1}x)",
-                    si(r.reference_sb3_steps_per_s),
-                    r.speedup_vs_sb3
-                )
-            } else {
-                String::new()
-            };
+            let sb3 = format!(
+                "SB3 {} steps/s here ({:.1}x)",
+                si(r.reference_sb3_steps_per_s),
+                r.speedup_vs_sb3
+            );
             row(
                 f,
                 &format!(

@@ -807,12 +807,10 @@ mod tests {
             .into_iter()
             .map(|e| (e, timing.clone()))
             .collect();
-        let train = vec![TrainThroughput::new(
-            (EnvId::PendulumSwingup, 2, 0, 1, 0),
-            1,
-            128,
-            0.5,
-        )];
+        let train = vec![
+            TrainThroughput::new((EnvId::PendulumSwingup, 2, 0, 1, 0), 1, 128, 0.5),
+            TrainThroughput::new((EnvId::Ant, 2, 0, 1, 0), 1, 1440, 1.0),
+        ];
         let report = report(true, 1.0, steps, actor_side, transport, learner, train);
         assert_eq!(
             report.actor_loop[&EnvId::Ant][&1].overhead_us_per_step,
@@ -839,6 +837,9 @@ mod tests {
         }
         all_finite("report", &json);
         assert_eq!(json["train"][0]["steps_per_s"], 256.0);
+        // Each environment against SB3's own figure on it, not the swing-up's.
+        assert_eq!(json["train"][1]["reference_sb3_steps_per_s"], 720.0);
+        assert_eq!(json["train"][1]["speedup_vs_sb3"], 2.0);
         let table = report.to_string();
         for line in [
             "Simulator",
@@ -850,5 +851,6 @@ mod tests {
         ] {
             assert!(table.contains(line), "no {line} in\n{table}");
         }
+        assert!(table.contains("SB3 720 steps/s here (2.0x)"), "{table}");
     }
 }
