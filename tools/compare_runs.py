@@ -20,8 +20,12 @@ def metrics(run):
     return [{k: v for k, v in json.loads(line).items() if k not in UNTIMED} for line in lines]
 
 
+# Derived from every other tensor, which are compared one by one; absent from older files.
+CHECKSUM = "checksum.fnv1a64"
+
+
 def tensors(run):
-    """name -> (dtype, shape, bytes) of a safetensors file."""
+    """name -> (dtype, shape, bytes) of a safetensors file, its checksum left out."""
     data = (run / "checkpoint.safetensors").read_bytes()
     (header_len,) = struct.unpack("<Q", data[:8])
     header = json.loads(data[8 : 8 + header_len])
@@ -29,7 +33,7 @@ def tensors(run):
     return {
         name: (t["dtype"], tuple(t["shape"]), body[t["data_offsets"][0] : t["data_offsets"][1]])
         for name, t in header.items()
-        if name != "__metadata__"
+        if name not in ("__metadata__", CHECKSUM)
     }
 
 

@@ -103,11 +103,8 @@ fn main() -> ExitCode {
     let args = Args::parse();
     protocol::transport::quiet_iceoryx_logs();
     protocol::logging::init(args.log_json);
-    if !(args.connect_timeout_s.is_finite() && args.connect_timeout_s >= 0.0) {
-        tracing::error!(
-            "--connect-timeout-s must be a finite number >= 0, got {}",
-            args.connect_timeout_s
-        );
+    if let Some(problem) = argument_problem(&args) {
+        tracing::error!("{problem}");
         return ExitCode::from(2);
     }
     let mut opts = ActorOptions {
@@ -160,6 +157,30 @@ fn main() -> ExitCode {
             ExitCode::FAILURE
         }
     }
+}
+
+/// The longest `--connect-timeout-s` (about 31 years): longer ones do not fit a `Duration`.
+const MAX_CONNECT_TIMEOUT_S: f64 = 1e9;
+
+/// What is wrong with the arguments clap cannot check alone, named as the user gave it.
+fn argument_problem(args: &Args) -> Option<String> {
+    let timeout = args.connect_timeout_s;
+    if !(0.0..=MAX_CONNECT_TIMEOUT_S).contains(&timeout) {
+        return Some(format!(
+            "--connect-timeout-s must be a number from 0 to {MAX_CONNECT_TIMEOUT_S:e}, got {timeout}"
+        ));
+    }
+    if let Err(e) = protocol::RunNames::new(&args.run_id) {
+        return Some(format!("--run-id: {e}"));
+    }
+    if let Some(problem) = args
+        .connect
+        .as_deref()
+        .and_then(remote::keys::endpoint_problem)
+    {
+        return Some(format!("--connect: {problem}"));
+    }
+    None
 }
 
 /// An actor on another host than its learner: a bridge plays the learner in a private

@@ -113,6 +113,7 @@ fn train_command(cli: &Cli) -> ExitCode {
         log_json: json,
         progress,
         resume,
+        auto_resume: cli.train.auto_resume,
         stop_after_iterations: cli.train.stop_after_iterations,
     };
     let result = runtime.block_on(async {

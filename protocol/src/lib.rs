@@ -38,7 +38,7 @@ pub use control::{ActorHello, ActorMessage, GoodbyeReason, RestoreMessage};
 pub use env_id::EnvId;
 pub use error::ProtocolError;
 pub use params::{NetKind, ParamLayout, ParamSpec};
-pub use rollout::{RolloutHeader, RolloutLayout, RolloutView, RolloutViewMut};
+pub use rollout::{RolloutHeader, RolloutLayout, RolloutView, RolloutViewMut, MAX_STEPS_PER_ACTOR};
 pub use services::{EventKind, RunNames};
 pub use snapshot::{EpisodeSnapshot, SnapshotError};
 pub use weights::{Command, WeightsHeader, WeightsLayout, MAX_ACTORS, MAX_HIDDEN_LAYERS};

@@ -10,6 +10,11 @@
 //! actors").
 
 use crate::error::{expect_eq, expect_finite};
+
+/// The most steps one actor collects per iteration: its batch is one shared-memory segment of
+/// T rows (the ant's row is 284 bytes, 300 MB at this limit), created when the actor starts, and
+/// a larger one fails there with nothing but iceoryx2's "UnableToCreateDataSegment".
+pub const MAX_STEPS_PER_ACTOR: usize = 1 << 20;
 use crate::{EnvId, ProtocolError, PROTOCOL_VERSION};
 use iceoryx2::prelude::ZeroCopySend;
 

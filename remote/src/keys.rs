@@ -69,6 +69,31 @@ pub fn parse_up(key: &str) -> Option<u32> {
 
 /// Peer mode on both sides, no scouting (the endpoints are given), and a link lease short
 /// enough that a dead host is noticed within seconds.
+/// Why `endpoint` is not one this build of zenoh can use, or `None`: `tcp/HOST:PORT` (the one
+/// transport built in), HOST a name or an address (`[…]` for IPv6), PORT 0 to 65535; zenoh's
+/// own message for a bad one is a JSON5 dump naming its source files.
+pub fn endpoint_problem(endpoint: &str) -> Option<String> {
+    // zenoh's metadata (`?…`) and configuration (`#…`) suffixes are not part of the address.
+    let address = endpoint.split(['?', '#']).next().unwrap_or_default();
+    let Some(("tcp", host_port)) = address.split_once('/') else {
+        return Some(format!(
+            "{endpoint:?} is not a zenoh endpoint of the form tcp/HOST:PORT (only TCP is built in)"
+        ));
+    };
+    let Some((host, port)) = host_port.rsplit_once(':') else {
+        return Some(format!("{endpoint:?} names no port: tcp/HOST:PORT"));
+    };
+    if host.trim().is_empty() {
+        return Some(format!("{endpoint:?} names no host: tcp/HOST:PORT"));
+    }
+    if port.parse::<u16>().is_err() {
+        return Some(format!(
+            "{endpoint:?} has port {port:?}: a port is a number from 0 to 65535"
+        ));
+    }
+    None
+}
+
 pub fn session_config(listen: &[String], connect: &[String]) -> Result<zenoh::Config, RemoteError> {
     let mut config = zenoh::Config::default();
     let mut set = |key: &str, value: String| {
@@ -124,6 +149,29 @@ mod tests {
     }
 
     /// Invariant: the session settings are accepted by zenoh's own config parser.
+    #[test]
+    fn endpoints_are_checked_before_zenoh_sees_them() {
+        for good in [
+            "tcp/0.0.0.0:7447",
+            "tcp/learner-host:7447",
+            "tcp/[::1]:0",
+            "tcp/127.0.0.1:7447#iface=lo",
+        ] {
+            assert_eq!(endpoint_problem(good), None, "{good}");
+        }
+        for (bad, says) in [
+            ("garbage", "not a zenoh endpoint"),
+            ("udp/127.0.0.1:7447", "only TCP"),
+            ("tcp/127.0.0.1", "no port"),
+            ("tcp/:7447", "no host"),
+            ("tcp/127.0.0.1:99999", "from 0 to 65535"),
+            ("tcp/127.0.0.1:x", "from 0 to 65535"),
+        ] {
+            let problem = endpoint_problem(bad).unwrap_or_default();
+            assert!(problem.contains(says), "{bad}: {problem}");
+        }
+    }
+
     #[test]
     fn session_config_is_valid() {
         session_config(&["tcp/127.0.0.1:0".into()], &[]).unwrap();

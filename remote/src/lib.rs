@@ -125,6 +125,11 @@ pub fn read_key_file(path: &Path) -> Result<Vec<u8>, RemoteError> {
         detail,
     };
     let metadata = std::fs::metadata(path).map_err(|e| error(e.to_string()))?;
+    if !metadata.is_file() {
+        return Err(error(
+            "is not a file: give the file holding the run's secret".into(),
+        ));
+    }
     let mode = metadata.permissions().mode();
     if mode & 0o077 != 0 {
         return Err(error(format!(
@@ -232,5 +237,8 @@ mod tests {
         std::fs::set_permissions(&short, std::fs::Permissions::from_mode(0o600)).unwrap();
         let err = read_key_file(&short).unwrap_err().to_string();
         assert!(err.contains("3 bytes"), "{err}");
+
+        let err = read_key_file(dir.path()).unwrap_err().to_string();
+        assert!(err.contains("is not a file"), "{err}");
     }
 }

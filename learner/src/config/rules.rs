@@ -57,11 +57,6 @@ pub(crate) fn non_negative() -> Rule<f64> {
     )
 }
 
-/// A finite number.
-pub(crate) fn finite() -> Rule<f64> {
-    rule(|value: &f64| value.is_finite(), "finite")
-}
-
 /// Fails with [`ConfigError::OutOfRange`] naming `field` unless `rule` allows `value`.
 pub(crate) fn check<T: Shown>(
     field: &'static str,
@@ -105,11 +100,29 @@ macro_rules! shown_by_display {
     };
 }
 
-shown_by_display!(u64, usize, f64);
+shown_by_display!(u64, usize);
+
+impl Shown for f64 {
+    /// Plainly where that is short, else in exponent form (1e300 is not 301 digits).
+    fn shown(&self) -> String {
+        let magnitude = self.abs();
+        if magnitude != 0.0 && !(1e-6..1e15).contains(&magnitude) {
+            format!("{self:e}")
+        } else {
+            self.to_string()
+        }
+    }
+}
 
 impl Shown for String {
     fn shown(&self) -> String {
         format!("{self:?}")
+    }
+}
+
+impl Shown for std::path::PathBuf {
+    fn shown(&self) -> String {
+        format!("{:?}", self.display().to_string())
     }
 }
 
@@ -149,7 +162,6 @@ mod tests {
             assert!(check("a.b", &bad, positive()).is_err(), "{bad}");
         }
         assert!(check("a.b", &0.0, non_negative()).is_ok());
-        assert!(check("a.b", &f64::NEG_INFINITY, finite()).is_err());
     }
 
     /// Names and lists are written as TOML has them, numbers as numbers.
@@ -158,5 +170,8 @@ mod tests {
         assert_eq!("a/b".to_string().shown(), "\"a/b\"");
         assert_eq!(vec![64, 0].shown(), "[64, 0]");
         assert_eq!(2.0f64.shown(), "2");
+        assert_eq!(0.0003f64.shown(), "0.0003");
+        assert_eq!(1e300f64.shown(), "1e300");
+        assert_eq!((-2.5e-9f64).shown(), "-2.5e-9");
     }
 }

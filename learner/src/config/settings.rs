@@ -8,10 +8,10 @@
 use std::path::PathBuf;
 
 use clap::builder::{PossibleValuesParser, TypedValueParser};
-use protocol::{EnvId, MAX_ACTORS, MAX_HIDDEN_LAYERS};
+use protocol::{EnvId, RunNames, MAX_ACTORS, MAX_HIDDEN_LAYERS, MAX_STEPS_PER_ACTOR};
 
 use super::macros::settings;
-use super::rules::{at_least, at_most, between, finite, non_negative, positive, rule};
+use super::rules::{at_least, at_most, between, non_negative, positive, rule};
 use super::{
     AdvantageKind, AdvantageNormScope, AdvantageStd, LogFormat, LogStdMode, Objective, Progress,
     UpdateBackend, ValueClipStyle, ValueLoss, TOML_INT_MAX,
@@ -34,17 +34,33 @@ fn step_count(text: &str) -> Result<u64, String> {
     }
 }
 
-/// Whether a run id can name a directory and prefix services: a plain file name.
-fn usable_run_id(run_id: &str) -> bool {
-    !run_id.is_empty() && run_id != "." && run_id != ".." && !run_id.contains(['/', '\\'])
-}
+/// The widest hidden layer: a 4096-wide layer's weights are 64 MB of f32, and the learner keeps
+/// four copies (parameters, gradient, two Adam moments); wider ones run out of memory before the
+/// first iteration (an abort, not an error).
+const MAX_HIDDEN_WIDTH: usize = 4096;
 
-/// Whether the hidden layers fit the weights header: 1 to MAX_HIDDEN_LAYERS widths, each a u32 >= 1.
+/// Whether the hidden layers fit the weights header and memory: 1 to MAX_HIDDEN_LAYERS widths,
+/// each 1 to MAX_HIDDEN_WIDTH.
 fn usable_hidden_sizes(sizes: &[usize]) -> bool {
     (1..=MAX_HIDDEN_LAYERS).contains(&sizes.len())
         && sizes
             .iter()
-            .all(|&width| (1..=u32::MAX as usize).contains(&width))
+            .all(|&width| (1..=MAX_HIDDEN_WIDTH).contains(&width))
+}
+
+/// The largest |initial log-std|: e^10 ≈ 22026 is already far beyond any action range, and an
+/// e^100 std overflows f32, so every action would be non-finite.
+const MAX_ABS_INIT_LOG_STD: f64 = 10.0;
+
+/// The longest timeout in seconds (about 31 years): longer ones do not fit a `Duration`.
+pub const MAX_TIMEOUT_S: f64 = 1e9;
+
+/// A timeout in seconds: finite, above 0 and at most [`MAX_TIMEOUT_S`].
+fn timeout_s() -> super::rules::Rule<f64> {
+    rule(
+        |&seconds: &f64| seconds > 0.0 && seconds <= MAX_TIMEOUT_S,
+        format!("> 0 and <= {MAX_TIMEOUT_S:e} seconds"),
+    )
 }
 
 settings! {
@@ -75,12 +91,13 @@ settings! {
         /// Name of the run, also the prefix of its shared-memory services; none lets the caller generate one.
         run_id: String, optional {
             flag: "Name of the run and prefix of its services [default: generated].",
-            check: rule(|run_id: &String| usable_run_id(run_id), "a non-empty name without '/' or '\\', other than '.' and '..'"),
+            check: rule(|run_id: &String| RunNames::new(run_id).is_ok(), format!("1 to {} characters of letters, digits, '-' or '_'", protocol::services::MAX_RUN_ID_LEN)),
             names: "—", "—", "run_name", "name of the run and prefix of its services; generated when not given",
         }
         /// Directory for the run's config, logs and checkpoints; none lets the caller derive it from the run id.
         run_dir: PathBuf, optional {
             flag: "Directory of the run's config, logs and checkpoints [default: derived from the run id].",
+            check: rule(|dir: &PathBuf| !dir.as_os_str().is_empty(), "a non-empty path"),
             names: "—", "—", "—", "directory of the run's config, logs and checkpoints",
         }
     }
@@ -94,8 +111,7 @@ settings! {
         steps_per_actor: usize, either(samples_per_iteration) {
             flag: "T: env steps per actor per iteration (instead of --samples-per-iteration).",
             aliases: ["n_steps", "num_steps"],
-            // NOTE: T travels to the actors as a u32 in the weights header.
-            check: between(1, u32::MAX as usize),
+            check: between(1, MAX_STEPS_PER_ACTOR),
             names: "T", "n_steps", "num_steps", "env steps per actor per iteration (or give samples_per_iteration)",
         }
         /// N·T: samples one iteration trains on, the study's "N = 2048"; T is this divided by the actors.
@@ -108,7 +124,9 @@ settings! {
         epochs: usize, value {
             flag: "K: passes over each iteration's samples.",
             aliases: ["n_epochs", "update_epochs"],
-            check: at_least(1),
+            // The stop signal is checked between iterations: an update of more epochs than this
+            // would keep a stopping learner busy for hours.
+            check: between(1, 1000),
             names: "K", "n_epochs", "update_epochs", "passes over each iteration's samples",
         }
         /// M: samples per gradient step. Given either this or `num_minibatches`.
@@ -307,7 +325,7 @@ settings! {
         hidden_sizes: Vec<usize>, value {
             flag: "Hidden layer widths of the policy and value MLPs, comma-separated."
                 [value_delimiter = ',', value_name = "WIDTHS"],
-            check: rule(|sizes: &Vec<usize>| usable_hidden_sizes(sizes), format!("1 to {MAX_HIDDEN_LAYERS} layer widths, each >= 1")),
+            check: rule(|sizes: &Vec<usize>| usable_hidden_sizes(sizes), format!("1 to {MAX_HIDDEN_LAYERS} layer widths, each 1 to {MAX_HIDDEN_WIDTH}")),
             names: "64, 64", "net_arch", "— (64, 64)", "hidden layer widths of the policy and value MLPs",
         }
         /// Put a Tanh on the policy's mean, keeping it inside the action range (the study).
@@ -323,14 +341,14 @@ settings! {
         /// The study's σ: the initial action *variance*, so std = √σ. Given either this or `init_log_std`.
         init_action_variance: f64, either(init_log_std) {
             flag: "The study's σ: initial action variance, std = sqrt(σ) (instead of --init-log-std).",
-            check: positive(),
+            check: rule(|&variance: &f64| (0.5 * variance.ln()).abs() <= MAX_ABS_INIT_LOG_STD, format!("between e^-{0} and e^{0}, a log-std within ±{1}", 2.0 * MAX_ABS_INIT_LOG_STD, MAX_ABS_INIT_LOG_STD)),
             names: "σ (the study)", "—", "—", "initial action variance, std = sqrt(σ) (or give init_log_std)",
         }
         /// Initial log of the action std (SB3's `log_std_init`). Given either this or `init_action_variance`.
         init_log_std: f64, either(init_action_variance) {
             flag: "Initial log of the action std (instead of --init-action-variance).",
             aliases: ["log_std_init"],
-            check: finite(),
+            check: between(-MAX_ABS_INIT_LOG_STD, MAX_ABS_INIT_LOG_STD),
             names: "—", "log_std_init", "— (0)", "initial log of the action std (or give init_action_variance)",
         }
         /// Orthogonal weights, zero biases: gain √2 on hidden layers, 0.01 on the policy head, 1 on the value head.
@@ -421,7 +439,7 @@ settings! {
         listen: String, optional {
             flag: "zenoh endpoint for remote actors, e.g. tcp/0.0.0.0:7447 [default: none]."
                 [value_name = "ENDPOINT"],
-            check: rule(|endpoint: &String| endpoint.contains('/') && !endpoint.trim().is_empty(), "a zenoh endpoint such as tcp/0.0.0.0:7447"),
+            check: rule(|endpoint: &String| remote::keys::endpoint_problem(endpoint).is_none(), "a zenoh endpoint tcp/HOST:PORT (PORT 0 to 65535), such as tcp/0.0.0.0:7447"),
             names: "—", "—", "—", "zenoh endpoint remote actors connect to; none for a one-host run",
         }
         /// The run's shared secret for remote actors (mode 0600; created when missing). Only its
@@ -465,7 +483,7 @@ settings! {
         /// Seconds to wait for an actor's batch before counting the actor as hung.
         batch_timeout_s: f64, value {
             flag: "Seconds without a batch before an actor counts as hung.",
-            check: positive(),
+            check: timeout_s(),
             names: "—", "—", "—", "seconds without a batch before an actor counts as hung",
         }
         /// Restarts of crashed or hung actors before the run gives up.

@@ -440,6 +440,24 @@ rejects! {
     rejects_listen_without_a_key_file: "[system]\nlisten = \"tcp/0.0.0.0:7447\"" => "given only with system.key_file";
     /// An endpoint that is not one is rejected.
     rejects_an_endpoint_without_a_protocol: "[system]\nlisten = \"7447\"\nkey_file = \"k\"" => "system.listen";
+    /// A port beyond 65535 is refused here, not by zenoh after the run started.
+    rejects_an_endpoint_with_an_impossible_port: "[system]\nlisten = \"tcp/127.0.0.1:99999\"\nkey_file = \"k\"" => "system.listen = \"tcp/127.0.0.1:99999\" is out of range";
+    /// A run id the shared-memory names cannot carry is refused with the rule they follow.
+    rejects_run_id_with_a_dot: "[run]\nrun_id = \"a.b\"" => "run.run_id = \"a.b\" is out of range: must be 1 to 64 characters of letters, digits, '-' or '_'";
+    /// An empty run directory would write the run into the working directory.
+    rejects_an_empty_run_dir: "[run]\nrun_dir = \"\"" => "run.run_dir = \"\" is out of range: must be a non-empty path";
+    /// A timeout that does not fit a Duration is refused (it panicked when the run started).
+    rejects_a_batch_timeout_beyond_a_duration: "[system]\nbatch_timeout_s = 1e20" => "system.batch_timeout_s = 1e20 is out of range";
+    /// A layer so wide that its weights exhaust memory is refused (it aborted the learner).
+    rejects_a_hidden_layer_beyond_memory: "[ppo]\nhidden_sizes = [100000, 64]" => "each 1 to 4096";
+    /// An initial std that overflows f32 would make every action non-finite.
+    rejects_an_initial_log_std_beyond_f32: "[ppo]\ninit_log_std = 100.0" => "ppo.init_log_std = 100 is out of range: must be >= -10 and <= 10";
+    /// The same as a variance.
+    rejects_an_initial_variance_beyond_f32: "[ppo]\ninit_action_variance = 1e300" => "ppo.init_action_variance = 1e300 is out of range";
+    /// An update of a million epochs would not stop for a signal in hours.
+    rejects_epochs_beyond_the_limit: "[ppo]\nepochs = 1000000" => "ppo.epochs = 1000000 is out of range: must be >= 1 and <= 1000";
+    /// T beyond what one shared-memory batch holds is refused before any actor starts.
+    rejects_steps_per_actor_beyond_a_segment: "[ppo]\nsteps_per_actor = 2000000" => "ppo.steps_per_actor = 2000000 is out of range: must be >= 1 and <= 1048576";
 }
 
 /// Runs do not evaluate unless eval_every is given, and then run 10 episodes, as

@@ -81,10 +81,13 @@ impl PpoConfig {
                 )?;
                 let t = samples / actors;
                 require(
-                    t <= u32::MAX as usize,
+                    t <= protocol::MAX_STEPS_PER_ACTOR,
                     "ppo.samples_per_iteration",
                     samples,
-                    format!("<= {} × system.actors", u32::MAX),
+                    format!(
+                        "<= {} × system.actors, the most steps one actor's batch holds",
+                        protocol::MAX_STEPS_PER_ACTOR
+                    ),
                 )?;
                 Ok(t)
             }

@@ -177,6 +177,34 @@ impl Learner {
         ActorCritic::from_tensors(&self.layout, &tensors, tanh_mean)
     }
 
+    /// What of the networks went non-finite, or `None`: the first parameter holding a NaN or an
+    /// infinity (as `name[index]`), else the outputs on `obs` (normalized, row-major): finite
+    /// but huge weights overflow there, and the actors would then send back only non-finite
+    /// actions, which the learner discards.
+    pub fn non_finite(&self, obs: &[f32], tanh_mean: bool) -> Result<Option<String>> {
+        for (spec, var) in self.layout.specs().iter().zip(&self.vars) {
+            let values = var.as_tensor().flatten_all()?.to_vec1::<f32>()?;
+            if let Some(index) = values.iter().position(|x| !x.is_finite()) {
+                return Ok(Some(format!("{}[{index}]", spec.name)));
+            }
+        }
+        let model = self.model(tanh_mean)?;
+        let rows = obs.len() / self.layout.obs_dim;
+        let obs = Tensor::from_slice(obs, (rows, self.layout.obs_dim), &Device::Cpu)?;
+        let outputs = [
+            ("the policy's mean", model.mean(&obs)?),
+            ("the policy's std", model.log_std.exp()?),
+            ("the value", model.value(&obs)?),
+        ];
+        for (what, output) in outputs {
+            let values = output.flatten_all()?.to_vec1::<f32>()?;
+            if values.iter().any(|x| !x.is_finite()) {
+                return Ok(Some(format!("{what} (its weights overflow f32 there)")));
+            }
+        }
+        Ok(None)
+    }
+
     /// Run the K epochs on `batch`. `lr` is this iteration's learning rate.
     pub fn update(
         &mut self,
@@ -487,6 +515,41 @@ mod tests {
             adam,
             kl_beta: 1.0,
         }
+    }
+
+    /// Invariant: healthy networks pass; a NaN parameter is named with its index, and finite
+    /// weights whose outputs overflow f32 (what a learning rate of 1e30 leaves) are caught too.
+    #[test]
+    fn non_finite_networks_are_named() {
+        let obs = vec![0.5f32; 2 * 5];
+        let healthy = learner(1);
+        assert_eq!(healthy.non_finite(&obs, true).unwrap(), None);
+
+        let nan = learner(1);
+        let mut values = nan.vars[0]
+            .as_tensor()
+            .flatten_all()
+            .unwrap()
+            .to_vec1::<f32>()
+            .unwrap();
+        values[3] = f32::NAN;
+        let shape = nan.vars[0].as_tensor().shape().clone();
+        nan.vars[0]
+            .set(&Tensor::from_vec(values, shape, &Device::Cpu).unwrap())
+            .unwrap();
+        let name = &nan.layout.specs()[0].name;
+        assert_eq!(
+            nan.non_finite(&obs, true).unwrap(),
+            Some(format!("{name}[3]"))
+        );
+
+        let huge = learner(1);
+        let log_std = &huge.vars[2 * (huge.layout.hidden.len() + 1)];
+        log_std
+            .set(&(log_std.as_tensor().ones_like().unwrap() * 100.0).unwrap())
+            .unwrap();
+        let found = huge.non_finite(&obs, true).unwrap().unwrap_or_default();
+        assert_eq!(found, "the policy's std (its weights overflow f32 there)");
     }
 
     /// Invariant: an update runs K·(N·T/M) minibatch steps, changes the parameters, and the

@@ -18,9 +18,17 @@ use thiserror::Error;
 /// Why a run could not be evaluated; each message names the file at fault.
 #[derive(Debug, Error)]
 pub enum EvalError {
-    /// The run directory does not exist (or is not a directory).
+    /// The run directory does not exist.
     #[error("run directory {0} does not exist")]
     NoRunDir(PathBuf),
+    /// The run directory names something that is not a directory.
+    #[error(
+        "{0} is not a run directory (it is a file): give the directory the run was trained in"
+    )]
+    NotADirectory(PathBuf),
+    /// The film strip would be PNG data under another format's name.
+    #[error("cannot render to {0}: the film strip is a PNG, so the file name must end in .png")]
+    RenderFormat(PathBuf),
     /// The run's config.toml is missing, unreadable or invalid.
     #[error(transparent)]
     Config(#[from] ConfigError),
@@ -110,8 +118,19 @@ impl fmt::Display for EvalReport {
 /// Evaluates the checkpoint `args` names in `args.run_dir`, with the config it was trained with.
 pub fn run(args: &EvalArgs) -> Result<EvalReport, EvalError> {
     let run_dir = &args.run_dir;
-    if !run_dir.is_dir() {
+    if !run_dir.exists() {
         return Err(EvalError::NoRunDir(run_dir.clone()));
+    }
+    if !run_dir.is_dir() {
+        return Err(EvalError::NotADirectory(run_dir.clone()));
+    }
+    if let Some(path) = &args.render {
+        let png = path
+            .extension()
+            .is_some_and(|e| e.eq_ignore_ascii_case("png"));
+        if !png {
+            return Err(EvalError::RenderFormat(path.clone()));
+        }
     }
     let config = Config::resolve(
         None,
@@ -248,6 +267,28 @@ mod tests {
             assert!(message.contains(&path.display().to_string()), "{message}");
             assert!(!message.contains('\n'), "{message}");
         }
+    }
+
+    /// A file given as the run directory, and a film strip under a name other than .png, are
+    /// refused before anything runs, each naming the path.
+    #[test]
+    fn a_file_as_run_dir_and_a_non_png_strip_are_refused() {
+        let dir = run_dir(&Config::preset(Preset::Study).ppo.hidden_sizes);
+        let file = dir.path().join(crate::train::CHECKPOINT_FILE);
+        let not_a_dir = run(&args(file.clone())).unwrap_err();
+        assert!(
+            matches!(not_a_dir, EvalError::NotADirectory(_)),
+            "{not_a_dir:?}"
+        );
+        let mut eval_args = args(dir.path().to_owned());
+        let jpg = dir.path().join("strip.jpg");
+        eval_args.render = Some(jpg.clone());
+        let message = run(&eval_args).unwrap_err().to_string();
+        assert!(
+            message.contains("strip.jpg") && message.contains(".png"),
+            "{message}"
+        );
+        assert!(!jpg.exists());
     }
 
     /// `--checkpoint best` evaluates the best evaluation's file, and names it when it is missing.

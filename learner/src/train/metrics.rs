@@ -288,11 +288,23 @@ pub struct MetricsWriter {
 }
 
 impl MetricsWriter {
+    /// Opens `path` to append to, first dropping a last line cut off by a crash (no newline at
+    /// its end), with a warning: the next line would run into it, leaving both unparseable,
+    /// and the resume trains that iteration again anyway.
     pub fn open(path: &Path) -> std::io::Result<Self> {
-        let file = std::fs::OpenOptions::new()
+        let mut file = std::fs::OpenOptions::new()
             .create(true)
+            .read(true)
             .append(true)
             .open(path)?;
+        let dropped = drop_cut_off_line(&mut file)?;
+        if dropped > 0 {
+            tracing::warn!(
+                path = %path.display(),
+                dropped_bytes = dropped,
+                "metrics.jsonl ended in a cut-off line (no newline at its end, as a crash mid-write leaves it): dropped its {dropped} bytes"
+            );
+        }
         Ok(Self {
             out: BufWriter::new(file),
         })
@@ -303,6 +315,31 @@ impl MetricsWriter {
         self.out.write_all(b"\n")?;
         self.out.flush()
     }
+}
+
+/// Truncates `file` to just after its last newline (to nothing if it has none); the number of
+/// bytes dropped.
+fn drop_cut_off_line(file: &mut File) -> std::io::Result<u64> {
+    use std::io::{Read, Seek, SeekFrom};
+    let len = file.metadata()?.len();
+    let mut chunk = [0u8; 4096];
+    let mut end = len;
+    let mut keep = 0;
+    while end > 0 {
+        let start = end.saturating_sub(chunk.len() as u64);
+        let bytes = &mut chunk[..(end - start) as usize];
+        file.seek(SeekFrom::Start(start))?;
+        file.read_exact(bytes)?;
+        if let Some(newline) = bytes.iter().rposition(|&b| b == b'\n') {
+            keep = start + newline as u64 + 1;
+            break;
+        }
+        end = start;
+    }
+    if keep < len {
+        file.set_len(keep)?;
+    }
+    Ok(len - keep)
 }
 
 #[cfg(test)]
@@ -527,5 +564,114 @@ mod tests {
                 update_s: 0.25
             }
         );
+    }
+
+    /// What `f` logs (as text) while it runs, with what it returns.
+    fn logged<T>(f: impl FnOnce() -> T) -> (T, String) {
+        use std::sync::{Arc, Mutex};
+        #[derive(Clone, Default)]
+        struct Buffer(Arc<Mutex<Vec<u8>>>);
+        impl std::io::Write for Buffer {
+            fn write(&mut self, bytes: &[u8]) -> std::io::Result<usize> {
+                self.0.lock().unwrap().extend_from_slice(bytes);
+                Ok(bytes.len())
+            }
+            fn flush(&mut self) -> std::io::Result<()> {
+                Ok(())
+            }
+        }
+        let buffer = Buffer::default();
+        let writer = buffer.clone();
+        let subscriber = tracing_subscriber::fmt()
+            .with_ansi(false)
+            .with_writer(move || writer.clone())
+            .finish();
+        let value = tracing::subscriber::with_default(subscriber, f);
+        let text = String::from_utf8(buffer.0.lock().unwrap().clone()).unwrap();
+        (value, text)
+    }
+
+    fn line_of(iteration: u64) -> String {
+        let metrics = IterationMetrics {
+            iteration,
+            ..Default::default()
+        };
+        serde_json::to_string(&metrics.line()).unwrap()
+    }
+
+    /// Resuming after a crash cut the last line off: the cut-off bytes are dropped, with a
+    /// warning that counts them, so the next line is a line of its own and every line parses.
+    #[test]
+    fn open_drops_a_cut_off_last_line() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("metrics.jsonl");
+        let whole = format!("{}\n{}\n", line_of(0), line_of(1));
+        std::fs::write(&path, format!("{whole}{}", &line_of(2)[..40])).unwrap();
+        let (writer, log) = logged(|| MetricsWriter::open(&path));
+        let mut writer = writer.unwrap();
+        writer
+            .write(&IterationMetrics {
+                iteration: 2,
+                ..Default::default()
+            })
+            .unwrap();
+        let text = std::fs::read_to_string(&path).unwrap();
+        assert_eq!(text, format!("{whole}{}\n", line_of(2)));
+        for line in text.lines() {
+            serde_json::from_str::<serde_json::Value>(line).unwrap();
+        }
+        assert!(log.contains("WARN"), "{log}");
+        assert!(log.contains("dropped its 40 bytes"), "{log}");
+    }
+
+    /// A file whose lines are all whole is appended to as it is, without a warning; a missing
+    /// one is created.
+    #[test]
+    fn open_keeps_whole_lines() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("metrics.jsonl");
+        let whole = format!("{}\n{}\n", line_of(0), line_of(1));
+        std::fs::write(&path, &whole).unwrap();
+        let (writer, log) = logged(|| MetricsWriter::open(&path));
+        writer.unwrap();
+        assert_eq!(std::fs::read_to_string(&path).unwrap(), whole);
+        assert!(!log.contains("dropped"), "{log}");
+
+        let missing = dir.path().join("new.jsonl");
+        let mut writer = MetricsWriter::open(&missing).unwrap();
+        writer.write(&IterationMetrics::default()).unwrap();
+        assert_eq!(
+            std::fs::read_to_string(&missing).unwrap(),
+            format!("{}\n", line_of(0))
+        );
+    }
+
+    /// The newline is found however far back it is (the file is read from its end in
+    /// chunks), and a file without any is emptied.
+    #[test]
+    fn a_cut_off_line_longer_than_a_chunk_is_dropped() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("metrics.jsonl");
+        let long = "x".repeat(10_000);
+        for (text, kept) in [
+            (
+                format!("{}\n{long}", line_of(0)),
+                format!("{}\n", line_of(0)),
+            ),
+            (long.clone(), String::new()),
+            (format!("{long}\n{long}"), format!("{long}\n")),
+            ("\n".to_string(), "\n".to_string()),
+            (String::new(), String::new()),
+        ] {
+            std::fs::write(&path, &text).unwrap();
+            let mut file = std::fs::OpenOptions::new()
+                .read(true)
+                .append(true)
+                .open(&path)
+                .unwrap();
+            let dropped = drop_cut_off_line(&mut file).unwrap();
+            assert_eq!(dropped, (text.len() - kept.len()) as u64);
+            assert_eq!(std::fs::read_to_string(&path).unwrap(), kept);
+        }
     }
 }

@@ -61,6 +61,10 @@ pub struct RunContext {
     pub progress: bool,
     /// Continue the run in this directory from its checkpoint.
     pub resume: Option<PathBuf>,
+    /// `--auto-resume` found no checkpoint to continue: a fresh start that sets an earlier
+    /// run's files aside instead of refusing them (a service's learner that died before its
+    /// first checkpoint must come back).
+    pub auto_resume: bool,
     /// Train at most this many iterations in this session, then checkpoint and exit (the run
     /// continues with `resume`).
     pub stop_after_iterations: Option<u64>,
@@ -111,10 +115,12 @@ pub fn train(
     let config = config.with_run_location(run_id.clone(), run_dir.clone())?;
     let names = RunNames::new(&run_id)?;
     if ctx.resume.is_none() {
-        if run_dir.join(CHECKPOINT_FILE).exists() {
-            return Err(LearnerError::RunExists { path: run_dir });
-        }
-        prepare_run_dir(&run_dir, &config)?;
+        let earlier = if ctx.auto_resume {
+            EarlierRunFiles::SetAside
+        } else {
+            EarlierRunFiles::Refuse
+        };
+        prepare_run_dir(&run_dir, &config, earlier)?;
     }
     info!(run_id = %run_id, run_dir = %run_dir.display(), config = %config.to_toml_string()?.replace('\n', "; "), "starting run");
 
@@ -498,6 +504,23 @@ impl Run {
             }
             UpdateBackend::Candle => learner.update(&batch, &self.settings, lr, &mut state.rng)?,
         };
+        // A few of the batch's observations suffice: one overflowing row is a diverged network.
+        let probe = &batch.obs[..batch.rows.min(64) * env.obs_dim()];
+        if let Some(parameter) = learner.non_finite(probe, ppo.tanh_mean)? {
+            return Err(LearnerError::Diverged {
+                iteration: state.iteration,
+                parameter,
+                learning_rate: lr,
+            });
+        }
+        if stats.skipped_steps > 0 {
+            tracing::warn!(
+                iteration = state.iteration,
+                skipped = stats.skipped_steps,
+                of = stats.minibatch_steps,
+                "minibatch steps skipped for a non-finite gradient norm"
+            );
+        }
         let update_s = update_start.elapsed().as_secs_f64();
 
         state.global_step += (self.config.system().actors * steps) as u64;
@@ -585,15 +608,136 @@ pub fn actor_binary() -> Result<PathBuf, String> {
     }
 }
 
-fn prepare_run_dir(run_dir: &Path, config: &ValidConfig) -> Result<(), LearnerError> {
+/// What a fresh start does with the files of an earlier run that left no checkpoint to resume
+/// from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum EarlierRunFiles {
+    /// Refuse to start, naming them: someone chose this directory and would lose or mix them.
+    Refuse,
+    /// Rename them to `NAME.stale-<unix seconds>` and start: under `--auto-resume` a learner
+    /// that died before its first checkpoint must come back, not fail on every restart.
+    SetAside,
+}
+
+/// Creates the run directory of a fresh start and writes its config.toml, after dealing with
+/// what an earlier run left there as `earlier` says. A checkpoint always refuses the start, as
+/// that run is to be resumed.
+fn prepare_run_dir(
+    run_dir: &Path,
+    config: &ValidConfig,
+    earlier: EarlierRunFiles,
+) -> Result<(), LearnerError> {
     let err = |source| LearnerError::RunDir {
         path: run_dir.to_owned(),
         source,
     };
+    if run_dir.join(CHECKPOINT_FILE).exists() {
+        return Err(LearnerError::RunExists {
+            path: run_dir.to_owned(),
+        });
+    }
     std::fs::create_dir_all(run_dir).map_err(err)?;
     let toml = config.to_toml_string()?;
-    std::fs::write(run_dir.join("config.toml"), toml).map_err(err)?;
+    let found = earlier_run_files(run_dir, &toml).map_err(err)?;
+    if !found.is_empty() {
+        match earlier {
+            EarlierRunFiles::Refuse => {
+                return Err(LearnerError::RunFilesExist {
+                    path: run_dir.to_owned(),
+                    found,
+                })
+            }
+            EarlierRunFiles::SetAside => {
+                let moved = set_aside(run_dir, &found, unix_seconds()).map_err(err)?;
+                tracing::warn!(
+                    run_dir = %run_dir.display(),
+                    kept_as = moved.join(", "),
+                    "--auto-resume: the run directory holds an earlier run's files but no checkpoint (the learner stopped before its first one); starting the run afresh, the earlier files kept under new names"
+                );
+            }
+        }
+    }
+    std::fs::write(run_dir.join(crate::config::CONFIG_FILE_NAME), toml).map_err(err)?;
     Ok(())
+}
+
+/// The files in `run_dir` that a fresh run would overwrite or append to, or that would mix
+/// with its own (TensorBoard reads every event file of the folder), by their names in
+/// `run_dir`. Those that hold nothing to lose do not count: an empty metrics.jsonl, and a
+/// config.toml that is `config_toml` already (a restart of the same command).
+fn earlier_run_files(run_dir: &Path, config_toml: &str) -> std::io::Result<Vec<String>> {
+    let mut found = Vec::new();
+    let config = run_dir.join(crate::config::CONFIG_FILE_NAME);
+    match std::fs::read(&config) {
+        Ok(bytes) if bytes == config_toml.as_bytes() => {}
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
+        // Unreadable or different: it may be all that is left of the other run's config.
+        _ => found.push(crate::config::CONFIG_FILE_NAME.to_owned()),
+    }
+    match std::fs::symlink_metadata(run_dir.join(METRICS_FILE)) {
+        Ok(meta) if meta.is_file() && meta.len() == 0 => {}
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
+        Err(e) => return Err(e),
+        Ok(_) => found.push(METRICS_FILE.to_owned()),
+    }
+    // checkpoint::save writes `NAME.tmp` first: one left by a crash may be a whole checkpoint.
+    for name in [CHECKPOINT_FILE, BEST_CHECKPOINT_FILE] {
+        let tmp = format!("{name}.tmp");
+        for name in [name, tmp.as_str()] {
+            if run_dir.join(name).symlink_metadata().is_ok() {
+                found.push(name.to_owned());
+            }
+        }
+    }
+    let events = run_dir.join(tensorboard::DIR);
+    if events.is_dir() {
+        for entry in std::fs::read_dir(&events)? {
+            if entry?
+                .file_name()
+                .to_string_lossy()
+                .starts_with("events.out.tfevents.")
+            {
+                found.push(tensorboard::DIR.to_owned());
+                break;
+            }
+        }
+    }
+    Ok(found)
+}
+
+/// Renames each of `names` in `run_dir` to `NAME.stale-<now>`, or `NAME.stale-<now>-K` with
+/// the first K for which none of the new names exists yet, so that nothing is overwritten and
+/// the files of one earlier run keep one suffix. Returns the new names.
+fn set_aside(run_dir: &Path, names: &[String], now: u64) -> std::io::Result<Vec<String>> {
+    let renamed = |suffix: &str| -> Vec<String> {
+        names
+            .iter()
+            .map(|name| format!("{name}.stale-{suffix}"))
+            .collect()
+    };
+    let mut new_names = renamed(&now.to_string());
+    let mut k = 2;
+    // One learner per run directory: nothing else creates these names meanwhile.
+    while new_names
+        .iter()
+        .any(|name| run_dir.join(name).symlink_metadata().is_ok())
+    {
+        new_names = renamed(&format!("{now}-{k}"));
+        k += 1;
+    }
+    for (name, new_name) in names.iter().zip(&new_names) {
+        std::fs::rename(run_dir.join(name), run_dir.join(new_name))?;
+    }
+    Ok(new_names)
+}
+
+/// The name of the metrics file inside a run directory.
+const METRICS_FILE: &str = "metrics.jsonl";
+
+fn unix_seconds() -> u64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_secs())
 }
 
 fn mean(values: impl Iterator<Item = f64>) -> Option<f64> {
@@ -612,4 +756,177 @@ fn progress_bar(enabled: bool, total: u64) -> Option<indicatif::ProgressBar> {
         );
         bar
     })
+}
+
+#[cfg(test)]
+mod prepare_run_dir_tests {
+    use super::*;
+    use crate::config::CONFIG_FILE_NAME;
+
+    fn config(seed: u64) -> ValidConfig {
+        let mut overrides = crate::config::Overrides::default();
+        overrides.run.run_id = Some("run-1".into());
+        overrides.run.seed = Some(seed);
+        crate::config::Config::resolve(None, None, &overrides).unwrap()
+    }
+
+    /// What an earlier run with seed 1 left before its first checkpoint.
+    fn earlier_run(dir: &Path) {
+        std::fs::create_dir_all(dir).unwrap();
+        let toml = config(1).to_toml_string().unwrap();
+        std::fs::write(dir.join(CONFIG_FILE_NAME), toml).unwrap();
+        std::fs::write(dir.join(METRICS_FILE), "{\"iteration\":0}\n").unwrap();
+    }
+
+    fn contents(dir: &Path) -> Vec<(String, Vec<u8>)> {
+        let mut files: Vec<(String, Vec<u8>)> = std::fs::read_dir(dir)
+            .unwrap()
+            .map(|entry| {
+                let entry = entry.unwrap();
+                let name = entry.file_name().to_string_lossy().into_owned();
+                (name, std::fs::read(entry.path()).unwrap_or_default())
+            })
+            .collect();
+        files.sort();
+        files
+    }
+
+    /// A fresh start into an earlier run's directory without a checkpoint is refused, naming
+    /// the files and the way out, and leaves every file as it was.
+    #[test]
+    fn a_fresh_start_refuses_an_earlier_runs_files() {
+        let dir = tempfile::tempdir().unwrap();
+        let run_dir = dir.path().join("run");
+        earlier_run(&run_dir);
+        let before = contents(&run_dir);
+        let error = prepare_run_dir(&run_dir, &config(5), EarlierRunFiles::Refuse).unwrap_err();
+        assert!(
+            matches!(&error, LearnerError::RunFilesExist { found, .. } if found == &[CONFIG_FILE_NAME, METRICS_FILE]),
+            "{error:?}"
+        );
+        let text = error.to_string();
+        assert!(
+            text.contains("already holds files of an earlier run (config.toml, metrics.jsonl)"),
+            "{text}"
+        );
+        assert!(text.contains(&run_dir.display().to_string()), "{text}");
+        assert!(text.contains("another --run-dir"), "{text}");
+        assert_eq!(contents(&run_dir), before);
+    }
+
+    /// Each of the files a run writes refuses a fresh start on its own.
+    #[test]
+    fn each_run_file_refuses_a_fresh_start() {
+        let events = format!("{}/events.out.tfevents.1700000000.host", tensorboard::DIR);
+        let cases: [(&str, &str); 7] = [
+            (CONFIG_FILE_NAME, "[run]\nseed = 1\n"),
+            (METRICS_FILE, "{\"iteration\":0"),
+            (BEST_CHECKPOINT_FILE, "weights"),
+            ("checkpoint.safetensors.tmp", "weights"),
+            ("checkpoint-best.safetensors.tmp", "weights"),
+            (&events, "event"),
+            (CHECKPOINT_FILE, "weights"),
+        ];
+        for (name, text) in cases {
+            let dir = tempfile::tempdir().unwrap();
+            let path = dir.path().join(name);
+            std::fs::create_dir_all(path.parent().unwrap()).unwrap();
+            std::fs::write(&path, text).unwrap();
+            let error =
+                prepare_run_dir(dir.path(), &config(5), EarlierRunFiles::Refuse).unwrap_err();
+            let shown = name.split('/').next().unwrap();
+            match &error {
+                LearnerError::RunFilesExist { found, .. } => assert_eq!(found, &[shown], "{name}"),
+                LearnerError::RunExists { .. } => assert_eq!(name, CHECKPOINT_FILE),
+                other => panic!("{name}: {other:?}"),
+            }
+            assert_eq!(std::fs::read_to_string(&path).unwrap(), text, "{name}");
+        }
+    }
+
+    /// A checkpoint refuses a fresh start even where earlier files would be set aside: that
+    /// run is to be resumed, as the message says.
+    #[test]
+    fn a_checkpoint_is_never_set_aside() {
+        let dir = tempfile::tempdir().unwrap();
+        earlier_run(dir.path());
+        std::fs::write(dir.path().join(CHECKPOINT_FILE), "weights").unwrap();
+        let before = contents(dir.path());
+        let error = prepare_run_dir(dir.path(), &config(5), EarlierRunFiles::SetAside).unwrap_err();
+        assert!(matches!(error, LearnerError::RunExists { .. }), "{error:?}");
+        assert!(error.to_string().contains("--resume"), "{error}");
+        assert_eq!(contents(dir.path()), before);
+    }
+
+    /// Files that are not the run's own do not stand in the way, nor do run files with nothing
+    /// to lose (an empty metrics.jsonl, the same config.toml, an empty tensorboard folder); a
+    /// missing directory is created.
+    #[test]
+    fn other_files_and_empty_ones_do_not_refuse_a_start() {
+        let dir = tempfile::tempdir().unwrap();
+        let run_dir = dir.path().join("run");
+        prepare_run_dir(&run_dir, &config(5), EarlierRunFiles::Refuse).unwrap();
+        let toml = config(5).to_toml_string().unwrap();
+        assert_eq!(
+            std::fs::read_to_string(run_dir.join(CONFIG_FILE_NAME)).unwrap(),
+            toml
+        );
+
+        std::fs::write(run_dir.join("notes.txt"), "my notes").unwrap();
+        std::fs::write(run_dir.join("ppo.key"), "secret").unwrap();
+        std::fs::write(run_dir.join(format!("{METRICS_FILE}.stale-1")), "{}\n").unwrap();
+        std::fs::write(run_dir.join(METRICS_FILE), "").unwrap();
+        std::fs::create_dir(run_dir.join(tensorboard::DIR)).unwrap();
+        let before = contents(&run_dir);
+        prepare_run_dir(&run_dir, &config(5), EarlierRunFiles::Refuse).unwrap();
+        assert_eq!(contents(&run_dir), before);
+    }
+
+    /// Under `--auto-resume` an earlier run's files are renamed with one suffix, never over
+    /// files set aside before, and the run starts with its own config.
+    #[test]
+    fn auto_resume_sets_earlier_files_aside() {
+        let dir = tempfile::tempdir().unwrap();
+        earlier_run(dir.path());
+        let events = dir
+            .path()
+            .join(tensorboard::DIR)
+            .join("events.out.tfevents.1.host");
+        std::fs::create_dir(events.parent().unwrap()).unwrap();
+        std::fs::write(&events, "event").unwrap();
+        let found = earlier_run_files(dir.path(), &config(5).to_toml_string().unwrap()).unwrap();
+        assert_eq!(found, [CONFIG_FILE_NAME, METRICS_FILE, tensorboard::DIR]);
+        std::fs::write(dir.path().join("metrics.jsonl.stale-100"), "kept").unwrap();
+        let moved = set_aside(dir.path(), &found, 100).unwrap();
+        assert_eq!(
+            moved,
+            [
+                "config.toml.stale-100-2",
+                "metrics.jsonl.stale-100-2",
+                "tensorboard.stale-100-2"
+            ]
+        );
+        let read = |name: &str| std::fs::read_to_string(dir.path().join(name)).unwrap();
+        assert_eq!(read("metrics.jsonl.stale-100"), "kept");
+        assert_eq!(read("metrics.jsonl.stale-100-2"), "{\"iteration\":0}\n");
+        assert_eq!(
+            read("config.toml.stale-100-2"),
+            config(1).to_toml_string().unwrap()
+        );
+        assert_eq!(
+            read("tensorboard.stale-100-2/events.out.tfevents.1.host"),
+            "event"
+        );
+
+        earlier_run(dir.path());
+        prepare_run_dir(dir.path(), &config(5), EarlierRunFiles::SetAside).unwrap();
+        assert_eq!(read(CONFIG_FILE_NAME), config(5).to_toml_string().unwrap());
+        assert!(!dir.path().join(METRICS_FILE).exists());
+        let stale: Vec<String> = contents(dir.path())
+            .into_iter()
+            .map(|(name, _)| name)
+            .filter(|name| name.starts_with("metrics.jsonl.stale-"))
+            .collect();
+        assert_eq!(stale.len(), 3, "{stale:?}");
+    }
 }

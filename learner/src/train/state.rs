@@ -106,6 +106,22 @@ impl TrainState {
         let (state, _): (ResumeState, usize) =
             bincode::serde::decode_from_slice(&stats.resume_state, bincode::config::standard())
                 .map_err(|e| invalid(format!("resume state: {e}")))?;
+        // Each environment of the run has a reward-normalization stream of its own; a resume
+        // with another count of them would feed the streams rewards they do not hold.
+        let saved_streams = state.norms.reward.returns.len();
+        let system = config.system();
+        let streams = system.actors * system.envs_per_actor;
+        if saved_streams != streams {
+            return Err(crate::config::ConfigError::Disagree {
+                field: "system.actors × system.envs_per_actor",
+                value: format!("{} × {} = {streams}", system.actors, system.envs_per_actor),
+                other: format!(
+                    "the {saved_streams} environments of the run being resumed: resume it with \
+                     its own --actors and --envs-per-actor (its config.toml has them)"
+                ),
+            }
+            .into());
+        }
         for (var, tensor) in learner.vars.iter().zip(&params) {
             var.set(tensor)?;
         }
@@ -227,6 +243,36 @@ mod tests {
     fn layout(config: &ValidConfig) -> ParamLayout {
         let env = config.run().env;
         ParamLayout::new(env.obs_dim(), env.act_dim(), &config.ppo().hidden_sizes)
+    }
+
+    /// A resume with another number of environments (actors × envs per actor) than the run
+    /// had is refused with the counts, not fed to the reward streams (it panicked there).
+    #[test]
+    fn resume_with_other_environment_counts_is_refused() {
+        let dir = tempfile::tempdir().unwrap();
+        let two_actors = config(None);
+        let layout = layout(&two_actors);
+        TrainState::fresh(&two_actors, &layout)
+            .unwrap()
+            .save(dir.path(), "")
+            .unwrap();
+        let path = dir.path().join(CHECKPOINT_FILE);
+        for (actors, envs) in [(4, 1), (2, 2)] {
+            let mut overrides = Overrides::default();
+            overrides.system.actors = Some(actors);
+            overrides.system.envs_per_actor = Some(envs);
+            let other = Config::resolve(None, None, &overrides).unwrap();
+            let message = TrainState::resume(&other, &layout, &path)
+                .err()
+                .expect("refused")
+                .to_string();
+            assert!(
+                message.contains(&format!("{actors} × {envs} = {}", actors * envs))
+                    && message.contains("the 2 environments of the run being resumed"),
+                "{message}"
+            );
+        }
+        assert!(TrainState::resume(&two_actors, &layout, &path).is_ok());
     }
 
     /// Invariant: a checkpoint keeps the evaluations' schedule and best, and a resume restores

@@ -666,6 +666,7 @@ fn train_throughput(
         log_json: false,
         progress: false,
         resume: None,
+        auto_resume: false,
         stop_after_iterations: None,
     };
     let start = Instant::now();

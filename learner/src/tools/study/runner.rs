@@ -208,20 +208,34 @@ pub async fn train(
 }
 
 /// A run directory to start in: created, with what a run without a checkpoint left behind
-/// (metrics, sessions) removed, since the learner would append to it; and the run's generated
-/// config written. Returns the child's arguments.
+/// removed (the learner refuses a fresh start among an earlier run's files: the study owns
+/// these and retrains the run from its seed); and the run's generated config written. Returns
+/// the child's arguments.
 fn prepare_fresh(run: &RunSpec) -> Result<Vec<String>, StudyError> {
     let io = |path: &Path| {
         let path = path.to_path_buf();
         move |source| StudyError::Io { path, source }
     };
     std::fs::create_dir_all(&run.dir).map_err(io(&run.dir))?;
-    for stale in [METRICS_FILE, SESSIONS_FILE] {
+    let stale_files = [
+        METRICS_FILE,
+        SESSIONS_FILE,
+        crate::config::CONFIG_FILE_NAME,
+        "checkpoint.safetensors.tmp",
+        crate::train::BEST_CHECKPOINT_FILE,
+        "checkpoint-best.safetensors.tmp",
+    ];
+    for stale in stale_files {
         let path = run.dir.join(stale);
         match std::fs::remove_file(&path) {
             Err(e) if e.kind() != std::io::ErrorKind::NotFound => return Err(io(&path)(e)),
             _ => {}
         }
+    }
+    let events = run.dir.join(crate::train::tensorboard::DIR);
+    match std::fs::remove_dir_all(&events) {
+        Err(e) if e.kind() != std::io::ErrorKind::NotFound => return Err(io(&events)(e)),
+        _ => {}
     }
     let path = run.dir.join(STUDY_CONFIG_FILE);
     std::fs::write(&path, run.config.to_toml_string()?).map_err(io(&path))?;
