@@ -27,6 +27,7 @@ fi
 iterations=977
 solve_threshold=800
 logs=${CHECK_LOGS:-$(mktemp -d)}
+mkdir -p "$logs"
 project=
 source ../check-common.sh
 

@@ -20,6 +20,7 @@ set -euo pipefail
 cd "$(dirname "$0")/../.."
 image=ppo-systemd-check
 logs=${CHECK_LOGS:-$(mktemp -d)}
+mkdir -p "$logs"
 name=
 source deploy/check-common.sh
 

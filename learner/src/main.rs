@@ -134,7 +134,7 @@ fn train_command(cli: &Cli) -> ExitCode {
                 run_dir = %summary.run_dir.display(),
                 iterations = summary.iterations,
                 global_step = summary.global_step,
-                last_return = summary.last_return,
+                last_return = summary.last_return.map(|r| learner::train::metrics::rounded(r, 1)),
                 interrupted = summary.interrupted,
                 "run finished"
             );

@@ -228,7 +228,7 @@ impl IterationMetrics {
 
 /// `x` to `decimals` places, so a log line shows what matters and `--log-json` carries numbers
 /// (the full values are in `metrics.jsonl`).
-fn rounded(x: f64, decimals: i32) -> f64 {
+pub fn rounded(x: f64, decimals: i32) -> f64 {
     let scale = 10f64.powi(decimals);
     (x * scale).round() / scale
 }

@@ -121,6 +121,8 @@ pub fn train(
             EarlierRunFiles::Refuse
         };
         prepare_run_dir(&run_dir, &config, earlier)?;
+    } else {
+        record_resumed_config(&run_dir, &config)?;
     }
     info!(run_id = %run_id, run_dir = %run_dir.display(), config = %config.to_toml_string()?.replace('\n', "; "), "starting run");
 
@@ -756,6 +758,123 @@ fn progress_bar(enabled: bool, total: u64) -> Option<indicatif::ProgressBar> {
         );
         bar
     })
+}
+
+/// A resume given flags that change settings (`--total-steps` to extend a run, or another
+/// `--seed`): the run directory's config.toml is rewritten to what this session runs with, as
+/// its checkpoints record it, and each change is logged with its earlier value; so the
+/// directory always says how its latest part was trained. The run directory's own path, given
+/// as `--resume` however the user spells it, is not a change.
+fn record_resumed_config(run_dir: &Path, config: &ValidConfig) -> Result<(), LearnerError> {
+    let path = run_dir.join(crate::config::CONFIG_FILE_NAME);
+    let err = |source| LearnerError::RunDir {
+        path: run_dir.to_owned(),
+        source,
+    };
+    let earlier = std::fs::read_to_string(&path).map_err(err)?;
+    let now = config.to_toml_string()?;
+    let changes = changed_settings(&earlier, &now);
+    if changes.is_empty() {
+        return Ok(());
+    }
+    tracing::warn!(
+        changed = changes.join("; "),
+        "resuming with settings other than the run's config.toml: it is rewritten to this session's"
+    );
+    let tmp = path.with_extension("toml.tmp");
+    std::fs::write(&tmp, now)
+        .and_then(|()| std::fs::rename(&tmp, &path))
+        .map_err(err)
+}
+
+/// The settings that differ between two config.toml texts, as `table.key: old → new` (`—` for
+/// one that is absent), in key order; `run.run_dir` is left out.
+fn changed_settings(earlier: &str, now: &str) -> Vec<String> {
+    fn flatten(text: &str) -> std::collections::BTreeMap<String, String> {
+        let mut settings = std::collections::BTreeMap::new();
+        let Ok(table) = text.parse::<toml::Table>() else {
+            return settings;
+        };
+        for (name, value) in table {
+            match value {
+                toml::Value::Table(inner) => {
+                    for (key, value) in inner {
+                        settings.insert(format!("{name}.{key}"), value.to_string());
+                    }
+                }
+                value => {
+                    settings.insert(name, value.to_string());
+                }
+            }
+        }
+        settings.remove("run.run_dir");
+        settings
+    }
+    let (earlier, now) = (flatten(earlier), flatten(now));
+    let mut keys: Vec<&String> = earlier.keys().chain(now.keys()).collect();
+    keys.sort_unstable();
+    keys.dedup();
+    keys.into_iter()
+        .filter(|key| earlier.get(*key) != now.get(*key))
+        .map(|key| {
+            let shown = |v: Option<&String>| v.map_or("—".to_owned(), Clone::clone);
+            format!(
+                "{key}: {} → {}",
+                shown(earlier.get(key)),
+                shown(now.get(key))
+            )
+        })
+        .collect()
+}
+
+#[cfg(test)]
+mod resumed_config_tests {
+    use super::*;
+
+    /// Only real changes are reported, each with both values; the run directory's spelling
+    /// and comments are not changes.
+    #[test]
+    fn changed_settings_name_each_change() {
+        let earlier = "# header\n[run]\nseed = 1\ntotal_steps = 2000000\nrun_dir = \"runs/a\"\n\n[ppo]\nepochs = 10\n";
+        let same = "# other header\n[run]\nseed = 1\ntotal_steps = 2000000\nrun_dir = \"./runs/a\"\n\n[ppo]\nepochs = 10\n";
+        assert!(changed_settings(earlier, same).is_empty());
+        let extended = "[run]\nseed = 7\ntotal_steps = 4000000\nrun_dir = \"runs/a\"\n\n[ppo]\nepochs = 10\ntarget_kl = 0.02\n";
+        assert_eq!(
+            changed_settings(earlier, extended),
+            [
+                "ppo.target_kl: — → 0.02",
+                "run.seed: 1 → 7",
+                "run.total_steps: 2000000 → 4000000"
+            ]
+        );
+    }
+
+    /// A resume with a changed setting rewrites config.toml to the session's config; one
+    /// without leaves the file byte for byte.
+    #[test]
+    fn a_resume_records_what_it_runs_with() {
+        let dir = tempfile::tempdir().unwrap();
+        let config = crate::config::Config::resolve(None, None, &Default::default())
+            .unwrap()
+            .with_run_location("a".into(), dir.path().to_owned())
+            .unwrap();
+        let path = dir.path().join(crate::config::CONFIG_FILE_NAME);
+        let written = config.to_toml_string().unwrap();
+        std::fs::write(&path, &written).unwrap();
+        record_resumed_config(dir.path(), &config).unwrap();
+        assert_eq!(std::fs::read_to_string(&path).unwrap(), written);
+
+        let mut overrides = crate::config::Overrides::default();
+        overrides.run.total_steps = Some(4_000_000);
+        let extended = crate::config::Config::resolve(None, None, &overrides)
+            .unwrap()
+            .with_run_location("a".into(), dir.path().to_owned())
+            .unwrap();
+        record_resumed_config(dir.path(), &extended).unwrap();
+        let now = std::fs::read_to_string(&path).unwrap();
+        assert_eq!(now, extended.to_toml_string().unwrap());
+        assert!(now.contains("total_steps = 4000000"), "{now}");
+    }
 }
 
 #[cfg(test)]

@@ -194,3 +194,20 @@ fn a_bad_grid_is_refused_before_training() {
     );
     assert!(!dir.path().join("runs").exists());
 }
+
+/// An `--out` that names a file is refused before any run trains (the chapter would otherwise
+/// fail to be written after the whole grid had trained).
+#[test]
+fn an_out_that_is_a_file_is_refused_before_training() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = grid(dir.path(), "g", 8192);
+    std::fs::write(dir.path().join("out"), "not a directory").unwrap();
+    let output = study(&study_args(&path, dir.path()));
+    assert_eq!(output.status.code(), Some(1), "{}", output.stderr);
+    assert!(
+        output.stderr.contains("--out must name a directory"),
+        "{}",
+        output.stderr
+    );
+    assert!(!dir.path().join("runs").exists());
+}

@@ -273,6 +273,16 @@ pub async fn run(
     out: &mut dyn Write,
 ) -> Result<StudySummary, StudyError> {
     let grid = Grid::load(&args.grid)?;
+    // Refused before the runs train for hours, not when the chapter is written.
+    if args.out.exists() && !args.out.is_dir() {
+        return Err(StudyError::Io {
+            path: args.out.clone(),
+            source: std::io::Error::new(
+                std::io::ErrorKind::NotADirectory,
+                "--out must name a directory (the chapter and its figures go in it), not a file",
+            ),
+        });
+    }
     let runs_dir = args
         .runs
         .clone()
