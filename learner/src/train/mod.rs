@@ -122,7 +122,7 @@ pub fn train(
         };
         prepare_run_dir(&run_dir, &config, earlier)?;
     } else {
-        record_resumed_config(&run_dir, &config)?;
+        prepare_resumed_run_dir(&run_dir, &config)?;
     }
     info!(run_id = %run_id, run_dir = %run_dir.display(), config = %config.to_toml_string()?.replace('\n', "; "), "starting run");
 
@@ -760,17 +760,23 @@ fn progress_bar(enabled: bool, total: u64) -> Option<indicatif::ProgressBar> {
     })
 }
 
-/// A resume given flags that change settings (`--total-steps` to extend a run, or another
-/// `--seed`): the run directory's config.toml is rewritten to what this session runs with, as
-/// its checkpoints record it, and each change is logged with its earlier value; so the
-/// directory always says how its latest part was trained. The run directory's own path, given
-/// as `--resume` however the user spells it, is not a change.
-fn record_resumed_config(run_dir: &Path, config: &ValidConfig) -> Result<(), LearnerError> {
+/// The run directory of a resume: refused at once when it cannot be written (the checkpoint
+/// goes through a temporary file beside the old one, which would fail only after an iteration
+/// had trained). Flags that change settings (`--total-steps` to extend a run, or another
+/// `--seed`) rewrite its config.toml to what this session runs with, as its checkpoints record
+/// it, and each change is logged with its earlier value; so the directory always says how its
+/// latest part was trained. The run directory's own path, given as `--resume` however the user
+/// spells it, is not a change.
+fn prepare_resumed_run_dir(run_dir: &Path, config: &ValidConfig) -> Result<(), LearnerError> {
     let path = run_dir.join(crate::config::CONFIG_FILE_NAME);
     let err = |source| LearnerError::RunDir {
         path: run_dir.to_owned(),
         source,
     };
+    let probe = run_dir.join(format!(".write-check-{}", std::process::id()));
+    std::fs::write(&probe, b"")
+        .and_then(|()| std::fs::remove_file(&probe))
+        .map_err(err)?;
     let earlier = std::fs::read_to_string(&path).map_err(err)?;
     let now = config.to_toml_string()?;
     let changes = changed_settings(&earlier, &now);
@@ -861,7 +867,7 @@ mod resumed_config_tests {
         let path = dir.path().join(crate::config::CONFIG_FILE_NAME);
         let written = config.to_toml_string().unwrap();
         std::fs::write(&path, &written).unwrap();
-        record_resumed_config(dir.path(), &config).unwrap();
+        prepare_resumed_run_dir(dir.path(), &config).unwrap();
         assert_eq!(std::fs::read_to_string(&path).unwrap(), written);
 
         let mut overrides = crate::config::Overrides::default();
@@ -870,7 +876,7 @@ mod resumed_config_tests {
             .unwrap()
             .with_run_location("a".into(), dir.path().to_owned())
             .unwrap();
-        record_resumed_config(dir.path(), &extended).unwrap();
+        prepare_resumed_run_dir(dir.path(), &extended).unwrap();
         let now = std::fs::read_to_string(&path).unwrap();
         assert_eq!(now, extended.to_toml_string().unwrap());
         assert!(now.contains("total_steps = 4000000"), "{now}");
