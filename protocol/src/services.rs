@@ -23,8 +23,12 @@ impl EventKind {
     }
 }
 
-/// Longest run id accepted (it becomes part of file names).
-pub const MAX_RUN_ID_LEN: usize = 64;
+/// Longest run id accepted. It is part of every shared-memory file name, between `iox2_ppo_`
+/// and a remote actor's domain (`.r` and a pid of up to 7 digits), and iceoryx2 refuses names
+/// beyond its limits with a bare `ResourceCreationFailed`: measured, 46 characters is the most a
+/// run on one host can use, 37 in a remote actor's domain (test
+/// `the_longest_run_id_creates_its_services`). The generated ids have at most 35.
+pub const MAX_RUN_ID_LEN: usize = 37;
 
 /// Every name of one run.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -184,7 +188,7 @@ mod tests {
     /// Invariant: ids unsafe in file names, empty or too long are refused with the field named.
     #[test]
     fn bad_run_ids_are_refused() {
-        for bad in ["", "a/b", "a b", "..", &"x".repeat(65)] {
+        for bad in ["", "a/b", "a b", "..", &"x".repeat(MAX_RUN_ID_LEN + 1)] {
             let err = RunNames::new(bad).unwrap_err();
             assert!(err.to_string().contains("run_id"), "{err}");
         }

@@ -443,7 +443,7 @@ rejects! {
     /// A port beyond 65535 is refused here, not by zenoh after the run started.
     rejects_an_endpoint_with_an_impossible_port: "[system]\nlisten = \"tcp/127.0.0.1:99999\"\nkey_file = \"k\"" => "system.listen = \"tcp/127.0.0.1:99999\" is out of range";
     /// A run id the shared-memory names cannot carry is refused with the rule they follow.
-    rejects_run_id_with_a_dot: "[run]\nrun_id = \"a.b\"" => "run.run_id = \"a.b\" is out of range: must be 1 to 64 characters of letters, digits, '-' or '_'";
+    rejects_run_id_with_a_dot: "[run]\nrun_id = \"a.b\"" => "run.run_id = \"a.b\" is out of range: must be 1 to 37 characters of letters, digits, '-' or '_'";
     /// An empty run directory would write the run into the working directory.
     rejects_an_empty_run_dir: "[run]\nrun_dir = \"\"" => "run.run_dir = \"\" is out of range: must be a non-empty path";
     /// A timeout that does not fit a Duration is refused (it panicked when the run started).

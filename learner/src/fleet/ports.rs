@@ -257,3 +257,30 @@ impl LearnerPorts {
         self.node.try_cleanup_dead_nodes();
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The longest run id the config accepts creates every service of a run, also in the
+    /// longest domain a remote actor makes (`r` and a 7-digit pid): a longer id failed in
+    /// iceoryx2 after validation had passed it.
+    #[test]
+    fn the_longest_run_id_creates_its_services() {
+        quiet_iceoryx_logs();
+        let id = format!(
+            "{}{}",
+            std::process::id(),
+            "x".repeat(protocol::services::MAX_RUN_ID_LEN)
+        );
+        let id = &id[..protocol::services::MAX_RUN_ID_LEN];
+        let names = RunNames::new(id).unwrap();
+        let remote = names.clone().in_domain("r4194304").unwrap();
+        for names in [names, remote] {
+            let ports = LearnerPorts::create(&names, 2, 1024);
+            assert!(ports.is_ok(), "{}: {:?}", names.file_prefix(), ports.err());
+            drop(ports);
+            remove_run_files_if_unused(&names);
+        }
+    }
+}

@@ -174,6 +174,11 @@ impl Adam {
                             param.shape()
                         );
                     }
+                    // A damaged file of a version without checksums: the first step would
+                    // poison every parameter it touches.
+                    if let Some(index) = values.iter().position(|v| !v.is_finite()) {
+                        bail!("Adam {which} moment {i} holds a non-finite value at index {index}");
+                    }
                     Tensor::from_slice(values, param.shape(), param.device())?
                         .to_dtype(param.dtype())
                 })
@@ -423,7 +428,8 @@ mod tests {
         assert_eq!(resumed.step_count(), 6);
     }
 
-    /// A state for differently shaped parameters is refused and changes nothing.
+    /// A state for differently shaped parameters, or with a non-finite moment, is refused and
+    /// changes nothing.
     #[test]
     fn load_state_rejects_mismatched_shapes() {
         let mut adam =
@@ -441,5 +447,13 @@ mod tests {
             second_moments: vec![],
         };
         assert!(adam.load_state(&missing).is_err());
+        let poisoned = AdamState {
+            step: 4,
+            first_moments: vec![vec![1.0, 1.0]],
+            second_moments: vec![vec![1.0, f64::NAN]],
+        };
+        let message = adam.load_state(&poisoned).unwrap_err().to_string();
+        assert!(message.contains("non-finite value at index 1"), "{message}");
+        assert_eq!(adam.step_count(), 0);
     }
 }

@@ -288,10 +288,13 @@ pub struct MetricsWriter {
 }
 
 impl MetricsWriter {
-    /// Opens `path` to append to, first dropping a last line cut off by a crash (no newline at
-    /// its end), with a warning: the next line would run into it, leaving both unparseable,
-    /// and the resume trains that iteration again anyway.
-    pub fn open(path: &Path) -> std::io::Result<Self> {
+    /// Opens `path` to append the lines of iteration `next_iteration` on, first dropping a
+    /// last line cut off by a crash (no newline at its end), with a warning: the next line would
+    /// run into it, leaving both unparseable. Then the lines of iterations from `next_iteration`
+    /// on are dropped: a resume trains those again from its checkpoint, and they would
+    /// otherwise be in the file twice (or, where the runs parted, describe training that no
+    /// checkpoint holds).
+    pub fn open(path: &Path, next_iteration: u64) -> std::io::Result<Self> {
         let mut file = std::fs::OpenOptions::new()
             .create(true)
             .read(true)
@@ -305,6 +308,14 @@ impl MetricsWriter {
                 "metrics.jsonl ended in a cut-off line (no newline at its end, as a crash mid-write leaves it): dropped its {dropped} bytes"
             );
         }
+        let retrained = drop_lines_from(&mut file, next_iteration)?;
+        if retrained > 0 {
+            tracing::info!(
+                path = %path.display(),
+                lines = retrained,
+                "dropped the metrics lines of the iterations after the checkpoint: the resume trains them again"
+            );
+        }
         Ok(Self {
             out: BufWriter::new(file),
         })
@@ -315,6 +326,37 @@ impl MetricsWriter {
         self.out.write_all(b"\n")?;
         self.out.flush()
     }
+}
+
+/// Truncates `file` before its first line whose `iteration` is at least `next` (lines are in
+/// iteration order, so the rest are too); the number of lines dropped. A line that does not
+/// parse before it ends the search: the file is left as it is.
+fn drop_lines_from(file: &mut File, next: u64) -> std::io::Result<usize> {
+    use std::io::{BufRead, BufReader, Seek, SeekFrom};
+    file.seek(SeekFrom::Start(0))?;
+    let mut lines = BufReader::new(&mut *file).lines();
+    let mut offset = 0u64;
+    let mut cut = None;
+    for line in lines.by_ref() {
+        let line = line?;
+        let iteration = serde_json::from_str::<serde_json::Value>(&line)
+            .ok()
+            .and_then(|v| v.get("iteration").and_then(serde_json::Value::as_u64));
+        match iteration {
+            Some(i) if i >= next => {
+                cut = Some(offset);
+                break;
+            }
+            Some(_) => offset += line.len() as u64 + 1,
+            None => return Ok(0),
+        }
+    }
+    let Some(cut) = cut else {
+        return Ok(0);
+    };
+    let dropped = 1 + lines.count();
+    file.set_len(cut)?;
+    Ok(dropped)
 }
 
 /// Truncates `file` to just after its last newline (to nothing if it has none); the number of
@@ -607,7 +649,7 @@ mod tests {
         let path = dir.path().join("metrics.jsonl");
         let whole = format!("{}\n{}\n", line_of(0), line_of(1));
         std::fs::write(&path, format!("{whole}{}", &line_of(2)[..40])).unwrap();
-        let (writer, log) = logged(|| MetricsWriter::open(&path));
+        let (writer, log) = logged(|| MetricsWriter::open(&path, 2));
         let mut writer = writer.unwrap();
         writer
             .write(&IterationMetrics {
@@ -632,18 +674,38 @@ mod tests {
         let path = dir.path().join("metrics.jsonl");
         let whole = format!("{}\n{}\n", line_of(0), line_of(1));
         std::fs::write(&path, &whole).unwrap();
-        let (writer, log) = logged(|| MetricsWriter::open(&path));
+        let (writer, log) = logged(|| MetricsWriter::open(&path, 2));
         writer.unwrap();
         assert_eq!(std::fs::read_to_string(&path).unwrap(), whole);
         assert!(!log.contains("dropped"), "{log}");
 
         let missing = dir.path().join("new.jsonl");
-        let mut writer = MetricsWriter::open(&missing).unwrap();
+        let mut writer = MetricsWriter::open(&missing, 0).unwrap();
         writer.write(&IterationMetrics::default()).unwrap();
         assert_eq!(
             std::fs::read_to_string(&missing).unwrap(),
             format!("{}\n", line_of(0))
         );
+    }
+
+    /// A resume from the checkpoint after iteration 2 drops the lines of iterations 2 and 3
+    /// (trained again), keeps 0 and 1; a fresh start's empty file stays empty; a line that does
+    /// not parse stops the search and nothing is dropped.
+    #[test]
+    fn open_drops_the_lines_a_resume_trains_again() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("metrics.jsonl");
+        let kept = format!("{}\n{}\n", line_of(0), line_of(1));
+        std::fs::write(&path, format!("{kept}{}\n{}\n", line_of(2), line_of(3))).unwrap();
+        let (writer, log) = logged(|| MetricsWriter::open(&path, 2));
+        writer.unwrap();
+        assert_eq!(std::fs::read_to_string(&path).unwrap(), kept);
+        assert!(log.contains("lines=2"), "{log}");
+
+        let odd = format!("{}\nnot json\n{}\n", line_of(0), line_of(5));
+        std::fs::write(&path, &odd).unwrap();
+        MetricsWriter::open(&path, 1).unwrap();
+        assert_eq!(std::fs::read_to_string(&path).unwrap(), odd);
     }
 
     /// The newline is found however far back it is (the file is read from its end in

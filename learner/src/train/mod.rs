@@ -122,7 +122,7 @@ pub fn train(
         };
         prepare_run_dir(&run_dir, &config, earlier)?;
     } else {
-        prepare_resumed_run_dir(&run_dir, &config)?;
+        check_writable(&run_dir)?;
     }
     info!(run_id = %run_id, run_dir = %run_dir.display(), config = %config.to_toml_string()?.replace('\n', "; "), "starting run");
 
@@ -131,6 +131,9 @@ pub fn train(
         None => TrainState::fresh(&config, &layout)?,
         Some(resume_dir) => {
             let state = TrainState::resume(&config, &layout, &resume_dir.join(CHECKPOINT_FILE))?;
+            // Only a resume that can go on records its settings: a refused one leaves the
+            // run's config.toml as it was.
+            record_resumed_config(&run_dir, &config)?;
             info!(
                 iteration = state.iteration,
                 global_step = state.global_step,
@@ -269,13 +272,15 @@ impl Run {
         fleet: &mut Fleet,
         stop: &AtomicBool,
     ) -> Result<RunSummary, LearnerError> {
-        fleet.spawn_all(&self.ctx.actor_binary)?;
-        let out = MetricsWriter::open(&self.run_dir.join("metrics.jsonl")).map_err(|source| {
+        // Opened before any actor starts: a file that cannot be written is refused at once.
+        let metrics_path = self.run_dir.join(METRICS_FILE);
+        let out = MetricsWriter::open(&metrics_path, state.iteration).map_err(|source| {
             LearnerError::RunDir {
-                path: self.run_dir.clone(),
+                path: metrics_path.clone(),
                 source,
             }
         })?;
+        fleet.spawn_all(&self.ctx.actor_binary)?;
         let events = if self.config.system().tensorboard {
             let dir = self.run_dir.join(tensorboard::DIR);
             let writer =
@@ -669,13 +674,6 @@ fn prepare_run_dir(
 /// config.toml that is `config_toml` already (a restart of the same command).
 fn earlier_run_files(run_dir: &Path, config_toml: &str) -> std::io::Result<Vec<String>> {
     let mut found = Vec::new();
-    let config = run_dir.join(crate::config::CONFIG_FILE_NAME);
-    match std::fs::read(&config) {
-        Ok(bytes) if bytes == config_toml.as_bytes() => {}
-        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
-        // Unreadable or different: it may be all that is left of the other run's config.
-        _ => found.push(crate::config::CONFIG_FILE_NAME.to_owned()),
-    }
     match std::fs::symlink_metadata(run_dir.join(METRICS_FILE)) {
         Ok(meta) if meta.is_file() && meta.len() == 0 => {}
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
@@ -702,6 +700,16 @@ fn earlier_run_files(run_dir: &Path, config_toml: &str) -> std::io::Result<Vec<S
                 found.push(tensorboard::DIR.to_owned());
                 break;
             }
+        }
+    }
+    // A config.toml alone is what a start that failed before its first iteration left (a bad
+    // key file, a run id in use): it records no training, and the corrected command replaces it.
+    if !found.is_empty() {
+        let config = run_dir.join(crate::config::CONFIG_FILE_NAME);
+        match std::fs::read(&config) {
+            Ok(bytes) if bytes == config_toml.as_bytes() => {}
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
+            _ => found.insert(0, crate::config::CONFIG_FILE_NAME.to_owned()),
         }
     }
     Ok(found)
@@ -760,23 +768,30 @@ fn progress_bar(enabled: bool, total: u64) -> Option<indicatif::ProgressBar> {
     })
 }
 
-/// The run directory of a resume: refused at once when it cannot be written (the checkpoint
-/// goes through a temporary file beside the old one, which would fail only after an iteration
-/// had trained). Flags that change settings (`--total-steps` to extend a run, or another
-/// `--seed`) rewrite its config.toml to what this session runs with, as its checkpoints record
-/// it, and each change is logged with its earlier value; so the directory always says how its
-/// latest part was trained. The run directory's own path, given as `--resume` however the user
-/// spells it, is not a change.
-fn prepare_resumed_run_dir(run_dir: &Path, config: &ValidConfig) -> Result<(), LearnerError> {
+/// Refuses a resume's run directory at once when it cannot be written: the checkpoint goes
+/// through a temporary file beside the old one, which would fail only after an iteration had
+/// trained.
+fn check_writable(run_dir: &Path) -> Result<(), LearnerError> {
+    let probe = run_dir.join(format!(".write-check-{}", std::process::id()));
+    std::fs::write(&probe, b"")
+        .and_then(|()| std::fs::remove_file(&probe))
+        .map_err(|source| LearnerError::RunDir {
+            path: run_dir.to_owned(),
+            source,
+        })
+}
+
+/// A resume given flags that change settings (`--total-steps` to extend a run, or another
+/// `--seed`): the run's config.toml is rewritten to what this session runs with, as its
+/// checkpoints record it, and each change is logged with its earlier value; so the directory
+/// always says how its latest part was trained. The run directory's own path, given as
+/// `--resume` however the user spells it, is not a change.
+fn record_resumed_config(run_dir: &Path, config: &ValidConfig) -> Result<(), LearnerError> {
     let path = run_dir.join(crate::config::CONFIG_FILE_NAME);
     let err = |source| LearnerError::RunDir {
         path: run_dir.to_owned(),
         source,
     };
-    let probe = run_dir.join(format!(".write-check-{}", std::process::id()));
-    std::fs::write(&probe, b"")
-        .and_then(|()| std::fs::remove_file(&probe))
-        .map_err(err)?;
     let earlier = std::fs::read_to_string(&path).map_err(err)?;
     let now = config.to_toml_string()?;
     let changes = changed_settings(&earlier, &now);
@@ -867,7 +882,7 @@ mod resumed_config_tests {
         let path = dir.path().join(crate::config::CONFIG_FILE_NAME);
         let written = config.to_toml_string().unwrap();
         std::fs::write(&path, &written).unwrap();
-        prepare_resumed_run_dir(dir.path(), &config).unwrap();
+        record_resumed_config(dir.path(), &config).unwrap();
         assert_eq!(std::fs::read_to_string(&path).unwrap(), written);
 
         let mut overrides = crate::config::Overrides::default();
@@ -876,7 +891,7 @@ mod resumed_config_tests {
             .unwrap()
             .with_run_location("a".into(), dir.path().to_owned())
             .unwrap();
-        prepare_resumed_run_dir(dir.path(), &extended).unwrap();
+        record_resumed_config(dir.path(), &extended).unwrap();
         let now = std::fs::read_to_string(&path).unwrap();
         assert_eq!(now, extended.to_toml_string().unwrap());
         assert!(now.contains("total_steps = 4000000"), "{now}");
@@ -943,8 +958,7 @@ mod prepare_run_dir_tests {
     #[test]
     fn each_run_file_refuses_a_fresh_start() {
         let events = format!("{}/events.out.tfevents.1700000000.host", tensorboard::DIR);
-        let cases: [(&str, &str); 7] = [
-            (CONFIG_FILE_NAME, "[run]\nseed = 1\n"),
+        let cases: [(&str, &str); 6] = [
             (METRICS_FILE, "{\"iteration\":0"),
             (BEST_CHECKPOINT_FILE, "weights"),
             ("checkpoint.safetensors.tmp", "weights"),
@@ -984,7 +998,7 @@ mod prepare_run_dir_tests {
     }
 
     /// Files that are not the run's own do not stand in the way, nor do run files with nothing
-    /// to lose (an empty metrics.jsonl, the same config.toml, an empty tensorboard folder); a
+    /// to lose (an empty metrics.jsonl, a config.toml alone, an empty tensorboard folder); a
     /// missing directory is created.
     #[test]
     fn other_files_and_empty_ones_do_not_refuse_a_start() {
@@ -1005,6 +1019,15 @@ mod prepare_run_dir_tests {
         let before = contents(&run_dir);
         prepare_run_dir(&run_dir, &config(5), EarlierRunFiles::Refuse).unwrap();
         assert_eq!(contents(&run_dir), before);
+
+        // The config.toml of a start that never trained (a bad key file, say) is replaced by
+        // the corrected command's; beside metrics of the earlier run it refuses, as above.
+        std::fs::write(run_dir.join(CONFIG_FILE_NAME), "[run]\nseed = 1\n").unwrap();
+        prepare_run_dir(&run_dir, &config(5), EarlierRunFiles::Refuse).unwrap();
+        assert_eq!(
+            std::fs::read_to_string(run_dir.join(CONFIG_FILE_NAME)).unwrap(),
+            toml
+        );
     }
 
     /// Under `--auto-resume` an earlier run's files are renamed with one suffix, never over

@@ -337,11 +337,12 @@ impl Drop for ScopedVar {
     }
 }
 
-/// A run id no other run or bench on this host uses.
+/// A run id no other run or bench on this host uses: the pid and the clock's nanoseconds
+/// within the second, short enough for the run-id limit (`bench-transport-…` is 33 at most).
 fn unique_run_id(stage: &str) -> String {
     let nanos = std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)
-        .map_or(0, |d| d.as_nanos());
+        .map_or(0, |d| d.subsec_nanos());
     format!("bench-{stage}-{}-{nanos}", std::process::id())
 }
 

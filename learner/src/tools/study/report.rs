@@ -202,7 +202,7 @@ fn normalized_section(out: &mut String, chapter: &Chapter) {
     let _ = writeln!(
         out,
         "Per environment, the final eval's mean over seeds on a scale where a uniformly random \
-         policy is 0 (its measured return, ENVS.md: {}) and the best setting of this grid is 1; \
+         policy is 0 (its return measured in PyBullet: {}) and the best setting of this grid is 1; \
          then averaged over the environments, as the PPO paper's Table 1 (which averages seven \
          MuJoCo tasks, 1M steps, 3 seeds, and scores the last 100 training episodes).\n",
         randoms.join(", ")
