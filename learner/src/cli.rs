@@ -184,7 +184,7 @@ pub struct TrainArgs {
     #[arg(long, value_enum)]
     pub preset: Option<Preset>,
     /// Continue the run in RUN_DIR from its latest checkpoint, with its config.toml as the config file.
-    #[arg(long, value_name = "RUN_DIR", conflicts_with_all = ["config", "run_dir"])]
+    #[arg(long, value_name = "RUN_DIR", conflicts_with_all = ["config", "run_dir", "preset"])]
     pub resume: Option<PathBuf>,
     /// Continue the run in the run directory (--run-dir, or runs/RUN_ID) if it holds a
     /// checkpoint, else start it: for service units that restart a crashed learner.

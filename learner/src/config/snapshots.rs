@@ -136,6 +136,8 @@ const ERRORS: &[(Option<&str>, &[&str])] = &[
     (None, &["--max-actor-restarts", "5000000000"]),
     (None, &["--resume", "/nonexistent/run"]),
     (None, &["--resume", "runs/a", "--config", "b.toml"]),
+    (None, &["--resume", "runs/a", "--run-dir", "runs/b"]),
+    (None, &["--resume", "runs/a", "--preset", "sb3"]),
     (None, &["--learning-rat", "0.1"]),
     (None, &["--envs-per-actor", "0"]),
     (None, &["--envs-per-actor", "3"]),
