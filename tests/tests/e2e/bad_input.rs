@@ -399,12 +399,19 @@ fn actor_for_another_observation_dimension() {
     );
     let learner = wait_with_timeout(learner, Duration::from_secs(120), &l_out, &l_err);
     assert!(learner.status.success(), "{}", learner.stderr);
+    // Two guards refuse it, whichever comes first: the learner at admission, or the actor
+    // itself on reading the weights the learner already published for the run (their header
+    // names the environment), in which case it may be gone before its hello is read.
     assert!(
         learner
             .stderr
-            .contains("actor refused: environment ant with obs_dim 28"),
-        "{}",
-        learner.stderr
+            .contains("actor refused: environment ant with obs_dim 28")
+            || wrong
+                .stderr
+                .contains("weights from the learner rejected: environment mismatch"),
+        "{}\n{}",
+        learner.stderr,
+        wrong.stderr
     );
     assert!(
         learner
