@@ -756,36 +756,28 @@ mod tests {
         load(path, layout).expect_err("the checkpoint loaded")
     }
 
+    /// Loading `path` fails as `Invalid` with exactly `detail`.
+    fn assert_invalid(path: &Path, layout: &ParamLayout, detail: &str) {
+        let error = load_error(path, layout);
+        assert!(
+            matches!(error, CheckpointError::Invalid { .. }),
+            "{error:?}"
+        );
+        assert_eq!(
+            error.to_string(),
+            format!("checkpoint {} is invalid: {detail}", path.display())
+        );
+    }
+
     /// Invariant: what `save` writes, `load` reads back exactly, actor snapshots included
     /// (with the gaps where an actor had none), and the evaluation state where there is one.
     #[test]
     fn round_trip_with_actor_snapshots() {
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("checkpoint.safetensors");
-        let layout = ParamLayout::new(5, 1, &[8]);
-        let params: Vec<Tensor> = layout
-            .specs()
-            .iter()
-            .enumerate()
-            .map(|(i, spec)| {
-                let n: usize = spec.shape.iter().product();
-                let values: Vec<f32> = (0..n).map(|k| (i * 100 + k) as f32 * 0.01).collect();
-                Tensor::from_vec(values, spec.shape.as_slice(), &Device::Cpu).unwrap()
-            })
-            .collect();
-        let stats = CheckpointStats {
-            obs: RunningMeanStd {
-                mean: vec![0.5; 5],
-                var: vec![2.0; 5],
-                count: 77.0,
-            },
-            reward_var: 3.5,
-            policy_version: 9,
-            global_step: 18432,
-            resume_state: vec![1, 2, 3],
-            actor_snapshots: vec![Some(vec![4, 5]), None, Some(vec![6; 40])],
-            eval: None,
-        };
+        let layout = small_layout();
+        let params = params_of(&layout);
+        let stats = stats_of(&layout);
         save(&path, &layout, &params, &stats).unwrap();
         let (loaded_params, loaded) = load(&path, &layout).unwrap();
         assert_eq!(loaded, stats);
@@ -913,20 +905,11 @@ mod tests {
             let file = std::fs::read(&path).unwrap();
             let byte = stored_tensors(&file).unwrap()[name].data[at];
             patch(&path, name, at, &[byte ^ 0x01], false);
-            let error = load_error(&path, &layout);
-            assert!(
-                matches!(error, CheckpointError::Invalid { .. }),
-                "{name}: {error:?}"
-            );
-            assert_eq!(
-                error.to_string(),
-                format!(
-                    "checkpoint {} is invalid: its checksum does not match its content (the \
-                     file is corrupt); restore it from a backup, or use the \
-                     checkpoint-best.safetensors beside it if there is one",
-                    path.display()
-                ),
-                "{name}"
+            assert_invalid(
+                &path,
+                &layout,
+                "its checksum does not match its content (the file is corrupt); restore it \
+                 from a backup, or use the checkpoint-best.safetensors beside it if there is one",
             );
             patch(&path, name, at, &[byte], false);
             assert!(load(&path, &layout).is_ok(), "{name}: restoring the byte");
@@ -1014,17 +997,10 @@ mod tests {
                     strip_checksum(&path);
                 }
                 patch(&path, name, index * value.len(), &value, !old_format);
-                let error = load_error(&path, &layout);
-                assert!(
-                    matches!(error, CheckpointError::Invalid { .. }),
-                    "{error:?}"
-                );
-                assert_eq!(
-                    error.to_string(),
-                    format!(
-                        "checkpoint {} is invalid: {name} holds {what} at index {index}",
-                        path.display()
-                    )
+                assert_invalid(
+                    &path,
+                    &layout,
+                    &format!("{name} holds {what} at index {index}"),
                 );
             }
         }

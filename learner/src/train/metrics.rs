@@ -461,24 +461,6 @@ mod tests {
     /// shows them), and leaves out a return no episode produced.
     #[test]
     fn the_json_log_line_carries_numbers() {
-        use std::sync::{Arc, Mutex};
-        #[derive(Clone, Default)]
-        struct Buffer(Arc<Mutex<Vec<u8>>>);
-        impl std::io::Write for Buffer {
-            fn write(&mut self, bytes: &[u8]) -> std::io::Result<usize> {
-                self.0.lock().unwrap().extend_from_slice(bytes);
-                Ok(bytes.len())
-            }
-            fn flush(&mut self) -> std::io::Result<()> {
-                Ok(())
-            }
-        }
-        let buffer = Buffer::default();
-        let writer = buffer.clone();
-        let subscriber = tracing_subscriber::fmt()
-            .json()
-            .with_writer(move || writer.clone())
-            .finish();
         let metrics = IterationMetrics {
             iteration: 4,
             sps: 4843.6,
@@ -491,8 +473,7 @@ mod tests {
             },
             ..Default::default()
         };
-        tracing::subscriber::with_default(subscriber, || metrics.log());
-        let text = String::from_utf8(buffer.0.lock().unwrap().clone()).unwrap();
+        let ((), text) = logged(true, || metrics.log());
         let line: serde_json::Value = serde_json::from_str(text.trim()).unwrap();
         let fields = &line["fields"];
         assert_eq!(fields["message"], "iteration", "{text}");
@@ -608,8 +589,8 @@ mod tests {
         );
     }
 
-    /// What `f` logs (as text) while it runs, with what it returns.
-    fn logged<T>(f: impl FnOnce() -> T) -> (T, String) {
+    /// What `f` logs while it runs (JSON lines or plain text), with what it returns.
+    fn logged<T>(json: bool, f: impl FnOnce() -> T) -> (T, String) {
         use std::sync::{Arc, Mutex};
         #[derive(Clone, Default)]
         struct Buffer(Arc<Mutex<Vec<u8>>>);
@@ -624,11 +605,14 @@ mod tests {
         }
         let buffer = Buffer::default();
         let writer = buffer.clone();
-        let subscriber = tracing_subscriber::fmt()
+        let builder = tracing_subscriber::fmt()
             .with_ansi(false)
-            .with_writer(move || writer.clone())
-            .finish();
-        let value = tracing::subscriber::with_default(subscriber, f);
+            .with_writer(move || writer.clone());
+        let value = if json {
+            tracing::subscriber::with_default(builder.json().finish(), f)
+        } else {
+            tracing::subscriber::with_default(builder.finish(), f)
+        };
         let text = String::from_utf8(buffer.0.lock().unwrap().clone()).unwrap();
         (value, text)
     }
@@ -649,7 +633,7 @@ mod tests {
         let path = dir.path().join("metrics.jsonl");
         let whole = format!("{}\n{}\n", line_of(0), line_of(1));
         std::fs::write(&path, format!("{whole}{}", &line_of(2)[..40])).unwrap();
-        let (writer, log) = logged(|| MetricsWriter::open(&path, 2));
+        let (writer, log) = logged(false, || MetricsWriter::open(&path, 2));
         let mut writer = writer.unwrap();
         writer
             .write(&IterationMetrics {
@@ -674,7 +658,7 @@ mod tests {
         let path = dir.path().join("metrics.jsonl");
         let whole = format!("{}\n{}\n", line_of(0), line_of(1));
         std::fs::write(&path, &whole).unwrap();
-        let (writer, log) = logged(|| MetricsWriter::open(&path, 2));
+        let (writer, log) = logged(false, || MetricsWriter::open(&path, 2));
         writer.unwrap();
         assert_eq!(std::fs::read_to_string(&path).unwrap(), whole);
         assert!(!log.contains("dropped"), "{log}");
@@ -697,7 +681,7 @@ mod tests {
         let path = dir.path().join("metrics.jsonl");
         let kept = format!("{}\n{}\n", line_of(0), line_of(1));
         std::fs::write(&path, format!("{kept}{}\n{}\n", line_of(2), line_of(3))).unwrap();
-        let (writer, log) = logged(|| MetricsWriter::open(&path, 2));
+        let (writer, log) = logged(false, || MetricsWriter::open(&path, 2));
         writer.unwrap();
         assert_eq!(std::fs::read_to_string(&path).unwrap(), kept);
         assert!(log.contains("lines=2"), "{log}");
