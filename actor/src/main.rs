@@ -159,15 +159,13 @@ fn main() -> ExitCode {
     }
 }
 
-/// The longest `--connect-timeout-s` (about 31 years): longer ones do not fit a `Duration`.
-const MAX_CONNECT_TIMEOUT_S: f64 = 1e9;
-
 /// What is wrong with the arguments clap cannot check alone, named as the user gave it.
 fn argument_problem(args: &Args) -> Option<String> {
     let timeout = args.connect_timeout_s;
-    if !(0.0..=MAX_CONNECT_TIMEOUT_S).contains(&timeout) {
+    if !(0.0..=protocol::MAX_TIMEOUT_S).contains(&timeout) {
         return Some(format!(
-            "--connect-timeout-s must be a number from 0 to {MAX_CONNECT_TIMEOUT_S:e}, got {timeout}"
+            "--connect-timeout-s must be a number from 0 to {:e}, got {timeout}",
+            protocol::MAX_TIMEOUT_S
         ));
     }
     if let Err(e) = protocol::RunNames::new(&args.run_id) {

@@ -45,3 +45,7 @@ pub use weights::{Command, WeightsHeader, WeightsLayout, MAX_ACTORS, MAX_HIDDEN_
 
 /// Version of every layout in this crate; a peer with another version is refused.
 pub const PROTOCOL_VERSION: u32 = 7;
+
+/// The longest timeout any process accepts, in seconds (about 31 years): longer ones do not fit
+/// a `Duration` (its conversion panics).
+pub const MAX_TIMEOUT_S: f64 = 1e9;

@@ -8,7 +8,9 @@
 use std::path::PathBuf;
 
 use clap::builder::{PossibleValuesParser, TypedValueParser};
-use protocol::{EnvId, RunNames, MAX_ACTORS, MAX_HIDDEN_LAYERS, MAX_STEPS_PER_ACTOR};
+use protocol::{
+    EnvId, RunNames, MAX_ACTORS, MAX_HIDDEN_LAYERS, MAX_STEPS_PER_ACTOR, MAX_TIMEOUT_S,
+};
 
 use super::macros::settings;
 use super::rules::{at_least, at_most, between, non_negative, positive, rule};
@@ -51,9 +53,6 @@ fn usable_hidden_sizes(sizes: &[usize]) -> bool {
 /// The largest |initial log-std|: e^10 ≈ 22026 is already far beyond any action range, and an
 /// e^100 std overflows f32, so every action would be non-finite.
 const MAX_ABS_INIT_LOG_STD: f64 = 10.0;
-
-/// The longest timeout in seconds (about 31 years): longer ones do not fit a `Duration`.
-pub const MAX_TIMEOUT_S: f64 = 1e9;
 
 /// A timeout in seconds: finite, above 0 and at most [`MAX_TIMEOUT_S`].
 fn timeout_s() -> super::rules::Rule<f64> {
