@@ -52,6 +52,14 @@ impl Weights {
         })
     }
 
+    /// The observation statistics the actors normalize with while collecting this batch.
+    pub fn collected_with(&self) -> crate::train::batch::CollectedWith<'_> {
+        crate::train::batch::CollectedWith {
+            obs_mean: &self.obs_mean,
+            obs_var: &self.obs_var,
+        }
+    }
+
     /// The stop command, which every actor obeys whatever version it holds.
     pub fn stop(config: &ValidConfig, names: &RunNames) -> WeightsHeader {
         let steps = config.derived().steps_per_actor;

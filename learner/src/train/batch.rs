@@ -4,6 +4,9 @@
 //! Order matters (PPO.md, "Normalization across actors"): the batch was collected with the
 //! statistics of version v, so it is normalized with exactly those; only afterwards are the
 //! statistics updated from its raw observations, and the result travels with version v+1.
+//! Under pipelined collection the learner's statistics are a version ahead of the batch's, so
+//! the caller passes the statistics the batch was collected with: the observations the update
+//! reads must be the ones the recorded log-probabilities were computed from.
 
 use crate::ppo::math::{gae, rewards_to_go_advantages};
 use candle_core::{Device, Result, Tensor};
@@ -61,13 +64,22 @@ pub struct TrainingBatch {
     pub rows: usize,
 }
 
-/// Build the batch from the N rollouts (in actor order), then update the normalizers. An
-/// actor's E lanes are E separate streams of T/E steps (each with its own episodes, bootstrap
-/// and reward-scaling state), in lane order: the batch reads as N·E one-environment actors.
+/// The observation statistics a batch was collected with: its policy's input normalization.
+#[derive(Debug, Clone, Copy)]
+pub struct CollectedWith<'a> {
+    pub obs_mean: &'a [f32],
+    pub obs_var: &'a [f32],
+}
+
+/// Build the batch from the N rollouts (in actor order), normalizing observations with the
+/// statistics they were `collected_with`, then update the normalizers. An actor's E lanes are E
+/// separate streams of T/E steps (each with its own episodes, bootstrap and reward-scaling
+/// state), in lane order: the batch reads as N·E one-environment actors.
 pub fn assemble(
     rollouts: &[(RolloutLayout, Vec<f32>)],
     model: &ActorCritic,
     norms: &mut Normalizers,
+    collected_with: CollectedWith<'_>,
     gamma: f32,
     estimator: AdvantageEstimator,
 ) -> Result<TrainingBatch> {
@@ -88,11 +100,14 @@ pub fn assemble(
         candle_core::bail!("no rollouts to assemble")
     };
     let (d, t_len) = (layout.obs_dim, layout.lane_steps());
-    let (mean, var) = norms.obs_mean_var();
+    let CollectedWith {
+        obs_mean: mean,
+        obs_var: var,
+    } = collected_with;
     let normalize = |raw: &[f32]| -> Vec<f32> {
         let mut out = vec![0.0; raw.len()];
         if norms.normalize_obs {
-            normalize_obs(raw, &mean, &var, norms.eps, norms.obs_clip, &mut out);
+            normalize_obs(raw, mean, var, norms.eps, norms.obs_clip, &mut out);
         } else {
             out.copy_from_slice(raw);
         }
@@ -186,4 +201,91 @@ pub fn assemble(
         norms.obs.update(v.obs);
     }
     Ok(batch)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::{Config, Overrides};
+    use crate::train::state::TrainState;
+    use protocol::ParamLayout;
+
+    /// Invariant: the batch's observations, and the bootstrap states its values come from, are
+    /// normalized with the statistics the batch was collected with, not the learner's newer ones
+    /// (under pipelined collection the two differ by a batch); the learner's statistics then
+    /// take in the batch's raw observations.
+    #[test]
+    fn observations_are_normalized_with_the_statistics_they_were_collected_with() {
+        let config = Config::resolve(None, None, &Overrides::default()).unwrap();
+        let env = config.run().env;
+        let (d, steps) = (env.obs_dim(), 8);
+        let layout = ParamLayout::new(d, env.act_dim(), &config.ppo().hidden_sizes);
+        let mut state = TrainState::fresh(&config, &layout).unwrap();
+        // The learner has already seen another batch: its statistics are not the collector's.
+        state
+            .norms
+            .obs
+            .update(&(0..4 * d).map(|i| (i % 7) as f32 - 3.0).collect::<Vec<_>>());
+        let learner_mean_var = state.norms.obs_mean_var();
+        let count_before = state.norms.obs.count;
+
+        let rollout = RolloutLayout::new(env, steps);
+        let mut payload = vec![0.0; rollout.len()];
+        let view = rollout.view_mut(&mut payload).unwrap();
+        for (i, x) in view.obs.iter_mut().enumerate() {
+            *x = (i % 5) as f32 * 0.4 - 0.8;
+        }
+        for (i, x) in view.final_obs[(steps - 1) * d..].iter_mut().enumerate() {
+            *x = i as f32 * 0.3 - 1.0;
+        }
+        let raw_obs = rollout.view(&payload).unwrap().obs.to_vec();
+        let raw_final = rollout.view(&payload).unwrap().final_obs[(steps - 1) * d..].to_vec();
+        let (obs_mean, obs_var) = (vec![0.5; d], vec![4.0; d]);
+        let collected_with = CollectedWith {
+            obs_mean: &obs_mean,
+            obs_var: &obs_var,
+        };
+        let model = state.learner.model(config.ppo().tanh_mean).unwrap();
+        let gamma = config.ppo().gamma as f32;
+        // One rollout per actor of the default config.
+        let actors = config.system().actors;
+        let batch = assemble(
+            &vec![(rollout, payload); actors],
+            &model,
+            &mut state.norms,
+            collected_with,
+            gamma,
+            AdvantageEstimator::Gae { lambda: 0.95 },
+        )
+        .unwrap();
+
+        let normalized = |raw: &[f32], (mean, var): (&[f32], &[f32])| {
+            let mut out = vec![0.0; raw.len()];
+            normalize_obs(
+                raw,
+                mean,
+                var,
+                state.norms.eps,
+                state.norms.obs_clip,
+                &mut out,
+            );
+            out
+        };
+        let rows = steps * d;
+        assert_eq!(batch.obs[..rows], normalized(&raw_obs, (&obs_mean, &obs_var)));
+        assert_ne!(
+            batch.obs[..rows],
+            normalized(&raw_obs, (&learner_mean_var.0, &learner_mean_var.1))
+        );
+        // Zero rewards and values: the last row's return is γ·V(final state) alone.
+        let final_input = Tensor::from_vec(
+            normalized(&raw_final, (&obs_mean, &obs_var)),
+            (1, d),
+            &Device::Cpu,
+        )
+        .unwrap();
+        let final_value = model.value(&final_input).unwrap().to_vec1::<f32>().unwrap()[0];
+        assert_eq!(batch.returns[steps - 1], gamma * final_value);
+        assert_eq!(state.norms.obs.count, count_before + (actors * steps) as f64);
+    }
 }

@@ -345,7 +345,7 @@ impl Run {
                 fleet.broadcast(&next)?;
                 in_flight = Some(next);
             }
-            let mut metrics = self.train_on(&mut state, rollouts)?;
+            let mut metrics = self.train_on(&mut state, &work, rollouts)?;
             metrics.policy_lag = (state.policy_version - 1 - work.header.policy_version) as f64;
             metrics.collect_s = collect_s;
             metrics.wall_s = self.command_started.elapsed().as_secs_f64();
@@ -466,11 +466,13 @@ impl Run {
         )
     }
 
-    /// K epochs of PPO on the N batches of iteration `state.iteration`; advances the version and the
-    /// step count. The metrics' wall times of collection are the caller's to fill in.
+    /// K epochs of PPO on the N batches of iteration `state.iteration`, collected as `work`
+    /// asked; advances the version and the step count. The metrics' wall times of collection
+    /// are the caller's to fill in.
     fn train_on(
         &self,
         state: &mut TrainState,
+        work: &Weights,
         rollouts: Vec<Received>,
     ) -> Result<IterationMetrics, LearnerError> {
         let ppo = self.config.ppo();
@@ -501,6 +503,7 @@ impl Run {
             &payloads,
             &model,
             &mut state.norms,
+            work.collected_with(),
             ppo.gamma as f32,
             self.estimator,
         )?;
