@@ -272,7 +272,10 @@ mod tests {
             out
         };
         let rows = steps * d;
-        assert_eq!(batch.obs[..rows], normalized(&raw_obs, (&obs_mean, &obs_var)));
+        assert_eq!(
+            batch.obs[..rows],
+            normalized(&raw_obs, (&obs_mean, &obs_var))
+        );
         assert_ne!(
             batch.obs[..rows],
             normalized(&raw_obs, (&learner_mean_var.0, &learner_mean_var.1))
@@ -286,6 +289,9 @@ mod tests {
         .unwrap();
         let final_value = model.value(&final_input).unwrap().to_vec1::<f32>().unwrap()[0];
         assert_eq!(batch.returns[steps - 1], gamma * final_value);
-        assert_eq!(state.norms.obs.count, count_before + (actors * steps) as f64);
+        assert_eq!(
+            state.norms.obs.count,
+            count_before + (actors * steps) as f64
+        );
     }
 }
