@@ -35,6 +35,19 @@ pub enum EvalError {
     /// The checkpoint is missing, truncated, or of another layout than the config's.
     #[error(transparent)]
     Checkpoint(#[from] CheckpointError),
+    /// The checkpoint is sound but of another network than the run's config.toml describes:
+    /// the two files are of different runs.
+    #[error(
+        "checkpoint {path} holds a network for {holds}, but {config} describes one for \
+         {expected}: the two files are of different runs (or config.toml was edited); evaluate \
+         the run directory the checkpoint was trained in"
+    )]
+    OtherRunsCheckpoint {
+        path: PathBuf,
+        holds: String,
+        config: PathBuf,
+        expected: String,
+    },
     /// The checkpoint's parameters loaded but the policy could not run on them.
     #[error("checkpoint {path}: the policy cannot run: {source}")]
     Model {
@@ -141,7 +154,21 @@ pub fn run(args: &EvalArgs) -> Result<EvalReport, EvalError> {
     let ppo = config.ppo();
     let layout = ParamLayout::new(env_id.obs_dim(), env_id.act_dim(), &ppo.hidden_sizes);
     let checkpoint_path = run_dir.join(args.checkpoint.file_name());
-    let (tensors, stats) = checkpoint::load(&checkpoint_path, &layout)?;
+    let (tensors, stats) =
+        checkpoint::load(&checkpoint_path, &layout).map_err(|error| match error {
+            // The resume's advice (pass the run's own flags) does not apply: eval takes none.
+            CheckpointError::Mismatch {
+                path,
+                holds,
+                expected,
+            } => EvalError::OtherRunsCheckpoint {
+                path,
+                holds: checkpoint::describe(&holds),
+                config: run_dir.join(CONFIG_FILE_NAME),
+                expected: checkpoint::describe(&expected),
+            },
+            other => EvalError::Checkpoint(other),
+        })?;
     let model_error = |source| EvalError::Model {
         path: checkpoint_path.clone(),
         source,
@@ -250,20 +277,36 @@ mod tests {
         assert!(error.to_string().contains(CONFIG_FILE_NAME), "{error}");
     }
 
-    /// A missing, truncated or other-layout checkpoint is a one-line error naming the file.
+    /// A missing, truncated or other-layout checkpoint is a one-line error naming the file;
+    /// the other layout's names the config it disagrees with and gives no resume advice.
     #[test]
     fn bad_checkpoints_are_named() {
         let dir = run_dir(&[8]);
         let path = dir.path().join(crate::train::CHECKPOINT_FILE);
         let other_layout = run(&args(dir.path().to_owned())).unwrap_err();
+        assert!(
+            matches!(other_layout, EvalError::OtherRunsCheckpoint { .. }),
+            "{other_layout:?}"
+        );
+        let message = other_layout.to_string();
+        assert!(
+            message.contains("hidden sizes [8]")
+                && message.contains("hidden sizes [64, 64]")
+                && message.contains(CONFIG_FILE_NAME)
+                && !message.contains("resume"),
+            "{message}"
+        );
         let bytes = std::fs::read(&path).unwrap();
         std::fs::write(&path, &bytes[..bytes.len() / 2]).unwrap();
         let truncated = run(&args(dir.path().to_owned())).unwrap_err();
         std::fs::remove_file(&path).unwrap();
         let missing = run(&args(dir.path().to_owned())).unwrap_err();
-        for error in [other_layout, truncated, missing] {
-            let message = error.to_string();
+        let mut messages = vec![message];
+        for error in [truncated, missing] {
             assert!(matches!(error, EvalError::Checkpoint(_)), "{error:?}");
+            messages.push(error.to_string());
+        }
+        for message in messages {
             assert!(message.contains(&path.display().to_string()), "{message}");
             assert!(!message.contains('\n'), "{message}");
         }

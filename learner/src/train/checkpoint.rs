@@ -58,7 +58,8 @@ pub enum CheckpointError {
     },
 }
 
-fn describe(layout: &ParamLayout) -> String {
+/// A network's dimensions as the mismatch errors name them.
+pub(crate) fn describe(layout: &ParamLayout) -> String {
     let count = |n: usize, what: &str| format!("{n} {what}{}", if n == 1 { "" } else { "s" });
     format!(
         "{}, {} and hidden sizes {:?}",
