@@ -8,7 +8,8 @@ use std::collections::BTreeMap;
 use std::fmt;
 
 /// Env steps per second of Stable-Baselines3's PPO with the study's hyperparameters and PyBullet
-/// on this machine (`shared/reference/PYBULLET.md`). Not measured by this bench.
+/// on the 2-core machine of `shared/reference/PYBULLET.md` (an Intel Xeon). Not measured by this
+/// bench: quoted.
 pub fn sb3_train_steps_per_s(env: EnvId) -> f64 {
     match env {
         EnvId::PendulumSwingup => 1_100.0,
@@ -16,8 +17,9 @@ pub fn sb3_train_steps_per_s(env: EnvId) -> f64 {
     }
 }
 
-/// Env steps per second on one core of this machine, quoted from `shared/specs/ENVS.md`:
-/// (JSON name, label, figure). Not measured by this bench.
+/// Env steps per second on one core of the machine of `shared/specs/ENVS.md` (an Intel Xeon):
+/// (JSON name, label, figure). Not measured by this bench: quoted
+/// (`tools/pybullet-check/speed.py` measures PyBullet's on the bench's machine).
 fn env_references(env: EnvId) -> &'static [(&'static str, &'static str, f64)] {
     match env {
         EnvId::PendulumSwingup => &[("pybullet", "PyBullet", 33_000.0)],
@@ -33,6 +35,8 @@ fn env_references(env: EnvId) -> &'static [(&'static str, &'static str, f64)] {
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct BenchReport {
     pub quick: bool,
+    /// Where it ran: "2 cores, <CPU model>". Timings hold for that machine only.
+    pub machine: String,
     pub wall_s: f64,
     /// T of the actor-loop and transport stages.
     pub steps_per_actor: usize,
@@ -251,7 +255,10 @@ impl BenchReport {
                     )
                 })
                 .collect();
-            let quoted = format!("reference, measured on this machine: {}", quoted.join(", "));
+            let quoted = format!(
+                "reference, quoted from another machine: {}",
+                quoted.join(", ")
+            );
             row(
                 f,
                 env.name(),
@@ -375,7 +382,7 @@ impl BenchReport {
                 _ => "the default command; ".to_string(),
             };
             let sb3 = format!(
-                "SB3 {} steps/s here ({:.1}x)",
+                "SB3 {} steps/s quoted ({:.1}x)",
                 si(r.reference_sb3_steps_per_s),
                 r.speedup_vs_sb3
             );
@@ -401,6 +408,7 @@ impl BenchReport {
 impl fmt::Display for BenchReport {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         let t = self.steps_per_actor;
+        writeln!(f, "Machine: {}", self.machine)?;
         if self.quick {
             writeln!(f, "quick bench: every stage shortened, numbers are rough")?;
         }

@@ -236,6 +236,7 @@ fn report(
         .collect();
     BenchReport {
         quick,
+        machine: crate::tools::study::provenance::this_machine(),
         wall_s,
         steps_per_actor,
         simulator,
@@ -853,6 +854,12 @@ mod tests {
         ] {
             assert!(table.contains(line), "no {line} in\n{table}");
         }
-        assert!(table.contains("SB3 720 steps/s here (2.0x)"), "{table}");
+        assert!(table.contains("SB3 720 steps/s quoted (2.0x)"), "{table}");
+        assert!(
+            table.starts_with(&format!("Machine: {}\n", report.machine))
+                && report.machine.contains(" cores, "),
+            "{table}"
+        );
+        assert_eq!(json["machine"], report.machine.as_str());
     }
 }

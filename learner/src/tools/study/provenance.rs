@@ -39,7 +39,7 @@ impl Session {
 
     /// "2 cores, AMD Ryzen 5 …", as the chapter names a machine.
     pub fn machine(&self) -> String {
-        format!("{} cores, {}", self.cores, self.cpu)
+        describe_machine(self.cores, &self.cpu)
     }
 
     /// Appends this session to `dir`'s sessions file.
@@ -88,6 +88,19 @@ fn commit() -> String {
         }
         _ => "unknown".into(),
     }
+}
+
+/// "2 cores, AMD Ryzen 5 …": the cores given and the CPU's model name.
+fn describe_machine(cores: usize, cpu: &str) -> String {
+    format!("{cores} cores, {cpu}")
+}
+
+/// This machine, as [`Session::machine`] names it (for reports that are not a study's).
+pub fn this_machine() -> String {
+    describe_machine(
+        std::thread::available_parallelism().map_or(0, usize::from),
+        &cpu_model(),
+    )
 }
 
 fn cpu_model() -> String {
