@@ -32,7 +32,7 @@ impl Session {
         Self {
             started,
             commit: commit(),
-            cores: std::thread::available_parallelism().map_or(0, usize::from),
+            cores: cores(),
             cpu: cpu_model(),
         }
     }
@@ -97,10 +97,12 @@ fn describe_machine(cores: usize, cpu: &str) -> String {
 
 /// This machine, as [`Session::machine`] names it (for reports that are not a study's).
 pub fn this_machine() -> String {
-    describe_machine(
-        std::thread::available_parallelism().map_or(0, usize::from),
-        &cpu_model(),
-    )
+    describe_machine(cores(), &cpu_model())
+}
+
+/// Cores this process can use.
+fn cores() -> usize {
+    std::thread::available_parallelism().map_or(0, usize::from)
 }
 
 fn cpu_model() -> String {
