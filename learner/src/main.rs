@@ -3,7 +3,7 @@
 
 use clap::Parser;
 use learner::cli::{Cli, Command};
-use learner::config::{LogFormat, Progress};
+use learner::config::{LogFormat, Progress, UpdateBackend};
 use learner::train::{actor_binary, train, RunContext};
 use std::io::{IsTerminal, Write};
 use std::process::ExitCode;
@@ -84,11 +84,15 @@ fn train_command(cli: &Cli) -> ExitCode {
     protocol::logging::init(json);
     // Automatic (0) keeps a RAYON_NUM_THREADS the caller set, else one thread: for these layer
     // widths a pool costs more than it saves (`learner bench` measures both). Set before any
-    // candle call.
-    match config.system().learner_threads {
+    // candle call. Under the fused backend `learner_threads` is the fused update's, and
+    // candle's few remaining ops stay on one thread.
+    let system = config.system();
+    match system.learner_threads {
         0 if std::env::var_os("RAYON_NUM_THREADS").is_some() => {}
-        0 => std::env::set_var("RAYON_NUM_THREADS", "1"),
-        n => std::env::set_var("RAYON_NUM_THREADS", n.to_string()),
+        n if n > 0 && system.update_backend == UpdateBackend::Candle => {
+            std::env::set_var("RAYON_NUM_THREADS", n.to_string());
+        }
+        _ => std::env::set_var("RAYON_NUM_THREADS", "1"),
     }
     let progress = match config.system().progress {
         Progress::Always => true,

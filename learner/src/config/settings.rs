@@ -490,11 +490,14 @@ settings! {
             flag: "Restarts of failed actors before the run gives up.",
             names: "—", "—", "—", "restarts of failed actors before the run gives up",
         }
-        /// Threads of the learner's tensor work; 0 = automatic (`RAYON_NUM_THREADS` if set, else one:
-        /// these networks are too small for a pool).
+        /// Threads of the learner's update. The fused backend's: 1, or 2 with the value network's
+        /// half of each minibatch step beside the policy's (the same result bit for bit);
+        /// 0 = automatic, 2 while the actors wait for the update (no policy lag, two cores or more),
+        /// else 1. The candle backend's pool; 0 = automatic, `RAYON_NUM_THREADS` if set, else one
+        /// (these networks are too small for a pool).
         learner_threads: usize, value {
-            flag: "Threads of the learner's tensor work; 0 = automatic (RAYON_NUM_THREADS if set, else 1).",
-            names: "—", "—", "—", "threads of the learner's tensor work; 0 = automatic (RAYON_NUM_THREADS if set, else 1: the networks are too small for a pool)",
+            flag: "Threads of the learner's update; 0 = automatic (fused: 2 unless --policy-lag; candle: RAYON_NUM_THREADS if set, else 1).",
+            names: "—", "—", "—", "threads of the learner's update; 0 = automatic (fused: the two networks side by side unless under policy lag; candle: RAYON_NUM_THREADS if set, else 1)",
         }
         /// Also write every metric of each iteration as TensorBoard scalars to
         /// `RUN_DIR/tensorboard/` (at step = global_step).

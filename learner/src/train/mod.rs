@@ -21,7 +21,7 @@ pub mod metrics;
 pub mod state;
 pub mod tensorboard;
 
-use crate::config::{UpdateBackend, ValidConfig};
+use crate::config::{SystemConfig, UpdateBackend, ValidConfig};
 use crate::error::LearnerError;
 use crate::fleet::broadcast::Weights;
 use crate::fleet::ports::LearnerPorts;
@@ -167,9 +167,17 @@ pub fn train(
             usable_snapshots(env, &state.actor_snapshots),
         );
     }
+    let update_threads = fused_update_threads(config.system(), available_cores());
+    if config.system().update_backend == UpdateBackend::Fused {
+        info!(
+            update_threads,
+            "the fused update's threads (learner_threads; automatic: 2 while the actors wait for it, 1 under policy lag)"
+        );
+    }
     let run = Run {
         config_toml: config.to_toml_string()?,
         settings: UpdateSettings::from_config(&config),
+        update_threads,
         estimator: AdvantageEstimator::from_config(&config),
         layout,
         config,
@@ -246,6 +254,22 @@ fn fleet_run(config: &ValidConfig, names: RunNames) -> FleetRun {
     }
 }
 
+/// Threads of the fused update: `learner_threads` if set, else two (the value network's half of
+/// each minibatch step beside the policy's, the same result bit for bit) when the actors wait
+/// for the update (no policy lag) and the machine has a second core, else one: under lag the
+/// actors collect during the update and need the cores.
+pub fn fused_update_threads(system: &SystemConfig, cores: usize) -> usize {
+    match system.learner_threads {
+        0 if system.policy_lag == 0 && cores >= 2 => 2,
+        0 => 1,
+        n => n.min(2),
+    }
+}
+
+fn available_cores() -> usize {
+    std::thread::available_parallelism().map_or(1, usize::from)
+}
+
 /// What stays fixed while the loop runs.
 struct Run {
     config: ValidConfig,
@@ -256,6 +280,8 @@ struct Run {
     /// What the bridge to remote actors counted, when the run listens for them.
     remote: Option<std::sync::Arc<remote::BridgeStats>>,
     settings: UpdateSettings,
+    /// Threads of the fused update ([`fused_update_threads`]).
+    update_threads: usize,
     estimator: AdvantageEstimator,
     layout: ParamLayout,
     ctx: RunContext,
@@ -509,9 +535,13 @@ impl Run {
         )?;
         let learner = &mut state.learner;
         let stats = match self.config.system().update_backend {
-            UpdateBackend::Fused => {
-                learner.update_fused(&batch, &self.settings, lr, &mut state.rng)?
-            }
+            UpdateBackend::Fused => learner.update_fused_on(
+                &batch,
+                &self.settings,
+                lr,
+                &mut state.rng,
+                self.update_threads,
+            )?,
             UpdateBackend::Candle => learner.update(&batch, &self.settings, lr, &mut state.rng)?,
         };
         // A few of the batch's observations suffice: one overflowing row is a diverged network.
@@ -1079,5 +1109,28 @@ mod prepare_run_dir_tests {
             .filter(|name| name.starts_with("metrics.jsonl.stale-"))
             .collect();
         assert_eq!(stale.len(), 3, "{stale:?}");
+    }
+}
+
+#[cfg(test)]
+mod update_threads_tests {
+    use super::fused_update_threads;
+    use crate::config::SystemConfig;
+
+    /// Automatic: two threads only while the actors wait for the update and a second core
+    /// exists; a chosen count is kept, at most the two networks.
+    #[test]
+    fn the_fused_update_takes_the_second_core_only_while_the_actors_wait() {
+        let system = |learner_threads, policy_lag| SystemConfig {
+            learner_threads,
+            policy_lag,
+            ..SystemConfig::default()
+        };
+        assert_eq!(fused_update_threads(&system(0, 0), 2), 2);
+        assert_eq!(fused_update_threads(&system(0, 0), 1), 1);
+        assert_eq!(fused_update_threads(&system(0, 1), 2), 1);
+        assert_eq!(fused_update_threads(&system(1, 0), 2), 1);
+        assert_eq!(fused_update_threads(&system(2, 1), 1), 2);
+        assert_eq!(fused_update_threads(&system(8, 0), 16), 2);
     }
 }

@@ -1,5 +1,9 @@
 //! Global gradient-norm clipping and Adam over the flat parameter buffer, with the arithmetic of
 //! [`crate::ppo::optim`] element by element (the same f32 operations in the same order).
+//!
+//! Both are split so that disjoint parts of the buffer can be stepped on different threads with
+//! the same result: the norm over the whole buffer ([`grad_norm`]), the factor it gives
+//! ([`clip_scale`]), and one step's coefficients ([`AdamStep`]) applied to any slice.
 
 use crate::ppo::optim::AdamConfig;
 use std::ops::Range;
@@ -8,19 +12,33 @@ use std::ops::Range;
 /// above `max_norm`, those gradients are scaled by `max_norm / (norm + 1e-6)`. Returns the norm
 /// before clipping; a non-finite one leaves the gradients as they are.
 pub fn clip_grad_norm(grad: &mut [f32], trained: &[Range<usize>], max_norm: f64) -> f64 {
+    let total_norm = grad_norm(grad, trained);
+    if let Some(scale) = clip_scale(total_norm, max_norm) {
+        for range in trained {
+            scale_gradients(&mut grad[range.clone()], scale);
+        }
+    }
+    total_norm
+}
+
+/// The L2 norm of `grad` over `trained`, summed in f64.
+pub fn grad_norm(grad: &[f32], trained: &[Range<usize>]) -> f64 {
     let squared_sum: f64 = trained
         .iter()
         .map(|range| squared_norm(&grad[range.clone()]))
         .sum();
-    let total_norm = squared_sum.sqrt();
+    squared_sum.sqrt()
+}
+
+/// The factor that clips gradients of norm `total_norm` to `max_norm`, if they need clipping.
+pub fn clip_scale(total_norm: f64, max_norm: f64) -> Option<f32> {
     let scale = max_norm / (total_norm + 1e-6);
-    if total_norm.is_finite() && scale < 1.0 {
-        let scale = scale as f32;
-        for range in trained {
-            grad[range.clone()].iter_mut().for_each(|g| *g *= scale);
-        }
-    }
-    total_norm
+    (total_norm.is_finite() && scale < 1.0).then_some(scale as f32)
+}
+
+/// Multiplies every gradient by the clipping factor `scale`.
+pub fn scale_gradients(grad: &mut [f32], scale: f32) {
+    grad.iter_mut().for_each(|g| *g *= scale);
 }
 
 /// Σ g² in f64, in eight independent lanes so the loop vectorizes (a single running sum is
@@ -54,25 +72,59 @@ impl FlatAdam {
     /// One step with learning rate `lr` over the `trained` ranges; the others (a fixed
     /// log-std) keep their parameters and moments, while the step count is shared.
     pub fn step(&mut self, params: &mut [f32], grad: &[f32], trained: &[Range<usize>], lr: f64) {
-        self.step += 1;
-        let AdamConfig { beta1, beta2, eps } = self.config;
-        let t = i32::try_from(self.step).unwrap_or(i32::MAX);
-        let step_size = (lr / (1.0 - beta1.powi(t))) as f32;
-        let inverse_correction = (1.0 / (1.0 - beta2.powi(t)).sqrt()) as f32;
-        let (beta1_f, rest1) = (beta1 as f32, (1.0 - beta1) as f32);
-        let (beta2_f, rest2) = (beta2 as f32, (1.0 - beta2) as f32);
-        let eps = eps as f32;
+        let step = self.next_step(lr);
         for range in trained {
-            let m = &mut self.first_moments[range.clone()];
-            let v = &mut self.second_moments[range.clone()];
-            let p = &mut params[range.clone()];
-            let g = &grad[range.clone()];
-            for (((p, m), v), &g) in p.iter_mut().zip(m).zip(v).zip(g) {
-                *m = *m * beta1_f + g * rest1;
-                *v = *v * beta2_f + g * g * rest2;
-                let denominator = v.sqrt() * inverse_correction + eps;
-                *p -= *m / denominator * step_size;
-            }
+            step.apply(
+                &mut params[range.clone()],
+                &mut self.first_moments[range.clone()],
+                &mut self.second_moments[range.clone()],
+                &grad[range.clone()],
+            );
+        }
+    }
+
+    /// Counts a step and returns its coefficients, for the caller to apply to each part.
+    pub fn next_step(&mut self, lr: f64) -> AdamStep {
+        self.step += 1;
+        AdamStep::new(self.config, self.step, lr)
+    }
+}
+
+/// The coefficients of Adam's step number `t`, in f32 as the reference computes them.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct AdamStep {
+    step_size: f32,
+    inverse_correction: f32,
+    beta1: f32,
+    rest1: f32,
+    beta2: f32,
+    rest2: f32,
+    eps: f32,
+}
+
+impl AdamStep {
+    pub fn new(config: AdamConfig, t: u64, lr: f64) -> Self {
+        let AdamConfig { beta1, beta2, eps } = config;
+        let t = i32::try_from(t).unwrap_or(i32::MAX);
+        Self {
+            step_size: (lr / (1.0 - beta1.powi(t))) as f32,
+            inverse_correction: (1.0 / (1.0 - beta2.powi(t)).sqrt()) as f32,
+            beta1: beta1 as f32,
+            rest1: (1.0 - beta1) as f32,
+            beta2: beta2 as f32,
+            rest2: (1.0 - beta2) as f32,
+            eps: eps as f32,
+        }
+    }
+
+    /// The step on parameters `params` with moments `m`, `v` and gradients `grad`, all of one
+    /// length and at the same positions of the flat buffer.
+    pub fn apply(&self, params: &mut [f32], m: &mut [f32], v: &mut [f32], grad: &[f32]) {
+        for (((p, m), v), &g) in params.iter_mut().zip(m).zip(v).zip(grad) {
+            *m = *m * self.beta1 + g * self.rest1;
+            *v = *v * self.beta2 + g * g * self.rest2;
+            let denominator = v.sqrt() * self.inverse_correction + self.eps;
+            *p -= *m / denominator * self.step_size;
         }
     }
 }

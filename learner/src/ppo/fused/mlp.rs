@@ -33,6 +33,11 @@ impl Mlp {
         Self::new(layout, 1, layout.policy_len(), false)
     }
 
+    /// The value network of `layout` over a buffer of its parameters alone.
+    pub fn value_alone(layout: &ParamLayout) -> Self {
+        Self::new(layout, 1, 0, false)
+    }
+
     fn new(layout: &ParamLayout, out_dim: usize, start: usize, tanh_output: bool) -> Self {
         let mut sizes = vec![layout.obs_dim];
         sizes.extend(&layout.hidden);

@@ -23,29 +23,46 @@ mod tests;
 pub mod trpo;
 #[cfg(test)]
 mod trpo_tests;
+pub mod value_side;
 
 use crate::ppo::loss;
 use crate::ppo::math::normalize_advantages;
-use crate::ppo::optim::AdamState;
+use crate::ppo::optim::{AdamConfig, AdamState};
 use crate::ppo::update::{
     stop_early, AdvantageNorm, Learner, Objective, UpdateSettings, UpdateStats,
 };
 use crate::train::batch::TrainingBatch;
 use candle_core::{Device, Result, Tensor};
-use flat_adam::{clip_grad_norm, FlatAdam};
+use flat_adam::{clip_scale, grad_norm, scale_gradients, AdamStep, FlatAdam};
 use mlp::{Mlp, MlpBuffers};
-use objective::{minibatch_loss, Minibatch, OutputGrads, Scratch};
+use objective::{policy_terms, Minibatch, MinibatchLoss, Scratch};
+use protocol::ParamLayout;
 use rng::Rng;
 use std::ops::Range;
+use value_side::{Link, ValueSide, ValueStep, ValueWork};
 
 impl Learner {
-    /// [`Learner::update`] on the fused path: K epochs on `batch` at learning rate `lr`.
+    /// [`Learner::update`] on the fused path: K epochs on `batch` at learning rate `lr`, on
+    /// this thread.
     pub fn update_fused(
         &mut self,
         batch: &TrainingBatch,
         settings: &UpdateSettings,
         lr: f64,
         rng: &mut Rng,
+    ) -> Result<UpdateStats> {
+        self.update_fused_on(batch, settings, lr, rng, 1)
+    }
+
+    /// [`Learner::update_fused`] with the value network's half of each minibatch step on a
+    /// second thread when `threads` ≥ 2: the same result, bit for bit.
+    pub fn update_fused_on(
+        &mut self,
+        batch: &TrainingBatch,
+        settings: &UpdateSettings,
+        lr: f64,
+        rng: &mut Rng,
+        threads: usize,
     ) -> Result<UpdateStats> {
         let mut params = self.flat_params()?;
         let mut adam = self.flat_adam()?;
@@ -57,6 +74,7 @@ impl Learner {
             batch,
             lr,
             rng,
+            threads,
         );
         self.store_flat(&params, &adam)?;
         self.kl_beta = kl_beta;
@@ -109,10 +127,19 @@ impl Learner {
     }
 }
 
+/// The policy's part of the optimizer's state, and the step count both networks share.
+struct PolicyAdam<'a> {
+    config: AdamConfig,
+    first_moments: &'a mut [f32],
+    second_moments: &'a mut [f32],
+    step: &'a mut u64,
+}
+
 /// What an update needs besides the state it changes: the networks, the trained ranges and
 /// every buffer, allocated once.
 struct FusedUpdate<'s> {
     settings: &'s UpdateSettings,
+    layout: ParamLayout,
     policy: Mlp,
     value: Mlp,
     obs_dim: usize,
@@ -153,6 +180,7 @@ impl<'s> FusedUpdate<'s> {
         let mb = settings.minibatch_size.min(rows).max(1);
         Self {
             settings,
+            layout: layout.clone(),
             policy_buffers: policy.buffers(mb),
             value_buffers: value.buffers(mb),
             policy,
@@ -175,7 +203,9 @@ impl<'s> FusedUpdate<'s> {
         }
     }
 
-    /// The update's loop, in the order of [`Learner::update`].
+    /// The update's loop, in the order of [`Learner::update`], the value network's half of
+    /// each minibatch step on a second thread if `threads` ≥ 2.
+    #[allow(clippy::too_many_arguments)]
     fn run(
         mut self,
         params: &mut [f32],
@@ -184,6 +214,7 @@ impl<'s> FusedUpdate<'s> {
         batch: &TrainingBatch,
         lr: f64,
         rng: &mut Rng,
+        threads: usize,
     ) -> UpdateStats {
         let settings = self.settings;
         if let Objective::Trpo(trpo) = &settings.objective {
@@ -194,8 +225,78 @@ impl<'s> FusedUpdate<'s> {
                 ..self.run_trpo(trpo, params, adam, batch, lr, rng)
             };
         }
+        let policy_len = self.log_std.end;
+        let (policy_params, value_params) = params.split_at_mut(policy_len);
+        let (policy_first, value_first) = adam.first_moments.split_at_mut(policy_len);
+        let (policy_second, value_second) = adam.second_moments.split_at_mut(policy_len);
+        let value = ValueWork::new(
+            &self.layout,
+            settings,
+            batch,
+            self.obs.len() / self.obs_dim.max(1),
+            value_params,
+            value_first,
+            value_second,
+        );
+        let policy_adam = PolicyAdam {
+            config: adam.config,
+            first_moments: policy_first,
+            second_moments: policy_second,
+            step: &mut adam.step,
+        };
+        if threads < 2 {
+            return self.epochs(
+                policy_params,
+                policy_adam,
+                kl_beta,
+                batch,
+                lr,
+                rng,
+                &mut ValueSide::Here(Box::new(value)),
+            );
+        }
+        let link = Link::default();
+        std::thread::scope(|scope| {
+            scope.spawn(|| link.serve(value));
+            let _going = link.policy_side();
+            let stats = self.epochs(
+                policy_params,
+                policy_adam,
+                kl_beta,
+                batch,
+                lr,
+                rng,
+                &mut ValueSide::Beside(&link),
+            );
+            link.finish();
+            stats
+        })
+    }
+
+    /// The K epochs of minibatch steps: the policy's half here on `params` (the policy's part
+    /// of the flat buffer), the value network's by `value`.
+    #[allow(clippy::too_many_arguments)]
+    fn epochs(
+        &mut self,
+        params: &mut [f32],
+        adam: PolicyAdam<'_>,
+        kl_beta: &mut f64,
+        batch: &TrainingBatch,
+        lr: f64,
+        rng: &mut Rng,
+        value: &mut ValueSide<'_, '_>,
+    ) -> UpdateStats {
+        let settings = self.settings;
         let rows = batch.rows;
         let act_dim = self.act_dim;
+        let policy_len = params.len();
+        // The trained ranges within the policy's part (the value network is always trained).
+        let policy_trained: Vec<Range<usize>> = self
+            .trained
+            .iter()
+            .filter(|range| range.start < policy_len)
+            .map(|range| range.start..range.end.min(policy_len))
+            .collect();
 
         // Advantages: normalized once here, or per minibatch below.
         let mut advantages = batch.advantages.clone();
@@ -225,20 +326,22 @@ impl<'s> FusedUpdate<'s> {
             stats.epochs_run += 1;
             let mut last_kl = None;
             rng.shuffle(&mut indices);
-            for chunk in indices.chunks(settings.minibatch_size) {
+            value.begin_epoch(&indices);
+            for (number, chunk) in indices.chunks(settings.minibatch_size).enumerate() {
                 let n = chunk.len();
+                let first = number * settings.minibatch_size;
+                value.start(first..first + n);
                 self.gather(chunk, batch, &advantages, &old_means);
                 if let AdvantageNorm::Minibatch { std, eps } = settings.advantage_norm {
                     normalize_advantages(&mut self.advantages[..n], std, eps);
                 }
 
-                // Forward both networks, the loss, and back through both.
+                // Forward the policy, its loss terms, and back through it.
                 self.policy
                     .forward(params, &self.obs, n, &mut self.policy_buffers);
-                self.value
-                    .forward(params, &self.obs, n, &mut self.value_buffers);
-                let (log_std_grad, _) = self.grad[self.log_std.clone()].split_at_mut(act_dim);
-                let losses = minibatch_loss(
+                let (policy_grad, value_grad) = self.grad.split_at_mut(policy_len);
+                let (log_std_grad, _) = policy_grad[self.log_std.clone()].split_at_mut(act_dim);
+                let policy_losses = policy_terms(
                     settings,
                     beta,
                     &Minibatch {
@@ -248,19 +351,16 @@ impl<'s> FusedUpdate<'s> {
                         actions: &self.actions,
                         old_log_probs: &self.old_log_probs,
                         advantages: &self.advantages,
-                        values: self.value.output(&self.value_buffers, n),
-                        returns: &self.returns,
-                        old_values: &self.old_values,
+                        values: &[],
+                        returns: &[],
+                        old_values: &[],
                         old_means: &self.old_means,
                         // θ_old's σ as the update began, as the reference's `frozen` copy.
                         old_log_std: &old_log_std,
                     },
                     &mut self.scratch,
-                    OutputGrads {
-                        means: &mut self.d_means,
-                        log_std: log_std_grad,
-                        values: &mut self.d_values,
-                    },
+                    &mut self.d_means,
+                    log_std_grad,
                 );
                 self.policy.backward(
                     params,
@@ -268,25 +368,41 @@ impl<'s> FusedUpdate<'s> {
                     n,
                     &mut self.policy_buffers,
                     &self.d_means,
-                    &mut self.grad,
+                    policy_grad,
                 );
-                self.value.backward(
-                    params,
-                    &self.obs,
-                    n,
-                    &mut self.value_buffers,
-                    &self.d_values,
-                    &mut self.grad,
-                );
+                let losses = MinibatchLoss {
+                    value_loss: value.finish(value_grad),
+                    ..policy_losses
+                };
 
-                // Global clipping over the trained parameters, then Adam.
+                // Global clipping over the trained parameters, then Adam, each network on its
+                // own part.
                 let max_norm = settings.max_grad_norm.unwrap_or(f64::INFINITY);
-                let grad_norm = clip_grad_norm(&mut self.grad, &self.trained, max_norm);
+                let grad_norm = grad_norm(&self.grad, &self.trained);
                 if !grad_norm.is_finite() {
+                    value.apply(None);
                     stats.skipped_steps += 1;
                     continue;
                 }
-                adam.step(params, &self.grad, &self.trained, lr);
+                let clip_scale = clip_scale(grad_norm, max_norm);
+                *adam.step += 1;
+                let adam_step = AdamStep::new(adam.config, *adam.step, lr);
+                value.apply(Some(ValueStep {
+                    clip_scale,
+                    adam: adam_step,
+                }));
+                for range in &policy_trained {
+                    let grad = &mut self.grad[range.clone()];
+                    if let Some(scale) = clip_scale {
+                        scale_gradients(grad, scale);
+                    }
+                    adam_step.apply(
+                        &mut params[range.clone()],
+                        &mut adam.first_moments[range.clone()],
+                        &mut adam.second_moments[range.clone()],
+                        grad,
+                    );
+                }
 
                 let kl = f64::from(losses.approx_kl);
                 last_kl = Some(kl);

@@ -94,6 +94,36 @@ pub fn minibatch_loss(
     scratch: &mut Scratch,
     grads: OutputGrads<'_>,
 ) -> MinibatchLoss {
+    let OutputGrads {
+        means,
+        log_std,
+        values,
+    } = grads;
+    let policy = policy_terms(settings, kl_beta, batch, scratch, means, log_std);
+    let rows = batch.rows;
+    MinibatchLoss {
+        value_loss: value_loss(
+            settings,
+            &batch.values[..rows],
+            &batch.returns[..rows],
+            &batch.old_values[..rows],
+            values,
+        ),
+        ..policy
+    }
+}
+
+/// The policy's part of [`minibatch_loss`]: every term but the value loss (reported as 0), and
+/// the gradients with respect to the means and the log-std. It reads none of `batch`'s values,
+/// returns or old values, so the value network can be stepped elsewhere meanwhile.
+pub fn policy_terms(
+    settings: &UpdateSettings,
+    kl_beta: f64,
+    batch: &Minibatch<'_>,
+    scratch: &mut Scratch,
+    grad_means: &mut [f32],
+    grad_log_std: &mut [f32],
+) -> MinibatchLoss {
     let rows = batch.rows;
     let act_dim = batch.log_std.len();
     let inv_rows = 1.0 / rows as f32;
@@ -147,13 +177,13 @@ pub fn minibatch_loss(
     let surrogate = surrogate_sum * inv_rows;
 
     // ∂ log π/∂μ = z/σ, ∂ log π/∂ log σ = z² − 1.
-    grads.log_std.fill(0.0);
+    grad_log_std.fill(0.0);
     for i in 0..rows {
         let g = scratch.grad_log_prob[i];
-        for (j, (&sigma, d_log_std)) in sigma.iter().zip(grads.log_std.iter_mut()).enumerate() {
+        for (j, (&sigma, d_log_std)) in sigma.iter().zip(grad_log_std.iter_mut()).enumerate() {
             let k = i * act_dim + j;
             let z = (batch.actions[k] - batch.means[k]) / sigma;
-            grads.means[k] = g * z / sigma;
+            grad_means[k] = g * z / sigma;
             *d_log_std += g * (z * z - 1.0);
         }
     }
@@ -167,7 +197,7 @@ pub fn minibatch_loss(
             let mut kl_sum = 0.0f32;
             for i in 0..rows {
                 let mut kl = 0.0f32;
-                for j in 0..act_dim {
+                for (j, d_log_std) in grad_log_std.iter_mut().enumerate() {
                     let k = i * act_dim + j;
                     let variance_old = (batch.old_log_std[j] * 2.0).exp();
                     let variance = (batch.log_std[j] * 2.0).exp();
@@ -175,8 +205,8 @@ pub fn minibatch_loss(
                     let spread = variance_old + gap * gap;
                     kl +=
                         spread / (variance * 2.0) + (batch.log_std[j] - batch.old_log_std[j]) - 0.5;
-                    grads.means[k] += coef * (-gap / variance);
-                    grads.log_std[j] += coef * (1.0 - spread / variance);
+                    grad_means[k] += coef * (-gap / variance);
+                    *d_log_std += coef * (1.0 - spread / variance);
                 }
                 kl_sum += kl;
             }
@@ -188,17 +218,9 @@ pub fn minibatch_loss(
     let entropy =
         batch.log_std.iter().sum::<f32>() + (act_dim as f64 * 0.5 * (1.0 + LN_2PI)) as f32;
     let ent_coef = settings.ent_coef as f32;
-    for g in grads.log_std.iter_mut() {
+    for g in grad_log_std.iter_mut() {
         *g -= ent_coef;
     }
-
-    let value_loss = value_loss(
-        settings,
-        &batch.values[..rows],
-        &batch.returns[..rows],
-        &batch.old_values[..rows],
-        grads.values,
-    );
 
     let approx_kl = scratch.log_ratio[..rows]
         .iter()
@@ -211,7 +233,7 @@ pub fn minibatch_loss(
         .count();
     MinibatchLoss {
         policy_loss,
-        value_loss,
+        value_loss: 0.0,
         entropy,
         approx_kl: approx_kl as f32,
         clipfrac: (clipped as f64 / rows as f64) as f32,

@@ -749,3 +749,63 @@ fn bench_update_study_preset() {
         );
     }
 }
+
+/// The value network's half on a second thread changes no bit: two updates in a row, for every
+/// setting the fused path branches on, a last minibatch shorter than M, a target-KL stop and a
+/// skipped non-finite step, end at the same parameters, moments, β and statistics as on one.
+#[test]
+fn two_threads_update_bit_for_bit_as_one() {
+    let mut variants = cases();
+    variants.push((
+        "target-kl stop",
+        UpdateSettings {
+            target_kl: Some(1e-4),
+            ..base_settings()
+        },
+    ));
+    let non_finite = "non-finite advantage";
+    variants.push((
+        non_finite,
+        UpdateSettings {
+            advantage_norm: AdvantageNorm::Off,
+            ..base_settings()
+        },
+    ));
+    for layout in [
+        ParamLayout::new(5, 1, &[16, 16]),
+        ParamLayout::new(28, 8, &[12]),
+    ] {
+        for (name, settings) in &variants {
+            let mut b = batch(&learner(&layout, 21), settings.tanh_mean, 250, 22);
+            if *name == non_finite {
+                b.advantages[17] = f32::INFINITY;
+            }
+            let [one, two] = [1, 2].map(|threads| {
+                let mut l = learner(&layout, 21);
+                let mut rng = Rng::new(23);
+                let stats: Vec<UpdateStats> = (0..2)
+                    .map(|_| {
+                        l.update_fused_on(&b, settings, 3e-3, &mut rng, threads)
+                            .unwrap()
+                    })
+                    .collect();
+                let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<u32>>();
+                let adam = l.flat_adam().unwrap();
+                (
+                    stats,
+                    bits(&l.flat_params().unwrap()),
+                    bits(&adam.first_moments),
+                    bits(&adam.second_moments),
+                    adam.step,
+                    l.kl_beta.to_bits(),
+                    rng.next_u64(),
+                )
+            });
+            assert!(one.0[1].minibatch_steps > 0, "{name}: it trained");
+            if *name == non_finite {
+                assert!(one.0[0].skipped_steps > 0, "{name}: a step was skipped");
+            }
+            assert_eq!(one, two, "{name}, {layout:?}");
+        }
+    }
+}

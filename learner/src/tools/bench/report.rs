@@ -121,6 +121,11 @@ pub struct UpdateTiming {
     pub update_s_fused: f64,
     /// How many times faster the fused update is than the candle reference on one thread.
     pub fused_speedup: f64,
+    /// The fused update with the value network on a second thread (what training uses while
+    /// the actors wait for the update).
+    pub update_s_fused_two_threads: f64,
+    /// How many times faster that is than the candle reference on one thread.
+    pub fused_two_threads_speedup: f64,
     /// The thread count candle uses when `RAYON_NUM_THREADS` is as the caller left it.
     pub default_threads: usize,
     /// The `--learner-threads` to pick for the candle update: the faster of the two.
@@ -201,7 +206,7 @@ impl UpdateTiming {
     pub fn new(
         (samples, epochs, minibatch_size): (usize, usize, usize),
         timed_updates: usize,
-        (update_s_1thread, update_s_fused): (f64, f64),
+        (update_s_1thread, update_s_fused, update_s_fused_two_threads): (f64, f64, f64),
         (update_s_default, default_threads): (f64, usize),
     ) -> Self {
         let fastest_learner_threads = if update_s_1thread <= update_s_default {
@@ -218,6 +223,8 @@ impl UpdateTiming {
             update_s_default,
             update_s_fused,
             fused_speedup: update_s_1thread / update_s_fused,
+            update_s_fused_two_threads,
+            fused_two_threads_speedup: update_s_1thread / update_s_fused_two_threads,
             default_threads,
             fastest_learner_threads,
         }
@@ -345,7 +352,19 @@ impl BenchReport {
                 f,
                 "fused, 1 thread",
                 &format!("{:.3} s", u.update_s_fused),
-                &format!("{:.1}x the baseline (the default backend)", u.fused_speedup),
+                &format!(
+                    "{:.1}x the baseline (the default backend; training under --policy-lag 1)",
+                    u.fused_speedup
+                ),
+            )?;
+            row(
+                f,
+                "fused, 2 threads",
+                &format!("{:.3} s", u.update_s_fused_two_threads),
+                &format!(
+                    "{:.1}x the baseline, the networks side by side (training by default)",
+                    u.fused_two_threads_speedup
+                ),
             )?;
         }
         let Some(first) = self.train.first() else {

@@ -172,16 +172,17 @@ pub fn run(args: &BenchArgs) -> Result<BenchReport, BenchError> {
     for env in EnvId::ALL {
         let config = study_config_for(env)?;
         rayon_threads.set("1");
-        let candle_s = update_seconds(&config, UpdateBackend::Candle, reps)?;
-        let fused_s = update_seconds(&config, UpdateBackend::Fused, reps)?;
+        let candle_s = update_seconds(&config, UpdateBackend::Candle, 1, reps)?;
+        let fused_s = update_seconds(&config, UpdateBackend::Fused, 1, reps)?;
+        let fused_two_s = update_seconds(&config, UpdateBackend::Fused, 2, reps)?;
         rayon_threads.restore();
         let default_threads = candle_core::utils::get_num_threads();
-        let default_s = update_seconds(&config, UpdateBackend::Candle, reps)?;
+        let default_s = update_seconds(&config, UpdateBackend::Candle, 1, reps)?;
         let d = config.derived();
         let timing = UpdateTiming::new(
             (d.batch_size, config.ppo().epochs, d.minibatch_size),
             reps,
-            (candle_s, fused_s),
+            (candle_s, fused_s, fused_two_s),
             (default_s, default_threads),
         );
         learner.insert(env, timing);
@@ -588,10 +589,12 @@ fn synthetic_batch(
 }
 
 /// Median seconds of `updates` PPO updates with `backend` on one synthetic batch of N·T rows of
-/// `config`'s environment; candle's thread count is whatever `RAYON_NUM_THREADS` says now.
+/// `config`'s environment; candle's thread count is whatever `RAYON_NUM_THREADS` says now, the
+/// fused update's is `fused_threads`.
 fn update_seconds(
     config: &ValidConfig,
     backend: UpdateBackend,
+    fused_threads: usize,
     updates: usize,
 ) -> Result<f64, BenchError> {
     let env = config.run().env;
@@ -609,9 +612,13 @@ fn update_seconds(
             UpdateBackend::Candle => {
                 learner.update(&batch, &settings, ppo.learning_rate, &mut rng)?
             }
-            UpdateBackend::Fused => {
-                learner.update_fused(&batch, &settings, ppo.learning_rate, &mut rng)?
-            }
+            UpdateBackend::Fused => learner.update_fused_on(
+                &batch,
+                &settings,
+                ppo.learning_rate,
+                &mut rng,
+                fused_threads,
+            )?,
         };
         times.push(start.elapsed().as_secs_f64());
     }
@@ -778,10 +785,12 @@ mod tests {
                 assert!(x.is_finite() && x > 0.0, "{t:?}");
             }
         }
-        let update_s = update_seconds(&config, UpdateBackend::Candle, 1).unwrap();
-        let fused_s = update_seconds(&config, UpdateBackend::Fused, 1).unwrap();
+        let update_s = update_seconds(&config, UpdateBackend::Candle, 1, 1).unwrap();
+        let fused_s = update_seconds(&config, UpdateBackend::Fused, 1, 1).unwrap();
+        let fused_two_s = update_seconds(&config, UpdateBackend::Fused, 2, 1).unwrap();
         assert!(update_s.is_finite() && update_s > 0.0);
         assert!(fused_s.is_finite() && fused_s > 0.0);
+        assert!(fused_two_s.is_finite() && fused_two_s > 0.0);
         // The actor side and the training run spawn the binaries, which unit tests do not
         // build; their sections come from the same code whatever the numbers.
         let per_env = |x: f64| EnvId::ALL.into_iter().map(|e| (e, x)).collect();
@@ -803,9 +812,15 @@ mod tests {
                 .map(|e| (e, snapshot.clone()))
                 .collect(),
         };
-        let timing = UpdateTiming::new((128, 1, 64), 1, (update_s, fused_s), (2.0 * update_s, 2));
+        let timing = UpdateTiming::new(
+            (128, 1, 64),
+            1,
+            (update_s, fused_s, fused_two_s),
+            (2.0 * update_s, 2),
+        );
         assert_eq!(timing.fastest_learner_threads, 1);
         assert_eq!(timing.fused_speedup, update_s / fused_s);
+        assert_eq!(timing.fused_two_threads_speedup, update_s / fused_two_s);
         let learner = EnvId::ALL
             .into_iter()
             .map(|e| (e, timing.clone()))
