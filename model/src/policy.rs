@@ -143,33 +143,135 @@ pub fn gaussian_log_prob(mean: &[f32], log_std: &[f32], action: &[f32]) -> f32 {
         .sum()
 }
 
-/// The actor's view of one policy version: runs batch-1 forwards on the CPU.
+/// One network's layers as plain f32 vectors, run the way candle runs [`Mlp::forward`] on the
+/// CPU but without its tensors: per layer the same `gemm::gemm` call candle's matmul makes (the
+/// same shapes, strides, factors and threading), the bias added to each product as
+/// `broadcast_add` does, and `f32::tanh`, candle's Tanh. So it gives candle's bits (test
+/// `plain_forward_gives_candles_bits`) at a fraction of its per-op cost, which dominates a
+/// batch-1 forward.
+#[derive(Debug, Clone)]
+struct PlainMlp {
+    /// `(weight [out, in] row-major, bias [out])` per layer.
+    layers: Vec<(Vec<f32>, Vec<f32>)>,
+    tanh_output: bool,
+}
+
+impl PlainMlp {
+    fn new(mlp: &Mlp, tanh_output: bool) -> Result<Self> {
+        let layers = mlp
+            .layers
+            .iter()
+            .map(|(weight, bias)| {
+                Ok((
+                    weight.flatten_all()?.to_vec1::<f32>()?,
+                    bias.to_vec1::<f32>()?,
+                ))
+            })
+            .collect::<Result<_>>()?;
+        Ok(Self {
+            layers,
+            tanh_output,
+        })
+    }
+
+    /// The output `[rows, out]` of `input` (`[rows, in]`, row-major).
+    fn forward(&self, input: &[f32], rows: usize) -> Vec<f32> {
+        let last = self.layers.len() - 1;
+        let mut h = input.to_vec();
+        for (i, (weight, bias)) in self.layers.iter().enumerate() {
+            let (fan_out, fan_in) = (bias.len(), weight.len() / bias.len().max(1));
+            let mut out = product_as_candle(&h, rows, fan_in, weight, fan_out);
+            for row in out.chunks_exact_mut(fan_out) {
+                for (y, &b) in row.iter_mut().zip(bias) {
+                    *y += b;
+                }
+            }
+            if i < last || self.tanh_output {
+                out.iter_mut().for_each(|y| *y = y.tanh());
+            }
+            h = out;
+        }
+        h
+    }
+}
+
+/// `x · Wᵀ` for `x` `[rows, fan_in]` and `W` `[fan_out, fan_in]`, both contiguous, with the
+/// arguments candle-core 0.11.1's CPU matmul passes to `gemm` for `x.matmul(&w.t())`: a
+/// contiguous `[rows, fan_out]` destination not read (factor 0), the product's factor 1, `Wᵀ`
+/// as `W` with its strides swapped, and rayon's threads when candle would use them.
+fn product_as_candle(
+    x: &[f32],
+    rows: usize,
+    fan_in: usize,
+    weight: &[f32],
+    fan_out: usize,
+) -> Vec<f32> {
+    assert!(x.len() == rows * fan_in && weight.len() == fan_in * fan_out);
+    let mut out = vec![0.0f32; rows * fan_out];
+    if out.is_empty() || fan_in == 0 {
+        return out;
+    }
+    let threads = candle_core::utils::get_num_threads();
+    let parallelism = if threads > 1 {
+        gemm::Parallelism::Rayon(threads)
+    } else {
+        gemm::Parallelism::None
+    };
+    // SAFETY: the assert above sizes `x` and `weight` for the strides given, `out` holds
+    // `rows × fan_out` elements, and `out` (borrowed mutably) aliases neither.
+    unsafe {
+        gemm::gemm(
+            rows,
+            fan_out,
+            fan_in,
+            out.as_mut_ptr(),
+            1,
+            fan_out as isize,
+            false,
+            x.as_ptr(),
+            1,
+            fan_in as isize,
+            weight.as_ptr(),
+            fan_in as isize,
+            1,
+            0.0,
+            1.0,
+            false,
+            false,
+            false,
+            parallelism,
+        );
+    }
+    out
+}
+
+/// The actor's view of one policy version: runs batch-1 (or batch-E) forwards on the CPU.
 #[derive(Debug)]
 pub struct PolicyRunner {
-    model: ActorCritic,
+    policy: PlainMlp,
+    value: PlainMlp,
     log_std: Vec<f32>,
     obs_dim: usize,
-    device: Device,
 }
 
 impl PolicyRunner {
     pub fn new(model: ActorCritic, obs_dim: usize) -> Result<Self> {
-        let log_std = model.log_std.to_vec1::<f32>()?;
         Ok(Self {
-            model,
-            log_std,
+            policy: PlainMlp::new(&model.policy, model.tanh_mean)?,
+            value: PlainMlp::new(&model.value, false)?,
+            log_std: model.log_std.to_vec1::<f32>()?,
             obs_dim,
-            device: Device::Cpu,
         })
     }
 
     /// The policy means `[rows, act_dim]` and values `[rows]` of `rows` normalized
     /// observations (`[rows, obs_dim]`, row-major), in one batched forward per network.
     pub fn forward(&self, obs: &[f32], rows: usize) -> Result<(Vec<f32>, Vec<f32>)> {
-        let input = Tensor::from_slice(obs, (rows, self.obs_dim), &self.device)?;
-        let means = self.model.mean(&input)?.flatten_all()?.to_vec1::<f32>()?;
-        let values = self.model.value(&input)?.to_vec1::<f32>()?;
-        Ok((means, values))
+        self.check_input(obs, rows)?;
+        Ok((
+            self.policy.forward(obs, rows),
+            self.value.forward(obs, rows),
+        ))
     }
 
     /// Sample an action around `mean` with `rng`'s normal draws, one per dimension, into
@@ -183,15 +285,117 @@ impl PolicyRunner {
 
     /// The deterministic action (the mean), for evaluation.
     pub fn mean_action(&self, obs: &[f32], action: &mut [f32]) -> Result<()> {
-        let input = Tensor::from_slice(obs, (1, self.obs_dim), &self.device)?;
-        let mean = self.model.mean(&input)?.squeeze(0)?.to_vec1::<f32>()?;
+        self.check_input(obs, 1)?;
+        let mean = self.policy.forward(obs, 1);
+        if mean.len() != action.len() {
+            candle_core::bail!(
+                "the policy has {} action dimensions, the buffer {}",
+                mean.len(),
+                action.len()
+            );
+        }
         action.copy_from_slice(&mean);
         Ok(())
     }
 
     /// V(s) of one normalized observation.
     pub fn value(&self, obs: &[f32]) -> Result<f32> {
-        let input = Tensor::from_slice(obs, (1, self.obs_dim), &self.device)?;
-        Ok(self.model.value(&input)?.to_vec1::<f32>()?[0])
+        self.check_input(obs, 1)?;
+        Ok(self.value.forward(obs, 1)[0])
+    }
+
+    fn check_input(&self, obs: &[f32], rows: usize) -> Result<()> {
+        if obs.len() != rows * self.obs_dim {
+            candle_core::bail!(
+                "{} observation values for {rows} rows of {}",
+                obs.len(),
+                self.obs_dim
+            );
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rng::Rng;
+
+    /// The plain forward gives candle's bits: means, values, mean actions and single values of
+    /// [`PolicyRunner`] against [`ActorCritic`]'s tensors, for both environments' shapes and odd
+    /// ones, batch sizes 1 to 64, Tanh on the mean or not, weights of both initializations
+    /// perturbed off their structure, inputs up to the observation clip.
+    #[test]
+    fn plain_forward_gives_candles_bits() {
+        let device = Device::Cpu;
+        let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<u32>>();
+        for (case, layout) in [
+            ParamLayout::new(5, 1, &[64, 64]),
+            ParamLayout::new(28, 8, &[64, 64]),
+            ParamLayout::new(3, 2, &[7]),
+            ParamLayout::new(11, 3, &[33, 17, 9]),
+        ]
+        .into_iter()
+        .enumerate()
+        {
+            for tanh_mean in [true, false] {
+                let mut rng = Rng::new(case as u64 * 2 + u64::from(tanh_mean));
+                let mut flat = crate::init::initial_params(&layout, tanh_mean, -0.5, &mut rng);
+                for p in &mut flat {
+                    *p += 0.05 * rng.normal() as f32;
+                }
+                let model = ActorCritic::from_flat(&layout, &flat, tanh_mean, &device).unwrap();
+                let runner = PolicyRunner::new(model.clone(), layout.obs_dim).unwrap();
+                for rows in [1, 2, 3, 4, 7, 16, 64] {
+                    let obs: Vec<f32> = (0..rows * layout.obs_dim)
+                        .map(|_| (3.0 * rng.normal()).clamp(-10.0, 10.0) as f32)
+                        .collect();
+                    let input = Tensor::from_slice(&obs, (rows, layout.obs_dim), &device).unwrap();
+                    let means = model
+                        .mean(&input)
+                        .unwrap()
+                        .flatten_all()
+                        .unwrap()
+                        .to_vec1::<f32>()
+                        .unwrap();
+                    let values = model.value(&input).unwrap().to_vec1::<f32>().unwrap();
+                    let (plain_means, plain_values) = runner.forward(&obs, rows).unwrap();
+                    let what = format!("{layout:?} tanh_mean {tanh_mean} rows {rows}");
+                    assert_eq!(bits(&plain_means), bits(&means), "means, {what}");
+                    assert_eq!(bits(&plain_values), bits(&values), "values, {what}");
+                    // One row alone: candle's kernel for one row sums in its own order.
+                    let first = &obs[..layout.obs_dim];
+                    let one = Tensor::from_slice(first, (1, layout.obs_dim), &device).unwrap();
+                    let one_mean = model
+                        .mean(&one)
+                        .unwrap()
+                        .flatten_all()
+                        .unwrap()
+                        .to_vec1::<f32>()
+                        .unwrap();
+                    let one_value = model.value(&one).unwrap().to_vec1::<f32>().unwrap()[0];
+                    let mut action = vec![0.0; layout.act_dim];
+                    runner.mean_action(first, &mut action).unwrap();
+                    assert_eq!(bits(&action), bits(&one_mean), "mean action, {what}");
+                    assert_eq!(
+                        runner.value(first).unwrap().to_bits(),
+                        one_value.to_bits(),
+                        "value, {what}"
+                    );
+                }
+            }
+        }
+    }
+
+    /// An observation buffer of the wrong length is refused, naming both sizes.
+    #[test]
+    fn a_wrong_observation_length_is_refused() {
+        let layout = ParamLayout::new(5, 1, &[8]);
+        let flat = crate::init::initial_params(&layout, false, 0.0, &mut Rng::new(1));
+        let model = ActorCritic::from_flat(&layout, &flat, true, &Device::Cpu).unwrap();
+        let runner = PolicyRunner::new(model, 5).unwrap();
+        let e = runner.forward(&[0.0; 9], 2).unwrap_err().to_string();
+        assert!(e.contains("9 observation values for 2 rows of 5"), "{e}");
+        assert!(runner.value(&[0.0; 4]).is_err());
     }
 }
