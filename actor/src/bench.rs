@@ -3,11 +3,11 @@
 //! ([`Collector::collect`]) and the exact-resume snapshot.
 
 use crate::rollout::{Collector, Lane, RestoreError};
-use candle_core::Device;
+use candle_core::{Device, Tensor};
 use model::init::initial_params;
 use model::normalize::ObsNormalization;
 use model::policy::{ActorCritic, PolicyRunner};
-use protocol::bench::{ActorBenchReport, ActorBenchSpec, SnapshotTiming};
+use protocol::bench::{ActorBenchReport, ActorBenchSpec, ForwardTiming, SnapshotTiming};
 use protocol::{EnvId, EpisodeSnapshot, ParamLayout, ProtocolError, RolloutLayout};
 use rng::Rng;
 use std::time::{Duration, Instant};
@@ -40,6 +40,7 @@ pub fn measure(spec: &ActorBenchSpec) -> Result<ActorBenchReport, BenchError> {
         simulator: Default::default(),
         actor_loop: Default::default(),
         snapshot: Default::default(),
+        forward: Default::default(),
     };
     for env in EnvId::ALL {
         report
@@ -51,6 +52,7 @@ pub fn measure(spec: &ActorBenchSpec) -> Result<ActorBenchReport, BenchError> {
         }
         report.actor_loop.insert(env, rates);
         report.snapshot.insert(env, snapshot_timing(spec, env)?);
+        report.forward.insert(env, forward_timing(spec, env)?);
     }
     Ok(report)
 }
@@ -130,6 +132,24 @@ fn initial_policy(
     Ok((PolicyRunner::new(model, d)?, norm, rng))
 }
 
+/// The network [`initial_policy`] runs, as candle tensors.
+fn initial_model(spec: &ActorBenchSpec, env: EnvId) -> Result<ActorCritic, BenchError> {
+    let p = &spec.policy;
+    let layout = ParamLayout::new(env.obs_dim(), env.act_dim(), &p.hidden_sizes);
+    let flat = initial_params(
+        &layout,
+        p.ortho_init,
+        p.init_log_std,
+        &mut Rng::new(spec.seed),
+    );
+    Ok(ActorCritic::from_flat(
+        &layout,
+        &flat,
+        p.tanh_mean,
+        &Device::Cpu,
+    )?)
+}
+
 /// Actor-loop steps per second: [`Collector::collect`] of T steps over `lanes` environments
 /// into a plain payload.
 fn actor_loop_rate(
@@ -150,6 +170,36 @@ fn actor_loop_rate(
     steps_per_second::<BenchError>(budget, steps, || {
         collector.collect(&policy, &norm, rollout.view_mut(&mut payload)?)?;
         Ok(())
+    })
+}
+
+/// One observation through the initial policy and value networks, µs per call: the actor's
+/// plain forward and candle's tensors (from the slice to the vectors the actor used to read).
+fn forward_timing(spec: &ActorBenchSpec, env: EnvId) -> Result<ForwardTiming, BenchError> {
+    const CALLS: usize = 200;
+    let (policy, _, mut rng) = initial_policy(spec, env)?;
+    let model = initial_model(spec, env)?;
+    let d = env.obs_dim();
+    let obs: Vec<f32> = (0..d).map(|_| rng.normal() as f32).collect();
+    let per_call = |us: f64| us / CALLS as f64;
+    let plain_us = best_us::<BenchError>(20, || {
+        for _ in 0..CALLS {
+            std::hint::black_box(policy.forward(std::hint::black_box(&obs), 1)?);
+        }
+        Ok(())
+    })?;
+    let candle_us = best_us::<BenchError>(20, || {
+        for _ in 0..CALLS {
+            let input = Tensor::from_slice(std::hint::black_box(&obs), (1, d), &Device::Cpu)?;
+            let means = model.mean(&input)?.flatten_all()?.to_vec1::<f32>()?;
+            let values = model.value(&input)?.to_vec1::<f32>()?;
+            std::hint::black_box((means, values));
+        }
+        Ok(())
+    })?;
+    Ok(ForwardTiming {
+        plain_us: per_call(plain_us),
+        candle_us: per_call(candle_us),
     })
 }
 
@@ -224,6 +274,10 @@ mod tests {
             assert_eq!(lanes.keys().copied().collect::<Vec<_>>(), [1, 4]);
             for rate in [report.simulator[&env], lanes[&1], lanes[&4]] {
                 assert!(rate.is_finite() && rate > 0.0, "{env}: {rate}");
+            }
+            let forward = &report.forward[&env];
+            for us in [forward.plain_us, forward.candle_us] {
+                assert!(us.is_finite() && us > 0.0, "{env}: {forward:?}");
             }
             let s = &report.snapshot[&env];
             assert!(s.episode_steps >= 1 && s.episode_steps <= 5, "{env}: {s:?}");

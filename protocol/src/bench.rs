@@ -46,6 +46,18 @@ pub struct ActorBenchReport {
     /// policy forward with sampling, value, normalization, written into a rollout payload.
     pub actor_loop: BTreeMap<EnvId, BTreeMap<usize, f64>>,
     pub snapshot: BTreeMap<EnvId, SnapshotTiming>,
+    /// The policy and value forwards of one observation, the actor's per-step inference.
+    pub forward: BTreeMap<EnvId, ForwardTiming>,
+}
+
+/// One row through both networks: as the actor runs it, and through candle's tensors.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ForwardTiming {
+    /// `PolicyRunner::forward`: candle's GEMM called directly, candle's bits (µs per call, best
+    /// of several batches of calls).
+    pub plain_us: f64,
+    /// The same forwards through candle tensors (`ActorCritic::mean` and `value`): the baseline.
+    pub candle_us: f64,
 }
 
 /// The exact-resume snapshot of one environment's episode in progress: encoded with every

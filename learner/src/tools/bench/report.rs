@@ -1,7 +1,7 @@
 //! What one `learner bench` measured: one value that serializes to the `--json` report and
 //! prints as the table, every derived figure computed once when the report is made.
 
-use protocol::bench::SnapshotTiming;
+use protocol::bench::{ForwardTiming, SnapshotTiming};
 use protocol::EnvId;
 use serde::Serialize;
 use std::collections::BTreeMap;
@@ -45,6 +45,8 @@ pub struct BenchReport {
     pub actor_loop: BTreeMap<EnvId, BTreeMap<usize, ActorLoop>>,
     pub transport: BTreeMap<EnvId, TransportTiming>,
     pub snapshot: BTreeMap<EnvId, SnapshotTiming>,
+    /// One observation through the policy and value networks, the actor's way and candle's.
+    pub forward: BTreeMap<EnvId, ForwardTiming>,
     /// The PPO update at the study preset, by environment.
     pub learner: BTreeMap<EnvId, UpdateTiming>,
     /// Training runs; per environment the first is the default command, the baseline.
@@ -293,6 +295,22 @@ impl BenchReport {
                     ),
                 )?;
             }
+        }
+        writeln!(
+            f,
+            "Policy and value forward of one observation (the actor's inference per step), µs per call"
+        )?;
+        for (env, x) in &self.forward {
+            row(
+                f,
+                env.name(),
+                &format!("{:.1} µs", x.plain_us),
+                &format!(
+                    "candle's GEMM called directly (candle's bits); through candle tensors {:.1} µs, the baseline ({:.1}x)",
+                    x.candle_us,
+                    x.candle_us / x.plain_us
+                ),
+            )?;
         }
         writeln!(
             f,

@@ -244,6 +244,7 @@ fn report(
         actor_loop,
         transport,
         snapshot: actor_side.snapshot,
+        forward: actor_side.forward,
         learner,
         train,
     }
@@ -755,7 +756,7 @@ fn start_remote_actors(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use protocol::bench::SnapshotTiming;
+    use protocol::bench::{ForwardTiming, SnapshotTiming};
     use serde_json::Value;
 
     /// A study config shrunk to N·T = 128 (T = 64), K = 1, so every stage runs in milliseconds.
@@ -811,6 +812,16 @@ mod tests {
                 .into_iter()
                 .map(|e| (e, snapshot.clone()))
                 .collect(),
+            forward: EnvId::ALL
+                .into_iter()
+                .map(|e| {
+                    let timing = ForwardTiming {
+                        plain_us: 2.0,
+                        candle_us: 10.0,
+                    };
+                    (e, timing)
+                })
+                .collect(),
         };
         let timing = UpdateTiming::new(
             (128, 1, 64),
@@ -840,7 +851,13 @@ mod tests {
             0.4
         );
         let json = serde_json::to_value(&report).unwrap();
-        for stage in ["simulator", "actor_loop", "transport", "snapshot"] {
+        for stage in [
+            "simulator",
+            "actor_loop",
+            "transport",
+            "snapshot",
+            "forward",
+        ] {
             let keys: Vec<&String> = json[stage].as_object().unwrap().keys().collect();
             assert_eq!(keys, ["ant", "pendulum-swingup"], "{stage}");
         }
@@ -870,6 +887,10 @@ mod tests {
             assert!(table.contains(line), "no {line} in\n{table}");
         }
         assert!(table.contains("SB3 720 steps/s quoted (2.0x)"), "{table}");
+        assert!(
+            table.contains("through candle tensors 10.0 µs, the baseline (5.0x)"),
+            "{table}"
+        );
         assert!(
             table.starts_with(&format!("Machine: {}\n", report.machine))
                 && report.machine.contains(" cores, "),
