@@ -244,30 +244,17 @@ impl<'s> FusedUpdate<'s> {
             second_moments: policy_second,
             step: &mut adam.step,
         };
+        let epochs = |side: &mut ValueSide<'_, '_>| {
+            self.epochs(policy_params, policy_adam, kl_beta, batch, lr, rng, side)
+        };
         if threads < 2 {
-            return self.epochs(
-                policy_params,
-                policy_adam,
-                kl_beta,
-                batch,
-                lr,
-                rng,
-                &mut ValueSide::Here(Box::new(value)),
-            );
+            return epochs(&mut ValueSide::Here(Box::new(value)));
         }
         let link = Link::default();
         std::thread::scope(|scope| {
             scope.spawn(|| link.serve(value));
             let _going = link.policy_side();
-            let stats = self.epochs(
-                policy_params,
-                policy_adam,
-                kl_beta,
-                batch,
-                lr,
-                rng,
-                &mut ValueSide::Beside(&link),
-            );
+            let stats = epochs(&mut ValueSide::Beside(&link));
             link.finish();
             stats
         })
