@@ -118,10 +118,7 @@ fn initial_policy(
 ) -> Result<(PolicyRunner, ObsNormalization, Rng), BenchError> {
     let p = &spec.policy;
     let d = env.obs_dim();
-    let layout = ParamLayout::new(d, env.act_dim(), &p.hidden_sizes);
-    let mut rng = Rng::new(spec.seed);
-    let flat = initial_params(&layout, p.ortho_init, p.init_log_std, &mut rng);
-    let model = ActorCritic::from_flat(&layout, &flat, p.tanh_mean, &Device::Cpu)?;
+    let (model, rng) = initial_model(spec, env)?;
     let norm = ObsNormalization {
         enabled: p.normalize_obs,
         mean: vec![0.0; d],
@@ -132,22 +129,14 @@ fn initial_policy(
     Ok((PolicyRunner::new(model, d)?, norm, rng))
 }
 
-/// The network [`initial_policy`] runs, as candle tensors.
-fn initial_model(spec: &ActorBenchSpec, env: EnvId) -> Result<ActorCritic, BenchError> {
+/// The initial network of a run on `env` as candle tensors, and the RNG after drawing it.
+fn initial_model(spec: &ActorBenchSpec, env: EnvId) -> Result<(ActorCritic, Rng), BenchError> {
     let p = &spec.policy;
     let layout = ParamLayout::new(env.obs_dim(), env.act_dim(), &p.hidden_sizes);
-    let flat = initial_params(
-        &layout,
-        p.ortho_init,
-        p.init_log_std,
-        &mut Rng::new(spec.seed),
-    );
-    Ok(ActorCritic::from_flat(
-        &layout,
-        &flat,
-        p.tanh_mean,
-        &Device::Cpu,
-    )?)
+    let mut rng = Rng::new(spec.seed);
+    let flat = initial_params(&layout, p.ortho_init, p.init_log_std, &mut rng);
+    let model = ActorCritic::from_flat(&layout, &flat, p.tanh_mean, &Device::Cpu)?;
+    Ok((model, rng))
 }
 
 /// Actor-loop steps per second: [`Collector::collect`] of T steps over `lanes` environments
@@ -177,9 +166,9 @@ fn actor_loop_rate(
 /// plain forward and candle's tensors (from the slice to the vectors the actor used to read).
 fn forward_timing(spec: &ActorBenchSpec, env: EnvId) -> Result<ForwardTiming, BenchError> {
     const CALLS: usize = 200;
-    let (policy, _, mut rng) = initial_policy(spec, env)?;
-    let model = initial_model(spec, env)?;
+    let (model, mut rng) = initial_model(spec, env)?;
     let d = env.obs_dim();
+    let policy = PolicyRunner::new(model.clone(), d)?;
     let obs: Vec<f32> = (0..d).map(|_| rng.normal() as f32).collect();
     let per_call = |us: f64| us / CALLS as f64;
     let plain_us = best_us::<BenchError>(20, || {

@@ -177,10 +177,12 @@ impl PlainMlp {
     /// The output `[rows, out]` of `input` (`[rows, in]`, row-major).
     fn forward(&self, input: &[f32], rows: usize) -> Vec<f32> {
         let last = self.layers.len() - 1;
-        let mut h = input.to_vec();
+        let parallelism = candle_parallelism();
+        let mut h = Vec::new();
         for (i, (weight, bias)) in self.layers.iter().enumerate() {
             let (fan_out, fan_in) = (bias.len(), weight.len() / bias.len().max(1));
-            let mut out = product_as_candle(&h, rows, fan_in, weight, fan_out);
+            let x = if i == 0 { input } else { &h };
+            let mut out = product_as_candle(x, rows, fan_in, weight, fan_out, parallelism);
             for row in out.chunks_exact_mut(fan_out) {
                 for (y, &b) in row.iter_mut().zip(bias) {
                     *y += b;
@@ -195,28 +197,32 @@ impl PlainMlp {
     }
 }
 
+/// The threading candle's CPU matmul would use now (it reads `RAYON_NUM_THREADS`, which a
+/// process sets before its first forward).
+fn candle_parallelism() -> gemm::Parallelism {
+    match candle_core::utils::get_num_threads() {
+        threads if threads > 1 => gemm::Parallelism::Rayon(threads),
+        _ => gemm::Parallelism::None,
+    }
+}
+
 /// `x · Wᵀ` for `x` `[rows, fan_in]` and `W` `[fan_out, fan_in]`, both contiguous, with the
 /// arguments candle-core 0.11.1's CPU matmul passes to `gemm` for `x.matmul(&w.t())`: a
 /// contiguous `[rows, fan_out]` destination not read (factor 0), the product's factor 1, `Wᵀ`
-/// as `W` with its strides swapped, and rayon's threads when candle would use them.
+/// as `W` with its strides swapped, and candle's `parallelism`.
 fn product_as_candle(
     x: &[f32],
     rows: usize,
     fan_in: usize,
     weight: &[f32],
     fan_out: usize,
+    parallelism: gemm::Parallelism,
 ) -> Vec<f32> {
     assert!(x.len() == rows * fan_in && weight.len() == fan_in * fan_out);
     let mut out = vec![0.0f32; rows * fan_out];
     if out.is_empty() || fan_in == 0 {
         return out;
     }
-    let threads = candle_core::utils::get_num_threads();
-    let parallelism = if threads > 1 {
-        gemm::Parallelism::Rayon(threads)
-    } else {
-        gemm::Parallelism::None
-    };
     // SAFETY: the assert above sizes `x` and `weight` for the strides given, `out` holds
     // `rows × fan_out` elements, and `out` (borrowed mutably) aliases neither.
     unsafe {

@@ -167,7 +167,8 @@ pub fn train(
             usable_snapshots(env, &state.actor_snapshots),
         );
     }
-    let update_threads = fused_update_threads(config.system(), available_cores());
+    let update_threads =
+        fused_update_threads(config.system(), crate::tools::study::provenance::cores());
     if config.system().update_backend == UpdateBackend::Fused {
         info!(
             update_threads,
@@ -264,10 +265,6 @@ pub fn fused_update_threads(system: &SystemConfig, cores: usize) -> usize {
         0 => 1,
         n => n.min(2),
     }
-}
-
-fn available_cores() -> usize {
-    std::thread::available_parallelism().map_or(1, usize::from)
 }
 
 /// What stays fixed while the loop runs.

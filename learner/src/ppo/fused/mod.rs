@@ -12,6 +12,8 @@
 //! - [`mlp`]: one network's forward and backward (GEMMs by `matrixmultiply`).
 //! - [`objective`]: the minibatch loss and its gradient with respect to the networks' outputs.
 //! - [`flat_adam`]: gradient-norm clipping and Adam on the flat buffers.
+//! - [`value_side`]: the value network's half of each minibatch step, on the update's thread or
+//!   on a second one.
 //! - [`trpo`]: the TRPO objective's update (its policy step, then the value fitting), which has
 //!   no candle reference.
 
@@ -338,9 +340,6 @@ impl<'s> FusedUpdate<'s> {
                         actions: &self.actions,
                         old_log_probs: &self.old_log_probs,
                         advantages: &self.advantages,
-                        values: &[],
-                        returns: &[],
-                        old_values: &[],
                         old_means: &self.old_means,
                         // θ_old's σ as the update began, as the reference's `frozen` copy.
                         old_log_std: &old_log_std,

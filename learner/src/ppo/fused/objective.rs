@@ -11,7 +11,7 @@ use crate::ppo::update::{Objective, UpdateSettings};
 /// ln(2π), the Gaussian normalising constant's logarithm.
 pub(super) const LN_2PI: f64 = 1.837_877_066_409_345_5;
 
-/// One minibatch's inputs, row `i` of every slice the same sample.
+/// One minibatch's inputs to the policy's terms, row `i` of every slice the same sample.
 pub struct Minibatch<'a> {
     pub rows: usize,
     /// μ_θ(s), `[rows, act_dim]`.
@@ -22,21 +22,10 @@ pub struct Minibatch<'a> {
     pub old_log_probs: &'a [f32],
     /// Â, already normalized where the settings ask for it.
     pub advantages: &'a [f32],
-    /// V_θ(s), `[rows]`.
-    pub values: &'a [f32],
-    pub returns: &'a [f32],
-    pub old_values: &'a [f32],
     /// μ_θold(s), `[rows, act_dim]`; read only by the KL penalty.
     pub old_means: &'a [f32],
     /// log σ_θold; read only by the KL penalty.
     pub old_log_std: &'a [f32],
-}
-
-/// ∂L/∂ of the networks' outputs, overwritten by [`minibatch_loss`].
-pub struct OutputGrads<'a> {
-    pub means: &'a mut [f32],
-    pub log_std: &'a mut [f32],
-    pub values: &'a mut [f32],
 }
 
 /// The loss terms and diagnostics of one minibatch, as the reference reports them.
@@ -86,36 +75,9 @@ fn clamp_with_grad(x: f32, lo: f32, hi: f32) -> (f32, f32) {
     (clamped, share(clamped, floored, hi) * share(floored, x, lo))
 }
 
-/// The loss of `settings` on `batch` and its gradient with respect to the outputs.
-pub fn minibatch_loss(
-    settings: &UpdateSettings,
-    kl_beta: f64,
-    batch: &Minibatch<'_>,
-    scratch: &mut Scratch,
-    grads: OutputGrads<'_>,
-) -> MinibatchLoss {
-    let OutputGrads {
-        means,
-        log_std,
-        values,
-    } = grads;
-    let policy = policy_terms(settings, kl_beta, batch, scratch, means, log_std);
-    let rows = batch.rows;
-    MinibatchLoss {
-        value_loss: value_loss(
-            settings,
-            &batch.values[..rows],
-            &batch.returns[..rows],
-            &batch.old_values[..rows],
-            values,
-        ),
-        ..policy
-    }
-}
-
-/// The policy's part of [`minibatch_loss`]: every term but the value loss (reported as 0), and
-/// the gradients with respect to the means and the log-std. It reads none of `batch`'s values,
-/// returns or old values, so the value network can be stepped elsewhere meanwhile.
+/// The policy's terms of the loss of `settings` on `batch`: every term but the value loss
+/// (reported as 0; [`value_loss`] is the rest, computed beside it on the value network's
+/// side), and the gradients with respect to the means and the log-std.
 pub fn policy_terms(
     settings: &UpdateSettings,
     kl_beta: f64,

@@ -100,8 +100,8 @@ pub fn this_machine() -> String {
     describe_machine(cores(), &cpu_model())
 }
 
-/// Cores this process can use.
-fn cores() -> usize {
+/// Cores this process can use; 0 if unknown.
+pub fn cores() -> usize {
     std::thread::available_parallelism().map_or(0, usize::from)
 }
 
