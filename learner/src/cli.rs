@@ -100,6 +100,10 @@ pub struct TrajectoryArgs {
     /// `torso_angvel`, `q`, `qd` and the `action` taken there), printing the state after it.
     #[arg(long, value_name = "FILE", conflicts_with_all = ["state", "actions"])]
     pub from_states: Option<PathBuf>,
+    /// Ant only: K PGS iterations per physics substep instead of the environment's 5
+    /// (PyBullet's `numSolverIterations`), to compare the engines' solvers at another count.
+    #[arg(long, value_name = "K")]
+    pub solver_iterations: Option<usize>,
 }
 
 /// Arguments of `learner bench`.
@@ -391,6 +395,7 @@ mod tests {
                 state: Some("-0.1,0".into()),
                 actions: Some("a.txt".into()),
                 from_states: None,
+                solver_iterations: None,
             }))
         );
         assert_eq!(

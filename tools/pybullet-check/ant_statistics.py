@@ -14,6 +14,11 @@ Episode i of a policy, in both engines:
 Per episode: the return, the length, and each reward term summed over the episode (PyBullet:
 `env.rewards` after each step, WalkerBaseBulletEnv's [alive, progress, electricity,
 joints_at_limit, feet_collision]; ours: the trajectory's `terms`, in the same order).
+
+`--solver-iterations K` runs both engines with K solver iterations per physics substep instead of
+the env's 5 (PyBullet: the scene's `numSolverIterations`, which every reset applies; ours:
+`learner trajectory --solver-iterations K`): whatever differs at 5 and agrees once both solvers
+converge is the solvers' unconverged residue, not the model. `--policies` picks a subset.
 """
 
 import json
@@ -92,12 +97,17 @@ def _episode_record(rewards, terms, terminated):
 
 
 _ENV = None
+# What pybullet_envs' World sets (scene_abstract.py) and ours uses.
+PYBULLET_SOLVER_ITERATIONS = 5
 
 
-def _pybullet_env():
+def _pybullet_env(solver_iterations=None):
+    """This process's PyBullet Ant; with `solver_iterations`, the count its next resets apply."""
     global _ENV
     if _ENV is None:
         _ENV = pybullet_shim.make_connected("ant")
+    world = _ENV.unwrapped.scene.cpp_world
+    world.numSolverIterations = solver_iterations or PYBULLET_SOLVER_ITERATIONS
     return _ENV
 
 
@@ -112,8 +122,8 @@ def initial_states(episodes):
     return states
 
 
-def pybullet_episodes(policy, episodes):
-    env = _pybullet_env()
+def pybullet_episodes(policy, episodes, solver_iterations=None):
+    env = _pybullet_env(solver_iterations)
     out = []
     for i in episodes:
         env.seed(i)
@@ -129,7 +139,8 @@ def pybullet_episodes(policy, episodes):
     return out
 
 
-def our_episodes(learner, policy, episodes, states):
+def our_episodes(learner, policy, episodes, states, solver_iterations=None):
+    extra = [] if solver_iterations is None else ["--solver-iterations", str(solver_iterations)]
     out = []
     fd, path = tempfile.mkstemp(suffix=".txt")
     os.close(fd)
@@ -140,7 +151,8 @@ def our_episodes(learner, policy, episodes, states):
                     f.write(",".join(repr(float(v)) for v in a) + "\n")
             state = ",".join(repr(float(np.float32(q))) for q in states[i])
             text = subprocess.run(
-                [learner, "trajectory", "--env", "ant", "--state", state, "--actions", path],
+                [learner, "trajectory", "--env", "ant", "--state", state, "--actions", path]
+                + extra,
                 check=True, capture_output=True, text=True,
             ).stdout
             steps = [json.loads(l) for l in text.splitlines()[1:]]
@@ -187,36 +199,47 @@ def _agree(ma, sa, mb, sb):
 
 def statistics(args):
     n = args.episodes
+    iterations = args.solver_iterations
+    policies = args.policies or list(POLICIES)
+    unknown = [p for p in policies if p not in POLICIES]
+    if unknown:
+        raise SystemExit(f"unknown policies {unknown}: expected some of {list(POLICIES)}")
+    if iterations is not None and iterations < 1:
+        raise SystemExit(f"--solver-iterations must be at least 1, got {iterations}")
     chunks = [list(range(n))[k::2] for k in range(2)]
     with ProcessPoolExecutor(max_workers=2) as pool:
         states = pool.submit(initial_states, n).result()
         jobs = []
-        for policy in POLICIES:
+        for policy in policies:
             for c in chunks:
-                jobs.append(("PyBullet", policy, pool.submit(pybullet_episodes, policy, c)))
+                jobs.append(("PyBullet", policy,
+                             pool.submit(pybullet_episodes, policy, c, iterations)))
                 jobs.append(("ours", policy, pool.submit(our_episodes, args.learner, policy, c,
-                                                         states)))
+                                                         states, iterations)))
         results = {}
         for engine, policy, job in jobs:
             results.setdefault((engine, policy), []).extend(job.result())
     for key in results:
         results[key] = [rec for _, rec in sorted(results[key], key=lambda x: x[0])]
 
+    solver = (f"{iterations} in both engines" if iterations
+              else f"{PYBULLET_SOLVER_ITERATIONS} in both engines (the env's own)")
     print(f"Ant (AntBulletEnv-v0 / ours), {n} episodes per policy per engine, at most "
           f"{MAX_STEPS} steps, ending at termination (torso z <= 0.26). Episode i starts from "
           f"PyBullet's reset `env.seed(i); env.reset()`, ours from the same joint angles "
           f"(`learner trajectory --state`), under the same action sequence. Each quantity is "
           f"summed over an episode; mean ± SE (SE = sample std / sqrt(n)) over episodes; "
           f"\"fell\": fraction of episodes that terminated. Agree: |Δ| <= 2 combined SE "
-          f"(sqrt(SE_PyB² + SE_ours²)); z = |Δ| / combined SE.")
+          f"(sqrt(SE_PyB² + SE_ours²)); z = |Δ| / combined SE. Solver iterations per "
+          f"physics substep: {solver}.")
     print()
     print("Policies:")
-    for policy, what in POLICIES.items():
-        print(f"- {policy}: {what}")
+    for policy in policies:
+        print(f"- {policy}: {POLICIES[policy]}")
     print()
     print("| policy | quantity | PyBullet | ours | Δ (ours − PyB) | agree (2 SE) | z |")
     print("|---|---|---|---|---|---|---|")
-    for policy in POLICIES:
+    for policy in policies:
         a, b = results[("PyBullet", policy)], results[("ours", policy)]
         for q in QUANTITIES:
             ma, sa = _mean_se([r[q] for r in a])
@@ -229,7 +252,7 @@ def statistics(args):
     print()
     print("| policy | engine | steps | " + " | ".join(TERMS) + " |")
     print("|---|---|---|" + "---|" * len(TERMS))
-    for policy in POLICIES:
+    for policy in policies:
         for engine in ("PyBullet", "ours"):
             recs = results[(engine, policy)]
             steps = sum(r["length"] for r in recs)

@@ -160,6 +160,10 @@ def main():
     s = sub.add_parser("statistics", help="Ant episode statistics under open-loop policies")
     learner_flag(s)
     s.add_argument("--episodes", type=int, default=100, help="per policy per engine")
+    s.add_argument("--solver-iterations", type=int, metavar="K",
+                   help="K solver iterations per physics substep in both engines (default: the env's 5)")
+    s.add_argument("--policies", nargs="+", metavar="POLICY",
+                   help="only these (zero, uniform-random, constant, trot; default: all)")
     r = sub.add_parser("transfer", help="trained policies evaluated in PyBullet and in ours")
     learner_flag(r)
     r.add_argument("run_dirs", nargs="+", metavar="RUN_DIR",

@@ -19,9 +19,13 @@
 //! under that line's action (`Ant::reset_to_state`) and prints one line per input line: how
 //! `check.py onestep` measures the engines' one-step difference on the states a policy visits in
 //! PyBullet.
+//!
+//! `--solver-iterations K` (ant only) runs the Ant with K PGS iterations per substep instead of
+//! its 5, as `check.py statistics --solver-iterations K` sets PyBullet's `numSolverIterations`:
+//! to tell what the solvers' unconverged residue does from what the model does.
 
 use crate::cli::TrajectoryArgs;
-use envs::ant::{Ant, FullState};
+use envs::ant::{Ant, AntConfig, FullState};
 use envs::pendulum::PendulumSwingup;
 use envs::{Env, StepResult};
 use protocol::EnvId;
@@ -80,12 +84,37 @@ pub enum TrajectoryError {
     /// `--from-states` is given for an env that has no full-state forcing.
     #[error("--from-states is implemented for ant only, not {env}")]
     FromStatesEnv { env: EnvId },
+    /// `--solver-iterations` is given for an env without a PGS solver of its own to set.
+    #[error("--solver-iterations is implemented for ant only, not {env}")]
+    SolverIterationsEnv { env: EnvId },
+    /// `--solver-iterations` is outside the range a run can use.
+    #[error("--solver-iterations must be between 1 and {MAX_SOLVER_ITERATIONS}, got {got}")]
+    SolverIterationsRange { got: usize },
     /// `--state` and `--actions` are both needed without `--from-states`.
     #[error("--state and --actions are needed unless --from-states is given")]
     MissingStart,
     /// The output could not be written (e.g. a closed pipe).
     #[error("cannot write the trajectory: {0}")]
     Output(#[from] std::io::Error),
+}
+
+/// Beyond this a run only gets slower: both engines' statistics stop moving by 50.
+const MAX_SOLVER_ITERATIONS: usize = 1000;
+
+/// The Ant's simulator settings for `--solver-iterations` (`None`: the environment's own).
+fn ant_config(env: EnvId, solver_iterations: Option<usize>) -> Result<AntConfig, TrajectoryError> {
+    let mut config = AntConfig::default();
+    let Some(iterations) = solver_iterations else {
+        return Ok(config);
+    };
+    if env != EnvId::Ant {
+        return Err(TrajectoryError::SolverIterationsEnv { env });
+    }
+    if !(1..=MAX_SOLVER_ITERATIONS).contains(&iterations) {
+        return Err(TrajectoryError::SolverIterationsRange { got: iterations });
+    }
+    config.pgs_iterations = iterations;
+    Ok(config)
 }
 
 fn known_envs() -> String {
@@ -239,9 +268,9 @@ enum Forced {
 }
 
 impl Forced {
-    /// Builds `env` and forces `state` (already checked by [`parse_state`]); writes the
-    /// observation of the forced state.
-    fn new(env: EnvId, state: &[f32], obs: &mut [f32]) -> Self {
+    /// Builds `env` (the Ant with `ant_config`) and forces `state` (already checked by
+    /// [`parse_state`]); writes the observation of the forced state.
+    fn new(env: EnvId, state: &[f32], ant_config: AntConfig, obs: &mut [f32]) -> Self {
         match env {
             EnvId::PendulumSwingup => {
                 let mut p = Box::new(PendulumSwingup::new());
@@ -252,7 +281,7 @@ impl Forced {
                 Forced::Pendulum(p)
             }
             EnvId::Ant => {
-                let mut a = Box::new(Ant::new());
+                let mut a = Box::new(Ant::with_config(ant_config));
                 let mut q = [0.0; envs::ant::ACT_DIM];
                 q.copy_from_slice(state);
                 a.reset_with_joints(&q, obs);
@@ -362,7 +391,12 @@ pub fn parse_state_lines(text: &str, path: &Path) -> Result<Vec<AntStateAction>,
 
 /// `--from-states`: one step of a fresh ant from each line's state under its action; one JSON
 /// line per input line, its `state` the state after the step.
-fn run_from_states(env: EnvId, path: &Path, out: &mut impl Write) -> Result<(), TrajectoryError> {
+fn run_from_states(
+    env: EnvId,
+    path: &Path,
+    ant_config: AntConfig,
+    out: &mut impl Write,
+) -> Result<(), TrajectoryError> {
     if env != EnvId::Ant {
         return Err(TrajectoryError::FromStatesEnv { env });
     }
@@ -372,7 +406,7 @@ fn run_from_states(env: EnvId, path: &Path, out: &mut impl Write) -> Result<(), 
     })?;
     let lines = parse_state_lines(&text, path)?;
     let mut obs = vec![0.0f32; env.obs_dim()];
-    let mut ant = Box::new(Ant::new());
+    let mut ant = Box::new(Ant::with_config(ant_config));
     for (i, line) in lines.iter().enumerate() {
         ant.reset_to_state(&line.full_state(), &mut obs);
         let r = ant.step(&line.action, &mut obs);
@@ -399,8 +433,9 @@ pub fn run(
     let env = EnvId::from_name(&args.env).ok_or_else(|| TrajectoryError::UnknownEnv {
         name: args.env.clone(),
     })?;
+    let ant_config = ant_config(env, args.solver_iterations)?;
     if let Some(path) = &args.from_states {
-        return run_from_states(env, path, out);
+        return run_from_states(env, path, ant_config, out);
     }
     let (Some(state_text), Some(actions_path)) = (&args.state, &args.actions) else {
         return Err(TrajectoryError::MissingStart);
@@ -423,7 +458,7 @@ pub fn run(
     };
 
     let mut obs = vec![0.0f32; env.obs_dim()];
-    let mut forced = Forced::new(env, &state, &mut obs);
+    let mut forced = Forced::new(env, &state, ant_config, &mut obs);
     let first = json!({ "step": 0, "state": forced.state(), "obs": obs });
     writeln!(out, "{first}")?;
     let mut step = 0;
@@ -468,6 +503,7 @@ mod tests {
             state: Some(state.into()),
             actions: Some(actions.to_owned()),
             from_states: None,
+            solver_iterations: None,
         }
     }
 
@@ -586,6 +622,29 @@ mod tests {
         assert_eq!(last["terms"].as_array().unwrap().len(), 5);
     }
 
+    /// Invariant: `--solver-iterations` sets the Ant's PGS iterations: the environment's own
+    /// count (5) gives its trajectory exactly, other counts other trajectories once the feet meet
+    /// the floor and the joints their stops (a constant half push from a standing start).
+    #[test]
+    fn solver_iterations_set_the_ants_solver() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("actions.txt");
+        std::fs::write(&path, "0.5,0.5,0.5,0.5,0.5,0.5,0.5,0.5\n".repeat(60)).unwrap();
+        let with = |iterations| {
+            lines(&TrajectoryArgs {
+                solver_iterations: iterations,
+                ..args("ant", "0,0,0,0,0,0,0,0", &path)
+            })
+        };
+        let own = with(None);
+        assert_eq!(own.len(), 61);
+        assert_eq!(with(Some(5)), own);
+        for other in [1, 50] {
+            let q = |out: &[Value]| out.last().unwrap()["state"]["q"].clone();
+            assert_ne!(q(&with(Some(other))), q(&own), "{other} iterations");
+        }
+    }
+
     fn floats(v: &Value) -> Vec<f64> {
         v.as_array()
             .unwrap()
@@ -617,6 +676,7 @@ mod tests {
             state: None,
             actions: None,
             from_states: Some(path.to_owned()),
+            solver_iterations: None,
         }
     }
 
@@ -774,6 +834,20 @@ mod tests {
                 "line 2: \"nan\"",
             ),
             (args("ant", "0,0,0,0", &good), "needs 8"),
+            (
+                TrajectoryArgs {
+                    solver_iterations: Some(5),
+                    ..args("pendulum-swingup", "0,0,0,0", &good)
+                },
+                "--solver-iterations is implemented for ant only, not pendulum-swingup",
+            ),
+            (
+                TrajectoryArgs {
+                    solver_iterations: Some(0),
+                    ..args("ant", "0,0,0,0,0,0,0,0", &good)
+                },
+                "--solver-iterations must be between 1 and 1000, got 0",
+            ),
         ];
         for (a, expected) in cases {
             let message = run(&a, &mut std::io::empty(), &mut Vec::new())
