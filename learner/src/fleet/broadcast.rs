@@ -6,7 +6,8 @@ use crate::config::ValidConfig;
 use crate::error::LearnerError;
 use crate::ppo::update::Learner;
 use crate::train::batch::Normalizers;
-use candle_core::Tensor;
+use candle_core::{Device, Tensor};
+use model::policy::ActorCritic;
 use protocol::weights::WeightsLayout;
 use protocol::{Command, RunNames, WeightsHeader, MAX_ACTORS, MAX_HIDDEN_LAYERS, PROTOCOL_VERSION};
 
@@ -25,6 +26,8 @@ pub struct Weights {
     obs_mean: Vec<f32>,
     obs_var: Vec<f32>,
     reward_var: f32,
+    /// The networks of `params`, in storage of their own (a learner's `Var`s change in place).
+    collector: ActorCritic,
 }
 
 impl Weights {
@@ -42,21 +45,31 @@ impl Weights {
         let (obs_mean, obs_var) = norms.obs_mean_var();
         let mut header = weights_header(config, names, version, Command::Collect, steps);
         header.batch = batch;
+        let params = model::policy::flatten(&tensors)?;
+        let collector = ActorCritic::from_flat(
+            &learner.layout,
+            &params,
+            config.ppo().tanh_mean,
+            &Device::Cpu,
+        )?;
         Ok(Self {
             header,
             layout: WeightsLayout::new(learner.layout.clone()),
-            params: model::policy::flatten(&tensors)?,
+            params,
             obs_mean,
             obs_var,
             reward_var: norms.reward.return_stats.var[0] as f32,
+            collector,
         })
     }
 
-    /// The observation statistics the actors normalize with while collecting this batch.
+    /// The observation statistics the actors normalize with while collecting this batch, and
+    /// the networks they act and compute values with.
     pub fn collected_with(&self) -> crate::train::batch::CollectedWith<'_> {
         crate::train::batch::CollectedWith {
             obs_mean: &self.obs_mean,
             obs_var: &self.obs_var,
+            model: &self.collector,
         }
     }
 
@@ -137,5 +150,37 @@ fn weights_header(
         admitted_pids: [0; MAX_ACTORS],
         admitted_nodes: [0; MAX_ACTORS],
         incarnations: [0; MAX_ACTORS],
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::{Config, Overrides};
+    use crate::train::state::TrainState;
+    use protocol::ParamLayout;
+
+    /// Invariant: a version's weights keep the networks they were made from: when the learner's
+    /// parameters change afterwards (in place, as an update changes them), the networks a batch
+    /// is assembled with are still those the actors collected it with.
+    #[test]
+    fn weights_keep_the_networks_they_were_made_from() {
+        let config = Config::resolve(None, None, &Overrides::default()).unwrap();
+        let env = config.run().env;
+        let d = env.obs_dim();
+        let layout = ParamLayout::new(d, env.act_dim(), &config.ppo().hidden_sizes);
+        let state = TrainState::fresh(&config, &layout).unwrap();
+        let names = RunNames::new("weights-test").unwrap();
+        let weights = Weights::new(&config, &names, (0, 0), &state.learner, &state.norms).unwrap();
+        let tanh_mean = config.ppo().tanh_mean;
+        let obs = Tensor::from_vec(vec![0.3f32; d], (1, d), &Device::Cpu).unwrap();
+        let value = |m: &ActorCritic| m.value(&obs).unwrap().to_vec1::<f32>().unwrap();
+        let before = value(&state.learner.model(tanh_mean).unwrap());
+        assert_eq!(value(weights.collected_with().model), before);
+        for var in &state.learner.vars {
+            var.set(&(var.as_tensor() * 2.0).unwrap()).unwrap();
+        }
+        assert_ne!(value(&state.learner.model(tanh_mean).unwrap()), before);
+        assert_eq!(value(weights.collected_with().model), before);
     }
 }

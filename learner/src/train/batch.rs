@@ -64,20 +64,22 @@ pub struct TrainingBatch {
     pub rows: usize,
 }
 
-/// The observation statistics a batch was collected with: its policy's input normalization.
+/// What a batch was collected with: its policy's input normalization, and the networks whose
+/// values it carries (under pipelined collection both are one update older than the learner's).
 #[derive(Debug, Clone, Copy)]
 pub struct CollectedWith<'a> {
     pub obs_mean: &'a [f32],
     pub obs_var: &'a [f32],
+    pub model: &'a ActorCritic,
 }
 
 /// Build the batch from the N rollouts (in actor order), normalizing observations with the
-/// statistics they were `collected_with`, then update the normalizers. An actor's E lanes are E
+/// statistics they were `collected_with` and bootstrapping with the critic they were collected
+/// with (so every value in an advantage is the same network's), then update the normalizers. An actor's E lanes are E
 /// separate streams of T/E steps (each with its own episodes, bootstrap and reward-scaling
 /// state), in lane order: the batch reads as N·E one-environment actors.
 pub fn assemble(
     rollouts: &[(RolloutLayout, Vec<f32>)],
-    model: &ActorCritic,
     norms: &mut Normalizers,
     collected_with: CollectedWith<'_>,
     gamma: f32,
@@ -103,6 +105,7 @@ pub fn assemble(
     let CollectedWith {
         obs_mean: mean,
         obs_var: var,
+        model,
     } = collected_with;
     let normalize = |raw: &[f32]| -> Vec<f32> {
         let mut out = vec![0.0; raw.len()];
@@ -212,10 +215,11 @@ mod tests {
 
     /// Invariant: the batch's observations, and the bootstrap states its values come from, are
     /// normalized with the statistics the batch was collected with, not the learner's newer ones
-    /// (under pipelined collection the two differ by a batch); the learner's statistics then
-    /// take in the batch's raw observations.
+    /// (under pipelined collection the two differ by a batch), and the bootstrap values are the
+    /// collecting critic's, not the learner's newer one; the learner's statistics then take in
+    /// the batch's raw observations.
     #[test]
-    fn observations_are_normalized_with_the_statistics_they_were_collected_with() {
+    fn batches_are_assembled_with_what_they_were_collected_with() {
         let config = Config::resolve(None, None, &Overrides::default()).unwrap();
         let env = config.run().env;
         let (d, steps) = (env.obs_dim(), 8);
@@ -241,17 +245,31 @@ mod tests {
         let raw_obs = rollout.view(&payload).unwrap().obs.to_vec();
         let raw_final = rollout.view(&payload).unwrap().final_obs[(steps - 1) * d..].to_vec();
         let (obs_mean, obs_var) = (vec![0.5; d], vec![4.0; d]);
+        let tanh_mean = config.ppo().tanh_mean;
+        let learner_model = state.learner.model(tanh_mean).unwrap();
+        // The collector's networks: the learner's before an update changed them.
+        let learner_tensors: Vec<Tensor> = state
+            .learner
+            .vars
+            .iter()
+            .map(|v| v.as_tensor().clone())
+            .collect();
+        let older: Vec<f32> = model::policy::flatten(&learner_tensors)
+            .unwrap()
+            .iter()
+            .map(|x| 0.5 * x + 0.01)
+            .collect();
+        let collector = ActorCritic::from_flat(&layout, &older, tanh_mean, &Device::Cpu).unwrap();
         let collected_with = CollectedWith {
             obs_mean: &obs_mean,
             obs_var: &obs_var,
+            model: &collector,
         };
-        let model = state.learner.model(config.ppo().tanh_mean).unwrap();
         let gamma = config.ppo().gamma as f32;
         // One rollout per actor of the default config.
         let actors = config.system().actors;
         let batch = assemble(
             &vec![(rollout, payload); actors],
-            &model,
             &mut state.norms,
             collected_with,
             gamma,
@@ -287,8 +305,10 @@ mod tests {
             &Device::Cpu,
         )
         .unwrap();
-        let final_value = model.value(&final_input).unwrap().to_vec1::<f32>().unwrap()[0];
-        assert_eq!(batch.returns[steps - 1], gamma * final_value);
+        let value_of =
+            |m: &ActorCritic| m.value(&final_input).unwrap().to_vec1::<f32>().unwrap()[0];
+        assert_eq!(batch.returns[steps - 1], gamma * value_of(&collector));
+        assert_ne!(batch.returns[steps - 1], gamma * value_of(&learner_model));
         assert_eq!(
             state.norms.obs.count,
             count_before + (actors * steps) as f64

@@ -518,13 +518,11 @@ impl Run {
         } else {
             ppo.learning_rate
         };
-        let model = state.learner.model(ppo.tanh_mean)?;
         let layout = RolloutLayout::with_envs(env, steps, self.config.system().envs_per_actor);
         let payloads: Vec<(RolloutLayout, Vec<f32>)> =
             rollouts.into_iter().map(|r| (layout, r.payload)).collect();
         let batch = batch::assemble(
             &payloads,
-            &model,
             &mut state.norms,
             work.collected_with(),
             ppo.gamma as f32,
