@@ -156,20 +156,14 @@ fn weights_header(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::config::{Config, Overrides};
-    use crate::train::state::TrainState;
-    use protocol::ParamLayout;
 
     /// Invariant: a version's weights keep the networks they were made from: when the learner's
     /// parameters change afterwards (in place, as an update changes them), the networks a batch
     /// is assembled with are still those the actors collected it with.
     #[test]
     fn weights_keep_the_networks_they_were_made_from() {
-        let config = Config::resolve(None, None, &Overrides::default()).unwrap();
-        let env = config.run().env;
-        let d = env.obs_dim();
-        let layout = ParamLayout::new(d, env.act_dim(), &config.ppo().hidden_sizes);
-        let state = TrainState::fresh(&config, &layout).unwrap();
+        let (config, _, state) = crate::train::state::default_fresh();
+        let d = config.run().env.obs_dim();
         let names = RunNames::new("weights-test").unwrap();
         let weights = Weights::new(&config, &names, (0, 0), &state.learner, &state.norms).unwrap();
         let tanh_mean = config.ppo().tanh_mean;

@@ -209,9 +209,6 @@ pub fn assemble(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::config::{Config, Overrides};
-    use crate::train::state::TrainState;
-    use protocol::ParamLayout;
 
     /// Invariant: the batch's observations, and the bootstrap states its values come from, are
     /// normalized with the statistics the batch was collected with, not the learner's newer ones
@@ -220,11 +217,9 @@ mod tests {
     /// the batch's raw observations.
     #[test]
     fn batches_are_assembled_with_what_they_were_collected_with() {
-        let config = Config::resolve(None, None, &Overrides::default()).unwrap();
+        let (config, layout, mut state) = crate::train::state::default_fresh();
         let env = config.run().env;
         let (d, steps) = (env.obs_dim(), 8);
-        let layout = ParamLayout::new(d, env.act_dim(), &config.ppo().hidden_sizes);
-        let mut state = TrainState::fresh(&config, &layout).unwrap();
         // The learner has already seen another batch: its statistics are not the collector's.
         state
             .norms

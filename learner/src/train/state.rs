@@ -199,6 +199,17 @@ impl TrainState {
     }
 }
 
+/// The default command's configuration, parameter layout and fresh state, for tests.
+#[cfg(test)]
+pub fn default_fresh() -> (ValidConfig, ParamLayout, TrainState) {
+    let config = crate::config::Config::resolve(None, None, &crate::config::Overrides::default())
+        .expect("the default configuration is valid");
+    let env = config.run().env;
+    let layout = ParamLayout::new(env.obs_dim(), env.act_dim(), &config.ppo().hidden_sizes);
+    let state = TrainState::fresh(&config, &layout).expect("a fresh state");
+    (config, layout, state)
+}
+
 /// A learner with freshly initialised parameters and optimizer, as a run starts.
 pub fn fresh_learner(
     config: &ValidConfig,
