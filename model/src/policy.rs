@@ -357,13 +357,11 @@ mod tests {
                         .map(|_| (3.0 * rng.normal()).clamp(-10.0, 10.0) as f32)
                         .collect();
                     let input = Tensor::from_slice(&obs, (rows, layout.obs_dim), &device).unwrap();
-                    let means = model
-                        .mean(&input)
-                        .unwrap()
-                        .flatten_all()
-                        .unwrap()
-                        .to_vec1::<f32>()
-                        .unwrap();
+                    let mean_of = |input: &Tensor| {
+                        let mean = model.mean(input).unwrap();
+                        mean.flatten_all().unwrap().to_vec1::<f32>().unwrap()
+                    };
+                    let means = mean_of(&input);
                     let values = model.value(&input).unwrap().to_vec1::<f32>().unwrap();
                     let (plain_means, plain_values) = runner.forward(&obs, rows).unwrap();
                     let what = format!("{layout:?} tanh_mean {tanh_mean} rows {rows}");
@@ -372,13 +370,7 @@ mod tests {
                     // One row alone: candle's kernel for one row sums in its own order.
                     let first = &obs[..layout.obs_dim];
                     let one = Tensor::from_slice(first, (1, layout.obs_dim), &device).unwrap();
-                    let one_mean = model
-                        .mean(&one)
-                        .unwrap()
-                        .flatten_all()
-                        .unwrap()
-                        .to_vec1::<f32>()
-                        .unwrap();
+                    let one_mean = mean_of(&one);
                     let one_value = model.value(&one).unwrap().to_vec1::<f32>().unwrap()[0];
                     let mut action = vec![0.0; layout.act_dim];
                     runner.mean_action(first, &mut action).unwrap();
