@@ -4,12 +4,17 @@
 
 use crate::rollout::{Collector, Lane, RestoreError};
 use candle_core::{Device, Tensor};
+use envs::{Env, StepResult};
 use model::init::initial_params;
 use model::normalize::ObsNormalization;
 use model::policy::{ActorCritic, PolicyRunner};
-use protocol::bench::{ActorBenchReport, ActorBenchSpec, ForwardTiming, SnapshotTiming};
+use protocol::bench::{
+    ActorBenchReport, ActorBenchSpec, ActorLoopRate, ForwardTiming, SnapshotTiming,
+};
 use protocol::{EnvId, EpisodeSnapshot, ParamLayout, ProtocolError, RolloutLayout};
 use rng::Rng;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::Arc;
 use std::time::{Duration, Instant};
 use thiserror::Error;
 
@@ -139,26 +144,74 @@ fn initial_model(spec: &ActorBenchSpec, env: EnvId) -> Result<(ActorCritic, Rng)
     Ok((model, rng))
 }
 
-/// Actor-loop steps per second: [`Collector::collect`] of T steps over `lanes` environments
-/// into a plain payload.
+/// An environment that adds the time of its `step` and `reset` calls to a shared clock, so the
+/// actor loop's simulator share is timed on the loop's own trajectory.
+struct TimedEnv {
+    env: Box<dyn Env>,
+    nanos: Arc<AtomicU64>,
+}
+
+impl TimedEnv {
+    fn timed<T>(&mut self, call: impl FnOnce(&mut dyn Env) -> T) -> T {
+        let start = Instant::now();
+        let out = call(self.env.as_mut());
+        let spent = u64::try_from(start.elapsed().as_nanos()).unwrap_or(u64::MAX);
+        self.nanos.fetch_add(spent, Ordering::Relaxed);
+        out
+    }
+}
+
+impl Env for TimedEnv {
+    fn id(&self) -> EnvId {
+        self.env.id()
+    }
+
+    fn reset(&mut self, rng: &mut Rng, obs: &mut [f32]) {
+        self.timed(|env| env.reset(rng, obs));
+    }
+
+    fn step(&mut self, action: &[f32], obs: &mut [f32]) -> StepResult {
+        self.timed(|env| env.step(action, obs))
+    }
+}
+
+/// The actor loop, [`Collector::collect`] of T steps over `lanes` environments into a plain
+/// payload: steps per second, and the environments' own time per step (which includes the
+/// two clock reads around each call, tens of nanoseconds).
 fn actor_loop_rate(
     spec: &ActorBenchSpec,
     env: EnvId,
     lanes: usize,
     budget: Duration,
-) -> Result<f64, BenchError> {
+) -> Result<ActorLoopRate, BenchError> {
     let steps = spec.steps_per_actor;
     let (policy, norm, mut rng) = initial_policy(spec, env)?;
     let rollout = RolloutLayout::with_envs(env, steps, lanes);
     let mut payload = vec![0.0f32; rollout.len()];
     let seed = rng.next_u64();
+    let simulator_nanos = Arc::new(AtomicU64::new(0));
     let lanes = (0..lanes)
-        .map(|k| Lane::new(envs::make(env), Rng::derive(seed, k as u64)))
+        .map(|k| {
+            let timed = TimedEnv {
+                env: envs::make(env),
+                nanos: Arc::clone(&simulator_nanos),
+            };
+            Lane::new(Box::new(timed), Rng::derive(seed, k as u64))
+        })
         .collect();
     let mut collector = Collector::new(lanes);
-    steps_per_second::<BenchError>(budget, steps, || {
+    // The lanes' first resets happen at construction, outside the timed loop.
+    simulator_nanos.store(0, Ordering::Relaxed);
+    let mut collected = 0usize;
+    let steps_per_s = steps_per_second::<BenchError>(budget, steps, || {
         collector.collect(&policy, &norm, rollout.view_mut(&mut payload)?)?;
+        collected += steps;
         Ok(())
+    })?;
+    let simulator_s = simulator_nanos.load(Ordering::Relaxed) as f64 * 1e-9;
+    Ok(ActorLoopRate {
+        steps_per_s,
+        simulator_us_per_step: simulator_s / collected as f64 * 1e6,
     })
 }
 
@@ -236,8 +289,9 @@ mod tests {
     use super::*;
     use protocol::bench::PolicySpec;
 
-    /// Invariant: every stage of every environment reports a positive, finite figure, and a
-    /// snapshot of at most the asked length.
+    /// Invariant: every stage of every environment reports a positive, finite figure, the
+    /// simulator is a part of the actor loop's time, and a snapshot is of at most the asked
+    /// length.
     #[test]
     fn every_stage_measures_every_env() {
         let spec = ActorBenchSpec {
@@ -261,8 +315,20 @@ mod tests {
         for env in EnvId::ALL {
             let lanes = &report.actor_loop[&env];
             assert_eq!(lanes.keys().copied().collect::<Vec<_>>(), [1, 4]);
-            for rate in [report.simulator[&env], lanes[&1], lanes[&4]] {
+            for rate in [
+                report.simulator[&env],
+                lanes[&1].steps_per_s,
+                lanes[&4].steps_per_s,
+            ] {
                 assert!(rate.is_finite() && rate > 0.0, "{env}: {rate}");
+            }
+            for actor_loop in [lanes[&1], lanes[&4]] {
+                let loop_us_per_step = 1e6 / actor_loop.steps_per_s;
+                let simulator_us = actor_loop.simulator_us_per_step;
+                assert!(
+                    simulator_us > 0.0 && simulator_us < loop_us_per_step,
+                    "{env}: the simulator's share {simulator_us} µs of a {loop_us_per_step} µs step"
+                );
             }
             let forward = &report.forward[&env];
             for us in [forward.plain_us, forward.candle_us] {

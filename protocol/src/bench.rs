@@ -42,12 +42,23 @@ pub struct PolicySpec {
 pub struct ActorBenchReport {
     /// Bare simulator steps per second, uniform random actions.
     pub simulator: BTreeMap<EnvId, f64>,
-    /// Actor-loop steps per second (all environments of the actor together) by E: simulator,
-    /// policy forward with sampling, value, normalization, written into a rollout payload.
-    pub actor_loop: BTreeMap<EnvId, BTreeMap<usize, f64>>,
+    /// The actor loop by E: simulator, policy forward with sampling, value, normalization,
+    /// written into a rollout payload.
+    pub actor_loop: BTreeMap<EnvId, BTreeMap<usize, ActorLoopRate>>,
     pub snapshot: BTreeMap<EnvId, SnapshotTiming>,
     /// The policy and value forwards of one observation, the actor's per-step inference.
     pub forward: BTreeMap<EnvId, ForwardTiming>,
+}
+
+/// The actor loop's speed (all environments of the actor together) and the share of it that
+/// is the simulator, timed inside the loop on the loop's own actions.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct ActorLoopRate {
+    pub steps_per_s: f64,
+    /// The environments' `step` and `reset`, per env step. The bare simulator's rate is no
+    /// baseline for the loop's overhead: its uniform random actions cost the Ant's contacts
+    /// more than a policy's do, enough to hide the policy's few microseconds.
+    pub simulator_us_per_step: f64,
 }
 
 /// One row through both networks: as the actor runs it, and through candle's tensors.

@@ -6,7 +6,8 @@
 //!    a run uses them: the bare simulator with uniform random actions (beside PyBullet's and
 //!    MuJoCo's figures for this machine, quoted from `shared/specs/ENVS.md`), the actor loop
 //!    (simulator, policy forward with sampling, value, normalization) with a fresh study-preset
-//!    network, and the exact-resume snapshot (encode per batch, replay at a resume).
+//!    network, its simulator share timed inside it, and the exact-resume snapshot (encode per
+//!    batch, replay at a resume).
 //! 2. `transport`: one rollout batch over iceoryx2 (loan, write, send, receive, read), beside a
 //!    plain copy of the same bytes.
 //! 3. `learner`: one PPO update at the study preset on a synthetic batch, with one thread and

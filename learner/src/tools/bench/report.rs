@@ -1,7 +1,7 @@
 //! What one `learner bench` measured: one value that serializes to the `--json` report and
 //! prints as the table, every derived figure computed once when the report is made.
 
-use protocol::bench::{ForwardTiming, SnapshotTiming};
+use protocol::bench::{ActorLoopRate, ForwardTiming, SnapshotTiming};
 use protocol::EnvId;
 use serde::Serialize;
 use std::collections::BTreeMap;
@@ -68,10 +68,13 @@ pub struct QuotedRate {
     pub speedup: f64,
 }
 
-/// The actor loop (all of an actor's environments together), beside the bare simulator.
+/// The actor loop (all of an actor's environments together), split into the simulator's own
+/// time, measured inside the loop, and the rest.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct ActorLoop {
     pub steps_per_s: f64,
+    /// The environments' `step` and `reset` within the loop, per env step.
+    pub simulator_us_per_step: f64,
     /// What the policy and bookkeeping add to each simulator step.
     pub overhead_us_per_step: f64,
 }
@@ -196,10 +199,11 @@ impl SimulatorRate {
 }
 
 impl ActorLoop {
-    pub fn new(steps_per_s: f64, simulator_steps_per_s: f64) -> Self {
+    pub fn new(rate: ActorLoopRate) -> Self {
         Self {
-            steps_per_s,
-            overhead_us_per_step: (1.0 / steps_per_s - 1.0 / simulator_steps_per_s) * 1e6,
+            steps_per_s: rate.steps_per_s,
+            simulator_us_per_step: rate.simulator_us_per_step,
+            overhead_us_per_step: 1e6 / rate.steps_per_s - rate.simulator_us_per_step,
         }
     }
 }
@@ -277,7 +281,7 @@ impl BenchReport {
         }
         writeln!(
             f,
-            "Actor loop: simulator + policy + value + normalization, T = {t}, 1 thread, E environments per actor"
+            "Actor loop: simulator + policy + value + normalization, T = {t}, 1 thread, E environments per actor (the simulator timed inside the loop)"
         )?;
         for (env, by_envs) in &self.actor_loop {
             let baseline = by_envs.get(&1).map(|a| a.steps_per_s);
@@ -290,8 +294,8 @@ impl BenchReport {
                     &format!("{} E = {envs}", env.name()),
                     &format!("{} steps/s", si(actor.steps_per_s)),
                     &format!(
-                        "{:.1} µs/step more than the bare simulator{speedup}",
-                        actor.overhead_us_per_step
+                        "{:.1} µs/step besides the simulator's {:.1} µs{speedup}",
+                        actor.overhead_us_per_step, actor.simulator_us_per_step
                     ),
                 )?;
             }

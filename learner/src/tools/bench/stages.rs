@@ -226,13 +226,12 @@ fn report(
     let actor_loop = actor_side
         .actor_loop
         .iter()
-        .filter_map(|(env, by_envs)| {
-            let bare = *actor_side.simulator.get(env)?;
+        .map(|(&env, by_envs)| {
             let rows = by_envs
                 .iter()
-                .map(|(&envs, &rate)| (envs, ActorLoop::new(rate, bare)))
+                .map(|(&envs, &rate)| (envs, ActorLoop::new(rate)))
                 .collect();
-            Some((*env, rows))
+            (env, rows)
         })
         .collect();
     BenchReport {
@@ -756,7 +755,7 @@ fn start_remote_actors(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use protocol::bench::{ForwardTiming, SnapshotTiming};
+    use protocol::bench::{ActorLoopRate, ForwardTiming, SnapshotTiming};
     use serde_json::Value;
 
     /// A study config shrunk to N·T = 128 (T = 64), K = 1, so every stage runs in milliseconds.
@@ -801,7 +800,13 @@ mod tests {
             encode_us: 1.0,
             replay_ms: 1.0,
         };
-        let by_envs = |x: f64| ENVS_PER_ACTOR.iter().map(|&e| (e, x * e as f64)).collect();
+        let by_envs = |x: f64| {
+            let rate = |e: usize| ActorLoopRate {
+                steps_per_s: x * e as f64,
+                simulator_us_per_step: 400.0 / e as f64,
+            };
+            ENVS_PER_ACTOR.iter().map(|&e| (e, rate(e))).collect()
+        };
         let actor_side = ActorBenchReport {
             simulator: per_env(2000.0),
             actor_loop: EnvId::ALL
@@ -843,7 +848,11 @@ mod tests {
         let report = report(true, 1.0, steps, actor_side, transport, learner, train);
         assert_eq!(
             report.actor_loop[&EnvId::Ant][&1].overhead_us_per_step,
-            500.0
+            600.0
+        );
+        assert_eq!(
+            report.actor_loop[&EnvId::Ant][&4].overhead_us_per_step,
+            150.0
         );
         assert_eq!(report.actor_loop[&EnvId::Ant][&4].steps_per_s, 4000.0);
         assert_eq!(
