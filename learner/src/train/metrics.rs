@@ -259,16 +259,57 @@ impl Throughput {
     }
 
     /// What to change to go faster, given which side was the bottleneck.
-    pub fn advice(&self, pipelined: bool) -> &'static str {
-        match (bottleneck(self.collect_s, self.update_s), pipelined) {
-            ("learner", false) => "the update dominates: try --policy-lag 1 (collect while training), a larger M or a smaller K (and --update-backend fused on a candle run); all but the backend change what is learned per env step, so compare returns, not steps/s alone",
-            ("learner", true) => "the update dominates: try a larger M or a smaller K (and --update-backend fused on a candle run; M and K change what is learned per env step); more actors would only wait",
-            (_, false) => "collection dominates: try --envs-per-actor E (batched inference), more --actors (up to the cores), or --policy-lag 1; each changes what is learned per env step (shorter rollouts, staler data), so compare returns, not steps/s alone",
-            (_, true) => "collection dominates: try --envs-per-actor E (batched inference) or more --actors (up to the cores); both shorten each rollout, so compare returns, not steps/s alone",
+    pub fn advice(&self, pipelined: bool, host: Host) -> String {
+        let compare = "so compare returns, not steps/s alone";
+        let learner_bound = bottleneck(self.collect_s, self.update_s) == "learner";
+        if pipelined {
+            return if learner_bound {
+                "the update dominates: try a larger M or a smaller K (and --update-backend fused on a candle run; M and K change what is learned per env step); more actors would only wait".into()
+            } else {
+                format!("collection dominates: try --envs-per-actor E (batched inference) or more --actors (up to the cores); both shorten each rollout, {compare}")
+            };
+        }
+        let sync_s = self.collect_s + self.update_s;
+        let estimate = self.pipelined_estimate_s(host);
+        let (or_pipelining, not_pipelining) = match estimate {
+            Some(estimate) if estimate < 0.9 * sync_s => (
+                format!(", --policy-lag 1 (collect while training: about {estimate:.1} s here against {sync_s:.1} s, staler data)"),
+                String::new(),
+            ),
+            Some(estimate) => (
+                String::new(),
+                format!(
+                    "; --policy-lag 1 would not be a tenth faster here (about {estimate:.1} s against {sync_s:.1} s: its update runs on one thread, beside the {} local actor{} on {} cores)",
+                    host.local_actors,
+                    if host.local_actors == 1 { "" } else { "s" },
+                    host.cores
+                ),
+            ),
+            None => (String::new(), String::new()),
+        };
+        if learner_bound {
+            format!("the update dominates: try a larger M or a smaller K{or_pipelining} (and --update-backend fused on a candle run); all but the backend change what is learned per env step, {compare}{not_pipelining}")
+        } else {
+            format!("collection dominates: try --envs-per-actor E (batched inference), more --actors (up to the cores){or_pipelining}; each changes what is learned per env step, {compare}{not_pipelining}")
         }
     }
 
-    pub fn log(&self, pipelined: bool) {
+    /// The run's wall time had the update overlapped collection (`--policy-lag 1`), as the
+    /// work allows: no shorter than either side alone, nor than all of it spread over the
+    /// cores. Under lag the update runs on one thread, so it is counted as the CPU time it took
+    /// here (its wall time × its threads, which spin while they wait); the actors' collection as
+    /// their wall time, one core each. `None` where the host's cores are unknown.
+    pub fn pipelined_estimate_s(&self, host: Host) -> Option<f64> {
+        if host.cores == 0 {
+            return None;
+        }
+        let update_cpu_s = self.update_s * host.update_threads.max(1) as f64;
+        let all_work_s =
+            (host.local_actors as f64 * self.collect_s + update_cpu_s) / host.cores as f64;
+        Some(self.collect_s.max(update_cpu_s).max(all_work_s))
+    }
+
+    pub fn log(&self, pipelined: bool, host: Host) {
         let total = (self.collect_s + self.update_s).max(1e-9);
         tracing::info!(
             collect_s = rounded(self.collect_s, 1),
@@ -276,9 +317,20 @@ impl Throughput {
             update_share = rounded(self.update_s / total, 2),
             bottleneck = bottleneck(self.collect_s, self.update_s),
             "throughput: {}",
-            self.advice(pipelined)
+            self.advice(pipelined, host)
         );
     }
+}
+
+/// What the end-of-run advice needs of the machine and the run.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Host {
+    /// Cores this process can use; 0 if unknown.
+    pub cores: usize,
+    /// The run's actors on this host (all but the remote ones).
+    pub local_actors: usize,
+    /// Threads the update ran on.
+    pub update_threads: usize,
 }
 
 /// Appends one JSON line per iteration, flushed each time so a crash loses at most the line
@@ -558,22 +610,53 @@ mod tests {
     }
 
     /// Invariant: the bottleneck is the side that took longer, and the advice names a change
-    /// for that side that the mode does not already use.
+    /// for that side that the mode does not already use, pipelining only where the cores let
+    /// the update overlap collection by a tenth of the run or more.
     #[test]
     fn bottleneck_and_advice_follow_the_larger_share() {
-        let learner_bound = Throughput {
-            collect_s: 1.0,
-            update_s: 9.0,
+        let host = |cores, update_threads| Host {
+            cores,
+            local_actors: 2,
+            update_threads,
         };
-        assert_eq!(bottleneck(1.0, 9.0), "learner");
-        assert!(learner_bound.advice(false).contains("--policy-lag 1"));
-        assert!(!learner_bound.advice(true).contains("--policy-lag"));
+        let learner_bound = Throughput {
+            collect_s: 2.0,
+            update_s: 8.0,
+        };
+        assert_eq!(bottleneck(2.0, 8.0), "learner");
+        // One update thread beside two actors on three cores: the update hides the collection.
+        assert_eq!(learner_bound.pipelined_estimate_s(host(3, 1)), Some(8.0));
+        assert!(learner_bound
+            .advice(false, host(3, 1))
+            .contains("--policy-lag 1 (collect while training: about 8.0 s here against 10.0 s"));
+        assert!(!learner_bound
+            .advice(true, host(3, 1))
+            .contains("--policy-lag"));
+        // The update took two threads: on one it would take up to 16 s, longer than now.
+        let two_threads = learner_bound.advice(false, host(3, 2));
+        assert!(
+            two_threads.contains(
+                "--policy-lag 1 would not be a tenth faster here (about 16.0 s against 10.0 s"
+            ),
+            "{two_threads}"
+        );
         let actor_bound = Throughput {
             collect_s: 5.0,
             update_s: 1.0,
         };
         assert_eq!(bottleneck(5.0, 1.0), "actors");
-        assert!(actor_bound.advice(true).contains("--envs-per-actor"));
+        assert!(actor_bound
+            .advice(true, host(2, 1))
+            .contains("--envs-per-actor"));
+        assert!(!actor_bound
+            .advice(true, host(2, 1))
+            .contains("--policy-lag"));
+        // Two actors on two cores: the update's second of CPU has no core to overlap on.
+        assert_eq!(actor_bound.pipelined_estimate_s(host(2, 1)), Some(5.5));
+        assert!(actor_bound.advice(false, host(2, 1)).contains(
+            "--policy-lag 1 would not be a tenth faster here (about 5.5 s against 6.0 s"
+        ));
+        assert_eq!(actor_bound.pipelined_estimate_s(host(0, 1)), None);
         let mut total = Throughput::default();
         total.add(&IterationMetrics {
             collect_s: 0.5,

@@ -410,7 +410,19 @@ impl Run {
         if let Some(bar) = &lines.progress {
             bar.finish_and_clear();
         }
-        throughput.log(pipelined);
+        let system = self.config.system();
+        let update_threads = match system.update_backend {
+            UpdateBackend::Fused => self.update_threads,
+            UpdateBackend::Candle => 1,
+        };
+        throughput.log(
+            pipelined,
+            metrics::Host {
+                cores: crate::tools::study::provenance::cores(),
+                local_actors: system.actors - system.remote_actors,
+                update_threads,
+            },
+        );
         state.save(&self.run_dir, &self.config_toml)?;
         if let Some(failure) = self.remote.as_ref().and_then(|r| r.failure()) {
             return Err(remote::RemoteError::BridgeFailed(failure).into());
