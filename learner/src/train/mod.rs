@@ -413,7 +413,7 @@ impl Run {
         let system = self.config.system();
         let update_threads = match system.update_backend {
             UpdateBackend::Fused => self.update_threads,
-            UpdateBackend::Candle => 1,
+            UpdateBackend::Candle => candle_core::utils::get_num_threads(),
         };
         throughput.log(
             pipelined,
