@@ -50,6 +50,11 @@ fn usable_hidden_sizes(sizes: &[usize]) -> bool {
             .all(|&width| (1..=MAX_HIDDEN_WIDTH).contains(&width))
 }
 
+/// The most threads the learner's update may ask for: a candle pool of a hundred thousand
+/// aborted the learner (thread creation fails inside rayon, a panic that cannot unwind), and
+/// 64-wide layers have no use for more than a few.
+const MAX_LEARNER_THREADS: usize = 64;
+
 /// The largest |initial log-std|: e^10 ≈ 22026 is already far beyond any action range, and an
 /// e^100 std overflows f32, so every action would be non-finite.
 const MAX_ABS_INIT_LOG_STD: f64 = 10.0;
@@ -497,6 +502,7 @@ settings! {
         /// (these networks are too small for a pool).
         learner_threads: usize, value {
             flag: "Threads of the learner's update; 0 = automatic (fused: 2 unless --policy-lag; candle: RAYON_NUM_THREADS if set, else 1).",
+            check: rule(|n| *n <= MAX_LEARNER_THREADS, format!("at most {MAX_LEARNER_THREADS}")),
             names: "—", "—", "—", "threads of the learner's update; 0 = automatic (fused: the two networks side by side unless under policy lag; candle: RAYON_NUM_THREADS if set, else 1)",
         }
         /// Also write every metric of each iteration as TensorBoard scalars to

@@ -448,6 +448,10 @@ rejects! {
     rejects_an_empty_run_dir: "[run]\nrun_dir = \"\"" => "run.run_dir = \"\" is out of range: must be a non-empty path";
     /// A timeout that does not fit a Duration is refused (it panicked when the run started).
     rejects_a_batch_timeout_beyond_a_duration: "[system]\nbatch_timeout_s = 1e20" => "system.batch_timeout_s = 1e20 is out of range";
+    /// A candle pool too large to create is refused (it aborted the learner).
+    rejects_a_learner_pool_beyond_any_use: "[system]\nupdate_backend = \"candle\"\nlearner_threads = 100000" => "system.learner_threads = 100000 is out of range: must be at most 64";
+    /// The fused update has two halves: a third thread is refused, not silently dropped.
+    rejects_a_third_fused_update_thread: "[system]\nlearner_threads = 3" => "system.learner_threads = 3 is out of range: must be 0, 1 or 2 with system.update_backend = fused";
     /// A layer so wide that its weights exhaust memory is refused (it aborted the learner).
     rejects_a_hidden_layer_beyond_memory: "[ppo]\nhidden_sizes = [100000, 64]" => "each 1 to 4096";
     /// An initial std that overflows f32 would make every action non-finite.

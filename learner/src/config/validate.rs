@@ -1,7 +1,8 @@
 //! The checks across settings and the values derived from them, computed once by
 //! [`Config::validate`]: T from `steps_per_actor` or `samples_per_iteration`, M from
 //! `minibatch_size` or `num_minibatches`, the initial log-std from `init_action_variance` or
-//! `init_log_std`, and the number of iterations; and that TRPO runs on the fused update.
+//! `init_log_std`, and the number of iterations; and that TRPO runs on the fused update, which
+//! takes at most two threads.
 
 use super::rules::require;
 use super::{Config, ConfigError, Derived, Objective, PpoConfig, UpdateBackend};
@@ -53,6 +54,13 @@ impl Config {
             "system.update_backend",
             "candle",
             "fused when ppo.objective = trpo: TRPO's Fisher-vector products are written for the fused update only (candle's autograd has no forward mode)",
+        )?;
+        let threads = self.system.learner_threads;
+        require(
+            threads <= 2 || self.system.update_backend == UpdateBackend::Candle,
+            "system.learner_threads",
+            threads,
+            "0, 1 or 2 with system.update_backend = fused: its update is the two networks side by side, a third thread would have nothing to do (candle's pool takes up to 64)",
         )?;
         Ok(Derived {
             steps_per_actor,
