@@ -266,6 +266,19 @@ impl RunServices {
         loop {
             match Self::open(node, names, actor_id) {
                 Ok(services) => return Ok(services),
+                // The first service missing means no learner of this run: say so, not only
+                // which segment iceoryx2 did not find.
+                Err(e) if start.elapsed() >= timeout && e.what == names.rollouts() => {
+                    return Err(TransportError {
+                        what: format!("run {}", names.run_id()),
+                        detail: format!(
+                            "no learner of this run within {:.1} s (start it first, as the same user on this host, or allow longer with --connect-timeout-s); {}: {}",
+                            timeout.as_secs_f64(),
+                            e.what,
+                            e.detail
+                        ),
+                    })
+                }
                 Err(e) if start.elapsed() >= timeout => return Err(e),
                 // No event exists to await before the services do: poll at a slow pace.
                 Err(_) => std::thread::sleep(Duration::from_millis(100)),
@@ -681,6 +694,25 @@ mod tests {
         drop(node);
         assert_eq!(node_liveness(&config, &id), NodeLiveness::Gone);
         assert_eq!(node_value_liveness(&config, id.value()), NodeLiveness::Gone);
+        remove_run_files(&names);
+    }
+
+    /// Invariant: an actor that finds no learner of its run says so, naming the run.
+    #[test]
+    fn no_learner_is_named_as_such() {
+        let names = RunNames::new(&format!("nolearner-{}", std::process::id())).unwrap();
+        let config = iceoryx_config(&names).unwrap();
+        let node = create_node(&config, "actor-test").unwrap();
+        let Err(error) = RunServices::open_with_retry(&node, &names, 0, Duration::ZERO) else {
+            panic!("services opened without a learner");
+        };
+        let message = error.to_string();
+        assert!(
+            message.contains(&format!("run {}", names.run_id()))
+                && message.contains("no learner of this run within 0.0 s"),
+            "{message}"
+        );
+        drop(node);
         remove_run_files(&names);
     }
 
