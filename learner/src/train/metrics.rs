@@ -623,39 +623,34 @@ mod tests {
             collect_s: 2.0,
             update_s: 8.0,
         };
+        let says = |throughput: &Throughput, pipelined, host, text: &str| {
+            let advice = throughput.advice(pipelined, host);
+            assert!(advice.contains(text), "{advice}");
+        };
+        let never_says = |throughput: &Throughput, pipelined, host, text: &str| {
+            let advice = throughput.advice(pipelined, host);
+            assert!(!advice.contains(text), "{advice}");
+        };
         assert_eq!(bottleneck(2.0, 8.0), "learner");
         // One update thread beside two actors on three cores: the update hides the collection.
         assert_eq!(learner_bound.pipelined_estimate_s(host(3, 1)), Some(8.0));
-        assert!(learner_bound
-            .advice(false, host(3, 1))
-            .contains("--policy-lag 1 (collect while training: about 8.0 s here against 10.0 s"));
-        assert!(!learner_bound
-            .advice(true, host(3, 1))
-            .contains("--policy-lag"));
+        let faster = "--policy-lag 1 (collect while training: about 8.0 s here against 10.0 s";
+        says(&learner_bound, false, host(3, 1), faster);
+        never_says(&learner_bound, true, host(3, 1), "--policy-lag");
         // The update took two threads: on one it would take up to 16 s, longer than now.
-        let two_threads = learner_bound.advice(false, host(3, 2));
-        assert!(
-            two_threads.contains(
-                "--policy-lag 1 would not be a tenth faster here (about 16.0 s against 10.0 s"
-            ),
-            "{two_threads}"
-        );
+        let slower = "--policy-lag 1 would not be a tenth faster here (about 16.0 s against 10.0 s";
+        says(&learner_bound, false, host(3, 2), slower);
         let actor_bound = Throughput {
             collect_s: 5.0,
             update_s: 1.0,
         };
         assert_eq!(bottleneck(5.0, 1.0), "actors");
-        assert!(actor_bound
-            .advice(true, host(2, 1))
-            .contains("--envs-per-actor"));
-        assert!(!actor_bound
-            .advice(true, host(2, 1))
-            .contains("--policy-lag"));
+        says(&actor_bound, true, host(2, 1), "--envs-per-actor");
+        never_says(&actor_bound, true, host(2, 1), "--policy-lag");
         // Two actors on two cores: the update's second of CPU has no core to overlap on.
         assert_eq!(actor_bound.pipelined_estimate_s(host(2, 1)), Some(5.5));
-        assert!(actor_bound.advice(false, host(2, 1)).contains(
-            "--policy-lag 1 would not be a tenth faster here (about 5.5 s against 6.0 s"
-        ));
+        let no_core = "--policy-lag 1 would not be a tenth faster here (about 5.5 s against 6.0 s";
+        says(&actor_bound, false, host(2, 1), no_core);
         assert_eq!(actor_bound.pipelined_estimate_s(host(0, 1)), None);
         let mut total = Throughput::default();
         total.add(&IterationMetrics {
