@@ -6,7 +6,7 @@ use crate::config::ValidConfig;
 use crate::error::LearnerError;
 use crate::ppo::update::Learner;
 use crate::train::batch::Normalizers;
-use candle_core::{Device, Tensor};
+use candle_core::Device;
 use model::policy::ActorCritic;
 use protocol::weights::WeightsLayout;
 use protocol::{Command, RunNames, WeightsHeader, MAX_ACTORS, MAX_HIDDEN_LAYERS, PROTOCOL_VERSION};
@@ -41,11 +41,10 @@ impl Weights {
         norms: &Normalizers,
     ) -> Result<Self, LearnerError> {
         let steps = config.derived().steps_per_actor;
-        let tensors: Vec<Tensor> = learner.vars.iter().map(|v| v.as_tensor().clone()).collect();
         let (obs_mean, obs_var) = norms.obs_mean_var();
         let mut header = weights_header(config, names, version, Command::Collect, steps);
         header.batch = batch;
-        let params = model::policy::flatten(&tensors)?;
+        let params = learner.flat_params()?;
         let collector = ActorCritic::from_flat(
             &learner.layout,
             &params,
@@ -167,7 +166,7 @@ mod tests {
         let names = RunNames::new("weights-test").unwrap();
         let weights = Weights::new(&config, &names, (0, 0), &state.learner, &state.norms).unwrap();
         let tanh_mean = config.ppo().tanh_mean;
-        let obs = Tensor::from_vec(vec![0.3f32; d], (1, d), &Device::Cpu).unwrap();
+        let obs = candle_core::Tensor::from_vec(vec![0.3f32; d], (1, d), &Device::Cpu).unwrap();
         let value = |m: &ActorCritic| m.value(&obs).unwrap().to_vec1::<f32>().unwrap();
         let before = value(&state.learner.model(tanh_mean).unwrap());
         assert_eq!(value(weights.collected_with().model), before);

@@ -75,9 +75,10 @@ pub struct CollectedWith<'a> {
 
 /// Build the batch from the N rollouts (in actor order), normalizing observations with the
 /// statistics they were `collected_with` and bootstrapping with the critic they were collected
-/// with (so every value in an advantage is the same network's), then update the normalizers. An actor's E lanes are E
-/// separate streams of T/E steps (each with its own episodes, bootstrap and reward-scaling
-/// state), in lane order: the batch reads as N·E one-environment actors.
+/// with (so every value in an advantage is the same network's), then update the normalizers.
+/// An actor's E lanes are E separate streams of T/E steps (each with its own episodes,
+/// bootstrap and reward-scaling state), in lane order: the batch reads as N·E one-environment
+/// actors.
 pub fn assemble(
     rollouts: &[(RolloutLayout, Vec<f32>)],
     norms: &mut Normalizers,
@@ -243,13 +244,9 @@ mod tests {
         let tanh_mean = config.ppo().tanh_mean;
         let learner_model = state.learner.model(tanh_mean).unwrap();
         // The collector's networks: the learner's before an update changed them.
-        let learner_tensors: Vec<Tensor> = state
+        let older: Vec<f32> = state
             .learner
-            .vars
-            .iter()
-            .map(|v| v.as_tensor().clone())
-            .collect();
-        let older: Vec<f32> = model::policy::flatten(&learner_tensors)
+            .flat_params()
             .unwrap()
             .iter()
             .map(|x| 0.5 * x + 0.01)
