@@ -1,4 +1,4 @@
-# Builds the learner and actor binaries; one image serves both roles (see compose.yaml).
+# Builds the learner, learner-tools and actor binaries; one image serves both roles (see compose.yaml).
 FROM rust:1.95-bookworm AS build
 WORKDIR /src
 # The dependencies first, in a layer of their own, built against empty stand-ins of the
@@ -12,17 +12,18 @@ COPY envs/Cargo.toml envs/
 COPY remote/Cargo.toml remote/
 COPY actor/Cargo.toml actor/
 COPY learner/Cargo.toml learner/
+COPY learner-tools/Cargo.toml learner-tools/
 COPY tests/Cargo.toml tests/
-RUN for crate in protocol rng model envs remote actor learner tests; do \
+RUN for crate in protocol rng model envs remote actor learner learner-tools tests; do \
         mkdir -p "$crate/src" && : > "$crate/src/lib.rs"; \
     done \
-    && for binary in actor learner; do echo 'fn main() {}' > "$binary/src/main.rs"; done \
+    && for binary in actor learner learner-tools; do echo 'fn main() {}' > "$binary/src/main.rs"; done \
     && cargo build --release --bins \
-    && rm -rf protocol rng model envs remote actor learner tests
+    && rm -rf protocol rng model envs remote actor learner learner-tools tests
 COPY . .
 # COPY keeps the sources' modification times, which can be older than the stand-ins' build:
 # touched, cargo sees every workspace crate as changed.
-RUN find protocol rng model envs remote actor learner tests -name '*.rs' -exec touch {} + \
+RUN find protocol rng model envs remote actor learner learner-tools tests -name '*.rs' -exec touch {} + \
     && cargo build --release --bins
 
 FROM debian:bookworm-slim
@@ -32,7 +33,7 @@ FROM debian:bookworm-slim
 RUN useradd --create-home --uid 1000 ppo \
     && mkdir -p /home/ppo/runs /tmp/iceoryx2 \
     && chown ppo:ppo /home/ppo/runs /tmp/iceoryx2
-COPY --from=build /src/target/release/learner /src/target/release/actor /usr/local/bin/
+COPY --from=build /src/target/release/learner /src/target/release/learner-tools /src/target/release/actor /usr/local/bin/
 USER ppo
 WORKDIR /home/ppo
 ENTRYPOINT ["learner"]

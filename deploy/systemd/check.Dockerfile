@@ -9,6 +9,6 @@ RUN apt-get update \
     && rm -rf /var/lib/apt/lists/*
 RUN useradd --system ppo
 COPY learner.service actor@.service remote-actor@.service /etc/systemd/system/
-COPY --from=binaries /usr/local/bin/learner /usr/local/bin/actor /opt/ppo/bin/
+COPY --from=binaries /usr/local/bin/learner /usr/local/bin/learner-tools /usr/local/bin/actor /opt/ppo/bin/
 STOPSIGNAL SIGRTMIN+3
 CMD ["/lib/systemd/systemd"]

@@ -1,9 +1,12 @@
 //! The `learner` command line.
 //!
-//! `learner [TRAIN FLAGS]` trains; the subcommands `names`, `bench`, `eval`, `plot`, `study`
-//! and `trajectory` do the rest. The train flags are the config's fields in kebab-case (`ppo.minibatch_size` is `--minibatch-size`),
-//! with SB3's and CleanRL's names as aliases (`--batch-size`, `--n-steps`, `--clip-range`). Every
-//! one is optional: only the flags given override the preset and the config file
+//! `learner [TRAIN FLAGS]` trains; `learner names` prints the names map, and the tools'
+//! subcommands (`bench`, `eval`, `plot`, `study`, `trajectory`) hand their arguments, untouched,
+//! to the `learner-tools` binary beside this one, which parses and runs them.
+//!
+//! The train flags are the config's fields in kebab-case (`ppo.minibatch_size` is
+//! `--minibatch-size`), with SB3's and CleanRL's names as aliases (`--batch-size`, `--n-steps`,
+//! `--clip-range`). Every one is optional: only the flags given override the preset and the config file
 //! ([`TrainArgs::overrides`], layered by [`Config::resolve`]). Enum values are spelled as in
 //! TOML (`--objective kl-penalty`); limits take a number or `off`; switches take an optional
 //! `true`/`false` (`--anneal-lr` alone means true).
@@ -13,9 +16,10 @@
 //! TOML key cannot drift apart; this module adds the flags that are not settings (`--config`,
 //! `--resume`, ...) and the subcommands.
 
+use std::ffi::OsString;
 use std::path::PathBuf;
 
-use clap::{Args, Parser, Subcommand, ValueEnum};
+use clap::{Args, Parser, Subcommand};
 
 use crate::config::{
     Config, ConfigError, LogFormat, Overrides, PpoOverrides, Preset, RunOverrides, SystemOverrides,
@@ -49,133 +53,48 @@ pub enum Command {
     /// Print each setting's name here, in the PPO paper, in SB3 and in CleanRL, and its meaning.
     Names,
     /// Measure environment and update throughput.
-    Bench(BenchArgs),
+    #[command(disable_help_flag = true)]
+    Bench(ToolArgs),
     /// Run a trained policy without exploration noise and report its returns.
-    Eval(EvalArgs),
+    #[command(disable_help_flag = true)]
+    Eval(ToolArgs),
     /// Draw learning curves of run directories: the mean over seeds with a min–max band.
-    Plot(PlotArgs),
+    #[command(disable_help_flag = true)]
+    Plot(ToolArgs),
     /// Train a grid of settings × environments × seeds (resumably) and write its results chapter.
-    Study(StudyArgs),
+    #[command(disable_help_flag = true)]
+    Study(ToolArgs),
     /// Run an environment open-loop from a forced state; one JSON line per step.
-    Trajectory(TrajectoryArgs),
+    #[command(disable_help_flag = true)]
+    Trajectory(ToolArgs),
 }
 
-/// Arguments of `learner study`.
-#[derive(Debug, Clone, PartialEq, Args)]
-pub struct StudyArgs {
-    /// The grid file (`studies/*.toml`): seeds, environments and settings.
-    pub grid: PathBuf,
-    /// Where the runs live [default: runs/study/<grid name>].
-    #[arg(long, value_name = "DIR")]
-    pub runs: Option<PathBuf>,
-    /// Where the chapter (`<grid name>.md`), its figures and its raw data go.
-    #[arg(long, value_name = "DIR", default_value = crate::tools::study::DEFAULT_OUT)]
-    pub out: PathBuf,
-    /// Train nothing: write the chapter from the runs finished so far.
-    #[arg(long)]
-    pub aggregate_only: bool,
-}
-
-/// Arguments of `learner trajectory` (checked by [`crate::tools::trajectory`], so a bad value
-/// gets a message naming it).
-#[derive(Debug, Clone, PartialEq, Args)]
-pub struct TrajectoryArgs {
-    /// The environment: pendulum-swingup or ant.
-    #[arg(long)]
-    pub env: String,
-    /// The forced start, comma-separated: pendulum-swingup x,xdot,theta,thetadot; ant the 8
-    /// joint angles in action order (torso at its reset pose, at rest).
-    #[arg(
-        long,
-        allow_hyphen_values = true,
-        required_unless_present = "from_states"
-    )]
-    pub state: Option<String>,
-    /// One action per line, comma-separated for several dimensions; `-` reads them from stdin
-    /// as they come, writing each step's line before reading the next (closed loop).
-    #[arg(long, value_name = "FILE", required_unless_present = "from_states")]
-    pub actions: Option<PathBuf>,
-    /// Instead of one open-loop run: one step from each full state of this JSON-lines file
-    /// (ant only; each line the fields `torso_pos`, `torso_quat_xyzw`, `torso_vel`,
-    /// `torso_angvel`, `q`, `qd` and the `action` taken there), printing the state after it.
-    #[arg(long, value_name = "FILE", conflicts_with_all = ["state", "actions"])]
-    pub from_states: Option<PathBuf>,
-    /// Ant only: K PGS iterations per physics substep instead of the environment's 5
-    /// (PyBullet's `numSolverIterations`), to compare the engines' solvers at another count.
-    #[arg(long, value_name = "K")]
-    pub solver_iterations: Option<usize>,
-}
-
-/// Arguments of `learner bench`.
-#[derive(Debug, Clone, PartialEq, Args)]
-pub struct BenchArgs {
-    /// Print the results as JSON instead of a table.
-    #[arg(long)]
-    pub json: bool,
-    /// Run each measurement briefly, for a smoke test.
-    #[arg(long)]
-    pub quick: bool,
-}
-
-/// Which of a run's checkpoints `learner eval` runs.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
-pub enum CheckpointChoice {
-    /// The latest, `checkpoint.safetensors`.
-    Latest,
-    /// The version of the best evaluation during training, `checkpoint-best.safetensors`.
-    Best,
-}
-
-impl CheckpointChoice {
-    /// The checkpoint's file name in a run directory.
-    pub fn file_name(self) -> &'static str {
+impl Command {
+    /// The tool's name and its arguments as given, for a subcommand that `learner-tools` runs;
+    /// `None` for the ones this binary runs itself.
+    pub fn tool(&self) -> Option<(&'static str, &[OsString])> {
         match self {
-            Self::Latest => crate::train::CHECKPOINT_FILE,
-            Self::Best => crate::train::BEST_CHECKPOINT_FILE,
+            Self::Names => None,
+            Self::Bench(a) => Some(("bench", &a.args)),
+            Self::Eval(a) => Some(("eval", &a.args)),
+            Self::Plot(a) => Some(("plot", &a.args)),
+            Self::Study(a) => Some(("study", &a.args)),
+            Self::Trajectory(a) => Some(("trajectory", &a.args)),
         }
     }
 }
 
-/// Arguments of `learner eval`.
-#[derive(Debug, Clone, PartialEq, Args)]
-pub struct EvalArgs {
-    /// The run directory whose checkpoint is evaluated.
-    pub run_dir: PathBuf,
-    /// Which checkpoint: the latest, or the best evaluation's (runs with eval_every).
-    #[arg(long, value_enum, default_value_t = CheckpointChoice::Latest)]
-    pub checkpoint: CheckpointChoice,
-    /// Episodes to run.
-    #[arg(long, default_value_t = 10, value_parser = clap::value_parser!(u32).range(1..))]
-    pub episodes: u32,
-    /// Seed of the episodes' initial states; the seed a run's log gives at the start repeats
-    /// its evaluations during training.
-    #[arg(long, default_value_t = 0)]
-    pub seed: u64,
-    /// Write a film strip of the first episode to this PNG file.
-    #[arg(long, value_name = "FILE.png")]
-    pub render: Option<PathBuf>,
-    /// Frames of the film strip, evenly spaced over the episode.
-    #[arg(long, default_value_t = 8, requires = "render",
-          value_parser = clap::value_parser!(u32).range(2..=crate::tools::render::MAX_FRAMES as i64))]
-    pub frames: u32,
-}
-
-/// Arguments of `learner plot`.
-#[derive(Debug, Clone, PartialEq, Args)]
-pub struct PlotArgs {
-    /// Run directories; those whose config.toml differ only by seed are drawn as one curve.
-    #[arg(required = true, value_name = "RUN_DIR")]
-    pub runs: Vec<PathBuf>,
-    /// The image to write: .png or .svg.
-    #[arg(short, long, value_name = "FILE")]
-    pub output: PathBuf,
-    /// What the curves are drawn against: env steps or wall seconds.
-    #[arg(long, value_enum, default_value_t = crate::tools::plot::XAxis::Steps)]
-    pub x: crate::tools::plot::XAxis,
-    /// The metric of metrics.jsonl to draw; the train return also draws the eval return where
-    /// a run logged it.
-    #[arg(long, default_value = crate::tools::plot::TRAIN_RETURN)]
-    pub metric: String,
+/// A tool's arguments, untouched: `learner-tools` parses them (and answers their `--help`), so
+/// the training binary links none of the tools' code.
+#[derive(Debug, Clone, Default, PartialEq, Args)]
+pub struct ToolArgs {
+    /// The tool's arguments; `learner TOOL --help` lists them.
+    #[arg(
+        trailing_var_arg = true,
+        allow_hyphen_values = true,
+        value_name = "ARGS"
+    )]
+    pub args: Vec<OsString>,
 }
 
 /// The train flags.
@@ -316,131 +235,30 @@ mod tests {
         assert_eq!(parse(&[]).train, TrainArgs::default());
     }
 
-    /// The subcommands and their arguments parse.
+    /// Each tool's arguments are kept as given, flags and `--help` included, for
+    /// `learner-tools`; `names` is this binary's own.
     #[test]
-    fn subcommands_parse() {
+    fn tool_subcommands_keep_their_arguments() {
         assert_eq!(parse(&["names"]).command, Some(Command::Names));
-        assert_eq!(
-            parse(&["bench", "--json", "--quick"]).command,
-            Some(Command::Bench(BenchArgs {
-                json: true,
-                quick: true
-            }))
-        );
-        assert_eq!(
-            parse(&["bench"]).command,
-            Some(Command::Bench(BenchArgs {
-                json: false,
-                quick: false
-            }))
-        );
-        let eval = parse(&["eval", "runs/a", "--episodes", "5"]).command;
-        assert_eq!(
-            eval,
-            Some(Command::Eval(EvalArgs {
-                run_dir: "runs/a".into(),
-                checkpoint: CheckpointChoice::Latest,
-                episodes: 5,
-                seed: 0,
-                render: None,
-                frames: 8
-            }))
-        );
-        assert_eq!(
-            parse(&["eval", "runs/a"]).command,
-            Some(Command::Eval(EvalArgs {
-                run_dir: "runs/a".into(),
-                checkpoint: CheckpointChoice::Latest,
-                episodes: 10,
-                seed: 0,
-                render: None,
-                frames: 8
-            }))
-        );
-        assert_eq!(
-            parse(&["eval", "runs/a", "--seed", "3", "--render", "a.png", "--frames", "4"]).command,
-            Some(Command::Eval(EvalArgs {
-                run_dir: "runs/a".into(),
-                checkpoint: CheckpointChoice::Latest,
-                episodes: 10,
-                seed: 3,
-                render: Some("a.png".into()),
-                frames: 4
-            }))
-        );
-        assert_eq!(
-            parse(&["eval", "runs/a", "--checkpoint", "best"]).command,
-            Some(Command::Eval(EvalArgs {
-                run_dir: "runs/a".into(),
-                checkpoint: CheckpointChoice::Best,
-                episodes: 10,
-                seed: 0,
-                render: None,
-                frames: 8
-            }))
-        );
-        assert_eq!(
-            parse(&[
+        assert_eq!(parse(&["names"]).command.unwrap().tool(), None);
+        let cases: [(&[&str], &str); 5] = [
+            (&["bench", "--json", "--quick"], "bench"),
+            (&["eval", "runs/a", "--episodes", "5", "--help"], "eval"),
+            (&["plot", "runs/a", "-o", "c.svg", "--x", "wall"], "plot"),
+            (&["study", "studies/a.toml", "--aggregate-only"], "study"),
+            (
+                &["trajectory", "--env", "ant", "--state", "-0.1,0"],
                 "trajectory",
-                "--env",
-                "ant",
-                "--state",
-                "-0.1,0",
-                "--actions",
-                "a.txt"
-            ])
-            .command,
-            Some(Command::Trajectory(TrajectoryArgs {
-                env: "ant".into(),
-                state: Some("-0.1,0".into()),
-                actions: Some("a.txt".into()),
-                from_states: None,
-                solver_iterations: None,
-            }))
-        );
-        assert_eq!(
-            parse(&["plot", "runs/a", "runs/b", "-o", "c.svg", "--x", "wall"]).command,
-            Some(Command::Plot(PlotArgs {
-                runs: vec!["runs/a".into(), "runs/b".into()],
-                output: "c.svg".into(),
-                x: crate::tools::plot::XAxis::Wall,
-                metric: "charts/episodic_return".into()
-            }))
-        );
-        assert_eq!(
-            parse(&["study", "studies/a.toml", "--aggregate-only"]).command,
-            Some(Command::Study(StudyArgs {
-                grid: "studies/a.toml".into(),
-                runs: None,
-                out: "docs/results".into(),
-                aggregate_only: true
-            }))
-        );
-        assert_eq!(
-            parse(&["study", "a.toml", "--runs", "r", "--out", "o"]).command,
-            Some(Command::Study(StudyArgs {
-                grid: "a.toml".into(),
-                runs: Some("r".into()),
-                out: "o".into(),
-                aggregate_only: false
-            }))
-        );
-        assert_eq!(
-            parse_error(&["study"]).kind(),
-            ErrorKind::MissingRequiredArgument
-        );
-        assert_eq!(
-            parse_error(&["plot", "-o", "c.png"]).kind(),
-            ErrorKind::MissingRequiredArgument
-        );
-        assert_eq!(
-            parse_error(&["eval", "runs/a", "--frames", "4"]).kind(),
-            ErrorKind::MissingRequiredArgument
-        );
-        assert_eq!(
-            parse_error(&["eval", "runs/a", "--episodes", "0"]).kind(),
-            ErrorKind::ValueValidation
-        );
+            ),
+        ];
+        for (args, name) in cases {
+            let command = parse(args).command.unwrap();
+            let (tool, given) = command.tool().unwrap();
+            let expected: Vec<OsString> = args[1..].iter().map(OsString::from).collect();
+            assert_eq!((tool, given), (name, expected.as_slice()), "{args:?}");
+        }
+        let bare = parse(&["plot"]).command.unwrap();
+        assert_eq!(bare.tool(), Some(("plot", &[][..])));
     }
 
     /// Train flags and a subcommand cannot be mixed.

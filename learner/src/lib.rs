@@ -7,12 +7,16 @@
 //! - [`ppo`]: the math (GAE, rewards-to-go, losses), the update (K epochs × minibatches, in the
 //!   order of the math), our Adam and gradient clipping, matched against reference numbers.
 //! - [`config`], [`cli`]: the resolved configuration (presets, aliases, validation) and flags.
-//! - [`tools`]: `bench`, `eval`, `plot` and the film-strip renderer, apart from the training
-//!   path.
+//! - [`host`]: the host's cores and the binaries installed beside this one.
 //! - [`error`]: [`LearnerError`], every way a run fails.
 //!
-//! May depend on: `protocol`, `model`, `envs` (for the tools), `rng`. Never on `actor`: the
-//! actor process is spawned as a binary and spoken to only through `protocol`.
+//! The tools that never run while a run trains (`bench`, `eval`, `plot`, `study`,
+//! `trajectory`) are the `learner-tools` crate, which depends on this library; the `learner`
+//! binary hands those subcommands to its binary, so training links no plotting or rendering.
+//!
+//! May depend on: `protocol`, `model`, `envs` (evaluation during training), `rng`, `remote`.
+//! Never on `actor`: the actor process is spawned as a binary and spoken to only through
+//! `protocol`.
 
 pub mod cli;
 pub mod config;
@@ -20,8 +24,8 @@ pub mod error;
 pub mod fleet;
 #[cfg(test)]
 mod golden;
+pub mod host;
 pub mod ppo;
-pub mod tools;
 pub mod train;
 
 pub use error::LearnerError;

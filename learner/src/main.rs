@@ -1,11 +1,13 @@
-//! `learner`: parses arguments, sets up logging and signals, calls [`learner::train::train`]
-//! (or the subcommand's tool).
+//! `learner`: parses arguments, sets up logging and signals, calls [`learner::train::train`];
+//! a tool's subcommand becomes the `learner-tools` binary beside this one, with its arguments.
 
 use clap::Parser;
 use learner::cli::{Cli, Command};
 use learner::config::{LogFormat, Progress, UpdateBackend};
 use learner::train::{actor_binary, train, RunContext};
-use std::io::{IsTerminal, Write};
+use std::ffi::OsString;
+use std::io::IsTerminal;
+use std::os::unix::process::CommandExt;
 use std::process::ExitCode;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
@@ -21,50 +23,26 @@ fn main() -> ExitCode {
                 Err(e) => fail(&format!("cannot print the names: {e}")),
             }
         }
-        Some(Command::Bench(args)) => match learner::tools::bench::run(&args) {
-            Ok(report) if args.json => match serde_json::to_string(&report) {
-                Ok(json) => {
-                    println!("{json}");
-                    ExitCode::SUCCESS
-                }
-                Err(e) => fail(&format!("cannot write the bench report: {e}")),
-            },
-            Ok(report) => {
-                print!("{report}");
-                ExitCode::SUCCESS
-            }
-            Err(e) => fail(&format!("bench failed: {e}")),
+        Some(tool) => match tool.tool() {
+            Some((name, args)) => run_tool(name, args),
+            None => fail(&format!("{tool:?} is not a tool")),
         },
-        Some(Command::Eval(args)) => match learner::tools::eval::run(&args) {
-            Ok(report) => {
-                print!("{report}");
-                ExitCode::SUCCESS
-            }
-            Err(e) => fail(&format!("eval failed: {e}")),
-        },
-        Some(Command::Plot(args)) => match learner::tools::plot::run(&args) {
-            Ok(summary) => {
-                println!("{summary}");
-                ExitCode::SUCCESS
-            }
-            Err(e) => fail(&format!("plot failed: {e}")),
-        },
-        Some(Command::Study(args)) => study_command(&args),
-        Some(Command::Trajectory(args)) => {
-            match learner::tools::trajectory::run(
-                &args,
-                &mut std::io::stdin().lock(),
-                &mut std::io::stdout().lock(),
-            ) {
-                Ok(()) => ExitCode::SUCCESS,
-                Err(e) => {
-                    eprintln!("error: {e}");
-                    ExitCode::from(2)
-                }
-            }
-        }
         None => train_command(&cli),
     }
+}
+
+/// Replaces this process with `learner-tools NAME ARGS…`: the tool's exit status, signals and
+/// output are then the command's own.
+fn run_tool(name: &str, args: &[OsString]) -> ExitCode {
+    let tools = match learner::host::sibling_binary("learner-tools", "PPO_TOOLS_BIN") {
+        Ok(path) => path,
+        Err(e) => return fail(&format!("`learner {name}` runs in learner-tools: {e}")),
+    };
+    let error = std::process::Command::new(&tools)
+        .arg(name)
+        .args(args)
+        .exec();
+    fail(&format!("cannot run {}: {error}", tools.display()))
 }
 
 fn fail(message: &str) -> ExitCode {
@@ -149,44 +127,6 @@ fn train_command(cli: &Cli) -> ExitCode {
             ExitCode::FAILURE
         }
         Err(e) => fail(&format!("the training thread failed: {e}")),
-    }
-}
-
-/// `learner study`: the study on this thread, SIGINT and SIGTERM turned into its stop request
-/// (the current run is checkpointed, the study ends before the next one).
-fn study_command(args: &learner::cli::StudyArgs) -> ExitCode {
-    let runtime = match tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(1)
-        .enable_all()
-        .build()
-    {
-        Ok(rt) => rt,
-        Err(e) => return fail(&format!("cannot start the runtime: {e}")),
-    };
-    let (stop_tx, stop_rx) = tokio::sync::watch::channel(false);
-    let result = runtime.block_on(async {
-        tokio::spawn(async move {
-            wait_for_termination().await;
-            eprintln!("stop requested: the current run checkpoints, then the study stops");
-            let _ = stop_tx.send(true);
-        });
-        learner::tools::study::run(args, stop_rx, &mut std::io::stdout()).await
-    });
-    runtime.shutdown_background();
-    match result {
-        Ok(summary) => {
-            // The runs and files are done; stdout closed early (`| head`) loses only this list.
-            let _ = write!(std::io::stdout(), "{summary}");
-            match summary.outcome {
-                learner::tools::study::runner::Outcome::Complete => ExitCode::SUCCESS,
-                learner::tools::study::runner::Outcome::Stopped { .. } => ExitCode::from(130),
-            }
-        }
-        Err(learner::tools::study::StudyError::Grid(e)) => {
-            eprintln!("error: {e}");
-            ExitCode::from(2)
-        }
-        Err(e) => fail(&format!("study failed: {e}")),
     }
 }
 

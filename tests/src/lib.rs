@@ -14,7 +14,7 @@ pub fn workspace_root() -> PathBuf {
         .to_path_buf()
 }
 
-/// Build `learner` and `actor` in release once per test binary; returns the directory holding
+/// Build `learner`, `learner-tools` and `actor` in release once per test binary; returns the directory holding
 /// them. Training in debug candle is far too slow, so the tests always use release binaries.
 pub fn binaries() -> &'static Path {
     static DIR: OnceLock<PathBuf> = OnceLock::new();
@@ -30,6 +30,8 @@ pub fn binaries() -> &'static Path {
                 "actor",
                 "-p",
                 "learner",
+                "-p",
+                "learner-tools",
             ])
             .status()
             .expect("cargo runs");

@@ -1,6 +1,6 @@
 """A trained run's deterministic policy in numpy, computed as `learner eval` computes it.
 
-What eval does (learner/src/tools/eval.rs, model/src/policy.rs, model/src/normalize.rs):
+What eval does (learner-tools/src/eval.rs, model/src/policy.rs, model/src/normalize.rs):
 
 - the observation (f32) is normalized when `normalize_obs` is set:
   `clip((x - mean) / sqrt(var + eps), -clip, clip)`, every operation in f32, with the

@@ -59,7 +59,7 @@ pub enum CheckpointError {
 }
 
 /// A network's dimensions as the mismatch errors name them.
-pub(crate) fn describe(layout: &ParamLayout) -> String {
+pub fn describe(layout: &ParamLayout) -> String {
     let count = |n: usize, what: &str| format!("{n} {what}{}", if n == 1 { "" } else { "s" });
     format!(
         "{}, {} and hidden sizes {:?}",

@@ -167,8 +167,7 @@ pub fn train(
             usable_snapshots(env, &state.actor_snapshots),
         );
     }
-    let update_threads =
-        fused_update_threads(config.system(), crate::tools::study::provenance::cores());
+    let update_threads = fused_update_threads(config.system(), crate::host::cores());
     if config.system().update_backend == UpdateBackend::Fused {
         info!(
             update_threads,
@@ -418,7 +417,7 @@ impl Run {
         throughput.log(
             pipelined,
             metrics::Host {
-                cores: crate::tools::study::provenance::cores(),
+                cores: crate::host::cores(),
                 local_actors: system.actors - system.remote_actors,
                 update_threads,
             },
@@ -640,19 +639,7 @@ impl Lines {
 /// The `actor` binary beside this one (cargo builds both into the same directory), unless
 /// `PPO_ACTOR_BIN` names another.
 pub fn actor_binary() -> Result<PathBuf, String> {
-    if let Some(path) = std::env::var_os("PPO_ACTOR_BIN") {
-        return Ok(path.into());
-    }
-    let exe = std::env::current_exe().map_err(|e| format!("cannot locate this executable: {e}"))?;
-    let path = exe.with_file_name("actor");
-    if path.exists() {
-        Ok(path)
-    } else {
-        Err(format!(
-            "the actor binary is missing at {}; build it with `cargo build --release --bins` or set PPO_ACTOR_BIN",
-            path.display()
-        ))
-    }
+    crate::host::sibling_binary("actor", "PPO_ACTOR_BIN")
 }
 
 /// What a fresh start does with the files of an earlier run that left no checkpoint to resume

@@ -2,10 +2,10 @@
 //! the best checkpoint, and a resume.
 
 use e2e::*;
-use learner::cli::{CheckpointChoice, EvalArgs};
 use learner::train::checkpoint::{self, CheckpointStats};
 use learner::train::evaluation::eval_seed;
 use learner::train::{BEST_CHECKPOINT_FILE, CHECKPOINT_FILE};
+use learner_tools::eval::{CheckpointChoice, EvalArgs};
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
 use std::time::Duration;
@@ -182,7 +182,7 @@ fn the_best_checkpoint_repeats_its_evaluation() {
     let (_, latest) = load(&run_dir.join(CHECKPOINT_FILE));
     assert_eq!(latest.eval.and_then(|eval| eval.best), Some(recorded));
 
-    let report = learner::tools::eval::run(&EvalArgs {
+    let report = learner_tools::eval::run(&EvalArgs {
         run_dir: run_dir.to_owned(),
         checkpoint: CheckpointChoice::Best,
         episodes: 10,

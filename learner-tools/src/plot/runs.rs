@@ -4,7 +4,7 @@
 use std::path::{Path, PathBuf};
 
 use super::{PlotError, XAxis};
-use crate::config::CONFIG_FILE_NAME;
+use learner::config::CONFIG_FILE_NAME;
 
 /// The file of a run directory that holds one JSON object per iteration.
 pub const METRICS_FILE: &str = "metrics.jsonl";

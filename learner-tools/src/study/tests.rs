@@ -10,9 +10,9 @@ use protocol::ParamLayout;
 
 use super::provenance::Session;
 use super::*;
-use crate::config::{Config, Preset, CONFIG_FILE_NAME};
-use crate::train::checkpoint::{self, CheckpointStats};
-use crate::train::CHECKPOINT_FILE;
+use learner::config::{Config, Preset, CONFIG_FILE_NAME};
+use learner::train::checkpoint::{self, CheckpointStats};
+use learner::train::CHECKPOINT_FILE;
 
 /// The study preset on the swing-up with `total_steps` and `seed`.
 pub(crate) fn pendulum_config(total_steps: u64, seed: u64) -> ValidConfig {

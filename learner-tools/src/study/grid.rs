@@ -32,7 +32,7 @@ use std::path::{Path, PathBuf};
 use serde::Deserialize;
 use thiserror::Error;
 
-use crate::config::{Config, ConfigError, LogFormat, Overrides, Preset, Progress, ValidConfig};
+use learner::config::{Config, ConfigError, LogFormat, Overrides, Preset, Progress, ValidConfig};
 use protocol::EnvId;
 
 /// Why a grid file was refused; every message starts with the file.
@@ -534,7 +534,7 @@ fn first_repeat<T: Ord>(items: impl Iterator<Item = T>) -> Option<T> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::config::Objective;
+    use learner::config::Objective;
 
     const GOOD: &str = r#"
 name = "g"

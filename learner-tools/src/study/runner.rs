@@ -15,7 +15,7 @@ use super::provenance::{Session, SESSIONS_FILE};
 use super::series::Series;
 use super::state::{classify, RunState};
 use super::{RunSpec, StudyError, LOG_FILE, STUDY_CONFIG_FILE};
-use crate::tools::plot::runs::METRICS_FILE;
+use crate::plot::runs::METRICS_FILE;
 use protocol::EnvId;
 
 /// How the training part of a study ended.
@@ -101,9 +101,11 @@ pub async fn train(
     stop: &mut watch::Receiver<bool>,
     out: &mut dyn Write,
 ) -> Result<Outcome, StudyError> {
-    let exe = std::env::current_exe().map_err(|source| StudyError::Spawn {
-        binary: "the learner binary".into(),
-        source,
+    let exe = learner::host::sibling_binary("learner", "PPO_LEARNER_BIN").map_err(|detail| {
+        StudyError::Spawn {
+            binary: "the learner binary".into(),
+            source: std::io::Error::new(std::io::ErrorKind::NotFound, detail),
+        }
     })?;
     let mut progress = Vec::with_capacity(runs.len());
     for (run, state) in runs.iter().zip(states) {
@@ -220,9 +222,9 @@ fn prepare_fresh(run: &RunSpec) -> Result<Vec<String>, StudyError> {
     let stale_files = [
         METRICS_FILE,
         SESSIONS_FILE,
-        crate::config::CONFIG_FILE_NAME,
+        learner::config::CONFIG_FILE_NAME,
         "checkpoint.safetensors.tmp",
-        crate::train::BEST_CHECKPOINT_FILE,
+        learner::train::BEST_CHECKPOINT_FILE,
         "checkpoint-best.safetensors.tmp",
     ];
     for stale in stale_files {
@@ -232,7 +234,7 @@ fn prepare_fresh(run: &RunSpec) -> Result<Vec<String>, StudyError> {
             _ => {}
         }
     }
-    let events = run.dir.join(crate::train::tensorboard::DIR);
+    let events = run.dir.join(learner::train::tensorboard::DIR);
     match std::fs::remove_dir_all(&events) {
         Err(e) if e.kind() != std::io::ErrorKind::NotFound => return Err(io(&events)(e)),
         _ => {}

@@ -6,9 +6,9 @@ use std::path::{Path, PathBuf};
 use thiserror::Error;
 
 use super::series::{Series, SeriesError};
-use crate::config::{Config, ConfigError, Overrides, ValidConfig, CONFIG_FILE_NAME};
-use crate::train::checkpoint::{self, CheckpointError};
-use crate::train::CHECKPOINT_FILE;
+use learner::config::{Config, ConfigError, Overrides, ValidConfig, CONFIG_FILE_NAME};
+use learner::train::checkpoint::{self, CheckpointError};
+use learner::train::CHECKPOINT_FILE;
 use protocol::ParamLayout;
 
 /// Why a run directory cannot be continued.
@@ -125,7 +125,7 @@ fn differences(stored: &ValidConfig, expected: &ValidConfig) -> Result<Vec<Strin
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::tools::study::tests::{fabricate_run, pendulum_config};
+    use crate::study::tests::{fabricate_run, pendulum_config};
 
     /// No directory, or one with metrics but no checkpoint, is fresh; a checkpoint short of
     /// the budget is interrupted; one at the budget with the metrics there is finished.

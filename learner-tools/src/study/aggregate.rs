@@ -7,7 +7,7 @@ use super::provenance::Session;
 use super::series::Series;
 use super::stats::{self, Solved, Source};
 use super::{RunSpec, StudyError};
-use crate::cli::EvalArgs;
+use crate::eval::EvalArgs;
 use protocol::EnvId;
 
 /// Episodes of each run's final evaluation.
@@ -39,13 +39,13 @@ impl RunResult {
     /// Measures the finished run `run`.
     pub fn measure(run: &RunSpec) -> Result<Self, StudyError> {
         let series = Series::read(&run.dir)?;
-        let report = crate::tools::eval::run(&EvalArgs {
+        let report = crate::eval::run(&EvalArgs {
             run_dir: run.dir.clone(),
             episodes: EVAL_EPISODES,
             seed: EVAL_SEED_BASE + run.seed,
             render: None,
             frames: 8,
-            checkpoint: crate::cli::CheckpointChoice::Latest,
+            checkpoint: crate::eval::CheckpointChoice::Latest,
         })?;
         let (solved_on, solved) = stats::solved(&series, stats::solved_threshold(run.env));
         Ok(Self {

@@ -3,13 +3,13 @@
 use super::report::{
     ActorLoop, BenchReport, SimulatorRate, TrainThroughput, TransportTiming, UpdateTiming,
 };
-use crate::cli::BenchArgs;
-use crate::config::{Config, ConfigError, Overrides, Progress, UpdateBackend, ValidConfig};
-use crate::error::LearnerError;
-use crate::train::batch::TrainingBatch;
-use crate::train::{train, RunContext};
+use super::BenchArgs;
 use candle_core::{Device, Tensor};
 use iceoryx2::prelude::*;
+use learner::config::{Config, ConfigError, Overrides, Progress, UpdateBackend, ValidConfig};
+use learner::error::LearnerError;
+use learner::train::batch::TrainingBatch;
+use learner::train::{train, RunContext};
 use model::policy::{gaussian_log_prob, ActorCritic};
 use protocol::bench::{ActorBenchReport, ActorBenchSpec, PolicySpec};
 use protocol::transport::{Capacity, Ipc, RunServices, TransportError};
@@ -157,7 +157,7 @@ pub fn run(args: &BenchArgs) -> Result<BenchReport, BenchError> {
     } else {
         Sizes::FULL
     };
-    let actor_binary = crate::train::actor_binary().map_err(BenchError::ActorBinaryMissing)?;
+    let actor_binary = learner::train::actor_binary().map_err(BenchError::ActorBinaryMissing)?;
     // NOTE: candle reads RAYON_NUM_THREADS at every matmul; actors run with 1 (the supervisor
     // sets it), so the single-process stages do too unless the caller chose otherwise.
     let rayon_threads = ScopedVar::capture("RAYON_NUM_THREADS");
@@ -236,7 +236,7 @@ fn report(
         .collect();
     BenchReport {
         quick,
-        machine: crate::tools::study::provenance::this_machine(),
+        machine: crate::study::provenance::this_machine(),
         wall_s,
         steps_per_actor,
         simulator,
@@ -601,10 +601,10 @@ fn update_seconds(
     let ppo = config.ppo();
     let layout = ParamLayout::new(env.obs_dim(), env.act_dim(), &ppo.hidden_sizes);
     let mut rng = Rng::new(SEED);
-    let mut learner = crate::train::state::fresh_learner(config, &layout, &mut rng)?;
+    let mut learner = learner::train::state::fresh_learner(config, &layout, &mut rng)?;
     let model = learner.model(ppo.tanh_mean)?;
     let batch = synthetic_batch(&model, &layout, config.derived().batch_size, &mut rng)?;
-    let settings = crate::ppo::update::UpdateSettings::from_config(config);
+    let settings = learner::ppo::update::UpdateSettings::from_config(config);
     let mut times = Vec::with_capacity(updates);
     for _ in 0..updates.max(1) {
         let start = Instant::now();

@@ -100,10 +100,7 @@ pub fn this_machine() -> String {
     describe_machine(cores(), &cpu_model())
 }
 
-/// Cores this process can use; 0 if unknown.
-pub fn cores() -> usize {
-    std::thread::available_parallelism().map_or(0, usize::from)
-}
+pub use learner::host::cores;
 
 fn cpu_model() -> String {
     std::fs::read_to_string("/proc/cpuinfo")

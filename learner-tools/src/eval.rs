@@ -1,19 +1,61 @@
 //! `learner eval`: runs a run's latest checkpoint, or the best evaluation's, with the
 //! deterministic policy in one env in this process, no actors, and reports each episode's return
 //! and length; the episodes are those of the evaluations during training
-//! ([`crate::train::evaluation`]). With `--render` it films the first episode
-//! ([`crate::tools::render`]).
+//! ([`learner::train::evaluation`]). With `--render` it films the first episode
+//! ([`crate::render`]).
 
-use crate::cli::EvalArgs;
-use crate::config::{Config, ConfigError, Overrides, CONFIG_FILE_NAME};
-use crate::tools::render::{self, Snapshot};
-use crate::train::checkpoint::{self, CheckpointError};
-pub use crate::train::evaluation::EpisodeOutcome;
-use crate::train::evaluation::{mean, DeterministicPolicy, EvalSummary};
+use crate::render::{self, Snapshot};
+use learner::config::{Config, ConfigError, Overrides, CONFIG_FILE_NAME};
+use learner::train::checkpoint::{self, CheckpointError};
+pub use learner::train::evaluation::EpisodeOutcome;
+use learner::train::evaluation::{mean, DeterministicPolicy, EvalSummary};
 use protocol::{EnvId, ParamLayout};
 use std::fmt;
 use std::path::PathBuf;
 use thiserror::Error;
+
+/// Which of a run's checkpoints `learner eval` runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum CheckpointChoice {
+    /// The latest, `checkpoint.safetensors`.
+    Latest,
+    /// The version of the best evaluation during training, `checkpoint-best.safetensors`.
+    Best,
+}
+
+impl CheckpointChoice {
+    /// The checkpoint's file name in a run directory.
+    pub fn file_name(self) -> &'static str {
+        match self {
+            Self::Latest => learner::train::CHECKPOINT_FILE,
+            Self::Best => learner::train::BEST_CHECKPOINT_FILE,
+        }
+    }
+}
+
+/// Arguments of `learner eval`.
+#[derive(Debug, Clone, PartialEq, clap::Args)]
+pub struct EvalArgs {
+    /// The run directory whose checkpoint is evaluated.
+    pub run_dir: PathBuf,
+    /// Which checkpoint: the latest, or the best evaluation's (runs with eval_every).
+    #[arg(long, value_enum, default_value_t = CheckpointChoice::Latest)]
+    pub checkpoint: CheckpointChoice,
+    /// Episodes to run.
+    #[arg(long, default_value_t = 10, value_parser = clap::value_parser!(u32).range(1..))]
+    pub episodes: u32,
+    /// Seed of the episodes' initial states; the seed a run's log gives at the start repeats
+    /// its evaluations during training.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Write a film strip of the first episode to this PNG file.
+    #[arg(long, value_name = "FILE.png")]
+    pub render: Option<PathBuf>,
+    /// Frames of the film strip, evenly spaced over the episode.
+    #[arg(long, default_value_t = 8, requires = "render",
+          value_parser = clap::value_parser!(u32).range(2..=crate::render::MAX_FRAMES as i64))]
+    pub frames: u32,
+}
 
 /// Why a run could not be evaluated; each message names the file at fault.
 #[derive(Debug, Error)]
@@ -209,10 +251,11 @@ pub fn run(args: &EvalArgs) -> Result<EvalReport, EvalError> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::cli::CheckpointChoice;
-    use crate::config::Preset;
-    use crate::train::checkpoint::CheckpointStats;
+
+    use crate::eval::CheckpointChoice;
     use candle_core::{Device, Tensor};
+    use learner::config::Preset;
+    use learner::train::checkpoint::CheckpointStats;
     use model::normalize::RunningMeanStd;
 
     fn args(run_dir: PathBuf) -> EvalArgs {
@@ -251,7 +294,7 @@ mod tests {
             actor_snapshots: Vec::new(),
             eval: None,
         };
-        let path = dir.path().join(crate::train::CHECKPOINT_FILE);
+        let path = dir.path().join(learner::train::CHECKPOINT_FILE);
         checkpoint::save(&path, &layout, &params, &stats).unwrap();
         dir
     }
@@ -282,7 +325,7 @@ mod tests {
     #[test]
     fn bad_checkpoints_are_named() {
         let dir = run_dir(&[8]);
-        let path = dir.path().join(crate::train::CHECKPOINT_FILE);
+        let path = dir.path().join(learner::train::CHECKPOINT_FILE);
         let other_layout = run(&args(dir.path().to_owned())).unwrap_err();
         assert!(
             matches!(other_layout, EvalError::OtherRunsCheckpoint { .. }),
@@ -317,7 +360,7 @@ mod tests {
     #[test]
     fn a_file_as_run_dir_and_a_non_png_strip_are_refused() {
         let dir = run_dir(&Config::preset(Preset::Study).ppo.hidden_sizes);
-        let file = dir.path().join(crate::train::CHECKPOINT_FILE);
+        let file = dir.path().join(learner::train::CHECKPOINT_FILE);
         let not_a_dir = run(&args(file.clone())).unwrap_err();
         assert!(
             matches!(not_a_dir, EvalError::NotADirectory(_)),
@@ -338,8 +381,8 @@ mod tests {
     #[test]
     fn best_checkpoint_is_evaluated_by_name() {
         let dir = run_dir(&Config::preset(Preset::Study).ppo.hidden_sizes);
-        let latest = dir.path().join(crate::train::CHECKPOINT_FILE);
-        let best = dir.path().join(crate::train::BEST_CHECKPOINT_FILE);
+        let latest = dir.path().join(learner::train::CHECKPOINT_FILE);
+        let best = dir.path().join(learner::train::BEST_CHECKPOINT_FILE);
         let mut eval_args = args(dir.path().to_owned());
         eval_args.checkpoint = CheckpointChoice::Best;
         let missing = run(&eval_args).unwrap_err();
@@ -350,7 +393,7 @@ mod tests {
         assert_eq!(report.checkpoint, best);
         assert!(report
             .to_string()
-            .contains(crate::train::BEST_CHECKPOINT_FILE));
+            .contains(learner::train::BEST_CHECKPOINT_FILE));
     }
 
     /// A checkpoint of the config's layout evaluates: a full pendulum episode (1000 steps, never

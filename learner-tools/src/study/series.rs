@@ -7,8 +7,8 @@ use std::path::{Path, PathBuf};
 
 use thiserror::Error;
 
-use crate::tools::plot::runs::METRICS_FILE;
-use crate::tools::plot::{EVAL_RETURN, TRAIN_RETURN};
+use crate::plot::runs::METRICS_FILE;
+use crate::plot::{EVAL_RETURN, TRAIN_RETURN};
 
 const STEP: &str = "global_step";
 const ITERATION: &str = "iteration";

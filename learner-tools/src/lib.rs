@@ -1,4 +1,6 @@
-//! The tools beside the training path: nothing here runs while a run trains.
+//! The learner's tools beside the training path: nothing here runs while a run trains, so the
+//! training binary links none of it (no plotting, no rendering). The `learner` binary hands
+//! `learner TOOL ARGS…` to this crate's binary, `learner-tools TOOL ARGS…` ([`cli`]).
 //!
 //! - [`bench`]: `learner bench`, the throughput of every stage beside its baseline.
 //! - [`eval`]: `learner eval`, a checkpoint's deterministic policy in-process.
@@ -8,8 +10,13 @@
 //!   chapter; it spawns training runs, but as child processes of its own.
 //! - [`trajectory`]: `learner trajectory`, an env open-loop from a forced state, for
 //!   cross-engine checks (`tools/pybullet-check/`).
+//! - [`cli`]: the tools' command line; each tool owns its arguments.
+//!
+//! May depend on: the `learner` library (config, checkpoints, evaluation, training for the
+//! bench and the study's runs), `protocol`, `model`, `envs`, `rng`, `remote`.
 
 pub mod bench;
+pub mod cli;
 pub mod eval;
 pub mod plot;
 pub mod render;

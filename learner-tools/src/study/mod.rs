@@ -23,10 +23,9 @@ use std::path::{Path, PathBuf};
 use thiserror::Error;
 use tokio::sync::watch;
 
-use crate::cli::StudyArgs;
-use crate::config::{ConfigError, ValidConfig};
-use crate::tools::eval::EvalError;
-use crate::tools::plot::{self, PlotError, XAxis, TRAIN_RETURN};
+use crate::eval::EvalError;
+use crate::plot::{self, PlotError, XAxis, TRAIN_RETURN};
+use learner::config::{ConfigError, ValidConfig};
 use protocol::EnvId;
 
 pub mod aggregate;
@@ -47,6 +46,22 @@ use grid::{Grid, GridError};
 use runner::Outcome;
 use series::SeriesError;
 use state::{classify, RunState, StateError};
+
+/// Arguments of `learner study`.
+#[derive(Debug, Clone, PartialEq, clap::Args)]
+pub struct StudyArgs {
+    /// The grid file (`studies/*.toml`): seeds, environments and settings.
+    pub grid: PathBuf,
+    /// Where the runs live [default: runs/study/<grid name>].
+    #[arg(long, value_name = "DIR")]
+    pub runs: Option<PathBuf>,
+    /// Where the chapter (`<grid name>.md`), its figures and its raw data go.
+    #[arg(long, value_name = "DIR", default_value = DEFAULT_OUT)]
+    pub out: PathBuf,
+    /// Train nothing: write the chapter from the runs finished so far.
+    #[arg(long)]
+    pub aggregate_only: bool,
+}
 
 /// Where the chapter goes unless `--out` says otherwise.
 pub const DEFAULT_OUT: &str = "docs/results";

@@ -24,3 +24,14 @@ pub use report::{
     UpdateTiming,
 };
 pub use stages::{run, BenchError};
+
+/// Arguments of `learner bench`.
+#[derive(Debug, Clone, PartialEq, clap::Args)]
+pub struct BenchArgs {
+    /// Print the results as JSON instead of a table.
+    #[arg(long)]
+    pub json: bool,
+    /// Run each measurement briefly, for a smoke test.
+    #[arg(long)]
+    pub quick: bool,
+}

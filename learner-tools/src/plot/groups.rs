@@ -121,7 +121,7 @@ fn flatten(table: &toml::Table) -> BTreeMap<String, String> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::tools::plot::runs::Curve;
+    use crate::plot::runs::Curve;
     use std::path::PathBuf;
 
     fn run(dir: &str, config: &str) -> Run {

@@ -5,8 +5,8 @@ use plotters::coord::Shift;
 use plotters::prelude::*;
 use plotters::style::text_anchor::{HPos, Pos, VPos};
 
-use crate::tools::plot::draw::{png_with, FONT_FAMILY};
-use crate::tools::plot::PlotError;
+use crate::plot::draw::{png_with, FONT_FAMILY};
+use crate::plot::PlotError;
 
 /// Pixels of the image.
 const SIZE: (u32, u32) = (900, 720);

@@ -16,7 +16,6 @@ use std::path::{Path, PathBuf};
 
 use thiserror::Error;
 
-use crate::cli::PlotArgs;
 use protocol::EnvId;
 
 pub mod band;
@@ -27,6 +26,24 @@ mod text;
 
 use band::Band;
 use runs::Run;
+
+/// Arguments of `learner plot`.
+#[derive(Debug, Clone, PartialEq, clap::Args)]
+pub struct PlotArgs {
+    /// Run directories; those whose config.toml differ only by seed are drawn as one curve.
+    #[arg(required = true, value_name = "RUN_DIR")]
+    pub runs: Vec<PathBuf>,
+    /// The image to write: .png or .svg.
+    #[arg(short, long, value_name = "FILE")]
+    pub output: PathBuf,
+    /// What the curves are drawn against: env steps or wall seconds.
+    #[arg(long, value_enum, default_value_t = XAxis::Steps)]
+    pub x: XAxis,
+    /// The metric of metrics.jsonl to draw; the train return also draws the eval return where
+    /// a run logged it.
+    #[arg(long, default_value = TRAIN_RETURN)]
+    pub metric: String,
+}
 
 /// The metric `learner plot` draws unless told otherwise.
 pub const TRAIN_RETURN: &str = "charts/episodic_return";

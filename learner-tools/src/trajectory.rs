@@ -24,7 +24,6 @@
 //! its 5, as `check.py statistics --solver-iterations K` sets PyBullet's `numSolverIterations`:
 //! to tell what the solvers' unconverged residue does from what the model does.
 
-use crate::cli::TrajectoryArgs;
 use envs::ant::{Ant, AntConfig, FullState};
 use envs::pendulum::PendulumSwingup;
 use envs::{Env, StepResult};
@@ -33,6 +32,36 @@ use serde_json::{json, Value};
 use std::io::{BufRead, Write};
 use std::path::{Path, PathBuf};
 use thiserror::Error;
+
+/// Arguments of `learner trajectory` (checked by this module, so a bad value
+/// gets a message naming it).
+#[derive(Debug, Clone, PartialEq, clap::Args)]
+pub struct TrajectoryArgs {
+    /// The environment: pendulum-swingup or ant.
+    #[arg(long)]
+    pub env: String,
+    /// The forced start, comma-separated: pendulum-swingup x,xdot,theta,thetadot; ant the 8
+    /// joint angles in action order (torso at its reset pose, at rest).
+    #[arg(
+        long,
+        allow_hyphen_values = true,
+        required_unless_present = "from_states"
+    )]
+    pub state: Option<String>,
+    /// One action per line, comma-separated for several dimensions; `-` reads them from stdin
+    /// as they come, writing each step's line before reading the next (closed loop).
+    #[arg(long, value_name = "FILE", required_unless_present = "from_states")]
+    pub actions: Option<PathBuf>,
+    /// Instead of one open-loop run: one step from each full state of this JSON-lines file
+    /// (ant only; each line the fields `torso_pos`, `torso_quat_xyzw`, `torso_vel`,
+    /// `torso_angvel`, `q`, `qd` and the `action` taken there), printing the state after it.
+    #[arg(long, value_name = "FILE", conflicts_with_all = ["state", "actions"])]
+    pub from_states: Option<PathBuf>,
+    /// Ant only: K PGS iterations per physics substep instead of the environment's 5
+    /// (PyBullet's `numSolverIterations`), to compare the engines' solvers at another count.
+    #[arg(long, value_name = "K")]
+    pub solver_iterations: Option<usize>,
+}
 
 /// Why a trajectory could not be run; each message names the input at fault.
 #[derive(Debug, Error)]
@@ -495,6 +524,7 @@ pub fn run(
 #[cfg(test)]
 mod tests {
     use super::*;
+
     use std::path::Path;
 
     fn args(env: &str, state: &str, actions: &Path) -> TrajectoryArgs {

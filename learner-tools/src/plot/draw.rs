@@ -15,8 +15,8 @@ pub(super) const SIZE: (u32, u32) = (1200, 720);
 
 /// DejaVu Sans 2.37, under the Bitstream Vera licence (free to copy, embed and redistribute;
 /// the font may not be sold by itself or modified under its name): see
-/// `learner/assets/fonts/LICENSE-DejaVu.txt`.
-pub(super) const FONT: &[u8] = include_bytes!("../../../assets/fonts/DejaVuSans.ttf");
+/// `learner-tools/assets/fonts/LICENSE-DejaVu.txt`.
+pub(super) const FONT: &[u8] = include_bytes!("../../assets/fonts/DejaVuSans.ttf");
 pub(crate) const FONT_FAMILY: &str = "sans-serif";
 
 /// Tableau's ten colours (matplotlib's default cycle), so the figures look like the field's.

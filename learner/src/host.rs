@@ -1,0 +1,27 @@
+//! What the learner asks of the host it runs on: its cores, and the binaries installed beside
+//! this one (the actor, and `learner-tools` for the tools' subcommands).
+
+use std::path::PathBuf;
+
+/// Cores this process can use; 0 if unknown.
+pub fn cores() -> usize {
+    std::thread::available_parallelism().map_or(0, usize::from)
+}
+
+/// The binary `name` in the directory of this executable, or the path the environment variable
+/// `override_var` names; an error that says how to get it where it is missing.
+pub fn sibling_binary(name: &str, override_var: &str) -> Result<PathBuf, String> {
+    if let Some(path) = std::env::var_os(override_var) {
+        return Ok(path.into());
+    }
+    let exe = std::env::current_exe().map_err(|e| format!("cannot locate this executable: {e}"))?;
+    let path = exe.with_file_name(name);
+    if path.exists() {
+        Ok(path)
+    } else {
+        Err(format!(
+            "the {name} binary is missing at {}; build it with `cargo build --release` or set {override_var}",
+            path.display()
+        ))
+    }
+}

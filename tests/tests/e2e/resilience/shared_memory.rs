@@ -1,0 +1,115 @@
+//! A host's shared memory across runs: a crashed run's leftovers, and runs side by side.
+
+use super::*;
+use e2e::*;
+use std::time::{Duration, Instant};
+
+/// What a crashed run leaves in shared memory (learner and actors killed with SIGKILL) is
+/// cleaned up by the next run that starts on the host, and only once nothing of it is alive.
+#[test]
+fn leftovers_of_a_crashed_run_are_cleaned_at_start() {
+    let crashed = run_id("crashed");
+    let dir = scratch_dir();
+    let crashed_dir = dir.join("crashed");
+    let args = learner_args(&crashed, crashed_dir.to_str().unwrap(), "10000000");
+    let (child, out, err) = spawn_logged(&learner_bin(), &args, &dir, "crashed");
+    wait_for_line(&err, "iteration=1 ", Duration::from_secs(60));
+    let actors: Vec<u32> = [0, 1]
+        .iter()
+        .filter_map(|id| actor_pid(&crashed, *id))
+        .collect();
+    signal(child.id(), Signal::SIGKILL);
+    for pid in actors {
+        signal(pid, Signal::SIGKILL);
+    }
+    let _ = wait_with_timeout(child, Duration::from_secs(30), &out, &err);
+    let start = Instant::now();
+    while !processes_mentioning(&crashed).is_empty() {
+        assert!(
+            start.elapsed() < Duration::from_secs(10),
+            "killed actors linger"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let leftovers = shared_memory_files(&crashed);
+    assert!(
+        !leftovers.is_empty(),
+        "a SIGKILLed run should leave files for this test to be meaningful"
+    );
+    // Age them past the guard that protects runs which are just starting.
+    let old = std::time::SystemTime::now() - Duration::from_secs(120);
+    for path in &leftovers {
+        if let Ok(file) = std::fs::File::options().write(true).open(path) {
+            let _ = file.set_modified(old);
+        }
+    }
+
+    let next = run_id("next");
+    let next_dir = dir.join("next");
+    let finished = run_learner(
+        &learner_args(&next, next_dir.to_str().unwrap(), "4096"),
+        Duration::from_secs(120),
+    );
+    assert!(finished.status.success(), "{}", finished.stderr);
+    assert!(
+        finished.stderr.contains(&format!("run_id={crashed}")),
+        "{}",
+        finished.stderr
+    );
+    assert_no_leftovers(&crashed);
+    assert_no_leftovers(&next);
+}
+/// Two runs on one host at once never mix: each trains on exactly one batch per actor and
+/// iteration, all from its own actor processes, and discards none; a third learner asking for a
+/// run id in use is refused at once, naming the learner that holds it.
+#[test]
+fn concurrent_runs_never_mix() {
+    let dir = scratch_dir();
+    let runs = [run_id("mix-a"), run_id("mix-b")];
+    let run_dirs = [dir.join("a"), dir.join("b")];
+    // Run a goes on until it is stopped, so it is alive for the clash and all of run b.
+    let budgets = ["10000000", "20480"];
+    let mut learners = Vec::new();
+    for ((run, run_dir), steps) in runs.iter().zip(&run_dirs).zip(budgets) {
+        let args = learner_args(run, run_dir.to_str().unwrap(), steps);
+        learners.push(spawn_logged(&learner_bin(), &args, &dir, run));
+    }
+    wait_for_line(&learners[0].2, "iteration=1 ", Duration::from_secs(60));
+    let clash_dir = dir.join("clash");
+    let clash = run_learner(
+        &learner_args(&runs[0], clash_dir.to_str().unwrap(), "20480"),
+        Duration::from_secs(30),
+    );
+    assert!(!clash.status.success(), "{}", clash.stderr);
+    let holder = format!("in use by a running learner (pid {})", learners[0].0.id());
+    assert!(clash.stderr.contains(&holder), "{}", clash.stderr);
+
+    let (b, b_out, b_err) = learners.pop().unwrap();
+    let finished_b = wait_with_timeout(b, Duration::from_secs(120), &b_out, &b_err);
+    assert!(finished_b.status.success(), "{}", finished_b.stderr);
+    let (a, a_out, a_err) = learners.pop().unwrap();
+    signal(a.id(), Signal::SIGTERM);
+    let finished_a = wait_with_timeout(a, Duration::from_secs(60), &a_out, &a_err);
+    assert!(finished_a.status.success(), "{}", finished_a.stderr);
+
+    let mut actor_pids = Vec::new();
+    for run_dir in &run_dirs {
+        let metrics = read_metrics(run_dir);
+        let last = metrics.last().unwrap();
+        assert_eq!(last["global_step"], 2048 * metrics.len() as u64);
+        assert_eq!(last["system/batches_consumed"], 2 * metrics.len() as u64);
+        assert_eq!(last["system/batches_discarded"], 0);
+        let pids: std::collections::BTreeSet<u64> = metrics
+            .iter()
+            .flat_map(|m| m["system/actor_pids"].as_array().unwrap().clone())
+            .map(|p| p.as_u64().unwrap())
+            .collect();
+        assert_eq!(pids.len(), 2, "{run_dir:?}: batches from {pids:?}");
+        actor_pids.push(pids);
+    }
+    assert_eq!(read_metrics(&run_dirs[1]).len(), 10);
+    assert!(actor_pids[0].is_disjoint(&actor_pids[1]));
+    for run in &runs {
+        assert_no_leftovers(run);
+    }
+}
