@@ -8,63 +8,19 @@
 //! the torso is at or below z = 0.26. Only ant–floor contact pairs exist (collision groups):
 //! PyBullet's self-collision never happens in practice (ENVS.md).
 //!
-//! NOTE: multibody joints (reduced coordinates, like Bullet's `btMultiBody`), not impulse joints,
-//! chosen by measurement (`tests::joint_types::print_joint_type_comparison`: the same ant with impulse joints,
-//! same masses, drag, contacts and solver settings; 3000 steps from a standing start, one core of
-//! a 2-core machine):
-//! - multibody: 6.6k–6.9k env steps/s; lowest geom 6.2 / 6.8 / 3.5 mm into the floor and largest
-//!   outward limit overshoot 1.1° / 8.4° / 3.3° under uniform random / bang-bang / random ±1
-//!   actions (PyBullet on the same sequences: 4.3 / 9.2 / 2.7 mm, 1.7° / 9.1° / 2.5°); joints
-//!   cannot drift; finite throughout.
-//! - impulse joints: ~3× faster (15k–20k steps/s), but the joints drift apart by 5.8 / 13.7 /
-//!   7.4 mm and limits overshoot 2.7° / 14.9° / 5.0° (rapier's default solver settings: 17–52 mm
-//!   and 36°–58°). Worse, they cannot reproduce what makes the statistics match: a limit row
-//!   that only stops (their softness is shared with the locked axes) and the ankle-axis quirk
-//!   ([`ANKLE_AXIS_LENGTH`]), which only exists in reduced coordinates.
-//!
-//! NOTE: solver settings, by comparison with PyBullet's statistics under uniform random actions
-//! (100 episodes each; PyBullet 3.2.7 measured here: mean return 382, 65% of the episodes full
-//! length, mean per-step terms [0.999, −0.0007, −0.093, −0.421, 0], torso z p10/p50/p90
-//! 0.309/0.362/0.367, mean |q̇| hip 0.92 ankle 0.20 rad/s):
-//! - 5 PGS iterations per substep, no unbiased stabilization pass, no contact warm start (what
-//!   Bullet's multibody solver does; [`AntConfig::default`]): 383, 68%, [0.999, −0.0003, −0.095,
-//!   −0.414, 0], z 0.325/0.362/0.366, |q̇| 0.98 / 0.19;
-//! - the same with warm-started contacts (40 episodes): 502, 100%: the feet slide where
-//!   PyBullet's stick (a hip or ankle push on a standing ant moves it, PyBullet's does not);
-//! - with one stabilization pass (40 episodes): 259, 40%; rapier's defaults (1 PGS iteration,
-//!   stabilization, warm start; 40 episodes): 434, 85%, hips 20% too fast;
-//! - unit ankle axes, i.e. without the ankle-axis quirk (40 episodes): 500–525, 100%, terms
-//!   [1.0, 0.0, −0.107…−0.117, −0.36…−0.39].
-//!
-//! NOTE: Bullet's explicit velocity terms ([`crate::velocity_terms`], [`AntConfig`]'s
-//! `explicit_velocity_terms`), chosen by PyBullet's statistics under open-loop policies
-//! (`tools/pybullet-check/check.py statistics`, 100 episodes each, `docs/fidelity.md`): a trot
-//! (diagonal legs in antiphase) returns 703.5 ± 4.9 in PyBullet, 721.5 ± 2.3 with rapier's
-//! semi-implicit terms (progress 151.3 against 139.0, 3.3 SE off) and 710.8 ± 3.1 with the
-//! explicit ones (progress 144.2, electricity −189.5 against −193.9: within 2 SE); uniform random
-//! actions agree either way (387 / 390 against 386). A constant half push still parts (235 against
-//! 261: the static crouch it ends in settles on other joints' limits).
-//!
-//! NOTE: Bullet's contact threshold ([`AntConfig`]'s `contact_threshold`, 9.37 mm measured in
-//! PyBullet 3.2.7), not rapier's default prediction distance of 20 mm: with 20 mm a foot that
-//! lands fast met the floor in a speculative row and stopped on it, where Bullet's, seeing the
-//! floor only within 9.37 mm, penetrates and is pushed out. Chosen by the one-step check
-//! (`tools/pybullet-check/check.py onestep`: ours stepped once from each state a trained policy
-//! visits in PyBullet, 3 episodes, `docs/fidelity.md`): RMS error of the torso velocity
-//! 0.025 → 0.0061 m/s and of the joint velocities 0.188 → 0.089 rad/s (the other policy: 0.018
-//! → 0.0039, 0.149 → 0.054); 5, 15 and 20 mm are all worse, the optimum lies between 9 and 10 mm.
-//! Policies trained with 20 mm scored 60–80% of their return in PyBullet; trained with 9.37 mm,
-//! 99% and 108% (median over 50 episodes, seeds 1 and 2). The trot's statistics now agree in
-//! every term (joints at limit: 2.9 → 0.9 SE); uniform random actions as before.
-//!
-//! NOTE: speed: 6.5k–7.5k env steps/s with uniform random actions in release on one core
-//! (`tests::reports::steps_per_second`; PyBullet's AntBulletEnv-v0 measured on this machine: 1.9k–2.1k;
-//! MuJoCo Ant-v5 ~5k). ~40% of the time is rapier's dense multibody mass matrix (two 14×14
-//! assemblies and LU factorizations per substep), which is why the four upper segments are
-//! welded into the torso body (9 links instead of 13) and the ankle correction only moves the
-//! feet: together 5.2k → 7.3k steps/s. The step path allocates nothing here (rapier's multibody
-//! solve allocates internally: LU, workspaces). No CCD, no contact recycling (Bullet recomputes
-//! the contacts every substep).
+//! Design choices, each made by measurement against PyBullet (the measurements:
+//! `docs/fidelity.md`, "Why the Ant is built as it is"):
+//! - multibody joints (reduced coordinates, like Bullet's `btMultiBody`), not impulse joints:
+//!   they cannot drift, and only they reproduce a limit row that only stops and the ankle-axis
+//!   quirk;
+//! - Bullet's multibody solver settings: 5 PGS iterations per substep, no stabilization pass, no
+//!   contact warm start ([`AntConfig::default`]);
+//! - Bullet's explicit velocity terms ([`crate::velocity_terms`], [`AntConfig`]'s
+//!   `explicit_velocity_terms`) and its contact threshold of 9.37 mm instead of rapier's 20 mm
+//!   prediction distance ([`AntConfig`]'s `contact_threshold`);
+//! - for speed, the four upper segments welded into the torso body (9 links instead of 13) and an
+//!   ankle correction that moves only the feet; the step path allocates nothing of its own; no
+//!   CCD, no contact recycling (Bullet recomputes the contacts every substep).
 //!
 //! PyBullet quirks reproduced, and where:
 //! - the ankle axes are unnormalized in Bullet: [`ANKLE_AXIS_LENGTH`] (torque in
