@@ -1,9 +1,9 @@
 #!/usr/bin/env bash
-# Runs both compose set-ups as a user would, with the faults the README says they survive, and
-# checks that each run completes and learns. Needs a Linux Docker host with compose (v2 plugin or
-# docker-compose v1); faults are SIGKILLs sent from the host to a container's process, as a crash
-# or the OOM killer would. Not part of CI (CI has no Docker engine); about 2 minutes after the
-# image is built.
+# Runs both compose set-ups as a user would, with the faults docs/deployment.md says they
+# survive, and checks that each run completes and learns. Needs a Linux Docker host with compose
+# (v2 plugin or docker-compose v1); faults are SIGKILLs sent from the host to a container's
+# process, as a crash or the OOM killer would. Not part of CI (CI has no Docker engine); about 2
+# minutes after the image is built.
 #
 #   deploy/compose/check.sh local    compose.yaml: learner and 2 actor containers on the host's
 #                                    shared memory; actor-1 killed mid-run (restarted by docker)
@@ -69,7 +69,7 @@ finished() {
     grep -q '"interrupted":false' <<<"$line" || fail "run interrupted: $line"
     local metrics="$logs/$project.metrics.jsonl" solved
     docker cp "$1:/home/ppo/runs/ppo-main/metrics.jsonl" "$metrics"
-    # The README's solve criterion: the mean return of 10 consecutive iterations reaches 800.
+    # The solve criterion (docs/deployment.md): the mean of 10 consecutive iterations reaches 800.
     solved=$(awk -v threshold="$solve_threshold" '
         match($0, /"charts\/episodic_return":-?[0-9.eE+-]+/) {
             window[n++ % 10] = substr($0, RSTART + 25, RLENGTH - 25) + 0

@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Runs the units under a real systemd (a container with systemd as PID 1,
-# deploy/systemd/check.Dockerfile), installed as their notes say, with the faults the README
+# deploy/systemd/check.Dockerfile), installed as their notes say, with the faults docs/deployment.md
 # says they survive. Needs a Linux Docker host (run on a cgroup v1 one); not part of CI (no
 # Docker engine); about a minute each after the images are built.
 #
