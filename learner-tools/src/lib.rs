@@ -2,7 +2,7 @@
 //! training binary links none of it (no plotting, no rendering). The `learner` binary hands
 //! `learner TOOL ARGS…` to this crate's binary, `learner-tools TOOL ARGS…` ([`cli`]).
 //!
-//! - [`bench`]: `learner bench`, the throughput of every stage beside its baseline.
+//! - [`bench`](mod@bench): `learner bench`, the throughput of every stage beside its baseline.
 //! - [`eval`]: `learner eval`, a checkpoint's deterministic policy in-process.
 //! - [`plot`]: `learner plot`, learning curves of run directories (mean and min–max over seeds).
 //! - [`render`]: the film strip of an evaluated episode, as a PNG.

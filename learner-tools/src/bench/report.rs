@@ -35,7 +35,7 @@ fn env_references(env: EnvId) -> &'static [(&'static str, &'static str, f64)] {
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct BenchReport {
     pub quick: bool,
-    /// Where it ran: "2 cores, <CPU model>". Timings hold for that machine only.
+    /// Where it ran: `"2 cores, <CPU model>"`. Timings hold for that machine only.
     pub machine: String,
     pub wall_s: f64,
     /// T of the actor-loop and transport stages.

@@ -52,7 +52,7 @@ use state::{classify, RunState, StateError};
 pub struct StudyArgs {
     /// The grid file (`studies/*.toml`): seeds, environments and settings.
     pub grid: PathBuf,
-    /// Where the runs live [default: runs/study/<grid name>].
+    /// Where the runs live (default: `runs/study/<grid name>`).
     #[arg(long, value_name = "DIR")]
     pub runs: Option<PathBuf>,
     /// Where the chapter (`<grid name>.md`), its figures and its raw data go.

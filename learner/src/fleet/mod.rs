@@ -1,8 +1,8 @@
 //! The fleet of actors: admission (hello, goodbye, snapshots), supervision (reap, replace,
 //! kill the hung), the weights broadcast and the collection of one iteration's N batches.
 //!
-//! - [`admission`]: control messages: who is admitted under which id, and their snapshots.
-//! - [`supervision`]: spawned children and actors started elsewhere, dead or hung.
+//! - `admission`: control messages: who is admitted under which id, and their snapshots.
+//! - `supervision`: spawned children and actors started elsewhere, dead or hung.
 //! - [`broadcast`]: the weights message of a version, and the stop.
 //! - [`snapshots`]: the episode snapshots a checkpoint keeps and a resumed run hands back.
 //! - [`ports`], [`supervisor`]: the learner's iceoryx2 ports; actor processes under tokio.
