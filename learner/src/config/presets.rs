@@ -1,7 +1,9 @@
 //! The values a run starts from: the run and system defaults, and the PPO hyperparameters of each
-//! [`Preset`], each written out in full so that a preset reads as the source it copies.
+//! [`Preset`]: the study's written out in full, SB3's and CleanRL's as where they differ from it.
 
 use protocol::EnvId;
+
+use crate::ppo::trpo::TrpoSettings;
 
 use super::{
     AdvantageKind, AdvantageNormScope, AdvantageStd, LogFormat, LogStdMode, Objective, PpoConfig,
@@ -54,8 +56,19 @@ impl PpoConfig {
         }
     }
 
-    /// Table 3.1 of the study and its stated choices; the rest as SB3, the study's baseline.
+    /// Table 3.1 of the study and its stated choices; the rest as SB3, the study's baseline. The
+    /// other presets are written as their differences from this one.
     fn study() -> Self {
+        // NOTE: TRPO's settings are the study's Algorithm 1 in every preset; sb3-contrib's TRPO
+        // differs (15 CG steps, shrink 0.8, KL ≤ δ without the 1.5 slack).
+        let TrpoSettings {
+            max_kl,
+            cg_iterations,
+            cg_damping,
+            line_search_steps,
+            line_search_shrink,
+            line_search_accept_ratio,
+        } = TrpoSettings::default();
         Self {
             steps_per_actor: None,
             // NOTE: the study's "N = 2048" cannot be 2048 actors on one Ryzen; it is N·T here.
@@ -72,12 +85,12 @@ impl PpoConfig {
             clip: 0.2,
             kl_target: 0.01,
             kl_beta_init: 1.0,
-            max_kl: 0.01,
-            cg_iterations: 10,
-            cg_damping: 0.1,
-            line_search_steps: 10,
-            line_search_shrink: 0.5,
-            line_search_accept_ratio: 0.1,
+            max_kl,
+            cg_iterations,
+            cg_damping,
+            line_search_steps,
+            line_search_shrink,
+            line_search_accept_ratio,
             value_loss: ValueLoss::Huber,
             huber_delta: 1.0,
             value_clip: None,
@@ -90,8 +103,8 @@ impl PpoConfig {
             adam_beta2: 0.999,
             normalize_advantage: true,
             advantage_norm_scope: AdvantageNormScope::Minibatch,
-            // NOTE: the sample std (n − 1) as SB3, the study's baseline: what this preset divided by
-            // before the estimator became a setting of its own.
+            // NOTE: the sample std (n − 1) as SB3 and CleanRL (`advantages.std()`, torch's sample
+            // std): what this preset divided by before the estimator became a setting of its own.
             advantage_std: AdvantageStd::Sample,
             advantage_norm_eps: 1e-10,
             hidden_sizes: vec![64, 64],
@@ -114,55 +127,19 @@ impl PpoConfig {
         Self {
             steps_per_actor: Some(2048),
             samples_per_iteration: None,
-            epochs: 10,
-            minibatch_size: Some(64),
-            num_minibatches: None,
             learning_rate: 3e-4,
-            anneal_lr: false,
-            gamma: 0.99,
-            gae_lambda: 0.95,
-            advantage: AdvantageKind::Gae,
-            objective: Objective::Clip,
-            clip: 0.2,
-            kl_target: 0.01,
-            kl_beta_init: 1.0,
-            // NOTE: TRPO's settings are the study's Algorithm 1 in every preset; sb3-contrib's TRPO
-            // differs (15 CG steps, shrink 0.8, KL ≤ δ without the 1.5 slack).
-            max_kl: 0.01,
-            cg_iterations: 10,
-            cg_damping: 0.1,
-            line_search_steps: 10,
-            line_search_shrink: 0.5,
-            line_search_accept_ratio: 0.1,
             value_loss: ValueLoss::Mse,
-            huber_delta: 1.0,
-            value_clip: None,
-            value_clip_style: ValueClipStyle::Sb3,
-            vf_coef: 0.5,
-            ent_coef: 0.0,
-            max_grad_norm: Some(0.5),
             // NOTE: not torch's default 1e-8: SB3's `ActorCriticPolicy` (MlpPolicy) passes
             // `eps = 1e-5` to Adam when no optimizer arguments are given (2.3.2, policies.py).
             adam_eps: 1e-5,
-            adam_beta1: 0.9,
-            adam_beta2: 0.999,
-            normalize_advantage: true,
-            advantage_norm_scope: AdvantageNormScope::Minibatch,
-            // SB3 divides by `advantages.std()`, torch's sample std.
-            advantage_std: AdvantageStd::Sample,
             advantage_norm_eps: 1e-8,
-            hidden_sizes: vec![64, 64],
             tanh_mean: false,
-            log_std_mode: LogStdMode::Learned,
             init_action_variance: None,
             init_log_std: Some(0.0),
             ortho_init: true,
             normalize_obs: false,
             normalize_reward: false,
-            obs_clip: 10.0,
-            reward_clip: 10.0,
-            norm_eps: 1e-8,
-            target_kl: None,
+            ..Self::study()
         }
     }
 
@@ -171,52 +148,21 @@ impl PpoConfig {
         Self {
             steps_per_actor: Some(2048),
             samples_per_iteration: None,
-            epochs: 10,
             minibatch_size: None,
             num_minibatches: Some(32),
             learning_rate: 3e-4,
             anneal_lr: true,
-            gamma: 0.99,
-            gae_lambda: 0.95,
-            advantage: AdvantageKind::Gae,
-            objective: Objective::Clip,
-            clip: 0.2,
-            kl_target: 0.01,
-            kl_beta_init: 1.0,
-            max_kl: 0.01,
-            cg_iterations: 10,
-            cg_damping: 0.1,
-            line_search_steps: 10,
-            line_search_shrink: 0.5,
-            line_search_accept_ratio: 0.1,
             value_loss: ValueLoss::Mse,
-            huber_delta: 1.0,
             // NOTE: CleanRL's clip_vloss clips the value with the policy's clip_coef.
             value_clip: Some(0.2),
             value_clip_style: ValueClipStyle::CleanRl,
-            vf_coef: 0.5,
-            ent_coef: 0.0,
-            max_grad_norm: Some(0.5),
             adam_eps: 1e-5,
-            adam_beta1: 0.9,
-            adam_beta2: 0.999,
-            normalize_advantage: true,
-            advantage_norm_scope: AdvantageNormScope::Minibatch,
-            // CleanRL divides by `mb_advantages.std()`, torch's sample std.
-            advantage_std: AdvantageStd::Sample,
             advantage_norm_eps: 1e-8,
-            hidden_sizes: vec![64, 64],
             tanh_mean: false,
-            log_std_mode: LogStdMode::Learned,
             init_action_variance: None,
             init_log_std: Some(0.0),
             ortho_init: true,
-            normalize_obs: true,
-            normalize_reward: true,
-            obs_clip: 10.0,
-            reward_clip: 10.0,
-            norm_eps: 1e-8,
-            target_kl: None,
+            ..Self::study()
         }
     }
 }

@@ -7,6 +7,7 @@
 //! is an error rather than a silent `[batch, batch]` broadcast. Every loss is a scalar to
 //! minimise.
 
+use crate::config::{ValueClipStyle, ValueLoss};
 use candle_core::{DType, Result, Tensor, D};
 
 /// ln(2π), the Gaussian normalising constant's logarithm.
@@ -164,55 +165,46 @@ fn huber_elementwise(error: &Tensor, delta: f64) -> Result<Tensor> {
         .add(&linear.affine(delta, 0.0)?)
 }
 
-/// The element-wise error a value loss applies.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub enum ValueLossKind {
-    /// Squared error.
-    Mse,
-    /// Huber with threshold `delta`.
-    Huber { delta: f64 },
-}
-
-/// The value loss of `kind` without clipping: [`mse_value_loss`] or [`huber_value_loss`].
-pub fn value_loss(pred: &Tensor, target: &Tensor, kind: ValueLossKind) -> Result<Tensor> {
+/// The value loss of `kind` without clipping: [`mse_value_loss`] or [`huber_value_loss`] (with
+/// threshold `huber_delta`).
+pub fn value_loss(
+    pred: &Tensor,
+    target: &Tensor,
+    kind: ValueLoss,
+    huber_delta: f64,
+) -> Result<Tensor> {
     match kind {
-        ValueLossKind::Mse => mse_value_loss(pred, target),
-        ValueLossKind::Huber { delta } => huber_value_loss(pred, target, delta),
+        ValueLoss::Mse => mse_value_loss(pred, target),
+        ValueLoss::Huber => huber_value_loss(pred, target, huber_delta),
     }
-}
-
-/// How value clipping bounds the value loss; both clip the prediction's move from the value
-/// recorded at collection time to ± `clip`.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum ValueClipStyle {
-    /// SB3's `clip_range_vf`: the plain loss of `kind` on the clipped prediction.
-    Sb3,
-    /// CleanRL's `clip_vloss`: the element-wise maximum of the clipped and unclipped errors
-    /// (pessimistic, like L_CLIP), and for `Mse` the error is `½(v − target)²`, CleanRL's ½ (half
-    /// of [`mse_value_loss`] when nothing is clipped; with CleanRL's `vf_coef` 0.5 the squared
-    /// error is weighted by 0.25). Huber's quadratic branch already carries that ½.
-    CleanRl,
 }
 
 /// Value loss with value clipping of `style`: the prediction may move at most `clip` from
 /// `old_values`, the values recorded at collection time.
+///
+/// [`ValueClipStyle::Sb3`] is the plain loss of `kind` on the clipped prediction;
+/// [`ValueClipStyle::CleanRl`] the element-wise maximum of the clipped and unclipped errors
+/// (pessimistic, like L_CLIP), and for `Mse` the error is `½(v − target)²`, CleanRL's ½ (half
+/// of [`mse_value_loss`] when nothing is clipped; with CleanRL's `vf_coef` 0.5 the squared
+/// error is weighted by 0.25). Huber's quadratic branch already carries that ½.
 pub fn clipped_value_loss(
     pred: &Tensor,
     old_values: &Tensor,
     target: &Tensor,
     clip: f64,
-    kind: ValueLossKind,
+    kind: ValueLoss,
+    huber_delta: f64,
     style: ValueClipStyle,
 ) -> Result<Tensor> {
     let clipped_pred = old_values.add(&pred.sub(old_values)?.clamp(-clip, clip)?)?;
     if style == ValueClipStyle::Sb3 {
-        return value_loss(&clipped_pred, target, kind);
+        return value_loss(&clipped_pred, target, kind, huber_delta);
     }
     let error = |prediction: &Tensor| -> Result<Tensor> {
         let residual = prediction.sub(target)?;
         match kind {
-            ValueLossKind::Mse => residual.sqr()?.affine(0.5, 0.0),
-            ValueLossKind::Huber { delta } => huber_elementwise(&residual, delta),
+            ValueLoss::Mse => residual.sqr()?.affine(0.5, 0.0),
+            ValueLoss::Huber => huber_elementwise(&residual, huber_delta),
         }
     };
     error(pred)?.maximum(&error(&clipped_pred)?)?.mean_all()
@@ -242,8 +234,9 @@ fn to_f64_vec(tensor: &Tensor) -> Result<Vec<f64>> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::config::AdvantageStd;
     use crate::golden::{extra, f32s, f64s, golden};
-    use crate::ppo::math::{normalize_advantages, StdEstimator};
+    use crate::ppo::math::normalize_advantages;
     use candle_core::{Device, Var};
     use serde_json::Value;
 
@@ -311,7 +304,7 @@ mod tests {
         let log_ratio: Vec<f64> = new.iter().zip(&old).map(|(n, o)| n - o).collect();
         let raw = f64s(&block["advantages"]);
         let mut sb3: Vec<f32> = raw.iter().map(|&a| a as f32).collect();
-        normalize_advantages(&mut sb3, StdEstimator::Unbiased, 1e-8);
+        normalize_advantages(&mut sb3, AdvantageStd::Sample, 1e-8);
         let sb3_advantages = if dtype == DType::F64 {
             tensor(&f64s(&block["adv_normalized_sb3"]), &[n], dtype)
         } else {
@@ -560,17 +553,18 @@ mod tests {
         let within = f64_tensor(&[1.1, -0.1]);
         let mse = scalar(&mse_value_loss(&within, &target).unwrap());
         let clipped_mse = scalar(
-            &clipped_value_loss(&within, &old, &target, 0.2, ValueLossKind::Mse, CLEANRL).unwrap(),
+            &clipped_value_loss(&within, &old, &target, 0.2, ValueLoss::Mse, 1.0, CLEANRL).unwrap(),
         );
         assert!((clipped_mse - 0.5 * mse).abs() < 1e-12);
         let huber = scalar(&huber_value_loss(&within, &target, 1.0).unwrap());
-        let kind = ValueLossKind::Huber { delta: 1.0 };
-        let clipped_huber =
-            scalar(&clipped_value_loss(&within, &old, &target, 0.2, kind, CLEANRL).unwrap());
+        let huber_kind = ValueLoss::Huber;
+        let clipped_huber = scalar(
+            &clipped_value_loss(&within, &old, &target, 0.2, huber_kind, 1.0, CLEANRL).unwrap(),
+        );
         assert!((clipped_huber - huber).abs() < 1e-12);
 
         let grad = check_gradient(&[1.5, -0.5], |pred| {
-            clipped_value_loss(pred, &old, &target, 0.2, ValueLossKind::Mse, CLEANRL).unwrap()
+            clipped_value_loss(pred, &old, &target, 0.2, ValueLoss::Mse, 1.0, CLEANRL).unwrap()
         });
         assert_eq!(grad, vec![0.0, 0.0]);
         let expected = 0.5 * ((1.2f64 - 2.0).powi(2) + (-0.2f64 + 1.0).powi(2)) / 2.0;
@@ -580,7 +574,8 @@ mod tests {
                 &old,
                 &target,
                 0.2,
-                ValueLossKind::Mse,
+                ValueLoss::Mse,
+                1.0,
                 CLEANRL,
             )
             .unwrap(),
@@ -597,14 +592,14 @@ mod tests {
         let target = f64_tensor(&[2.0, -1.0]);
         let old = f64_tensor(&[1.0, 0.0]);
         let within = f64_tensor(&[1.1, -0.1]);
-        for kind in [ValueLossKind::Mse, ValueLossKind::Huber { delta: 0.5 }] {
-            let plain = scalar(&value_loss(&within, &target, kind).unwrap());
-            let clipped = clipped_value_loss(&within, &old, &target, 0.2, kind, sb3).unwrap();
+        for kind in [ValueLoss::Mse, ValueLoss::Huber] {
+            let plain = scalar(&value_loss(&within, &target, kind, 0.5).unwrap());
+            let clipped = clipped_value_loss(&within, &old, &target, 0.2, kind, 0.5, sb3).unwrap();
             assert!((scalar(&clipped) - plain).abs() < 1e-12, "{kind:?}");
         }
         let beyond = [1.5, -0.5];
         let grad = check_gradient(&beyond, |pred| {
-            clipped_value_loss(pred, &old, &target, 0.2, ValueLossKind::Mse, sb3).unwrap()
+            clipped_value_loss(pred, &old, &target, 0.2, ValueLoss::Mse, 1.0, sb3).unwrap()
         });
         assert_eq!(grad, vec![0.0, 0.0]);
         let got = clipped_value_loss(
@@ -612,7 +607,8 @@ mod tests {
             &old,
             &target,
             0.2,
-            ValueLossKind::Mse,
+            ValueLoss::Mse,
+            1.0,
             sb3,
         );
         let expected = ((1.2f64 - 2.0).powi(2) + (-0.2f64 + 1.0).powi(2)) / 2.0;
@@ -631,14 +627,12 @@ mod tests {
         let old = f64_tensor(&f64s(&block["old_values"]));
         let returns = f64_tensor(&f64s(&block["returns"]));
         for (style, style_name) in [(ValueClipStyle::Sb3, "sb3"), (CLEANRL, "cleanrl")] {
-            for (kind, kind_name) in [
-                (ValueLossKind::Mse, "mse"),
-                (ValueLossKind::Huber { delta }, "huber"),
-            ] {
+            for (kind, kind_name) in [(ValueLoss::Mse, "mse"), (ValueLoss::Huber, "huber")] {
                 let key = format!("{style_name}_{kind_name}");
                 let expected = &block[&key];
-                let loss =
-                    |p: &Tensor| clipped_value_loss(p, &old, &returns, clip, kind, style).unwrap();
+                let loss = |p: &Tensor| {
+                    clipped_value_loss(p, &old, &returns, clip, kind, delta, style).unwrap()
+                };
                 assert_close(
                     scalar(&loss(&f64_tensor(&pred))),
                     expected["loss"].as_f64().unwrap(),

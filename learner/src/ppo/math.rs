@@ -4,6 +4,8 @@
 //! long backward recursion does not accumulate rounding. A batch is one actor's trajectory in
 //! time order; call these once per actor stream.
 
+use crate::config::AdvantageStd;
+
 /// Generalized advantage estimation, GAE(λ), with terminated and truncated kept apart.
 ///
 /// Step `t` has reward `rewards[t]`, value `values[t]` = V(s_t), and `next_values[t]`, the value
@@ -127,22 +129,13 @@ pub fn rewards_to_go_advantages(
     (advantages, returns)
 }
 
-/// Which standard deviation advantage normalization divides by.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum StdEstimator {
-    /// Sample std, divisor n − 1 (`torch.std`, what SB3 and CleanRL use per minibatch).
-    Unbiased,
-    /// Population std, divisor n (the study's formulation).
-    Population,
-}
-
 /// Normalizes advantages in place to zero mean and unit variance:
 /// `(a − mean) / (std + eps)`.
 ///
-/// SB3 uses `StdEstimator::Unbiased` with `eps = 1e-8`; the study uses
-/// `StdEstimator::Population` with `eps = 1e-10`. Fewer than two values are left unchanged, as
+/// SB3 uses `AdvantageStd::Sample` with `eps = 1e-8`; the study uses
+/// `AdvantageStd::Population` with `eps = 1e-10`. Fewer than two values are left unchanged, as
 /// SB3 does, because their std carries no information (and the unbiased one is undefined).
-pub fn normalize_advantages(advantages: &mut [f32], std: StdEstimator, eps: f64) {
+pub fn normalize_advantages(advantages: &mut [f32], std: AdvantageStd, eps: f64) {
     let n = advantages.len();
     if n < 2 {
         return;
@@ -153,8 +146,8 @@ pub fn normalize_advantages(advantages: &mut [f32], std: StdEstimator, eps: f64)
         .map(|&a| (f64::from(a) - mean).powi(2))
         .sum();
     let divisor = match std {
-        StdEstimator::Unbiased => (n - 1) as f64,
-        StdEstimator::Population => n as f64,
+        AdvantageStd::Sample => (n - 1) as f64,
+        AdvantageStd::Population => n as f64,
     };
     let scale = (squared_deviations / divisor).sqrt() + eps;
     for a in advantages.iter_mut() {
@@ -499,11 +492,11 @@ mod tests {
         let raw = f32s(&block["advantages"]);
 
         let mut sb3 = raw.clone();
-        normalize_advantages(&mut sb3, StdEstimator::Unbiased, 1e-8);
+        normalize_advantages(&mut sb3, AdvantageStd::Sample, 1e-8);
         assert_close(&sb3, &f64s(&block["adv_normalized_sb3"]), 1e-5, "sb3");
 
         let mut study = raw;
-        normalize_advantages(&mut study, StdEstimator::Population, 1e-10);
+        normalize_advantages(&mut study, AdvantageStd::Population, 1e-10);
         assert_close(
             &study,
             &f64s(&block["adv_normalized_pop_1e-10"]),
@@ -516,7 +509,7 @@ mod tests {
     #[test]
     fn normalizing_one_advantage_leaves_it() {
         let mut one = [3.0f32];
-        normalize_advantages(&mut one, StdEstimator::Unbiased, 1e-8);
+        normalize_advantages(&mut one, AdvantageStd::Sample, 1e-8);
         assert_eq!(one, [3.0]);
     }
 

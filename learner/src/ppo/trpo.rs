@@ -3,6 +3,8 @@
 //! the full step, and the backtracking line search with its acceptance rule. The Fisher-vector
 //! product and the surrogate's evaluations come from the backend ([`crate::ppo::fused`]).
 
+use crate::config::PpoConfig;
+
 /// TRPO's settings, resolved once from the config.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct TrpoSettings {
@@ -18,6 +20,34 @@ pub struct TrpoSettings {
     /// The least share of the linearly expected improvement gᵀ·step a step must achieve; 0 accepts
     /// any positive improvement (as Baselines' `trpo_mpi`).
     pub line_search_accept_ratio: f64,
+}
+
+impl Default for TrpoSettings {
+    /// The study's Algorithm 1, the settings of every preset.
+    fn default() -> Self {
+        Self {
+            max_kl: 0.01,
+            cg_iterations: 10,
+            cg_damping: 0.1,
+            line_search_steps: 10,
+            line_search_shrink: 0.5,
+            line_search_accept_ratio: 0.1,
+        }
+    }
+}
+
+impl TrpoSettings {
+    /// The `[ppo]` table's TRPO settings.
+    pub fn from_config(ppo: &PpoConfig) -> Self {
+        Self {
+            max_kl: ppo.max_kl,
+            cg_iterations: ppo.cg_iterations,
+            cg_damping: ppo.cg_damping,
+            line_search_steps: ppo.line_search_steps,
+            line_search_shrink: ppo.line_search_shrink,
+            line_search_accept_ratio: ppo.line_search_accept_ratio,
+        }
+    }
 }
 
 /// What a TRPO policy step reports besides the PPO diagnostics.
@@ -163,17 +193,6 @@ pub fn line_search(
 mod tests {
     use super::*;
 
-    fn settings() -> TrpoSettings {
-        TrpoSettings {
-            max_kl: 0.01,
-            cg_iterations: 10,
-            cg_damping: 0.1,
-            line_search_steps: 10,
-            line_search_shrink: 0.5,
-            line_search_accept_ratio: 0.1,
-        }
-    }
-
     /// x of A·x = b by Gaussian elimination with partial pivoting, the reference for CG.
     fn direct_solve(a: &[Vec<f64>], b: &[f64]) -> Vec<f64> {
         let n = b.len();
@@ -268,7 +287,7 @@ mod tests {
     /// than the accept ratio of the expected improvement; exactly 1.5·δ is allowed.
     #[test]
     fn judge_refuses_each_way() {
-        let s = settings();
+        let s = TrpoSettings::default();
         let trial = |kl, improvement| Trial { kl, improvement };
         assert_eq!(judge(trial(0.016, 1.0), 1.0, &s), Verdict::KlTooLarge);
         assert_eq!(judge(trial(f64::NAN, 1.0), 1.0, &s), Verdict::KlTooLarge);
@@ -292,7 +311,7 @@ mod tests {
     /// taken, after 2 backtracks; its expected improvement is a quarter of the full one's.
     #[test]
     fn line_search_backtracks_to_the_first_acceptable_step() {
-        let s = settings();
+        let s = TrpoSettings::default();
         let mut tried = Vec::new();
         let search = line_search(&s, 2.0, |fraction| {
             tried.push(fraction);
@@ -326,7 +345,7 @@ mod tests {
         let s = TrpoSettings {
             line_search_steps: 4,
             line_search_shrink: 0.8,
-            ..settings()
+            ..TrpoSettings::default()
         };
         let mut tried = Vec::new();
         let search = line_search(&s, 1.0, |fraction| {

@@ -1,9 +1,11 @@
 //! The PPO update of one iteration: K epochs over shuffled minibatches of the N·T samples,
 //! in the order of the math (PPO paper §3–5, cleanrl's ppo_continuous_action).
 
-use crate::config::{self, ValidConfig};
-use crate::ppo::loss::{self, ValueClipStyle, ValueLossKind};
-use crate::ppo::math::{explained_variance, normalize_advantages, StdEstimator};
+use crate::config::{
+    AdvantageNormScope, AdvantageStd, LogStdMode, Objective, ValidConfig, ValueClipStyle, ValueLoss,
+};
+use crate::ppo::loss;
+use crate::ppo::math::{explained_variance, normalize_advantages};
 use crate::ppo::optim::{clip_grad_norm, Adam};
 use crate::ppo::trpo::{TrpoSettings, TrpoStats};
 use crate::train::batch::TrainingBatch;
@@ -12,49 +14,27 @@ use model::policy::ActorCritic;
 use protocol::ParamLayout;
 use rng::Rng;
 
-/// Which surrogate objective the policy climbs.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub enum Objective {
-    /// L_CLIP, eq. (7) of the PPO paper, the ratio clipped to [1 − clip, 1 + clip].
-    Clip,
-    /// L_CPI, eq. (6): the unclipped ratio times the advantage.
-    Cpi,
-    /// L_KLPEN, eq. (8): CPI minus β·KL[π_old, π], β adapted after each update (early
-    /// stopped or not) from the exact mean KL of the policy it ended with.
-    KlPenalty { d_targ: f64 },
-    /// L_KLPEN with a constant β (the PPO paper's Table 1, "fixed KL").
-    FixedKlPenalty { beta: f64 },
-    /// TRPO (the study's Algorithm 1): one natural-gradient step on L_CPI inside a KL trust
-    /// region, line-searched; the value network is fitted by the K epochs alone. Fused only.
-    Trpo(TrpoSettings),
-}
-
-/// Where advantages are normalized, and by which std (+ eps).
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub enum AdvantageNorm {
-    Off,
-    /// Per minibatch (SB3, CleanRL, both with the sample std).
-    Minibatch {
-        std: StdEstimator,
-        eps: f64,
-    },
-    /// Once over the whole batch.
-    Batch {
-        std: StdEstimator,
-        eps: f64,
-    },
-}
-
-/// Everything the update needs from the config, resolved once.
+/// Everything the update needs from the config, resolved once: the config's own values (its
+/// enums say which way, the numbers beside them how far), and M from its derived values.
 #[derive(Debug, Clone, PartialEq)]
 pub struct UpdateSettings {
     pub epochs: usize,
     pub minibatch_size: usize,
+    /// The surrogate objective the policy climbs.
     pub objective: Objective,
+    /// d_targ: the KL the adaptive penalty's β is steered towards ([`Objective::KlPenalty`]).
+    pub kl_target: f64,
+    /// β of the fixed penalty ([`Objective::KlPenaltyFixed`]); the adaptive one starts from it
+    /// too, in the train state.
+    pub kl_beta_init: f64,
+    /// TRPO's policy step ([`Objective::Trpo`]).
+    pub trpo: TrpoSettings,
     /// ε: L_CLIP's clip range, and for every objective the bound beyond which the clip
     /// fraction counts a ratio.
     pub clip: f64,
-    pub value_loss: ValueLossKind,
+    pub value_loss: ValueLoss,
+    /// δ of the Huber value loss ([`ValueLoss::Huber`]).
+    pub huber_delta: f64,
     /// Value clipping range around the old values.
     pub value_clip: Option<f64>,
     /// How `value_clip` bounds the value loss.
@@ -62,12 +42,17 @@ pub struct UpdateSettings {
     pub vf_coef: f64,
     pub ent_coef: f64,
     pub max_grad_norm: Option<f64>,
-    pub advantage_norm: AdvantageNorm,
+    /// Where advantages are normalized; `None` leaves them as estimated.
+    pub advantage_norm: Option<AdvantageNormScope>,
+    /// Which std the normalization divides by, in either scope.
+    pub advantage_std: AdvantageStd,
+    /// Added to that std before dividing.
+    pub advantage_norm_eps: f64,
     /// Skip the remaining epochs once an epoch's last minibatch saw an approx_kl above this
     /// (CleanRL's check).
     pub target_kl: Option<f64>,
-    /// The log-std is a constant rather than trained.
-    pub fixed_log_std: bool,
+    /// Whether the log-std is trained or kept a constant.
+    pub log_std_mode: LogStdMode,
     pub tanh_mean: bool,
 }
 
@@ -78,42 +63,23 @@ impl UpdateSettings {
         UpdateSettings {
             epochs: ppo.epochs,
             minibatch_size: config.derived().minibatch_size,
-            objective: match ppo.objective {
-                config::Objective::Clip => Objective::Clip,
-                config::Objective::Cpi => Objective::Cpi,
-                config::Objective::KlPenalty => Objective::KlPenalty {
-                    d_targ: ppo.kl_target,
-                },
-                config::Objective::KlPenaltyFixed => Objective::FixedKlPenalty {
-                    beta: ppo.kl_beta_init,
-                },
-                config::Objective::Trpo => Objective::Trpo(TrpoSettings {
-                    max_kl: ppo.max_kl,
-                    cg_iterations: ppo.cg_iterations,
-                    cg_damping: ppo.cg_damping,
-                    line_search_steps: ppo.line_search_steps,
-                    line_search_shrink: ppo.line_search_shrink,
-                    line_search_accept_ratio: ppo.line_search_accept_ratio,
-                }),
-            },
+            objective: ppo.objective,
+            kl_target: ppo.kl_target,
+            kl_beta_init: ppo.kl_beta_init,
+            trpo: TrpoSettings::from_config(ppo),
             clip: ppo.clip,
-            value_loss: match ppo.value_loss {
-                config::ValueLoss::Huber => ValueLossKind::Huber {
-                    delta: ppo.huber_delta,
-                },
-                config::ValueLoss::Mse => ValueLossKind::Mse,
-            },
+            value_loss: ppo.value_loss,
+            huber_delta: ppo.huber_delta,
             value_clip: ppo.value_clip,
-            value_clip_style: match ppo.value_clip_style {
-                config::ValueClipStyle::Sb3 => ValueClipStyle::Sb3,
-                config::ValueClipStyle::CleanRl => ValueClipStyle::CleanRl,
-            },
+            value_clip_style: ppo.value_clip_style,
             vf_coef: ppo.vf_coef,
             ent_coef: ppo.ent_coef,
             max_grad_norm: ppo.max_grad_norm,
-            advantage_norm: advantage_norm(ppo),
+            advantage_norm: ppo.normalize_advantage.then_some(ppo.advantage_norm_scope),
+            advantage_std: ppo.advantage_std,
+            advantage_norm_eps: ppo.advantage_norm_eps,
             target_kl: ppo.target_kl,
-            fixed_log_std: ppo.log_std_mode == config::LogStdMode::Fixed,
+            log_std_mode: ppo.log_std_mode,
             tanh_mean: ppo.tanh_mean,
         }
     }
@@ -122,23 +88,24 @@ impl UpdateSettings {
     /// updates (reported even where no penalty is used).
     pub(crate) fn kl_beta(&self, adaptive: f64) -> f64 {
         match self.objective {
-            Objective::FixedKlPenalty { beta } => beta,
+            Objective::KlPenaltyFixed => self.kl_beta_init,
             _ => adaptive,
         }
     }
-}
 
-/// The advantage normalization `ppo` asks for.
-fn advantage_norm(ppo: &config::PpoConfig) -> AdvantageNorm {
-    let std = match ppo.advantage_std {
-        config::AdvantageStd::Sample => StdEstimator::Unbiased,
-        config::AdvantageStd::Population => StdEstimator::Population,
-    };
-    let eps = ppo.advantage_norm_eps;
-    match (ppo.normalize_advantage, ppo.advantage_norm_scope) {
-        (false, _) => AdvantageNorm::Off,
-        (true, config::AdvantageNormScope::Minibatch) => AdvantageNorm::Minibatch { std, eps },
-        (true, config::AdvantageNormScope::Batch) => AdvantageNorm::Batch { std, eps },
+    /// Whether the objective is one of the KL penalties, which need θ_old's means.
+    pub(crate) fn kl_penalty(&self) -> bool {
+        matches!(
+            self.objective,
+            Objective::KlPenalty | Objective::KlPenaltyFixed
+        )
+    }
+
+    /// Normalizes `advantages` in place when `scope` is where these settings normalize them.
+    pub(crate) fn normalize_in(&self, scope: AdvantageNormScope, advantages: &mut [f32]) {
+        if self.advantage_norm == Some(scope) {
+            normalize_advantages(advantages, self.advantage_std, self.advantage_norm_eps);
+        }
     }
 }
 
@@ -220,9 +187,7 @@ impl Learner {
 
         // Advantages: normalized once here, or per minibatch below.
         let mut advantages = batch.advantages.clone();
-        if let AdvantageNorm::Batch { std, eps } = settings.advantage_norm {
-            normalize_advantages(&mut advantages, std, eps);
-        }
+        settings.normalize_in(AdvantageNormScope::Batch, &mut advantages);
         let obs = Tensor::from_slice(&batch.obs, (rows, obs_dim), &device)?;
         let actions = Tensor::from_slice(&batch.actions, (rows, act_dim), &device)?;
         let old_log_probs = Tensor::from_slice(&batch.old_log_probs, rows, &device)?;
@@ -235,7 +200,7 @@ impl Learner {
         let old_log_std = frozen(&old_model.log_std)?;
 
         let log_std_index = 2 * (self.layout.hidden.len() + 1);
-        let trained: Vec<Var> = if settings.fixed_log_std {
+        let trained: Vec<Var> = if settings.log_std_mode == LogStdMode::Fixed {
             self.vars
                 .iter()
                 .enumerate()
@@ -263,9 +228,7 @@ impl Learner {
                 let mb_old_log_probs = old_log_probs.index_select(&idx, 0)?;
                 let mb_returns = returns.index_select(&idx, 0)?;
                 let mut mb_adv: Vec<f32> = chunk.iter().map(|&i| advantages[i as usize]).collect();
-                if let AdvantageNorm::Minibatch { std, eps } = settings.advantage_norm {
-                    normalize_advantages(&mut mb_adv, std, eps);
-                }
+                settings.normalize_in(AdvantageNormScope::Minibatch, &mut mb_adv);
                 let mb_adv = Tensor::from_vec(mb_adv, chunk.len(), &device)?;
 
                 // Policy: probability ratio r_t(θ) = π_θ(a|s) / π_θold(a|s).
@@ -279,11 +242,11 @@ impl Learner {
                         loss::clipped_surrogate_loss(&ratio, &mb_adv, settings.clip)?
                     }
                     Objective::Cpi => loss::cpi_loss(&ratio, &mb_adv)?,
-                    Objective::Trpo(_) => bail!(
+                    Objective::Trpo => bail!(
                         "TRPO runs on the fused update only: its Fisher-vector products need a \
                          forward-mode derivative, which candle's autograd does not have"
                     ),
-                    Objective::KlPenalty { .. } | Objective::FixedKlPenalty { .. } => {
+                    Objective::KlPenalty | Objective::KlPenaltyFixed => {
                         let mb_old_means = old_means.index_select(&idx, 0)?;
                         let kl = loss::diag_gaussian_kl(
                             &mb_old_means,
@@ -306,10 +269,16 @@ impl Learner {
                             &mb_returns,
                             clip,
                             settings.value_loss,
+                            settings.huber_delta,
                             settings.value_clip_style,
                         )?
                     }
-                    None => loss::value_loss(&values, &mb_returns, settings.value_loss)?,
+                    None => loss::value_loss(
+                        &values,
+                        &mb_returns,
+                        settings.value_loss,
+                        settings.huber_delta,
+                    )?,
                 };
 
                 // Entropy bonus (c2) and the combined loss L = −L_policy + c1·L_VF − c2·S.
@@ -319,7 +288,7 @@ impl Learner {
                     .sub(&entropy.affine(settings.ent_coef, 0.0)?)?;
 
                 let mut grads = total.backward()?;
-                if settings.fixed_log_std {
+                if settings.log_std_mode == LogStdMode::Fixed {
                     grads.remove(self.vars[log_std_index].as_tensor());
                 }
                 let grad_norm = match settings.max_grad_norm {
@@ -348,7 +317,7 @@ impl Learner {
         }
 
         // β, from the exact KL of the policy the update ended with.
-        if let Objective::KlPenalty { d_targ } = settings.objective {
+        if settings.objective == Objective::KlPenalty {
             let model = self.model(settings.tanh_mean)?;
             let kl = loss::mean_diag_gaussian_kl(
                 &old_means.flatten_all()?.to_vec1::<f32>()?,
@@ -356,7 +325,7 @@ impl Learner {
                 &model.mean(&obs)?.flatten_all()?.to_vec1::<f32>()?,
                 &model.log_std.to_vec1::<f32>()?,
             );
-            self.kl_beta = loss::adapt_kl_beta(self.kl_beta, kl, d_targ);
+            self.kl_beta = loss::adapt_kl_beta(self.kl_beta, kl, settings.kl_target);
         }
         stats.finish(batch);
         Ok(stats)
@@ -488,19 +457,22 @@ mod tests {
             epochs: 2,
             minibatch_size: 32,
             objective: Objective::Clip,
+            kl_target: 0.01,
+            kl_beta_init: 1.0,
+            trpo: TrpoSettings::default(),
             clip: 0.2,
-            value_loss: ValueLossKind::Huber { delta: 1.0 },
+            value_loss: ValueLoss::Huber,
+            huber_delta: 1.0,
             value_clip: None,
             value_clip_style: ValueClipStyle::Sb3,
             vf_coef: 0.5,
             ent_coef: 0.0,
             max_grad_norm: Some(0.5),
-            advantage_norm: AdvantageNorm::Minibatch {
-                std: StdEstimator::Unbiased,
-                eps: 1e-8,
-            },
+            advantage_norm: Some(AdvantageNormScope::Minibatch),
+            advantage_std: AdvantageStd::Sample,
+            advantage_norm_eps: 1e-8,
             target_kl: None,
-            fixed_log_std: false,
+            log_std_mode: LogStdMode::Learned,
             tanh_mean: true,
         }
     }
@@ -594,7 +566,7 @@ mod tests {
         let log_std_before = l.model(true).unwrap().log_std.to_vec1::<f32>().unwrap();
         let batch = synthetic_batch(64, &mut Rng::new(5));
         let s = UpdateSettings {
-            fixed_log_std: true,
+            log_std_mode: LogStdMode::Fixed,
             ..settings()
         };
         l.update(&batch, &s, 1e-2, &mut Rng::new(6)).unwrap();
@@ -611,54 +583,49 @@ mod tests {
         let mut l = learner(7);
         let batch = synthetic_batch(64, &mut Rng::new(8));
         let s = UpdateSettings {
-            objective: Objective::KlPenalty { d_targ: 10.0 },
+            objective: Objective::KlPenalty,
+            kl_target: 10.0,
             ..settings()
         };
         l.update(&batch, &s, 1e-5, &mut Rng::new(9)).unwrap();
         assert_eq!(l.kl_beta, 0.5);
     }
 
-    /// Each objective of the config maps to its update objective; the fixed penalty takes its β
-    /// from kl_beta_init, the adaptive one its d_targ from kl_target.
+    /// The update takes the config's values: TRPO's from its settings, the fixed penalty's β
+    /// from kl_beta_init, and advantages unnormalized where normalize_advantage is off, whatever
+    /// the scope.
     #[test]
-    fn objectives_from_config() {
+    fn settings_from_config() {
         use crate::config::{Config, Preset};
-        let settings = |objective| {
-            let mut config = Config::preset(Preset::Study);
-            config.ppo.objective = objective;
-            config.ppo.kl_beta_init = 3.0;
-            config.ppo.kl_target = 0.03;
-            UpdateSettings::from_config(&config.validate().unwrap()).objective
-        };
-        assert_eq!(settings(config::Objective::Clip), Objective::Clip);
-        assert_eq!(settings(config::Objective::Cpi), Objective::Cpi);
-        assert_eq!(
-            settings(config::Objective::KlPenalty),
-            Objective::KlPenalty { d_targ: 0.03 }
-        );
-        assert_eq!(
-            settings(config::Objective::KlPenaltyFixed),
-            Objective::FixedKlPenalty { beta: 3.0 }
-        );
         let mut config = Config::preset(Preset::Study);
-        config.ppo.objective = config::Objective::Trpo;
+        config.ppo.objective = Objective::Trpo;
         config.ppo.max_kl = 0.02;
         config.ppo.cg_iterations = 15;
         config.ppo.cg_damping = 0.01;
         config.ppo.line_search_steps = 8;
         config.ppo.line_search_shrink = 0.8;
         config.ppo.line_search_accept_ratio = 0.0;
+        config.ppo.kl_beta_init = 3.0;
+        config.ppo.advantage_norm_scope = AdvantageNormScope::Batch;
+        let settings = UpdateSettings::from_config(&config.clone().validate().unwrap());
         assert_eq!(
-            UpdateSettings::from_config(&config.validate().unwrap()).objective,
-            Objective::Trpo(TrpoSettings {
+            settings.trpo,
+            TrpoSettings {
                 max_kl: 0.02,
                 cg_iterations: 15,
                 cg_damping: 0.01,
                 line_search_steps: 8,
                 line_search_shrink: 0.8,
                 line_search_accept_ratio: 0.0,
-            })
+            }
         );
+        assert_eq!(settings.advantage_norm, Some(AdvantageNormScope::Batch));
+        assert_eq!(settings.kl_beta(0.5), 0.5);
+        config.ppo.objective = Objective::KlPenaltyFixed;
+        config.ppo.normalize_advantage = false;
+        let settings = UpdateSettings::from_config(&config.validate().unwrap());
+        assert_eq!(settings.kl_beta(0.5), 3.0);
+        assert_eq!(settings.advantage_norm, None);
     }
 
     /// The candle reference refuses TRPO (validation refuses the combination before a run) and
@@ -668,14 +635,7 @@ mod tests {
         let mut l = learner(2);
         let before = l.model(true).unwrap().log_std.to_vec1::<f32>().unwrap();
         let s = UpdateSettings {
-            objective: Objective::Trpo(TrpoSettings {
-                max_kl: 0.01,
-                cg_iterations: 10,
-                cg_damping: 0.1,
-                line_search_steps: 10,
-                line_search_shrink: 0.5,
-                line_search_accept_ratio: 0.1,
-            }),
+            objective: Objective::Trpo,
             ..settings()
         };
         let batch = synthetic_batch(64, &mut Rng::new(3));
@@ -684,33 +644,6 @@ mod tests {
         assert_eq!(
             l.model(true).unwrap().log_std.to_vec1::<f32>().unwrap(),
             before
-        );
-    }
-
-    /// The advantage std comes from `advantage_std` in either scope, not from the scope.
-    #[test]
-    fn advantage_norm_from_config() {
-        use crate::config::{AdvantageNormScope, AdvantageStd, Config, Preset};
-        let norm = |scope, std| {
-            let mut config = Config::preset(Preset::Study);
-            config.ppo.advantage_norm_scope = scope;
-            config.ppo.advantage_std = std;
-            UpdateSettings::from_config(&config.validate().unwrap()).advantage_norm
-        };
-        let eps = 1e-10;
-        assert_eq!(
-            norm(AdvantageNormScope::Batch, AdvantageStd::Sample),
-            AdvantageNorm::Batch {
-                std: StdEstimator::Unbiased,
-                eps
-            }
-        );
-        assert_eq!(
-            norm(AdvantageNormScope::Minibatch, AdvantageStd::Population),
-            AdvantageNorm::Minibatch {
-                std: StdEstimator::Population,
-                eps
-            }
         );
     }
 

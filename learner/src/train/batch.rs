@@ -8,31 +8,12 @@
 //! the caller passes the statistics the batch was collected with: the observations the update
 //! reads must be the ones the recorded log-probabilities were computed from.
 
+use crate::config::AdvantageKind;
 use crate::ppo::math::{gae, rewards_to_go_advantages};
 use candle_core::{Device, Result, Tensor};
 use model::normalize::{normalize_obs, RewardScaler, RunningMeanStd};
 use model::policy::ActorCritic;
 use protocol::{RolloutLayout, RolloutView};
-
-/// How advantages are estimated (PPO.md: GAE(λ), or the study's rewards-to-go).
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub enum AdvantageEstimator {
-    Gae { lambda: f32 },
-    RewardsToGo,
-}
-
-impl AdvantageEstimator {
-    /// The estimator `ppo.advantage` names.
-    pub fn from_config(config: &crate::config::ValidConfig) -> Self {
-        let ppo = config.ppo();
-        match ppo.advantage {
-            crate::config::AdvantageKind::Gae => Self::Gae {
-                lambda: ppo.gae_lambda as f32,
-            },
-            crate::config::AdvantageKind::RewardsToGo => Self::RewardsToGo,
-        }
-    }
-}
 
 /// The learner-owned normalizer statistics.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -76,6 +57,8 @@ pub struct CollectedWith<'a> {
 /// Build the batch from the N rollouts (in actor order), normalizing observations with the
 /// statistics they were `collected_with` and bootstrapping with the critic they were collected
 /// with (so every value in an advantage is the same network's), then update the normalizers.
+/// Advantages are estimated as `advantage` says (PPO.md: GAE(λ) with `gae_lambda`, or the
+/// study's rewards-to-go), discounted by `gamma`.
 /// An actor's E lanes are E separate streams of T/E steps (each with its own episodes,
 /// bootstrap and reward-scaling state), in lane order: the batch reads as N·E one-environment
 /// actors.
@@ -84,7 +67,8 @@ pub fn assemble(
     norms: &mut Normalizers,
     collected_with: CollectedWith<'_>,
     gamma: f32,
-    estimator: AdvantageEstimator,
+    advantage: AdvantageKind,
+    gae_lambda: f32,
 ) -> Result<TrainingBatch> {
     let actor_views: Vec<RolloutView<'_>> = rollouts
         .iter()
@@ -175,17 +159,17 @@ pub fn assemble(
         for (&t, value) in bootstrap_rows.iter().zip(&final_values) {
             next_values[t] = *value;
         }
-        let (advantages, returns) = match estimator {
-            AdvantageEstimator::Gae { lambda } => gae(
+        let (advantages, returns) = match advantage {
+            AdvantageKind::Gae => gae(
                 &scaled[i],
                 v.values,
                 &next_values,
                 &terminated,
                 &truncated,
                 gamma,
-                lambda,
+                gae_lambda,
             ),
-            AdvantageEstimator::RewardsToGo => rewards_to_go_advantages(
+            AdvantageKind::RewardsToGo => rewards_to_go_advantages(
                 &scaled[i],
                 v.values,
                 &next_values,
@@ -265,7 +249,8 @@ mod tests {
             &mut state.norms,
             collected_with,
             gamma,
-            AdvantageEstimator::Gae { lambda: 0.95 },
+            AdvantageKind::Gae,
+            0.95,
         )
         .unwrap();
 

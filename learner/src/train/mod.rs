@@ -29,7 +29,6 @@ use crate::fleet::snapshots::usable_snapshots;
 use crate::fleet::supervisor::{ActorLaunch, Supervisor};
 use crate::fleet::{Fleet, FleetRun, Received};
 use crate::ppo::update::UpdateSettings;
-use batch::AdvantageEstimator;
 use evaluator::{Evaluator, Released};
 use metrics::{IterationMetrics, MetricsWriter};
 use protocol::weights::WeightsLayout;
@@ -179,7 +178,6 @@ pub fn train(
         config_toml: config.to_toml_string()?,
         settings: UpdateSettings::from_config(&config),
         update_threads,
-        estimator: AdvantageEstimator::from_config(&config),
         layout,
         config,
         names,
@@ -279,7 +277,6 @@ struct Run {
     settings: UpdateSettings,
     /// Threads of the fused update ([`fused_update_threads`]).
     update_threads: usize,
-    estimator: AdvantageEstimator,
     layout: ParamLayout,
     ctx: RunContext,
     /// When `train` was called: `system/wall_s` counts from here, start-up included.
@@ -538,7 +535,8 @@ impl Run {
             &mut state.norms,
             work.collected_with(),
             ppo.gamma as f32,
-            self.estimator,
+            ppo.advantage,
+            ppo.gae_lambda as f32,
         )?;
         let learner = &mut state.learner;
         let stats = match self.config.system().update_backend {

@@ -27,12 +27,10 @@ pub mod trpo;
 mod trpo_tests;
 pub mod value_side;
 
+use crate::config::{AdvantageNormScope, LogStdMode, Objective};
 use crate::ppo::loss;
-use crate::ppo::math::normalize_advantages;
 use crate::ppo::optim::{AdamConfig, AdamState};
-use crate::ppo::update::{
-    stop_early, AdvantageNorm, Learner, Objective, UpdateSettings, UpdateStats,
-};
+use crate::ppo::update::{stop_early, Learner, UpdateSettings, UpdateStats};
 use crate::train::batch::TrainingBatch;
 use candle_core::{Device, Result, Tensor};
 use flat_adam::{clip_scale, grad_norm, scale_gradients, AdamStep, FlatAdam};
@@ -172,7 +170,7 @@ impl<'s> FusedUpdate<'s> {
         let policy_len = layout.policy_len();
         let total = layout.total_len();
         let log_std = policy_len - act_dim..policy_len;
-        let trained = if settings.fixed_log_std {
+        let trained = if settings.log_std_mode == LogStdMode::Fixed {
             vec![0..log_std.start, log_std.end..total]
         } else {
             std::iter::once(0..total).collect()
@@ -219,12 +217,12 @@ impl<'s> FusedUpdate<'s> {
         threads: usize,
     ) -> UpdateStats {
         let settings = self.settings;
-        if let Objective::Trpo(trpo) = &settings.objective {
+        if settings.objective == Objective::Trpo {
             // β only reported: TRPO has no penalty to adapt.
             let beta = settings.kl_beta(*kl_beta);
             return UpdateStats {
                 kl_beta: beta,
-                ..self.run_trpo(trpo, params, adam, batch, lr, rng)
+                ..self.run_trpo(&settings.trpo, params, adam, batch, lr, rng)
             };
         }
         let policy_len = self.log_std.end;
@@ -289,16 +287,10 @@ impl<'s> FusedUpdate<'s> {
 
         // Advantages: normalized once here, or per minibatch below.
         let mut advantages = batch.advantages.clone();
-        if let AdvantageNorm::Batch { std, eps } = settings.advantage_norm {
-            normalize_advantages(&mut advantages, std, eps);
-        }
+        settings.normalize_in(AdvantageNormScope::Batch, &mut advantages);
 
         // θ_old's means, needed by the KL penalty.
-        let kl_penalty = matches!(
-            settings.objective,
-            Objective::KlPenalty { .. } | Objective::FixedKlPenalty { .. }
-        );
-        let old_means = if kl_penalty {
+        let old_means = if settings.kl_penalty() {
             self.all_means(params, &batch.obs, rows)
         } else {
             Vec::new()
@@ -321,9 +313,7 @@ impl<'s> FusedUpdate<'s> {
                 let first = number * settings.minibatch_size;
                 value.start(first..first + n);
                 self.gather(chunk, batch, &advantages, &old_means);
-                if let AdvantageNorm::Minibatch { std, eps } = settings.advantage_norm {
-                    normalize_advantages(&mut self.advantages[..n], std, eps);
-                }
+                settings.normalize_in(AdvantageNormScope::Minibatch, &mut self.advantages[..n]);
 
                 // Forward the policy, its loss terms, and back through it.
                 self.policy
@@ -406,11 +396,11 @@ impl<'s> FusedUpdate<'s> {
         }
 
         // β, from the exact KL of the policy the update ended with.
-        if let Objective::KlPenalty { d_targ } = settings.objective {
+        if settings.objective == Objective::KlPenalty {
             let means = self.all_means(params, &batch.obs, rows);
             let log_std = &params[self.log_std.clone()];
             let kl = loss::mean_diag_gaussian_kl(&old_means, &old_log_std, &means, log_std);
-            *kl_beta = loss::adapt_kl_beta(*kl_beta, kl, d_targ);
+            *kl_beta = loss::adapt_kl_beta(*kl_beta, kl, settings.kl_target);
         }
         stats.finish(batch);
         stats

@@ -5,8 +5,8 @@
 //! Where the reference takes a `minimum`/`maximum` (the clips), the gradient goes where candle's
 //! autograd sends it: to the operand equal to the result, half to each on a tie.
 
-use crate::ppo::loss::{ValueClipStyle, ValueLossKind};
-use crate::ppo::update::{Objective, UpdateSettings};
+use crate::config::{Objective, ValueClipStyle, ValueLoss};
+use crate::ppo::update::UpdateSettings;
 
 /// ln(2π), the Gaussian normalising constant's logarithm.
 pub(super) const LN_2PI: f64 = 1.837_877_066_409_345_5;
@@ -126,10 +126,7 @@ pub fn policy_terms(
                 scratch.grad_log_prob[i] = -inv_rows * d_term * r;
             }
         }
-        Objective::Cpi
-        | Objective::KlPenalty { .. }
-        | Objective::FixedKlPenalty { .. }
-        | Objective::Trpo(_) => {
+        Objective::Cpi | Objective::KlPenalty | Objective::KlPenaltyFixed | Objective::Trpo => {
             for i in 0..rows {
                 surrogate_sum += ratio[i] * advantages[i];
                 scratch.grad_log_prob[i] = -inv_rows * advantages[i] * ratio[i];
@@ -152,8 +149,8 @@ pub fn policy_terms(
 
     let policy_loss = match settings.objective {
         // TRPO's surrogate is L^CPI (its policy step is `super::trpo`'s, not this loss's).
-        Objective::Clip | Objective::Cpi | Objective::Trpo(_) => -surrogate,
-        Objective::KlPenalty { .. } | Objective::FixedKlPenalty { .. } => {
+        Objective::Clip | Objective::Cpi | Objective::Trpo => -surrogate,
+        Objective::KlPenalty | Objective::KlPenaltyFixed => {
             // KL(π_old ‖ π_θ) = Σ_j log σ − log σ_old + (σ_old² + (μ_old − μ)²)/(2σ²) − ½.
             let coef = kl_beta as f32 * inv_rows;
             let mut kl_sum = 0.0f32;
@@ -214,16 +211,17 @@ pub fn value_loss(
     let rows = values.len();
     let inv_rows = 1.0 / rows as f32;
     let vf_coef = settings.vf_coef as f32;
+    let delta = settings.huber_delta as f32;
     let mut sum = 0.0f32;
     for (i, grad) in grad_values[..rows].iter_mut().enumerate() {
         let (v, target) = (values[i], returns[i]);
         let (loss, d_loss) = match settings.value_clip {
             None => match settings.value_loss {
-                ValueLossKind::Mse => {
+                ValueLoss::Mse => {
                     let e = v - target;
                     (e * e, 2.0 * e)
                 }
-                ValueLossKind::Huber { delta } => huber(v - target, delta as f32),
+                ValueLoss::Huber => huber(v - target, delta),
             },
             Some(clip) if settings.value_clip_style == ValueClipStyle::Sb3 => {
                 // SB3: the plain loss of V_old + clamp(V − V_old, −clip, clip).
@@ -232,8 +230,8 @@ pub fn value_loss(
                 let (step, d_step) = clamp_with_grad(v - old, -clip, clip);
                 let e = old + step - target;
                 let (loss, d_loss) = match settings.value_loss {
-                    ValueLossKind::Mse => (e * e, 2.0 * e),
-                    ValueLossKind::Huber { delta } => huber(e, delta as f32),
+                    ValueLoss::Mse => (e * e, 2.0 * e),
+                    ValueLoss::Huber => huber(e, delta),
                 };
                 (loss, d_loss * d_step)
             }
@@ -243,8 +241,8 @@ pub fn value_loss(
                 let old = old_values[i];
                 let (step, d_step) = clamp_with_grad(v - old, -clip, clip);
                 let error = |residual: f32| match settings.value_loss {
-                    ValueLossKind::Mse => (residual * residual * 0.5, residual),
-                    ValueLossKind::Huber { delta } => huber(residual, delta as f32),
+                    ValueLoss::Mse => (residual * residual * 0.5, residual),
+                    ValueLoss::Huber => huber(residual, delta),
                 };
                 let (plain, d_plain) = error(v - target);
                 let (clipped, d_clipped) = error(old + step - target);

@@ -7,10 +7,14 @@
 
 use super::flat_adam::FlatAdam;
 use super::mlp::tanh;
-use crate::ppo::loss::{self, ValueClipStyle, ValueLossKind};
-use crate::ppo::math::{normalize_advantages, StdEstimator};
+use crate::config::{
+    AdvantageNormScope, AdvantageStd, LogStdMode, Objective, ValueClipStyle, ValueLoss,
+};
+use crate::ppo::loss;
+use crate::ppo::math::normalize_advantages;
 use crate::ppo::optim::{Adam, AdamConfig};
-use crate::ppo::update::{AdvantageNorm, Learner, Objective, UpdateSettings, UpdateStats};
+use crate::ppo::trpo::TrpoSettings;
+use crate::ppo::update::{Learner, UpdateSettings, UpdateStats};
 use crate::train::batch::TrainingBatch;
 use candle_core::backprop::GradStore;
 use candle_core::{Device, Tensor, Var};
@@ -82,19 +86,22 @@ pub(super) fn base_settings() -> UpdateSettings {
         epochs: 3,
         minibatch_size: 64,
         objective: Objective::Clip,
+        kl_target: 0.01,
+        kl_beta_init: 1.0,
+        trpo: TrpoSettings::default(),
         clip: 0.2,
-        value_loss: ValueLossKind::Huber { delta: 1.0 },
+        value_loss: ValueLoss::Huber,
+        huber_delta: 1.0,
         value_clip: None,
         value_clip_style: ValueClipStyle::Sb3,
         vf_coef: 0.5,
         ent_coef: 0.01,
         max_grad_norm: Some(0.5),
-        advantage_norm: AdvantageNorm::Minibatch {
-            std: StdEstimator::Unbiased,
-            eps: 1e-8,
-        },
+        advantage_norm: Some(AdvantageNormScope::Minibatch),
+        advantage_std: AdvantageStd::Sample,
+        advantage_norm_eps: 1e-8,
         target_kl: None,
-        fixed_log_std: false,
+        log_std_mode: LogStdMode::Learned,
         tanh_mean: true,
     }
 }
@@ -108,12 +115,11 @@ fn cases() -> Vec<(&'static str, UpdateSettings)> {
             "cpi mse batch-norm fixed no-tanh",
             UpdateSettings {
                 objective: Objective::Cpi,
-                value_loss: ValueLossKind::Mse,
-                advantage_norm: AdvantageNorm::Batch {
-                    std: StdEstimator::Population,
-                    eps: 1e-10,
-                },
-                fixed_log_std: true,
+                value_loss: ValueLoss::Mse,
+                advantage_norm: Some(AdvantageNormScope::Batch),
+                advantage_std: AdvantageStd::Population,
+                advantage_norm_eps: 1e-10,
+                log_std_mode: LogStdMode::Fixed,
                 tanh_mean: false,
                 ..base.clone()
             },
@@ -121,11 +127,9 @@ fn cases() -> Vec<(&'static str, UpdateSettings)> {
         (
             "kl-penalty huber cleanrl-value-clip minibatch-population-std",
             UpdateSettings {
-                objective: Objective::KlPenalty { d_targ: 0.01 },
-                advantage_norm: AdvantageNorm::Minibatch {
-                    std: StdEstimator::Population,
-                    eps: 1e-8,
-                },
+                objective: Objective::KlPenalty,
+                kl_target: 0.01,
+                advantage_std: AdvantageStd::Population,
                 value_clip: Some(0.2),
                 value_clip_style: ValueClipStyle::CleanRl,
                 ..base.clone()
@@ -134,9 +138,9 @@ fn cases() -> Vec<(&'static str, UpdateSettings)> {
         (
             "clip mse sb3-value-clip no-norm no-grad-clip",
             UpdateSettings {
-                value_loss: ValueLossKind::Mse,
+                value_loss: ValueLoss::Mse,
                 value_clip: Some(0.1),
-                advantage_norm: AdvantageNorm::Off,
+                advantage_norm: None,
                 max_grad_norm: None,
                 tanh_mean: false,
                 ..base.clone()
@@ -145,24 +149,25 @@ fn cases() -> Vec<(&'static str, UpdateSettings)> {
         (
             "fixed-kl-penalty mse cleanrl-value-clip batch-norm sample-std",
             UpdateSettings {
-                objective: Objective::FixedKlPenalty { beta: 3.0 },
-                value_loss: ValueLossKind::Mse,
+                objective: Objective::KlPenaltyFixed,
+                kl_beta_init: 3.0,
+                value_loss: ValueLoss::Mse,
                 value_clip: Some(0.15),
                 value_clip_style: ValueClipStyle::CleanRl,
-                advantage_norm: AdvantageNorm::Batch {
-                    std: StdEstimator::Unbiased,
-                    eps: 1e-10,
-                },
+                advantage_norm: Some(AdvantageNormScope::Batch),
+                advantage_norm_eps: 1e-10,
                 ..base.clone()
             },
         ),
         (
             "kl-penalty fixed huber-delta sb3-value-clip",
             UpdateSettings {
-                objective: Objective::KlPenalty { d_targ: 1e-4 },
-                value_loss: ValueLossKind::Huber { delta: 0.3 },
+                objective: Objective::KlPenalty,
+                kl_target: 1e-4,
+                value_loss: ValueLoss::Huber,
+                huber_delta: 0.3,
                 value_clip: Some(0.2),
-                fixed_log_std: true,
+                log_std_mode: LogStdMode::Fixed,
                 ent_coef: 0.0,
                 ..base.clone()
             },
@@ -338,13 +343,9 @@ pub(super) fn own_log_probs(learner: &Learner, tanh_mean: bool, b: &TrainingBatc
 /// The clip fraction of every objective counts |r − 1| > `clip`, the setting, in both paths.
 #[test]
 fn clip_fraction_follows_the_clip_setting() {
-    use crate::config::{self, Config, Preset};
+    use crate::config::{Config, Preset};
     let layout = ParamLayout::new(5, 2, &[16, 16]);
-    let objectives = [
-        config::Objective::Clip,
-        config::Objective::Cpi,
-        config::Objective::KlPenalty,
-    ];
+    let objectives = [Objective::Clip, Objective::Cpi, Objective::KlPenalty];
     for objective in objectives {
         for clip in [0.05, 0.4] {
             let mut config = Config::preset(Preset::Study);
@@ -434,7 +435,8 @@ fn kl_beta_adapts_to_the_final_policys_kl() {
     };
     let settings = |d_targ| UpdateSettings {
         epochs: 1,
-        objective: Objective::KlPenalty { d_targ },
+        objective: Objective::KlPenalty,
+        kl_target: d_targ,
         ..base_settings()
     };
     // β changes only after the update, so d_targ does not change the parameters.
@@ -453,7 +455,8 @@ fn kl_beta_adapts_to_the_final_policys_kl() {
 fn kl_beta_adapts_after_an_early_stop() {
     let layout = ParamLayout::new(5, 2, &[16, 16]);
     let settings = UpdateSettings {
-        objective: Objective::KlPenalty { d_targ: 1e-6 },
+        objective: Objective::KlPenalty,
+        kl_target: 1e-6,
         target_kl: Some(1e-6),
         ..base_settings()
     };
@@ -469,33 +472,26 @@ fn kl_beta_adapts_after_an_early_stop() {
 #[test]
 fn advantage_std_is_its_own_setting() {
     let layout = ParamLayout::new(5, 2, &[16, 16]);
-    let with = |advantage_norm| UpdateSettings {
+    let with = |advantage_norm, advantage_std| UpdateSettings {
         advantage_norm,
+        advantage_std,
         ..base_settings()
     };
-    let batch_sample = with(AdvantageNorm::Batch {
-        std: StdEstimator::Unbiased,
-        eps: 1e-8,
-    });
+    let batch_sample = with(Some(AdvantageNormScope::Batch), AdvantageStd::Sample);
     let [(_, fused, ..), (_, candle, ..)] = run_both(&layout, &batch_sample, 256, 3e-3, |_| {});
     let [(_, fused_pre, ..), (_, candle_pre, ..)] =
-        run_both(&layout, &with(AdvantageNorm::Off), 256, 3e-3, |b| {
-            normalize_advantages(&mut b.advantages, StdEstimator::Unbiased, 1e-8)
+        run_both(&layout, &with(None, AdvantageStd::Sample), 256, 3e-3, |b| {
+            normalize_advantages(&mut b.advantages, AdvantageStd::Sample, 1e-8)
         });
     assert_eq!(fused, fused_pre);
     assert_eq!(candle, candle_pre);
 
-    let minibatch = |std| with(AdvantageNorm::Minibatch { std, eps: 1e-8 });
-    let [(_, fused_sample, ..), (_, candle_sample, ..)] = run_both(
-        &layout,
-        &minibatch(StdEstimator::Unbiased),
-        256,
-        3e-3,
-        |_| {},
-    );
+    let minibatch = |std| with(Some(AdvantageNormScope::Minibatch), std);
+    let [(_, fused_sample, ..), (_, candle_sample, ..)] =
+        run_both(&layout, &minibatch(AdvantageStd::Sample), 256, 3e-3, |_| {});
     let [(_, fused_population, ..), (_, candle_population, ..)] = run_both(
         &layout,
-        &minibatch(StdEstimator::Population),
+        &minibatch(AdvantageStd::Population),
         256,
         3e-3,
         |_| {},
@@ -511,7 +507,8 @@ fn advantage_std_is_its_own_setting() {
 fn fixed_kl_penalty_keeps_its_beta() {
     let layout = ParamLayout::new(5, 2, &[16, 16]);
     let fixed = UpdateSettings {
-        objective: Objective::FixedKlPenalty { beta: 3.0 },
+        objective: Objective::KlPenaltyFixed,
+        kl_beta_init: 3.0,
         ..base_settings()
     };
     let [(fs, fp, _, fb), (cs, cp, _, cb)] = run_both(&layout, &fixed, 256, 3e-3, |_| {});
@@ -532,7 +529,7 @@ fn fixed_kl_penalty_keeps_its_beta() {
 fn non_finite_step_is_skipped_by_both() {
     let layout = ParamLayout::new(5, 2, &[16, 16]);
     let settings = UpdateSettings {
-        advantage_norm: AdvantageNorm::Off,
+        advantage_norm: None,
         ..base_settings()
     };
     let [(fs, fp, fa, _), (cs, cp, ca, _)] = run_both(&layout, &settings, 256, 3e-3, |b| {
@@ -697,10 +694,9 @@ fn bench_update_study_preset() {
     let settings = UpdateSettings {
         epochs: 10,
         minibatch_size: 64,
-        advantage_norm: AdvantageNorm::Batch {
-            std: StdEstimator::Population,
-            eps: 1e-10,
-        },
+        advantage_norm: Some(AdvantageNormScope::Batch),
+        advantage_std: AdvantageStd::Population,
+        advantage_norm_eps: 1e-10,
         ent_coef: 0.0,
         ..base_settings()
     };
@@ -709,14 +705,7 @@ fn bench_update_study_preset() {
         let layout = ParamLayout::new(obs_dim, act_dim, &[64, 64]);
         let b = batch(&learner(&layout, 1), settings.tanh_mean, 2048, 2);
         let trpo = UpdateSettings {
-            objective: Objective::Trpo(crate::ppo::trpo::TrpoSettings {
-                max_kl: 0.01,
-                cg_iterations: 10,
-                cg_damping: 0.1,
-                line_search_steps: 10,
-                line_search_shrink: 0.5,
-                line_search_accept_ratio: 0.1,
-            }),
+            objective: Objective::Trpo,
             ..settings.clone()
         };
         let median = |fused: bool, settings: &UpdateSettings| {
@@ -767,7 +756,7 @@ fn two_threads_update_bit_for_bit_as_one() {
     variants.push((
         non_finite,
         UpdateSettings {
-            advantage_norm: AdvantageNorm::Off,
+            advantage_norm: None,
             ..base_settings()
         },
     ));

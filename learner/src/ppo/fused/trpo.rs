@@ -27,10 +27,11 @@ use super::flat_adam::{clip_grad_norm, FlatAdam};
 use super::mlp::{Mlp, MlpBuffers, TangentBuffers};
 use super::objective::{value_loss, LN_2PI};
 use super::FusedUpdate;
+use crate::config::LogStdMode;
 use crate::ppo::loss::mean_diag_gaussian_kl;
 use crate::ppo::math::normalize_advantages;
 use crate::ppo::trpo::{self, Trial, TrpoSettings, TrpoStats};
-use crate::ppo::update::{AdvantageNorm, UpdateStats};
+use crate::ppo::update::UpdateStats;
 use crate::train::batch::TrainingBatch;
 use rng::Rng;
 
@@ -70,17 +71,19 @@ impl FusedUpdate<'_> {
         let settings = self.settings;
         // The policy step sees the whole batch as one minibatch, so both scopes normalize it once.
         let mut advantages = batch.advantages.clone();
-        if let AdvantageNorm::Minibatch { std, eps } | AdvantageNorm::Batch { std, eps } =
-            settings.advantage_norm
-        {
-            normalize_advantages(&mut advantages, std, eps);
+        if settings.advantage_norm.is_some() {
+            normalize_advantages(
+                &mut advantages,
+                settings.advantage_std,
+                settings.advantage_norm_eps,
+            );
         }
         let mut problem = PolicyProblem::new(
             &self.policy,
             batch,
             advantages,
             &params[..self.log_std.end],
-            !settings.fixed_log_std,
+            settings.log_std_mode == LogStdMode::Learned,
             settings.ent_coef,
         );
         let (surrogate_old, g) = problem.surrogate_and_gradient();

@@ -6,36 +6,24 @@
 use super::mlp::Mlp;
 use super::tests::{base_settings, batch, batch_kl, learner, own_log_probs};
 use super::trpo::PolicyProblem;
+use crate::config::{AdvantageNormScope, AdvantageStd, LogStdMode, Objective};
 use crate::ppo::loss;
-use crate::ppo::math::{normalize_advantages, StdEstimator};
-use crate::ppo::trpo::TrpoSettings;
-use crate::ppo::update::{AdvantageNorm, Learner, Objective, UpdateSettings};
+use crate::ppo::math::normalize_advantages;
+use crate::ppo::update::{Learner, UpdateSettings};
 use crate::train::batch::TrainingBatch;
 use candle_core::{Device, Tensor};
 use model::policy::ActorCritic;
 use protocol::ParamLayout;
 use rng::Rng;
 
-fn trpo_settings() -> TrpoSettings {
-    TrpoSettings {
-        max_kl: 0.01,
-        cg_iterations: 10,
-        cg_damping: 0.1,
-        line_search_steps: 10,
-        line_search_shrink: 0.5,
-        line_search_accept_ratio: 0.1,
-    }
-}
-
-fn settings(fixed_log_std: bool, tanh_mean: bool) -> UpdateSettings {
+fn settings(log_std_mode: LogStdMode, tanh_mean: bool) -> UpdateSettings {
     UpdateSettings {
-        objective: Objective::Trpo(trpo_settings()),
-        advantage_norm: AdvantageNorm::Batch {
-            std: StdEstimator::Unbiased,
-            eps: 1e-8,
-        },
+        objective: Objective::Trpo,
+        advantage_norm: Some(AdvantageNormScope::Batch),
+        advantage_std: AdvantageStd::Sample,
+        advantage_norm_eps: 1e-8,
         ent_coef: 0.0,
-        fixed_log_std,
+        log_std_mode,
         tanh_mean,
         ..base_settings()
     }
@@ -44,7 +32,7 @@ fn settings(fixed_log_std: bool, tanh_mean: bool) -> UpdateSettings {
 /// The batch's advantages normalized over the whole batch, as the policy step sees them.
 fn normalized(b: &TrainingBatch) -> Vec<f32> {
     let mut advantages = b.advantages.clone();
-    normalize_advantages(&mut advantages, StdEstimator::Unbiased, 1e-8);
+    normalize_advantages(&mut advantages, AdvantageStd::Sample, 1e-8);
     advantages
 }
 
@@ -330,9 +318,9 @@ fn fisher_product_equals_the_kl_hessian() {
 fn one_update_increases_the_surrogate_within_the_trust_region() {
     let layout = ParamLayout::new(5, 2, &[16, 16]);
     let policy_len = layout.policy_len();
-    for (fixed_log_std, tanh_mean) in [(false, true), (true, false)] {
-        let what = format!("fixed log-std {fixed_log_std}, tanh {tanh_mean}");
-        let s = settings(fixed_log_std, tanh_mean);
+    for (log_std_mode, tanh_mean) in [(LogStdMode::Learned, true), (LogStdMode::Fixed, false)] {
+        let what = format!("log-std {log_std_mode:?}, tanh {tanh_mean}");
+        let s = settings(log_std_mode, tanh_mean);
         let before: Learner = learner(&layout, 21);
         let mut b = batch(&before, tanh_mean, 256, 22);
         b.old_log_probs = own_log_probs(&before, tanh_mean, &b);
@@ -369,7 +357,7 @@ fn one_update_increases_the_surrogate_within_the_trust_region() {
         assert!(adam.second_moments[..policy_len].iter().all(|&m| m == 0.0));
         assert!(adam.first_moments[policy_len..].iter().any(|&m| m != 0.0));
         assert_ne!(start[policy_len..], end[policy_len..], "{what}: value");
-        if fixed_log_std {
+        if log_std_mode == LogStdMode::Fixed {
             assert_eq!(
                 start[policy_len - 2..policy_len],
                 end[policy_len - 2..policy_len]
@@ -390,7 +378,12 @@ fn no_acceptable_step_keeps_theta_old() {
     b.advantages.fill(0.0);
     let start = l.flat_params().unwrap();
     let stats = l
-        .update_fused(&b, &settings(false, true), 3e-3, &mut Rng::new(33))
+        .update_fused(
+            &b,
+            &settings(LogStdMode::Learned, true),
+            3e-3,
+            &mut Rng::new(33),
+        )
         .unwrap();
     let end = l.flat_params().unwrap();
     let trpo = stats.trpo.unwrap();
