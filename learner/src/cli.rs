@@ -404,7 +404,7 @@ mod tests {
                 runs: vec!["runs/a".into(), "runs/b".into()],
                 output: "c.svg".into(),
                 x: crate::tools::plot::XAxis::Wall,
-                metric: "charts/episodic_return".into()
+                metric: crate::tools::plot::TRAIN_RETURN.into()
             }))
         );
         assert_eq!(

@@ -1,7 +1,8 @@
 //! Per-iteration metrics: one JSON object per line in `metrics.jsonl` and one tracing line,
 //! under fixed, namespaced names (CleanRL style).
 
-use serde::Serialize;
+use super::metric_names;
+use serde::ser::{Serialize, SerializeMap, Serializer};
 use std::fs::File;
 use std::io::{BufWriter, Write};
 use std::path::Path;
@@ -45,148 +46,66 @@ pub struct RemoteCounts {
     pub discarded: u64,
 }
 
-/// One line of `metrics.jsonl`: the names it promises, in the order of the file (sorted, as
-/// earlier versions wrote them). A non-finite value is written as `null`. TRPO's own names are
-/// only in the lines of a TRPO run, so the PPO objectives' lines are as they were; the
-/// evaluation's names only in the lines of evaluated iterations, so runs that do not evaluate
-/// write the lines they wrote before evaluations existed; the remote actors' names only in the
-/// lines of a run that listens for them.
-#[derive(Serialize)]
-struct Line<'a> {
-    #[serde(rename = "charts/episodes")]
-    episodes: usize,
-    #[serde(rename = "charts/episodic_length")]
-    episodic_length: Option<f64>,
-    #[serde(rename = "charts/episodic_return")]
-    episodic_return: Option<f64>,
-    #[serde(rename = "charts/learning_rate")]
-    learning_rate: f64,
-    #[serde(rename = "charts/sps")]
-    sps: f64,
-    #[serde(
-        rename = "eval/episodic_return",
-        skip_serializing_if = "Option::is_none"
-    )]
-    eval_return: Option<f64>,
-    #[serde(
-        rename = "eval/episodic_return_std",
-        skip_serializing_if = "Option::is_none"
-    )]
-    eval_return_std: Option<f64>,
-    global_step: u64,
-    iteration: u64,
-    #[serde(rename = "losses/approx_kl")]
-    approx_kl: f64,
-    #[serde(rename = "losses/clipfrac")]
-    clipfrac: f64,
-    #[serde(rename = "losses/entropy")]
-    entropy: f64,
-    #[serde(rename = "losses/epochs_run")]
-    epochs_run: usize,
-    #[serde(rename = "losses/explained_variance")]
-    explained_variance: f64,
-    #[serde(rename = "losses/grad_norm")]
-    grad_norm: f64,
-    #[serde(rename = "losses/kl_beta")]
-    kl_beta: f64,
-    #[serde(rename = "losses/policy_loss")]
-    policy_loss: f64,
-    #[serde(rename = "losses/skipped_steps")]
-    skipped_steps: usize,
-    #[serde(
-        rename = "losses/surrogate_improvement",
-        skip_serializing_if = "Option::is_none"
-    )]
-    surrogate_improvement: Option<f64>,
-    #[serde(
-        rename = "losses/trpo_backtracks",
-        skip_serializing_if = "Option::is_none"
-    )]
-    trpo_backtracks: Option<usize>,
-    /// 1 when the line search accepted no step (θ_old kept), else 0.
-    #[serde(
-        rename = "losses/trpo_rejected",
-        skip_serializing_if = "Option::is_none"
-    )]
-    trpo_rejected: Option<u8>,
-    #[serde(rename = "losses/value_loss")]
-    value_loss: f64,
-    policy_version: u64,
-    #[serde(rename = "system/actor_pids")]
-    actor_pids: &'a [u32],
-    #[serde(rename = "system/actor_restarts")]
-    actor_restarts: u64,
-    #[serde(rename = "system/batches_consumed")]
-    batches_consumed: u64,
-    #[serde(rename = "system/batches_discarded")]
-    batches_discarded: u64,
-    #[serde(rename = "system/collect_s")]
-    collect_s: f64,
-    #[serde(rename = "system/non_finite_steps")]
-    non_finite_steps: u64,
-    #[serde(rename = "system/policy_lag")]
-    policy_lag: f64,
-    #[serde(
-        rename = "system/remote_batches",
-        skip_serializing_if = "Option::is_none"
-    )]
-    remote_batches: Option<u64>,
-    #[serde(
-        rename = "system/remote_discarded",
-        skip_serializing_if = "Option::is_none"
-    )]
-    remote_discarded: Option<u64>,
-    #[serde(rename = "system/update_s")]
-    update_s: f64,
-    #[serde(rename = "system/wall_s")]
-    wall_s: f64,
+/// The line of `metrics.jsonl`: every name of [`metric_names`] in its order (sorted, as earlier
+/// versions wrote them). A non-finite value is written as `null`. TRPO's own names are only in
+/// the lines of a TRPO run, so the PPO objectives' lines are as they were; the evaluation's names
+/// only in the lines of evaluated iterations, so runs that do not evaluate write the lines they
+/// wrote before evaluations existed; the remote actors' names only in the lines of a run that
+/// listens for them. `eval_s` is logged, not written.
+impl Serialize for IterationMetrics {
+    fn serialize<S: Serializer>(&self, serializer: S) -> Result<S::Ok, S::Error> {
+        use metric_names as name;
+        let s = &self.stats;
+        let mut line = serializer.serialize_map(None)?;
+        line.serialize_entry(name::EPISODES, &self.episodes)?;
+        line.serialize_entry(name::EPISODIC_LENGTH, &self.episodic_length)?;
+        line.serialize_entry(name::EPISODIC_RETURN, &self.episodic_return)?;
+        line.serialize_entry(name::LEARNING_RATE, &self.learning_rate)?;
+        line.serialize_entry(name::SPS, &self.sps)?;
+        if let Some(eval) = &self.eval {
+            line.serialize_entry(name::EVAL_RETURN, &eval.mean)?;
+            line.serialize_entry(name::EVAL_RETURN_STD, &eval.std)?;
+        }
+        line.serialize_entry(name::GLOBAL_STEP, &self.global_step)?;
+        line.serialize_entry(name::ITERATION, &self.iteration)?;
+        line.serialize_entry(name::APPROX_KL, &s.approx_kl)?;
+        line.serialize_entry(name::CLIPFRAC, &s.clipfrac)?;
+        line.serialize_entry(name::ENTROPY, &s.entropy)?;
+        line.serialize_entry(name::EPOCHS_RUN, &s.epochs_run)?;
+        line.serialize_entry(name::EXPLAINED_VARIANCE, &s.explained_variance)?;
+        line.serialize_entry(name::GRAD_NORM, &s.grad_norm)?;
+        line.serialize_entry(name::KL_BETA, &s.kl_beta)?;
+        line.serialize_entry(name::POLICY_LOSS, &s.policy_loss)?;
+        line.serialize_entry(name::SKIPPED_STEPS, &s.skipped_steps)?;
+        if let Some(trpo) = &s.trpo {
+            line.serialize_entry(name::SURROGATE_IMPROVEMENT, &trpo.surrogate_improvement)?;
+            line.serialize_entry(name::TRPO_BACKTRACKS, &trpo.backtracks)?;
+            line.serialize_entry(name::TRPO_REJECTED, &u8::from(trpo.rejected))?;
+        }
+        line.serialize_entry(name::VALUE_LOSS, &s.value_loss)?;
+        line.serialize_entry(name::POLICY_VERSION, &self.policy_version)?;
+        line.serialize_entry(name::ACTOR_PIDS, &self.actor_pids)?;
+        line.serialize_entry(name::ACTOR_RESTARTS, &self.actor_restarts)?;
+        line.serialize_entry(name::BATCHES_CONSUMED, &self.batches_consumed)?;
+        line.serialize_entry(name::BATCHES_DISCARDED, &self.batches_discarded)?;
+        line.serialize_entry(name::COLLECT_S, &self.collect_s)?;
+        line.serialize_entry(name::NON_FINITE_STEPS, &self.non_finite_steps)?;
+        line.serialize_entry(name::POLICY_LAG, &self.policy_lag)?;
+        if let Some(remote) = &self.remote {
+            line.serialize_entry(name::REMOTE_BATCHES, &remote.batches)?;
+            line.serialize_entry(name::REMOTE_DISCARDED, &remote.discarded)?;
+        }
+        line.serialize_entry(name::UPDATE_S, &self.update_s)?;
+        line.serialize_entry(name::WALL_S, &self.wall_s)?;
+        line.end()
+    }
 }
 
 impl IterationMetrics {
-    fn line(&self) -> Line<'_> {
-        let s = &self.stats;
-        Line {
-            episodes: self.episodes,
-            episodic_length: self.episodic_length,
-            episodic_return: self.episodic_return,
-            learning_rate: self.learning_rate,
-            sps: self.sps,
-            eval_return: self.eval.map(|e| e.mean),
-            eval_return_std: self.eval.map(|e| e.std),
-            global_step: self.global_step,
-            iteration: self.iteration,
-            approx_kl: s.approx_kl,
-            clipfrac: s.clipfrac,
-            entropy: s.entropy,
-            epochs_run: s.epochs_run,
-            explained_variance: s.explained_variance,
-            grad_norm: s.grad_norm,
-            kl_beta: s.kl_beta,
-            policy_loss: s.policy_loss,
-            skipped_steps: s.skipped_steps,
-            surrogate_improvement: s.trpo.map(|t| t.surrogate_improvement),
-            trpo_backtracks: s.trpo.map(|t| t.backtracks),
-            trpo_rejected: s.trpo.map(|t| u8::from(t.rejected)),
-            value_loss: s.value_loss,
-            policy_version: self.policy_version,
-            actor_pids: &self.actor_pids,
-            actor_restarts: self.actor_restarts,
-            batches_consumed: self.batches_consumed,
-            batches_discarded: self.batches_discarded,
-            collect_s: self.collect_s,
-            non_finite_steps: self.non_finite_steps,
-            policy_lag: self.policy_lag,
-            remote_batches: self.remote.map(|r| r.batches),
-            remote_discarded: self.remote.map(|r| r.discarded),
-            update_s: self.update_s,
-            wall_s: self.wall_s,
-        }
-    }
-
     /// Every number of the metrics line by its name, in the line's order: what
     /// `--tensorboard` records (nulls and the pid list are left out).
     pub fn scalars(&self) -> Vec<(String, f64)> {
-        let Ok(serde_json::Value::Object(line)) = serde_json::to_value(self.line()) else {
+        let Ok(serde_json::Value::Object(line)) = serde_json::to_value(self) else {
             return Vec::new();
         };
         line.into_iter()
@@ -374,7 +293,7 @@ impl MetricsWriter {
     }
 
     pub fn write(&mut self, metrics: &IterationMetrics) -> std::io::Result<()> {
-        serde_json::to_writer(&mut self.out, &metrics.line())?;
+        serde_json::to_writer(&mut self.out, metrics)?;
         self.out.write_all(b"\n")?;
         self.out.flush()
     }
@@ -465,13 +384,105 @@ mod tests {
             }),
             ..Default::default()
         };
-        let line = serde_json::to_value(metrics.line()).unwrap();
+        let line = serde_json::to_value(&metrics).unwrap();
         let names = line.as_object().unwrap().keys();
-        assert_eq!(names.len(), 34);
+        assert!(names.clone().eq(metric_names::ALL.iter().copied()));
         let missing: Vec<&String> = names
             .filter(|name| !readme.contains(&format!("`{name}`")))
             .collect();
         assert!(missing.is_empty(), "README.md does not name {missing:?}");
+    }
+
+    /// Invariant: a line is written byte for byte as before the line was serialized from the
+    /// metrics themselves: names in sorted order, numbers as serde_json writes f64 and integers,
+    /// NaN and a missing return as null, TRPO's, the evaluation's and the remote actors' names
+    /// only where they apply, `eval_s` and the minibatch steps never.
+    #[test]
+    fn a_line_is_pinned_byte_for_byte() {
+        let full = IterationMetrics {
+            iteration: 7,
+            global_step: 16384,
+            policy_version: 8,
+            episodic_return: Some(-123.25),
+            episodic_length: Some(200.0),
+            episodes: 4,
+            sps: 4096.5,
+            wall_s: 12.75,
+            collect_s: 0.5,
+            update_s: 0.25,
+            policy_lag: 1.0,
+            learning_rate: 3e-4,
+            stats: crate::ppo::update::UpdateStats {
+                policy_loss: -0.0125,
+                value_loss: 2.5,
+                entropy: 1.375,
+                approx_kl: f64::NAN,
+                clipfrac: 0.125,
+                explained_variance: 0.875,
+                grad_norm: 0.75,
+                kl_beta: 1.0,
+                minibatch_steps: 320,
+                epochs_run: 10,
+                skipped_steps: 0,
+                trpo: Some(crate::ppo::trpo::TrpoStats {
+                    backtracks: 2,
+                    rejected: true,
+                    surrogate_improvement: 0.0625,
+                }),
+            },
+            batches_consumed: 16,
+            batches_discarded: 1,
+            non_finite_steps: 3,
+            actor_restarts: 1,
+            actor_pids: vec![101, 102],
+            remote: Some(RemoteCounts {
+                batches: 5,
+                discarded: 0,
+            }),
+            eval: Some(crate::train::evaluation::EvalSummary {
+                mean: 850.5,
+                std: 12.25,
+            }),
+            eval_s: Some(0.5),
+        };
+        assert_eq!(
+            serde_json::to_string(&full).unwrap(),
+            concat!(
+                r#"{"charts/episodes":4,"charts/episodic_length":200.0,"#,
+                r#""charts/episodic_return":-123.25,"charts/learning_rate":0.0003,"#,
+                r#""charts/sps":4096.5,"eval/episodic_return":850.5,"#,
+                r#""eval/episodic_return_std":12.25,"global_step":16384,"iteration":7,"#,
+                r#""losses/approx_kl":null,"losses/clipfrac":0.125,"losses/entropy":1.375,"#,
+                r#""losses/epochs_run":10,"losses/explained_variance":0.875,"#,
+                r#""losses/grad_norm":0.75,"losses/kl_beta":1.0,"losses/policy_loss":-0.0125,"#,
+                r#""losses/skipped_steps":0,"losses/surrogate_improvement":0.0625,"#,
+                r#""losses/trpo_backtracks":2,"losses/trpo_rejected":1,"#,
+                r#""losses/value_loss":2.5,"policy_version":8,"system/actor_pids":[101,102],"#,
+                r#""system/actor_restarts":1,"system/batches_consumed":16,"#,
+                r#""system/batches_discarded":1,"system/collect_s":0.5,"#,
+                r#""system/non_finite_steps":3,"system/policy_lag":1.0,"#,
+                r#""system/remote_batches":5,"system/remote_discarded":0,"#,
+                r#""system/update_s":0.25,"system/wall_s":12.75}"#,
+            )
+        );
+        assert_eq!(
+            serde_json::to_string(&IterationMetrics::default()).unwrap(),
+            concat!(
+                r#"{"charts/episodes":0,"charts/episodic_length":null,"#,
+                r#""charts/episodic_return":null,"charts/learning_rate":0.0,"charts/sps":0.0,"#,
+                r#""global_step":0,"iteration":0,"losses/approx_kl":0.0,"losses/clipfrac":0.0,"#,
+                r#""losses/entropy":0.0,"losses/epochs_run":0,"losses/explained_variance":0.0,"#,
+                r#""losses/grad_norm":0.0,"losses/kl_beta":0.0,"losses/policy_loss":0.0,"#,
+                r#""losses/skipped_steps":0,"losses/value_loss":0.0,"policy_version":0,"#,
+                r#""system/actor_pids":[],"system/actor_restarts":0,"#,
+                r#""system/batches_consumed":0,"system/batches_discarded":0,"#,
+                r#""system/collect_s":0.0,"system/non_finite_steps":0,"system/policy_lag":0.0,"#,
+                r#""system/update_s":0.0,"system/wall_s":0.0}"#,
+            )
+        );
+        let mut sorted = metric_names::ALL;
+        sorted.sort_unstable();
+        assert_eq!(sorted, metric_names::ALL);
     }
 
     /// Invariant: a line carries every promised name, sorted, with non-finite values as null
@@ -489,7 +500,7 @@ mod tests {
             actor_pids: vec![7, 8],
             ..Default::default()
         };
-        let text = serde_json::to_string(&metrics.line()).unwrap();
+        let text = serde_json::to_string(&metrics).unwrap();
         let value: serde_json::Value = serde_json::from_str(&text).unwrap();
         let object = value.as_object().unwrap();
         assert_eq!(object.len(), 27);
@@ -551,7 +562,7 @@ mod tests {
             },
             ..Default::default()
         };
-        let text = serde_json::to_string(&metrics.line()).unwrap();
+        let text = serde_json::to_string(&metrics).unwrap();
         let value: serde_json::Value = serde_json::from_str(&text).unwrap();
         let object = value.as_object().unwrap();
         assert_eq!(object.len(), 30);
@@ -598,7 +609,7 @@ mod tests {
             eval_s: Some(0.5),
             ..Default::default()
         };
-        let text = serde_json::to_string(&metrics.line()).unwrap();
+        let text = serde_json::to_string(&metrics).unwrap();
         let value: serde_json::Value = serde_json::from_str(&text).unwrap();
         let object = value.as_object().unwrap();
         assert_eq!(object.len(), 29);
@@ -700,7 +711,7 @@ mod tests {
             iteration,
             ..Default::default()
         };
-        serde_json::to_string(&metrics.line()).unwrap()
+        serde_json::to_string(&metrics).unwrap()
     }
 
     /// Resuming after a crash cut the last line off: the cut-off bytes are dropped, with a

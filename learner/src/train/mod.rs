@@ -4,7 +4,8 @@
 //!
 //! - [`state`]: the loop's state, one value, which is also what a checkpoint holds.
 //! - [`batch`]: N rollouts → one training batch (normalization, rewards, advantages).
-//! - [`checkpoint`], [`metrics`]: safetensors checkpoints and `metrics.jsonl`.
+//! - [`checkpoint`], [`metrics`]: safetensors checkpoints and `metrics.jsonl`, whose names are
+//!   [`metric_names`].
 //! - [`tensorboard`]: the metrics as TensorBoard event files (`--tensorboard`).
 //! - [`evaluation`]: the deterministic policy's episodes, for `learner eval` and for
 //!   [`evaluator`], which evaluates during training on a thread of its own.
@@ -17,6 +18,7 @@ pub mod batch;
 pub mod checkpoint;
 pub mod evaluation;
 pub mod evaluator;
+pub mod metric_names;
 pub mod metrics;
 pub mod state;
 pub mod tensorboard;
@@ -74,6 +76,9 @@ pub const CHECKPOINT_FILE: &str = "checkpoint.safetensors";
 
 /// The file name of the checkpoint of the best evaluation, beside the latest.
 pub const BEST_CHECKPOINT_FILE: &str = "checkpoint-best.safetensors";
+
+/// The file of a run directory that holds one JSON object per iteration ([`metrics`]).
+pub const METRICS_FILE: &str = "metrics.jsonl";
 
 /// The run directory a config names: `run.run_dir`, else `runs/<run_id>` when the run id is
 /// fixed; `None` when both are left to the defaults (a new, unique run id).
@@ -778,9 +783,6 @@ fn set_aside(run_dir: &Path, names: &[String], now: u64) -> std::io::Result<Vec<
     }
     Ok(new_names)
 }
-
-/// The name of the metrics file inside a run directory.
-const METRICS_FILE: &str = "metrics.jsonl";
 
 fn unix_seconds() -> u64 {
     std::time::SystemTime::now()

@@ -180,6 +180,7 @@ fn masked_crc32c(bytes: &[u8]) -> u32 {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::train::metric_names::{ENTROPY, EPISODIC_RETURN, GLOBAL_STEP};
 
     /// A field of a protobuf message as the reader below decodes it.
     #[derive(Debug, Clone, PartialEq)]
@@ -312,13 +313,10 @@ mod tests {
             .to_owned();
         assert!(name.starts_with("events.out.tfevents."), "{name}");
         writer
-            .write_scalars(
-                2048,
-                [("charts/episodic_return", -962.5), ("losses/entropy", 1.25)],
-            )
+            .write_scalars(2048, [(EPISODIC_RETURN, -962.5), (ENTROPY, 1.25)])
             .unwrap();
         writer
-            .write_scalars(300_000_000_000, [("global_step", 4096.0)])
+            .write_scalars(300_000_000_000, [(GLOBAL_STEP, 4096.0)])
             .unwrap();
         let bytes = std::fs::read(writer.path()).unwrap();
         let events: Vec<Event> = records(&bytes).iter().map(|r| event(r)).collect();
@@ -332,12 +330,12 @@ mod tests {
         assert_eq!(
             events[1].values,
             [
-                ("charts/episodic_return".to_string(), -962.5),
-                ("losses/entropy".to_string(), 1.25)
+                (EPISODIC_RETURN.to_string(), -962.5),
+                (ENTROPY.to_string(), 1.25)
             ]
         );
         assert_eq!(events[2].step, 300_000_000_000);
-        assert_eq!(events[2].values, [("global_step".to_string(), 4096.0)]);
+        assert_eq!(events[2].values, [(GLOBAL_STEP.to_string(), 4096.0)]);
     }
 
     /// A corrupted byte is caught by the reader's CRC check (so the round trip can fail).

@@ -29,9 +29,9 @@ use band::Band;
 use runs::Run;
 
 /// The metric `learner plot` draws unless told otherwise.
-pub const TRAIN_RETURN: &str = "charts/episodic_return";
+pub const TRAIN_RETURN: &str = crate::train::metric_names::EPISODIC_RETURN;
 /// The deterministic policy's return, drawn beside the training return where a run logged it.
-pub const EVAL_RETURN: &str = "eval/episodic_return";
+pub const EVAL_RETURN: &str = crate::train::metric_names::EVAL_RETURN;
 
 /// What the curves are drawn against.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum)]

@@ -5,13 +5,12 @@ use std::path::{Path, PathBuf};
 
 use super::{PlotError, XAxis};
 use crate::config::CONFIG_FILE_NAME;
-
-/// The file of a run directory that holds one JSON object per iteration.
-pub const METRICS_FILE: &str = "metrics.jsonl";
+use crate::train::metric_names;
+pub use crate::train::METRICS_FILE;
 
 /// The line keys of the two x axes.
-const STEP_KEY: &str = "global_step";
-const WALL_KEY: &str = "system/wall_s";
+const STEP_KEY: &str = metric_names::GLOBAL_STEP;
+const WALL_KEY: &str = metric_names::WALL_S;
 
 /// A line of metrics.jsonl: its 1-based number and its object.
 type Line = (usize, serde_json::Map<String, serde_json::Value>);

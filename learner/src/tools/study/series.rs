@@ -9,10 +9,7 @@ use thiserror::Error;
 
 use crate::tools::plot::runs::METRICS_FILE;
 use crate::tools::plot::{EVAL_RETURN, TRAIN_RETURN};
-
-const STEP: &str = "global_step";
-const ITERATION: &str = "iteration";
-const WALL: &str = "system/wall_s";
+use crate::train::metric_names::{GLOBAL_STEP as STEP, ITERATION, WALL_S as WALL};
 
 /// Why a metrics file could not be read.
 #[derive(Debug, Error)]
