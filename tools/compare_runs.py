@@ -20,7 +20,8 @@ def metrics(run):
     return [{k: v for k, v in json.loads(line).items() if k not in UNTIMED} for line in lines]
 
 
-# Derived from every other tensor, which are compared one by one; absent from older files.
+# Derived from every other tensor, which are compared one by one: files of earlier versions kept
+# it as this tensor; later ones keep a SHA-256 in __metadata__, which is left out too.
 CHECKSUM = "checksum.fnv1a64"
 
 

@@ -446,10 +446,9 @@ fn unwritable_directory(config: &Config) -> Option<String> {
     })
 }
 
-/// The effective uid: /proc/self belongs to it.
+/// The effective uid.
 fn current_uid() -> u32 {
-    use std::os::unix::fs::MetadataExt;
-    std::fs::metadata("/proc/self").map_or(u32::MAX, |m| m.uid())
+    nix::unistd::geteuid().as_raw()
 }
 
 /// Makes the run's iceoryx2 global management segment readable and writable by its owner only,

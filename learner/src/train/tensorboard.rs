@@ -97,12 +97,12 @@ fn now() -> f64 {
         .map_or(0.0, |d| d.as_secs_f64())
 }
 
-/// The host name as the kernel gives it, for the file name (TensorFlow's convention); a
-/// machine without /proc gets "localhost".
+/// The host name (gethostname(2)), for the file name (TensorFlow's convention); "localhost"
+/// where there is none.
 fn hostname() -> String {
-    std::fs::read_to_string("/proc/sys/kernel/hostname")
+    nix::unistd::gethostname()
         .ok()
-        .map(|name| name.trim().replace(['/', '\\'], "_"))
+        .map(|name| name.to_string_lossy().trim().replace(['/', '\\'], "_"))
         .filter(|name| !name.is_empty())
         .unwrap_or_else(|| "localhost".into())
 }
@@ -146,30 +146,11 @@ fn bytes_field(out: &mut Vec<u8>, field: u64, bytes: &[u8]) {
     out.extend_from_slice(bytes);
 }
 
-/// CRC-32C (Castagnoli, reflected polynomial 0x82F63B78), one table lookup per byte.
+/// CRC-32C (Castagnoli, reflected polynomial 0x82F63B78), TFRecord's checksum.
+const CRC32C: crc::Crc<u32> = crc::Crc::<u32>::new(&crc::CRC_32_ISCSI);
+
 fn crc32c(bytes: &[u8]) -> u32 {
-    const TABLE: [u32; 256] = {
-        let mut table = [0u32; 256];
-        let mut i = 0;
-        while i < 256 {
-            let mut crc = i as u32;
-            let mut bit = 0;
-            while bit < 8 {
-                crc = if crc & 1 == 1 {
-                    (crc >> 1) ^ 0x82F6_3B78
-                } else {
-                    crc >> 1
-                };
-                bit += 1;
-            }
-            table[i] = crc;
-            i += 1;
-        }
-        table
-    };
-    !bytes.iter().fold(!0u32, |crc, &byte| {
-        TABLE[((crc ^ u32::from(byte)) & 0xff) as usize] ^ (crc >> 8)
-    })
+    CRC32C.checksum(bytes)
 }
 
 /// TFRecord's masking, so a CRC stored inside CRC'd data does not checksum to a constant.
@@ -285,11 +266,15 @@ mod tests {
         out
     }
 
-    /// CRC-32C's check value (RFC 3720, B.4) and TFRecord's mask of it.
+    /// CRC-32C's check value (RFC 3720, B.4: "123456789", 32 zero bytes, 32 bytes 0xff, 32
+    /// ascending bytes) and TFRecord's mask of it.
     #[test]
     fn crc32c_matches_the_standard() {
         assert_eq!(crc32c(b"123456789"), 0xE306_9283);
         assert_eq!(crc32c(&[0u8; 32]), 0x8A91_36AA);
+        assert_eq!(crc32c(&[0xffu8; 32]), 0x62A8_AB43);
+        let ascending: Vec<u8> = (0..32).collect();
+        assert_eq!(crc32c(&ascending), 0x46DD_794E);
         assert_eq!(crc32c(b""), 0);
         assert_eq!(
             masked_crc32c(b"123456789"),
