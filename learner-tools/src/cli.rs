@@ -157,7 +157,7 @@ mod tests {
                 runs: vec!["runs/a".into(), "runs/b".into()],
                 output: "c.svg".into(),
                 x: XAxis::Wall,
-                metric: "charts/episodic_return".into()
+                metric: crate::plot::TRAIN_RETURN.into()
             })
         );
         assert_eq!(

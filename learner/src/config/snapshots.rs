@@ -1,8 +1,7 @@
-//! The config's outward forms, pinned to files captured from the learner before its settings were
-//! one table (commit e4853fe): the resolved config.toml and the bincode encoding of `Config` of each
+//! The config's outward forms, pinned to files captured from the learner: the resolved config.toml and the bincode encoding of `Config` of each
 //! preset and of flag, alias and file combinations, every refusal's message, `learner names` and
-//! `learner --help`. A difference is a change of behaviour that checkpoints, the README's
-//! "Bad input" table or users' scripts would see. A deliberate change (a new setting) is captured
+//! `learner --help`. A difference is a change of behaviour that checkpoints, the table of refusals
+//! in `docs/errors.md` or users' scripts would see. A deliberate change (a new setting) is captured
 //! anew with `UPDATE_FIXTURES=1 cargo test --release -p learner --lib snapshots` and reviewed in
 //! the fixtures' diff.
 use std::path::Path;
