@@ -9,6 +9,7 @@ use iceoryx2::prelude::*;
 use iceoryx2::waitset::WaitSetRunResult;
 use model::normalize::ObsNormalization;
 use model::policy::{ActorCritic, PolicyRunner};
+use protocol::ports::{DownReceiver, RestoreSubscriber, RolloutPublisher, RunServices, UpSender};
 use protocol::snapshot::{decode_lanes, encode_lanes};
 use protocol::transport::{self, *};
 use protocol::weights::WeightsLayout;
@@ -87,11 +88,12 @@ enum Next {
     Exit(ActorExit),
 }
 
+/// An actor's ports on its run's services, and who it is to the learner.
 struct Ports {
-    weights: WeightsSubscriber,
-    control: ControlPublisher,
-    notifier: EventNotifier,
-    listener: EventListener,
+    /// Weights and the episode snapshot from the learner, and its wake-ups.
+    down: DownReceiver,
+    /// Control messages to the learner, and its wake-ups.
+    up: UpSender,
     /// This actor's iceoryx2 node id: its identity towards the learner.
     node_id: u128,
 }
@@ -107,38 +109,10 @@ pub fn run(opts: &ActorOptions) -> Result<ActorExit, ActorError> {
     let services =
         RunServices::open_with_retry(&node, &names, opts.actor_id, opts.connect_timeout)?;
     // Before the hello: a resumed learner answers the hello with this actor's snapshot.
-    let restore = services
-        .restore
-        .first()
-        .map(|service| service.subscriber_builder().buffer_size(1).create())
-        .transpose()
-        .map_err(|e| TransportError::new("restore subscriber", e))?;
     let ports = Ports {
+        down: DownReceiver::open(&services)?,
+        up: UpSender::open(&services)?,
         node_id: node.id().value(),
-        weights: services
-            .weights
-            .subscriber_builder()
-            .buffer_size(2)
-            .create()
-            .map_err(|e| TransportError::new("weights subscriber", e))?,
-        control: services
-            .control
-            .publisher_builder()
-            .initial_max_slice_len(protocol::control::MAX_CONTROL_BYTES)
-            // E environments' snapshots outgrow one episode's: the memory grows to fit.
-            .allocation_strategy(AllocationStrategy::PowerOfTwo)
-            .create()
-            .map_err(|e| TransportError::new("control publisher", e))?,
-        notifier: services
-            .to_learner
-            .notifier_builder()
-            .create()
-            .map_err(|e| TransportError::new("to-learner notifier", e))?,
-        listener: services
-            .to_actors
-            .listener_builder()
-            .create()
-            .map_err(|e| TransportError::new("to-actors listener", e))?,
     };
     let hello = ActorMessage::Hello(ActorHello {
         protocol_version: PROTOCOL_VERSION,
@@ -191,7 +165,7 @@ pub fn run(opts: &ActorOptions) -> Result<ActorExit, ActorError> {
                 incarnation = assigned;
             }
             // The learner sent a snapshot (if it has one) before the weights that admitted us.
-            if let Some(restore) = &restore {
+            if let Some(restore) = ports.down.restore.first() {
                 collector = take_restore(opts, ports.node_id, restore, &header)?;
             }
         }
@@ -205,14 +179,7 @@ pub fn run(opts: &ActorOptions) -> Result<ActorExit, ActorError> {
             .is_none_or(|(_, layout)| layout.steps != steps || layout.envs != lanes)
         {
             let layout = RolloutLayout::with_envs(opts.env, steps, lanes);
-            let port = services
-                .rollouts
-                .publisher_builder()
-                .initial_max_slice_len(layout.len())
-                .max_loaned_samples(1)
-                .backpressure_strategy(BackpressureStrategy::RetryUntilDelivered)
-                .create()
-                .map_err(|e| TransportError::new("rollout publisher", e))?;
+            let port = services.rollout_publisher(layout.len())?;
             publisher = Some((port, layout));
         }
         let Some((port, layout)) = publisher.as_ref() else {
@@ -270,6 +237,7 @@ pub fn run(opts: &ActorOptions) -> Result<ActorExit, ActorError> {
             .send()
             .map_err(|e| TransportError::new("rollout send", e))?;
         ports
+            .up
             .notifier
             .notify_with_custom_event_id(event_id(EventKind::RolloutReady))
             .map_err(|e| TransportError::new("rollout notify", e))?;
@@ -314,6 +282,7 @@ fn send_control(ports: &Ports, message: &ActorMessage) -> Result<(), ActorError>
 
 fn send_control_bytes(ports: &Ports, bytes: &[u8]) -> Result<(), TransportError> {
     let mut sample = ports
+        .up
         .control
         .loan_slice(bytes.len())
         .map_err(|e| TransportError::new("control loan", e))?;
@@ -322,6 +291,7 @@ fn send_control_bytes(ports: &Ports, bytes: &[u8]) -> Result<(), TransportError>
         .send()
         .map_err(|e| TransportError::new("control send", e))?;
     ports
+        .up
         .notifier
         .notify_with_custom_event_id(event_id(EventKind::Control))
         .map_err(|e| TransportError::new("control notify", e))?;
@@ -467,7 +437,7 @@ fn wait_for_weights(
         .create::<Ipc>()
         .map_err(|e| TransportError::new("waitset", e))?;
     let listener_guard = waitset
-        .attach_notification(&ports.listener)
+        .attach_notification(&ports.down.listener)
         .map_err(|e| TransportError::new("waitset attach", e))?;
     let tick_guard = waitset
         .attach_interval(opts.liveness_interval)
@@ -499,7 +469,7 @@ fn wait_for_weights(
             .wait_and_process_once(|attachment| {
                 if attachment.has_event_from(&listener_guard) {
                     // Drain every pending notification, or the WaitSet wakes again at once.
-                    drained = ports.listener.try_wait(|_| {});
+                    drained = ports.down.listener.try_wait(|_| {});
                 }
                 if attachment.has_event_from(&tick_guard) {
                     tick = true;
@@ -536,6 +506,7 @@ fn receive_latest_weights(
 ) -> Result<Option<Next>, ActorError> {
     let mut latest = None;
     while let Some(sample) = ports
+        .down
         .weights
         .receive()
         .map_err(|e| TransportError::new("weights receive", e))?

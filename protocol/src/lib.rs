@@ -11,8 +11,10 @@
 //! - [`services`]: iceoryx2 service names and the per-run file prefix, all derived from a run id.
 //! - [`bench`]: what `learner bench` asks of `actor bench`, and the report it gets back.
 //! - [`snapshot`]: the episode snapshot an actor sends with every batch, for exact resume.
-//! - [`transport`]: the iceoryx2 services of a run *and their settings* (overflow, history,
-//!   publishers), as both sides open them; node liveness and the run's shared-memory files.
+//! - [`ports`]: the iceoryx2 services of a run *and their settings* (overflow, history, buffer
+//!   sizes, publishers), and the ports each side opens on them, as named constants.
+//! - [`transport`]: what the ports run on: a run's iceoryx2 configuration, its nodes and their
+//!   liveness, and its shared-memory files.
 //! - [`logging`]: the tracing set-up every process of a run uses.
 //! - [`env_id`]: the environments and their dimensions.
 //! - [`error`]: [`ProtocolError`], the typed reason a message is rejected.
@@ -28,6 +30,7 @@ pub mod env_id;
 pub mod error;
 pub mod logging;
 pub mod params;
+pub mod ports;
 pub mod rollout;
 pub mod services;
 pub mod snapshot;

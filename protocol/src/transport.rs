@@ -1,55 +1,30 @@
-//! The iceoryx2 ports of a run, as both sides open them. The learner creates every service
-//! (it knows N); an actor only opens them, so its settings cannot diverge from the learner's.
-//!
-//! Settings that matter:
-//! - rollouts: safe overflow OFF and `RetryUntilDelivered`, so an unread batch is never
-//!   overwritten; N publishers.
-//! - weights: safe overflow ON and history 1: a newer version supersedes an unread older one
-//!   (an actor only ever acts with the newest), and an actor that joins late still receives the
-//!   current version.
-//! - control: safe overflow OFF, so no hello or goodbye is lost.
-//! - restore-<id>: one per actor id, for the episode snapshot a resumed learner hands over;
-//!   created first, so an actor that could open the other services and finds no restore
-//!   service for its id knows the id is beyond the run's N.
+//! The transport under the ports: the iceoryx2 configuration of a run, its nodes and their
+//! liveness, and the run's shared-memory files (finding, restricting and removing them). The
+//! services and ports themselves are [`crate::ports`].
 
-use crate::{EventKind, RolloutHeader, RunNames, WeightsHeader};
+use crate::{EventKind, RunNames};
 use iceoryx2::identifiers::UniqueNodeId;
 use iceoryx2::node::{AliveNodeView, NodeView};
-use iceoryx2::port::listener::Listener;
-use iceoryx2::port::notifier::Notifier;
-use iceoryx2::port::publisher::Publisher;
-use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
-use iceoryx2::service::port_factory::{event, publish_subscribe};
 use std::path::Path;
 use std::time::Duration;
 use thiserror::Error;
 
+/// The iceoryx2 service variant of every process of a run: shared memory between processes.
 pub type Ipc = ipc::Service;
-pub type RolloutService = publish_subscribe::PortFactory<Ipc, [f32], RolloutHeader>;
-pub type WeightsService = publish_subscribe::PortFactory<Ipc, [f32], WeightsHeader>;
-pub type ControlService = publish_subscribe::PortFactory<Ipc, [u8], ()>;
-pub type EventService = event::PortFactory<Ipc>;
-pub type RolloutPublisher = Publisher<Ipc, [f32], RolloutHeader>;
-pub type RolloutSubscriber = Subscriber<Ipc, [f32], RolloutHeader>;
-pub type WeightsPublisher = Publisher<Ipc, [f32], WeightsHeader>;
-pub type WeightsSubscriber = Subscriber<Ipc, [f32], WeightsHeader>;
-pub type ControlPublisher = Publisher<Ipc, [u8], ()>;
-pub type ControlSubscriber = Subscriber<Ipc, [u8], ()>;
-pub type RestorePublisher = Publisher<Ipc, [u8], ()>;
-pub type RestoreSubscriber = Subscriber<Ipc, [u8], ()>;
-pub type EventNotifier = Notifier<Ipc>;
-pub type EventListener = Listener<Ipc>;
 
 /// An iceoryx2 call failed; the string says which resource and why.
 #[derive(Debug, Error)]
 #[error("shared memory ({what}): {detail}")]
 pub struct TransportError {
+    /// The resource: a service, port or node, or the run.
     pub what: String,
+    /// What iceoryx2 (or the file system) said, or what to do about it.
     pub detail: String,
 }
 
 impl TransportError {
+    /// The error of `what`, with iceoryx2's error as the detail.
     pub fn new(what: impl Into<String>, detail: impl std::fmt::Debug) -> Self {
         Self {
             what: what.into(),
@@ -66,225 +41,14 @@ pub fn iceoryx_config(names: &RunNames) -> Result<Config, TransportError> {
     Ok(config)
 }
 
+/// A run's service name ([`RunNames`]) as iceoryx2 takes it.
 pub fn service_name(name: &str) -> Result<ServiceName, TransportError> {
     ServiceName::new(name).map_err(|e| TransportError::new(name, e))
 }
 
+/// The iceoryx2 event id of `kind`.
 pub fn event_id(kind: EventKind) -> EventId {
     EventId::new(kind as usize)
-}
-
-/// Capacities derived from the number of actors. Replacements of crashed actors may briefly
-/// coexist with the dead one's ports until those are cleaned, hence the headroom.
-#[derive(Debug, Clone, Copy)]
-pub struct Capacity {
-    pub actors: usize,
-}
-
-impl Capacity {
-    fn ports(&self) -> usize {
-        2 * self.actors + 2
-    }
-    fn nodes(&self) -> usize {
-        2 * self.actors + 4
-    }
-}
-
-/// Every service of a run, created (learner) or opened (actor).
-pub struct RunServices {
-    pub rollouts: RolloutService,
-    pub weights: WeightsService,
-    pub control: ControlService,
-    pub to_learner: EventService,
-    pub to_actors: EventService,
-    /// The learner holds one per actor id; an actor its own (none when its id is beyond N).
-    pub restore: Vec<ControlService>,
-}
-
-/// Learner side: create the restore service of every actor id.
-fn create_restore_services(
-    node: &Node<Ipc>,
-    names: &RunNames,
-    cap: Capacity,
-) -> Result<Vec<ControlService>, TransportError> {
-    (0..cap.actors as u32)
-        .map(|id| {
-            let name = names.restore(id);
-            node.service_builder(&service_name(&name)?)
-                .publish_subscribe::<[u8]>()
-                // A snapshot nobody reads must not block the learner; only the newest counts.
-                .enable_safe_overflow(true)
-                .max_publishers(2)
-                .max_subscribers(4)
-                .max_nodes(cap.nodes())
-                .subscriber_max_buffer_size(1)
-                .history_size(0)
-                .create()
-                .map_err(|e| TransportError::new(name, e))
-        })
-        .collect()
-}
-
-/// Actor side: open this actor's restore service.
-fn open_restore_service(
-    node: &Node<Ipc>,
-    names: &RunNames,
-    actor_id: u32,
-) -> Result<ControlService, TransportError> {
-    let name = names.restore(actor_id);
-    node.service_builder(&service_name(&name)?)
-        .publish_subscribe::<[u8]>()
-        .open()
-        .map_err(|e| TransportError::new(name, e))
-}
-
-impl RunServices {
-    /// Learner side: create the services (fails if a live run with this id exists).
-    pub fn create(
-        node: &Node<Ipc>,
-        names: &RunNames,
-        cap: Capacity,
-    ) -> Result<Self, TransportError> {
-        let restore = create_restore_services(node, names, cap)?;
-        let rollouts = node
-            .service_builder(&service_name(&names.rollouts())?)
-            .publish_subscribe::<[f32]>()
-            .user_header::<RolloutHeader>()
-            .enable_safe_overflow(false)
-            .max_publishers(cap.ports())
-            .max_subscribers(2)
-            .max_nodes(cap.nodes())
-            .subscriber_max_buffer_size(2)
-            .subscriber_max_borrowed_samples(2)
-            .history_size(0)
-            .create()
-            .map_err(|e| TransportError::new(names.rollouts(), e))?;
-        let weights = node
-            .service_builder(&service_name(&names.weights())?)
-            .publish_subscribe::<[f32]>()
-            .user_header::<WeightsHeader>()
-            .enable_safe_overflow(true)
-            .max_publishers(2)
-            .max_subscribers(cap.ports())
-            .max_nodes(cap.nodes())
-            .subscriber_max_buffer_size(2)
-            .subscriber_max_borrowed_samples(2)
-            .history_size(1)
-            .create()
-            .map_err(|e| TransportError::new(names.weights(), e))?;
-        let control = node
-            .service_builder(&service_name(&names.control())?)
-            .publish_subscribe::<[u8]>()
-            .enable_safe_overflow(false)
-            .max_publishers(cap.ports())
-            .max_subscribers(2)
-            .max_nodes(cap.nodes())
-            .subscriber_max_buffer_size(8)
-            .history_size(0)
-            .create()
-            .map_err(|e| TransportError::new(names.control(), e))?;
-        let to_learner = node
-            .service_builder(&service_name(&names.to_learner())?)
-            .event()
-            .max_notifiers(cap.ports())
-            .max_listeners(2)
-            .max_nodes(cap.nodes())
-            .create()
-            .map_err(|e| TransportError::new(names.to_learner(), e))?;
-        let to_actors = node
-            .service_builder(&service_name(&names.to_actors())?)
-            .event()
-            .max_notifiers(2)
-            .max_listeners(cap.ports())
-            .max_nodes(cap.nodes())
-            .create()
-            .map_err(|e| TransportError::new(names.to_actors(), e))?;
-        Ok(Self {
-            rollouts,
-            weights,
-            control,
-            to_learner,
-            to_actors,
-            restore,
-        })
-    }
-
-    /// Actor side: open the learner's services, and the restore service of `actor_id` if the run
-    /// has one. Fails while the services do not exist yet.
-    pub fn open(node: &Node<Ipc>, names: &RunNames, actor_id: u32) -> Result<Self, TransportError> {
-        let rollouts = node
-            .service_builder(&service_name(&names.rollouts())?)
-            .publish_subscribe::<[f32]>()
-            .user_header::<RolloutHeader>()
-            .enable_safe_overflow(false)
-            .open()
-            .map_err(|e| TransportError::new(names.rollouts(), e))?;
-        let weights = node
-            .service_builder(&service_name(&names.weights())?)
-            .publish_subscribe::<[f32]>()
-            .user_header::<WeightsHeader>()
-            .open()
-            .map_err(|e| TransportError::new(names.weights(), e))?;
-        let control = node
-            .service_builder(&service_name(&names.control())?)
-            .publish_subscribe::<[u8]>()
-            .enable_safe_overflow(false)
-            .open()
-            .map_err(|e| TransportError::new(names.control(), e))?;
-        let to_learner = node
-            .service_builder(&service_name(&names.to_learner())?)
-            .event()
-            .open()
-            .map_err(|e| TransportError::new(names.to_learner(), e))?;
-        let to_actors = node
-            .service_builder(&service_name(&names.to_actors())?)
-            .event()
-            .open()
-            .map_err(|e| TransportError::new(names.to_actors(), e))?;
-        // Created before the others: missing now means the id is beyond the run's actors.
-        let restore = open_restore_service(node, names, actor_id)
-            .into_iter()
-            .collect();
-        Ok(Self {
-            rollouts,
-            weights,
-            control,
-            to_learner,
-            to_actors,
-            restore,
-        })
-    }
-
-    /// Actor side: keep trying to open until `timeout`, for actors started before their learner.
-    pub fn open_with_retry(
-        node: &Node<Ipc>,
-        names: &RunNames,
-        actor_id: u32,
-        timeout: Duration,
-    ) -> Result<Self, TransportError> {
-        let start = std::time::Instant::now();
-        loop {
-            match Self::open(node, names, actor_id) {
-                Ok(services) => return Ok(services),
-                // The first service missing means no learner of this run: say so, not only
-                // which segment iceoryx2 did not find.
-                Err(e) if start.elapsed() >= timeout && e.what == names.rollouts() => {
-                    return Err(TransportError {
-                        what: format!("run {}", names.run_id()),
-                        detail: format!(
-                            "no learner of this run within {:.1} s (start it first, as the same user on this host, or allow longer with --connect-timeout-s); {}: {}",
-                            timeout.as_secs_f64(),
-                            e.what,
-                            e.detail
-                        ),
-                    })
-                }
-                Err(e) if start.elapsed() >= timeout => return Err(e),
-                // No event exists to await before the services do: poll at a slow pace.
-                Err(_) => std::thread::sleep(Duration::from_millis(100)),
-            }
-        }
-    }
 }
 
 /// The id of the first live node of this run that `wanted` picks, if there is one.
@@ -314,7 +78,7 @@ pub fn find_alive_node(config: &Config, name: &str) -> Option<UniqueNodeId> {
     })
 }
 
-/// The inode of this process's PID namespace, from `/proc/self/ns/pid` ("pid:[N]"); 0 where
+/// The inode of this process's PID namespace, from `/proc/self/ns/pid` (`pid:[N]`); 0 where
 /// it cannot be read. Two processes with the same one see the same pids.
 pub fn pid_namespace() -> u64 {
     std::fs::read_link("/proc/self/ns/pid")
@@ -359,6 +123,7 @@ fn state_liveness(state: &NodeState<Ipc>) -> NodeLiveness {
 /// What iceoryx2 says of one node's process.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum NodeLiveness {
+    /// Its process runs.
     Alive,
     /// Dead (its files may remain) or already cleaned up.
     Gone,
@@ -694,25 +459,6 @@ mod tests {
         drop(node);
         assert_eq!(node_liveness(&config, &id), NodeLiveness::Gone);
         assert_eq!(node_value_liveness(&config, id.value()), NodeLiveness::Gone);
-        remove_run_files(&names);
-    }
-
-    /// Invariant: an actor that finds no learner of its run says so, naming the run.
-    #[test]
-    fn no_learner_is_named_as_such() {
-        let names = RunNames::new(&format!("nolearner-{}", std::process::id())).unwrap();
-        let config = iceoryx_config(&names).unwrap();
-        let node = create_node(&config, "actor-test").unwrap();
-        let Err(error) = RunServices::open_with_retry(&node, &names, 0, Duration::ZERO) else {
-            panic!("services opened without a learner");
-        };
-        let message = error.to_string();
-        assert!(
-            message.contains(&format!("run {}", names.run_id()))
-                && message.contains("no learner of this run within 0.0 s"),
-            "{message}"
-        );
-        drop(node);
         remove_run_files(&names);
     }
 

@@ -7,6 +7,7 @@ use crate::codec::{decode_weights_header, encode_rollout_header, floats_to_bytes
 use crate::frame::{Kind, RunKey};
 use crate::{keys, spawn_thread, zenoh_error, BridgeStats, RemoteError};
 use iceoryx2::prelude::*;
+use protocol::ports::{Capacity, DownSender, RunServices, SliceLen, UpReceiver};
 use protocol::transport::*;
 use protocol::{ActorMessage, EventKind, RunNames};
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -218,32 +219,10 @@ fn down_link(
     let names = &opts.names;
     let node = create_node(config, "ppo-remote-down")?;
     let services = RunServices::open(&node, names, opts.actor_id)?;
-    let weights = services
-        .weights
-        .publisher_builder()
-        .initial_max_slice_len(1)
-        .allocation_strategy(AllocationStrategy::PowerOfTwo)
-        .max_loaned_samples(1)
-        .create()
-        .map_err(|e| TransportError::new("bridge weights publisher", e))?;
-    let restore = services
-        .restore
-        .first()
-        .map(|service| {
-            service
-                .publisher_builder()
-                .initial_max_slice_len(protocol::control::MAX_CONTROL_BYTES)
-                .allocation_strategy(AllocationStrategy::PowerOfTwo)
-                .max_loaned_samples(1)
-                .create()
-                .map_err(|e| TransportError::new("bridge restore publisher", e))
-        })
-        .transpose()?;
-    let notifier = services
-        .to_actors
-        .notifier_builder()
-        .create()
-        .map_err(|e| TransportError::new("bridge to-actors notifier", e))?;
+    // The weights' length is the learner's to know: the bridge's memory grows to fit.
+    let ports = DownSender::open(&services, SliceLen::Growing)?;
+    let (weights, notifier) = (&ports.weights, &ports.notifier);
+    let restore = ports.restore.first();
     // A node of the learner's name while the learner is reachable: the actor's liveness check.
     let mut presence: Option<Node<Ipc>> = None;
     let mut discards = crate::DiscardLog::default();
@@ -293,7 +272,7 @@ fn down_link(
                                 Ok(())
                             }),
                         Kind::Restore if frame.actor_id == opts.actor_id => {
-                            let Some(restore) = &restore else {
+                            let Some(restore) = restore else {
                                 continue;
                             };
                             restore
@@ -330,23 +309,8 @@ fn up_link(
     let names = &opts.names;
     let node = create_node(config, "ppo-remote-up")?;
     let services = RunServices::open(&node, names, opts.actor_id)?;
-    let rollouts = services
-        .rollouts
-        .subscriber_builder()
-        .buffer_size(2)
-        .create()
-        .map_err(|e| TransportError::new("bridge rollout subscriber", e))?;
-    let control = services
-        .control
-        .subscriber_builder()
-        .buffer_size(8)
-        .create()
-        .map_err(|e| TransportError::new("bridge control subscriber", e))?;
-    let listener = services
-        .to_learner
-        .listener_builder()
-        .create()
-        .map_err(|e| TransportError::new("bridge to-learner listener", e))?;
+    let ports = UpReceiver::open(&services)?;
+    let (rollouts, control, listener) = (&ports.rollouts, &ports.control, &ports.listener);
     let publisher = session
         .declare_publisher(keys::up(names, opts.actor_id))
         .congestion_control(CongestionControl::Block)
@@ -358,7 +322,7 @@ fn up_link(
     loop {
         let stopping = stop.load(Ordering::Relaxed);
         if !stopping {
-            crate::wait_for_event(&listener, "bridge to-learner wait")?;
+            crate::wait_for_event(listener, "bridge to-learner wait")?;
         }
         while let Ok(Some(sample)) = control.receive() {
             if let Ok(ActorMessage::Hello(hello)) = ActorMessage::decode(sample.payload()) {

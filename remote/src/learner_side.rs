@@ -8,6 +8,9 @@ use crate::codec::{
 use crate::frame::{Kind, RunKey};
 use crate::{keys, spawn_thread, zenoh_error, BridgeStats, DiscardLog, RemoteError};
 use iceoryx2::prelude::*;
+use protocol::ports::{
+    open_restore_services, DownReceiver, RolloutPublisher, RunServices, UpSender,
+};
 use protocol::transport::*;
 use protocol::{ActorMessage, EventKind, RestoreMessage, RunNames, WeightsHeader};
 use std::collections::HashMap;
@@ -201,9 +204,10 @@ impl Drop for LearnerBridge {
 /// One remote process in the learner's run: a node of its own, and the ports it sends from.
 struct Proxy {
     // Field order is drop order: ports before their services, services before the node.
+    /// Made for the first batch's length, and again whenever it changes.
     rollouts: Option<(RolloutPublisher, usize)>,
-    control: ControlPublisher,
-    notifier: EventNotifier,
+    /// The remote actor's control messages and wake-ups for the learner.
+    up: UpSender,
     services: RunServices,
     node: Node<Ipc>,
 }
@@ -212,22 +216,9 @@ impl Proxy {
     fn new(opts: &LearnerBridgeOptions, actor_id: u32) -> Result<Self, TransportError> {
         let node = learner_process_node(&opts.iceoryx, &opts.names.actor_node(actor_id))?;
         let services = RunServices::open(&node, &opts.names, actor_id)?;
-        let control = services
-            .control
-            .publisher_builder()
-            .initial_max_slice_len(protocol::control::MAX_CONTROL_BYTES)
-            .allocation_strategy(AllocationStrategy::PowerOfTwo)
-            .create()
-            .map_err(|e| TransportError::new("remote control publisher", e))?;
-        let notifier = services
-            .to_learner
-            .notifier_builder()
-            .create()
-            .map_err(|e| TransportError::new("remote to-learner notifier", e))?;
         Ok(Self {
             rollouts: None,
-            control,
-            notifier,
+            up: UpSender::open(&services)?,
             services,
             node,
         })
@@ -239,6 +230,7 @@ impl Proxy {
 
     fn send_control(&self, bytes: &[u8]) -> Result<(), TransportError> {
         let mut sample = self
+            .up
             .control
             .loan_slice(bytes.len())
             .map_err(|e| TransportError::new("remote control loan", e))?;
@@ -246,7 +238,8 @@ impl Proxy {
         sample
             .send()
             .map_err(|e| TransportError::new("remote control send", e))?;
-        self.notifier
+        self.up
+            .notifier
             .notify_with_custom_event_id(event_id(EventKind::Control))
             .map_err(|e| TransportError::new("remote control notify", e))?;
         Ok(())
@@ -260,15 +253,7 @@ impl Proxy {
         let len = payload.len() / 4;
         if self.rollouts.as_ref().is_none_or(|(_, l)| *l != len) {
             self.rollouts = None;
-            let publisher = self
-                .services
-                .rollouts
-                .publisher_builder()
-                .initial_max_slice_len(len)
-                .max_loaned_samples(1)
-                .backpressure_strategy(BackpressureStrategy::RetryUntilDelivered)
-                .create()
-                .map_err(|e| TransportError::new("remote rollout publisher", e))?;
+            let publisher = self.services.rollout_publisher(len)?;
             self.rollouts = Some((publisher, len));
         }
         let (publisher, _) = self.rollouts.as_ref().expect("created above");
@@ -280,7 +265,8 @@ impl Proxy {
         sample
             .send()
             .map_err(|e| TransportError::new("remote rollout send", e))?;
-        self.notifier
+        self.up
+            .notifier
             .notify_with_custom_event_id(event_id(EventKind::RolloutReady))
             .map_err(|e| TransportError::new("remote rollout notify", e))?;
         Ok(())
@@ -513,36 +499,11 @@ fn down_link(
 ) -> Result<(), RemoteError> {
     let names = &opts.names;
     let node = learner_process_node(&opts.iceoryx, "ppo-remote-bridge")?;
-    let services = RunServices::open(&node, names, 0)?;
-    let weights = services
-        .weights
-        .subscriber_builder()
-        .buffer_size(2)
-        .create()
-        .map_err(|e| TransportError::new("bridge weights subscriber", e))?;
-    let listener = services
-        .to_actors
-        .listener_builder()
-        .create()
-        .map_err(|e| TransportError::new("bridge to-actors listener", e))?;
-    let mut restore_services = Vec::new();
-    let mut restores = Vec::new();
-    for id in 0..opts.actors as u32 {
-        let name = names.restore(id);
-        let service = node
-            .service_builder(&service_name(&name)?)
-            .publish_subscribe::<[u8]>()
-            .open()
-            .map_err(|e| TransportError::new(&name, e))?;
-        restores.push(
-            service
-                .subscriber_builder()
-                .buffer_size(1)
-                .create()
-                .map_err(|e| TransportError::new(&name, e))?,
-        );
-        restore_services.push(service);
-    }
+    let mut services = RunServices::open(&node, names, 0)?;
+    // Every actor id's, not only 0's: any of them may be remote.
+    services.restore = open_restore_services(&node, names, opts.actors)?;
+    let ports = DownReceiver::open(&services)?;
+    let (weights, listener, restores) = (&ports.weights, &ports.listener, &ports.restore);
     let publisher = session
         .declare_publisher(keys::weights(names))
         .congestion_control(CongestionControl::Block)
@@ -550,7 +511,7 @@ fn down_link(
         .map_err(|e| zenoh_error("weights publisher", e))?;
     let mut latest: Option<(WeightsHeader, Vec<f32>)> = None;
     while !stop.load(Ordering::Relaxed) {
-        crate::wait_for_event(&listener, "bridge to-actors wait")?;
+        crate::wait_for_event(listener, "bridge to-actors wait")?;
         let mut fresh = false;
         loop {
             match weights.receive() {

@@ -53,7 +53,7 @@ pub(crate) fn zenoh_error(what: &str, e: impl std::fmt::Display) -> RemoteError 
 /// between waits). A signal arriving meanwhile (SIGSTOP/SIGCONT, SIGTERM for the main thread)
 /// only ends the wait early.
 pub(crate) fn wait_for_event(
-    listener: &protocol::transport::EventListener,
+    listener: &protocol::ports::EventListener,
     what: &str,
 ) -> Result<(), protocol::transport::TransportError> {
     use iceoryx2::port::listener::ListenerWaitError;

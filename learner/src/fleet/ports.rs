@@ -3,6 +3,7 @@
 
 use iceoryx2::port::ReceiveError;
 use iceoryx2::prelude::*;
+use protocol::ports::{Capacity, DownSender, RunServices, SliceLen, UpReceiver};
 use protocol::transport::*;
 use protocol::{
     ActorMessage, EventKind, ProtocolError, RestoreMessage, RolloutHeader, RunNames, WeightsHeader,
@@ -12,13 +13,10 @@ use std::time::Duration;
 pub struct LearnerPorts {
     pub config: Config,
     // Field order is drop order: ports before their services, services before the node.
-    rollouts: RolloutSubscriber,
-    weights: WeightsPublisher,
-    control: ControlSubscriber,
-    notifier: EventNotifier,
-    listener: EventListener,
-    /// One per actor id.
-    restore: Vec<RestorePublisher>,
+    /// Batches, control messages and the actors' wake-ups.
+    up: UpReceiver,
+    /// Weights, one restore publisher per actor id, and the wake-ups for the actors.
+    down: DownSender,
     _services: RunServices,
     node: Node<Ipc>,
 }
@@ -104,57 +102,12 @@ impl LearnerPorts {
         let cap = Capacity { actors };
         let services =
             create_after_stale_run(&node, names, || RunServices::create(&node, names, cap))?;
-        let rollouts = services
-            .rollouts
-            .subscriber_builder()
-            .buffer_size(2)
-            .create()
-            .map_err(|e| TransportError::new("rollout subscriber", e))?;
-        let weights = services
-            .weights
-            .publisher_builder()
-            .initial_max_slice_len(weights_len)
-            .max_loaned_samples(1)
-            .create()
-            .map_err(|e| TransportError::new("weights publisher", e))?;
-        let control = services
-            .control
-            .subscriber_builder()
-            .buffer_size(8)
-            .create()
-            .map_err(|e| TransportError::new("control subscriber", e))?;
-        let notifier = services
-            .to_actors
-            .notifier_builder()
-            .create()
-            .map_err(|e| TransportError::new("to-actors notifier", e))?;
-        let listener = services
-            .to_learner
-            .listener_builder()
-            .create()
-            .map_err(|e| TransportError::new("to-learner listener", e))?;
-        let restore = services
-            .restore
-            .iter()
-            .map(|service| {
-                service
-                    .publisher_builder()
-                    .initial_max_slice_len(protocol::control::MAX_CONTROL_BYTES)
-                    // An actor with E environments gets E episodes back: grow to fit.
-                    .allocation_strategy(AllocationStrategy::PowerOfTwo)
-                    .max_loaned_samples(1)
-                    .create()
-                    .map_err(|e| TransportError::new("restore publisher", e))
-            })
-            .collect::<Result<Vec<_>, _>>()?;
+        let up = UpReceiver::open(&services)?;
+        let down = DownSender::open(&services, SliceLen::Exact(weights_len))?;
         Ok(Self {
             config,
-            rollouts,
-            weights,
-            control,
-            notifier,
-            listener,
-            restore,
+            up,
+            down,
             _services: services,
             node,
         })
@@ -168,6 +121,7 @@ impl LearnerPorts {
         fill: impl FnOnce(&mut [f32]) -> Result<(), ProtocolError>,
     ) -> Result<(), TransportError> {
         let mut sample = self
+            .down
             .weights
             .loan_slice(len)
             .map_err(|e| TransportError::new("weights loan", e))?;
@@ -176,7 +130,8 @@ impl LearnerPorts {
         sample
             .send()
             .map_err(|e| TransportError::new("weights send", e))?;
-        self.notifier
+        self.down
+            .notifier
             .notify_with_custom_event_id(event_id(EventKind::WeightsReady))
             .map_err(|e| TransportError::new("weights notify", e))?;
         Ok(())
@@ -188,6 +143,7 @@ impl LearnerPorts {
             .encode()
             .map_err(|e| TransportError::new("restore message", e))?;
         let publisher = self
+            .down
             .restore
             .get(message.actor_id as usize)
             .ok_or_else(|| TransportError::new("restore publisher", "no such actor id"))?;
@@ -210,10 +166,12 @@ impl LearnerPorts {
                 Some(EventKind::Control) => wakeup.control = true,
                 _ => {}
             };
-        self.listener
+        self.up
+            .listener
             .timed_wait(&mut record, timeout)
             .map_err(|e| TransportError::new("to-learner wait", e))?;
-        self.listener
+        self.up
+            .listener
             .try_wait(&mut record)
             .map_err(|e| TransportError::new("to-learner drain", e))?;
         Ok(wakeup)
@@ -226,7 +184,7 @@ impl LearnerPorts {
     ) -> Result<usize, TransportError> {
         let mut count = 0;
         loop {
-            match self.rollouts.receive() {
+            match self.up.rollouts.receive() {
                 Ok(Some(sample)) => {
                     on_batch(sample.user_header(), sample.payload());
                     count += 1;
@@ -243,7 +201,7 @@ impl LearnerPorts {
     ) -> Result<Vec<Result<ActorMessage, ProtocolError>>, TransportError> {
         let mut messages = Vec::new();
         loop {
-            match self.control.receive() {
+            match self.up.control.receive() {
                 Ok(Some(sample)) => messages.push(ActorMessage::decode(sample.payload())),
                 Ok(None) => return Ok(messages),
                 Err(e) => return passing_failure("control receive", e).map(|()| messages),

@@ -2,7 +2,8 @@
 //! speaks the protocol but lies in its payload.
 
 use e2e::*;
-use protocol::transport::{create_node, event_id, iceoryx_config, RunServices};
+use protocol::ports::RunServices;
+use protocol::transport::{create_node, event_id, iceoryx_config};
 use protocol::{EnvId, EventKind, RolloutHeader, RolloutLayout, RunNames, PROTOCOL_VERSION};
 use std::time::{Duration, Instant};
 
@@ -32,16 +33,11 @@ fn nan_batch_is_discarded_and_counted() {
         let config = iceoryx_config(&names).unwrap();
         let node = create_node(&config, "rogue").unwrap();
         let services = RunServices::open(&node, &names, 0).unwrap();
-        let weights = services.weights.subscriber_builder().create().unwrap();
-        let notifier = services.to_learner.notifier_builder().create().unwrap();
+        let weights = services.weights_subscriber().unwrap();
+        let notifier = services.to_learner_notifier().unwrap();
         let steps = 2048; // N·T = 2048 with one actor
         let layout = RolloutLayout::new(EnvId::PendulumSwingup, steps);
-        let publisher = services
-            .rollouts
-            .publisher_builder()
-            .initial_max_slice_len(layout.len())
-            .create()
-            .unwrap();
+        let publisher = services.rollout_publisher(layout.len()).unwrap();
         // Each time a version is broadcast, answer it at once with a poisoned batch; the real
         // actor needs a few milliseconds to collect, so one of these arrives first.
         let start = Instant::now();

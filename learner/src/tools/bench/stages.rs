@@ -12,7 +12,8 @@ use candle_core::{Device, Tensor};
 use iceoryx2::prelude::*;
 use model::policy::{gaussian_log_prob, ActorCritic};
 use protocol::bench::{ActorBenchReport, ActorBenchSpec, PolicySpec};
-use protocol::transport::{Capacity, Ipc, RunServices, TransportError};
+use protocol::ports::{Capacity, RunServices};
+use protocol::transport::TransportError;
 use protocol::{EnvId, ParamLayout, ProtocolError, RolloutHeader, RolloutLayout, RunNames};
 use rng::Rng;
 use std::collections::BTreeMap;
@@ -396,30 +397,12 @@ fn publish_us(layout: &RolloutLayout, reps: usize) -> Result<f64, BenchError> {
 
 fn publish_and_receive_us(names: &RunNames, len: usize, reps: usize) -> Result<f64, BenchError> {
     let config = protocol::transport::iceoryx_config(names)?;
-    let node_name =
-        NodeName::new("ppo-bench").map_err(|e| TransportError::new("bench node name", e))?;
     // Declaration order is reverse drop order: ports, then services, then the node.
-    let node = NodeBuilder::new()
-        .name(&node_name)
-        .config(&config)
-        .signal_handling_mode(SignalHandlingMode::Disabled)
-        .create::<Ipc>()
-        .map_err(|e| TransportError::new("bench node", e))?;
+    let node = protocol::transport::build_node(&config, "ppo-bench", SignalHandlingMode::Disabled)?;
     protocol::transport::restrict_global_segment(&config)?;
     let services = RunServices::create(&node, names, Capacity { actors: 1 })?;
-    let publisher = services
-        .rollouts
-        .publisher_builder()
-        .initial_max_slice_len(len)
-        .max_loaned_samples(1)
-        .create()
-        .map_err(|e| TransportError::new("bench rollout publisher", e))?;
-    let subscriber = services
-        .rollouts
-        .subscriber_builder()
-        .buffer_size(2)
-        .create()
-        .map_err(|e| TransportError::new("bench rollout subscriber", e))?;
+    let publisher = services.rollout_publisher(len)?;
+    let subscriber = services.rollout_subscriber()?;
     let source = payload_pattern(len);
     let mut received = vec![0.0f32; len];
     median_us::<BenchError>(reps, || {
