@@ -2,7 +2,7 @@
 //! hands over the episode this actor id had in progress), then weights → collect T steps →
 //! snapshot and publish, until the learner says stop or disappears.
 
-use crate::rollout::{Collector, Lane, RestoreError};
+use crate::rollout::{BatchSummary, Collector, Lane, RestoreError};
 use candle_core::Device;
 use iceoryx2::identifiers::UniqueNodeId;
 use iceoryx2::prelude::*;
@@ -100,91 +100,151 @@ struct Ports {
 
 /// Run one actor until it is told to stop. `Ok` is a clean exit.
 pub fn run(opts: &ActorOptions) -> Result<ActorExit, ActorError> {
-    let names = opts.names()?;
-    let mut incarnation = opts.incarnation;
-    // Built once the first weights say how many environments to step.
-    let mut collector: Option<Collector> = None;
-    let config = iceoryx_config(&names)?;
-    let node = create_node(&config, &names.actor_node(opts.actor_id))?;
-    let services =
-        RunServices::open_with_retry(&node, &names, opts.actor_id, opts.connect_timeout)?;
-    // Before the hello: a resumed learner answers the hello with this actor's snapshot.
-    let ports = Ports {
-        down: DownReceiver::open(&services)?,
-        up: UpSender::open(&services)?,
-        node_id: node.id().value(),
-    };
-    let hello = ActorMessage::Hello(ActorHello {
-        protocol_version: PROTOCOL_VERSION,
-        run_id: opts.run_id.clone(),
-        actor_id: opts.actor_id,
-        incarnation: opts.incarnation,
-        env: opts.env,
-        obs_dim: opts.env.obs_dim() as u32,
-        act_dim: opts.env.act_dim() as u32,
-        pid: std::process::id(),
-        node_id: ports.node_id,
-        pid_namespace: transport::pid_namespace(),
-    });
-    let mut learner = LearnerWatch::find(&config, &names);
-    send_control(&ports, &hello)?;
+    let mut actor = Actor::join(opts)?;
+    let hello = actor.hello();
+    let mut learner = LearnerWatch::find(&actor.config, &actor.names);
+    send_control(&actor.ports, &hello)?;
     info!(actor = opts.actor_id, run_id = %opts.run_id, env = %opts.env, "actor connected");
+    let exit = actor.collect_until_told(&hello, &mut learner)?;
+    actor.say_goodbye(exit)?;
+    Ok(exit)
+}
 
-    let mut publisher: Option<(RolloutPublisher, RolloutLayout)> = None;
-    let mut batch_seq = 0u64;
-    let mut last_batch: Option<u64> = None;
+/// One actor process joined to its run: its node, services and ports, and what it carries
+/// from one batch to the next.
+struct Actor<'a> {
+    opts: &'a ActorOptions,
+    names: RunNames,
+    config: Config,
+    // Field order is drop order: ports before their services, services before the node.
+    /// Made for the first batch's layout, and again whenever the layout changes.
+    publisher: Option<(RolloutPublisher, RolloutLayout)>,
+    ports: Ports,
+    services: RunServices,
+    _node: Node<Ipc>,
+    /// The incarnation it collects as: the learner may count this process as a replacement.
+    incarnation: u32,
+    /// Built once the first weights say how many environments to step.
+    collector: Option<Collector>,
+    /// Batches published by this process, for the header's `batch_seq`.
+    batch_seq: u64,
+    /// The batch collected last; `None` until admitted.
+    last_batch: Option<u64>,
+}
 
-    let exit = loop {
-        // Until admitted (its first batch), the hello is repeated in case it went unheard.
-        let unanswered_hello = last_batch.is_none().then_some(&hello);
-        let (header, runner, norm) = match wait_for_weights(
+impl<'a> Actor<'a> {
+    /// Open the run's services (waiting for the learner up to the connect timeout) and this
+    /// actor's ports on them.
+    fn join(opts: &'a ActorOptions) -> Result<Self, ActorError> {
+        let names = opts.names()?;
+        let config = iceoryx_config(&names)?;
+        let node = create_node(&config, &names.actor_node(opts.actor_id))?;
+        let services =
+            RunServices::open_with_retry(&node, &names, opts.actor_id, opts.connect_timeout)?;
+        // Before the hello: a resumed learner answers the hello with this actor's snapshot.
+        let ports = Ports {
+            down: DownReceiver::open(&services)?,
+            up: UpSender::open(&services)?,
+            node_id: node.id().value(),
+        };
+        Ok(Self {
             opts,
-            &names,
-            &config,
-            &ports,
-            last_batch,
-            unanswered_hello,
-            &mut learner,
-        )? {
-            Next::Exit(exit) => break exit,
-            Next::Collect {
-                header,
-                runner,
-                norm,
-            } => (header, runner, norm),
-        };
-        let lanes = header.envs_per_actor as usize;
-        if last_batch.is_none() {
-            let assigned = header.incarnation(opts.actor_id);
-            if assigned != incarnation {
-                info!(
-                    actor = opts.actor_id,
-                    incarnation = assigned,
-                    "the learner counts this process as a replacement: a fresh random stream"
-                );
-                incarnation = assigned;
+            names,
+            config,
+            publisher: None,
+            ports,
+            services,
+            _node: node,
+            incarnation: opts.incarnation,
+            collector: None,
+            batch_seq: 0,
+            last_batch: None,
+        })
+    }
+
+    /// The hello that asks the learner to admit this process.
+    fn hello(&self) -> ActorMessage {
+        let opts = self.opts;
+        ActorMessage::Hello(ActorHello {
+            protocol_version: PROTOCOL_VERSION,
+            run_id: opts.run_id.clone(),
+            actor_id: opts.actor_id,
+            incarnation: opts.incarnation,
+            env: opts.env,
+            obs_dim: opts.env.obs_dim() as u32,
+            act_dim: opts.env.act_dim() as u32,
+            pid: std::process::id(),
+            node_id: self.ports.node_id,
+            pid_namespace: transport::pid_namespace(),
+        })
+    }
+
+    /// Weights → collect → publish, until the learner says stop, a signal arrives or the
+    /// learner is gone. Until admitted (its first batch), `hello` is repeated in case it went
+    /// unheard.
+    fn collect_until_told(
+        &mut self,
+        hello: &ActorMessage,
+        learner: &mut LearnerWatch,
+    ) -> Result<ActorExit, ActorError> {
+        loop {
+            let unanswered_hello = self.last_batch.is_none().then_some(hello);
+            let next = wait_for_weights(
+                self.opts,
+                &self.names,
+                &self.config,
+                &self.ports,
+                self.last_batch,
+                unanswered_hello,
+                learner,
+            )?;
+            let (header, runner, norm) = match next {
+                Next::Exit(exit) => return Ok(exit),
+                Next::Collect {
+                    header,
+                    runner,
+                    norm,
+                } => (header, runner, norm),
+            };
+            if self.last_batch.is_none() {
+                self.admitted(&header)?;
             }
-            // The learner sent a snapshot (if it has one) before the weights that admitted us.
-            if let Some(restore) = ports.down.restore.first() {
-                collector = take_restore(opts, ports.node_id, restore, &header)?;
-            }
+            self.publish_batch(&header, &runner, &norm)?;
         }
-        let collector = match &mut collector {
-            Some(c) if c.lanes().len() == lanes => c,
-            _ => collector.insert(fresh_collector(opts, incarnation, lanes)),
-        };
+    }
+
+    /// On the weights that admitted this process: collect as the incarnation the learner
+    /// assigned, and continue the episode of the snapshot it handed over, if any.
+    fn admitted(&mut self, header: &protocol::WeightsHeader) -> Result<(), ActorError> {
+        let assigned = header.incarnation(self.opts.actor_id);
+        if assigned != self.incarnation {
+            info!(
+                actor = self.opts.actor_id,
+                incarnation = assigned,
+                "the learner counts this process as a replacement: a fresh random stream"
+            );
+            self.incarnation = assigned;
+        }
+        // The learner sent a snapshot (if it has one) before the weights that admitted us.
+        if let Some(restore) = self.ports.down.restore.first() {
+            self.collector = take_restore(self.opts, self.ports.node_id, restore, header)?;
+        }
+        Ok(())
+    }
+
+    /// Collect the batch `header` asks for straight into a loaned sample, then send the
+    /// episode snapshot and publish the batch.
+    fn publish_batch(
+        &mut self,
+        header: &protocol::WeightsHeader,
+        runner: &PolicyRunner,
+        norm: &ObsNormalization,
+    ) -> Result<(), ActorError> {
+        let (opts, lanes) = (self.opts, header.envs_per_actor as usize);
         let steps = header.steps_per_actor as usize;
-        if publisher
-            .as_ref()
-            .is_none_or(|(_, layout)| layout.steps != steps || layout.envs != lanes)
-        {
-            let layout = RolloutLayout::with_envs(opts.env, steps, lanes);
-            let port = services.rollout_publisher(layout.len())?;
-            publisher = Some((port, layout));
-        }
-        let Some((port, layout)) = publisher.as_ref() else {
-            unreachable!("publisher was just created")
-        };
+        let collector = collector_for(&mut self.collector, opts, self.incarnation, lanes);
+        let (port, layout) =
+            publisher_for(&mut self.publisher, &self.services, opts.env, steps, lanes)?;
         let span = info_span!(
             "collect",
             actor = opts.actor_id,
@@ -197,82 +257,163 @@ pub fn run(opts: &ActorOptions) -> Result<ActorExit, ActorError> {
         let mut sample = port
             .loan_slice(layout.len())
             .map_err(|e| TransportError::new("rollout loan", e))?;
-        let summary = collector.collect(&runner, &norm, layout.view_mut(sample.payload_mut())?)?;
+        let summary = collector.collect(runner, norm, layout.view_mut(sample.payload_mut())?)?;
         let collect_seconds = started.elapsed().as_secs_f32();
         // Sent before the batch, so the learner holds it once it holds the batch.
-        let snapshot = ActorMessage::Snapshot {
-            actor_id: opts.actor_id,
-            incarnation,
-            node_id: ports.node_id,
-            batch: header.batch,
-            state: encode_lanes(&collector.snapshot()),
-        };
-        match snapshot.encode() {
-            Ok(bytes) => send_control_bytes(&ports, &bytes)?,
-            Err(e) => warn!(
-                actor = opts.actor_id,
-                "episode snapshot not sent ({e}); a resumed run restarts this actor's episode"
-            ),
-        }
-        *sample.user_header_mut() = RolloutHeader {
-            protocol_version: PROTOCOL_VERSION,
-            run_tag: names.tag(),
-            actor_id: opts.actor_id,
-            incarnation,
-            policy_version: header.policy_version,
-            batch: header.batch,
-            batch_seq,
-            env_code: opts.env as u32,
-            obs_dim: opts.env.obs_dim() as u32,
-            act_dim: opts.env.act_dim() as u32,
-            steps: steps as u32,
-            envs: lanes as u32,
-            episodes_finished: summary.episodes_finished,
-            non_finite_steps: summary.non_finite_steps,
-            collect_seconds,
-            pid: std::process::id(),
-            node_id: ports.node_id,
-        };
+        send_snapshot(opts, &self.ports, self.incarnation, header.batch, collector)?;
+        *sample.user_header_mut() = self.rollout_header(header, &summary, collect_seconds);
         sample
             .send()
             .map_err(|e| TransportError::new("rollout send", e))?;
-        ports
+        self.ports
             .up
             .notifier
             .notify_with_custom_event_id(event_id(EventKind::RolloutReady))
             .map_err(|e| TransportError::new("rollout notify", e))?;
-        if summary.non_finite_steps > 0 {
-            warn!(
-                actor = opts.actor_id,
-                steps = summary.non_finite_steps,
-                "simulator went non-finite; episodes ended"
-            );
-        }
-        debug!(
-            actor = opts.actor_id,
-            batch_seq,
-            steps_per_s = steps as f32 / collect_seconds.max(1e-9),
-            episodes = summary.episodes_finished,
-            "batch published"
+        log_batch(
+            opts.actor_id,
+            self.batch_seq,
+            steps,
+            &summary,
+            collect_seconds,
         );
-        batch_seq += 1;
-        last_batch = Some(header.batch);
-    };
-
-    let reason = match exit {
-        ActorExit::Stopped | ActorExit::Suspended => GoodbyeReason::Stopped,
-        ActorExit::Signal => GoodbyeReason::Signal,
-        ActorExit::LearnerGone => GoodbyeReason::Error("learner gone".into()),
-    };
-    if exit != ActorExit::LearnerGone {
-        let goodbye = ActorMessage::Goodbye {
-            actor_id: opts.actor_id,
-            incarnation,
-            reason,
-        };
-        send_control(&ports, &goodbye)?;
+        self.batch_seq += 1;
+        self.last_batch = Some(header.batch);
+        Ok(())
     }
-    Ok(exit)
+
+    /// The header of the batch just collected for `weights`.
+    fn rollout_header(
+        &self,
+        weights: &protocol::WeightsHeader,
+        summary: &BatchSummary,
+        collect_seconds: f32,
+    ) -> RolloutHeader {
+        let env = self.opts.env;
+        RolloutHeader {
+            protocol_version: PROTOCOL_VERSION,
+            run_tag: self.names.tag(),
+            actor_id: self.opts.actor_id,
+            incarnation: self.incarnation,
+            policy_version: weights.policy_version,
+            batch: weights.batch,
+            batch_seq: self.batch_seq,
+            env_code: env as u32,
+            obs_dim: env.obs_dim() as u32,
+            act_dim: env.act_dim() as u32,
+            steps: weights.steps_per_actor,
+            envs: weights.envs_per_actor,
+            episodes_finished: summary.episodes_finished,
+            non_finite_steps: summary.non_finite_steps,
+            collect_seconds,
+            pid: std::process::id(),
+            node_id: self.ports.node_id,
+        }
+    }
+
+    /// Tell the learner why this actor leaves, unless the learner is gone.
+    fn say_goodbye(&self, exit: ActorExit) -> Result<(), ActorError> {
+        let reason = match exit {
+            ActorExit::Stopped | ActorExit::Suspended => GoodbyeReason::Stopped,
+            ActorExit::Signal => GoodbyeReason::Signal,
+            ActorExit::LearnerGone => GoodbyeReason::Error("learner gone".into()),
+        };
+        if exit != ActorExit::LearnerGone {
+            let goodbye = ActorMessage::Goodbye {
+                actor_id: self.opts.actor_id,
+                incarnation: self.incarnation,
+                reason,
+            };
+            send_control(&self.ports, &goodbye)?;
+        }
+        Ok(())
+    }
+}
+
+/// The collector for `lanes` environments: the one in `slot` if it steps as many, else fresh
+/// episodes.
+fn collector_for<'c>(
+    slot: &'c mut Option<Collector>,
+    opts: &ActorOptions,
+    incarnation: u32,
+    lanes: usize,
+) -> &'c mut Collector {
+    if slot.as_ref().is_some_and(|c| c.lanes().len() != lanes) {
+        *slot = None;
+    }
+    slot.get_or_insert_with(|| fresh_collector(opts, incarnation, lanes))
+}
+
+/// The rollout publisher for batches of `steps` over `lanes` environments: the one in `slot`
+/// if it has that layout, else a new one (made before the old one goes).
+fn publisher_for<'p>(
+    slot: &'p mut Option<(RolloutPublisher, RolloutLayout)>,
+    services: &RunServices,
+    env: EnvId,
+    steps: usize,
+    lanes: usize,
+) -> Result<&'p (RolloutPublisher, RolloutLayout), TransportError> {
+    if slot
+        .as_ref()
+        .is_none_or(|(_, layout)| layout.steps != steps || layout.envs != lanes)
+    {
+        let layout = RolloutLayout::with_envs(env, steps, lanes);
+        *slot = Some((services.rollout_publisher(layout.len())?, layout));
+    }
+    let Some(publisher) = slot.as_ref() else {
+        unreachable!("publisher was just created")
+    };
+    Ok(publisher)
+}
+
+/// Send the episode snapshot of `collector` after batch `batch`; one that cannot be encoded is
+/// only logged (a resumed run then restarts this actor's episode).
+fn send_snapshot(
+    opts: &ActorOptions,
+    ports: &Ports,
+    incarnation: u32,
+    batch: u64,
+    collector: &Collector,
+) -> Result<(), TransportError> {
+    let snapshot = ActorMessage::Snapshot {
+        actor_id: opts.actor_id,
+        incarnation,
+        node_id: ports.node_id,
+        batch,
+        state: encode_lanes(&collector.snapshot()),
+    };
+    match snapshot.encode() {
+        Ok(bytes) => send_control_bytes(ports, &bytes)?,
+        Err(e) => warn!(
+            actor = opts.actor_id,
+            "episode snapshot not sent ({e}); a resumed run restarts this actor's episode"
+        ),
+    }
+    Ok(())
+}
+
+/// What the log says of a published batch.
+fn log_batch(
+    actor_id: u32,
+    batch_seq: u64,
+    steps: usize,
+    summary: &BatchSummary,
+    collect_seconds: f32,
+) {
+    if summary.non_finite_steps > 0 {
+        warn!(
+            actor = actor_id,
+            steps = summary.non_finite_steps,
+            "simulator went non-finite; episodes ended"
+        );
+    }
+    debug!(
+        actor = actor_id,
+        batch_seq,
+        steps_per_s = steps as f32 / collect_seconds.max(1e-9),
+        episodes = summary.episodes_finished,
+        "batch published"
+    );
 }
 
 fn send_control(ports: &Ports, message: &ActorMessage) -> Result<(), ActorError> {
