@@ -3,7 +3,7 @@
 
 use actor::run::{run, ActorExit, ActorOptions};
 use clap::Parser;
-use protocol::EnvId;
+use protocol::{ActorArgs, ActorBenchArgs};
 use std::process::ExitCode;
 use std::time::Duration;
 
@@ -20,46 +20,20 @@ const EXIT_REJOIN: u8 = 75;
     version,
     after_help = "`actor bench --spec JSON` prints the actor-side measurements of `learner bench` as JSON."
 )]
-struct Args {
-    /// The run to join (the learner's `--run-id`).
-    #[arg(long)]
-    run_id: String,
-    /// This actor's id, 0..N.
-    #[arg(long)]
-    actor_id: u32,
-    /// Environment: pendulum-swingup or ant.
-    #[arg(long, value_parser = parse_env)]
-    env: EnvId,
-    /// Base seed of the run; the actor's stream is derived from it, its id and incarnation.
-    #[arg(long, default_value_t = 1)]
-    seed: u64,
-    /// How many times this actor id was started before (set by the learner on restarts).
-    #[arg(long, default_value_t = 0)]
-    incarnation: u32,
-    /// Seconds to wait for the learner's services to appear.
-    #[arg(long, default_value_t = 30.0)]
-    connect_timeout_s: f64,
-    /// Log JSON lines instead of human-readable text.
-    #[arg(long)]
-    log_json: bool,
-    /// Join a learner on another host over zenoh, e.g. tcp/learner-host:7447 (its --listen).
-    #[arg(long, value_name = "ENDPOINT", requires = "key_file")]
-    connect: Option<String>,
-    /// The run's shared secret (the learner's --key-file, copied here; mode 0600).
-    #[arg(long, value_name = "FILE", requires = "connect")]
-    key_file: Option<std::path::PathBuf>,
+struct Cli {
+    #[command(flatten)]
+    args: ActorArgs,
 }
 
 /// `actor bench`: what `learner bench` runs in an actor process.
 #[derive(Debug, Parser)]
 #[command(name = "actor bench")]
-struct BenchArgs {
-    /// The measurement, as the JSON of `protocol::bench::ActorBenchSpec`.
-    #[arg(long)]
-    spec: String,
+struct BenchCli {
+    #[command(flatten)]
+    args: ActorBenchArgs,
 }
 
-fn bench(args: BenchArgs) -> ExitCode {
+fn bench(args: ActorBenchArgs) -> ExitCode {
     let spec = match serde_json::from_str(&args.spec) {
         Ok(spec) => spec,
         Err(e) => {
@@ -82,25 +56,18 @@ fn bench(args: BenchArgs) -> ExitCode {
     }
 }
 
-fn parse_env(name: &str) -> Result<EnvId, String> {
-    EnvId::from_name(name).ok_or_else(|| {
-        let allowed: Vec<&str> = EnvId::ALL.iter().map(|e| e.name()).collect();
-        format!(
-            "unknown environment {name:?}; allowed: {}",
-            allowed.join(", ")
-        )
-    })
-}
-
 fn main() -> ExitCode {
     // NOTE: each actor runs candle single-threaded: a batch-1 forward is ~5 µs on one thread and
     // ~50 µs with a thread pool, and N actors already use the cores. Set before any candle call.
     std::env::set_var("RAYON_NUM_THREADS", "1");
     let mut argv = std::env::args_os();
-    if argv.nth(1).is_some_and(|first| first == "bench") {
-        return bench(BenchArgs::parse_from(std::env::args_os().skip(1)));
+    if argv
+        .nth(1)
+        .is_some_and(|first| first == ActorBenchArgs::SUBCOMMAND)
+    {
+        return bench(BenchCli::parse_from(std::env::args_os().skip(1)).args);
     }
-    let args = Args::parse();
+    let args = Cli::parse().args;
     protocol::transport::quiet_iceoryx_logs();
     protocol::logging::init(args.log_json);
     if let Some(problem) = argument_problem(&args) {
@@ -160,7 +127,7 @@ fn main() -> ExitCode {
 }
 
 /// What is wrong with the arguments clap cannot check alone, named as the user gave it.
-fn argument_problem(args: &Args) -> Option<String> {
+fn argument_problem(args: &ActorArgs) -> Option<String> {
     let timeout = args.connect_timeout_s;
     if !(0.0..=protocol::MAX_TIMEOUT_S).contains(&timeout) {
         return Some(format!(

@@ -1,5 +1,6 @@
 //! Environment identities shared by both sides, so a batch can be checked against the run.
 
+use clap::builder::{PossibleValuesParser, TypedValueParser};
 use serde::{Deserialize, Serialize};
 
 /// Which environment a run trains on. The discriminant travels in message headers.
@@ -15,6 +16,7 @@ pub enum EnvId {
 }
 
 impl EnvId {
+    /// Every environment, in the order help texts and reports list them.
     pub const ALL: [EnvId; 2] = [EnvId::PendulumSwingup, EnvId::Ant];
 
     /// The `--env` name.
@@ -25,14 +27,24 @@ impl EnvId {
         }
     }
 
+    /// The environment of an `--env` name, if it is one.
     pub fn from_name(name: &str) -> Option<Self> {
         Self::ALL.into_iter().find(|id| id.name() == name)
     }
 
+    /// The environment whose discriminant a header carries, if it is one.
     pub fn from_code(code: u32) -> Option<Self> {
         Self::ALL.into_iter().find(|id| *id as u32 == code)
     }
 
+    /// The `--env` parser of every command: it accepts exactly the names, so clap lists them
+    /// when given another.
+    pub fn value_parser() -> impl TypedValueParser<Value = EnvId> {
+        PossibleValuesParser::new(Self::ALL.map(Self::name))
+            .map(|name| Self::from_name(&name).expect("the parser admits only EnvId names"))
+    }
+
+    /// Length of an observation vector.
     pub fn obs_dim(self) -> usize {
         match self {
             EnvId::PendulumSwingup => 5,
@@ -40,6 +52,7 @@ impl EnvId {
         }
     }
 
+    /// Length of an action vector.
     pub fn act_dim(self) -> usize {
         match self {
             EnvId::PendulumSwingup => 1,

@@ -15,15 +15,17 @@
 //!   sizes, publishers), and the ports each side opens on them, as named constants.
 //! - [`transport`]: what the ports run on: a run's iceoryx2 configuration, its nodes and their
 //!   liveness, and its shared-memory files.
+//! - [`args`]: the actor's command line, which the actor parses and the learner renders.
 //! - [`logging`]: the tracing set-up every process of a run uses.
 //! - [`env_id`]: the environments and their dimensions.
 //! - [`error`]: [`ProtocolError`], the typed reason a message is rejected.
 //!
 //! Bump [`PROTOCOL_VERSION`] whenever a layout or meaning here changes.
 //!
-//! May depend on: iceoryx2, serde/bincode, tracing. Never on another crate of the workspace:
-//! both sides depend on this one.
+//! May depend on: iceoryx2, serde/bincode, tracing, clap (the actor's flags). Never on another
+//! crate of the workspace: both sides depend on this one.
 
+pub mod args;
 pub mod bench;
 pub mod control;
 pub mod env_id;
@@ -37,6 +39,7 @@ pub mod snapshot;
 pub mod transport;
 pub mod weights;
 
+pub use args::{ActorArgs, ActorBenchArgs};
 pub use control::{ActorHello, ActorMessage, GoodbyeReason, RestoreMessage};
 pub use env_id::EnvId;
 pub use error::ProtocolError;

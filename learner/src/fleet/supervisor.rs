@@ -60,27 +60,21 @@ impl Supervisor {
     /// Start actor `actor_id`; returns its pid.
     pub fn spawn(&mut self, actor_id: u32, incarnation: u32) -> std::io::Result<u32> {
         let _runtime = self.handle.enter();
+        let args = protocol::ActorArgs {
+            seed: self.launch.seed,
+            incarnation,
+            log_json: self.launch.log_json,
+            ..protocol::ActorArgs::new(&self.launch.run_id, actor_id, self.launch.env)
+        };
         let mut command = tokio::process::Command::new(&self.launch.binary);
         command
-            .arg("--run-id")
-            .arg(&self.launch.run_id)
-            .arg("--actor-id")
-            .arg(actor_id.to_string())
-            .arg("--incarnation")
-            .arg(incarnation.to_string())
-            .arg("--env")
-            .arg(self.launch.env.name())
-            .arg("--seed")
-            .arg(self.launch.seed.to_string())
+            .args(args.to_args())
             .env("RAYON_NUM_THREADS", "1")
             // Own process group: a Ctrl-C in the terminal reaches the learner only, which then
             // stops the actors in order instead of racing them.
             .process_group(0)
             .kill_on_drop(true)
             .stdin(std::process::Stdio::null());
-        if self.launch.log_json {
-            command.arg("--log-json");
-        }
         let mut child = command.spawn()?;
         let pid = child.id().unwrap_or(0);
         let (kill_tx, kill_rx) = oneshot::channel::<()>();

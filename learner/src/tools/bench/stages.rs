@@ -276,7 +276,7 @@ fn actor_bench_spec(config: &ValidConfig, sizes: &Sizes) -> ActorBenchSpec {
 fn actor_bench(actor_binary: &Path, spec: &ActorBenchSpec) -> Result<ActorBenchReport, BenchError> {
     let spec = serde_json::to_string(spec).map_err(|e| BenchError::ActorBench(e.to_string()))?;
     let output = std::process::Command::new(actor_binary)
-        .args(["bench", "--spec", &spec])
+        .args(protocol::ActorBenchArgs { spec }.to_args())
         .stdin(std::process::Stdio::null())
         .output()
         .map_err(|source| BenchError::Io {
@@ -718,13 +718,14 @@ fn start_remote_actors(
     let run_id = config.run().run_id.clone().unwrap_or_default();
     (system.actors - system.remote_actors..system.actors)
         .map(|id| {
+            let args = protocol::ActorArgs {
+                seed: config.run().seed,
+                connect: Some(endpoint.clone()),
+                key_file: Some(key_file.to_owned()),
+                ..protocol::ActorArgs::new(&run_id, id as u32, config.run().env)
+            };
             std::process::Command::new(actor_binary)
-                .args(["--run-id", &run_id, "--actor-id", &id.to_string()])
-                .args(["--env", config.run().env.name()])
-                .args(["--seed", &config.run().seed.to_string()])
-                .args(["--connect", endpoint])
-                .arg("--key-file")
-                .arg(key_file)
+                .args(args.to_args())
                 .stdin(std::process::Stdio::null())
                 .spawn()
                 .map_err(|source| BenchError::Io {
