@@ -1,6 +1,6 @@
 //! An actor: one process, one rapier3d simulator, the current policy.
 //!
-//! - [`bench`]: `actor bench`, the actor-side stages of `learner bench`.
+//! - [`bench`](mod@bench): `actor bench`, the actor-side stages of `learner bench`.
 //! - [`rollout`]: collecting T steps straight into a loaned shared-memory batch, and the
 //!   episode snapshot that lets another process continue it.
 //! - [`run`]: the actor process: hello, then wait for weights → collect → publish, until stop.

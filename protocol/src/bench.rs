@@ -28,12 +28,19 @@ pub struct ActorBenchSpec {
 /// The model settings of the run whose initial policy the actor measures.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct PolicySpec {
+    /// Widths of the hidden layers of both networks.
     pub hidden_sizes: Vec<usize>,
+    /// Whether the policy mean goes through a final Tanh.
     pub tanh_mean: bool,
+    /// Orthogonal initialization with per-layer gains (else PyTorch's default `nn.Linear` one).
     pub ortho_init: bool,
+    /// The initial log standard deviation of every action dimension.
     pub init_log_std: f64,
+    /// Whether observations are normalized before the networks see them.
     pub normalize_obs: bool,
+    /// ε added to the variance when normalizing observations.
     pub norm_eps: f64,
+    /// Normalized observations are clipped to ±this.
     pub obs_clip: f64,
 }
 
@@ -45,6 +52,7 @@ pub struct ActorBenchReport {
     /// The actor loop by E: simulator, policy forward with sampling, value, normalization,
     /// written into a rollout payload.
     pub actor_loop: BTreeMap<EnvId, BTreeMap<usize, ActorLoopRate>>,
+    /// The episode snapshot: its size, encoding and replay times.
     pub snapshot: BTreeMap<EnvId, SnapshotTiming>,
     /// The policy and value forwards of one observation, the actor's per-step inference.
     pub forward: BTreeMap<EnvId, ForwardTiming>,
@@ -54,6 +62,7 @@ pub struct ActorBenchReport {
 /// is the simulator, timed inside the loop on the loop's own actions.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct ActorLoopRate {
+    /// Env steps per second over all the actor's environments.
     pub steps_per_s: f64,
     /// The environments' `step` and `reset`, per env step. The bare simulator's rate is no
     /// baseline for the loop's overhead: its uniform random actions cost the Ant's contacts
@@ -77,6 +86,7 @@ pub struct ForwardTiming {
 pub struct SnapshotTiming {
     /// Steps of the episode in progress.
     pub episode_steps: u32,
+    /// Length of the encoded snapshot.
     pub bytes: usize,
     /// Best of 50 encodes.
     pub encode_us: f64,

@@ -18,13 +18,21 @@ pub const MAX_CONTROL_MESSAGE_BYTES: usize = 40 * 1024 * 1024;
 /// An actor introduces itself; the learner admits it only if everything matches the run.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ActorHello {
+    /// The actor's [`crate::PROTOCOL_VERSION`]; another than the learner's is refused.
     pub protocol_version: u32,
+    /// The run the actor was started for (its `--run-id`).
     pub run_id: String,
+    /// The id it asks to be admitted as, 0..N.
     pub actor_id: u32,
+    /// How many times this actor id was started before, as the actor was told.
     pub incarnation: u32,
+    /// The environment the actor steps.
     pub env: EnvId,
+    /// Its observation length, checked against the run's.
     pub obs_dim: u32,
+    /// Its action length, checked against the run's.
     pub act_dim: u32,
+    /// The actor's process id in its own PID namespace, for the logs and for signals.
     pub pid: u32,
     /// The actor's iceoryx2 node id: which process it is even across PID namespaces, and how
     /// the learner tells whether it is still alive.
@@ -45,23 +53,33 @@ pub enum GoodbyeReason {
     Error(String),
 }
 
+/// What an actor tells the learner on the control service.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub enum ActorMessage {
+    /// The actor asks to be admitted (repeated until its first batch).
     Hello(ActorHello),
+    /// The actor leaves: the learner counts it as disconnected at once.
     Goodbye {
+        /// The id of the actor that leaves.
         actor_id: u32,
+        /// Its incarnation, so a replacement's goodbye is told from its predecessor's.
         incarnation: u32,
+        /// Why it leaves.
         reason: GoodbyeReason,
     },
     /// The actor's state right after collecting batch `batch` (sent just before that batch): what a resumed run needs to continue this actor's episode exactly. `state`
     /// is opaque here; the actor crate encodes and decodes it.
     Snapshot {
+        /// The id of the actor whose episode it is.
         actor_id: u32,
+        /// Its incarnation when it took the snapshot.
         incarnation: u32,
         /// The sender's iceoryx2 node id (see [`ActorHello::node_id`]).
         node_id: u128,
         /// The batch ([`crate::WeightsHeader::batch`]) it was taken after.
         batch: u64,
+        /// The encoded episode snapshots of the actor's lanes
+        /// ([`crate::snapshot::encode_lanes`]).
         state: Vec<u8>,
     },
 }
@@ -70,10 +88,13 @@ pub enum ActorMessage {
 /// snapshot (an [`ActorMessage::Snapshot`]'s `state`) when collecting batch `batch`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct RestoreMessage {
+    /// The actor id whose episode it continues.
     pub actor_id: u32,
     /// The iceoryx2 node id of the admitted process it is meant for.
     pub node_id: u128,
+    /// The batch the process continues the episode for; one meant for another is ignored.
     pub batch: u64,
+    /// The [`ActorMessage::Snapshot`]'s `state`, as the actor sent it.
     pub state: Vec<u8>,
 }
 
@@ -87,6 +108,7 @@ impl ActorMessage {
         encode_limited(self)
     }
 
+    /// The message `bytes` encode, every byte used; `Malformed` otherwise.
     pub fn decode(bytes: &[u8]) -> Result<Self, ProtocolError> {
         decode_exact(bytes)
     }
@@ -98,6 +120,7 @@ impl RestoreMessage {
         encode_limited(self)
     }
 
+    /// The message `bytes` encode, every byte used; `Malformed` otherwise.
     pub fn decode(bytes: &[u8]) -> Result<Self, ProtocolError> {
         decode_exact(bytes)
     }

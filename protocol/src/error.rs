@@ -2,36 +2,75 @@
 
 use thiserror::Error;
 
+/// Why a message from the other side is refused.
 #[derive(Debug, Clone, PartialEq, Error)]
 pub enum ProtocolError {
     /// The peer speaks another protocol version.
     #[error("protocol version mismatch: expected {expected}, got {got}")]
-    Version { expected: u32, got: u32 },
+    Version {
+        /// This side's [`crate::PROTOCOL_VERSION`].
+        expected: u32,
+        /// The message's.
+        got: u32,
+    },
     /// The message belongs to another run on this host.
     #[error("run mismatch: expected run tag {expected:#x}, got {got:#x}")]
-    Run { expected: u64, got: u64 },
+    Run {
+        /// This run's tag ([`crate::services::run_tag`]).
+        expected: u64,
+        /// The message's.
+        got: u64,
+    },
     /// The message was made for another environment.
     #[error("environment mismatch: expected {expected}, got code {got}")]
-    Env { expected: crate::EnvId, got: u32 },
+    Env {
+        /// The run's environment.
+        expected: crate::EnvId,
+        /// The message's environment code.
+        got: u32,
+    },
     /// A dimension (observation, action, steps, parameter count) differs from the run's.
     #[error("{field} mismatch: expected {expected}, got {got}")]
     Dimension {
+        /// Which dimension.
         field: &'static str,
+        /// The run's.
         expected: u64,
+        /// The message's.
         got: u64,
     },
     /// The batch was collected with another policy version than the one asked for.
     #[error("policy version mismatch: expected {expected}, got {got}")]
-    PolicyVersion { expected: u64, got: u64 },
+    PolicyVersion {
+        /// The version the batch was asked for with.
+        expected: u64,
+        /// The batch's.
+        got: u64,
+    },
     /// The payload slice is not as long as the header's dimensions imply.
     #[error("payload length mismatch: header implies {expected} floats, got {got}")]
-    PayloadLength { expected: usize, got: usize },
+    PayloadLength {
+        /// The length the header implies.
+        expected: usize,
+        /// The payload's.
+        got: usize,
+    },
     /// A value that must be finite is NaN or infinite.
     #[error("non-finite value in {section} at index {index}")]
-    NonFinite { section: &'static str, index: usize },
+    NonFinite {
+        /// The payload section that holds it.
+        section: &'static str,
+        /// Its index in that section.
+        index: usize,
+    },
     /// A flag or count holds a value outside its range.
     #[error("invalid {field}: {detail}")]
-    Invalid { field: &'static str, detail: String },
+    Invalid {
+        /// The field that holds it.
+        field: &'static str,
+        /// The value and the range it is outside of.
+        detail: String,
+    },
     /// A control message could not be decoded.
     #[error("malformed control message: {0}")]
     Malformed(String),

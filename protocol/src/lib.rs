@@ -9,7 +9,7 @@
 //! - [`params`]: the parameter layout of the policy and value networks.
 //! - [`control`]: bincode-encoded control messages (an actor's hello, goodbye and episode snapshot).
 //! - [`services`]: iceoryx2 service names and the per-run file prefix, all derived from a run id.
-//! - [`bench`]: what `learner bench` asks of `actor bench`, and the report it gets back.
+//! - [`bench`](mod@bench): what `learner bench` asks of `actor bench`, and the report it gets back.
 //! - [`snapshot`]: the episode snapshot an actor sends with every batch, for exact resume.
 //! - [`ports`]: the iceoryx2 services of a run *and their settings* (overflow, history, buffer
 //!   sizes, publishers), and the ports each side opens on them, as named constants.
@@ -24,6 +24,8 @@
 //!
 //! May depend on: iceoryx2, serde/bincode, tracing, clap (the actor's flags). Never on another
 //! crate of the workspace: both sides depend on this one.
+
+#![deny(missing_docs)]
 
 pub mod args;
 pub mod bench;

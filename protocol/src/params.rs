@@ -8,7 +8,9 @@
 /// Which network a parameter belongs to.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum NetKind {
+    /// The policy network π(a | s): the Gaussian's mean and its `log_std`.
     Policy,
+    /// The value network V(s).
     Value,
 }
 
@@ -17,28 +19,37 @@ pub enum NetKind {
 pub struct ParamSpec {
     /// Stable name, used as the safetensors key in checkpoints.
     pub name: String,
+    /// The network it belongs to.
     pub net: NetKind,
+    /// Its dimensions: `[out, in]` for a weight, `[out]` for a bias or `log_std`.
     pub shape: Vec<usize>,
 }
 
 impl ParamSpec {
+    /// Number of floats it holds.
     pub fn len(&self) -> usize {
         self.shape.iter().product()
     }
 
+    /// Whether it holds no float (a dimension of 0).
     pub fn is_empty(&self) -> bool {
         self.len() == 0
     }
 }
 
+/// The shapes of both networks, from which every tensor and offset follows.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct ParamLayout {
+    /// Input width of both networks.
     pub obs_dim: usize,
+    /// Output width of the policy (and length of its `log_std`).
     pub act_dim: usize,
+    /// Widths of the hidden layers, the same in both networks.
     pub hidden: Vec<usize>,
 }
 
 impl ParamLayout {
+    /// The layout of networks `obs_dim → hidden… → act_dim` (policy) and `→ 1` (value).
     pub fn new(obs_dim: usize, act_dim: usize, hidden: &[usize]) -> Self {
         Self {
             obs_dim,
@@ -79,6 +90,7 @@ impl ParamLayout {
         specs
     }
 
+    /// The value network's tensors: its MLP layers.
     pub fn value_specs(&self) -> Vec<ParamSpec> {
         self.mlp_specs(NetKind::Value, "value", 1)
     }
@@ -90,14 +102,17 @@ impl ParamLayout {
         specs
     }
 
+    /// Floats of the policy's parameters.
     pub fn policy_len(&self) -> usize {
         self.policy_specs().iter().map(ParamSpec::len).sum()
     }
 
+    /// Floats of the value network's parameters.
     pub fn value_len(&self) -> usize {
         self.value_specs().iter().map(ParamSpec::len).sum()
     }
 
+    /// Floats of both networks' parameters, the length of the flattened vector.
     pub fn total_len(&self) -> usize {
         self.policy_len() + self.value_len()
     }

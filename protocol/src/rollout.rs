@@ -18,13 +18,17 @@ pub const MAX_STEPS_PER_ACTOR: usize = 1 << 20;
 use crate::{EnvId, ProtocolError, PROTOCOL_VERSION};
 use iceoryx2::prelude::ZeroCopySend;
 
+/// What a batch is: who collected it, for which iteration and with which policy, and its
+/// dimensions, checked against the run before its payload is read.
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
 #[repr(C)]
 #[type_name("ppo_rollout_header_v4")]
 pub struct RolloutHeader {
+    /// The actor's [`PROTOCOL_VERSION`].
     pub protocol_version: u32,
     /// [`crate::services::run_tag`] of the run id, so a stray publisher of another run is refused.
     pub run_tag: u64,
+    /// The id of the actor that collected it, 0..N.
     pub actor_id: u32,
     /// How many times this actor id was (re)started; tells a replacement's batches apart.
     pub incarnation: u32,
@@ -36,7 +40,9 @@ pub struct RolloutHeader {
     pub batch_seq: u64,
     /// `EnvId as u32`.
     pub env_code: u32,
+    /// Observation length of the environment.
     pub obs_dim: u32,
+    /// Action length of the environment.
     pub act_dim: u32,
     /// T, the number of steps in the batch.
     pub steps: u32,
@@ -116,7 +122,9 @@ impl RolloutHeader {
 /// Where each section of the payload lies, for given dimensions.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct RolloutLayout {
+    /// Observation length: the width of `obs` and `final_obs`.
     pub obs_dim: usize,
+    /// Action length: the width of `actions`.
     pub act_dim: usize,
     /// T: all the steps of the batch, over every lane.
     pub steps: usize,
@@ -154,15 +162,25 @@ pub struct RolloutView<'a> {
 /// Writable sections of a rollout payload; same meaning as [`RolloutView`].
 #[derive(Debug)]
 pub struct RolloutViewMut<'a> {
+    /// See [`RolloutView::obs`].
     pub obs: &'a mut [f32],
+    /// See [`RolloutView::actions`].
     pub actions: &'a mut [f32],
+    /// See [`RolloutView::log_probs`].
     pub log_probs: &'a mut [f32],
+    /// See [`RolloutView::rewards`].
     pub rewards: &'a mut [f32],
+    /// See [`RolloutView::terminated`].
     pub terminated: &'a mut [f32],
+    /// See [`RolloutView::truncated`].
     pub truncated: &'a mut [f32],
+    /// See [`RolloutView::values`].
     pub values: &'a mut [f32],
+    /// See [`RolloutView::final_obs`].
     pub final_obs: &'a mut [f32],
+    /// See [`RolloutView::episode_returns`].
     pub episode_returns: &'a mut [f32],
+    /// See [`RolloutView::episode_lengths`].
     pub episode_lengths: &'a mut [f32],
 }
 
@@ -208,6 +226,7 @@ impl RolloutLayout {
         self.section_lens().iter().sum()
     }
 
+    /// Whether the payload holds no float (a batch of no steps).
     pub fn is_empty(&self) -> bool {
         self.len() == 0
     }
@@ -223,6 +242,7 @@ impl RolloutLayout {
         }
     }
 
+    /// Split a received payload into its sections; it must be [`Self::len`] long.
     pub fn view<'a>(&self, payload: &'a [f32]) -> Result<RolloutView<'a>, ProtocolError> {
         self.check_len(payload.len())?;
         let lens = self.section_lens();
@@ -246,6 +266,7 @@ impl RolloutLayout {
         })
     }
 
+    /// Split a loaned payload into its sections to write; it must be [`Self::len`] long.
     pub fn view_mut<'a>(
         &self,
         payload: &'a mut [f32],

@@ -16,6 +16,7 @@ pub enum EventKind {
 }
 
 impl EventKind {
+    /// The kind of an iceoryx2 event id, if it is one.
     pub fn from_id(id: usize) -> Option<Self> {
         [Self::RolloutReady, Self::Control, Self::WeightsReady]
             .into_iter()
@@ -83,10 +84,12 @@ impl RunNames {
         Ok(self)
     }
 
+    /// The run id, as given.
     pub fn run_id(&self) -> &str {
         &self.run_id
     }
 
+    /// [`run_tag`] of the run id, which every header carries.
     pub fn tag(&self) -> u64 {
         run_tag(&self.run_id)
     }
@@ -141,6 +144,7 @@ impl RunNames {
         format!("ppo-actor-{actor_id}")
     }
 
+    /// iceoryx2 node name of the learner: how an actor finds it alive.
     pub fn learner_node(&self) -> String {
         "ppo-learner".to_owned()
     }

@@ -15,7 +15,9 @@ use thiserror::Error;
 /// The full state of the run's seeded generator (`rng::Rng`), field for field.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 pub struct RngState {
+    /// The xorshift128+ state.
     pub state: [u64; 2],
+    /// The bits of the second normal deviate of the last Box–Muller draw, if not used yet.
     pub spare_normal: Option<u64>,
 }
 
@@ -23,7 +25,9 @@ pub struct RngState {
 /// actions.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct EpisodeSnapshot {
+    /// [`EpisodeSnapshot::FORMAT`] of the actor that took it.
     pub format: u32,
+    /// The environment of the episode.
     pub env: EnvId,
     /// The stream the next batch continues with.
     pub rng: RngState,
@@ -31,7 +35,9 @@ pub struct EpisodeSnapshot {
     pub episode_rng: RngState,
     /// Every action applied in this episode so far, `act_dim` each.
     pub episode_actions: Vec<f32>,
+    /// Undiscounted raw return of the episode so far, to check the replay against.
     pub episode_return: f64,
+    /// Steps of the episode so far.
     pub episode_length: u32,
     /// The observation the next step acts on, to check the replay against.
     pub obs: Vec<f32>,
@@ -45,10 +51,20 @@ pub enum SnapshotError {
     Malformed(String),
     /// Written by a build with another snapshot format.
     #[error("the snapshot is of format {found}; this actor reads format {expected}")]
-    Format { found: u32, expected: u32 },
+    Format {
+        /// The snapshot's format.
+        found: u32,
+        /// [`EpisodeSnapshot::FORMAT`] of this build.
+        expected: u32,
+    },
     /// The snapshot is of another environment than the one it is meant to continue.
     #[error("the snapshot is of environment {found}, this actor runs {expected}")]
-    WrongEnv { found: EnvId, expected: EnvId },
+    WrongEnv {
+        /// The snapshot's environment.
+        found: EnvId,
+        /// The environment of the actor that would continue it.
+        expected: EnvId,
+    },
     /// Its lengths do not fit its environment and episode length.
     #[error("the snapshot is inconsistent: {0}")]
     Inconsistent(String),
@@ -58,11 +74,13 @@ impl EpisodeSnapshot {
     /// Bump when the fields or their meaning change.
     pub const FORMAT: u32 = 1;
 
+    /// The bincode bytes of the snapshot.
     pub fn encode(&self) -> Vec<u8> {
         // Plain data with no maps or limits: encoding into a Vec cannot fail.
         bincode::serde::encode_to_vec(self, bincode::config::standard()).unwrap_or_default()
     }
 
+    /// The snapshot `bytes` encode, every byte used, of this [`Self::FORMAT`].
     pub fn decode(bytes: &[u8]) -> Result<Self, SnapshotError> {
         let snapshot: Self = decode_whole(bytes)?;
         if snapshot.format != Self::FORMAT {

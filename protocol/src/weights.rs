@@ -27,11 +27,15 @@ pub enum Command {
     Suspend = 2,
 }
 
+/// What a weights message asks of the actors and how to read its payload: the command, the
+/// batch and policy version, the network's shape and normalization, and who is admitted.
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
 #[repr(C)]
 #[type_name("ppo_weights_header_v6")]
 pub struct WeightsHeader {
+    /// The learner's [`PROTOCOL_VERSION`].
     pub protocol_version: u32,
+    /// [`crate::services::run_tag`] of the run id, so weights of another run are refused.
     pub run_tag: u64,
     /// The version of the weights in the payload.
     pub policy_version: u64,
@@ -41,20 +45,27 @@ pub struct WeightsHeader {
     pub batch: u64,
     /// `Command as u32`.
     pub command: u32,
+    /// `EnvId as u32`: the run's environment.
     pub env_code: u32,
+    /// Observation length of the environment: the networks' input.
     pub obs_dim: u32,
+    /// Action length of the environment: the policy's output.
     pub act_dim: u32,
     /// T: steps each actor collects with this version.
     pub steps_per_actor: u32,
     /// E: environments each actor steps side by side, T/E steps each (E divides T).
     pub envs_per_actor: u32,
+    /// How many entries of `hidden` are layers, 1 to [`MAX_HIDDEN_LAYERS`].
     pub hidden_layers: u32,
+    /// Widths of the hidden layers; entries past `hidden_layers` are not read.
     pub hidden: [u32; MAX_HIDDEN_LAYERS],
     /// 1 when the policy mean goes through a final Tanh.
     pub tanh_mean: u32,
     /// 1 when observations are normalized with the statistics in the payload.
     pub normalize_obs: u32,
+    /// Normalized observations are clipped to ±this.
     pub obs_clip: f32,
+    /// ε added to the variance when normalizing observations.
     pub norm_eps: f32,
     /// N: the run's actor ids are 0..N.
     pub actors: u32,
@@ -115,6 +126,7 @@ impl WeightsHeader {
             .unwrap_or(0)
     }
 
+    /// What the learner asks; an unknown command is `Invalid`.
     pub fn command(&self) -> Result<Command, ProtocolError> {
         match self.command {
             0 => Ok(Command::Collect),
@@ -202,28 +214,37 @@ impl WeightsHeader {
 /// Where each section of the weights payload lies.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct WeightsLayout {
+    /// The networks whose parameters lead the payload.
     pub params: ParamLayout,
 }
 
 /// Read-only sections of a weights payload.
 #[derive(Debug, Clone, Copy)]
 pub struct WeightsView<'a> {
+    /// The policy's flattened parameters, in [`ParamLayout::policy_specs`] order.
     pub policy: &'a [f32],
+    /// The value network's, in [`ParamLayout::value_specs`] order.
     pub value: &'a [f32],
+    /// The observation normalizer's running mean, `obs_dim` long.
     pub obs_mean: &'a [f32],
+    /// Its running variance, `obs_dim` long, never negative.
     pub obs_var: &'a [f32],
+    /// The reward normalizer's running variance.
     pub reward_var: f32,
 }
 
 impl WeightsLayout {
+    /// The payload layout of networks `params`.
     pub fn new(params: ParamLayout) -> Self {
         Self { params }
     }
 
+    /// Payload length in floats: the parameters, mean and variance, and the reward variance.
     pub fn len(&self) -> usize {
         self.params.total_len() + 2 * self.params.obs_dim + 1
     }
 
+    /// Whether the payload holds no float (never: it has at least the reward variance).
     pub fn is_empty(&self) -> bool {
         self.len() == 0
     }
