@@ -9,31 +9,39 @@
 //! - [`params`]: the parameter layout of the policy and value networks.
 //! - [`control`]: bincode-encoded control messages (an actor's hello, goodbye and episode snapshot).
 //! - [`services`]: iceoryx2 service names and the per-run file prefix, all derived from a run id.
-//! - [`bench`]: what `learner bench` asks of `actor bench`, and the report it gets back.
+//! - [`bench`](mod@bench): what `learner bench` asks of `actor bench`, and the report it gets back.
 //! - [`snapshot`]: the episode snapshot an actor sends with every batch, for exact resume.
-//! - [`transport`]: the iceoryx2 services of a run *and their settings* (overflow, history,
-//!   publishers), as both sides open them; node liveness and the run's shared-memory files.
+//! - [`ports`]: the iceoryx2 services of a run *and their settings* (overflow, history, buffer
+//!   sizes, publishers), and the ports each side opens on them, as named constants.
+//! - [`transport`]: what the ports run on: a run's iceoryx2 configuration, its nodes and their
+//!   liveness, and its shared-memory files.
+//! - [`args`]: the actor's command line, which the actor parses and the learner renders.
 //! - [`logging`]: the tracing set-up every process of a run uses.
 //! - [`env_id`]: the environments and their dimensions.
 //! - [`error`]: [`ProtocolError`], the typed reason a message is rejected.
 //!
 //! Bump [`PROTOCOL_VERSION`] whenever a layout or meaning here changes.
 //!
-//! May depend on: iceoryx2, serde/bincode, tracing. Never on another crate of the workspace:
-//! both sides depend on this one.
+//! May depend on: iceoryx2, serde/bincode, tracing, clap (the actor's flags). Never on another
+//! crate of the workspace: both sides depend on this one.
 
+#![deny(missing_docs)]
+
+pub mod args;
 pub mod bench;
 pub mod control;
 pub mod env_id;
 pub mod error;
 pub mod logging;
 pub mod params;
+pub mod ports;
 pub mod rollout;
 pub mod services;
 pub mod snapshot;
 pub mod transport;
 pub mod weights;
 
+pub use args::{ActorArgs, ActorBenchArgs};
 pub use control::{ActorHello, ActorMessage, GoodbyeReason, RestoreMessage};
 pub use env_id::EnvId;
 pub use error::ProtocolError;

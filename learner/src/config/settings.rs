@@ -7,7 +7,6 @@
 
 use std::path::PathBuf;
 
-use clap::builder::{PossibleValuesParser, TypedValueParser};
 use protocol::{
     EnvId, RunNames, MAX_ACTORS, MAX_HIDDEN_LAYERS, MAX_STEPS_PER_ACTOR, MAX_TIMEOUT_S,
 };
@@ -18,12 +17,6 @@ use super::{
     AdvantageKind, AdvantageNormScope, AdvantageStd, LogFormat, LogStdMode, Objective, Progress,
     UpdateBackend, ValueClipStyle, ValueLoss, TOML_INT_MAX,
 };
-
-/// Accepts exactly the environment names, so clap lists them when given another.
-fn env_parser() -> impl TypedValueParser<Value = EnvId> {
-    PossibleValuesParser::new(EnvId::ALL.map(EnvId::name))
-        .map(|name| EnvId::from_name(&name).expect("the parser admits only EnvId names"))
-}
 
 /// A flag's count of environment steps: a whole number from 1, so that 0 and negative counts get
 /// a message saying so rather than the integer parser's.
@@ -75,7 +68,7 @@ settings! {
     RunOverrides {
         /// The environment every actor simulates.
         env: EnvId, value {
-            flag: "Environment to train on." [value_parser = env_parser()],
+            flag: "Environment to train on." [value_parser = EnvId::value_parser()],
             aliases: ["env_id"],
             names: "—", "env", "env_id", "environment to train on: pendulum-swingup or ant",
         }
