@@ -12,6 +12,8 @@
 //! - [`state`]: finished, interrupted or fresh, from a run directory.
 //! - [`runner`]: the child processes, progress lines and ETA, stop requests.
 //! - [`series`], [`stats`]: a run's metrics and the chapter's statistics.
+//! - [`intervals`]: interval estimates (IQM, stratified bootstrap, probability of improvement,
+//!   performance profiles, Mann–Whitney and Holm, censored times to threshold).
 //! - [`aggregate`]: each run's final evaluation and numbers, per setting over seeds.
 //! - [`report`], [`heatmap`], `format`: the Markdown, the heat map, how numbers read.
 //! - [`provenance`]: the commit and machine each training session ran on.
@@ -32,6 +34,7 @@ pub mod aggregate;
 mod format;
 pub mod grid;
 pub mod heatmap;
+pub mod intervals;
 pub mod provenance;
 pub mod report;
 pub mod runner;
