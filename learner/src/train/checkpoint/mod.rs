@@ -2,13 +2,13 @@
 //! resumed run needs, written atomically, each carrying a checksum of its tensors so that damage
 //! after the write is refused at load.
 //!
-//! - [`schema`]: the tensors' names, dtypes and shapes, and how parameters and
+//! - `schema`: the tensors' names, dtypes and shapes, and how parameters and
 //!   [`CheckpointStats`] become them and are read back.
-//! - [`format`]: the safetensors file (through the `safetensors` crate), the checksum in its
+//! - `format`: the safetensors file (through the `safetensors` crate), the checksum in its
 //!   metadata.
-//! - [`checksum`]: SHA-256 over every tensor's name, dtype, shape and bytes.
-//! - [`values`]: the values a checkpoint may hold (finite, variances and counts not negative).
-//! - [`atomic`]: write to a temporary file, fsync, rename, fsync the directory.
+//! - `checksum`: SHA-256 over every tensor's name, dtype, shape and bytes.
+//! - `values`: the values a checkpoint may hold (finite, variances and counts not negative).
+//! - `atomic`: write to a temporary file, fsync, rename, fsync the directory.
 
 mod atomic;
 mod checksum;
