@@ -140,7 +140,7 @@ check_remote() {
     admitted "$learner" 1 0
     # No IPC in common: the actor host holds its own domain's files, none of the learner's.
     local shared
-    shared=$(docker exec "$actor" ls /dev/shm | grep -c '^iox2_ppo_ppo-main_' || true)
+    shared=$(docker exec "$actor" ls /dev/shm | grep -c '^iox2_ppo_ppo-main\._' || true)
     [ "$shared" -eq 0 ] || fail "the actor host sees $shared of the learner's shared-memory files"
     echo "  the actor host maps none of the learner's shared memory"
 

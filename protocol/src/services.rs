@@ -31,6 +31,9 @@ impl EventKind {
 /// `the_longest_run_id_creates_its_services`). The generated ids have at most 35.
 pub const MAX_RUN_ID_LEN: usize = 37;
 
+/// What every file name of one of our runs begins with, before the run's own part.
+const FILE_PREFIX: &str = "iox2_ppo_";
+
 /// Every name of one run.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct RunNames {
@@ -89,19 +92,42 @@ impl RunNames {
         &self.run_id
     }
 
+    /// The run id, with `.domain` for a domain's names: how logs name whose files they mean.
+    pub fn key(&self) -> String {
+        match &self.domain {
+            None => self.run_id.clone(),
+            Some(domain) => format!("{}.{domain}", self.run_id),
+        }
+    }
+
     /// [`run_tag`] of the run id, which every header carries.
     pub fn tag(&self) -> u64 {
         run_tag(&self.run_id)
     }
 
     /// Prefix of every shared-memory and lock file iceoryx2 creates for this run, so leftovers
-    /// of one run can be found (and cleaned) without touching another's.
+    /// of one run can be found (and cleaned) without touching another's:
+    /// `iox2_ppo_<run id>.<domain>_`, the domain empty on the run's own host. '.' is in no run
+    /// id and '_' in no domain, so no run's prefix starts another's: `x`'s files are never
+    /// taken for `x_y`'s or a domain's, and [`RunNames::of_file`] reads the run back exactly.
     pub fn file_prefix(&self) -> String {
-        match &self.domain {
-            None => format!("iox2_ppo_{}_", self.run_id),
-            // '.' is in no run id: neither run's prefix is a prefix of the other's, and the
-            // stale-run cleanup never takes a domain's files for another run's.
-            Some(domain) => format!("iox2_ppo_{}.{domain}_", self.run_id),
+        format!(
+            "{FILE_PREFIX}{}.{}_",
+            self.run_id,
+            self.domain.as_deref().unwrap_or("")
+        )
+    }
+
+    /// The run (in its domain, if any) whose [`file_prefix`](Self::file_prefix) begins
+    /// `file_name`; `None` for a file of none of our runs.
+    pub fn of_file(file_name: &str) -> Option<Self> {
+        let rest = file_name.strip_prefix(FILE_PREFIX)?;
+        let (run_id, after_run) = rest.split_once('.')?;
+        let (domain, _) = after_run.split_once('_')?;
+        let run = Self::new(run_id).ok()?;
+        match domain {
+            "" => Some(run),
+            domain => run.in_domain(domain).ok(),
         }
     }
 
@@ -187,6 +213,54 @@ mod tests {
         assert!(!remote.file_prefix().starts_with(&run.file_prefix()));
         assert!(run.clone().in_domain("a/b").is_err());
         assert!(run.in_domain("").is_err());
+    }
+
+    /// Invariant: no run's file prefix begins another run's or a domain's file names, for the
+    /// ids that extend each other (`x` and `x_y`, `x-y`, `x_`, `x__y`), and every run is read
+    /// back exactly from its files' names.
+    #[test]
+    fn prefixes_never_match_another_runs_files() {
+        let ids = ["x", "x_y", "x-y", "x_", "x__y", "x_y_z", "y"];
+        let mut runs: Vec<RunNames> = ids.iter().map(|id| RunNames::new(id).unwrap()).collect();
+        for id in ids {
+            for domain in ["r1", "r12", "y"] {
+                runs.push(RunNames::new(id).unwrap().in_domain(domain).unwrap());
+            }
+        }
+        let file_of = |run: &RunNames| {
+            format!(
+                "{}9204dd183d1c4d8e1ff592a30766ffa6765aa8b5_node.0_10_0.global_mgmt",
+                run.file_prefix()
+            )
+        };
+        for a in &runs {
+            for b in &runs {
+                assert_eq!(
+                    file_of(b).starts_with(&a.file_prefix()),
+                    a == b,
+                    "{} against a file of {}",
+                    a.file_prefix(),
+                    b.file_prefix()
+                );
+            }
+            assert_eq!(RunNames::of_file(&file_of(a)).as_ref(), Some(a));
+            assert_eq!(
+                RunNames::of_file(&format!("{}node.details", a.file_prefix())).as_ref(),
+                Some(a)
+            );
+        }
+        assert!(
+            RunNames::new("x.y").is_err(),
+            "'.' separates the run id in file names"
+        );
+        for other in [
+            "iox2_other_thing",
+            "iox2_ppo_nodot_here",
+            "iox2_ppo_bad.dom-ain_x",
+            "iox2_ppo_a/b._x",
+        ] {
+            assert_eq!(RunNames::of_file(other), None, "{other}");
+        }
     }
 
     /// Invariant: ids unsafe in file names, empty or too long are refused with the field named.

@@ -348,26 +348,6 @@ pub fn remove_run_files_if_unused(names: &RunNames) -> usize {
     }
 }
 
-/// The run id of a file iceoryx2 made for one of our runs, with its domain where it has one
-/// (`run.domain`): the part of the name between `iox2_ppo_` and the 40-hex-digit hash that
-/// follows every prefix.
-fn run_key_of_file(file_name: &str) -> Option<&str> {
-    let rest = file_name.strip_prefix("iox2_ppo_")?;
-    let bytes = rest.as_bytes();
-    (0..bytes.len()).find_map(|i| {
-        let hash = bytes.get(i + 1..i + 41)?;
-        (bytes[i] == b'_' && hash.iter().all(u8::is_ascii_hexdigit)).then(|| &rest[..i])
-    })
-}
-
-/// The run (in its domain, if any) whose files are named by `key`, a [`run_key_of_file`].
-fn names_of_key(key: &str) -> Option<RunNames> {
-    match key.split_once('.') {
-        None => RunNames::new(key).ok(),
-        Some((run_id, domain)) => RunNames::new(run_id).ok()?.in_domain(domain).ok(),
-    }
-}
-
 /// Files younger than this are never taken for leftovers.
 const STALE_AGE: Duration = Duration::from_secs(30);
 
@@ -389,23 +369,16 @@ pub fn clean_stale_runs(own: &RunNames) -> Vec<String> {
             .and_then(|m| m.modified())
             .is_ok_and(|t| t.elapsed().is_ok_and(|age| age > STALE_AGE))
     };
-    let own_prefix = own.file_prefix();
-    let mut keys: Vec<String> = entries
+    let mut runs: Vec<RunNames> = entries
         .filter(settled)
-        .filter_map(|e| {
-            e.file_name()
-                .to_str()
-                .and_then(run_key_of_file)
-                .map(str::to_owned)
-        })
+        .filter_map(|e| e.file_name().to_str().and_then(RunNames::of_file))
+        .filter(|names| names != own)
         .collect();
-    keys.sort();
-    keys.dedup();
-    keys.into_iter()
-        .filter(|key| {
-            names_of_key(key)
-                .is_some_and(|names| names.file_prefix() != own_prefix && remove_if_stale(&names))
-        })
+    runs.sort_by_key(RunNames::file_prefix);
+    runs.dedup();
+    runs.into_iter()
+        .filter(remove_if_stale)
+        .map(|names| names.key())
         .collect()
 }
 
@@ -505,33 +478,12 @@ mod tests {
         );
     }
 
-    /// Invariant: the run id is recovered from iceoryx2's file names, underscores included.
-    #[test]
-    fn run_ids_are_read_back_from_file_names() {
-        let hash = "9204dd183d1c4d8e1ff592a30766ffa6765aa8b5";
-        assert_eq!(
-            run_key_of_file(&format!("iox2_ppo_smoke1_{hash}_node.0_10_0.global_mgmt")),
-            Some("smoke1")
-        );
-        assert_eq!(
-            run_key_of_file(&format!("iox2_ppo_my_run_2_{hash}_x.data")),
-            Some("my_run_2")
-        );
-        assert_eq!(run_key_of_file("iox2_other_thing"), None);
-        assert_eq!(run_key_of_file("iox2_ppo_nohash_here"), None);
-        let domain_file = format!("iox2_ppo_rem-kill-7.r4249_{hash}_1267__0.data");
-        let key = run_key_of_file(&domain_file);
-        assert_eq!(key, Some("rem-kill-7.r4249"));
-        let names = names_of_key(key.unwrap()).unwrap();
-        assert_eq!(names.file_prefix(), "iox2_ppo_rem-kill-7.r4249_");
-        assert_eq!(
-            names_of_key("smoke1").unwrap().file_prefix(),
-            "iox2_ppo_smoke1_"
-        );
-        assert!(
-            names_of_key("bad.dom-ain").is_none(),
-            "not a domain iceoryx2 was given"
-        );
+    /// The names `RunNames::key` gave `key`.
+    fn names_of_key(key: &str) -> Option<RunNames> {
+        match key.split_once('.') {
+            None => RunNames::new(key).ok(),
+            Some((run_id, domain)) => RunNames::new(run_id).ok()?.in_domain(domain).ok(),
+        }
     }
 
     /// Not a test on its own: the child process of `a_killed_process_leaves_a_stale_domain`, which

@@ -79,15 +79,17 @@ fn start_listening_learner(run_id: &str, dir: &Path, steps: &str) -> ListeningLe
     }
 }
 
-/// Shared-memory files of the remote actors' private domains of this run (`iox2_ppo_<run>.`).
+/// Shared-memory files of the remote actors' private domains of this run.
 fn domain_files(run_id: &str) -> Vec<String> {
-    let prefix = format!("iox2_ppo_{run_id}.");
     std::fs::read_dir("/dev/shm")
         .map(|entries| {
             entries
                 .flatten()
                 .filter_map(|e| e.file_name().to_str().map(str::to_owned))
-                .filter(|name| name.starts_with(&prefix))
+                .filter(|name| {
+                    protocol::RunNames::of_file(name)
+                        .is_some_and(|names| names.run_id() == run_id && names.key() != run_id)
+                })
                 .collect()
         })
         .unwrap_or_default()
@@ -128,11 +130,15 @@ fn pendulum_learns_with_a_remote_actor() {
     );
     wait_for_line(&actor_err, "actor connected", Duration::from_secs(60));
     let maps = std::fs::read_to_string(format!("/proc/{}/maps", actor.id())).unwrap();
+    let learners_files = protocol::RunNames::new(&run_id).unwrap().file_prefix();
     assert!(
-        !maps.contains(&format!("iox2_ppo_{run_id}_")),
+        !maps.contains(&learners_files),
         "the remote actor mapped the learner's shared memory:\n{maps}"
     );
-    assert!(maps.contains(&format!("iox2_ppo_{run_id}.")), "{maps}");
+    assert!(
+        !domain_files(&run_id).is_empty() && maps.contains(&format!("iox2_ppo_{run_id}.r")),
+        "{maps}"
+    );
 
     let learner = wait_with_timeout(learner, Duration::from_secs(600), &out, &err);
     let stderr = &learner.stderr;

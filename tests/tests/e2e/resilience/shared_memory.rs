@@ -113,3 +113,62 @@ fn concurrent_runs_never_mix() {
         assert_no_leftovers(run);
     }
 }
+
+/// Runs whose ids extend each other keep their own files: while run `X_y` trains, run `X`
+/// starts (cleaning stale runs), trains and ends (removing its files); every file of `X_y` is
+/// still there, `X_y` survives an actor killed afterwards (its replacement joins the run's
+/// shared memory) and finishes, and both runs leave nothing behind.
+#[test]
+fn a_run_whose_id_extends_another_keeps_its_files() {
+    let dir = scratch_dir();
+    let short = run_id("iso");
+    let long = format!("{short}_y");
+    let long_dir = dir.join("long");
+    let long_args = learner_args(&long, long_dir.to_str().unwrap(), "10000000");
+    let (learner, out, err) = spawn_logged(&learner_bin(), &long_args, &dir, "long");
+    wait_for_line(&err, "iteration=1 ", Duration::from_secs(60));
+    let long_files = shared_memory_files(&long);
+    assert!(!long_files.is_empty());
+
+    let short_dir = dir.join("short");
+    let finished_short = run_learner(
+        &learner_args(&short, short_dir.to_str().unwrap(), "20480"),
+        Duration::from_secs(120),
+    );
+    assert!(finished_short.status.success(), "{}", finished_short.stderr);
+    assert!(shared_memory_files(&short).is_empty());
+    let gone: Vec<_> = long_files.iter().filter(|f| !f.exists()).collect();
+    assert!(
+        gone.is_empty(),
+        "run {short} removed files of run {long}: {gone:?}"
+    );
+
+    let victim = actor_pid(&long, 1).expect("actor 1 of the long run runs");
+    signal(victim, Signal::SIGKILL);
+    let replaced = wait_for_line(
+        &err,
+        "replacement actor spawned actor=1",
+        Duration::from_secs(60),
+    );
+    let iterations_then = replaced.matches("iteration=").count();
+    let start = Instant::now();
+    while std::fs::read_to_string(&err)
+        .unwrap()
+        .matches("iteration=")
+        .count()
+        < iterations_then + 3
+    {
+        assert!(
+            start.elapsed() < Duration::from_secs(60),
+            "the long run did not train after its actor was replaced"
+        );
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    signal(learner.id(), Signal::SIGTERM);
+    let finished_long = wait_with_timeout(learner, Duration::from_secs(60), &out, &err);
+    assert!(finished_long.status.success(), "{}", finished_long.stderr);
+    let last = read_metrics(&long_dir).pop().unwrap();
+    assert!(last["system/actor_restarts"].as_u64().unwrap() >= 1);
+    assert_no_leftovers(&long);
+    assert_no_leftovers(&short);
+}
