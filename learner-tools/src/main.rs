@@ -74,7 +74,7 @@ fn study_command(args: &learner_tools::study::StudyArgs) -> ExitCode {
     let (stop_tx, stop_rx) = tokio::sync::watch::channel(false);
     let result = runtime.block_on(async {
         tokio::spawn(async move {
-            wait_for_termination().await;
+            learner::host::termination_requested().await;
             eprintln!("stop requested: the current run checkpoints, then the study stops");
             let _ = stop_tx.send(true);
         });
@@ -95,20 +95,5 @@ fn study_command(args: &learner_tools::study::StudyArgs) -> ExitCode {
             ExitCode::from(2)
         }
         Err(e) => fail(&format!("study failed: {e}")),
-    }
-}
-
-async fn wait_for_termination() {
-    use tokio::signal::unix::{signal, SignalKind};
-    match signal(SignalKind::terminate()) {
-        Ok(mut term) => {
-            tokio::select! {
-                _ = tokio::signal::ctrl_c() => {}
-                _ = term.recv() => {}
-            }
-        }
-        Err(_) => {
-            let _ = tokio::signal::ctrl_c().await;
-        }
     }
 }

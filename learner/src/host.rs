@@ -1,5 +1,6 @@
-//! What the learner asks of the host it runs on: its cores, and the binaries installed beside
-//! this one (the actor, and `learner-tools` for the tools' subcommands).
+//! What the learner asks of the host it runs on: its cores, the binaries installed beside this
+//! one (the actor, and `learner-tools` for the tools' subcommands), and the signals that ask a
+//! command to stop.
 
 use std::path::PathBuf;
 
@@ -23,5 +24,22 @@ pub fn sibling_binary(name: &str, override_var: &str) -> Result<PathBuf, String>
             "the {name} binary is missing at {}; build it with `cargo build --release` or set {override_var}",
             path.display()
         ))
+    }
+}
+
+/// Returns once SIGINT (Ctrl-C) or SIGTERM arrives: how a person or a service manager asks a
+/// training run or a study to stop after checkpointing.
+pub async fn termination_requested() {
+    use tokio::signal::unix::{signal, SignalKind};
+    match signal(SignalKind::terminate()) {
+        Ok(mut term) => {
+            tokio::select! {
+                _ = tokio::signal::ctrl_c() => {}
+                _ = term.recv() => {}
+            }
+        }
+        Err(_) => {
+            let _ = tokio::signal::ctrl_c().await;
+        }
     }
 }

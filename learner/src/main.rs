@@ -101,7 +101,7 @@ fn train_command(cli: &Cli) -> ExitCode {
     let result = runtime.block_on(async {
         let signal_stop = stop.clone();
         tokio::spawn(async move {
-            wait_for_termination().await;
+            learner::host::termination_requested().await;
             tracing::warn!("termination requested: finishing the current step, then checkpointing");
             signal_stop.store(true, Ordering::SeqCst);
         });
@@ -127,20 +127,5 @@ fn train_command(cli: &Cli) -> ExitCode {
             ExitCode::FAILURE
         }
         Err(e) => fail(&format!("the training thread failed: {e}")),
-    }
-}
-
-async fn wait_for_termination() {
-    use tokio::signal::unix::{signal, SignalKind};
-    match signal(SignalKind::terminate()) {
-        Ok(mut term) => {
-            tokio::select! {
-                _ = tokio::signal::ctrl_c() => {}
-                _ = term.recv() => {}
-            }
-        }
-        Err(_) => {
-            let _ = tokio::signal::ctrl_c().await;
-        }
     }
 }

@@ -139,3 +139,39 @@ pub(super) fn assert_same_checkpoint(expected_run: &Path, actual_run: &Path) {
         "the actors' episodes differ"
     );
 }
+
+/// Env steps of one iteration of `learner_args` (N·T = 2 × 1024).
+pub(super) const STEPS_PER_ITERATION: u64 = 2048;
+
+/// The iteration and step count of each iteration line of a session's log, in order.
+pub(super) fn trained_iterations(log: &str) -> Vec<(u64, u64)> {
+    log.lines()
+        .filter_map(|line| {
+            let rest = line.split_once(": iteration iteration=")?.1;
+            let (iteration, rest) = rest.split_once(' ')?;
+            let step = rest.strip_prefix("global_step=")?.split(' ').next()?;
+            Some((iteration.parse().ok()?, step.parse().ok()?))
+        })
+        .collect()
+}
+
+/// The iteration a resumed session's log says its checkpoint was at.
+pub(super) fn resumed_at(log: &str) -> u64 {
+    let rest = log
+        .split_once("resuming from the checkpoint iteration=")
+        .unwrap_or_else(|| panic!("the session did not resume:\n{log}"))
+        .1;
+    rest.split(' ').next().unwrap().parse().unwrap()
+}
+
+/// A resumed session continued its checkpoint rather than training afresh: it says it resumed
+/// at iteration `from`, and trained exactly the iterations `from..to`, one line each, its first
+/// at the checkpoint's step count (a run retrained from scratch would start at 0, and with a
+/// fixed seed could still end with the straight run's bits).
+pub(super) fn assert_session_continued(log: &str, from: u64, to: u64) {
+    assert_eq!(resumed_at(log), from, "{log}");
+    let expected: Vec<(u64, u64)> = (from..to)
+        .map(|iteration| (iteration, (iteration + 1) * STEPS_PER_ITERATION))
+        .collect();
+    assert_eq!(trained_iterations(log), expected, "{log}");
+}

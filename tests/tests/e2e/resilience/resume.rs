@@ -51,6 +51,7 @@ fn stopped_halfway_and_resumed_matches_a_straight_run() {
         second.stderr
     );
     assert_eq!(read_metrics(&run_dir).len(), RESUME_ITERATIONS);
+    assert_session_continued(&second.stderr, 10, RESUME_ITERATIONS as u64);
     assert_same_checkpoint(straight, &run_dir);
     assert_no_leftovers(&run_id);
 }
@@ -91,6 +92,8 @@ fn straight_and_resumed(
         Duration::from_secs(120),
     );
     assert!(second.status.success(), "{}", second.stderr);
+    let stopped_at = stop_after.parse().unwrap();
+    assert_session_continued(&second.stderr, stopped_at, RESUME_ITERATIONS as u64);
     ResumedPair {
         scratch: dir,
         straight_dir,
@@ -225,6 +228,7 @@ fn auto_resume_starts_then_continues_the_run() {
         second.stderr
     );
     assert_eq!(read_metrics(&run_dir).len(), RESUME_ITERATIONS);
+    assert_session_continued(&second.stderr, 7, RESUME_ITERATIONS as u64);
     assert_same_checkpoint(straight, &run_dir);
     assert_no_leftovers(&run_id);
 }
@@ -280,6 +284,9 @@ fn learner_killed_then_resumed_finishes() {
         );
     }
     // Resumed from the last complete checkpoint, wherever the kill fell: the same result.
+    let from = resumed_at(&resumed.stderr);
+    assert!(from > 0, "{}", resumed.stderr);
+    assert_session_continued(&resumed.stderr, from, RESUME_ITERATIONS as u64);
     assert_same_checkpoint(straight, &run_dir);
     assert_no_leftovers(&run_id);
 }
