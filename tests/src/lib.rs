@@ -211,6 +211,38 @@ pub fn shared_memory_files(run_id: &str) -> Vec<PathBuf> {
     protocol::transport::run_files(&names)
 }
 
+/// Every file iceoryx2 made for run `run_id` that exists now, on this host and in every private
+/// domain of the run (remote actors' bridges), wherever iceoryx2 puts them.
+pub fn every_file_of_run(run_id: &str) -> Vec<PathBuf> {
+    let top = [
+        "/dev/shm",
+        "/tmp/iceoryx2",
+        "/tmp/iceoryx2/nodes",
+        "/tmp/iceoryx2/services",
+    ];
+    let node_dirs: Vec<PathBuf> = std::fs::read_dir("/tmp/iceoryx2/nodes")
+        .into_iter()
+        .flatten()
+        .flatten()
+        .map(|e| e.path())
+        .filter(|p| p.is_dir())
+        .collect();
+    top.iter()
+        .map(PathBuf::from)
+        .chain(node_dirs)
+        .filter_map(|dir| std::fs::read_dir(dir).ok())
+        .flatten()
+        .flatten()
+        .filter(|e| {
+            e.file_name()
+                .to_str()
+                .and_then(protocol::RunNames::of_file)
+                .is_some_and(|names| names.run_id() == run_id)
+        })
+        .map(|e| e.path())
+        .collect()
+}
+
 /// Assert that nothing of the run is left: no process, no shared-memory file.
 pub fn assert_no_leftovers(run_id: &str) {
     let processes = processes_mentioning(run_id);

@@ -164,3 +164,49 @@ fn remote_actor_rejoins_a_restarted_learner_and_resumes_exactly() {
     assert_same_checkpoint(straight, &run_dir);
     assert_no_leftovers(&run_id);
 }
+
+/// Every shared-memory and lock file of a live run is private to its user (mode 0600 or
+/// stricter): the learner's, its local actor's, and those of the remote actor's private domain.
+#[test]
+fn every_file_of_a_live_run_is_private() {
+    use std::os::unix::fs::PermissionsExt;
+    let run_id = run_id("modes");
+    let dir = scratch_dir();
+    let run_dir = dir.join("run");
+    let remote = RemoteRun::new(&dir);
+    let mut args = learner_args(&run_id, run_dir.to_str().unwrap(), "10000000");
+    args.extend(remote.learner_flags());
+    let (learner, out, err) = spawn_logged(&learner_bin(), &args, &dir, "learner");
+    wait_for_line(&err, "listening for remote actors", Duration::from_secs(60));
+    let (actor, _, _) = spawn_logged(&actor_bin(), &remote.actor_args(&run_id), &dir, "remote");
+    wait_for_line(&err, "iteration=3 ", Duration::from_secs(60));
+    let files = every_file_of_run(&run_id);
+    let learners_prefix = protocol::RunNames::new(&run_id).unwrap().file_prefix();
+    let in_domains = files
+        .iter()
+        .filter(|f| {
+            !f.file_name()
+                .unwrap()
+                .to_str()
+                .unwrap()
+                .starts_with(&learners_prefix)
+        })
+        .count();
+    assert!(in_domains > 0 && in_domains < files.len(), "{files:?}");
+    let open: Vec<String> = files
+        .iter()
+        .filter_map(|f| {
+            let mode = std::fs::metadata(f).ok()?.permissions().mode() & 0o777;
+            (mode & 0o077 != 0).then(|| format!("{} {mode:o}", f.display()))
+        })
+        .collect();
+    assert!(
+        open.is_empty(),
+        "of {} files, these others can reach: {open:?}",
+        files.len()
+    );
+    signal(learner.id(), Signal::SIGTERM);
+    let finished = wait_with_timeout(learner, Duration::from_secs(60), &out, &err);
+    assert!(finished.status.success(), "{}", finished.stderr);
+    drop(actor);
+}

@@ -172,3 +172,67 @@ fn a_run_whose_id_extends_another_keeps_its_files() {
     assert_no_leftovers(&long);
     assert_no_leftovers(&short);
 }
+
+/// A file under a run's name that another user owns (squatted before the run started, where
+/// every node of the run would read it) makes the learner refuse the run id with a message that
+/// names the file and its owner, and leaves that file alone. Needs root, to give the file away.
+#[test]
+fn a_file_of_the_run_owned_by_another_user_is_refused() {
+    if !nix::unistd::geteuid().is_root() {
+        eprintln!("skipped: giving a file to another user needs root");
+        return;
+    }
+    // The node counter's name under a run's prefix, read off a live run.
+    let dir = scratch_dir();
+    let probe = run_id("probe");
+    let probe_dir = dir.join("probe");
+    let (learner, out, err) = spawn_logged(
+        &learner_bin(),
+        &learner_args(&probe, probe_dir.to_str().unwrap(), "10000000"),
+        &dir,
+        "probe",
+    );
+    wait_for_line(&err, "iteration=1 ", Duration::from_secs(60));
+    let probe_prefix = protocol::RunNames::new(&probe).unwrap().file_prefix();
+    let counter = shared_memory_files(&probe)
+        .into_iter()
+        .find(|f| f.to_str().is_some_and(|f| f.ends_with(".global_mgmt")))
+        .expect("a live run has a node counter");
+    let counter_name = counter.file_name().unwrap().to_str().unwrap();
+    let counter_name = counter_name.strip_prefix(&probe_prefix).unwrap().to_owned();
+    // A segment as iceoryx2 makes it, as another user's process would have left it.
+    let counter_bytes = std::fs::read(&counter).unwrap();
+    signal(learner.id(), Signal::SIGTERM);
+    let finished = wait_with_timeout(learner, Duration::from_secs(60), &out, &err);
+    assert!(finished.status.success(), "{}", finished.stderr);
+
+    let squatted = run_id("squat");
+    let file = PathBuf::from("/dev/shm").join(format!(
+        "{}{counter_name}",
+        protocol::RunNames::new(&squatted).unwrap().file_prefix()
+    ));
+    std::fs::write(&file, counter_bytes).unwrap();
+    let nobody = nix::unistd::Uid::from_raw(65534);
+    std::os::unix::fs::chown(&file, Some(nobody.as_raw()), None).unwrap();
+    let squat_dir = dir.join("squat");
+    let refused = run_learner(
+        &learner_args(&squatted, squat_dir.to_str().unwrap(), "20480"),
+        Duration::from_secs(60),
+    );
+    let kept = std::fs::metadata(&file).map(|m| std::os::unix::fs::MetadataExt::uid(&m));
+    std::fs::remove_file(&file).unwrap();
+    assert!(!refused.status.success(), "{}", refused.stderr);
+    assert!(
+        refused.stderr.contains("owned by uid 65534, not this user")
+            && refused.stderr.contains(file.to_str().unwrap()),
+        "{}",
+        refused.stderr
+    );
+    assert_eq!(
+        kept.ok(),
+        Some(65534),
+        "the other user's file was left as it was"
+    );
+    assert!(!refused.stderr.contains("panicked"), "{}", refused.stderr);
+    assert_no_leftovers(&squatted);
+}
