@@ -20,6 +20,8 @@ fn main() -> ExitCode {
             let mut out = std::io::stdout().lock();
             match learner::config::print_names(&mut out) {
                 Ok(()) => ExitCode::SUCCESS,
+                // A reader that has seen enough (`learner names | head`) is not a failure.
+                Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => ExitCode::SUCCESS,
                 Err(e) => fail(&format!("cannot print the names: {e}")),
             }
         }
