@@ -134,6 +134,33 @@ fn trpo_stopped_halfway_and_resumed_matches_a_straight_run() {
     assert_same_checkpoint(&straight_dir, &run_dir);
     assert_no_leftovers(&run_id);
 }
+/// A run with the adaptive KL penalty resumes exactly: its β, adapted every iteration, is part
+/// of what the checkpoint carries, so the resumed run's penalties and final state are the
+/// straight run's.
+#[test]
+fn kl_penalty_stopped_halfway_and_resumed_matches_a_straight_run() {
+    let ResumedPair {
+        scratch: _scratch,
+        straight_dir,
+        run_dir,
+        run_id,
+        ..
+    } = straight_and_resumed("klpen", &["--objective", "kl-penalty"], "10", 180);
+    let betas = |metrics: Vec<serde_json::Value>| -> Vec<serde_json::Value> {
+        metrics
+            .iter()
+            .map(|m| m["losses/kl_beta"].clone())
+            .collect()
+    };
+    let straight_betas = betas(read_metrics(&straight_dir));
+    assert!(
+        straight_betas.windows(2).any(|pair| pair[0] != pair[1]),
+        "β never adapted, so the test would not tell: {straight_betas:?}"
+    );
+    assert_eq!(betas(read_metrics(&run_dir)), straight_betas);
+    assert_same_checkpoint(&straight_dir, &run_dir);
+    assert_no_leftovers(&run_id);
+}
 /// SIGTERM on the learner: it writes a checkpoint, stops every actor, removes the run's
 /// shared memory and exits 0 before the budget is spent.
 #[test]
