@@ -63,11 +63,7 @@ fn fail(message: &str) -> ExitCode {
 /// `learner study`: the study on this thread, SIGINT and SIGTERM turned into its stop request
 /// (the current run is checkpointed, the study ends before the next one).
 fn study_command(args: &learner_tools::study::StudyArgs) -> ExitCode {
-    let runtime = match tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(1)
-        .enable_all()
-        .build()
-    {
+    let runtime = match learner::host::runtime() {
         Ok(rt) => rt,
         Err(e) => return fail(&format!("cannot start the runtime: {e}")),
     };

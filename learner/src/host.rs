@@ -43,3 +43,13 @@ pub async fn termination_requested() {
         }
     }
 }
+
+/// The tokio runtime of a command: one worker for children, signals and timers, as the work
+/// itself runs on threads of its own (training on a blocking thread, the study's runs as child
+/// processes).
+pub fn runtime() -> std::io::Result<tokio::runtime::Runtime> {
+    tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(1)
+        .enable_all()
+        .build()
+}
