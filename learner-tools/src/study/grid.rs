@@ -124,6 +124,9 @@ pub struct GridEnv {
     pub name: EnvId,
     /// `run.total_steps` of every run on it.
     pub total_steps: u64,
+    /// `system.eval_every` of every run on it (a setting may still change it): the evaluation
+    /// curves, "solved" and the final evaluation are measured on these evaluations.
+    pub eval_every: Option<u64>,
 }
 
 /// One setting: a name, a label and the config it changes.
@@ -293,6 +296,9 @@ impl Grid {
         config.run.env = env.name;
         config.run.seed = seed;
         config.run.total_steps = env.total_steps;
+        if env.eval_every.is_some() {
+            config.system.eval_every = env.eval_every;
+        }
         config.apply(&self.common);
         config.apply(&setting.overrides);
         config.run.run_dir = run_dir;

@@ -254,6 +254,7 @@ impl Evaluator {
         let mut lines = pending.lines;
         if let Some(first) = lines.first_mut() {
             first.eval = Some(summary);
+            first.eval_returns = outcomes.iter().map(|o| o.episode_return).collect();
             first.eval_s = Some(eval_s);
         }
         let checkpoint = pending.checkpoint.map(|mut checkpoint| {

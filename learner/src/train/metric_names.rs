@@ -17,6 +17,8 @@ pub const SPS: &str = "charts/sps";
 pub const EVAL_RETURN: &str = "eval/episodic_return";
 /// The standard deviation of those returns; only in evaluated iterations.
 pub const EVAL_RETURN_STD: &str = "eval/episodic_return_std";
+/// Each evaluated episode's return, in episode order (an array); only in evaluated iterations.
+pub const EVAL_RETURNS: &str = "eval/episodic_returns";
 /// Env steps over all actors so far, this iteration's included.
 pub const GLOBAL_STEP: &str = "global_step";
 /// The iteration's number, from 0.
@@ -73,7 +75,7 @@ pub const UPDATE_S: &str = "system/update_s";
 pub const WALL_S: &str = "system/wall_s";
 
 /// Every name a line can hold, in the order of the line (sorted).
-pub const ALL: [&str; 34] = [
+pub const ALL: [&str; 35] = [
     EPISODES,
     EPISODIC_LENGTH,
     EPISODIC_RETURN,
@@ -81,6 +83,7 @@ pub const ALL: [&str; 34] = [
     SPS,
     EVAL_RETURN,
     EVAL_RETURN_STD,
+    EVAL_RETURNS,
     GLOBAL_STEP,
     ITERATION,
     APPROX_KL,

@@ -36,6 +36,8 @@ pub struct IterationMetrics {
     pub remote: Option<RemoteCounts>,
     /// The evaluation of the version this iteration trained, when one was due.
     pub eval: Option<crate::train::evaluation::EvalSummary>,
+    /// That evaluation's episode returns, in episode order (empty when none was due).
+    pub eval_returns: Vec<f64>,
     /// Seconds that evaluation ran (on its own thread); logged, not in `metrics.jsonl`.
     pub eval_s: Option<f64>,
 }
@@ -65,6 +67,7 @@ impl Serialize for IterationMetrics {
         if let Some(eval) = &self.eval {
             line.serialize_entry(name::EVAL_RETURN, &eval.mean)?;
             line.serialize_entry(name::EVAL_RETURN_STD, &eval.std)?;
+            line.serialize_entry(name::EVAL_RETURNS, &self.eval_returns)?;
         }
         line.serialize_entry(name::GLOBAL_STEP, &self.global_step)?;
         line.serialize_entry(name::ITERATION, &self.iteration)?;
@@ -446,6 +449,7 @@ mod tests {
                 mean: 850.5,
                 std: 12.25,
             }),
+            eval_returns: vec![838.25, 862.75],
             eval_s: Some(0.5),
         };
         assert_eq!(
@@ -454,7 +458,8 @@ mod tests {
                 r#"{"charts/episodes":4,"charts/episodic_length":200.0,"#,
                 r#""charts/episodic_return":-123.25,"charts/learning_rate":0.0003,"#,
                 r#""charts/sps":4096.5,"eval/episodic_return":850.5,"#,
-                r#""eval/episodic_return_std":12.25,"global_step":16384,"iteration":7,"#,
+                r#""eval/episodic_return_std":12.25,"eval/episodic_returns":[838.25,862.75],"#,
+                r#""global_step":16384,"iteration":7,"#,
                 r#""losses/approx_kl":null,"losses/clipfrac":0.125,"losses/entropy":1.375,"#,
                 r#""losses/epochs_run":10,"losses/explained_variance":0.875,"#,
                 r#""losses/grad_norm":0.75,"losses/kl_beta":1.0,"losses/policy_loss":-0.0125,"#,
@@ -600,8 +605,8 @@ mod tests {
         assert_eq!(get("system/actor_pids"), None);
     }
 
-    /// Invariant: an evaluated iteration's line has the evaluation's two names besides the
-    /// others, still sorted.
+    /// Invariant: an evaluated iteration's line has the evaluation's three names (the episode
+    /// returns as an array, which TensorBoard leaves out) besides the others, still sorted.
     #[test]
     fn an_evaluated_line_has_the_evaluation() {
         let metrics = IterationMetrics {
@@ -609,18 +614,28 @@ mod tests {
                 mean: 850.5,
                 std: 12.25,
             }),
+            eval_returns: vec![838.25, 862.75],
             eval_s: Some(0.5),
             ..Default::default()
         };
         let text = serde_json::to_string(&metrics).unwrap();
         let value: serde_json::Value = serde_json::from_str(&text).unwrap();
         let object = value.as_object().unwrap();
-        assert_eq!(object.len(), 29);
+        assert_eq!(object.len(), 30);
         assert_eq!(object["eval/episodic_return"], 850.5);
         assert_eq!(object["eval/episodic_return_std"], 12.25);
+        assert_eq!(
+            object["eval/episodic_returns"],
+            serde_json::json!([838.25, 862.75])
+        );
         let position = |name: &str| text.find(&format!("\"{name}\"")).unwrap();
         assert!(position("charts/sps") < position("eval/episodic_return"));
-        assert!(position("eval/episodic_return_std") < position("global_step"));
+        assert!(position("eval/episodic_return_std") < position("eval/episodic_returns"));
+        assert!(position("eval/episodic_returns") < position("global_step"));
+        let scalars = metrics.scalars();
+        assert!(scalars
+            .iter()
+            .all(|(name, _)| name != "eval/episodic_returns"));
     }
 
     /// Invariant: the bottleneck is the side that took longer, and the advice names a change

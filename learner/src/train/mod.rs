@@ -587,6 +587,7 @@ impl Run {
                 discarded: r.discarded(),
             }),
             eval: None,
+            eval_returns: Vec::new(),
             eval_s: None,
         })
     }
