@@ -166,16 +166,23 @@ mod tests {
                 grid: "studies/a.toml".into(),
                 runs: None,
                 out: "docs/results".into(),
-                aggregate_only: true
+                aggregate_only: true,
+                envs: Vec::new(),
+                settings: Vec::new(),
             })
         );
         assert_eq!(
-            parse(&["study", "a.toml", "--runs", "r", "--out", "o"]),
+            parse(&[
+                "study", "a.toml", "--runs", "r", "--out", "o", "--env", "ant", "--setting",
+                "clip", "--setting", "sb3"
+            ]),
             Tool::Study(StudyArgs {
                 grid: "a.toml".into(),
                 runs: Some("r".into()),
                 out: "o".into(),
-                aggregate_only: false
+                aggregate_only: false,
+                envs: vec!["ant".into()],
+                settings: vec!["clip".into(), "sb3".into()],
             })
         );
         for (args, kind) in [

@@ -102,6 +102,8 @@ struct GridFile {
     heatmap: Option<HeatmapAxes>,
     #[serde(default)]
     config: Overrides,
+    /// The setting every other is compared with; the first when not given.
+    baseline: Option<String>,
     env: Vec<GridEnv>,
     setting: Vec<SettingFile>,
 }
@@ -112,6 +114,9 @@ struct SettingFile {
     name: String,
     label: String,
     paper_score: Option<f64>,
+    /// `"<grid>/<setting>"`: this setting's runs are that grid's setting's, in its runs
+    /// directory beside this grid's (the configs must be the same).
+    runs_of: Option<String>,
     #[serde(default)]
     config: Overrides,
 }
@@ -138,6 +143,8 @@ pub struct Setting {
     pub label: String,
     /// The PPO paper's Table 1 normalized score, shown beside ours.
     pub paper_score: Option<f64>,
+    /// Another grid's setting whose runs this setting shares: (grid, setting).
+    pub runs_of: Option<(String, String)>,
     /// Layered over the grid's common overrides.
     overrides: Overrides,
 }
@@ -155,6 +162,8 @@ pub struct Grid {
     pub settings: Vec<Setting>,
     /// Set when `kind = "heatmap"`.
     pub heatmap: Option<HeatmapAxes>,
+    /// Index of the setting every other is compared with.
+    pub baseline: usize,
     /// Overrides of every setting, under the setting's own.
     common: Overrides,
 }
@@ -234,10 +243,25 @@ impl Grid {
             check_run_keys(&s.config).map_err(|field| {
                 invalid(&format!("{key}.config.run.{field}"), grid_owned(field))
             })?;
+            let runs_of = match &s.runs_of {
+                None => None,
+                Some(text) => match text.split_once('/') {
+                    Some((grid, setting)) if usable_name(grid) && usable_name(setting) => {
+                        Some((grid.to_string(), setting.to_string()))
+                    }
+                    _ => {
+                        return Err(invalid(
+                            &format!("{key}.runs_of"),
+                            format!("{text:?} must be \"<grid>/<setting>\", each of which {NAME_RULE}"),
+                        ))
+                    }
+                },
+            };
             settings.push(Setting {
                 name: s.name,
                 label: s.label,
                 paper_score: s.paper_score,
+                runs_of,
                 overrides: s.config,
             });
         }
@@ -265,7 +289,18 @@ impl Grid {
             }
             (Kind::Table, None) => None,
         };
+        let baseline = match &file.baseline {
+            None => 0,
+            Some(name) => settings.iter().position(|s| &s.name == name).ok_or_else(|| {
+                invalid(
+                    "baseline",
+                    format!("names no setting of the grid: {name:?} (the settings are {})",
+                        settings.iter().map(|s| s.name.as_str()).collect::<Vec<_>>().join(", ")),
+                )
+            })?,
+        };
         let grid = Self {
+            baseline,
             path: path.to_path_buf(),
             name: file.name,
             description: file.description,

@@ -5,8 +5,10 @@
 //! before anything trains ([`grid`], [`state`]). Each run lives in
 //! `<runs>/<env>/<setting>/seed-<seed>`; a finished run is skipped, an interrupted one resumed,
 //! others started ([`runner`]), so the same command continues a stopped study. The chapter is
-//! then written from the finished runs alone ([`aggregate`], [`report`], [`heatmap`]): written
-//! again without training, every file comes out byte for byte the same.
+//! then written from the raw data alone ([`raw`]: each finished run's series and record, written
+//! beside the chapter from its run directory): [`aggregate`], [`report`], [`heatmap`]. Written
+//! again without training, or on a checkout with no run directories at all, every file comes
+//! out byte for byte the same.
 //!
 //! - [`grid`]: the grid file and each run's config.
 //! - [`state`]: finished, interrupted or fresh, from a run directory.
@@ -14,6 +16,7 @@
 //! - [`series`], [`stats`]: a run's metrics and the chapter's statistics.
 //! - [`intervals`]: interval estimates (IQM, stratified bootstrap, probability of improvement,
 //!   performance profiles, Mann–Whitney and Holm, censored times to threshold).
+//! - [`raw`]: the chapter's committed data, per run a CSV and a record.
 //! - [`aggregate`]: each run's final evaluation and numbers, per setting over seeds.
 //! - [`report`], [`heatmap`], `format`: the Markdown, the heat map, how numbers read.
 //! - [`provenance`]: the commit and machine each training session ran on.
@@ -25,17 +28,19 @@ use std::path::{Path, PathBuf};
 use thiserror::Error;
 use tokio::sync::watch;
 
-use crate::eval::EvalError;
-use crate::plot::{self, PlotError, XAxis, TRAIN_RETURN};
+use crate::plot::PlotError;
 use learner::config::{ConfigError, ValidConfig};
 use protocol::EnvId;
 
 pub mod aggregate;
+pub mod charts;
+pub mod figures;
 mod format;
 pub mod grid;
 pub mod heatmap;
 pub mod intervals;
 pub mod provenance;
+pub mod raw;
 pub mod report;
 pub mod runner;
 pub mod series;
@@ -61,9 +66,18 @@ pub struct StudyArgs {
     /// Where the chapter (`<grid name>.md`), its figures and its raw data go.
     #[arg(long, value_name = "DIR", default_value = DEFAULT_OUT)]
     pub out: PathBuf,
-    /// Train nothing: write the chapter from the runs finished so far.
+    /// Train nothing: write the chapter from the raw data beside it and the runs finished so
+    /// far.
     #[arg(long)]
     pub aggregate_only: bool,
+    /// Train only the runs on this environment (repeatable); the chapter still holds every
+    /// finished run.
+    #[arg(long = "env", value_name = "ENV")]
+    pub envs: Vec<String>,
+    /// Train only the runs of this setting (repeatable); the chapter still holds every
+    /// finished run.
+    #[arg(long = "setting", value_name = "SETTING")]
+    pub settings: Vec<String>,
 }
 
 /// Where the chapter goes unless `--out` says otherwise.
@@ -84,9 +98,17 @@ pub enum StudyError {
     Series(#[from] SeriesError),
     #[error(transparent)]
     Config(#[from] ConfigError),
-    /// A finished run could not be evaluated.
-    #[error("final evaluation: {0}")]
-    Eval(Box<EvalError>),
+    /// A raw data file beside the chapter cannot be used.
+    #[error("{}: {why}", path.display())]
+    RawData { path: PathBuf, why: String },
+    /// `--env` or `--setting` names nothing of the grid.
+    #[error("--{flag} {name}: the grid {grid} has no such {flag} (it has {known})")]
+    UnknownFilter {
+        flag: &'static str,
+        name: String,
+        grid: String,
+        known: String,
+    },
     /// A figure could not be drawn.
     #[error(transparent)]
     Plot(#[from] PlotError),
@@ -127,12 +149,6 @@ pub enum StudyError {
     NothingFinished,
 }
 
-impl From<EvalError> for StudyError {
-    fn from(error: EvalError) -> Self {
-        Self::Eval(Box::new(error))
-    }
-}
-
 /// One run of the grid.
 #[derive(Debug, Clone)]
 pub struct RunSpec {
@@ -165,10 +181,16 @@ pub fn plan(grid: &Grid, runs_dir: &Path) -> Result<Vec<RunSpec>, GridError> {
     for env in &grid.envs {
         for &seed in &grid.seeds {
             for (index, setting) in grid.settings.iter().enumerate() {
-                let dir = runs_dir
-                    .join(env.name.name())
-                    .join(&setting.name)
-                    .join(format!("seed-{seed}"));
+                let dir = match &setting.runs_of {
+                    None => runs_dir.join(env.name.name()).join(&setting.name),
+                    Some((other, name)) => runs_dir
+                        .parent()
+                        .unwrap_or(Path::new("."))
+                        .join(other)
+                        .join(env.name.name())
+                        .join(name),
+                }
+                .join(format!("seed-{seed}"));
                 let config = grid.run_config(env, setting, seed, Some(dir.clone()))?;
                 runs.push(RunSpec {
                     env: env.name,
@@ -219,7 +241,11 @@ impl Assets {
         self.dir().join(format!("{}-heatmap.png", env.name()))
     }
 
-    /// A run's data: iteration, steps, wall seconds, train and eval return.
+    pub fn profile(&self, env: EnvId) -> PathBuf {
+        self.dir().join(format!("{}-profile.png", env.name()))
+    }
+
+    /// A run's series: iteration, steps, wall seconds, train and eval return, episode returns.
     pub fn raw(&self, env: EnvId, setting: &str, seed: u64) -> PathBuf {
         self.dir()
             .join("raw")
@@ -270,21 +296,47 @@ impl fmt::Display for StudySummary {
     }
 }
 
-/// The command that reproduces this chapter, as its header names it.
+/// The command that trains this grid and writes its chapter, as the chapter names it: where
+/// the runs were trained and where the chapter goes are not part of what it shows.
 fn command(args: &StudyArgs) -> String {
-    let mut command = format!("learner study {}", args.grid.display());
-    if let Some(runs) = &args.runs {
-        command += &format!(" --runs {}", runs.display());
+    format!("learner study {}", args.grid.display())
+}
+
+/// The runs `args` asks to train: all of them, or those of its `--env`s and `--setting`s.
+fn selected<'a>(
+    grid: &Grid,
+    runs: &'a [RunSpec],
+    args: &StudyArgs,
+) -> Result<Vec<&'a RunSpec>, StudyError> {
+    let unknown = |flag: &'static str, name: &str, known: Vec<&str>| StudyError::UnknownFilter {
+        flag,
+        name: name.to_string(),
+        grid: grid.path.display().to_string(),
+        known: known.join(", "),
+    };
+    let env_names: Vec<&str> = grid.envs.iter().map(|e| e.name.name()).collect();
+    if let Some(name) = args.envs.iter().find(|n| !env_names.contains(&n.as_str())) {
+        return Err(unknown("env", name, env_names));
     }
-    if args.out != Path::new(DEFAULT_OUT) {
-        command += &format!(" --out {}", args.out.display());
+    let setting_names: Vec<&str> = grid.settings.iter().map(|s| s.name.as_str()).collect();
+    if let Some(name) = args
+        .settings
+        .iter()
+        .find(|n| !setting_names.contains(&n.as_str()))
+    {
+        return Err(unknown("setting", name, setting_names));
     }
-    command
+    Ok(runs
+        .iter()
+        .filter(|run| args.envs.is_empty() || args.envs.iter().any(|e| e == run.env.name()))
+        .filter(|run| args.settings.is_empty() || args.settings.contains(&run.setting_name))
+        .collect())
 }
 
 /// Runs the study `args` asks for: checks the grid and every run directory, trains what is not
-/// finished (unless `--aggregate-only`), then writes the chapter. `stop` turning true asks the
-/// study to stop after the current run (which is checkpointed); progress lines go to `out`.
+/// finished (unless `--aggregate-only`; only the `--env`s and `--setting`s given, if any), then
+/// writes the chapter. `stop` turning true asks the study to stop after the current run (which
+/// is checkpointed); progress lines go to `out`.
 pub async fn run(
     args: &StudyArgs,
     mut stop: watch::Receiver<bool>,
@@ -306,12 +358,13 @@ pub async fn run(
         .clone()
         .unwrap_or_else(|| PathBuf::from("runs/study").join(&grid.name));
     let runs = plan(&grid, &runs_dir)?;
-    let states = runs
+    let chosen: Vec<RunSpec> = selected(&grid, &runs, args)?.into_iter().cloned().collect();
+    let states = chosen
         .iter()
         .map(|run| classify(&run.dir, &run.config))
         .collect::<Result<Vec<_>, _>>()?;
     if !args.aggregate_only {
-        let outcome = runner::train(&runs, &states, &mut stop, out).await?;
+        let outcome = runner::train(&chosen, &states, &mut stop, out).await?;
         if outcome != Outcome::Complete {
             return Ok(StudySummary {
                 outcome,
@@ -323,7 +376,6 @@ pub async fn run(
         &grid,
         &runs,
         &command(args),
-        &runs_dir,
         &Assets::new(&args.out, &grid.name),
     )?;
     Ok(StudySummary {
@@ -332,148 +384,49 @@ pub async fn run(
     })
 }
 
-/// Measures the finished runs and writes the chapter, its figures and its raw data; returns the
-/// files written.
+/// Writes the raw data of every finished run directory beside the chapter, then the chapter and
+/// its figures from the raw data there (that of runs whose directories are gone included);
+/// returns the files written.
 pub fn write_chapter(
     grid: &Grid,
     runs: &[RunSpec],
     command: &str,
-    runs_dir: &Path,
     assets: &Assets,
 ) -> Result<Vec<PathBuf>, StudyError> {
+    let mut raw_files = Vec::new();
+    for run in runs {
+        if let RunState::Finished { .. } = classify(&run.dir, &run.config)? {
+            for (path, bytes) in raw::RawRun::from_run_dir(run)?.write(assets, run)? {
+                write_file(&path, &bytes, &mut raw_files)?;
+            }
+        }
+    }
     let mut results = Vec::new();
     let mut missing = Vec::new();
-    let mut finished = Vec::new();
     for run in runs {
-        match classify(&run.dir, &run.config)? {
-            RunState::Finished { .. } => {
-                results.push(RunResult::measure(run)?);
-                finished.push(run);
-            }
-            _ => missing.push(run.name()),
+        match raw::RawRun::read(assets, run)? {
+            Some(raw) => results.push(RunResult::measure(run, raw)),
+            None => missing.push(run.name()),
         }
     }
     if results.is_empty() {
         return Err(StudyError::NothingFinished);
     }
+    let figures = charts::Drawn::of(grid, &results)?;
     let mut written = Vec::new();
     let chapter = report::markdown(&report::Chapter {
         grid,
         command: command.to_string(),
-        runs_dir: runs_dir.display().to_string(),
         results: &results,
         missing,
         assets,
+        eval_episodes: runs[0].config.system().eval_episodes,
+        captions: figures.captions(grid),
     });
     write_file(&assets.chapter(), chapter.as_bytes(), &mut written)?;
-    for (run, result) in finished.iter().zip(&results) {
-        let path = assets.raw(run.env, &run.setting_name, run.seed);
-        write_file(&path, result.series.csv().as_bytes(), &mut written)?;
-    }
-    for env in &grid.envs {
-        let of_env: Vec<(&&RunSpec, &RunResult)> = finished
-            .iter()
-            .zip(&results)
-            .filter(|(run, _)| run.env == env.name)
-            .collect();
-        if of_env.is_empty() {
-            continue;
-        }
-        for (x, path) in [
-            (XAxis::Steps, assets.curves(env.name)),
-            (XAxis::Wall, assets.wall_curves(env.name)),
-        ] {
-            let figure = curves(grid, env.name, &of_env, x)?;
-            write_file(
-                &path,
-                &plot::encode(&figure, plot::Format::Png)?,
-                &mut written,
-            )?;
-        }
-        if let Some(axes) = &grid.heatmap {
-            let map = heatmap_of(grid, axes, env.name, &results);
-            write_file(
-                &assets.heatmap(env.name),
-                &heatmap::png(&map)?,
-                &mut written,
-            )?;
-        }
-    }
+    written.append(&mut raw_files);
+    figures.write(grid, assets, &mut written)?;
     Ok(written)
-}
-
-/// The learning curves of one environment's runs: one curve per setting, named by its label.
-fn curves(
-    grid: &Grid,
-    env: EnvId,
-    runs: &[(&&RunSpec, &RunResult)],
-    x: XAxis,
-) -> Result<plot::Figure, StudyError> {
-    let mut ordered = runs.to_vec();
-    ordered.sort_by_key(|(run, _)| (run.setting, run.seed));
-    let dirs: Vec<PathBuf> = ordered.iter().map(|(run, _)| run.dir.clone()).collect();
-    let mut labels: Vec<&str> = ordered
-        .iter()
-        .map(|(run, _)| grid.settings[run.setting].label.as_str())
-        .collect();
-    labels.dedup();
-    let mut figure = plot::figure(&dirs, x, TRAIN_RETURN)?;
-    if figure.groups.len() != labels.len() {
-        return Err(StudyError::Curves {
-            env: env.name(),
-            groups: figure.groups.len(),
-            settings: labels.len(),
-        });
-    }
-    for (group, label) in figure.groups.iter_mut().zip(labels) {
-        group.label = label.to_string();
-    }
-    figure.title = format!(
-        "{} ({}): training return, mean over seeds, min–max band",
-        env.name(),
-        grid.name
-    );
-    Ok(figure)
-}
-
-/// The heat map of one environment's final evaluation means.
-fn heatmap_of(
-    grid: &Grid,
-    axes: &grid::HeatmapAxes,
-    env: EnvId,
-    results: &[RunResult],
-) -> heatmap::Heatmap {
-    let (xs, ys) = grid.heatmap_values(axes);
-    let summaries = aggregate::Summary::all(grid, env, results);
-    let cells = ys
-        .iter()
-        .map(|y| {
-            xs.iter()
-                .map(|x| {
-                    summaries
-                        .iter()
-                        .find(|s| {
-                            grid.setting_value(s.setting, &axes.x).as_ref() == Some(x)
-                                && grid.setting_value(s.setting, &axes.y).as_ref() == Some(y)
-                        })
-                        .and_then(|s| s.eval.0)
-                })
-                .collect()
-        })
-        .collect();
-    let seeds = grid.seeds.len();
-    heatmap::Heatmap {
-        title: format!(
-            "{} ({}): final eval return, mean over {seeds} seeds",
-            env.name(),
-            grid.name
-        ),
-        x_label: axes.x.clone(),
-        y_label: axes.y.clone(),
-        x_values: xs.iter().map(|v| v.text.clone()).collect(),
-        y_values: ys.iter().map(|v| v.text.clone()).collect(),
-        cells,
-    }
 }
 
 /// Writes `bytes` to `path` through a temporary file and a rename, so a stop mid-write never

@@ -1,56 +1,109 @@
-//! The chapter, as Markdown: a header naming what produced it, a table and the learning curves
-//! per environment, the heat map or the normalized scores beside the PPO paper's, and every
-//! run's own numbers. Only what the runs hold goes in, so writing it again gives the same bytes.
+//! The chapter, as Markdown: a header naming what produced it, how to read it, per environment
+//! a table of interval estimates with each setting's comparison with the grid's baseline and
+//! its test, the figures, the aggregate over environments, the normalized scores beside the PPO
+//! paper's, and every run's own numbers. It is computed from the raw data alone and every
+//! interval is seeded, so writing it again gives the same bytes.
+//!
+//! It ranks nothing in words: a setting differs from the baseline in this chapter only where
+//! its Mann–Whitney test, Holm-adjusted over every comparison the chapter prints, says so.
 
 use std::collections::BTreeSet;
 use std::fmt::Write as _;
 
-use super::aggregate::{RunResult, Summary, EVAL_EPISODES, EVAL_SEED_BASE};
-use super::format::{duration, mean_std, steps, steps_per_s, value};
+use super::aggregate::{RunResult, Summary};
+use super::format::{duration, steps, steps_per_s, value};
 use super::grid::{Grid, GridEnv};
+use super::intervals::{self, Bootstrap, Interval, TimeToThreshold, RESAMPLES};
 use super::provenance::utc_date;
 use super::stats::{self, LAST_ITERATIONS, SOLVED_WINDOW};
 use super::Assets;
+
+/// The seed of every bootstrap of a chapter; each table cell resamples on its own stream.
+pub const BOOTSTRAP_SEED: u64 = 2021;
+/// The level below which a Holm-adjusted p lets the chapter say two settings differ.
+pub const ALPHA: f64 = 0.05;
 
 /// What the chapter is written from.
 pub struct Chapter<'a> {
     pub grid: &'a Grid,
     /// The command that trains and aggregates this grid, as the chapter names it.
     pub command: String,
-    /// The runs directory, as given.
-    pub runs_dir: String,
     pub results: &'a [RunResult],
     /// The runs not finished, by name.
     pub missing: Vec<String>,
     pub assets: &'a Assets,
+    /// Episodes of each evaluation, as the runs' configs give it.
+    pub eval_episodes: usize,
+    /// The figures' captions, per environment, in the grid's order.
+    pub captions: Vec<String>,
+}
+
+/// Each setting's comparison with the baseline on one environment.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Comparison {
+    pub env: usize,
+    pub setting: usize,
+    /// P(a run of the setting scores above one of the baseline), with its interval.
+    pub improvement: Interval,
+    pub mann_whitney: intervals::MannWhitney,
+    /// `mann_whitney.p`, Holm-adjusted over every comparison of the chapter.
+    pub holm_p: f64,
+}
+
+/// Every setting other than the baseline against it, per environment, where both have scores;
+/// the Holm adjustment runs over all of them.
+pub fn comparisons(grid: &Grid, results: &[RunResult], boot: &Bootstrap) -> Vec<Comparison> {
+    let mut found = Vec::new();
+    for (env_index, env) in grid.envs.iter().enumerate() {
+        let summaries = Summary::all(grid, env.name, results, boot);
+        let baseline = &summaries[grid.baseline].scores;
+        for summary in &summaries {
+            if summary.index == grid.baseline || summary.scores.is_empty() || baseline.is_empty()
+            {
+                continue;
+            }
+            let stream = boot.stream(1_000_000 + env_index as u64 * 1000 + summary.index as u64);
+            let improvement =
+                intervals::probability_of_improvement(&[&summary.scores], &[baseline], &stream);
+            let test = intervals::mann_whitney(&summary.scores, baseline);
+            if let (Some(improvement), Some(test)) = (improvement, test) {
+                found.push(Comparison {
+                    env: env_index,
+                    setting: summary.index,
+                    improvement,
+                    mann_whitney: test,
+                    holm_p: test.p,
+                });
+            }
+        }
+    }
+    let adjusted = intervals::holm(&found.iter().map(|c| c.mann_whitney.p).collect::<Vec<_>>());
+    for (comparison, p) in found.iter_mut().zip(adjusted) {
+        comparison.holm_p = p;
+    }
+    found
 }
 
 /// The chapter's Markdown.
 pub fn markdown(chapter: &Chapter) -> String {
     let mut out = String::new();
     let grid = chapter.grid;
+    let boot = Bootstrap::new(BOOTSTRAP_SEED);
+    let comparisons = comparisons(grid, chapter.results, &boot);
     let _ = writeln!(out, "# Results: {}\n", grid.name);
     if let Some(description) = &grid.description {
         let _ = writeln!(out, "{}\n", description.trim());
     }
     header(&mut out, chapter);
-    let _ = writeln!(
-        out,
-        "\nFinal eval: the deterministic policy (the Gaussian mean) of each run's final checkpoint, \
-         normalizer statistics frozen, {EVAL_EPISODES} episodes with eval seed {EVAL_SEED_BASE} + seed; \
-         mean ± sample std over seeds of each run's mean. Train last-{LAST_ITERATIONS}: the mean \
-         training return of the last {LAST_ITERATIONS} iterations in which episodes ended. To solved: \
-         the env steps and wall seconds (start-up included) until the {SOLVED_WINDOW}-iteration moving \
-         mean of the training return (or the {SOLVED_WINDOW}-evaluation moving mean of the eval \
-         return, for runs that evaluated while training) first reaches the environment's solved \
-         threshold; the mean over the seeds that reached it, \"—\" if none did. Steps/s: env steps \
-         per wall second of the whole run. Curves: the mean over seeds, the band min–max."
-    );
-    for env in &grid.envs {
-        env_section(&mut out, chapter, env);
+    how_to_read(&mut out, chapter, comparisons.len());
+    for (index, env) in grid.envs.iter().enumerate() {
+        env_section(&mut out, chapter, index, env, &comparisons, &boot);
+    }
+    if grid.envs.len() > 1 {
+        aggregate_section(&mut out, chapter, &boot);
     }
     if grid.settings.iter().any(|s| s.paper_score.is_some()) {
-        normalized_section(&mut out, chapter);
+        normalized_section(&mut out, chapter, &boot);
     }
     runs_section(&mut out, chapter);
     out
@@ -84,12 +137,28 @@ fn header(out: &mut String, chapter: &Chapter) {
         count(chapter.results.len(), "run"),
         duration(wall)
     );
+    let roots: BTreeSet<String> = chapter
+        .results
+        .iter()
+        .map(|r| setting_dir(&r.run_dir))
+        .collect();
     let _ = writeln!(
         out,
-        "- Runs: `{}/<env>/<setting>/seed-<seed>`; the data of this chapter: `{}` (iteration, \
-         global_step, wall_s, train_return, eval_return)",
-        chapter.runs_dir,
-        chapter.assets.raw_pattern()
+        "- Trained in: {} (`<env>/<setting>/seed-<seed>`)",
+        roots
+            .iter()
+            .map(|root| format!("`{root}`"))
+            .collect::<Vec<_>>()
+            .join(", ")
+    );
+    let _ = writeln!(
+        out,
+        "- Data: `{}` (iteration, global_step, wall_s, train_return, eval_return and the \
+         evaluated episodes' returns) and `seed-<seed>.run.json` beside each (its run directory, \
+         config fingerprint and sessions): `learner study {} --aggregate-only` writes this \
+         chapter again from them alone",
+        chapter.assets.raw_pattern(),
+        chapter.grid.path.display()
     );
     if !chapter.missing.is_empty() {
         let _ = writeln!(
@@ -100,21 +169,51 @@ fn header(out: &mut String, chapter: &Chapter) {
     }
 }
 
-/// The solved column's header: what the moving mean was taken of, for all runs of the env.
-fn solved_header(results: &[&RunResult], threshold: f64) -> String {
-    let sources: BTreeSet<&str> = results.iter().map(|r| r.solved_on.name()).collect();
-    let on = match sources.into_iter().collect::<Vec<_>>().as_slice() {
-        [one] => format!("{one} return"),
-        [] => "train return".into(),
-        _ => "train or eval return, see Runs".into(),
-    };
-    format!("steps / wall to solved ({on} ≥ {threshold})")
+/// The directory a run directory's `<env>/<setting>/seed-<seed>` hangs from.
+fn setting_dir(run_dir: &str) -> String {
+    let path = std::path::Path::new(run_dir);
+    path.ancestors()
+        .nth(3)
+        .map_or_else(|| run_dir.to_string(), |p| p.display().to_string())
 }
 
-fn env_section(out: &mut String, chapter: &Chapter, env: &GridEnv) {
+fn how_to_read(out: &mut String, chapter: &Chapter, comparisons: usize) {
+    let grid = chapter.grid;
+    let baseline = &grid.settings[grid.baseline].label;
+    let _ = writeln!(
+        out,
+        "\n**How to read it.** A run's score is its final evaluation: the deterministic policy \
+         (the Gaussian mean) its last iteration trained, normalizer statistics frozen, {} \
+         episodes on the run's evaluation seed stream, the mean return. Per setting over its \
+         seeds: the interquartile mean (IQM) and the mean, each with its 95% percentile \
+         bootstrap interval ({RESAMPLES} resamples, seeded, one stream per cell), and the median. \
+         **P(> baseline)**: the probability that a run of the setting scores above a run of the \
+         baseline ({baseline}), with its 95% interval. **MW p (Holm)**: the two-sided \
+         Mann–Whitney U test of the setting's scores against the baseline's, and its p \
+         Holm-adjusted over all {comparisons} comparisons of this chapter; the chapter calls a \
+         setting different from the baseline only where the adjusted p is below {ALPHA}. \
+         **Solved**: the runs whose {SOLVED_WINDOW}-evaluation moving mean of the evaluation \
+         return reached the environment's threshold (or of the training return, for runs that \
+         did not evaluate), and the median env steps and wall seconds (start-up included) to \
+         it with the runs that never reached it counted as never (+∞): \"—\" where half or more \
+         never did. Train last-{LAST_ITERATIONS}: the mean training (stochastic) return of the \
+         last {LAST_ITERATIONS} iterations in which episodes ended. Steps/s: env steps per \
+         wall second of the whole run, the mean over seeds.",
+        chapter.eval_episodes
+    );
+}
+
+fn env_section(
+    out: &mut String,
+    chapter: &Chapter,
+    env_index: usize,
+    env: &GridEnv,
+    comparisons: &[Comparison],
+    boot: &Bootstrap,
+) {
     let grid = chapter.grid;
     let id = env.name;
-    let summaries = Summary::all(grid, id, chapter.results);
+    let summaries = Summary::all(grid, id, chapter.results, boot);
     let results: Vec<&RunResult> = chapter.results.iter().filter(|r| r.env == id).collect();
     let seeds: Vec<String> = grid.seeds.iter().map(u64::to_string).collect();
     let _ = writeln!(
@@ -123,53 +222,96 @@ fn env_section(out: &mut String, chapter: &Chapter, env: &GridEnv) {
         id.name(),
         steps(env.total_steps),
         if seeds.len() == 1 { "seed" } else { "seeds" },
-        seeds.join(", ")
+        seed_list(&grid.seeds)
     );
-    let evaluated = results.iter().any(|r| r.last_eval.is_some());
     let threshold = stats::solved_threshold(id);
-    let mut columns = vec!["setting".to_string(), "final eval".into()];
-    if evaluated {
-        columns.push("last logged eval".into());
-    }
-    columns.push(format!("train last-{LAST_ITERATIONS}"));
-    columns.push(solved_header(&results, threshold));
-    columns.push("steps/s".into());
+    let columns: Vec<String> = [
+        "setting",
+        "n",
+        "IQM [95% CI]",
+        "mean [95% CI]",
+        "median",
+        "P(> baseline) [95% CI]",
+        "MW p (Holm)",
+        &format!("train last-{LAST_ITERATIONS} IQM"),
+        &format!("solved (≥ {})", value(threshold)),
+        "median steps / wall to solved",
+        "steps/s",
+    ]
+    .map(String::from)
+    .into();
     table_head(out, &columns);
     for summary in &summaries {
+        let mut row = vec![summary.setting.label.clone()];
         if summary.runs.is_empty() {
-            let mut row = vec![summary.setting.label.clone(), "not run".into()];
+            row.push("0".into());
             row.resize(columns.len(), "—".into());
             table_row(out, &row);
             continue;
         }
-        let mut row = vec![
-            summary.setting.label.clone(),
-            mean_std(summary.eval.0, summary.eval.1),
-        ];
-        if evaluated {
-            row.push(mean_std(summary.last_eval.0, summary.last_eval.1));
+        row.push(summary.runs.len().to_string());
+        match &summary.score {
+            Some(score) => {
+                row.push(interval(&score.iqm, value));
+                row.push(interval(&score.mean, value));
+                row.push(value(score.median));
+            }
+            None => row.extend(["no evaluation".to_string(), "—".into(), "—".into()]),
         }
-        row.push(mean_std(summary.train_last.0, summary.train_last.1));
-        row.push(solved_cell(summary));
+        let comparison = comparisons
+            .iter()
+            .find(|c| c.env == env_index && c.setting == summary.index);
+        match comparison {
+            Some(c) => {
+                row.push(interval(&c.improvement, |v| format!("{v:.2}")));
+                row.push(format!(
+                    "{} ({})",
+                    p_value(c.mann_whitney.p),
+                    p_value(c.holm_p)
+                ));
+            }
+            None if summary.index == grid.baseline => {
+                row.extend(["baseline".to_string(), "—".into()]);
+            }
+            None => row.extend(["—".to_string(), "—".into()]),
+        }
+        row.push(
+            summary
+                .train_last
+                .as_ref()
+                .map_or("—".into(), |t| value(t.iqm.estimate)),
+        );
+        row.push(format!(
+            "{} of {}",
+            summary.steps_to_solved.runs - summary.steps_to_solved.censored,
+            summary.steps_to_solved.runs
+        ));
+        row.push(solved_cell(&summary.steps_to_solved, &summary.wall_to_solved));
         row.push(summary.steps_per_s.map_or("—".into(), steps_per_s));
         table_row(out, &row);
     }
+    differences(out, chapter, env_index, comparisons);
     if results.is_empty() {
         return;
     }
     let assets = chapter.assets;
+    if let Some(caption) = chapter.captions.get(env_index) {
+        let _ = writeln!(out, "\n{caption}");
+    }
     let _ = writeln!(
         out,
-        "\n![{} training return over env steps]({})\n\n![{} training return over wall seconds]({})",
+        "\n![{} evaluation return over env steps]({})\n\n![{} evaluation return over wall seconds]({})\n\n![{} performance profile of the final scores]({})",
         id.name(),
         assets.link(&assets.curves(id)),
         id.name(),
-        assets.link(&assets.wall_curves(id))
+        assets.link(&assets.wall_curves(id)),
+        id.name(),
+        assets.link(&assets.profile(id)),
     );
     if let Some(axes) = &grid.heatmap {
         let _ = writeln!(
             out,
-            "\n![{} final eval over {} and {}]({})",
+            "\n![{} final score IQM over {} and {}]({})",
             id.name(),
             axes.x,
             axes.y,
@@ -178,22 +320,139 @@ fn env_section(out: &mut String, chapter: &Chapter, env: &GridEnv) {
     }
 }
 
-fn solved_cell(summary: &Summary) -> String {
-    match summary.solved {
-        (0, _, _) | (_, None, _) | (_, _, None) => "—".into(),
-        (count, Some(step), Some(wall)) => {
-            let mut cell = format!("{} / {}", steps(step.round() as u64), duration(wall));
-            if count < summary.runs.len() {
-                let _ = write!(cell, " ({count} of {} seeds)", summary.runs.len());
-            }
-            cell
+/// The sentence the tests support: which settings differ from the baseline on this env.
+fn differences(out: &mut String, chapter: &Chapter, env_index: usize, comparisons: &[Comparison]) {
+    let grid = chapter.grid;
+    let of_env: Vec<&Comparison> = comparisons.iter().filter(|c| c.env == env_index).collect();
+    if of_env.is_empty() {
+        return;
+    }
+    let baseline = &grid.settings[grid.baseline].label;
+    let (mut higher, mut lower) = (Vec::new(), Vec::new());
+    for c in of_env.iter().filter(|c| c.holm_p < ALPHA) {
+        let label = grid.settings[c.setting].label.clone();
+        let text = format!("{label} (Holm p {})", p_value(c.holm_p));
+        if c.improvement.estimate > 0.5 {
+            higher.push(text);
+        } else {
+            lower.push(text);
+        }
+    }
+    let _ = write!(out, "\nAgainst the baseline ({baseline}), at a Holm-adjusted p below {ALPHA}: ");
+    if higher.is_empty() && lower.is_empty() {
+        let _ = writeln!(
+            out,
+            "no setting's scores differ from the baseline's; these seeds do not separate them."
+        );
+        return;
+    }
+    let list = |items: &[String]| items.join("; ");
+    match (higher.is_empty(), lower.is_empty()) {
+        (false, false) => {
+            let _ = writeln!(
+                out,
+                "higher: {}. Lower: {}. No other setting differs from it.",
+                list(&higher),
+                list(&lower)
+            );
+        }
+        (false, true) => {
+            let _ = writeln!(out, "higher: {}. No other setting differs from it.", list(&higher));
+        }
+        _ => {
+            let _ = writeln!(out, "lower: {}. No other setting differs from it.", list(&lower));
         }
     }
 }
 
-fn normalized_section(out: &mut String, chapter: &Chapter) {
+fn solved_cell(steps_to: &TimeToThreshold, wall_to: &TimeToThreshold) -> String {
+    match (steps_to.median, wall_to.median) {
+        (Some(s), Some(w)) => format!("{} / {}", steps(s.round() as u64), duration(w)),
+        _ => "—".into(),
+    }
+}
+
+/// Across the grid's environments: each setting's aggregate IQM of scores normalized to the
+/// published PPO references, and its probability of improvement over the baseline.
+fn aggregate_section(out: &mut String, chapter: &Chapter, boot: &Bootstrap) {
     let grid = chapter.grid;
-    let _ = writeln!(out, "\n## Normalized scores\n");
+    let references: Vec<String> = grid
+        .envs
+        .iter()
+        .map(|e| {
+            format!(
+                "{}: random {} → 0, {} {} → 1",
+                e.name.name(),
+                value(stats::random_return(e.name)),
+                stats::published_reference(e.name).1,
+                value(stats::published_reference(e.name).0)
+            )
+        })
+        .collect();
+    let _ = writeln!(
+        out,
+        "\n## Over both environments\n\nEach run's score normalized per environment ({}), then \
+         the IQM of all runs of the setting pooled over the environments, with its stratified \
+         bootstrap interval (each environment's runs resampled on their own); and the \
+         probability of improvement over the baseline, averaged over the environments, with \
+         its interval. Only settings with runs on every environment are aggregated.\n",
+        references.join("; ")
+    );
+    table_head(
+        out,
+        &[
+            "setting".into(),
+            "aggregate IQM [95% CI]".into(),
+            "P(> baseline) [95% CI]".into(),
+        ],
+    );
+    let normalized = |index: usize| -> Option<Vec<Vec<f64>>> {
+        grid.envs
+            .iter()
+            .map(|e| {
+                let (reference, _) = stats::published_reference(e.name);
+                let scores: Vec<f64> = chapter
+                    .results
+                    .iter()
+                    .filter(|r| r.env == e.name && r.setting == index)
+                    .filter_map(|r| r.score)
+                    .filter_map(|s| intervals::normalize(s, stats::random_return(e.name), reference))
+                    .collect();
+                (!scores.is_empty()).then_some(scores)
+            })
+            .collect()
+    };
+    let baseline = normalized(grid.baseline);
+    for (index, setting) in grid.settings.iter().enumerate() {
+        let mut row = vec![setting.label.clone()];
+        let Some(strata) = normalized(index) else {
+            row.extend(["—".to_string(), "—".into()]);
+            table_row(out, &row);
+            continue;
+        };
+        let stream = boot.stream(2_000_000 + index as u64);
+        row.push(
+            intervals::aggregate_iqm(&strata, &stream)
+                .map_or("—".into(), |i| interval(&i, |v| format!("{v:.2}"))),
+        );
+        row.push(match (&baseline, index == grid.baseline) {
+            (_, true) => "baseline".into(),
+            (Some(base), false) => {
+                intervals::probability_of_improvement(&strata, base, &stream.stream(1))
+                    .map_or("—".into(), |i| interval(&i, |v| format!("{v:.2}")))
+            }
+            (None, false) => "—".into(),
+        });
+        table_row(out, &row);
+    }
+}
+
+/// The PPO paper's Table 1 scoring: per environment, each setting's mean score on the scale
+/// where a random policy is 0 and the grid's best setting (by mean) is 1, with the interval of
+/// that normalized mean; averaged over environments, beside the paper's column.
+fn normalized_section(out: &mut String, chapter: &Chapter, boot: &Bootstrap) {
+    let grid = chapter.grid;
+    let _ = writeln!(out, "\n## Normalized scores (the PPO paper's Table 1)\n");
     let randoms: Vec<String> = grid
         .envs
         .iter()
@@ -201,63 +460,86 @@ fn normalized_section(out: &mut String, chapter: &Chapter) {
         .collect();
     let _ = writeln!(
         out,
-        "Per environment, the final eval's mean over seeds on a scale where a uniformly random \
-         policy is 0 (its return measured in PyBullet: {}) and the best setting of this grid is 1; \
-         then averaged over the environments, as the PPO paper's Table 1 (which averages seven \
-         MuJoCo tasks, 1M steps, 3 seeds, and scores the last 100 training episodes).\n",
+        "Per environment, the mean score of each setting on a scale where a uniformly random \
+         policy is 0 (its return measured in PyBullet: {}) and the best setting's mean is 1, with \
+         the 95% bootstrap interval of that normalized mean (the scale held at the observed best, \
+         so the interval leaves out the best's own uncertainty); then averaged over the \
+         environments, as the PPO paper's Table 1 does over seven MuJoCo tasks (1M steps, 3 seeds, \
+         the last 100 training episodes scored). Compare within a column: the paper's scale is \
+         its own tasks' best settings.\n",
         randoms.join(", ")
     );
     let mut columns = vec!["setting".to_string()];
     columns.extend(grid.envs.iter().map(|e| e.name.name().to_string()));
-    columns.push("average".into());
+    if grid.envs.len() > 1 {
+        columns.push("average".into());
+    }
     columns.push("PPO paper (Table 1)".into());
     table_head(out, &columns);
-    let per_env: Vec<Vec<Option<f64>>> = grid
+    let per_env: Vec<Vec<Option<Interval>>> = grid
         .envs
         .iter()
-        .map(|env| {
-            let means: Vec<Option<f64>> = Summary::all(grid, env.name, chapter.results)
+        .enumerate()
+        .map(|(env_index, env)| {
+            let summaries = Summary::all(grid, env.name, chapter.results, boot);
+            let random = stats::random_return(env.name);
+            let best = summaries
                 .iter()
-                .map(|s| s.eval.0)
-                .collect();
-            stats::normalized(&means, stats::random_return(env.name))
+                .filter_map(|s| s.score.as_ref().map(|score| score.mean.estimate))
+                .fold(f64::NEG_INFINITY, f64::max);
+            summaries
+                .iter()
+                .map(|s| {
+                    let scaled: Vec<f64> = s
+                        .scores
+                        .iter()
+                        .map(|&v| intervals::normalize(v, random, best))
+                        .collect::<Option<Vec<f64>>>()?;
+                    if scaled.is_empty() || best <= random {
+                        return None;
+                    }
+                    let stream = boot.stream(3_000_000 + env_index as u64 * 1000 + s.index as u64);
+                    intervals::stratified_bootstrap(&[&scaled], &stream, |r| intervals::mean(&r[0]))
+                })
+                .collect()
         })
         .collect();
-    let score = |v: Option<f64>| v.map_or("—".into(), |v| format!("{v:.2}"));
     for (index, setting) in grid.settings.iter().enumerate() {
-        let scores: Vec<Option<f64>> = per_env.iter().map(|env| env[index]).collect();
-        let average = scores
-            .iter()
-            .copied()
-            .collect::<Option<Vec<f64>>>()
-            .and_then(|all| stats::mean(&all));
+        let scores: Vec<Option<Interval>> = per_env.iter().map(|env| env[index]).collect();
         let mut row = vec![setting.label.clone()];
-        row.extend(scores.into_iter().map(score));
-        row.push(score(average));
-        row.push(score(setting.paper_score));
+        row.extend(
+            scores
+                .iter()
+                .map(|s| s.map_or("—".into(), |i| interval(&i, |v| format!("{v:.2}")))),
+        );
+        if grid.envs.len() > 1 {
+            let average = scores
+                .iter()
+                .map(|s| s.map(|i| i.estimate))
+                .collect::<Option<Vec<f64>>>()
+                .map(|all| intervals::mean(&all));
+            row.push(average.map_or("—".into(), |v| format!("{v:.2}")));
+        }
+        row.push(setting.paper_score.map_or("—".into(), |v| format!("{v:.2}")));
         table_row(out, &row);
     }
 }
 
 fn runs_section(out: &mut String, chapter: &Chapter) {
     let _ = writeln!(out, "\n## Runs\n");
-    let evaluated = chapter.results.iter().any(|r| r.last_eval.is_some());
-    let mut columns: Vec<String> = ["env", "setting", "seed", "final eval (± std over episodes)"]
-        .map(String::from)
-        .into();
-    if evaluated {
-        columns.push("last logged eval".into());
-    }
-    columns.extend(
-        [
-            &format!("train last-{LAST_ITERATIONS}"),
-            "solved at (steps / wall, on)",
-            "env steps",
-            "wall",
-            "steps/s",
-        ]
-        .map(String::from),
-    );
+    let columns: Vec<String> = [
+        "env",
+        "setting",
+        "seed",
+        "final eval (± std over episodes)",
+        &format!("train last-{LAST_ITERATIONS}"),
+        "solved at (steps / wall, on)",
+        "env steps",
+        "wall",
+        "steps/s",
+    ]
+    .map(String::from)
+    .into();
     table_head(out, &columns);
     for r in chapter.results {
         let solved = match r.solved {
@@ -269,23 +551,50 @@ fn runs_section(out: &mut String, chapter: &Chapter) {
             ),
             None => "—".into(),
         };
-        let mut row = vec![
+        let final_eval = match (r.score, r.final_std()) {
+            (Some(mean), Some(std)) => format!("{} ± {}", value(mean), value(std)),
+            (Some(mean), None) => value(mean),
+            (None, _) => "—".into(),
+        };
+        let row = vec![
             r.env.name().to_string(),
             chapter.grid.settings[r.setting].label.clone(),
             r.seed.to_string(),
-            format!("{} ± {}", value(r.eval_mean), value(r.eval_std)),
-        ];
-        if evaluated {
-            row.push(r.last_eval.map_or("—".into(), value));
-        }
-        row.extend([
+            final_eval,
             r.train_last.map_or("—".into(), value),
             solved,
             steps(r.steps()),
             duration(r.wall_s()),
             r.steps_per_s().map_or("—".into(), steps_per_s),
-        ]);
+        ];
         table_row(out, &row);
+    }
+}
+
+/// "851.2 [820.3, 870.1]".
+fn interval(i: &Interval, show: impl Fn(f64) -> String) -> String {
+    format!("{} [{}, {}]", show(i.estimate), show(i.low), show(i.high))
+}
+
+/// A p-value with three decimals, "< 0.001" below.
+fn p_value(p: f64) -> String {
+    if p < 0.001 {
+        "< 0.001".into()
+    } else {
+        format!("{p:.3}")
+    }
+}
+
+/// "1–10" for a consecutive run of seeds, else "1, 2, 5".
+fn seed_list(seeds: &[u64]) -> String {
+    let consecutive = seeds.windows(2).all(|w| w[1] == w[0] + 1);
+    match seeds {
+        [first, .., last] if consecutive && seeds.len() > 2 => format!("{first}–{last}"),
+        _ => seeds
+            .iter()
+            .map(u64::to_string)
+            .collect::<Vec<_>>()
+            .join(", "),
     }
 }
 
@@ -310,4 +619,20 @@ fn table_head(out: &mut String, columns: &[String]) {
 fn table_row(out: &mut String, cells: &[String]) {
     let cells: Vec<String> = cells.iter().map(|c| cell(c)).collect();
     let _ = writeln!(out, "| {} |", cells.join(" | "));
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Seeds read as a range when consecutive, else listed; p-values keep three decimals.
+    #[test]
+    fn seeds_and_p_values_read_short() {
+        assert_eq!(seed_list(&[1, 2, 3, 4]), "1–4");
+        assert_eq!(seed_list(&[1, 2]), "1, 2");
+        assert_eq!(seed_list(&[1, 3, 4]), "1, 3, 4");
+        assert_eq!(p_value(0.0004), "< 0.001");
+        assert_eq!(p_value(0.04567), "0.046");
+        assert_eq!(setting_dir("/r/table1/pendulum-swingup/clip/seed-1"), "/r/table1");
+    }
 }

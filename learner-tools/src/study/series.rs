@@ -1,6 +1,8 @@
 //! A run's metrics.jsonl as the study reads it: per iteration the env steps, the wall seconds
 //! since the run started (added up over resumed sessions), the training return and, where the
-//! run evaluated, the evaluation return.
+//! run evaluated, the evaluation return and each evaluated episode's return. The chapter's raw
+//! data is this series as CSV ([`Series::csv`], read back by [`Series::from_csv`]), so that a
+//! chapter can be written again from the repository alone.
 
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
@@ -9,7 +11,13 @@ use thiserror::Error;
 
 use crate::plot::runs::METRICS_FILE;
 use crate::plot::{EVAL_RETURN, TRAIN_RETURN};
-use learner::train::metric_names::{GLOBAL_STEP as STEP, ITERATION, WALL_S as WALL};
+use learner::train::metric_names::{
+    EVAL_RETURNS, GLOBAL_STEP as STEP, ITERATION, WALL_S as WALL,
+};
+
+/// The header of a run's raw CSV: the columns [`Series::csv`] writes and [`Series::from_csv`]
+/// reads. `eval_returns` holds the evaluated episodes' returns separated by spaces.
+pub const CSV_HEADER: &str = "iteration,global_step,wall_s,train_return,eval_return,eval_returns";
 
 /// Why a metrics file could not be read.
 #[derive(Debug, Error)]
@@ -28,7 +36,7 @@ pub enum SeriesError {
 }
 
 /// One iteration.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct Point {
     pub iteration: u64,
     pub global_step: u64,
@@ -36,8 +44,10 @@ pub struct Point {
     pub wall_s: f64,
     /// Mean return of the training episodes that ended in the iteration.
     pub train: Option<f64>,
-    /// The deterministic evaluation logged at this iteration, if one was.
+    /// The deterministic evaluation logged at this iteration, if one was: its mean return.
     pub eval: Option<f64>,
+    /// That evaluation's episode returns, in episode order (empty for runs that logged none).
+    pub eval_returns: Vec<f64>,
 }
 
 /// The iterations of one run, steps strictly increasing.
@@ -101,12 +111,26 @@ impl Series {
                 points.pop();
             }
             let number = |key: &str| object.get(key).and_then(serde_json::Value::as_f64);
+            let eval_returns = match object.get(EVAL_RETURNS) {
+                None => Vec::new(),
+                Some(values) => values
+                    .as_array()
+                    .and_then(|values| {
+                        values
+                            .iter()
+                            // A return that was not finite is written as null.
+                            .map(|v| if v.is_null() { Some(f64::NAN) } else { v.as_f64() })
+                            .collect::<Option<Vec<f64>>>()
+                    })
+                    .ok_or_else(|| bad(format!("`{EVAL_RETURNS}` is not an array of numbers")))?,
+            };
             points.push(Point {
                 iteration,
                 global_step: step,
                 wall_s: offset + wall,
                 train: number(TRAIN_RETURN),
                 eval: number(EVAL_RETURN),
+                eval_returns,
             });
         }
         Ok(Self { points })
@@ -127,22 +151,89 @@ impl Series {
         self.points.iter().any(|p| p.eval.is_some())
     }
 
-    /// The series as CSV: what the chapter's numbers were computed from, in a compact form.
+    /// The series as CSV: what the chapter's numbers are computed from, in a compact form
+    /// (returns and seconds to 3 decimals). [`Series::from_csv`] reads it back, and the chapter is
+    /// always computed from what that reads, so a chapter written from the run directories and
+    /// one written from the committed CSVs are the same.
     pub fn csv(&self) -> String {
-        let mut out = String::from("iteration,global_step,wall_s,train_return,eval_return\n");
+        let mut out = format!("{CSV_HEADER}\n");
         let cell = |value: Option<f64>| value.map_or(String::new(), |v| format!("{v:.3}"));
         for p in &self.points {
+            let episodes: Vec<String> = p.eval_returns.iter().map(|v| format!("{v:.3}")).collect();
             let _ = writeln!(
                 out,
-                "{},{},{:.3},{},{}",
+                "{},{},{:.3},{},{},{}",
                 p.iteration,
                 p.global_step,
                 p.wall_s,
                 cell(p.train),
-                cell(p.eval)
+                cell(p.eval),
+                episodes.join(" ")
             );
         }
         out
+    }
+
+    /// A raw CSV written by [`Series::csv`]; `path` names it in errors. Files written before
+    /// the `eval_returns` column existed (five columns) read with no episode returns.
+    pub fn from_csv(text: &str, path: &Path) -> Result<Self, SeriesError> {
+        let bad = |line: usize, why: String| SeriesError::BadLine {
+            path: path.to_path_buf(),
+            line,
+            why,
+        };
+        let mut lines = text.lines();
+        let header = lines.next().unwrap_or_default();
+        let columns = header.split(',').count();
+        if !CSV_HEADER.starts_with(header) || columns < 5 {
+            return Err(bad(1, format!("the header is not `{CSV_HEADER}`")));
+        }
+        let mut points: Vec<Point> = Vec::new();
+        for (index, line) in lines.enumerate() {
+            let number = index + 2;
+            let cells: Vec<&str> = line.split(',').collect();
+            if cells.len() != columns {
+                return Err(bad(number, format!("{} cells, not {columns}", cells.len())));
+            }
+            let float = |text: &str, name: &str| -> Result<f64, SeriesError> {
+                text.parse::<f64>()
+                    .map_err(|_| bad(number, format!("`{name}` is not a number: {text:?}")))
+            };
+            let optional = |text: &str, name: &str| -> Result<Option<f64>, SeriesError> {
+                (!text.is_empty()).then(|| float(text, name)).transpose()
+            };
+            let integer = |text: &str, name: &str| -> Result<u64, SeriesError> {
+                text.parse::<u64>()
+                    .map_err(|_| bad(number, format!("`{name}` is not an integer: {text:?}")))
+            };
+            let eval_returns = match cells.get(5) {
+                Some(episodes) if !episodes.is_empty() => episodes
+                    .split(' ')
+                    .map(|v| float(v, "eval_returns"))
+                    .collect::<Result<Vec<f64>, _>>()?,
+                _ => Vec::new(),
+            };
+            let point = Point {
+                iteration: integer(cells[0], "iteration")?,
+                global_step: integer(cells[1], "global_step")?,
+                wall_s: float(cells[2], "wall_s")?,
+                train: optional(cells[3], "train_return")?,
+                eval: optional(cells[4], "eval_return")?,
+                eval_returns,
+            };
+            if points.last().is_some_and(|last| last.global_step >= point.global_step) {
+                return Err(bad(number, "global_step does not increase".into()));
+            }
+            points.push(point);
+        }
+        Ok(Self { points })
+    }
+
+    /// The last evaluation of the run, if its last iteration was evaluated (a run that
+    /// evaluates always evaluates its last iteration's policy): its mean and episode returns.
+    pub fn final_eval(&self) -> Option<(f64, &[f64])> {
+        let last = self.points.last()?;
+        Some((last.eval?, &last.eval_returns))
     }
 }
 
@@ -161,7 +252,7 @@ mod tests {
         let text = r#"{"iteration":0,"global_step":10,"system/wall_s":1.0,"charts/episodic_return":-5}
 {"iteration":1,"global_step":20,"system/wall_s":2.0,"charts/episodic_return":null}
 {"iteration":2,"global_step":30,"system/wall_s":3.0,"charts/episodic_return":7}
-{"iteration":1,"global_step":20,"system/wall_s":0.5,"charts/episodic_return":1,"eval/episodic_return":9}
+{"iteration":1,"global_step":20,"system/wall_s":0.5,"charts/episodic_return":1,"eval/episodic_return":9,"eval/episodic_returns":[8.5,9.5]}
 {"iteration":2,"global_step":30,"system/wall_s":1.5,"charts/episodic_return":2}
 {"iteration":3,"global_step":40,"system/wa"#;
         let series = parse(text);
@@ -173,10 +264,56 @@ mod tests {
         assert_eq!(series.points[1].eval, Some(9.0));
         assert_eq!((series.steps(), series.wall_s()), (30, 4.5));
         assert!(series.evaluated());
+        assert_eq!(series.points[1].eval_returns, [8.5, 9.5]);
         assert_eq!(
             series.csv(),
-            "iteration,global_step,wall_s,train_return,eval_return\n\
-             0,10,1.000,-5.000,\n1,20,3.500,1.000,9.000\n2,30,4.500,2.000,\n"
+            "iteration,global_step,wall_s,train_return,eval_return,eval_returns\n\
+             0,10,1.000,-5.000,,\n1,20,3.500,1.000,9.000,8.500 9.500\n2,30,4.500,2.000,,\n"
+        );
+        let read = Series::from_csv(&series.csv(), Path::new("seed-1.csv")).unwrap();
+        assert_eq!(read, series, "the CSV holds every value to 3 decimals");
+        assert_eq!(read.final_eval(), None, "the last iteration was not evaluated");
+    }
+
+    /// The CSV round-trips at its precision; the final evaluation is the last iteration's;
+    /// a CSV of the five columns written before episode returns were kept reads without them.
+    #[test]
+    fn raw_csv_round_trips() {
+        let text = "{\"iteration\":0,\"global_step\":10,\"system/wall_s\":1.0,\"charts/episodic_return\":-5,\"eval/episodic_return\":-2,\"eval/episodic_returns\":[-1.0,-3.0]}\n\
+                    {\"iteration\":1,\"global_step\":20,\"system/wall_s\":2.0,\"charts/episodic_return\":null,\"eval/episodic_return\":4.1234,\"eval/episodic_returns\":[4.0,null]}\n";
+        let series = parse(text);
+        let csv = series.csv();
+        assert!(csv.ends_with("\n1,20,2.000,,4.123,4.000 NaN\n"), "{csv}");
+        let read = Series::from_csv(&csv, Path::new("r.csv")).unwrap();
+        let (mean, episodes) = read.final_eval().unwrap();
+        assert_eq!(mean, 4.123);
+        assert_eq!(episodes[0], 4.0);
+        assert!(episodes[1].is_nan());
+        assert_eq!(read.csv(), csv, "written again, the same bytes");
+        let old = "iteration,global_step,wall_s,train_return,eval_return\n0,10,1.000,-5.000,\n";
+        let old = Series::from_csv(old, Path::new("old.csv")).unwrap();
+        assert_eq!(old.points[0].train, Some(-5.0));
+        assert!(old.points[0].eval_returns.is_empty());
+    }
+
+    /// A raw CSV with a wrong header, a short row, a cell that is not a number or steps that do
+    /// not increase is refused with the line named.
+    #[test]
+    fn bad_csv_is_named() {
+        let error = |text: &str| Series::from_csv(text, Path::new("r.csv")).unwrap_err().to_string();
+        assert_eq!(
+            error("step,return\n"),
+            format!("r.csv, line 1: the header is not `{CSV_HEADER}`")
+        );
+        let head = format!("{CSV_HEADER}\n");
+        assert_eq!(error(&format!("{head}0,10,1.0\n")), "r.csv, line 2: 3 cells, not 6");
+        assert_eq!(
+            error(&format!("{head}0,10,x,,,\n")),
+            "r.csv, line 2: `wall_s` is not a number: \"x\""
+        );
+        assert_eq!(
+            error(&format!("{head}0,10,1.0,,,\n1,10,2.0,,,\n")),
+            "r.csv, line 3: global_step does not increase"
         );
     }
 

@@ -28,6 +28,16 @@ pub fn random_return(env: EnvId) -> f64 {
     }
 }
 
+/// The published PPO result each environment's normalized scores call 1 across environments:
+/// the swing-up's SB2-zoo PPO2 (867) and the Ant's rl-zoo3 PPO at 2M steps (2866) (ENVS.md,
+/// EXPERIMENTS.md). Each is one trained agent's mean over its evaluation episodes.
+pub fn published_reference(env: EnvId) -> (f64, &'static str) {
+    match env {
+        EnvId::PendulumSwingup => (867.0, "SB2-zoo PPO2"),
+        EnvId::Ant => (2866.0, "rl-zoo3 PPO"),
+    }
+}
+
 /// Which return the solved point was measured on.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Source {
@@ -138,6 +148,7 @@ mod tests {
                     wall_s: i as f64 + 1.0,
                     train,
                     eval,
+                    eval_returns: Vec::new(),
                 })
                 .collect(),
         }

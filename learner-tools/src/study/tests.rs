@@ -35,19 +35,20 @@ pub(crate) fn fabricate_run(
         config,
         checkpoint,
         &vec![Some(-900.0); iterations],
-        0.0,
+        false,
     )
 }
 
 /// A run directory with `config`'s config.toml (named as the learner names a run), one metrics
-/// line per return (2048 steps and 0.5 s each) and, if given, a checkpoint at step `checkpoint`
-/// whose parameters are all `weight`.
+/// line per return (2048 steps and 0.5 s each), with `evaluated` an evaluation in each line
+/// (mean the return, two episodes at the return ∓ 10) and, if given, a checkpoint at step
+/// `checkpoint`.
 fn fabricate(
     dir: &Path,
     config: &ValidConfig,
     checkpoint: Option<u64>,
     returns: &[Option<f64>],
-    weight: f64,
+    evaluated: bool,
 ) -> PathBuf {
     std::fs::create_dir_all(dir).unwrap();
     let mut named = config.clone().into_config();
@@ -59,12 +60,16 @@ fn fabricate(
         .iter()
         .enumerate()
         .map(|(i, r)| {
-            let line = serde_json::json!({
+            let mut line = serde_json::json!({
                 "iteration": i,
                 "global_step": 2048 * (i + 1),
                 "system/wall_s": 0.5 * (i + 1) as f64,
                 "charts/episodic_return": r,
             });
+            if let (true, Some(r)) = (evaluated, r) {
+                line["eval/episodic_return"] = serde_json::json!(r);
+                line["eval/episodic_returns"] = serde_json::json!([r - 10.0, r + 10.0]);
+            }
             format!("{line}\n")
         })
         .collect();
@@ -76,7 +81,7 @@ fn fabricate(
             .specs()
             .iter()
             .map(|s| {
-                Tensor::full(weight as f32, s.shape.as_slice(), &Device::Cpu)
+                Tensor::full(0.05f32, s.shape.as_slice(), &Device::Cpu)
                     .unwrap()
                     .to_dtype(DType::F32)
                     .unwrap()
@@ -102,9 +107,11 @@ description = "Two clip ranges."
 seeds = [1, 2]
 kind = "heatmap"
 heatmap = { x = "ppo.clip", y = "ppo.learning_rate" }
+baseline = "clip-0.2"
 [[env]]
 name = "pendulum-swingup"
 total_steps = 40960
+eval_every = 2048
 [[setting]]
 name = "clip-0.2"
 label = "PPO-clip, ε = 0.2"
@@ -116,8 +123,9 @@ paper_score = 0.76
 config.ppo = { clip = 0.1 }
 "#;
 
-/// The grid's runs fabricated finished: ε = 0.2 at -900 for 5 iterations, then 850 (seed 1)
-/// or 870 (seed 2) for 15; ε = 0.1 at -900 throughout; all with sessions.
+/// The grid's runs fabricated finished, evaluated at every iteration: ε = 0.2 at -900 for 5
+/// iterations, then 850 (seed 1) or 870 (seed 2) for 15; ε = 0.1 at -900 throughout; all with
+/// sessions.
 fn finished_grid(root: &Path) -> (PathBuf, Vec<RunSpec>) {
     let path = root.join("tiny.toml");
     std::fs::write(&path, GRID).unwrap();
@@ -130,8 +138,7 @@ fn finished_grid(root: &Path) -> (PathBuf, Vec<RunSpec>) {
                 _ => Some(-900.0),
             })
             .collect();
-        let weight = 0.05 * (run.setting + 1) as f64;
-        fabricate(&run.dir, &run.config, Some(40960), &returns, weight);
+        fabricate(&run.dir, &run.config, Some(40960), &returns, true);
         Session {
             started: 1_767_225_599,
             commit: "abc123".into(),
@@ -144,28 +151,43 @@ fn finished_grid(root: &Path) -> (PathBuf, Vec<RunSpec>) {
     (path, runs)
 }
 
-fn aggregate_only(grid: &Path, root: &Path) -> StudySummary {
-    let args = StudyArgs {
+fn study_args(grid: &Path, root: &Path) -> StudyArgs {
+    StudyArgs {
         grid: grid.to_path_buf(),
         runs: Some(root.join("runs")),
         out: root.join("out"),
         aggregate_only: true,
-    };
+        envs: Vec::new(),
+        settings: Vec::new(),
+    }
+}
+
+fn run_study(args: &StudyArgs) -> Result<StudySummary, StudyError> {
     let (_stop, stop_rx) = watch::channel(false);
     let runtime = tokio::runtime::Builder::new_current_thread()
         .enable_all()
         .build()
         .unwrap();
-    runtime
-        .block_on(run(&args, stop_rx, &mut std::io::sink()))
-        .unwrap()
+    runtime.block_on(run(args, stop_rx, &mut std::io::sink()))
+}
+
+fn aggregate_only(grid: &Path, root: &Path) -> StudySummary {
+    run_study(&study_args(grid, root)).unwrap()
+}
+
+fn contents(summary: &StudySummary) -> Vec<Vec<u8>> {
+    summary
+        .written
+        .iter()
+        .map(|p| std::fs::read(p).unwrap())
+        .collect()
 }
 
 /// The chapter of a finished grid: every file written, the numbers as computed from the
-/// metrics, the header from the sessions; and a second aggregation rewrites every file with
-/// the same bytes.
+/// metrics, the header from the sessions; a second aggregation rewrites every file with the
+/// same bytes, and so does one with the run directories gone, from the raw data alone.
 #[test]
-fn re_aggregation_is_byte_identical() {
+fn re_aggregation_is_byte_identical_from_the_raw_data_alone() {
     let root = tempfile::tempdir().unwrap();
     let (grid, _) = finished_grid(root.path());
     let first = aggregate_only(&grid, root.path());
@@ -175,81 +197,127 @@ fn re_aggregation_is_byte_identical() {
         .iter()
         .map(|p| p.strip_prefix(&out).unwrap().display().to_string())
         .collect();
-    assert_eq!(
-        names,
-        [
-            "tiny.md",
-            "tiny/raw/pendulum-swingup/clip-0.2/seed-1.csv",
-            "tiny/raw/pendulum-swingup/clip-0.1/seed-1.csv",
-            "tiny/raw/pendulum-swingup/clip-0.2/seed-2.csv",
-            "tiny/raw/pendulum-swingup/clip-0.1/seed-2.csv",
-            "tiny/pendulum-swingup-curves.png",
-            "tiny/pendulum-swingup-curves-wall.png",
-            "tiny/pendulum-swingup-heatmap.png",
-        ]
-    );
-    let bytes: Vec<Vec<u8>> = first
-        .written
-        .iter()
-        .map(|p| std::fs::read(p).unwrap())
-        .collect();
+    let mut expected = vec!["tiny.md".to_string()];
+    for seed in [1, 2] {
+        for setting in ["clip-0.2", "clip-0.1"] {
+            let stem = format!("tiny/raw/pendulum-swingup/{setting}/seed-{seed}");
+            expected.push(format!("{stem}.csv"));
+            expected.push(format!("{stem}.run.json"));
+        }
+    }
+    for figure in ["curves", "curves-wall", "profile", "heatmap"] {
+        expected.push(format!("tiny/pendulum-swingup-{figure}.png"));
+    }
+    assert_eq!(names, expected);
+    let bytes = contents(&first);
     let second = aggregate_only(&grid, root.path());
     assert_eq!(second.written, first.written);
-    for (path, before) in first.written.iter().zip(&bytes) {
-        assert_eq!(
-            &std::fs::read(path).unwrap(),
-            before,
-            "{} changed",
-            path.display()
-        );
+    assert_eq!(contents(&second), bytes, "a second aggregation changed a file");
+
+    std::fs::remove_dir_all(root.path().join("runs")).unwrap();
+    let from_raw = aggregate_only(&grid, root.path());
+    assert_eq!(from_raw.written, first.written);
+    for (path, (after, before)) in from_raw.written.iter().zip(contents(&from_raw).iter().zip(&bytes)) {
+        assert_eq!(after, before, "{} changed without the run directories", path.display());
     }
 
     let chapter = String::from_utf8(bytes[0].clone()).unwrap();
     let runs = root.path().join("runs");
     for expected in [
         "# Results: tiny\n\nTwo clip ranges.\n",
-        &format!(
-            "- Command: `learner study {} --runs {} --out {}`",
-            grid.display(),
-            runs.display(),
-            out.display()
-        ),
+        &format!("- Command: `learner study {}`", grid.display()),
         "- Commit: `abc123` (when the runs trained)",
         "- Machine: 2 cores, Test CPU",
         "- Trained: 2025-12-31 (UTC, sessions' start), 4 runs, 40.0 s of training wall time in all",
+        &format!("- Trained in: `{}` (`<env>/<setting>/seed-<seed>`)", runs.display()),
         "## pendulum-swingup (41.0k steps, seeds 1, 2)",
-        "steps / wall to solved (train return ≥ 800)",
-        // Last 20: (5 × -900 + 15 × 850) / 20 = 412.5 and with 870, 427.5; solved when the
-        // window holds ten 850s, at iteration 14 (30720 steps, 7.5 s).
-        " | 420.0 ± 10.6 | 30.7k / 7.5 s | 4.1k steps/s |",
-        " | -900.0 ± 0.0 | — | 4.1k steps/s |",
-        "![pendulum-swingup training return over env steps](tiny/pendulum-swingup-curves.png)",
+        // Scores 850 and 870: IQM = mean = median = 860; a resample of two is both 850, both
+        // 870 (each a quarter of the time) or one of each, so the 95% interval is [850, 870].
+        "| PPO-clip, ε = 0.2 | 2 | 860.0 [850.0, 870.0] | 860.0 [850.0, 870.0] | 860.0 | baseline | — |",
+        // Both ε = 0.1 runs score -900, below both baseline runs: P = 0 whatever the resample,
+        // and the exact two-sided p of 2 vs 2 at the extreme is 2/6.
+        "| PPO-clip, ε = 0.1 | 2 | -900.0 [-900.0, -900.0] | -900.0 [-900.0, -900.0] | -900.0 | 0.00 [0.00, 0.00] | 0.333 (0.333) |",
+        // Solved when the window holds ten 850s (or 870s), at iteration 14: 30720 steps, 7.5 s.
+        "| 2 of 2 | 30.7k / 7.5 s |",
+        "| 0 of 2 | — |",
+        "no setting's scores differ from the baseline's",
+        "![pendulum-swingup evaluation return over env steps](tiny/pendulum-swingup-curves.png)",
+        "(tiny/pendulum-swingup-profile.png)",
         "(tiny/pendulum-swingup-heatmap.png)",
-        "| setting | pendulum-swingup | average | PPO paper (Table 1) |",
-        "| pendulum-swingup | PPO-clip, ε = 0.1 | 2 | ",
+        "| setting | pendulum-swingup | PPO paper (Table 1) |",
+        "| PPO-clip, ε = 0.2 | 1.00 [0.99, 1.01] | 0.82 |",
+        "| PPO-clip, ε = 0.1 | 0.00 [0.00, 0.00] | 0.76 |",
+        "| pendulum-swingup | PPO-clip, ε = 0.1 | 2 | -900.0 ± 10.0 | -900.0 | — |",
     ] {
         assert!(
             chapter.contains(expected),
             "{expected:?} is missing from:\n{chapter}"
         );
     }
-    // The normalized scores themselves are `stats`' to test: these checkpoints score below
-    // a random policy, so here both read "—", beside the paper's column.
-    for paper in ["0.82", "0.76"] {
-        assert!(
-            chapter
-                .lines()
-                .any(|l| l.starts_with("| PPO-clip") && l.ends_with(&format!("| {paper} |"))),
-            "no normalized row with the paper's {paper}:\n{chapter}"
-        );
-    }
     let csv = std::fs::read_to_string(&first.written[1]).unwrap();
     assert!(
         csv.starts_with(
-            "iteration,global_step,wall_s,train_return,eval_return\n0,2048,0.500,-900.000,\n"
+            "iteration,global_step,wall_s,train_return,eval_return,eval_returns\n0,2048,0.500,-900.000,-900.000,-910.000 -890.000\n"
         ),
         "{csv}"
     );
+}
+
+/// Raw data of a setting whose config has since changed is refused with the file named, not
+/// reported under the new setting.
+#[test]
+fn raw_data_of_a_changed_setting_is_refused() {
+    let root = tempfile::tempdir().unwrap();
+    let (grid, _) = finished_grid(root.path());
+    aggregate_only(&grid, root.path());
+    std::fs::remove_dir_all(root.path().join("runs")).unwrap();
+    std::fs::write(&grid, GRID.replace("clip = 0.1", "clip = 0.15")).unwrap();
+    let error = run_study(&study_args(&grid, root.path())).unwrap_err();
+    let message = error.to_string();
+    assert!(matches!(error, StudyError::RawData { .. }), "{message}");
+    assert!(message.contains("clip-0.1/seed-1.run.json: trained with another config"), "{message}");
+}
+
+/// `--env` and `--setting` must name the grid's; what they name is what trains.
+#[test]
+fn filters_name_the_grid_s_envs_and_settings() {
+    let root = tempfile::tempdir().unwrap();
+    let (grid_path, runs) = finished_grid(root.path());
+    let grid = Grid::load(&grid_path).unwrap();
+    let mut args = study_args(&grid_path, root.path());
+    args.settings = vec!["clip-0.3".into()];
+    let error = selected(&grid, &runs, &args).unwrap_err().to_string();
+    assert!(
+        error.ends_with("has no such setting (it has clip-0.2, clip-0.1)"),
+        "{error}"
+    );
+    args.settings = vec!["clip-0.1".into()];
+    let chosen: Vec<String> = selected(&grid, &runs, &args).unwrap().iter().map(|r| r.name()).collect();
+    assert_eq!(chosen, ["pendulum-swingup clip-0.1 seed 1", "pendulum-swingup clip-0.1 seed 2"]);
+    args.envs = vec!["ant".into()];
+    let error = selected(&grid, &runs, &args).unwrap_err().to_string();
+    assert!(error.starts_with("--env ant: the grid "), "{error}");
+}
+
+/// A setting with `runs_of` trains in, and reads from, the other grid's run directories.
+#[test]
+fn a_shared_setting_uses_the_other_grid_s_runs() {
+    let grid = Grid::parse(
+        &GRID.replace(
+            "paper_score = 0.76\n",
+            "paper_score = 0.76\nruns_of = \"surrogates/clip\"\n",
+        ),
+        Path::new("tiny.toml"),
+    )
+    .unwrap();
+    let runs = plan(&grid, Path::new("/r/tiny")).unwrap();
+    let dirs: Vec<String> = runs.iter().map(|r| r.dir.display().to_string()).collect();
+    assert_eq!(dirs[0], "/r/tiny/pendulum-swingup/clip-0.2/seed-1");
+    assert_eq!(dirs[1], "/r/surrogates/pendulum-swingup/clip/seed-1");
+    let error = Grid::parse(&GRID.replace("paper_score = 0.76\n", "paper_score = 0.76\nruns_of = \"surrogates\"\n"), Path::new("t.toml"))
+        .unwrap_err()
+        .to_string();
+    assert!(error.contains("must be \"<grid>/<setting>\""), "{error}");
 }
 
 /// Runs not finished are left out and named; with none finished there is no chapter.
@@ -260,7 +328,7 @@ fn unfinished_runs_are_named_and_none_is_an_error() {
     let grid = Grid::load(&grid_path).unwrap();
     std::fs::remove_file(runs[3].dir.join(CHECKPOINT_FILE)).unwrap();
     let assets = Assets::new(&root.path().join("out"), "tiny");
-    let written = write_chapter(&grid, &runs, "c", &root.path().join("runs"), &assets).unwrap();
+    let written = write_chapter(&grid, &runs, "c", &assets).unwrap();
     let chapter = std::fs::read_to_string(&written[0]).unwrap();
     assert!(
         chapter.contains("- Not finished, left out: pendulum-swingup clip-0.1 seed 2"),
@@ -269,6 +337,7 @@ fn unfinished_runs_are_named_and_none_is_an_error() {
     for run in &runs {
         std::fs::remove_file(run.dir.join(CHECKPOINT_FILE)).ok();
     }
-    let error = write_chapter(&grid, &runs, "c", &root.path().join("runs"), &assets).unwrap_err();
+    let empty = Assets::new(&root.path().join("elsewhere"), "tiny");
+    let error = write_chapter(&grid, &runs, "c", &empty).unwrap_err();
     assert!(matches!(error, StudyError::NothingFinished), "{error}");
 }
