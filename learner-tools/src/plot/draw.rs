@@ -308,7 +308,7 @@ fn ranges(figure: &Figure) -> (std::ops::Range<f64>, std::ops::Range<f64>) {
 }
 
 /// 2000000 as "2M", 1500 as "1.5k", 0.25 as "0.25": tick labels that stay short.
-fn short_number(value: f64) -> String {
+pub(crate) fn short_number(value: f64) -> String {
     let trim = |s: String| {
         if s.contains('.') {
             s.trim_end_matches('0').trim_end_matches('.').to_string()

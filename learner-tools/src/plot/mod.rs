@@ -111,6 +111,12 @@ pub enum PlotError {
     /// plotters failed to draw.
     #[error("cannot draw the plot: {0}")]
     Draw(String),
+    /// A figure's data is not drawable as given (a setting without runs, x not increasing).
+    #[error("cannot draw {0}")]
+    BadData(String),
+    /// A figure has more curves than its palette has distinguishable colours.
+    #[error("{curves} curves in one figure, but its palette tells only {colours} apart: split the figure")]
+    TooManyCurves { curves: usize, colours: usize },
     /// The output file could not be written.
     #[error("cannot write {path}: {source}")]
     Write {

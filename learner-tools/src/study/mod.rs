@@ -16,6 +16,7 @@
 //!   performance profiles, Mann–Whitney and Holm, censored times to threshold).
 //! - [`aggregate`]: each run's final evaluation and numbers, per setting over seeds.
 //! - [`report`], [`heatmap`], `format`: the Markdown, the heat map, how numbers read.
+//! - [`figures`]: learning curves (IQM and bootstrap band) and performance profiles from data.
 //! - [`provenance`]: the commit and machine each training session ran on.
 
 use std::fmt;
@@ -31,6 +32,7 @@ use learner::config::{ConfigError, ValidConfig};
 use protocol::EnvId;
 
 pub mod aggregate;
+pub mod figures;
 mod format;
 pub mod grid;
 pub mod heatmap;
@@ -457,6 +459,11 @@ fn heatmap_of(
                                 && grid.setting_value(s.setting, &axes.y).as_ref() == Some(y)
                         })
                         .and_then(|s| s.eval.0)
+                        .map(|value| heatmap::HeatCell {
+                            value,
+                            low: value,
+                            high: value,
+                        })
                 })
                 .collect()
         })
