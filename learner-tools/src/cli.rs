@@ -173,8 +173,18 @@ mod tests {
         );
         assert_eq!(
             parse(&[
-                "study", "a.toml", "--runs", "r", "--out", "o", "--env", "ant", "--setting",
-                "clip", "--setting", "sb3"
+                "study",
+                "a.toml",
+                "--runs",
+                "r",
+                "--out",
+                "o",
+                "--env",
+                "ant",
+                "--setting",
+                "clip",
+                "--setting",
+                "sb3"
             ]),
             Tool::Study(StudyArgs {
                 grid: "a.toml".into(),

@@ -5,7 +5,7 @@
 
 use std::path::{Path, PathBuf};
 
-use learner_tools::study::{plan, write_chapter, Assets, grid::Grid};
+use learner_tools::study::{grid::Grid, plan, write_chapter, Assets};
 
 fn workspace() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -61,20 +61,31 @@ fn every_committed_chapter_is_rewritten_byte_for_byte_from_its_raw_data() {
         let grid = Grid::parse(&std::fs::read_to_string(&path).unwrap(), &relative).unwrap();
         let scratch = tempfile::tempdir().unwrap();
         let out = scratch.path().join("out");
-        copy_tree(&results.join(&name).join("raw"), &out.join(&name).join("raw"));
+        copy_tree(
+            &results.join(&name).join("raw"),
+            &out.join(&name).join("raw"),
+        );
         // A runs directory that does not exist: the chapter comes from the raw data alone.
         let runs = plan(&grid, &scratch.path().join("no-runs").join(&name)).unwrap();
         let command = format!("learner study {}", relative.display());
         write_chapter(&grid, &runs, &command, &Assets::new(&out, &name))
             .unwrap_or_else(|e| panic!("{name}: {e}"));
         let mut committed = vec![PathBuf::from(format!("{name}.md"))];
-        committed.extend(files(&results.join(&name)).into_iter().map(|f| Path::new(&name).join(f)));
+        committed.extend(
+            files(&results.join(&name))
+                .into_iter()
+                .map(|f| Path::new(&name).join(f)),
+        );
         committed.sort();
         let written = files(&out);
-        assert_eq!(written, committed, "{name}: the files written are not the files committed");
+        assert_eq!(
+            written, committed,
+            "{name}: the files written are not the files committed"
+        );
         for file in &written {
             assert!(
-                std::fs::read(out.join(file)).unwrap() == std::fs::read(results.join(file)).unwrap(),
+                std::fs::read(out.join(file)).unwrap()
+                    == std::fs::read(results.join(file)).unwrap(),
                 "{}: written again from its raw data, it differs from the committed file",
                 file.display()
             );

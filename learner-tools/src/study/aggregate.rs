@@ -101,7 +101,12 @@ pub struct Summary<'a> {
 impl<'a> Summary<'a> {
     /// Each setting of `grid` on `env`, in the grid's order, from `results`; setting i's
     /// intervals on bootstrap stream (env index, i) of `boot`.
-    pub fn all(grid: &'a Grid, env: EnvId, results: &'a [RunResult], boot: &Bootstrap) -> Vec<Self> {
+    pub fn all(
+        grid: &'a Grid,
+        env: EnvId,
+        results: &'a [RunResult],
+        boot: &Bootstrap,
+    ) -> Vec<Self> {
         let env_index = grid.envs.iter().position(|e| e.name == env).unwrap_or(0) as u64;
         grid.settings
             .iter()

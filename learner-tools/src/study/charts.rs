@@ -53,15 +53,22 @@ impl Drawn {
                 env: env.name,
                 curves: figures::curves_png(&by_steps)?,
                 wall_curves: figures::curves_png(&by_wall)?,
-                profile: profile(grid, env.name, &summaries, &boot.stream(4_000_000 + env_index as u64))?,
+                profile: profile(
+                    grid,
+                    env.name,
+                    &summaries,
+                    &boot.stream(4_000_000 + env_index as u64),
+                )?,
                 heatmap: match &grid.heatmap {
-                    Some(axes) => Some(heatmap::png(&heatmap_of(grid, axes, env.name, &summaries))?),
+                    Some(axes) => {
+                        Some(heatmap::png(&heatmap_of(grid, axes, env.name, &summaries))?)
+                    }
                     None => None,
                 },
                 caption: format!(
-                    "Curves: {} {}",
+                    "Curves: {} Over wall seconds: {}",
                     figures::caption(&by_steps),
-                    figures::caption(&by_wall)
+                    figures::axis_note(XKind::WallSeconds).to_lowercase()
                 ),
             });
         }
@@ -82,10 +89,19 @@ impl Drawn {
     }
 
     /// Writes every figure where `assets` puts it.
-    pub fn write(self, grid: &Grid, assets: &Assets, written: &mut Vec<PathBuf>) -> Result<(), StudyError> {
+    pub fn write(
+        self,
+        grid: &Grid,
+        assets: &Assets,
+        written: &mut Vec<PathBuf>,
+    ) -> Result<(), StudyError> {
         for figure in self.envs {
             write_file(&assets.curves(figure.env), &figure.curves, written)?;
-            write_file(&assets.wall_curves(figure.env), &figure.wall_curves, written)?;
+            write_file(
+                &assets.wall_curves(figure.env),
+                &figure.wall_curves,
+                written,
+            )?;
             if let Some(profile) = &figure.profile {
                 write_file(&assets.profile(figure.env), profile, written)?;
             }
@@ -165,11 +181,17 @@ fn profile(
     summaries: &[Summary],
     boot: &Bootstrap,
 ) -> Result<Option<Vec<u8>>, StudyError> {
-    let all: Vec<f64> = summaries.iter().flat_map(|s| s.scores.iter().copied()).collect();
+    let all: Vec<f64> = summaries
+        .iter()
+        .flat_map(|s| s.scores.iter().copied())
+        .collect();
     if all.is_empty() {
         return Ok(None);
     }
-    let low = all.iter().copied().fold(stats::random_return(env), f64::min);
+    let low = all
+        .iter()
+        .copied()
+        .fold(stats::random_return(env), f64::min);
     let high = all.iter().copied().fold(f64::NEG_INFINITY, f64::max);
     let taus: Vec<f64> = (0..PROFILE_POINTS)
         .map(|i| low + (high - low) * i as f64 / (PROFILE_POINTS - 1) as f64)
@@ -191,7 +213,11 @@ fn profile(
         env.name(),
         grid.name
     );
-    Ok(Some(figures::profile_png(&title, "τ (final evaluation return)", &curves)?))
+    Ok(Some(figures::profile_png(
+        &title,
+        "τ (final evaluation return)",
+        &curves,
+    )?))
 }
 
 /// The heat map of one environment: each cell the IQM of its setting's final scores and its

@@ -39,15 +39,6 @@ pub fn value(v: f64) -> String {
     format!("{v:.1}")
 }
 
-/// "845.1 ± 12.3", or the mean alone when there is no spread (one seed); "—" for none.
-pub fn mean_std(mean: Option<f64>, std: Option<f64>) -> String {
-    match (mean, std) {
-        (Some(m), Some(s)) => format!("{} ± {}", value(m), value(s)),
-        (Some(m), None) => value(m),
-        (None, _) => "—".into(),
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -65,8 +56,5 @@ mod tests {
         assert_eq!(duration(3725.0), "1 h 02 min");
         assert_eq!(steps_per_s(45_210.0), "45.2k steps/s");
         assert_eq!(steps_per_s(812.4), "812 steps/s");
-        assert_eq!(mean_std(Some(845.12), Some(12.34)), "845.1 ± 12.3");
-        assert_eq!(mean_std(Some(845.12), None), "845.1");
-        assert_eq!(mean_std(None, Some(1.0)), "—");
     }
 }

@@ -243,20 +243,21 @@ impl Grid {
             check_run_keys(&s.config).map_err(|field| {
                 invalid(&format!("{key}.config.run.{field}"), grid_owned(field))
             })?;
-            let runs_of = match &s.runs_of {
-                None => None,
-                Some(text) => match text.split_once('/') {
-                    Some((grid, setting)) if usable_name(grid) && usable_name(setting) => {
-                        Some((grid.to_string(), setting.to_string()))
-                    }
-                    _ => {
-                        return Err(invalid(
+            let runs_of =
+                match &s.runs_of {
+                    None => None,
+                    Some(text) => match text.split_once('/') {
+                        Some((grid, setting)) if usable_name(grid) && usable_name(setting) => {
+                            Some((grid.to_string(), setting.to_string()))
+                        }
+                        _ => return Err(invalid(
                             &format!("{key}.runs_of"),
-                            format!("{text:?} must be \"<grid>/<setting>\", each of which {NAME_RULE}"),
-                        ))
-                    }
-                },
-            };
+                            format!(
+                                "{text:?} must be \"<grid>/<setting>\", each of which {NAME_RULE}"
+                            ),
+                        )),
+                    },
+                };
             settings.push(Setting {
                 name: s.name,
                 label: s.label,
@@ -291,13 +292,22 @@ impl Grid {
         };
         let baseline = match &file.baseline {
             None => 0,
-            Some(name) => settings.iter().position(|s| &s.name == name).ok_or_else(|| {
-                invalid(
-                    "baseline",
-                    format!("names no setting of the grid: {name:?} (the settings are {})",
-                        settings.iter().map(|s| s.name.as_str()).collect::<Vec<_>>().join(", ")),
-                )
-            })?,
+            Some(name) => settings
+                .iter()
+                .position(|s| &s.name == name)
+                .ok_or_else(|| {
+                    invalid(
+                        "baseline",
+                        format!(
+                            "names no setting of the grid: {name:?} (the settings are {})",
+                            settings
+                                .iter()
+                                .map(|s| s.name.as_str())
+                                .collect::<Vec<_>>()
+                                .join(", ")
+                        ),
+                    )
+                })?,
         };
         let grid = Self {
             baseline,

@@ -19,6 +19,8 @@
 //! - [`raw`]: the chapter's committed data, per run a CSV and a record.
 //! - [`aggregate`]: each run's final evaluation and numbers, per setting over seeds.
 //! - [`report`], [`heatmap`], `format`: the Markdown, the heat map, how numbers read.
+//! - [`charts`]: the chapter's figures from its runs' numbers; [`figures`] draws them (learning
+//!   curves with the IQM and its bootstrap band, performance profiles).
 //! - [`provenance`]: the commit and machine each training session ran on.
 
 use std::fmt;

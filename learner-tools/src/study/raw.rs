@@ -69,7 +69,11 @@ impl RawRun {
     }
 
     /// Writes both files; returns their paths.
-    pub fn write(&self, assets: &Assets, run: &RunSpec) -> Result<[(PathBuf, Vec<u8>); 2], StudyError> {
+    pub fn write(
+        &self,
+        assets: &Assets,
+        run: &RunSpec,
+    ) -> Result<[(PathBuf, Vec<u8>); 2], StudyError> {
         let (csv, record) = paths(assets, run);
         let mut json = serde_json::to_string_pretty(&self.record).map_err(|e| StudyError::Io {
             path: record.clone(),
@@ -92,11 +96,10 @@ impl RawRun {
         let Some(record) = read_if_there(&record_path)? else {
             return Ok(None);
         };
-        let record: RunRecord =
-            serde_json::from_str(&record).map_err(|e| StudyError::RawData {
-                path: record_path.clone(),
-                why: e.to_string(),
-            })?;
+        let record: RunRecord = serde_json::from_str(&record).map_err(|e| StudyError::RawData {
+            path: record_path.clone(),
+            why: e.to_string(),
+        })?;
         let expected = config_fingerprint(&run.config);
         if record.config != expected {
             return Err(StudyError::RawData {

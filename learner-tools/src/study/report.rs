@@ -58,8 +58,7 @@ pub fn comparisons(grid: &Grid, results: &[RunResult], boot: &Bootstrap) -> Vec<
         let summaries = Summary::all(grid, env.name, results, boot);
         let baseline = &summaries[grid.baseline].scores;
         for summary in &summaries {
-            if summary.index == grid.baseline || summary.scores.is_empty() || baseline.is_empty()
-            {
+            if summary.index == grid.baseline || summary.scores.is_empty() || baseline.is_empty() {
                 continue;
             }
             let stream = boot.stream(1_000_000 + env_index as u64 * 1000 + summary.index as u64);
@@ -286,7 +285,10 @@ fn env_section(
             summary.steps_to_solved.runs - summary.steps_to_solved.censored,
             summary.steps_to_solved.runs
         ));
-        row.push(solved_cell(&summary.steps_to_solved, &summary.wall_to_solved));
+        row.push(solved_cell(
+            &summary.steps_to_solved,
+            &summary.wall_to_solved,
+        ));
         row.push(summary.steps_per_s.map_or("—".into(), steps_per_s));
         table_row(out, &row);
     }
@@ -338,7 +340,10 @@ fn differences(out: &mut String, chapter: &Chapter, env_index: usize, comparison
             lower.push(text);
         }
     }
-    let _ = write!(out, "\nAgainst the baseline ({baseline}), at a Holm-adjusted p below {ALPHA}: ");
+    let _ = write!(
+        out,
+        "\nAgainst the baseline ({baseline}), at a Holm-adjusted p below {ALPHA}: "
+    );
     if higher.is_empty() && lower.is_empty() {
         let _ = writeln!(
             out,
@@ -357,10 +362,18 @@ fn differences(out: &mut String, chapter: &Chapter, env_index: usize, comparison
             );
         }
         (false, true) => {
-            let _ = writeln!(out, "higher: {}. No other setting differs from it.", list(&higher));
+            let _ = writeln!(
+                out,
+                "higher: {}. No other setting differs from it.",
+                list(&higher)
+            );
         }
         _ => {
-            let _ = writeln!(out, "lower: {}. No other setting differs from it.", list(&lower));
+            let _ = writeln!(
+                out,
+                "lower: {}. No other setting differs from it.",
+                list(&lower)
+            );
         }
     }
 }
@@ -416,7 +429,9 @@ fn aggregate_section(out: &mut String, chapter: &Chapter, boot: &Bootstrap) {
                     .iter()
                     .filter(|r| r.env == e.name && r.setting == index)
                     .filter_map(|r| r.score)
-                    .filter_map(|s| intervals::normalize(s, stats::random_return(e.name), reference))
+                    .filter_map(|s| {
+                        intervals::normalize(s, stats::random_return(e.name), reference)
+                    })
                     .collect();
                 (!scores.is_empty()).then_some(scores)
             })
@@ -520,7 +535,11 @@ fn normalized_section(out: &mut String, chapter: &Chapter, boot: &Bootstrap) {
                 .map(|all| intervals::mean(&all));
             row.push(average.map_or("—".into(), |v| format!("{v:.2}")));
         }
-        row.push(setting.paper_score.map_or("—".into(), |v| format!("{v:.2}")));
+        row.push(
+            setting
+                .paper_score
+                .map_or("—".into(), |v| format!("{v:.2}")),
+        );
         table_row(out, &row);
     }
 }
@@ -633,6 +652,9 @@ mod tests {
         assert_eq!(seed_list(&[1, 3, 4]), "1, 3, 4");
         assert_eq!(p_value(0.0004), "< 0.001");
         assert_eq!(p_value(0.04567), "0.046");
-        assert_eq!(setting_dir("/r/table1/pendulum-swingup/clip/seed-1"), "/r/table1");
+        assert_eq!(
+            setting_dir("/r/table1/pendulum-swingup/clip/seed-1"),
+            "/r/table1"
+        );
     }
 }

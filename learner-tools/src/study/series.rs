@@ -11,9 +11,7 @@ use thiserror::Error;
 
 use crate::plot::runs::METRICS_FILE;
 use crate::plot::{EVAL_RETURN, TRAIN_RETURN};
-use learner::train::metric_names::{
-    EVAL_RETURNS, GLOBAL_STEP as STEP, ITERATION, WALL_S as WALL,
-};
+use learner::train::metric_names::{EVAL_RETURNS, GLOBAL_STEP as STEP, ITERATION, WALL_S as WALL};
 
 /// The header of a run's raw CSV: the columns [`Series::csv`] writes and [`Series::from_csv`]
 /// reads. `eval_returns` holds the evaluated episodes' returns separated by spaces.
@@ -119,7 +117,13 @@ impl Series {
                         values
                             .iter()
                             // A return that was not finite is written as null.
-                            .map(|v| if v.is_null() { Some(f64::NAN) } else { v.as_f64() })
+                            .map(|v| {
+                                if v.is_null() {
+                                    Some(f64::NAN)
+                                } else {
+                                    v.as_f64()
+                                }
+                            })
                             .collect::<Option<Vec<f64>>>()
                     })
                     .ok_or_else(|| bad(format!("`{EVAL_RETURNS}` is not an array of numbers")))?,
@@ -221,7 +225,10 @@ impl Series {
                 eval: optional(cells[4], "eval_return")?,
                 eval_returns,
             };
-            if points.last().is_some_and(|last| last.global_step >= point.global_step) {
+            if points
+                .last()
+                .is_some_and(|last| last.global_step >= point.global_step)
+            {
                 return Err(bad(number, "global_step does not increase".into()));
             }
             points.push(point);
@@ -272,7 +279,11 @@ mod tests {
         );
         let read = Series::from_csv(&series.csv(), Path::new("seed-1.csv")).unwrap();
         assert_eq!(read, series, "the CSV holds every value to 3 decimals");
-        assert_eq!(read.final_eval(), None, "the last iteration was not evaluated");
+        assert_eq!(
+            read.final_eval(),
+            None,
+            "the last iteration was not evaluated"
+        );
     }
 
     /// The CSV round-trips at its precision; the final evaluation is the last iteration's;
@@ -300,13 +311,20 @@ mod tests {
     /// not increase is refused with the line named.
     #[test]
     fn bad_csv_is_named() {
-        let error = |text: &str| Series::from_csv(text, Path::new("r.csv")).unwrap_err().to_string();
+        let error = |text: &str| {
+            Series::from_csv(text, Path::new("r.csv"))
+                .unwrap_err()
+                .to_string()
+        };
         assert_eq!(
             error("step,return\n"),
             format!("r.csv, line 1: the header is not `{CSV_HEADER}`")
         );
         let head = format!("{CSV_HEADER}\n");
-        assert_eq!(error(&format!("{head}0,10,1.0\n")), "r.csv, line 2: 3 cells, not 6");
+        assert_eq!(
+            error(&format!("{head}0,10,1.0\n")),
+            "r.csv, line 2: 3 cells, not 6"
+        );
         assert_eq!(
             error(&format!("{head}0,10,x,,,\n")),
             "r.csv, line 2: `wall_s` is not a number: \"x\""

@@ -212,13 +212,31 @@ fn re_aggregation_is_byte_identical_from_the_raw_data_alone() {
     let bytes = contents(&first);
     let second = aggregate_only(&grid, root.path());
     assert_eq!(second.written, first.written);
-    assert_eq!(contents(&second), bytes, "a second aggregation changed a file");
+    assert_eq!(
+        contents(&second),
+        bytes,
+        "a second aggregation changed a file"
+    );
 
     std::fs::remove_dir_all(root.path().join("runs")).unwrap();
     let from_raw = aggregate_only(&grid, root.path());
-    assert_eq!(from_raw.written, first.written);
-    for (path, (after, before)) in from_raw.written.iter().zip(contents(&from_raw).iter().zip(&bytes)) {
-        assert_eq!(after, before, "{} changed without the run directories", path.display());
+    let not_raw: Vec<PathBuf> = first
+        .written
+        .iter()
+        .filter(|p| !p.starts_with(out.join("tiny/raw")))
+        .cloned()
+        .collect();
+    assert_eq!(
+        from_raw.written, not_raw,
+        "with no run directory, no raw file is rewritten"
+    );
+    for (path, before) in first.written.iter().zip(&bytes) {
+        assert_eq!(
+            &std::fs::read(path).unwrap(),
+            before,
+            "{} changed without the run directories",
+            path.display()
+        );
     }
 
     let chapter = String::from_utf8(bytes[0].clone()).unwrap();
@@ -234,9 +252,10 @@ fn re_aggregation_is_byte_identical_from_the_raw_data_alone() {
         // Scores 850 and 870: IQM = mean = median = 860; a resample of two is both 850, both
         // 870 (each a quarter of the time) or one of each, so the 95% interval is [850, 870].
         "| PPO-clip, ε = 0.2 | 2 | 860.0 [850.0, 870.0] | 860.0 [850.0, 870.0] | 860.0 | baseline | — |",
-        // Both ε = 0.1 runs score -900, below both baseline runs: P = 0 whatever the resample,
-        // and the exact two-sided p of 2 vs 2 at the extreme is 2/6.
-        "| PPO-clip, ε = 0.1 | 2 | -900.0 [-900.0, -900.0] | -900.0 [-900.0, -900.0] | -900.0 | 0.00 [0.00, 0.00] | 0.333 (0.333) |",
+        // Both ε = 0.1 runs score -900, below both baseline runs: P = 0 whatever the resample.
+        // The tie makes the test the normal approximation: U = 0 against its mean 2, variance
+        // 4/12 · (5 − 6/12) = 1.5, z = (2 − ½)/√1.5, p = 2(1 − Φ(z)) = 0.2207 (scipy's too).
+        "| PPO-clip, ε = 0.1 | 2 | -900.0 [-900.0, -900.0] | -900.0 [-900.0, -900.0] | -900.0 | 0.00 [0.00, 0.00] | 0.221 (0.221) |",
         // Solved when the window holds ten 850s (or 870s), at iteration 14: 30720 steps, 7.5 s.
         "| 2 of 2 | 30.7k / 7.5 s |",
         "| 0 of 2 | — |",
@@ -275,7 +294,10 @@ fn raw_data_of_a_changed_setting_is_refused() {
     let error = run_study(&study_args(&grid, root.path())).unwrap_err();
     let message = error.to_string();
     assert!(matches!(error, StudyError::RawData { .. }), "{message}");
-    assert!(message.contains("clip-0.1/seed-1.run.json: trained with another config"), "{message}");
+    assert!(
+        message.contains("clip-0.1/seed-1.run.json: trained with another config"),
+        "{message}"
+    );
 }
 
 /// `--env` and `--setting` must name the grid's; what they name is what trains.
@@ -292,8 +314,18 @@ fn filters_name_the_grid_s_envs_and_settings() {
         "{error}"
     );
     args.settings = vec!["clip-0.1".into()];
-    let chosen: Vec<String> = selected(&grid, &runs, &args).unwrap().iter().map(|r| r.name()).collect();
-    assert_eq!(chosen, ["pendulum-swingup clip-0.1 seed 1", "pendulum-swingup clip-0.1 seed 2"]);
+    let chosen: Vec<String> = selected(&grid, &runs, &args)
+        .unwrap()
+        .iter()
+        .map(|r| r.name())
+        .collect();
+    assert_eq!(
+        chosen,
+        [
+            "pendulum-swingup clip-0.1 seed 1",
+            "pendulum-swingup clip-0.1 seed 2"
+        ]
+    );
     args.envs = vec!["ant".into()];
     let error = selected(&grid, &runs, &args).unwrap_err().to_string();
     assert!(error.starts_with("--env ant: the grid "), "{error}");
@@ -314,9 +346,15 @@ fn a_shared_setting_uses_the_other_grid_s_runs() {
     let dirs: Vec<String> = runs.iter().map(|r| r.dir.display().to_string()).collect();
     assert_eq!(dirs[0], "/r/tiny/pendulum-swingup/clip-0.2/seed-1");
     assert_eq!(dirs[1], "/r/surrogates/pendulum-swingup/clip/seed-1");
-    let error = Grid::parse(&GRID.replace("paper_score = 0.76\n", "paper_score = 0.76\nruns_of = \"surrogates\"\n"), Path::new("t.toml"))
-        .unwrap_err()
-        .to_string();
+    let error = Grid::parse(
+        &GRID.replace(
+            "paper_score = 0.76\n",
+            "paper_score = 0.76\nruns_of = \"surrogates\"\n",
+        ),
+        Path::new("t.toml"),
+    )
+    .unwrap_err()
+    .to_string();
     assert!(error.contains("must be \"<grid>/<setting>\""), "{error}");
 }
 
