@@ -243,21 +243,22 @@ impl Grid {
             check_run_keys(&s.config).map_err(|field| {
                 invalid(&format!("{key}.config.run.{field}"), grid_owned(field))
             })?;
-            let runs_of =
-                match &s.runs_of {
-                    None => None,
-                    Some(text) => match text.split_once('/') {
-                        Some((grid, setting)) if usable_name(grid) && usable_name(setting) => {
-                            Some((grid.to_string(), setting.to_string()))
-                        }
-                        _ => return Err(invalid(
+            let runs_of = match &s.runs_of {
+                None => None,
+                Some(text) => match text.split_once('/') {
+                    Some((grid, setting)) if usable_name(grid) && usable_name(setting) => {
+                        Some((grid.to_string(), setting.to_string()))
+                    }
+                    _ => {
+                        return Err(invalid(
                             &format!("{key}.runs_of"),
                             format!(
                                 "{text:?} must be \"<grid>/<setting>\", each of which {NAME_RULE}"
                             ),
-                        )),
-                    },
-                };
+                        ))
+                    }
+                },
+            };
             settings.push(Setting {
                 name: s.name,
                 label: s.label,

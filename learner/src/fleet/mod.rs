@@ -26,7 +26,7 @@ use supervisor::Supervisor;
 use tracing::{info, warn};
 
 /// Batch bookkeeping: every batch consumed or discarded is counted.
-#[derive(Debug, Default, Clone, serde::Serialize, serde::Deserialize)]
+#[derive(Debug, Default, Clone, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub struct Counters {
     pub consumed: u64,
     pub discarded: u64,

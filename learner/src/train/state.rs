@@ -324,4 +324,87 @@ mod tests {
         assert_eq!(resumed.eval, Some(EvalState::new(30_720, 10_000)));
         assert_eq!(resumed.eval.unwrap().next_due, 40_000);
     }
+
+    /// Invariant: a checkpoint's resume state decodes to every field it was written from: the
+    /// counts, β, the RNG stream (its next draws), both normalizers, Adam's step and moments and
+    /// the counters, all changed from a fresh run's; written again from the resumed state, the
+    /// encoded resume state and every parameter are the same bytes.
+    #[test]
+    fn the_resume_state_round_trips() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join(CHECKPOINT_FILE);
+        let config = config(None);
+        let layout = layout(&config);
+        let mut state = TrainState::fresh(&config, &layout).unwrap();
+        let fresh = TrainState::fresh(&config, &layout).unwrap();
+        state.iteration = 41;
+        state.global_step = 86_016;
+        state.policy_version = 42;
+        state.learner.kl_beta = 0.375;
+        for _ in 0..7 {
+            state.rng.next_u64();
+        }
+        let observations: Vec<f32> = (0..5 * layout.obs_dim).map(|i| (i as f32).sin()).collect();
+        state.norms.obs.update(&observations);
+        state.norms.reward.returns[0] = 2.5;
+        state.norms.reward.return_stats.update(&[0.5f64, 1.5, 4.0]);
+        let mut adam = state.learner.adam.state().unwrap();
+        adam.step = 410;
+        for (m, v) in adam.first_moments.iter_mut().zip(&mut adam.second_moments) {
+            m.iter_mut()
+                .enumerate()
+                .for_each(|(i, x)| *x = 1e-3 * i as f64);
+            v.iter_mut()
+                .enumerate()
+                .for_each(|(i, x)| *x = 1e-6 * (i + 1) as f64);
+        }
+        state.learner.adam.load_state(&adam).unwrap();
+        // As the optimizer holds them (its moments are f32).
+        let adam = state.learner.adam.state().unwrap();
+        assert_ne!(adam.step, 0);
+        state.counters = Counters {
+            consumed: 84,
+            discarded: 3,
+            non_finite_steps: 2,
+            restarts: 1,
+        };
+        let config_toml = "[run]\nseed = 1\n";
+        let written = state.checkpoint(&path, config_toml).unwrap();
+        written.save(&path, &layout).unwrap();
+
+        let resumed = TrainState::resume(&config, &layout, &path).unwrap();
+        assert_eq!(
+            (
+                resumed.iteration,
+                resumed.global_step,
+                resumed.policy_version
+            ),
+            (41, 86_016, 42)
+        );
+        assert_eq!(resumed.learner.kl_beta, 0.375);
+        assert_ne!(resumed.learner.kl_beta, fresh.learner.kl_beta);
+        let (mut ours, mut theirs) = (resumed.rng.clone(), state.rng.clone());
+        assert_eq!(
+            (0..3).map(|_| ours.next_u64()).collect::<Vec<_>>(),
+            (0..3).map(|_| theirs.next_u64()).collect::<Vec<_>>()
+        );
+        assert_ne!(resumed.rng, fresh.rng);
+        assert_eq!(resumed.norms, state.norms);
+        assert_ne!(resumed.norms, fresh.norms);
+        assert!(
+            resumed.learner.adam.state().unwrap() == adam,
+            "Adam's step or moments changed"
+        );
+        assert_eq!(resumed.counters, state.counters);
+
+        let again = resumed.checkpoint(&path, config_toml).unwrap();
+        assert_eq!(again.stats.resume_state, written.stats.resume_state);
+        for (a, b) in again.params.iter().zip(&written.params) {
+            let (a, b): (Vec<f32>, Vec<f32>) = (
+                a.flatten_all().unwrap().to_vec1().unwrap(),
+                b.flatten_all().unwrap().to_vec1().unwrap(),
+            );
+            assert_eq!(a, b);
+        }
+    }
 }
