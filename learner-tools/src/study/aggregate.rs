@@ -3,7 +3,7 @@
 //! statistics, then per setting and environment the interval estimates over seeds.
 
 use super::grid::{Grid, Setting};
-use super::intervals::{self, Bootstrap, TimeToThreshold};
+use super::intervals::{self, Bootstrap, Interval, TimeToThreshold};
 use super::provenance::Session;
 use super::raw::RawRun;
 use super::series::Series;
@@ -89,6 +89,9 @@ pub struct Summary<'a> {
     pub scores: Vec<f64>,
     /// IQM and mean of the scores with their intervals, and the median.
     pub score: Option<intervals::Summary>,
+    /// The median of the scores with its percentile interval (coarse with few runs: its
+    /// replicates take only the sample's own values).
+    pub median: Option<Interval>,
     /// The same of the training return of the last iterations.
     pub train_last: Option<intervals::Summary>,
     /// Env steps to solved, the runs that never did censored at their last step.
@@ -137,6 +140,9 @@ impl<'a> Summary<'a> {
             setting,
             index,
             score: intervals::summarize(&scores, boot),
+            median: intervals::stratified_bootstrap(&[&scores], &boot.stream(2), |r| {
+                intervals::median(&r[0])
+            }),
             train_last: intervals::summarize(&train, &boot.stream(1)),
             steps_to_solved: intervals::time_to_threshold(&solved_steps),
             wall_to_solved: intervals::time_to_threshold(&solved_wall),

@@ -185,7 +185,9 @@ fn how_to_read(out: &mut String, chapter: &Chapter, comparisons: usize) {
          (the Gaussian mean) its last iteration trained, normalizer statistics frozen, {} \
          episodes on the run's evaluation seed stream, the mean return. Per setting over its \
          seeds: the interquartile mean (IQM) and the mean, each with its 95% percentile \
-         bootstrap interval ({RESAMPLES} resamples, seeded, one stream per cell), and the median. \
+         bootstrap interval ({RESAMPLES} resamples, seeded, one stream per cell), and the median \
+         with its percentile interval (coarse with few seeds: it can only take the seeds' own \
+         values). \
          **P(> baseline)**: the probability that a run of the setting scores above a run of the \
          baseline ({baseline}), with its 95% interval. **MW p (Holm)**: the two-sided \
          Mann–Whitney U test of the setting's scores against the baseline's, and its p \
@@ -195,8 +197,9 @@ fn how_to_read(out: &mut String, chapter: &Chapter, comparisons: usize) {
          return reached the environment's threshold (or of the training return, for runs that \
          did not evaluate), and the median env steps and wall seconds (start-up included) to \
          it with the runs that never reached it counted as never (+∞): \"—\" where half or more \
-         never did. Train last-{LAST_ITERATIONS}: the mean training (stochastic) return of the \
-         last {LAST_ITERATIONS} iterations in which episodes ended. Steps/s: env steps per \
+         never did. Train last-{LAST_ITERATIONS}: the IQM over seeds, with its interval, of each run's mean \
+         training (stochastic) return over its last {LAST_ITERATIONS} iterations in which \
+         episodes ended. Steps/s: env steps per \
          wall second of the whole run, the mean over seeds.",
         chapter.eval_episodes
     );
@@ -229,10 +232,10 @@ fn env_section(
         "n",
         "IQM [95% CI]",
         "mean [95% CI]",
-        "median",
+        "median [95% CI]",
         "P(> baseline) [95% CI]",
         "MW p (Holm)",
-        &format!("train last-{LAST_ITERATIONS} IQM"),
+        &format!("train last-{LAST_ITERATIONS} IQM [95% CI]"),
         &format!("solved (≥ {})", value(threshold)),
         "median steps / wall to solved",
         "steps/s",
@@ -253,7 +256,7 @@ fn env_section(
             Some(score) => {
                 row.push(interval(&score.iqm, value));
                 row.push(interval(&score.mean, value));
-                row.push(value(score.median));
+                row.push(summary.median.map_or("—".into(), |m| interval(&m, value)));
             }
             None => row.extend(["no evaluation".to_string(), "—".into(), "—".into()]),
         }
@@ -278,7 +281,7 @@ fn env_section(
             summary
                 .train_last
                 .as_ref()
-                .map_or("—".into(), |t| value(t.iqm.estimate)),
+                .map_or("—".into(), |t| interval(&t.iqm, value)),
         );
         row.push(format!(
             "{} of {}",
@@ -491,30 +494,38 @@ fn normalized_section(out: &mut String, chapter: &Chapter, boot: &Bootstrap) {
     }
     columns.push("PPO paper (Table 1)".into());
     table_head(out, &columns);
+    // scaled[setting][env]: the setting's scores on the env's scale, if it has any there.
+    let mut scaled: Vec<Vec<Option<Vec<f64>>>> = vec![Vec::new(); grid.settings.len()];
+    for env in &grid.envs {
+        let summaries = Summary::all(grid, env.name, chapter.results, boot);
+        let random = stats::random_return(env.name);
+        let best = summaries
+            .iter()
+            .filter_map(|s| s.score.as_ref().map(|score| score.mean.estimate))
+            .fold(f64::NEG_INFINITY, f64::max);
+        for s in &summaries {
+            let values = (best > random)
+                .then(|| {
+                    s.scores
+                        .iter()
+                        .map(|&v| intervals::normalize(v, random, best))
+                        .collect::<Option<Vec<f64>>>()
+                })
+                .flatten()
+                .filter(|v| !v.is_empty());
+            scaled[s.index].push(values);
+        }
+    }
     let per_env: Vec<Vec<Option<Interval>>> = grid
         .envs
         .iter()
         .enumerate()
-        .map(|(env_index, env)| {
-            let summaries = Summary::all(grid, env.name, chapter.results, boot);
-            let random = stats::random_return(env.name);
-            let best = summaries
-                .iter()
-                .filter_map(|s| s.score.as_ref().map(|score| score.mean.estimate))
-                .fold(f64::NEG_INFINITY, f64::max);
-            summaries
-                .iter()
-                .map(|s| {
-                    let scaled: Vec<f64> = s
-                        .scores
-                        .iter()
-                        .map(|&v| intervals::normalize(v, random, best))
-                        .collect::<Option<Vec<f64>>>()?;
-                    if scaled.is_empty() || best <= random {
-                        return None;
-                    }
-                    let stream = boot.stream(3_000_000 + env_index as u64 * 1000 + s.index as u64);
-                    intervals::stratified_bootstrap(&[&scaled], &stream, |r| intervals::mean(&r[0]))
+        .map(|(env_index, _)| {
+            (0..grid.settings.len())
+                .map(|index| {
+                    let values = scaled[index][env_index].as_ref()?;
+                    let stream = boot.stream(3_000_000 + env_index as u64 * 1000 + index as u64);
+                    intervals::stratified_bootstrap(&[values], &stream, |r| intervals::mean(&r[0]))
                 })
                 .collect()
         })
@@ -528,12 +539,14 @@ fn normalized_section(out: &mut String, chapter: &Chapter, boot: &Bootstrap) {
                 .map(|s| s.map_or("—".into(), |i| interval(&i, |v| format!("{v:.2}")))),
         );
         if grid.envs.len() > 1 {
-            let average = scores
-                .iter()
-                .map(|s| s.map(|i| i.estimate))
-                .collect::<Option<Vec<f64>>>()
-                .map(|all| intervals::mean(&all));
-            row.push(average.map_or("—".into(), |v| format!("{v:.2}")));
+            let strata: Option<Vec<Vec<f64>>> = scaled[index].iter().cloned().collect();
+            let stream = boot.stream(3_500_000 + index as u64);
+            let average = strata.and_then(|strata| {
+                intervals::stratified_bootstrap(&strata, &stream, |r| {
+                    intervals::mean(&r.iter().map(|env| intervals::mean(env)).collect::<Vec<_>>())
+                })
+            });
+            row.push(average.map_or("—".into(), |i| interval(&i, |v| format!("{v:.2}"))));
         }
         row.push(
             setting

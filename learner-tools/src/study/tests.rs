@@ -251,11 +251,13 @@ fn re_aggregation_is_byte_identical_from_the_raw_data_alone() {
         "## pendulum-swingup (41.0k steps, seeds 1, 2)",
         // Scores 850 and 870: IQM = mean = median = 860; a resample of two is both 850, both
         // 870 (each a quarter of the time) or one of each, so the 95% interval is [850, 870].
-        "| PPO-clip, ε = 0.2 | 2 | 860.0 [850.0, 870.0] | 860.0 [850.0, 870.0] | 860.0 | baseline | — |",
+        "| PPO-clip, ε = 0.2 | 2 | 860.0 [850.0, 870.0] | 860.0 [850.0, 870.0] | 860.0 [850.0, 870.0] | baseline | — |",
         // Both ε = 0.1 runs score -900, below both baseline runs: P = 0 whatever the resample.
         // The tie makes the test the normal approximation: U = 0 against its mean 2, variance
         // 4/12 · (5 − 6/12) = 1.5, z = (2 − ½)/√1.5, p = 2(1 − Φ(z)) = 0.2207 (scipy's too).
-        "| PPO-clip, ε = 0.1 | 2 | -900.0 [-900.0, -900.0] | -900.0 [-900.0, -900.0] | -900.0 | 0.00 [0.00, 0.00] | 0.221 (0.221) |",
+        "| PPO-clip, ε = 0.1 | 2 | -900.0 [-900.0, -900.0] | -900.0 [-900.0, -900.0] | -900.0 [-900.0, -900.0] | 0.00 [0.00, 0.00] | 0.221 (0.221) |",
+        // Last 20: (5 × -900 + 15 × 850) / 20 = 412.5 and with 870, 427.5.
+        "| 420.0 [412.5, 427.5] | 2 of 2 |",
         // Solved when the window holds ten 850s (or 870s), at iteration 14: 30720 steps, 7.5 s.
         "| 2 of 2 | 30.7k / 7.5 s |",
         "| 0 of 2 | — |",
@@ -280,6 +282,49 @@ fn re_aggregation_is_byte_identical_from_the_raw_data_alone() {
         ),
         "{csv}"
     );
+}
+
+/// Over two environments: each run's score normalized to the published references (swing-up
+/// random −904 → 0, 867 → 1; Ant 382 → 0, 2866 → 1), the setting's runs pooled for the IQM; and
+/// the Table 1 average over the environments with its interval.
+#[test]
+fn two_environments_are_aggregated_on_the_references_scale() {
+    let root = tempfile::tempdir().unwrap();
+    let two = GRID.replace(
+        "[[setting]]\nname = \"clip-0.2\"",
+        "[[env]]\nname = \"ant\"\ntotal_steps = 40960\neval_every = 2048\n\n[[setting]]\nname = \"clip-0.2\"",
+    );
+    let path = root.path().join("tiny.toml");
+    std::fs::write(&path, &two).unwrap();
+    let grid = Grid::load(&path).unwrap();
+    for run in plan(&grid, &root.path().join("runs")).unwrap() {
+        let returns: Vec<Option<f64>> = (0..20)
+            .map(|i| match (run.setting, run.seed) {
+                (0, seed) if i >= 5 => Some(if seed == 1 { 850.0 } else { 870.0 }),
+                _ => Some(-900.0),
+            })
+            .collect();
+        fabricate(&run.dir, &run.config, Some(40960), &returns, true);
+    }
+    let summary = aggregate_only(&path, root.path());
+    let chapter = std::fs::read_to_string(&summary.written[0]).unwrap();
+    // Pooled normalized scores of ε = 0.2: swing-up (850 + 904)/1771 = 0.9904 and 1.0017, Ant
+    // (850 − 382)/2484 = 0.1884 and 0.1965; the IQM of four drops one at each end: 0.5934.
+    assert!(chapter.contains("## Over both environments"), "{chapter}");
+    assert!(
+        chapter.contains("| PPO-clip, ε = 0.2 | 0.59 ["),
+        "{chapter}"
+    );
+    // ε = 0.1 scores -900 on both: (−900 + 904)/1771 = 0.0023 twice and (−900 − 382)/2484 =
+    // −0.5161 twice, the IQM the mean of one of each, −0.257, in every resample that keeps two
+    // runs per env; below every ε = 0.2 run on each env, P = 0.
+    assert!(
+        chapter.contains("| PPO-clip, ε = 0.1 | -0.26 [-0.26, -0.26] | 0.00 [0.00, 0.00] |"),
+        "{chapter}"
+    );
+    // Table 1: ε = 0.2 is the best on both (1.00 each); ε = 0.1 is 0 on the swing-up, and on
+    // the Ant (−900 − 382)/(860 − 382) = −2.68: the average −1.34, the same in every resample.
+    assert!(chapter.contains("| PPO-clip, ε = 0.1 | 0.00 [0.00, 0.00] | -2.68 [-2.68, -2.68] | -1.34 [-1.34, -1.34] | 0.76 |"), "{chapter}");
 }
 
 /// Raw data of a setting whose config has since changed is refused with the file named, not
