@@ -11,7 +11,8 @@ use serde::{Deserialize, Serialize};
 use super::provenance::Session;
 use super::series::Series;
 use super::{Assets, RunSpec, StudyError};
-use learner::config::ValidConfig;
+use learner::config::{Config, Preset, ValidConfig};
+use std::collections::BTreeSet;
 
 /// What a run's sidecar records beside its series.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -38,20 +39,52 @@ fn paths(assets: &Assets, run: &RunSpec) -> (PathBuf, PathBuf) {
     (csv, record)
 }
 
-/// A stable name of what `config` trains: FNV-1a (64 bits) of its TOML without the run's
-/// names (id and directory), which differ between sessions and between grids that share runs.
-/// Any other field that differs gives another fingerprint, so raw data of a setting since
-/// changed is refused rather than reported under the new setting.
+/// A stable name of what `config` trains: FNV-1a (64 bits) of the fields in which it differs
+/// from the `study` preset (as sorted `table.key = value` lines), without the run's names (id
+/// and directory), which differ between sessions and between grids that share runs. A field
+/// added later with its default leaves every fingerprint as it was; any value that changes,
+/// in the grid or in the preset, gives another, so raw data of a setting since changed is
+/// refused rather than reported under the new setting.
 pub fn config_fingerprint(config: &ValidConfig) -> String {
-    let mut config = config.config().clone();
-    config.run.run_id = None;
-    config.run.run_dir = None;
-    // A config that validated serializes; should it not, an empty text still fingerprints
-    // consistently and any change of it shows.
-    let text = toml::to_string(&config).unwrap_or_default();
-    let hash = text.bytes().fold(0xcbf2_9ce4_8422_2325_u64, |hash, byte| {
-        (hash ^ u64::from(byte)).wrapping_mul(0x0000_0100_0000_01b3)
-    });
+    let table = |config: &Config| -> toml::Table {
+        let mut config = config.clone();
+        config.run.run_id = None;
+        config.run.run_dir = None;
+        // A config that validated serializes; should it not, an empty table still fingerprints
+        // consistently.
+        toml::Table::try_from(&config).unwrap_or_default()
+    };
+    let (this, base) = (
+        table(config.config()),
+        table(&Config::preset(Preset::Study)),
+    );
+    let empty = toml::Table::new();
+    let section = |t: &toml::Table, name: &str| {
+        t.get(name)
+            .and_then(toml::Value::as_table)
+            .cloned()
+            .unwrap_or_else(|| empty.clone())
+    };
+    let names: BTreeSet<&String> = this.keys().chain(base.keys()).collect();
+    let mut lines = Vec::new();
+    for name in names {
+        let (ours, preset) = (section(&this, name), section(&base, name));
+        let keys: BTreeSet<&String> = ours.keys().chain(preset.keys()).collect();
+        for key in keys {
+            if ours.get(key) != preset.get(key) {
+                let value = ours
+                    .get(key)
+                    .map_or("unset".to_string(), toml::Value::to_string);
+                lines.push(format!("{name}.{key} = {value}"));
+            }
+        }
+    }
+    let hash = lines
+        .join("\n")
+        .bytes()
+        .fold(0xcbf2_9ce4_8422_2325_u64, |hash, byte| {
+            (hash ^ u64::from(byte)).wrapping_mul(0x0000_0100_0000_01b3)
+        });
     format!("fnv1a64:{hash:016x}")
 }
 
@@ -124,5 +157,45 @@ fn read_if_there(path: &Path) -> Result<Option<String>, StudyError> {
             path: path.to_path_buf(),
             source,
         }),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn with(change: impl FnOnce(&mut Config)) -> String {
+        let mut config = Config::preset(Preset::Study);
+        change(&mut config);
+        config_fingerprint(&config.validate().unwrap())
+    }
+
+    /// The fingerprint names the values, not the run: another id or directory keeps it,
+    /// another value of any field changes it, and two changes give neither one's.
+    #[test]
+    fn the_fingerprint_follows_the_values_that_differ_from_the_preset() {
+        let preset = with(|_| {});
+        assert_eq!(with(|c| c.run.run_id = Some("x".into())), preset);
+        assert_eq!(with(|c| c.run.run_dir = Some("/r/x".into())), preset);
+        let clip = with(|c| c.ppo.clip = 0.1);
+        let seed = with(|c| c.run.seed = 7);
+        let both = with(|c| {
+            c.ppo.clip = 0.1;
+            c.run.seed = 7;
+        });
+        for other in [&clip, &seed, &both] {
+            assert_ne!(other, &preset);
+        }
+        assert_ne!(clip, seed);
+        assert_ne!(both, clip);
+        assert_eq!(
+            with(|c| c.ppo.clip = 0.1),
+            clip,
+            "the same config, the same name"
+        );
+        assert!(
+            preset.starts_with("fnv1a64:") && preset.len() == 24,
+            "{preset}"
+        );
     }
 }
