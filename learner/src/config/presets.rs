@@ -39,6 +39,10 @@ impl Default for SystemConfig {
             progress: Progress::Auto,
             batch_timeout_s: 60.0,
             max_actor_restarts: 5,
+            // Five restarts an hour: a host that fails now and then does not end a week-long
+            // run; a crash loop does, after 1 + 2 + 4 + 8 + 16 s of backoff.
+            actor_restart_window_s: 3600.0,
+            actor_restart_backoff_s: 1.0,
             learner_threads: 0,
             tensorboard: false,
             update_backend: UpdateBackend::Fused,

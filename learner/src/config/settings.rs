@@ -52,6 +52,17 @@ const MAX_LEARNER_THREADS: usize = 64;
 /// e^100 std overflows f32, so every action would be non-finite.
 const MAX_ABS_INIT_LOG_STD: f64 = 10.0;
 
+/// A backoff in seconds: finite, 0 (none) to [`MAX_BACKOFF_S`] (the cap every wait stops at).
+fn backoff_s() -> super::rules::Rule<f64> {
+    rule(
+        |&seconds: &f64| (0.0..=MAX_BACKOFF_S).contains(&seconds),
+        format!(">= 0 and <= {MAX_BACKOFF_S} seconds"),
+    )
+}
+
+/// The longest backoff before a replacement, the cap of its doubling.
+const MAX_BACKOFF_S: f64 = 60.0;
+
 /// A timeout in seconds: finite, above 0 and at most [`MAX_TIMEOUT_S`].
 fn timeout_s() -> super::rules::Rule<f64> {
     rule(
@@ -483,10 +494,25 @@ settings! {
             check: timeout_s(),
             names: "—", "—", "—", "seconds without a batch before an actor counts as hung",
         }
-        /// Restarts of crashed or hung actors before the run gives up.
+        /// Restarts of one crashed or hung actor id within `actor_restart_window_s` before the
+        /// run gives up.
         max_actor_restarts: u32, value {
-            flag: "Restarts of failed actors before the run gives up.",
-            names: "—", "—", "—", "restarts of failed actors before the run gives up",
+            flag: "Restarts of one failed actor within --actor-restart-window-s before the run gives up.",
+            names: "—", "—", "—", "restarts of one failed actor within the restart window before the run gives up",
+        }
+        /// The window over which `max_actor_restarts` is counted: a restart older than this
+        /// no longer counts.
+        actor_restart_window_s: f64, value {
+            flag: "Seconds over which an actor's restarts are counted against --max-actor-restarts.",
+            check: timeout_s(),
+            names: "—", "—", "—", "seconds over which an actor's restarts count (systemd's StartLimitIntervalSec)",
+        }
+        /// Seconds before a crashed actor's replacement starts, doubled for each earlier
+        /// restart of the same id within the window (at most 60 s); 0 restarts at once.
+        actor_restart_backoff_s: f64, value {
+            flag: "Seconds before a crashed actor's replacement starts, doubled for each earlier restart in the window (at most 60).",
+            check: backoff_s(),
+            names: "—", "—", "—", "wait before a replacement, doubled per restart in the window",
         }
         /// Threads of the learner's update. The fused backend's: 1, or 2 with the value network's
         /// half of each minibatch step beside the policy's (the same result bit for bit);

@@ -10,6 +10,7 @@
 mod admission;
 pub mod broadcast;
 pub mod ports;
+pub mod restarts;
 pub mod snapshots;
 mod supervision;
 pub mod supervisor;
@@ -19,6 +20,7 @@ use admission::{Admitted, ReceivedSnapshot};
 use broadcast::{Roster, Weights};
 use ports::LearnerPorts;
 use protocol::{EnvId, RolloutLayout, RunNames, WeightsHeader, MAX_ACTORS};
+use restarts::{RestartLog, RestartPolicy};
 use std::collections::BTreeMap;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
@@ -61,7 +63,8 @@ pub struct FleetRun {
     /// Actor ids 0..spawned are the learner's children; the others are started elsewhere
     /// (systemd, compose, another host): the learner cannot respawn them.
     pub spawned: usize,
-    pub max_restarts: u32,
+    /// How often an actor id may be replaced.
+    pub restarts: RestartPolicy,
     /// No batch for this long: the missing actors count as hung.
     pub batch_timeout: Duration,
     /// The header that stops every actor at the end of the run.
@@ -80,7 +83,9 @@ pub struct Fleet {
     /// Whether a process was ever admitted under each id (an external actor's next one is a
     /// replacement, a new incarnation).
     ever_admitted: Vec<bool>,
-    restarts: Vec<u32>,
+    restart_log: RestartLog,
+    /// Replacements waiting out their backoff: (actor id, when to start it).
+    pending_spawns: Vec<(u32, Instant)>,
     /// An actor was admitted or refused since the weights were last published: re-send them,
     /// so the newcomer gets its version and a refused one sees why.
     roster_changed: bool,
@@ -121,7 +126,8 @@ impl Fleet {
             connected: BTreeMap::new(),
             incarnations: vec![0; actors],
             ever_admitted: vec![false; actors],
-            restarts: vec![0; actors],
+            restart_log: RestartLog::new(actors),
+            pending_spawns: Vec::new(),
             roster_changed: false,
             snapshots: BTreeMap::new(),
             pending_restores: Vec::new(),
@@ -257,7 +263,11 @@ impl Fleet {
                 if !external.is_empty() {
                     self.kill_hung_external(&external, batch)?;
                 }
-                for id in spawned {
+                let hung: Vec<u32> = spawned
+                    .into_iter()
+                    .filter(|&id| !self.replacement_pending(id))
+                    .collect();
+                for id in hung {
                     warn!(
                         actor = id,
                         batch,

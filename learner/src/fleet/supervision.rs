@@ -1,17 +1,22 @@
-//! Supervision: spawned children that exit are reaped and replaced within the restart budget;
+//! Supervision: spawned children that exit are reaped and replaced within the restart rate
+//! ([`super::restarts`]), each after its backoff;
 //! actors started elsewhere that hang are killed where this host can signal them, so their
 //! service manager restarts them.
 
+use super::restarts::RestartPolicy;
 use super::{Counters, Fleet};
 use crate::error::LearnerError;
 use nix::sys::signal::{kill, Signal};
 use nix::unistd::Pid;
+use std::time::Instant;
 use tracing::{info, warn};
 
 impl Fleet {
     /// Reap-and-replace: every child that exited is cleaned up (its iceoryx2 ports and files)
-    /// and restarted with the same id, a new incarnation and so a fresh seed, within budget.
+    /// and, within the restart rate, replaced under the same id by a new incarnation (and so a
+    /// fresh seed) once its backoff has passed. Replacements whose backoff is over are started.
     pub(super) fn check_children(&mut self, counters: &mut Counters) -> Result<(), LearnerError> {
+        self.spawn_due()?;
         let exits = self.supervisor.poll_exits();
         if exits.is_empty() {
             return Ok(());
@@ -24,31 +29,61 @@ impl Fleet {
             }
             self.connected.remove(&id);
             warn!(actor = id, pid = exit.pid, status = %exit.status, "actor exited during the run");
-            if self.restarts[id as usize] >= self.run.max_restarts {
-                return Err(LearnerError::ActorDied {
+            let policy = self.run.restarts;
+            let admitted = self
+                .restart_log
+                .admit(&policy, id, Instant::now())
+                .map_err(|refused| LearnerError::ActorDied {
                     actor_id: id,
-                    status: exit.status,
-                    why: format!(
-                        "it already restarted {} times (system.max_actor_restarts)",
-                        self.run.max_restarts
-                    ),
-                });
-            }
-            self.restarts[id as usize] += 1;
+                    status: exit.status.clone(),
+                    why: too_many(refused.in_window, &policy),
+                })?;
             self.incarnations[id as usize] += 1;
             counters.restarts += 1;
+            info!(
+                actor = id,
+                restarts_in_window = admitted.in_window,
+                delay_s = admitted.delay.as_secs_f64(),
+                "replacing actor {id} in {:.1} s (restart {} of at most {} within {:.0} s)",
+                admitted.delay.as_secs_f64(),
+                admitted.in_window,
+                policy.burst,
+                policy.window.as_secs_f64()
+            );
+            self.pending_spawns
+                .push((id, Instant::now() + admitted.delay));
+        }
+        self.spawn_due()
+    }
+
+    /// Starts every replacement whose backoff has passed.
+    fn spawn_due(&mut self) -> Result<(), LearnerError> {
+        let now = Instant::now();
+        let (due, waiting): (Vec<_>, Vec<_>) = self
+            .pending_spawns
+            .drain(..)
+            .partition(|&(_, at)| at <= now);
+        self.pending_spawns = waiting;
+        for (id, _) in due {
             let incarnation = self.incarnations[id as usize];
             let pid =
                 self.supervisor
                     .spawn(id, incarnation)
                     .map_err(|e| LearnerError::ActorDied {
                         actor_id: id,
-                        status: exit.status.clone(),
+                        status: "exited".into(),
                         why: format!("the replacement could not be started: {e}"),
                     })?;
             info!(actor = id, pid, incarnation, "replacement actor spawned");
         }
         Ok(())
+    }
+
+    /// Whether a replacement of `id` waits out its backoff (it is not missing, it is coming).
+    pub(super) fn replacement_pending(&self, id: u32) -> bool {
+        self.pending_spawns
+            .iter()
+            .any(|&(pending, _)| pending == id)
     }
 
     /// Actors started elsewhere that sent no batch of `version` within `timeout`: killed when
@@ -87,20 +122,19 @@ impl Fleet {
                     admitted.pid
                 )));
             }
-            if self.restarts[id as usize] >= self.run.max_restarts {
-                return Err(LearnerError::ActorDied {
-                    actor_id: id,
-                    status: "hung".into(),
-                    why: format!(
-                        "it was already replaced {} times (system.max_actor_restarts)",
-                        self.run.max_restarts
-                    ),
-                });
-            }
             // Checked just before the signal: a live node means the pid is still that process.
             if !protocol::transport::node_value_alive(&self.ports.config, admitted.node_id) {
                 continue;
             }
+            // Its service manager restarts it, on its own schedule: only the rate is the run's.
+            let policy = self.run.restarts;
+            self.restart_log
+                .admit(&policy, id, Instant::now())
+                .map_err(|refused| LearnerError::ActorDied {
+                    actor_id: id,
+                    status: "hung".into(),
+                    why: too_many(refused.in_window, &policy),
+                })?;
             warn!(
                 actor = id,
                 batch,
@@ -110,8 +144,16 @@ impl Fleet {
             );
             // Already gone between the check and the signal: the next liveness check sees it.
             let _ = kill(Pid::from_raw(admitted.pid as i32), Signal::SIGKILL);
-            self.restarts[id as usize] += 1;
         }
         Ok(())
     }
+}
+
+/// Why an actor id is not replaced again.
+fn too_many(in_window: u32, policy: &RestartPolicy) -> String {
+    format!(
+        "it already restarted {in_window} times within the last {:.0} s (system.max_actor_restarts \
+         per system.actor_restart_window_s)",
+        policy.window.as_secs_f64()
+    )
 }

@@ -29,6 +29,7 @@ use crate::config::{SystemConfig, UpdateBackend, ValidConfig};
 use crate::error::LearnerError;
 use crate::fleet::broadcast::Weights;
 use crate::fleet::ports::LearnerPorts;
+use crate::fleet::restarts::RestartPolicy;
 use crate::fleet::snapshots::usable_snapshots;
 use crate::fleet::supervisor::{ActorLaunch, Supervisor};
 use crate::fleet::{Fleet, FleetRun, Received};
@@ -240,7 +241,11 @@ fn fleet_run(config: &ValidConfig, names: RunNames) -> FleetRun {
         } else {
             system.actors - system.remote_actors
         },
-        max_restarts: system.max_actor_restarts,
+        restarts: RestartPolicy {
+            burst: system.max_actor_restarts,
+            window: Duration::from_secs_f64(system.actor_restart_window_s),
+            backoff: Duration::from_secs_f64(system.actor_restart_backoff_s),
+        },
         batch_timeout: Duration::from_secs_f64(system.batch_timeout_s),
     }
 }

@@ -124,14 +124,21 @@ fn hung_actor_is_replaced() {
     assert_eq!(last_metrics(&run_dir)["global_step"], 204800);
     assert_no_leftovers(&run_id);
 }
-/// An actor that keeps dying ends the run with a clear error once the restart budget is spent.
+/// An actor that keeps dying ends the run with a clear error once it has restarted
+/// `--max-actor-restarts` times within the window: exactly that many replacements are started,
+/// each after its backoff, and the metrics count them.
 #[test]
 fn restart_budget_ends_the_run() {
     let run_id = run_id("budget");
     let dir = scratch_dir();
     let run_dir = dir.join("run");
     let mut args = learner_args(&run_id, run_dir.to_str().unwrap(), "10000000");
-    args.extend(["--max-actor-restarts", "2"]);
+    args.extend([
+        "--max-actor-restarts",
+        "2",
+        "--actor-restart-backoff-s",
+        "0.2",
+    ]);
     let (child, out, err) = spawn_logged(&learner_bin(), &args, &dir, "learner");
     wait_for_line(&err, "iteration=1 ", Duration::from_secs(60));
     let start = Instant::now();
@@ -152,10 +159,94 @@ fn restart_budget_ends_the_run() {
     };
     assert!(!status.status.success());
     assert!(
-        status.stderr.contains("already restarted 2 times"),
+        status
+            .stderr
+            .contains("already restarted 2 times within the last 3600 s"),
         "{}",
         status.stderr
     );
+    let spawned = status.stderr.matches("replacement actor spawned").count();
+    assert_eq!(spawned, 2, "{}", status.stderr);
+    // The waits double: 0.2 s before the first replacement, 0.4 s before the second.
+    assert!(
+        status
+            .stderr
+            .contains("replacing actor 1 in 0.2 s (restart 1 of at most 2 within 3600 s)"),
+        "{}",
+        status.stderr
+    );
+    assert!(
+        status
+            .stderr
+            .contains("replacing actor 1 in 0.4 s (restart 2 of at most 2 within 3600 s)"),
+        "{}",
+        status.stderr
+    );
+    let restarts = last_metrics(&run_dir)["system/actor_restarts"]
+        .as_u64()
+        .unwrap();
+    assert!(restarts <= 2, "the metrics count {restarts} restarts");
     assert!(!status.stderr.contains("panicked"));
+    assert_no_leftovers(&run_id);
+}
+
+/// Restarts older than the window no longer count: with one restart allowed per 2 s, an actor
+/// killed three times 3 s apart is replaced each time and the run finishes, its metrics counting
+/// the three restarts.
+#[test]
+fn restarts_spread_over_windows_do_not_end_the_run() {
+    let run_id = run_id("rate");
+    let dir = scratch_dir();
+    let run_dir = dir.join("run");
+    let mut args = learner_args(&run_id, run_dir.to_str().unwrap(), "1000000");
+    args.extend([
+        "--max-actor-restarts",
+        "1",
+        "--actor-restart-window-s",
+        "2",
+        "--actor-restart-backoff-s",
+        "0",
+    ]);
+    let (child, out, err) = spawn_logged(&learner_bin(), &args, &dir, "learner");
+    wait_for_line(&err, "iteration=1 ", Duration::from_secs(60));
+    for kill in 1..=3 {
+        let pid = loop {
+            if let Some(pid) = actor_pid(&run_id, 1) {
+                break pid;
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        };
+        try_signal(pid, Signal::SIGKILL);
+        let start = Instant::now();
+        loop {
+            let text = std::fs::read_to_string(&err).unwrap_or_default();
+            if text.matches("replacement actor spawned").count() >= kill {
+                assert!(
+                    text.contains("replacing actor 1 in 0.0 s (restart 1 of at most 1 within 2 s)"),
+                    "{text}"
+                );
+                break;
+            }
+            assert!(
+                start.elapsed() < Duration::from_secs(30),
+                "kill {kill} was not replaced:\n{text}"
+            );
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        std::thread::sleep(Duration::from_secs(3));
+    }
+    let finished = wait_with_timeout(child, Duration::from_secs(180), &out, &err);
+    assert!(
+        finished.status.success(),
+        "learner failed:\n{}",
+        finished.stderr
+    );
+    assert_eq!(
+        finished.stderr.matches("replacement actor spawned").count(),
+        3,
+        "{}",
+        finished.stderr
+    );
+    assert_eq!(last_metrics(&run_dir)["system/actor_restarts"], 3);
     assert_no_leftovers(&run_id);
 }
