@@ -29,3 +29,8 @@ pub mod ppo;
 pub mod train;
 
 pub use error::LearnerError;
+
+// The property tests measure what the decoders allocate.
+#[cfg(test)]
+#[global_allocator]
+static ALLOCATIONS: rng::fuzz::LargestAllocation = rng::fuzz::LargestAllocation;

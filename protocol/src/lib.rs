@@ -23,7 +23,7 @@
 //! Bump [`PROTOCOL_VERSION`] whenever a layout or meaning here changes.
 //!
 //! May depend on: iceoryx2, serde/bincode, tracing, clap (the actor's flags). Never on another
-//! crate of the workspace: both sides depend on this one.
+//! crate of the workspace: both sides depend on this one (its tests draw from `rng`).
 
 #![deny(missing_docs)]
 
@@ -32,6 +32,8 @@ pub mod bench;
 pub mod control;
 pub mod env_id;
 pub mod error;
+#[cfg(test)]
+mod fuzz_tests;
 pub mod logging;
 pub mod params;
 pub mod ports;
@@ -40,6 +42,11 @@ pub mod services;
 pub mod snapshot;
 pub mod transport;
 pub mod weights;
+
+// The property tests measure what the decoders allocate.
+#[cfg(test)]
+#[global_allocator]
+static ALLOCATIONS: rng::fuzz::LargestAllocation = rng::fuzz::LargestAllocation;
 
 pub use args::{ActorArgs, ActorBenchArgs};
 pub use control::{ActorHello, ActorMessage, GoodbyeReason, RestoreMessage};

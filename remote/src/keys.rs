@@ -45,9 +45,28 @@ pub const ANY_WAITING: &str = "ppo/*/waiting/*";
 
 /// The run id and actor id of an [`actor_waiting`] key.
 pub fn parse_waiting(key: &str) -> Option<(&str, u32)> {
-    let mut parts = key.split('/');
-    let (_, run, _, actor) = (parts.next()?, parts.next()?, parts.next()?, parts.next()?);
-    Some((run, actor.parse().ok()?))
+    match segments(key)[..] {
+        ["ppo", run, "waiting", actor] => Some((run, actor_id(actor)?)),
+        _ => None,
+    }
+}
+
+/// The `/`-separated segments of `key`, if its second is a run id (`RunNames` would accept it).
+///
+/// NOTE: the keys are parsed whole and every number as the key functions write it, so that a
+/// key parses only if it is the key of what it parses to: `ppo/r/up/+7` or `x/7` is no actor's.
+fn segments(key: &str) -> Vec<&str> {
+    let segments: Vec<&str> = key.split('/').collect();
+    match segments.get(1) {
+        Some(run) if RunNames::new(run).is_ok() => segments,
+        _ => Vec::new(),
+    }
+}
+
+/// An actor id written as [`up`] writes it: decimal, no sign, no leading zero.
+fn actor_id(text: &str) -> Option<u32> {
+    let id: u32 = text.parse().ok()?;
+    (id.to_string() == text).then_some(id)
 }
 
 pub fn any_actor_alive(names: &RunNames) -> String {
@@ -56,15 +75,22 @@ pub fn any_actor_alive(names: &RunNames) -> String {
 
 /// The actor id and node id of an [`actor_alive`] key.
 pub fn parse_actor_alive(key: &str) -> Option<(u32, u128)> {
-    let mut parts = key.rsplit('/');
-    let node = u128::from_str_radix(parts.next()?, 16).ok()?;
-    let actor = parts.next()?.parse().ok()?;
-    Some((actor, node))
+    match segments(key)[..] {
+        ["ppo", _, "alive", "actor", actor, node]
+            if node.len() == 32 && node.bytes().all(|b| matches!(b, b'0'..=b'9' | b'a'..=b'f')) =>
+        {
+            Some((actor_id(actor)?, u128::from_str_radix(node, 16).ok()?))
+        }
+        _ => None,
+    }
 }
 
 /// The actor id of an [`up`] key.
 pub fn parse_up(key: &str) -> Option<u32> {
-    key.rsplit('/').next()?.parse().ok()
+    match segments(key)[..] {
+        ["ppo", _, "up", actor] => actor_id(actor),
+        _ => None,
+    }
 }
 
 /// Peer mode on both sides, no scouting (the endpoints are given), and a link lease short
@@ -146,6 +172,38 @@ mod tests {
         );
         assert_eq!(parse_up("ppo/run-a/up/x"), None);
         assert_eq!(parse_waiting(&actor_waiting(&names, 4)), Some(("run-a", 4)));
+    }
+
+    /// Regression (found by `fuzz_tests::keys_parse_only_as_their_encoders_write_them`): the
+    /// parsers read only the last segments, so an `up` key parsed as a waiting one, `x/7` and
+    /// `ppo/r/up/+7` as actor 7's, and a node id of any length or case as a node id.
+    #[test]
+    fn keys_of_other_shapes_are_no_actors() {
+        let node = "0".repeat(31) + "1";
+        for key in [
+            "x/7",
+            "ppo/r/up/+7",
+            "ppo/r/up/07",
+            "ppo/r/up/7/x",
+            "ppo/r a/up/7",
+        ] {
+            assert_eq!(parse_up(key), None, "{key}");
+        }
+        for key in ["ppo/r/up/7", "ppo/r/waiting/7/x", "x/r/waiting/7"] {
+            assert_eq!(parse_waiting(key), None, "{key}");
+        }
+        for key in [
+            format!("ppo/r/alive/actor/7/{}A", "0".repeat(31)),
+            "ppo/r/alive/actor/7/1".into(),
+            format!("ppo/r/alive/actor/+7/{node}"),
+            format!("ppo/r/other/actor/7/{node}"),
+        ] {
+            assert_eq!(parse_actor_alive(&key), None, "{key}");
+        }
+        assert_eq!(
+            parse_actor_alive(&format!("ppo/r/alive/actor/7/{node}")),
+            Some((7, 1))
+        );
     }
 
     /// Invariant: the session settings are accepted by zenoh's own config parser.

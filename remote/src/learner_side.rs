@@ -12,7 +12,7 @@ use protocol::ports::{
     open_restore_services, DownReceiver, RolloutPublisher, RunServices, UpSender,
 };
 use protocol::transport::*;
-use protocol::{ActorMessage, EventKind, RestoreMessage, RunNames, WeightsHeader};
+use protocol::{ActorMessage, EventKind, RestoreMessage, RolloutHeader, RunNames, WeightsHeader};
 use std::collections::HashMap;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{mpsc, Arc, Mutex};
@@ -467,14 +467,7 @@ impl<'a> UpLink<'a> {
     }
 
     fn rollout(&mut self, actor_id: u32, body: &[u8]) -> Result<(), String> {
-        let (mut header, payload) =
-            decode_rollout_header(body).ok_or("a truncated rollout header")?;
-        if payload.len() % 4 != 0 {
-            return Err(format!(
-                "a payload of {} bytes is not whole floats",
-                payload.len()
-            ));
-        }
+        let (mut header, payload) = rollout_parts(body)?;
         let proxy = self
             .proxies
             .get_mut(&(actor_id, header.node_id))
@@ -486,6 +479,18 @@ impl<'a> UpLink<'a> {
         BridgeStats::add(&self.stats.batches, 1);
         Ok(())
     }
+}
+
+/// The header and payload bytes of a rollout frame's body; the error says why they are not.
+pub(crate) fn rollout_parts(body: &[u8]) -> Result<(RolloutHeader, &[u8]), String> {
+    let (header, payload) = decode_rollout_header(body).ok_or("a truncated rollout header")?;
+    if payload.len() % 4 != 0 {
+        return Err(format!(
+            "a payload of {} bytes is not whole floats",
+            payload.len()
+        ));
+    }
+    Ok((header, payload))
 }
 
 /// The learner's weights and restore messages → the remote actors.

@@ -16,13 +16,20 @@
 //! Node ids are the one thing rewritten at the boundary: the learner knows a remote actor by its
 //! proxy's node id, the actor itself by its own.
 //!
-//! May depend on: `protocol`, iceoryx2, zenoh. Never on `actor` or `learner`.
+//! May depend on: `protocol`, iceoryx2, zenoh (its tests: `rng`). Never on `actor` or `learner`.
 
 pub mod actor_side;
 pub mod codec;
 pub mod frame;
+#[cfg(test)]
+mod fuzz_tests;
 pub mod keys;
 pub mod learner_side;
+
+// The property tests measure what the decoders allocate.
+#[cfg(test)]
+#[global_allocator]
+static ALLOCATIONS: rng::fuzz::LargestAllocation = rng::fuzz::LargestAllocation;
 
 use std::path::Path;
 use std::sync::atomic::{AtomicU64, Ordering};

@@ -8,6 +8,13 @@
 
 use serde::{Deserialize, Serialize};
 
+pub mod fuzz;
+
+// Measures the allocations of `fuzz`'s own test.
+#[cfg(test)]
+#[global_allocator]
+static ALLOCATIONS: fuzz::LargestAllocation = fuzz::LargestAllocation;
+
 /// xorshift128+ over two `u64`s, seeded through SplitMix64.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
 pub struct Rng {

@@ -38,6 +38,8 @@ pub mod aggregate;
 pub mod charts;
 pub mod figures;
 mod format;
+#[cfg(test)]
+mod fuzz_tests;
 pub mod grid;
 pub mod heatmap;
 pub mod intervals;

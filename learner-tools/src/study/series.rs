@@ -17,6 +17,9 @@ use learner::train::metric_names::{EVAL_RETURNS, GLOBAL_STEP as STEP, ITERATION,
 /// reads. `eval_returns` holds the evaluated episodes' returns separated by spaces.
 pub const CSV_HEADER: &str = "iteration,global_step,wall_s,train_return,eval_return,eval_returns";
 
+/// The header of the raw CSVs written before the `eval_returns` column existed.
+const FIVE_COLUMN_HEADER: &str = "iteration,global_step,wall_s,train_return,eval_return";
+
 /// Why a metrics file could not be read.
 #[derive(Debug, Error)]
 pub enum SeriesError {
@@ -188,10 +191,10 @@ impl Series {
         };
         let mut lines = text.lines();
         let header = lines.next().unwrap_or_default();
-        let columns = header.split(',').count();
-        if !CSV_HEADER.starts_with(header) || columns < 5 {
+        if header != CSV_HEADER && header != FIVE_COLUMN_HEADER {
             return Err(bad(1, format!("the header is not `{CSV_HEADER}`")));
         }
+        let columns = header.split(',').count();
         let mut points: Vec<Point> = Vec::new();
         for (index, line) in lines.enumerate() {
             let number = index + 2;
@@ -321,6 +324,12 @@ mod tests {
             format!("r.csv, line 1: the header is not `{CSV_HEADER}`")
         );
         let head = format!("{CSV_HEADER}\n");
+        // Regression (found by `fuzz_tests::raw_csv_is_refused_or_reads_back_the_same`): a
+        // header cut off within its fifth name was taken for the five-column one.
+        assert_eq!(
+            error("iteration,global_step,wall_s,train_return,eval_ret\n0,10,1.000,,\n"),
+            format!("r.csv, line 1: the header is not `{CSV_HEADER}`")
+        );
         assert_eq!(
             error(&format!("{head}0,10,1.0\n")),
             "r.csv, line 2: 3 cells, not 6"

@@ -38,6 +38,8 @@ use std::path::{Path, PathBuf};
 use serde::{Deserialize, Serialize};
 
 mod choices;
+#[cfg(test)]
+mod fuzz_tests;
 mod macros;
 mod names;
 mod number_or_off;

@@ -119,6 +119,9 @@ pub(super) enum Verified {
     Mismatch,
     /// The file has none: written before checksums existed.
     Absent,
+    /// The file has metadata without a checksum: no version wrote that (those before checksums
+    /// wrote no metadata at all), so the file was damaged, the checksum's key for one.
+    Missing,
     /// The file has [`OLD_CHECKSUM`], which this version no longer verifies.
     Outdated,
 }
@@ -150,14 +153,12 @@ pub(super) fn decode(file: &[u8]) -> Result<Decoded<'_>, String> {
         tensors.insert(name, stored);
     }
     let outdated = tensors.remove(OLD_CHECKSUM).is_some();
-    let expected = metadata
-        .metadata()
-        .as_ref()
-        .and_then(|m| m.get(CHECKSUM_KEY));
+    let expected = metadata.metadata().as_ref().map(|m| m.get(CHECKSUM_KEY));
     let checksum = match expected {
         None if outdated => Verified::Outdated,
         None => Verified::Absent,
-        Some(expected) => {
+        Some(None) => Verified::Missing,
+        Some(Some(expected)) => {
             let by_name = tensors
                 .iter()
                 .map(|(name, t)| (name.as_str(), (t.dtype, t.shape.as_slice(), t.data)))

@@ -13,6 +13,8 @@
 mod atomic;
 mod checksum;
 mod format;
+#[cfg(test)]
+mod fuzz_tests;
 mod schema;
 #[cfg(test)]
 mod tests;
@@ -174,7 +176,14 @@ pub fn load(
     let decoded = format::decode(&file).map_err(|detail| invalid(path, detail))?;
     match decoded.checksum {
         Verified::Match | Verified::Absent => {}
-        Verified::Mismatch => return Err(invalid(path, corrupt(path))),
+        Verified::Mismatch => {
+            let why = "its checksum does not match its content";
+            return Err(invalid(path, corrupt(path, why)));
+        }
+        Verified::Missing => {
+            let why = format!("its metadata holds no {}", format::CHECKSUM_KEY);
+            return Err(invalid(path, corrupt(path, &why)));
+        }
         Verified::Outdated => tracing::warn!(
             path = %path.display(),
             "checkpoint written by an earlier version, whose checksum ({}) this one no longer \
@@ -195,8 +204,8 @@ pub fn load(
     schema::from_tensors(path, layout, &decoded.tensors)
 }
 
-/// What a checksum that does not match says, pointing at the other checkpoint of the run.
-fn corrupt(path: &Path) -> String {
+/// What a file whose checksum fails (`why`) says, pointing at the other checkpoint of the run.
+fn corrupt(path: &Path, why: &str) -> String {
     let file_name = path.file_name().and_then(|n| n.to_str());
     let other = if file_name == Some(BEST_CHECKPOINT_FILE) {
         CHECKPOINT_FILE
@@ -204,7 +213,7 @@ fn corrupt(path: &Path) -> String {
         BEST_CHECKPOINT_FILE
     };
     format!(
-        "its checksum does not match its content (the file is corrupt); restore it from a \
-         backup, or use the {other} beside it if there is one"
+        "{why} (the file is corrupt); restore it from a backup, or use the {other} beside it if \
+         there is one"
     )
 }
