@@ -68,7 +68,9 @@ impl Drawn {
                 caption: format!(
                     "Curves: {} Over wall seconds: {}",
                     figures::caption(&by_steps),
-                    figures::axis_note(XKind::WallSeconds).trim_end().to_lowercase()
+                    figures::axis_note(XKind::WallSeconds)
+                        .trim_end()
+                        .to_lowercase()
                 ),
             });
         }
