@@ -26,7 +26,11 @@ const UNTIMED: [&str; 5] = [
     "system/wall_s",
     "system/actor_pids",
 ];
-const EVAL_FIELDS: [&str; 2] = ["eval/episodic_return", "eval/episodic_return_std"];
+const EVAL_FIELDS: [&str; 3] = [
+    "eval/episodic_return",
+    "eval/episodic_return_std",
+    "eval/episodic_returns",
+];
 
 fn args<'a>(run_id: &'a str, run_dir: &'a str, extra: &[&'a str]) -> Vec<&'a str> {
     let mut args = vec![
@@ -131,6 +135,25 @@ fn evaluations_are_due_on_schedule_and_leave_training_alone() {
     let iterations: Vec<u64> = evaluations(&with).iter().map(|e| e.0).collect();
     assert_eq!(iterations, EVALUATED);
     assert!(evaluations(&without).is_empty());
+    // Each evaluated line holds its episodes' returns, whose mean is the line's return.
+    for line in with
+        .iter()
+        .filter(|line| line.get(EVAL_FIELDS[0]).is_some())
+    {
+        let returns: Vec<f64> = line[EVAL_FIELDS[2]]
+            .as_array()
+            .expect("the episode returns are an array")
+            .iter()
+            .map(|r| r.as_f64().unwrap())
+            .collect();
+        assert!(!returns.is_empty(), "{line}");
+        let mean = returns.iter().sum::<f64>() / returns.len() as f64;
+        let logged = line[EVAL_FIELDS[0]].as_f64().unwrap();
+        assert!(
+            (mean - logged).abs() <= 1e-9 * logged.abs().max(1.0),
+            "{mean} vs {logged}"
+        );
+    }
     let mut stripped = untimed(&with);
     for line in &mut stripped {
         for key in EVAL_FIELDS {
