@@ -10,9 +10,9 @@ use serde::{Deserialize, Serialize};
 
 use super::provenance::Session;
 use super::series::Series;
+use super::state::field_differences;
 use super::{Assets, RunSpec, StudyError};
 use learner::config::{Config, Preset, ValidConfig};
-use std::collections::BTreeSet;
 
 /// What a run's sidecar records beside its series.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -46,39 +46,16 @@ fn paths(assets: &Assets, run: &RunSpec) -> (PathBuf, PathBuf) {
 /// in the grid or in the preset, gives another, so raw data of a setting since changed is
 /// refused rather than reported under the new setting.
 pub fn config_fingerprint(config: &ValidConfig) -> String {
-    let table = |config: &Config| -> toml::Table {
-        let mut config = config.clone();
-        config.run.run_id = None;
-        config.run.run_dir = None;
-        // A config that validated serializes; should it not, an empty table still fingerprints
-        // consistently.
-        toml::Table::try_from(&config).unwrap_or_default()
-    };
-    let (this, base) = (
-        table(config.config()),
-        table(&Config::preset(Preset::Study)),
-    );
-    let empty = toml::Table::new();
-    let section = |t: &toml::Table, name: &str| {
-        t.get(name)
-            .and_then(toml::Value::as_table)
-            .cloned()
-            .unwrap_or_else(|| empty.clone())
-    };
-    let names: BTreeSet<&String> = this.keys().chain(base.keys()).collect();
-    let mut lines = Vec::new();
-    for name in names {
-        let (ours, preset) = (section(&this, name), section(&base, name));
-        let keys: BTreeSet<&String> = ours.keys().chain(preset.keys()).collect();
-        for key in keys {
-            if ours.get(key) != preset.get(key) {
-                let value = ours
-                    .get(key)
-                    .map_or("unset".to_string(), toml::Value::to_string);
-                lines.push(format!("{name}.{key} = {value}"));
-            }
-        }
-    }
+    // A config that validated serializes; should it not, no difference is listed, which still
+    // fingerprints consistently.
+    let lines: Vec<String> = field_differences(config.config(), &Config::preset(Preset::Study))
+        .unwrap_or_default()
+        .into_iter()
+        .map(|(field, value, _)| {
+            let value = value.map_or("unset".to_string(), |v| v.to_string());
+            format!("{field} = {value}")
+        })
+        .collect();
     let hash = lines
         .join("\n")
         .bytes()

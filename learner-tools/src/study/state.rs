@@ -87,39 +87,54 @@ pub fn classify(dir: &Path, expected: &ValidConfig) -> Result<RunState, StateErr
 /// The fields in which two configs differ, as `table.key (run value, grid value)`; the run's
 /// names do not count (each session of a study run names its own).
 fn differences(stored: &ValidConfig, expected: &ValidConfig) -> Result<Vec<String>, ConfigError> {
-    let table = |config: &ValidConfig| -> Result<toml::Table, ConfigError> {
-        let mut config = config.config().clone();
+    let show = |v: Option<&toml::Value>| v.map_or("unset".to_string(), toml::Value::to_string);
+    Ok(field_differences(stored.config(), expected.config())?
+        .into_iter()
+        .map(|(field, a, b)| {
+            format!(
+                "{field}: {} in the run, {} in the grid",
+                show(a.as_ref()),
+                show(b.as_ref())
+            )
+        })
+        .collect())
+}
+
+/// Every `table.key` whose value differs between `a` and `b`, sorted, with both values (none
+/// where a config leaves the field unset); the run's names (id and directory) do not count.
+pub(crate) fn field_differences(
+    a: &Config,
+    b: &Config,
+) -> Result<Vec<(String, Option<toml::Value>, Option<toml::Value>)>, ConfigError> {
+    let table = |config: &Config| -> Result<toml::Table, ConfigError> {
+        let mut config = config.clone();
         config.run.run_id = None;
         config.run.run_dir = None;
         Ok(toml::Table::try_from(&config)?)
     };
-    let (stored, expected) = (table(stored)?, table(expected)?);
-    let mut differences = Vec::new();
-    let empty = toml::Table::new();
-    let sections: std::collections::BTreeSet<&String> =
-        stored.keys().chain(expected.keys()).collect();
-    for section in sections {
-        let of = |t: &'_ toml::Table| {
-            t.get(section)
-                .and_then(toml::Value::as_table)
-                .cloned()
-                .unwrap_or_else(|| empty.clone())
-        };
-        let (a, b) = (of(&stored), of(&expected));
-        let keys: std::collections::BTreeSet<&String> = a.keys().chain(b.keys()).collect();
+    let (a, b) = (table(a)?, table(b)?);
+    let section = |t: &toml::Table, name: &str| {
+        t.get(name)
+            .and_then(toml::Value::as_table)
+            .cloned()
+            .unwrap_or_default()
+    };
+    let mut found = Vec::new();
+    let names: std::collections::BTreeSet<&String> = a.keys().chain(b.keys()).collect();
+    for name in names {
+        let (ours, theirs) = (section(&a, name), section(&b, name));
+        let keys: std::collections::BTreeSet<&String> = ours.keys().chain(theirs.keys()).collect();
         for key in keys {
-            let show =
-                |v: Option<&toml::Value>| v.map_or("unset".to_string(), toml::Value::to_string);
-            if a.get(key) != b.get(key) {
-                differences.push(format!(
-                    "{section}.{key}: {} in the run, {} in the grid",
-                    show(a.get(key)),
-                    show(b.get(key))
+            if ours.get(key) != theirs.get(key) {
+                found.push((
+                    format!("{name}.{key}"),
+                    ours.get(key).cloned(),
+                    theirs.get(key).cloned(),
                 ));
             }
         }
     }
-    Ok(differences)
+    Ok(found)
 }
 
 #[cfg(test)]

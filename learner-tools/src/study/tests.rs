@@ -132,13 +132,7 @@ fn finished_grid(root: &Path) -> (PathBuf, Vec<RunSpec>) {
     let grid = Grid::load(&path).unwrap();
     let runs = plan(&grid, &root.join("runs")).unwrap();
     for run in &runs {
-        let returns: Vec<Option<f64>> = (0..20)
-            .map(|i| match (run.setting, run.seed) {
-                (0, seed) if i >= 5 => Some(if seed == 1 { 850.0 } else { 870.0 }),
-                _ => Some(-900.0),
-            })
-            .collect();
-        fabricate(&run.dir, &run.config, Some(40960), &returns, true);
+        fabricate_finished(run);
         Session {
             started: 1_767_225_599,
             commit: "abc123".into(),
@@ -149,6 +143,18 @@ fn finished_grid(root: &Path) -> (PathBuf, Vec<RunSpec>) {
         .unwrap();
     }
     (path, runs)
+}
+
+/// `run` fabricated finished, evaluated at every iteration: the first setting at -900 for 5
+/// iterations, then 850 (seed 1) or 870 (other seeds) for 15; any other setting at -900.
+fn fabricate_finished(run: &RunSpec) {
+    let returns: Vec<Option<f64>> = (0..20)
+        .map(|i| match (run.setting, run.seed) {
+            (0, seed) if i >= 5 => Some(if seed == 1 { 850.0 } else { 870.0 }),
+            _ => Some(-900.0),
+        })
+        .collect();
+    fabricate(&run.dir, &run.config, Some(40960), &returns, true);
 }
 
 fn study_args(grid: &Path, root: &Path) -> StudyArgs {
@@ -298,13 +304,7 @@ fn two_environments_are_aggregated_on_the_references_scale() {
     std::fs::write(&path, &two).unwrap();
     let grid = Grid::load(&path).unwrap();
     for run in plan(&grid, &root.path().join("runs")).unwrap() {
-        let returns: Vec<Option<f64>> = (0..20)
-            .map(|i| match (run.setting, run.seed) {
-                (0, seed) if i >= 5 => Some(if seed == 1 { 850.0 } else { 870.0 }),
-                _ => Some(-900.0),
-            })
-            .collect();
-        fabricate(&run.dir, &run.config, Some(40960), &returns, true);
+        fabricate_finished(&run);
     }
     let summary = aggregate_only(&path, root.path());
     let chapter = std::fs::read_to_string(&summary.written[0]).unwrap();
