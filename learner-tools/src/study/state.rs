@@ -100,12 +100,15 @@ fn differences(stored: &ValidConfig, expected: &ValidConfig) -> Result<Vec<Strin
         .collect())
 }
 
-/// Every `table.key` whose value differs between `a` and `b`, sorted, with both values (none
-/// where a config leaves the field unset); the run's names (id and directory) do not count.
+/// A field two configs disagree on: `table.key`, and its value in each (none where unset).
+pub(crate) type FieldDifference = (String, Option<toml::Value>, Option<toml::Value>);
+
+/// Every `table.key` whose value differs between `a` and `b`, sorted, with both values; the
+/// run's names (id and directory) do not count.
 pub(crate) fn field_differences(
     a: &Config,
     b: &Config,
-) -> Result<Vec<(String, Option<toml::Value>, Option<toml::Value>)>, ConfigError> {
+) -> Result<Vec<FieldDifference>, ConfigError> {
     let table = |config: &Config| -> Result<toml::Table, ConfigError> {
         let mut config = config.clone();
         config.run.run_id = None;
