@@ -59,7 +59,7 @@ pub use snapshot::{EpisodeSnapshot, SnapshotError};
 pub use weights::{Command, WeightsHeader, WeightsLayout, MAX_ACTORS, MAX_HIDDEN_LAYERS};
 
 /// Version of every layout in this crate; a peer with another version is refused.
-pub const PROTOCOL_VERSION: u32 = 7;
+pub const PROTOCOL_VERSION: u32 = 8;
 
 /// The longest timeout any process accepts, in seconds (about 31 years): longer ones do not fit
 /// a `Duration` (its conversion panics).

@@ -4,7 +4,8 @@
 //! learner's weights and restore messages to the actor. See the crate docs.
 
 use crate::codec::{decode_weights_header, encode_rollout_header, floats_to_bytes};
-use crate::frame::{Kind, RunKey};
+use crate::frame::{Address, Frame, Kind, RunKey};
+use crate::session::{ActorSessions, DownVerdict};
 use crate::{keys, spawn_thread, zenoh_error, BridgeStats, RemoteError};
 use iceoryx2::prelude::*;
 use protocol::ports::{Capacity, DownSender, RunServices, SliceLen, UpReceiver};
@@ -14,7 +15,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{mpsc, Arc};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
-use tracing::{info, warn};
+use tracing::{debug, info, warn};
 use zenoh::qos::CongestionControl;
 use zenoh::sample::SampleKind;
 use zenoh::Wait;
@@ -26,6 +27,14 @@ pub struct ActorBridgeOptions {
     pub connect: Vec<String>,
     pub secret: Vec<u8>,
     pub actor_id: u32,
+}
+
+/// The learner session the bridge addresses its frames to (none while none welcomed it or the
+/// learner is unreachable), and how many welcomes it has taken.
+#[derive(Default)]
+struct Addressee {
+    learner: Option<u128>,
+    welcomes: u64,
 }
 
 enum Down {
@@ -46,7 +55,7 @@ pub struct ActorBridge {
     failure: Arc<std::sync::Mutex<Option<String>>>,
     threads: Vec<JoinHandle<()>>,
     _subscribers: Vec<zenoh::pubsub::Subscriber<()>>,
-    _waiting: zenoh::liveliness::LivelinessToken,
+    _session_token: zenoh::liveliness::LivelinessToken,
     session: zenoh::Session,
     // Last: the services outlive every port of the bridge and of the actor.
     _services: RunServices,
@@ -67,6 +76,8 @@ impl ActorBridge {
             },
         )?;
         let key = RunKey::derive(&opts.secret, opts.names.run_id());
+        let own = crate::session::fresh_session()
+            .map_err(|e| RemoteError::Config(format!("no random session: {e}")))?;
         let session = zenoh::open(keys::session_config(&[], &opts.connect)?)
             .wait()
             .map_err(|e| zenoh_error(&format!("connecting to {:?}", opts.connect), e))?;
@@ -75,6 +86,7 @@ impl ActorBridge {
         for key_expr in [
             keys::weights(&opts.names),
             keys::restore(&opts.names, opts.actor_id),
+            keys::welcome(&opts.names, opts.actor_id, own),
         ] {
             let tx = down.clone();
             subscribers.push(
@@ -99,9 +111,9 @@ impl ActorBridge {
                 .wait()
                 .map_err(|e| zenoh_error("liveliness subscriber", e))?,
         );
-        let waiting = session
+        let session_token = session
             .liveliness()
-            .declare_token(keys::actor_waiting(&opts.names, opts.actor_id))
+            .declare_token(keys::actor_session(&opts.names, opts.actor_id, own))
             .wait()
             .map_err(|e| zenoh_error("liveliness token", e))?;
         let stats = Arc::new(BridgeStats::default());
@@ -109,16 +121,26 @@ impl ActorBridge {
         let learner_alive = Arc::new(AtomicBool::new(false));
         let learner_seen = Arc::new((std::sync::Mutex::new(false), std::sync::Condvar::new()));
         let failure = Arc::new(std::sync::Mutex::new(None));
+        let addressee = Arc::new(std::sync::Mutex::new(Addressee::default()));
         let opts = Arc::new(opts);
         let mut threads = Vec::new();
         {
             let (opts, key, config, stats) =
                 (opts.clone(), key.clone(), config.clone(), stats.clone());
             let (alive, seen) = (learner_alive.clone(), learner_seen.clone());
-            let failed = failure.clone();
+            let (failed, addressee) = (failure.clone(), addressee.clone());
             threads.push(spawn_thread(
                 "remote-down",
-                move || down_link(&opts, &key, &config, &stats, down_rx, &alive, &seen),
+                move || {
+                    let link = DownLink {
+                        opts: &opts,
+                        key: &key,
+                        stats: &stats,
+                        sessions: ActorSessions::new(own),
+                        addressee: &addressee,
+                    };
+                    link.run(&config, down_rx, &alive, &seen)
+                },
                 move |e| *failed.lock().expect("failure") = Some(e.to_string()),
             )?);
         }
@@ -127,7 +149,16 @@ impl ActorBridge {
             let (failed, down) = (failure.clone(), down.clone());
             threads.push(spawn_thread(
                 "remote-up",
-                move || up_link(&opts, &key, &config, &session, &stop),
+                move || {
+                    let link = UpLink {
+                        opts: &opts,
+                        key: &key,
+                        own,
+                        addressee: &addressee,
+                        sent: 0,
+                    };
+                    link.run(&config, &session, &stop)
+                },
                 // The down thread drops the learner's presence: the actor sees it gone for good.
                 move |e| {
                     *failed.lock().expect("failure") = Some(e.to_string());
@@ -144,7 +175,7 @@ impl ActorBridge {
             failure,
             threads,
             _subscribers: subscribers,
-            _waiting: waiting,
+            _session_token: session_token,
             session,
             _services: services,
             _node: node,
@@ -202,166 +233,255 @@ impl Drop for ActorBridge {
             let _ = thread.join();
         }
         let _ = self.session.close().wait();
+        let stats = &self.stats;
+        info!(
+            discarded = stats.discarded(),
+            stale = stats.stale(),
+            "bridge to the learner: {} messages discarded ({} of them replayed or stale)",
+            stats.discarded(),
+            stats.stale()
+        );
     }
 }
 
 /// The learner's frames → the domain's weights and restore services; the learner's presence
 /// as a node of its name.
-fn down_link(
-    opts: &ActorBridgeOptions,
-    key: &RunKey,
-    config: &Config,
-    stats: &BridgeStats,
-    frames: mpsc::Receiver<Down>,
-    alive: &AtomicBool,
-    seen: &(std::sync::Mutex<bool>, std::sync::Condvar),
-) -> Result<(), RemoteError> {
-    let names = &opts.names;
-    let node = create_node(config, "ppo-remote-down")?;
-    let services = RunServices::open(&node, names, opts.actor_id)?;
-    // The weights' length is the learner's to know: the bridge's memory grows to fit.
-    let ports = DownSender::open(&services, SliceLen::Growing)?;
-    let (weights, notifier) = (&ports.weights, &ports.notifier);
-    let restore = ports.restore.first();
-    // A node of the learner's name while the learner is reachable: the actor's liveness check.
-    let mut presence: Option<Node<Ipc>> = None;
-    let mut discards = crate::DiscardLog::default();
-    while let Ok(message) = frames.recv() {
-        match message {
-            Down::Stop => break,
-            Down::Failed => {
-                alive.store(false, Ordering::Relaxed);
-                presence = None;
-                let (state, changed) = seen;
-                *state.lock().expect("learner state") = false;
-                changed.notify_all();
-            }
-            Down::Learner(reachable) => {
-                alive.store(reachable, Ordering::Relaxed);
-                if reachable && presence.is_none() {
-                    presence = Some(create_node(config, &names.learner_node())?);
-                    info!(actor = opts.actor_id, "learner reachable");
-                } else if !reachable && presence.is_some() {
-                    presence = None;
-                    warn!(actor = opts.actor_id, "learner unreachable");
-                }
-                let (state, changed) = seen;
-                *state.lock().expect("learner state") = reachable;
-                changed.notify_all();
-            }
-            Down::Frame(bytes) => {
-                BridgeStats::add(&stats.bytes, bytes.len() as u64);
-                let delivered = match key.decode(&bytes) {
-                    Err(e) => Err(e.to_string()),
-                    Ok(frame) => match frame.kind {
-                        Kind::Weights => decode_weights_header(frame.body)
-                            .ok_or_else(|| "a truncated weights header".to_string())
-                            .and_then(|(header, payload)| {
-                                if payload.len() % 4 != 0 {
-                                    return Err("a payload of partial floats".into());
-                                }
-                                let mut sample = weights
-                                    .loan_slice(payload.len() / 4)
-                                    .map_err(|e| format!("weights loan: {e:?}"))?;
-                                *sample.user_header_mut() = header;
-                                crate::codec::bytes_to_floats(payload, sample.payload_mut());
-                                sample.send().map_err(|e| format!("weights send: {e:?}"))?;
-                                notifier
-                                    .notify_with_custom_event_id(event_id(EventKind::WeightsReady))
-                                    .map_err(|e| format!("weights notify: {e:?}"))?;
-                                Ok(())
-                            }),
-                        Kind::Restore if frame.actor_id == opts.actor_id => {
-                            let Some(restore) = restore else {
-                                continue;
-                            };
-                            restore
-                                .loan_slice(frame.body.len())
-                                .map_err(|e| format!("restore loan: {e:?}"))
-                                .and_then(|mut sample| {
-                                    sample.payload_mut().copy_from_slice(frame.body);
-                                    sample.send().map_err(|e| format!("restore send: {e:?}"))?;
-                                    Ok(())
-                                })
-                        }
-                        kind => Err(format!("a {kind:?} frame sent to an actor")),
-                    },
-                };
-                if let Err(reason) = delivered {
-                    BridgeStats::add(&stats.discarded, 1);
-                    discards.log("from the learner", bytes.len(), &reason);
-                }
-            }
-        }
-    }
-    Ok(())
+struct DownLink<'a> {
+    opts: &'a ActorBridgeOptions,
+    key: &'a RunKey,
+    stats: &'a BridgeStats,
+    sessions: ActorSessions,
+    addressee: &'a std::sync::Mutex<Addressee>,
 }
 
-/// The actor's control messages and batches → the learner. Its first hello also declares the
-/// process's liveliness token, which the learner's bridge watches.
-fn up_link(
-    opts: &ActorBridgeOptions,
-    key: &RunKey,
-    config: &Config,
-    session: &zenoh::Session,
-    stop: &AtomicBool,
-) -> Result<(), RemoteError> {
-    let names = &opts.names;
-    let node = create_node(config, "ppo-remote-up")?;
-    let services = RunServices::open(&node, names, opts.actor_id)?;
-    let ports = UpReceiver::open(&services)?;
-    let (rollouts, control, listener) = (&ports.rollouts, &ports.control, &ports.listener);
-    let publisher = session
-        .declare_publisher(keys::up(names, opts.actor_id))
-        .congestion_control(CongestionControl::Block)
-        .wait()
-        .map_err(|e| zenoh_error("publisher", e))?;
-    let mut token: Option<(u128, zenoh::liveliness::LivelinessToken)> = None;
-    // The stop is checked after a last drain: what the actor sent before the bridge is dropped
-    // (its goodbye) still goes out.
-    loop {
-        let stopping = stop.load(Ordering::Relaxed);
-        if !stopping {
-            crate::wait_for_event(listener, "bridge to-learner wait")?;
-        }
-        while let Ok(Some(sample)) = control.receive() {
-            if let Ok(ActorMessage::Hello(hello)) = ActorMessage::decode(sample.payload()) {
-                if token
-                    .as_ref()
-                    .is_none_or(|(node, _)| *node != hello.node_id)
-                {
-                    let declared = session
-                        .liveliness()
-                        .declare_token(keys::actor_alive(names, opts.actor_id, hello.node_id))
-                        .wait()
-                        .map_err(|e| zenoh_error("liveliness token", e))?;
-                    token = Some((hello.node_id, declared));
+impl DownLink<'_> {
+    fn run(
+        mut self,
+        config: &Config,
+        frames: mpsc::Receiver<Down>,
+        alive: &AtomicBool,
+        seen: &(std::sync::Mutex<bool>, std::sync::Condvar),
+    ) -> Result<(), RemoteError> {
+        let names = &self.opts.names;
+        let node = create_node(config, "ppo-remote-down")?;
+        let services = RunServices::open(&node, names, self.opts.actor_id)?;
+        // The weights' length is the learner's to know: the bridge's memory grows to fit.
+        let ports = DownSender::open(&services, SliceLen::Growing)?;
+        // A node of the learner's name while the learner is reachable: the actor's liveness check.
+        let mut presence: Option<Node<Ipc>> = None;
+        let mut discards = crate::DiscardLog::default();
+        let set_reachable = |reachable: bool| {
+            alive.store(reachable, Ordering::Relaxed);
+            let (state, changed) = seen;
+            *state.lock().expect("learner state") = reachable;
+            changed.notify_all();
+        };
+        while let Ok(message) = frames.recv() {
+            match message {
+                Down::Stop => break,
+                Down::Failed => {
+                    presence = None;
+                    self.unreachable();
+                    set_reachable(false);
+                }
+                Down::Learner(reachable) => {
+                    if reachable && presence.is_none() {
+                        presence = Some(create_node(config, &names.learner_node())?);
+                        info!(actor = self.opts.actor_id, "learner reachable");
+                    } else if !reachable && presence.is_some() {
+                        presence = None;
+                        warn!(actor = self.opts.actor_id, "learner unreachable");
+                    }
+                    if !reachable {
+                        self.unreachable();
+                    }
+                    set_reachable(reachable);
+                }
+                Down::Frame(bytes) => {
+                    BridgeStats::add(&self.stats.bytes, bytes.len() as u64);
+                    if let Err((reason, stale)) = self.deliver(&bytes, &ports) {
+                        BridgeStats::add(&self.stats.discarded, 1);
+                        BridgeStats::add(&self.stats.stale, u64::from(stale));
+                        discards.log("from the learner", bytes.len(), &reason);
+                    }
                 }
             }
-            let frame = key.encode(Kind::Control, opts.actor_id, &[sample.payload()]);
-            publisher
-                .put(frame)
-                .wait()
-                .map_err(|e| zenoh_error("control put", e))?;
         }
-        while let Ok(Some(sample)) = rollouts.receive() {
-            let frame = key.encode(
-                Kind::Rollout,
-                opts.actor_id,
-                &[
-                    &encode_rollout_header(sample.user_header()),
-                    &floats_to_bytes(sample.payload()),
-                ],
-            );
-            drop(sample);
-            publisher
-                .put(frame)
-                .wait()
-                .map_err(|e| zenoh_error("rollout put", e))?;
-        }
-        if stopping {
-            break;
+        Ok(())
+    }
+
+    fn unreachable(&mut self) {
+        self.sessions.learner_unreachable();
+        self.addressee.lock().expect("addressee").learner = None;
+    }
+
+    /// Checks one frame of the learner's and hands what it carries to the actor; the error says
+    /// why not, and whether the frame was authentic but stale.
+    fn deliver(&mut self, bytes: &[u8], ports: &DownSender) -> Result<(), (String, bool)> {
+        let frame = self.key.decode(bytes).map_err(|e| (e.to_string(), false))?;
+        match self
+            .sessions
+            .judge(&frame)
+            .map_err(|e| (e.to_string(), true))?
+        {
+            DownVerdict::Welcomed(learner) => {
+                let mut addressee = self.addressee.lock().expect("addressee");
+                addressee.learner = Some(learner);
+                addressee.welcomes += 1;
+                debug!(actor = self.opts.actor_id, "welcomed by the learner");
+                Ok(())
+            }
+            DownVerdict::Fresh => self.hand_on(&frame, ports).map_err(|e| (e, false)),
         }
     }
-    Ok(())
+
+    fn hand_on(&self, frame: &Frame, ports: &DownSender) -> Result<(), String> {
+        match frame.kind {
+            Kind::Weights => {
+                let (header, payload) = decode_weights_header(frame.body)
+                    .ok_or_else(|| "a truncated weights header".to_string())?;
+                if payload.len() % 4 != 0 {
+                    return Err("a payload of partial floats".into());
+                }
+                let mut sample = ports
+                    .weights
+                    .loan_slice(payload.len() / 4)
+                    .map_err(|e| format!("weights loan: {e:?}"))?;
+                *sample.user_header_mut() = header;
+                crate::codec::bytes_to_floats(payload, sample.payload_mut());
+                sample.send().map_err(|e| format!("weights send: {e:?}"))?;
+                ports
+                    .notifier
+                    .notify_with_custom_event_id(event_id(EventKind::WeightsReady))
+                    .map_err(|e| format!("weights notify: {e:?}"))?;
+                Ok(())
+            }
+            Kind::Restore if frame.actor_id == self.opts.actor_id => {
+                let Some(restore) = ports.restore.first() else {
+                    return Ok(());
+                };
+                let mut sample = restore
+                    .loan_slice(frame.body.len())
+                    .map_err(|e| format!("restore loan: {e:?}"))?;
+                sample.payload_mut().copy_from_slice(frame.body);
+                sample.send().map_err(|e| format!("restore send: {e:?}"))?;
+                Ok(())
+            }
+            kind => Err(format!("a {kind:?} frame sent to an actor")),
+        }
+    }
+}
+
+/// The actor's control messages and batches → the learner, each frame numbered and addressed
+/// to the learner session that welcomed the bridge. Before a welcome only hellos go out,
+/// addressed to nobody: the learner answers them with its welcome, and the latest hello is sent
+/// again, addressed, as soon as it comes.
+struct UpLink<'a> {
+    opts: &'a ActorBridgeOptions,
+    key: &'a RunKey,
+    own: u128,
+    addressee: &'a std::sync::Mutex<Addressee>,
+    /// Frames sent: the last one's number.
+    sent: u64,
+}
+
+impl UpLink<'_> {
+    fn run(
+        mut self,
+        config: &Config,
+        session: &zenoh::Session,
+        stop: &AtomicBool,
+    ) -> Result<(), RemoteError> {
+        let names = &self.opts.names;
+        let node = create_node(config, "ppo-remote-up")?;
+        let services = RunServices::open(&node, names, self.opts.actor_id)?;
+        let ports = UpReceiver::open(&services)?;
+        let (rollouts, control, listener) = (&ports.rollouts, &ports.control, &ports.listener);
+        let publisher = session
+            .declare_publisher(keys::up(names, self.opts.actor_id))
+            .congestion_control(CongestionControl::Block)
+            .wait()
+            .map_err(|e| zenoh_error("publisher", e))?;
+        let put = |frame: Vec<u8>, what: &str| {
+            publisher
+                .put(frame)
+                .wait()
+                .map_err(|e| zenoh_error(&format!("{what} put"), e))
+        };
+        // The latest hello, until a batch follows it (an admitted actor says no more hellos).
+        let mut unanswered_hello: Option<Vec<u8>> = None;
+        let mut welcomes_seen = 0;
+        // The stop is checked after a last drain: what the actor sent before the bridge is
+        // dropped (its goodbye) still goes out.
+        loop {
+            let stopping = stop.load(Ordering::Relaxed);
+            if !stopping {
+                crate::wait_for_event(listener, "bridge to-learner wait")?;
+            }
+            let (learner, welcomes) = {
+                let addressee = self.addressee.lock().expect("addressee");
+                (addressee.learner, addressee.welcomes)
+            };
+            if welcomes != welcomes_seen {
+                welcomes_seen = welcomes;
+                if let (Some(learner), Some(hello)) = (learner, &unanswered_hello) {
+                    put(self.frame(Kind::Control, learner, &[hello]), "hello")?;
+                }
+            }
+            while let Ok(Some(sample)) = control.receive() {
+                let is_hello = matches!(
+                    ActorMessage::decode(sample.payload()),
+                    Ok(ActorMessage::Hello(_))
+                );
+                if is_hello {
+                    unanswered_hello = Some(sample.payload().to_vec());
+                }
+                let to = match learner {
+                    Some(learner) => learner,
+                    None if is_hello => Address::ANYONE,
+                    // Not sent: it would be refused (an earlier learner's) or lost (no link).
+                    None => {
+                        debug!("a control message while no learner welcomed this actor: dropped");
+                        continue;
+                    }
+                };
+                put(
+                    self.frame(Kind::Control, to, &[sample.payload()]),
+                    "control",
+                )?;
+            }
+            while let Ok(Some(sample)) = rollouts.receive() {
+                let Some(learner) = learner else {
+                    debug!("a batch while no learner welcomed this actor: dropped");
+                    continue;
+                };
+                unanswered_hello = None;
+                let frame = self.frame(
+                    Kind::Rollout,
+                    learner,
+                    &[
+                        &encode_rollout_header(sample.user_header()),
+                        &floats_to_bytes(sample.payload()),
+                    ],
+                );
+                drop(sample);
+                put(frame, "rollout")?;
+            }
+            if stopping {
+                break;
+            }
+        }
+        Ok(())
+    }
+
+    /// The next frame this bridge sends, to learner session `to`.
+    fn frame(&mut self, kind: Kind, to: u128, parts: &[&[u8]]) -> Vec<u8> {
+        self.sent += 1;
+        let address = Address {
+            from: self.own,
+            to,
+            seq: self.sent,
+        };
+        self.key.encode(kind, self.opts.actor_id, address, parts)
+    }
 }

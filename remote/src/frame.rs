@@ -2,15 +2,19 @@
 //! authenticated with the run's key.
 //!
 //! Layout (little-endian): `"PPOZ"` | protocol version `u32` | kind `u8` | 3 zero bytes |
-//! actor id `u32` | run tag `u64` | body | HMAC-SHA256 (32 bytes) of everything before it.
+//! actor id `u32` | run tag `u64` | sender's session `u128` | receiver's session `u128` |
+//! sequence number `u64` | body | HMAC-SHA256 (32 bytes) of everything before it.
 //!
 //! NOTE: authentication is an HMAC with a key derived from a shared key file and the run id,
 //! rather than zenoh's TLS or user/password: it needs no certificates, it covers every message
 //! (not only the link's set-up), it binds each message to its run (another run's key, or the same
 //! file used for another run, does not verify), and the refusal is ours to log with a reason. It
-//! does not encrypt: rollouts and weights are not secret, only who may send them matters. A
-//! replayed authentic frame of the same run is caught by the checks every message already gets
-//! (the batch number, the policy version, the admitted process).
+//! does not encrypt: rollouts and weights are not secret, only who may send them matters.
+//!
+//! The [`Address`] under the tag makes an authentic frame good once: each bridge process draws a
+//! fresh random session, numbers what it sends, and names the session it sends to (the
+//! [`crate::session`] rules): a frame recorded and sent again, held back, or addressed to a
+//! learner process that has ended is told apart from the fresh one and discarded.
 
 use hmac::{Hmac, Mac};
 use protocol::PROTOCOL_VERSION;
@@ -20,7 +24,7 @@ use thiserror::Error;
 type HmacSha256 = Hmac<Sha256>;
 
 const MAGIC: [u8; 4] = *b"PPOZ";
-const HEADER_LEN: usize = 4 + 4 + 1 + 3 + 4 + 8;
+const HEADER_LEN: usize = 4 + 4 + 1 + 3 + 4 + 8 + 16 + 16 + 8;
 const TAG_LEN: usize = 32;
 
 /// Largest frame accepted: a control message at its limit, or a rollout batch of the largest
@@ -39,13 +43,22 @@ pub enum Kind {
     Weights = 3,
     /// Learner → one actor: a bincode [`protocol::RestoreMessage`].
     Restore = 4,
+    /// Learner → one actor's bridge, no body: "address your frames to my session": the proof,
+    /// addressed to the bridge's own fresh session, that this learner process is live.
+    Welcome = 5,
 }
 
 impl Kind {
     fn from_code(code: u8) -> Option<Self> {
-        [Self::Rollout, Self::Control, Self::Weights, Self::Restore]
-            .into_iter()
-            .find(|k| *k as u8 == code)
+        [
+            Self::Rollout,
+            Self::Control,
+            Self::Weights,
+            Self::Restore,
+            Self::Welcome,
+        ]
+        .into_iter()
+        .find(|k| *k as u8 == code)
     }
 }
 
@@ -68,6 +81,22 @@ pub enum FrameError {
     UnknownKind(u8),
     #[error("malformed body: {0}")]
     Body(String),
+}
+
+/// Who sends a frame to whom, and its place in what the sender sent.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct Address {
+    /// The sending bridge's session: a random number it drew at its start.
+    pub from: u128,
+    /// The receiving session, or [`Address::ANYONE`] (the learner's broadcast weights, and an
+    /// actor's hellos before a learner welcomed it).
+    pub to: u128,
+    /// 1 for the sender's first frame, one more for each next (whoever it was to).
+    pub seq: u64,
+}
+
+impl Address {
+    pub const ANYONE: u128 = 0;
 }
 
 /// The run's message key: HMAC-SHA256 keyed with a key derived from the shared secret and the
@@ -96,7 +125,7 @@ impl RunKey {
     }
 
     /// A frame of `kind` from or to `actor_id`, whose body is `parts` one after the other.
-    pub fn encode(&self, kind: Kind, actor_id: u32, parts: &[&[u8]]) -> Vec<u8> {
+    pub fn encode(&self, kind: Kind, actor_id: u32, address: Address, parts: &[&[u8]]) -> Vec<u8> {
         let body_len: usize = parts.iter().map(|p| p.len()).sum();
         let mut frame = Vec::with_capacity(HEADER_LEN + body_len + TAG_LEN);
         frame.extend_from_slice(&MAGIC);
@@ -104,6 +133,9 @@ impl RunKey {
         frame.extend_from_slice(&[kind as u8, 0, 0, 0]);
         frame.extend_from_slice(&actor_id.to_le_bytes());
         frame.extend_from_slice(&self.run_tag.to_le_bytes());
+        frame.extend_from_slice(&address.from.to_le_bytes());
+        frame.extend_from_slice(&address.to.to_le_bytes());
+        frame.extend_from_slice(&address.seq.to_le_bytes());
         for part in parts {
             frame.extend_from_slice(part);
         }
@@ -139,9 +171,15 @@ impl RunKey {
         mac.update(signed);
         mac.verify_slice(tag).map_err(|_| FrameError::BadTag)?;
         let kind = Kind::from_code(bytes[8]).ok_or(FrameError::UnknownKind(bytes[8]))?;
+        let session = |at: usize| u128::from_le_bytes(bytes[at..at + 16].try_into().expect("16"));
         Ok(Frame {
             kind,
             actor_id: word(12),
+            address: Address {
+                from: session(24),
+                to: session(40),
+                seq: u64::from_le_bytes(bytes[56..64].try_into().expect("8 bytes")),
+            },
             body: &signed[HEADER_LEN..],
         })
     }
@@ -152,6 +190,7 @@ impl RunKey {
 pub struct Frame<'a> {
     pub kind: Kind,
     pub actor_id: u32,
+    pub address: Address,
     pub body: &'a [u8],
 }
 
@@ -163,30 +202,41 @@ mod tests {
         RunKey::derive(b"a shared secret of the run", "run-a")
     }
 
-    /// Invariant: what is encoded decodes to the same kind, actor and body.
+    const ADDRESS: Address = Address {
+        from: 0x0123_4567_89ab_cdef_fedc_ba98_7654_3210,
+        to: u128::MAX - 5,
+        seq: 1 << 40 | 3,
+    };
+
+    /// Invariant: what is encoded decodes to the same kind, actor, address and body.
     #[test]
     fn frames_round_trip() {
-        let frame = key().encode(Kind::Rollout, 7, &[b"head", b"payload"]);
+        let frame = key().encode(Kind::Rollout, 7, ADDRESS, &[b"head", b"payload"]);
         let decoded = key().decode(&frame).unwrap();
         assert_eq!(
             decoded,
             Frame {
                 kind: Kind::Rollout,
                 actor_id: 7,
+                address: ADDRESS,
                 body: b"headpayload"
             }
         );
+        let welcome = key().encode(Kind::Welcome, 2, ADDRESS, &[]);
+        assert_eq!(key().decode(&welcome).unwrap().kind, Kind::Welcome);
     }
 
     /// Invariant: a frame made with another key does not verify, nor does the same secret
     /// used for another run; each is refused with its reason.
     #[test]
     fn another_key_or_run_is_refused() {
-        let frame = RunKey::derive(b"another secret", "run-a").encode(Kind::Control, 0, &[b"x"]);
+        let frame =
+            RunKey::derive(b"another secret", "run-a").encode(Kind::Control, 0, ADDRESS, &[b"x"]);
         assert_eq!(key().decode(&frame), Err(FrameError::BadTag));
         let frame = RunKey::derive(b"a shared secret of the run", "run-b").encode(
             Kind::Control,
             0,
+            ADDRESS,
             &[b"x"],
         );
         assert!(matches!(
@@ -199,7 +249,7 @@ mod tests {
     /// check; truncation, garbage and oversize are refused without a panic.
     #[test]
     fn tampered_and_malformed_frames_are_refused() {
-        let frame = key().encode(Kind::Weights, 1, &[&[9u8; 40]]);
+        let frame = key().encode(Kind::Weights, 1, ADDRESS, &[&[9u8; 40]]);
         for i in 0..frame.len() {
             let mut bad = frame.clone();
             bad[i] ^= 0x01;
@@ -209,7 +259,7 @@ mod tests {
             assert_eq!(key().decode(&frame[..len]), Err(FrameError::TooShort(len)));
         }
         assert_eq!(
-            key().decode(&[0u8; 80]),
+            key().decode(&[0u8; 120]),
             Err(FrameError::BadMagic),
             "garbage"
         );

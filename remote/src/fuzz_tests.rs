@@ -7,13 +7,19 @@ use crate::codec::{
     decode_rollout_header, decode_weights_header, encode_rollout_header, encode_weights_header,
     ROLLOUT_HEADER_BYTES,
 };
-use crate::frame::{Frame, Kind, RunKey};
-use crate::keys::{actor_alive, actor_waiting, parse_actor_alive, parse_up, parse_waiting, up};
+use crate::frame::{Address, Frame, Kind, RunKey};
+use crate::keys::{actor_session, parse_actor_session, parse_up, up};
 use crate::learner_side::rollout_parts;
 use protocol::{RolloutHeader, RunNames, WeightsHeader, MAX_ACTORS, MAX_HIDDEN_LAYERS};
 use rng::fuzz::{hex, LargestAllocation, Mutator};
 
-const KINDS: [Kind; 4] = [Kind::Rollout, Kind::Control, Kind::Weights, Kind::Restore];
+const KINDS: [Kind; 5] = [
+    Kind::Rollout,
+    Kind::Control,
+    Kind::Weights,
+    Kind::Restore,
+    Kind::Welcome,
+];
 
 fn key() -> RunKey {
     RunKey::derive(b"the property tests' shared secret", "run-fuzz")
@@ -42,12 +48,18 @@ fn no_change_to_an_authentic_frame_is_accepted() {
     let mut m = Mutator::new(0xF4A3_0001);
     for case in 0..8 {
         let body = m.random(160);
-        let (kind, actor_id) = (KINDS[case % 4], m.integer() as u32);
-        let frame = key.encode(kind, actor_id, &[&body]);
+        let (kind, actor_id) = (KINDS[case % KINDS.len()], m.integer() as u32);
+        let address = Address {
+            from: u128_of(&mut m),
+            to: u128_of(&mut m),
+            seq: m.integer(),
+        };
+        let frame = key.encode(kind, actor_id, address, &[&body]);
         let decoded = without_allocating("frame", &frame, || key.decode(&frame));
         let expected = Frame {
             kind,
             actor_id,
+            address,
             body: &body,
         };
         assert_eq!(decoded, Ok(expected), "case {case}: {}", hex(&frame));
@@ -73,7 +85,7 @@ fn no_change_to_an_authentic_frame_is_accepted() {
             refused(&m.mutate(&frame), &format!("edit {i}"));
         }
     }
-    let header = &key.encode(Kind::Control, 0, &[])[..24];
+    let header = &key.encode(Kind::Control, 0, Address::default(), &[])[..64];
     for i in 0..4000 {
         let random = m.random(300);
         for bad in [random.clone(), [header, &random].concat()] {
@@ -247,7 +259,7 @@ fn an_authentic_but_malformed_rollout_body_is_refused() {
         let mut bodies: Vec<Vec<u8>> = (0..=valid.len()).map(|len| valid[..len].to_vec()).collect();
         bodies.extend((0..3000).map(|_| m.mutate(&valid)));
         for (i, body) in bodies.iter().enumerate() {
-            let frame = key.encode(Kind::Rollout, 1, &[body]);
+            let frame = key.encode(Kind::Rollout, 1, Address::default(), &[body]);
             let decoded = key.decode(&frame).expect("an authentic frame");
             let whole = body.len() >= ROLLOUT_HEADER_BYTES
                 && (body.len() - ROLLOUT_HEADER_BYTES).is_multiple_of(4);
@@ -293,7 +305,8 @@ const KEY_TOKENS: &[&str] = &[
     "F",
     "ppo",
     "up",
-    "waiting",
+    "down",
+    "welcome",
     "alive",
     "actor",
     "*",
@@ -302,14 +315,14 @@ const KEY_TOKENS: &[&str] = &[
     "4294967296",
 ];
 
-/// Invariant: the three parsers read back each key their encoders make, and a mutated or random
-/// key only when it is exactly the key of what it parses to (so `ppo/r/up/+7`, `x/7` or a node
-/// id in upper case are no actor's keys). 30 runs × 3 keys × 1500 edits + 3000 random keys.
+/// Invariant: the two parsers read back each key their encoders make, and a mutated or random
+/// key only when it is exactly the key of what it parses to (so `ppo/r/up/+7`, `x/7` or a
+/// session in upper case are no actor's keys). 30 runs × 2 keys × 1500 edits + 3000 random keys.
 #[test]
 fn keys_parse_only_as_their_encoders_write_them() {
     let mut m = Mutator::new(0xF4A3_0004);
     // What each parser makes of `key`, encoded again by its encoder (`None`: refused).
-    let again = |key: &str| -> [Option<String>; 3] {
+    let again = |key: &str| -> [Option<String>; 2] {
         let names = |run: Option<&str>| run.and_then(|run| RunNames::new(run).ok());
         let run = names(key.split('/').nth(1));
         // A parse whose run is not a run id encodes to no key at all.
@@ -318,10 +331,9 @@ fn keys_parse_only_as_their_encoders_write_them() {
         };
         [
             parse_up(key).map(|id| encode(run.as_ref(), &|n| up(n, id))),
-            parse_waiting(key)
-                .map(|(r, id)| encode(names(Some(r)).as_ref(), &|n| actor_waiting(n, id))),
-            parse_actor_alive(key)
-                .map(|(id, node)| encode(run.as_ref(), &|n| actor_alive(n, id, node))),
+            parse_actor_session(key).map(|(r, id, session)| {
+                encode(names(Some(r)).as_ref(), &|n| actor_session(n, id, session))
+            }),
         ]
     };
     let check = |key: &str, what: &str| {
@@ -331,12 +343,8 @@ fn keys_parse_only_as_their_encoders_write_them() {
     };
     for case in 0..30 {
         let names = RunNames::new(&run_id(&mut m)).unwrap();
-        let (id, node) = (m.integer() as u32, u128_of(&mut m));
-        let keys = [
-            up(&names, id),
-            actor_waiting(&names, id),
-            actor_alive(&names, id, node),
-        ];
+        let (id, session) = (m.integer() as u32, u128_of(&mut m));
+        let keys = [up(&names, id), actor_session(&names, id, session)];
         for (which, key) in keys.iter().enumerate() {
             let parsed = again(key);
             for (parser, encoded) in parsed.iter().enumerate() {

@@ -27,28 +27,38 @@ pub fn learner_alive(names: &RunNames) -> String {
     format!("ppo/{}/alive/learner", names.run_id())
 }
 
-/// A remote actor process's liveliness token: `…/actor/<id>/<node id>`.
-pub fn actor_alive(names: &RunNames, actor_id: u32, node_id: u128) -> String {
+/// A remote actor bridge's liveliness token, from its start to its end: `…/actor/<id>/<session>`
+/// (its [`crate::frame::Address::from`]). While it lives, the learner keeps the proxy of the
+/// process that spoke in that session; it also lets a learner log an actor of another run that
+/// connected to its endpoint (such an actor never sends a frame, as no learner of its run answers).
+pub fn actor_session(names: &RunNames, actor_id: u32, session: u128) -> String {
+    format!("ppo/{}/actor/{actor_id}/{session:032x}", names.run_id())
+}
+
+/// Every run's [`actor_session`] tokens.
+pub const ANY_ACTOR_SESSION: &str = "ppo/*/actor/*/*";
+
+/// The run id, actor id and session of an [`actor_session`] key.
+pub fn parse_actor_session(key: &str) -> Option<(&str, u32, u128)> {
+    match segments(key)[..] {
+        ["ppo", run, "actor", actor, session] => Some((run, actor_id(actor)?, hex_u128(session)?)),
+        _ => None,
+    }
+}
+
+/// Learner → the bridge of actor `actor_id` whose session is `session`: its welcome.
+pub fn welcome(names: &RunNames, actor_id: u32, session: u128) -> String {
     format!(
-        "ppo/{}/alive/actor/{actor_id}/{node_id:032x}",
+        "ppo/{}/down/welcome/{actor_id}/{session:032x}",
         names.run_id()
     )
 }
 
-/// A remote actor's bridge, from its start: lets a learner log an actor of another run that
-/// connected to its endpoint (such an actor never sends a frame, as no learner of its run answers).
-pub fn actor_waiting(names: &RunNames, actor_id: u32) -> String {
-    format!("ppo/{}/waiting/{actor_id}", names.run_id())
-}
-
-pub const ANY_WAITING: &str = "ppo/*/waiting/*";
-
-/// The run id and actor id of an [`actor_waiting`] key.
-pub fn parse_waiting(key: &str) -> Option<(&str, u32)> {
-    match segments(key)[..] {
-        ["ppo", run, "waiting", actor] => Some((run, actor_id(actor)?)),
-        _ => None,
-    }
+/// A 128-bit number written as the keys write it: 32 lower-case hex digits.
+fn hex_u128(text: &str) -> Option<u128> {
+    (text.len() == 32 && text.bytes().all(|b| matches!(b, b'0'..=b'9' | b'a'..=b'f')))
+        .then(|| u128::from_str_radix(text, 16).ok())
+        .flatten()
 }
 
 /// The `/`-separated segments of `key`, if its second is a run id (`RunNames` would accept it).
@@ -67,22 +77,6 @@ fn segments(key: &str) -> Vec<&str> {
 fn actor_id(text: &str) -> Option<u32> {
     let id: u32 = text.parse().ok()?;
     (id.to_string() == text).then_some(id)
-}
-
-pub fn any_actor_alive(names: &RunNames) -> String {
-    format!("ppo/{}/alive/actor/*/*", names.run_id())
-}
-
-/// The actor id and node id of an [`actor_alive`] key.
-pub fn parse_actor_alive(key: &str) -> Option<(u32, u128)> {
-    match segments(key)[..] {
-        ["ppo", _, "alive", "actor", actor, node]
-            if node.len() == 32 && node.bytes().all(|b| matches!(b, b'0'..=b'9' | b'a'..=b'f')) =>
-        {
-            Some((actor_id(actor)?, u128::from_str_radix(node, 16).ok()?))
-        }
-        _ => None,
-    }
 }
 
 /// The actor id of an [`up`] key.
@@ -167,16 +161,15 @@ mod tests {
         let names = RunNames::new("run-a").unwrap();
         assert_eq!(parse_up(&up(&names, 12)), Some(12));
         assert_eq!(
-            parse_actor_alive(&actor_alive(&names, 3, 0xabc << 90)),
-            Some((3, 0xabc << 90))
+            parse_actor_session(&actor_session(&names, 3, 0xabc << 90)),
+            Some(("run-a", 3, 0xabc << 90))
         );
         assert_eq!(parse_up("ppo/run-a/up/x"), None);
-        assert_eq!(parse_waiting(&actor_waiting(&names, 4)), Some(("run-a", 4)));
     }
 
     /// Regression (found by `fuzz_tests::keys_parse_only_as_their_encoders_write_them`): the
-    /// parsers read only the last segments, so an `up` key parsed as a waiting one, `x/7` and
-    /// `ppo/r/up/+7` as actor 7's, and a node id of any length or case as a node id.
+    /// parsers read only the last segments, so an `up` key parsed as another kind, `x/7` and
+    /// `ppo/r/up/+7` as actor 7's, and a number of any length or case as a node id.
     #[test]
     fn keys_of_other_shapes_are_no_actors() {
         let node = "0".repeat(31) + "1";
@@ -189,20 +182,19 @@ mod tests {
         ] {
             assert_eq!(parse_up(key), None, "{key}");
         }
-        for key in ["ppo/r/up/7", "ppo/r/waiting/7/x", "x/r/waiting/7"] {
-            assert_eq!(parse_waiting(key), None, "{key}");
-        }
         for key in [
-            format!("ppo/r/alive/actor/7/{}A", "0".repeat(31)),
-            "ppo/r/alive/actor/7/1".into(),
-            format!("ppo/r/alive/actor/+7/{node}"),
-            format!("ppo/r/other/actor/7/{node}"),
+            format!("ppo/r/actor/7/{}A", "0".repeat(31)),
+            "ppo/r/actor/7/1".into(),
+            format!("ppo/r/actor/+7/{node}"),
+            format!("ppo/r/other/7/{node}"),
+            format!("x/r/actor/7/{node}"),
+            format!("ppo/r/actor/7/{node}/x"),
         ] {
-            assert_eq!(parse_actor_alive(&key), None, "{key}");
+            assert_eq!(parse_actor_session(&key), None, "{key}");
         }
         assert_eq!(
-            parse_actor_alive(&format!("ppo/r/alive/actor/7/{node}")),
-            Some((7, 1))
+            parse_actor_session(&format!("ppo/r/actor/7/{node}")),
+            Some(("r", 7, 1))
         );
     }
 

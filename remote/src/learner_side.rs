@@ -5,7 +5,8 @@
 use crate::codec::{
     bytes_to_floats, decode_rollout_header, encode_weights_header, floats_to_bytes,
 };
-use crate::frame::{Kind, RunKey};
+use crate::frame::{Address, Kind, RunKey};
+use crate::session::{LearnerSessions, UpVerdict};
 use crate::{keys, spawn_thread, zenoh_error, BridgeStats, DiscardLog, RemoteError};
 use iceoryx2::prelude::*;
 use protocol::ports::{
@@ -39,23 +40,62 @@ pub struct LearnerBridgeOptions {
     pub abort: Arc<AtomicBool>,
 }
 
+/// A remote process as the down link addresses it: its own node id, and its bridge's session.
+#[derive(Debug, Clone, Copy)]
+struct RemoteProcess {
+    node: u128,
+    session: u128,
+}
+
 /// The remote processes the learner knows, by the node id it knows each by (its proxy's).
 #[derive(Default)]
 struct Remotes {
-    /// proxy node id → (actor id, the process's own node id)
-    by_proxy: HashMap<u128, (u32, u128)>,
+    by_proxy: HashMap<u128, RemoteProcess>,
 }
 
 impl Remotes {
-    fn remote_of(&self, proxy: u128) -> Option<u128> {
-        self.by_proxy.get(&proxy).map(|&(_, remote)| remote)
+    fn remote_of(&self, proxy: u128) -> Option<RemoteProcess> {
+        self.by_proxy.get(&proxy).copied()
+    }
+}
+
+/// The learner's frames out, whichever thread sends them: one numbering, taken and sent under
+/// one lock, so that the order of the numbers is the order they go out in.
+struct DownFrames {
+    key: RunKey,
+    session: zenoh::Session,
+    own: u128,
+    sent: Mutex<u64>,
+}
+
+impl DownFrames {
+    fn put(
+        &self,
+        key_expr: &str,
+        kind: Kind,
+        actor_id: u32,
+        to: u128,
+        parts: &[&[u8]],
+    ) -> Result<(), RemoteError> {
+        let mut sent = self.sent.lock().expect("down frames");
+        *sent += 1;
+        let address = Address {
+            from: self.own,
+            to,
+            seq: *sent,
+        };
+        let frame = self.key.encode(kind, actor_id, address, parts);
+        self.session
+            .put(key_expr, frame)
+            .congestion_control(CongestionControl::Block)
+            .wait()
+            .map_err(|e| zenoh_error(&format!("{kind:?} put"), e))
     }
 }
 
 enum Up {
     Frame { key: String, bytes: Vec<u8> },
     Liveliness { key: String, alive: bool },
-    Waiting { key: String },
     Stop,
 }
 
@@ -69,7 +109,6 @@ pub struct LearnerBridge {
     _token: zenoh::liveliness::LivelinessToken,
     _frames: zenoh::pubsub::Subscriber<()>,
     _liveliness: zenoh::pubsub::Subscriber<()>,
-    _waiting: zenoh::pubsub::Subscriber<()>,
     session: zenoh::Session,
 }
 
@@ -94,27 +133,13 @@ impl LearnerBridge {
         let liveliness_tx = up.clone();
         let liveliness = session
             .liveliness()
-            .declare_subscriber(keys::any_actor_alive(&opts.names))
+            .declare_subscriber(keys::ANY_ACTOR_SESSION)
             .history(true)
             .callback(move |sample| {
                 let _ = liveliness_tx.send(Up::Liveliness {
                     key: sample.key_expr().as_str().to_owned(),
                     alive: sample.kind() == SampleKind::Put,
                 });
-            })
-            .wait()
-            .map_err(|e| zenoh_error("liveliness subscriber", e))?;
-        let waiting_tx = up.clone();
-        let waiting = session
-            .liveliness()
-            .declare_subscriber(keys::ANY_WAITING)
-            .history(true)
-            .callback(move |sample| {
-                if sample.kind() == SampleKind::Put {
-                    let _ = waiting_tx.send(Up::Waiting {
-                        key: sample.key_expr().as_str().to_owned(),
-                    });
-                }
             })
             .wait()
             .map_err(|e| zenoh_error("liveliness subscriber", e))?;
@@ -127,6 +152,14 @@ impl LearnerBridge {
         let stop = Arc::new(AtomicBool::new(false));
         let remotes = Arc::new(Mutex::new(Remotes::default()));
         let resend = Arc::new(AtomicBool::new(false));
+        let own = crate::session::fresh_session()
+            .map_err(|e| RemoteError::Config(format!("no random session: {e}")))?;
+        let down = Arc::new(DownFrames {
+            key,
+            session: session.clone(),
+            own,
+            sent: Mutex::new(0),
+        });
         info!(listen = ?opts.listen, "listening for remote actors");
         let opts = Arc::new(opts);
         let mut threads = Vec::new();
@@ -137,9 +170,9 @@ impl LearnerBridge {
             }
         };
         {
-            let (opts, key, stats, remotes, resend) = (
+            let (opts, down, stats, remotes, resend) = (
                 opts.clone(),
-                key.clone(),
+                down.clone(),
                 stats.clone(),
                 remotes.clone(),
                 resend.clone(),
@@ -148,18 +181,18 @@ impl LearnerBridge {
             threads.push(spawn_thread(
                 "remote-up",
                 move || {
-                    UpLink::new(&opts, key, stats, remotes, resend).run(up_rx);
+                    UpLink::new(&opts, down, stats, remotes, resend).run(up_rx);
                     Ok(())
                 },
                 failed,
             )?);
         }
         {
-            let (session, stop, remotes) = (session.clone(), stop.clone(), remotes.clone());
+            let (stop, remotes) = (stop.clone(), remotes.clone());
             let failed = on_error(stats.clone(), opts.abort.clone());
             threads.push(spawn_thread(
                 "remote-down",
-                move || down_link(&opts, &key, &session, &stop, &remotes, &resend),
+                move || down_link(&opts, &down, &stop, &remotes, &resend),
                 failed,
             )?);
         }
@@ -171,7 +204,6 @@ impl LearnerBridge {
             _token: token,
             _frames: frames,
             _liveliness: liveliness,
-            _waiting: waiting,
             session,
         })
     }
@@ -194,9 +226,11 @@ impl Drop for LearnerBridge {
             batches = stats.batches(),
             bytes = stats.bytes.load(Ordering::Relaxed),
             discarded = stats.discarded(),
-            "remote actors: {} batches received over the network, {} messages discarded",
+            stale = stats.stale(),
+            "remote actors: {} batches received over the network, {} messages discarded ({} of them replayed or stale)",
             stats.batches(),
-            stats.discarded()
+            stats.discarded(),
+            stats.stale()
         );
     }
 }
@@ -273,34 +307,64 @@ impl Proxy {
     }
 }
 
+/// A remote process the learner admitted: which actor id it is, its own node id, and its proxy.
+struct Admitted {
+    actor_id: u32,
+    node: u128,
+    proxy: Proxy,
+}
+
 /// Remote actors → the learner's services.
 struct UpLink<'a> {
     opts: &'a LearnerBridgeOptions,
-    key: RunKey,
+    down: Arc<DownFrames>,
+    sessions: LearnerSessions,
     stats: Arc<BridgeStats>,
     remotes: Arc<Mutex<Remotes>>,
     resend: Arc<AtomicBool>,
-    /// By (actor id, the process's own node id).
-    proxies: HashMap<(u32, u128), Proxy>,
-    /// Processes whose liveliness went, oldest first: when each proxy goes.
-    gone: Vec<(std::time::Instant, (u32, u128))>,
+    /// By the session of the process's bridge.
+    proxies: HashMap<u128, Admitted>,
+    /// Sessions whose liveliness went, oldest first: when each proxy goes.
+    gone: Vec<(std::time::Instant, u128)>,
     discards: DiscardLog,
 }
 
 /// How long a remote process's proxy outlives its liveliness, for its last messages.
 const GONE_GRACE: Duration = Duration::from_millis(300);
 
+/// Why a frame was discarded, and whether it was authentic but stale.
+struct Discard {
+    reason: String,
+    stale: bool,
+}
+
+impl From<String> for Discard {
+    fn from(reason: String) -> Self {
+        Self {
+            reason,
+            stale: false,
+        }
+    }
+}
+
+impl From<&str> for Discard {
+    fn from(reason: &str) -> Self {
+        reason.to_owned().into()
+    }
+}
+
 impl<'a> UpLink<'a> {
     fn new(
         opts: &'a LearnerBridgeOptions,
-        key: RunKey,
+        down: Arc<DownFrames>,
         stats: Arc<BridgeStats>,
         remotes: Arc<Mutex<Remotes>>,
         resend: Arc<AtomicBool>,
     ) -> Self {
         Self {
             opts,
-            key,
+            sessions: LearnerSessions::new(down.own),
+            down,
             stats,
             remotes,
             resend,
@@ -325,8 +389,8 @@ impl<'a> UpLink<'a> {
             let message = match message {
                 Ok(message) => message,
                 Err(mpsc::RecvTimeoutError::Timeout) => {
-                    let (_, process) = self.gone.remove(0);
-                    self.remove_proxy(process);
+                    let (_, session) = self.gone.remove(0);
+                    self.remove_proxy(session);
                     continue;
                 }
                 Err(mpsc::RecvTimeoutError::Disconnected) => break,
@@ -335,95 +399,137 @@ impl<'a> UpLink<'a> {
                 Up::Stop => break,
                 Up::Frame { key, bytes } => {
                     BridgeStats::add(&self.stats.bytes, bytes.len() as u64);
-                    if let Err(reason) = self.forward(&key, &bytes) {
+                    if let Err(discard) = self.forward(&key, &bytes) {
                         BridgeStats::add(&self.stats.discarded, 1);
-                        self.discards.log(&key, bytes.len(), &reason);
+                        BridgeStats::add(&self.stats.stale, u64::from(discard.stale));
+                        self.discards.log(&key, bytes.len(), &discard.reason);
                     }
                 }
                 Up::Liveliness { key, alive } => self.liveliness(&key, alive),
-                Up::Waiting { key } => match keys::parse_waiting(&key) {
-                    Some((run, actor)) if run != self.opts.names.run_id() => {
-                        BridgeStats::add(&self.stats.discarded, 1);
-                        warn!(
-                            actor,
-                            other_run = run,
-                            "refused a remote actor of another run: it connected to this learner's endpoint, and nothing of it is read"
-                        );
-                    }
-                    Some((_, actor)) => debug!(actor, "a remote actor of this run connected"),
-                    None => {}
-                },
             }
         }
     }
 
     fn liveliness(&mut self, key: &str, alive: bool) {
-        let Some((actor_id, remote)) = keys::parse_actor_alive(key) else {
+        let Some((run, actor_id, session)) = keys::parse_actor_session(key) else {
             return;
         };
-        if alive {
-            debug!(actor = actor_id, "remote actor process reachable");
-            // Back within the grace (a link that flapped): it stays.
-            self.gone
-                .retain(|&(_, process)| process != (actor_id, remote));
+        if run != self.opts.names.run_id() {
+            if alive {
+                BridgeStats::add(&self.stats.discarded, 1);
+                warn!(
+                    actor = actor_id,
+                    other_run = run,
+                    "refused a remote actor of another run: it connected to this learner's endpoint, and nothing of it is read"
+                );
+            }
             return;
         }
-        if self.proxies.contains_key(&(actor_id, remote)) {
+        if alive {
+            debug!(actor = actor_id, "a remote actor of this run connected");
+            // Back within the grace (a link that flapped): it stays.
+            self.gone.retain(|&(_, gone)| gone != session);
+        } else if self.proxies.contains_key(&session) {
             self.gone
-                .push((std::time::Instant::now() + GONE_GRACE, (actor_id, remote)));
+                .push((std::time::Instant::now() + GONE_GRACE, session));
         }
     }
 
-    fn remove_proxy(&mut self, (actor_id, remote): (u32, u128)) {
-        if let Some(proxy) = self.proxies.remove(&(actor_id, remote)) {
+    fn remove_proxy(&mut self, session: u128) {
+        if let Some(admitted) = self.proxies.remove(&session) {
             self.remotes
                 .lock()
                 .expect("remotes")
                 .by_proxy
-                .remove(&proxy.node_id());
+                .remove(&admitted.proxy.node_id());
             warn!(
-                actor = actor_id,
+                actor = admitted.actor_id,
                 "remote actor unreachable (its process ended, or its link is lost); the learner sees it as a dead actor"
             );
         }
     }
 
+    /// Welcomes the bridge of `session`: from now on it addresses its frames to this learner.
+    fn welcome(&self, actor_id: u32, session: u128) {
+        let key_expr = keys::welcome(&self.opts.names, actor_id, session);
+        if let Err(e) = self
+            .down
+            .put(&key_expr, Kind::Welcome, actor_id, session, &[])
+        {
+            warn!(actor = actor_id, "could not welcome a remote actor: {e}");
+        }
+    }
+
     /// Checks one frame and hands what it carries to the learner; the error says why not.
-    fn forward(&mut self, key: &str, bytes: &[u8]) -> Result<(), String> {
+    fn forward(&mut self, key: &str, bytes: &[u8]) -> Result<(), Discard> {
         let key_actor = keys::parse_up(key).ok_or("not an actor's key")?;
-        let frame = self.key.decode(bytes).map_err(|e| e.to_string())?;
+        let frame = self.key().decode(bytes).map_err(|e| e.to_string())?;
         if frame.actor_id != key_actor {
             return Err(format!(
                 "the frame is actor {}'s, its key actor {key_actor}'s",
                 frame.actor_id
-            ));
+            )
+            .into());
         }
         if frame.actor_id as usize >= self.opts.actors {
             return Err(format!(
                 "actor id {} is beyond the run's {} actors (ids 0..{})",
                 frame.actor_id, self.opts.actors, self.opts.actors
-            ));
+            )
+            .into());
+        }
+        let session = frame.address.from;
+        match self.sessions.judge(&frame) {
+            UpVerdict::Fresh => {}
+            UpVerdict::Unwelcomed => {
+                self.welcome(frame.actor_id, session);
+                return Ok(());
+            }
+            UpVerdict::Stale { why, welcome } => {
+                if welcome {
+                    self.welcome(frame.actor_id, session);
+                }
+                return Err(Discard {
+                    reason: why.to_string(),
+                    stale: true,
+                });
+            }
         }
         match frame.kind {
-            Kind::Control => self.control(frame.actor_id, frame.body),
-            Kind::Rollout => self.rollout(frame.actor_id, frame.body),
-            Kind::Weights | Kind::Restore => Err("a learner's message, sent to the learner".into()),
+            Kind::Control => self.control(frame.actor_id, session, frame.body),
+            Kind::Rollout => self.rollout(frame.actor_id, session, frame.body),
+            Kind::Weights | Kind::Restore | Kind::Welcome => {
+                Err("a learner's message, sent to the learner".into())
+            }
         }
     }
 
-    fn control(&mut self, actor_id: u32, body: &[u8]) -> Result<(), String> {
+    fn key(&self) -> &RunKey {
+        &self.down.key
+    }
+
+    /// The admitted process of `session` if it is `actor_id`'s and its node is `node`.
+    fn admitted(&self, session: u128, actor_id: u32, node: u128) -> Option<&Admitted> {
+        self.proxies
+            .get(&session)
+            .filter(|a| a.actor_id == actor_id && a.node == node)
+    }
+
+    fn control(&mut self, actor_id: u32, session: u128, body: &[u8]) -> Result<(), Discard> {
         let mut message = ActorMessage::decode(body).map_err(|e| e.to_string())?;
-        // The (actor id, own node id) of the process whose proxy sends it on.
-        let process = match &mut message {
+        match &mut message {
             ActorMessage::Hello(hello) => {
                 if hello.actor_id != actor_id {
                     return Err(format!(
                         "a hello of actor {} from actor {actor_id}",
                         hello.actor_id
-                    ));
+                    )
+                    .into());
                 }
-                let remote = hello.node_id;
-                if !self.proxies.contains_key(&(actor_id, remote)) {
+                let node = hello.node_id;
+                if self.admitted(session, actor_id, node).is_none() {
+                    // The session's earlier process (the bridge's actor joined again) is gone.
+                    self.remove_proxy(session);
                     let proxy = Proxy::new(self.opts, actor_id).map_err(|e| e.to_string())?;
                     info!(
                         actor = actor_id,
@@ -434,44 +540,47 @@ impl<'a> UpLink<'a> {
                         .lock()
                         .expect("remotes")
                         .by_proxy
-                        .insert(proxy.node_id(), (actor_id, remote));
-                    self.proxies.insert((actor_id, remote), proxy);
+                        .insert(proxy.node_id(), RemoteProcess { node, session });
+                    self.proxies.insert(
+                        session,
+                        Admitted {
+                            actor_id,
+                            node,
+                            proxy,
+                        },
+                    );
                 }
-                let proxy = &self.proxies[&(actor_id, remote)];
-                hello.node_id = proxy.node_id();
+                hello.node_id = self.proxies[&session].proxy.node_id();
                 // Its pid is another host's: the learner must never signal it.
                 hello.pid_namespace = 0;
                 // Weights published before the proxy existed name nobody of its: send again.
                 self.resend.store(true, Ordering::Relaxed);
-                (actor_id, remote)
             }
             ActorMessage::Snapshot { node_id, .. } => {
-                let process = (actor_id, *node_id);
-                let proxy = self
-                    .proxies
-                    .get(&process)
+                let admitted = self
+                    .admitted(session, actor_id, *node_id)
                     .ok_or("a snapshot from a process that said no hello")?;
-                *node_id = proxy.node_id();
-                process
+                *node_id = admitted.proxy.node_id();
             }
-            ActorMessage::Goodbye { .. } => *self
-                .proxies
-                .keys()
-                .find(|(id, _)| *id == actor_id)
-                .ok_or("a goodbye from an actor that said no hello")?,
+            ActorMessage::Goodbye { .. } => {
+                self.proxies
+                    .get(&session)
+                    .filter(|a| a.actor_id == actor_id)
+                    .ok_or("a goodbye from a process that said no hello")?;
+            }
         };
         let bytes = message.encode().map_err(|e| e.to_string())?;
-        self.proxies[&process]
+        self.proxies[&session]
+            .proxy
             .send_control(&bytes)
-            .map_err(|e| e.to_string())
+            .map_err(|e| e.to_string().into())
     }
 
-    fn rollout(&mut self, actor_id: u32, body: &[u8]) -> Result<(), String> {
+    fn rollout(&mut self, actor_id: u32, session: u128, body: &[u8]) -> Result<(), Discard> {
         let (mut header, payload) = rollout_parts(body)?;
-        let proxy = self
-            .proxies
-            .get_mut(&(actor_id, header.node_id))
+        self.admitted(session, actor_id, header.node_id)
             .ok_or("a batch from a process that said no hello")?;
+        let proxy = &mut self.proxies.get_mut(&session).expect("admitted").proxy;
         header.node_id = proxy.node_id();
         proxy
             .send_rollout(header, payload)
@@ -496,8 +605,7 @@ pub(crate) fn rollout_parts(body: &[u8]) -> Result<(RolloutHeader, &[u8]), Strin
 /// The learner's weights and restore messages → the remote actors.
 fn down_link(
     opts: &LearnerBridgeOptions,
-    key: &RunKey,
-    session: &zenoh::Session,
+    down: &DownFrames,
     stop: &AtomicBool,
     remotes: &Mutex<Remotes>,
     resend: &AtomicBool,
@@ -509,11 +617,7 @@ fn down_link(
     services.restore = open_restore_services(&node, names, opts.actors)?;
     let ports = DownReceiver::open(&services)?;
     let (weights, listener, restores) = (&ports.weights, &ports.listener, &ports.restore);
-    let publisher = session
-        .declare_publisher(keys::weights(names))
-        .congestion_control(CongestionControl::Block)
-        .wait()
-        .map_err(|e| zenoh_error("weights publisher", e))?;
+    let weights_key = keys::weights(names);
     let mut latest: Option<(WeightsHeader, Vec<f32>)> = None;
     while !stop.load(Ordering::Relaxed) {
         crate::wait_for_event(listener, "bridge to-actors wait")?;
@@ -544,14 +648,16 @@ fn down_link(
                     // A local actor's.
                     continue;
                 };
-                message.node_id = remote;
+                message.node_id = remote.node;
                 let bytes = message.encode()?;
-                let frame = key.encode(Kind::Restore, id as u32, &[&bytes]);
-                session
-                    .put(keys::restore(names, id as u32), frame)
-                    .congestion_control(CongestionControl::Block)
-                    .wait()
-                    .map_err(|e| zenoh_error("restore put", e))?;
+                let key_expr = keys::restore(names, id as u32);
+                down.put(
+                    &key_expr,
+                    Kind::Restore,
+                    id as u32,
+                    remote.session,
+                    &[&bytes],
+                )?;
             }
         }
         if resend.swap(false, Ordering::Relaxed) || fresh {
@@ -560,19 +666,17 @@ fn down_link(
                 let remotes = remotes.lock().expect("remotes");
                 for node in header.admitted_nodes.iter_mut() {
                     if let Some(remote) = remotes.remote_of(*node) {
-                        *node = remote;
+                        *node = remote.node;
                     }
                 }
                 drop(remotes);
-                let frame = key.encode(
+                down.put(
+                    &weights_key,
                     Kind::Weights,
                     u32::MAX,
+                    Address::ANYONE,
                     &[&encode_weights_header(&header), &floats_to_bytes(payload)],
-                );
-                publisher
-                    .put(frame)
-                    .wait()
-                    .map_err(|e| zenoh_error("weights put", e))?;
+                )?;
             }
         }
     }

@@ -16,6 +16,13 @@
 //! Node ids are the one thing rewritten at the boundary: the learner knows a remote actor by its
 //! proxy's node id, the actor itself by its own.
 //!
+//! Every frame is authenticated with the run's key ([`frame`]) and good once ([`session`]): a
+//! keyless peer or a relay on the path that sends again what it saw admits nobody, evicts
+//! nobody and trains nothing; it is counted (`stale`) and logged. Liveliness tokens are zenoh's
+//! and not authenticated: a forged one admits nobody (admission is an authenticated hello) and
+//! evicts nobody (only the token of an admitted session counts, and a copy of it only delays
+//! noticing that the process died, which the learner's batch deadline bounds).
+//!
 //! May depend on: `protocol`, iceoryx2, zenoh (its tests: `rng`). Never on `actor` or `learner`.
 
 pub mod actor_side;
@@ -25,6 +32,7 @@ pub mod frame;
 mod fuzz_tests;
 pub mod keys;
 pub mod learner_side;
+pub mod session;
 
 // The property tests measure what the decoders allocate.
 #[cfg(test)]
@@ -185,8 +193,12 @@ pub fn create_key_file(path: &Path) -> Result<(), RemoteError> {
 pub struct BridgeStats {
     /// Rollout batches received from remote actors and handed to the learner.
     pub batches: AtomicU64,
-    /// Frames discarded: unauthenticated, of another run or version, malformed or oversized.
+    /// Frames discarded: unauthenticated, of another run or version, malformed, oversized or
+    /// stale.
     pub discarded: AtomicU64,
+    /// Of those, authentic frames that were not fresh: replayed, out of order, or of a learner
+    /// process that has ended ([`session::Stale`]).
+    pub stale: AtomicU64,
     /// Bytes of the frames received.
     pub bytes: AtomicU64,
     /// Why a bridge thread ended, if one did.
@@ -199,6 +211,9 @@ impl BridgeStats {
     }
     pub fn discarded(&self) -> u64 {
         self.discarded.load(Ordering::Relaxed)
+    }
+    pub fn stale(&self) -> u64 {
+        self.stale.load(Ordering::Relaxed)
     }
     /// The error a bridge thread ended with, if one did.
     pub fn failure(&self) -> Option<String> {

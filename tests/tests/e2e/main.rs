@@ -4,6 +4,7 @@
 
 mod bad_input;
 mod evaluation;
+mod relay;
 mod remote;
 mod resilience;
 mod rogue;

@@ -243,14 +243,50 @@ fn remote_actors_without_the_key_or_of_another_run_are_refused() {
     let up = format!("ppo/{run_id}/up/1");
     let secret = std::fs::read(&key).unwrap();
     let run_key = remote::frame::RunKey::derive(secret.trim_ascii_end(), &run_id);
-    let keyed_garbage = run_key.encode(remote::frame::Kind::Control, 1, &[b"not bincode"]);
-    let oversized = vec![7u8; remote::frame::MAX_FRAME_BYTES + 1];
-    for message in [vec![b'x'; 80], oversized, keyed_garbage] {
+    let put = |message: Vec<u8>| {
         session
             .put(&up, message)
             .congestion_control(zenoh::qos::CongestionControl::Block)
             .wait()
             .unwrap();
+    };
+    // A keyed body the learner cannot read, sent as a keyholder would: a first control frame
+    // addressed to nobody earns a welcome naming the learner's session, then one addressed to it.
+    let names = protocol::RunNames::new(&run_id).unwrap();
+    let own = 0x5e55_1011;
+    let (welcomes_tx, welcomes) = std::sync::mpsc::channel();
+    let _welcomes = session
+        .declare_subscriber(remote::keys::welcome(&names, 1, own))
+        .callback(move |sample| {
+            let _ = welcomes_tx.send(sample.payload().to_bytes().into_owned());
+        })
+        .wait()
+        .unwrap();
+    let address = |to, seq| remote::frame::Address { from: own, to, seq };
+    let control = |to, seq| {
+        run_key.encode(
+            remote::frame::Kind::Control,
+            1,
+            address(to, seq),
+            &[b"not bincode"],
+        )
+    };
+    let mut seq = 0;
+    let learner_session = loop {
+        seq += 1;
+        put(control(remote::frame::Address::ANYONE, seq));
+        if let Ok(welcome) = welcomes.recv_timeout(Duration::from_millis(500)) {
+            break run_key.decode(&welcome).unwrap().address.from;
+        }
+        assert!(seq < 60, "no welcome came");
+    };
+    let oversized = vec![7u8; remote::frame::MAX_FRAME_BYTES + 1];
+    for message in [
+        vec![b'x'; 120],
+        oversized,
+        control(learner_session, seq + 1),
+    ] {
+        put(message);
     }
     wait_for_line(&err, "malformed control message", Duration::from_secs(60));
     let text = std::fs::read_to_string(&err).unwrap();

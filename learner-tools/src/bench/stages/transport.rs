@@ -77,7 +77,7 @@ pub(super) fn free_port() -> Result<u16, BenchError> {
 /// between two sessions of this process, then verify and decode back into floats.
 pub(super) fn zenoh_us(layout: &RolloutLayout, reps: usize) -> Result<f64, BenchError> {
     use remote::codec::{bytes_to_floats, decode_rollout_header, encode_rollout_header};
-    use remote::frame::{Kind, RunKey};
+    use remote::frame::{Address, Kind, RunKey};
     use zenoh::Wait;
     let zenoh = |e: zenoh::Error| BenchError::Zenoh(e.to_string());
     let endpoint = format!("tcp/127.0.0.1:{}", free_port()?);
@@ -124,6 +124,7 @@ pub(super) fn zenoh_us(layout: &RolloutLayout, reps: usize) -> Result<f64, Bench
         let frame = key.encode(
             Kind::Rollout,
             0,
+            Address::default(),
             &[
                 &encode_rollout_header(&header),
                 &remote::codec::floats_to_bytes(&payload),

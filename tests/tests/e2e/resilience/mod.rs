@@ -3,6 +3,7 @@
 
 mod actor_faults;
 mod external;
+mod hosts;
 mod remote;
 mod resume;
 mod shared_memory;
