@@ -10,7 +10,7 @@
 use crate::control::MAX_CONTROL_MESSAGE_BYTES;
 use crate::snapshot::{decode_lanes, encode_lanes, RngState};
 use crate::{ActorHello, ActorMessage, EnvId, EpisodeSnapshot, GoodbyeReason, RestoreMessage};
-use rng::fuzz::{hex, splice, LargestAllocation, Mutator};
+use rng::fuzz::{hex, rounds, splice, LargestAllocation, Mutator};
 
 /// The most a snapshot's decode may allocate at once: what serde reserves ahead for a sequence
 /// of a declared length (1 MiB), or the elements actually read.
@@ -136,7 +136,7 @@ fn control_messages_decode_to_errors_or_themselves() {
             check_restore(bytes, &format!("restore {case}, input {i}"));
         }
     }
-    for i in 0..5000 {
+    for i in 0..rounds(5000) {
         let random = m.random(120);
         check_control(&random, &format!("random {i}"));
         check_restore(&random, &format!("random {i}"));
@@ -226,7 +226,7 @@ fn snapshots_decode_to_errors_or_themselves() {
             check(bytes, &format!("lanes {case}, input {i}"));
         }
     }
-    for i in 0..5000 {
+    for i in 0..rounds(5000) {
         check(&m.random(200), &format!("random {i}"));
     }
 }

@@ -11,7 +11,7 @@ use crate::frame::{Address, Frame, Kind, RunKey};
 use crate::keys::{actor_session, parse_actor_session, parse_up, up};
 use crate::learner_side::rollout_parts;
 use protocol::{RolloutHeader, RunNames, WeightsHeader, MAX_ACTORS, MAX_HIDDEN_LAYERS};
-use rng::fuzz::{hex, LargestAllocation, Mutator};
+use rng::fuzz::{hex, rounds, LargestAllocation, Mutator};
 
 const KINDS: [Kind; 5] = [
     Kind::Rollout,
@@ -81,12 +81,12 @@ fn no_change_to_an_authentic_frame_is_accepted() {
         for len in 0..frame.len() {
             refused(&frame[..len], &format!("truncated to {len}"));
         }
-        for i in 0..2500 {
+        for i in 0..rounds(2500) {
             refused(&m.mutate(&frame), &format!("edit {i}"));
         }
     }
     let header = &key.encode(Kind::Control, 0, Address::default(), &[])[..64];
-    for i in 0..4000 {
+    for i in 0..rounds(4000) {
         let random = m.random(300);
         for bad in [random.clone(), [header, &random].concat()] {
             let decoded = without_allocating("random", &bad, || key.decode(&bad));
@@ -230,12 +230,12 @@ fn headers_decode_exactly_what_they_encode() {
                     &format!("{what} header {case} truncated to {len}"),
                 );
             }
-            for i in 0..3000 {
+            for i in 0..rounds(3000) {
                 check(&m.mutate(valid), &format!("{what} header {case}, edit {i}"));
             }
         }
     }
-    for i in 0..3000 {
+    for i in 0..rounds(3000) {
         let random = m.random(2 * weights_len);
         rollout(&random, &format!("random {i}"));
         weights(&random, &format!("random {i}"));
@@ -354,7 +354,7 @@ fn keys_parse_only_as_their_encoders_write_them() {
                     "case {case}: parser {parser} on {key:?}"
                 );
             }
-            for i in 0..1500 {
+            for i in 0..rounds(1500) {
                 let bad = m.mutate_with(key.as_bytes(), KEY_TOKENS);
                 check(
                     &String::from_utf8_lossy(&bad),
@@ -363,7 +363,7 @@ fn keys_parse_only_as_their_encoders_write_them() {
             }
         }
     }
-    for i in 0..3000 {
+    for i in 0..rounds(3000) {
         let random = m.random(80);
         check(&String::from_utf8_lossy(&random), &format!("random {i}"));
     }

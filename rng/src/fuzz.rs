@@ -9,6 +9,27 @@ use crate::Rng;
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
 
+/// `n` times the multiplier in `PPO_FUZZ_ROUNDS` (a whole number, at least 1; 1 when unset): the
+/// property tests run their mutations and random inputs `rounds(count)` times, so CI runs them
+/// as written and a longer hunt is `PPO_FUZZ_ROUNDS=100 cargo test --release --workspace fuzz`.
+/// More rounds go on along the same seeded stream: every input of a shorter run is also tried.
+///
+/// # Panics
+///
+/// When `PPO_FUZZ_ROUNDS` is not a whole number of at least 1 (a test run asked for something
+/// it cannot do, said at once).
+pub fn rounds(n: usize) -> usize {
+    static MULTIPLIER: std::sync::OnceLock<usize> = std::sync::OnceLock::new();
+    let multiplier = *MULTIPLIER.get_or_init(|| match std::env::var("PPO_FUZZ_ROUNDS") {
+        Err(_) => 1,
+        Ok(text) => match text.trim().parse::<usize>() {
+            Ok(m) if m >= 1 => m,
+            _ => panic!("PPO_FUZZ_ROUNDS={text:?}: give a whole number of at least 1"),
+        },
+    });
+    n.saturating_mul(multiplier)
+}
+
 /// `bytes` as lowercase hex, for failure messages that must reproduce the input.
 pub fn hex(bytes: &[u8]) -> String {
     bytes.iter().map(|b| format!("{b:02x}")).collect()

@@ -9,7 +9,7 @@ use std::path::Path;
 use super::series::{Series, CSV_HEADER};
 use crate::plot::{EVAL_RETURN, TRAIN_RETURN};
 use learner::train::metric_names::{EVAL_RETURNS, GLOBAL_STEP, ITERATION, WALL_S};
-use rng::fuzz::{hex, Mutator};
+use rng::fuzz::{hex, rounds, Mutator};
 use serde_json::{json, Value};
 
 /// A return as the metrics write it: a number, or null where it was not finite.
@@ -139,7 +139,7 @@ fn metrics_are_refused_or_read_consistently() {
         for len in (0..valid.len().min(300)).filter(|&len| valid.is_char_boundary(len)) {
             check(&valid[..len], &format!("case {case}, cut at {len}"));
         }
-        for i in 0..800 {
+        for i in 0..rounds(800) {
             let edited = m.mutate_with(valid.as_bytes(), JSON_TOKENS);
             check(
                 &String::from_utf8_lossy(&edited),
@@ -147,7 +147,7 @@ fn metrics_are_refused_or_read_consistently() {
             );
         }
     }
-    for i in 0..3000 {
+    for i in 0..rounds(3000) {
         let random = m.random(200);
         check(&String::from_utf8_lossy(&random), &format!("random {i}"));
     }
@@ -179,7 +179,7 @@ fn raw_csv_is_refused_or_reads_back_the_same() {
         for len in (0..valid.len()).filter(|&len| valid.is_char_boundary(len)) {
             check(&valid[..len], &format!("case {case}, cut at {len}"));
         }
-        for i in 0..1000 {
+        for i in 0..rounds(1000) {
             let edited = m.mutate_with(valid.as_bytes(), CSV_TOKENS);
             check(
                 &String::from_utf8_lossy(&edited),
@@ -187,7 +187,7 @@ fn raw_csv_is_refused_or_reads_back_the_same() {
             );
         }
     }
-    for i in 0..3000 {
+    for i in 0..rounds(3000) {
         let random = String::from_utf8_lossy(&m.random(120)).into_owned();
         check(&format!("{CSV_HEADER}\n{random}"), &format!("random {i}"));
     }

@@ -8,7 +8,7 @@ use std::path::Path;
 
 use super::test_support::preset_table;
 use super::*;
-use rng::fuzz::{hex, Mutator};
+use rng::fuzz::{hex, rounds, Mutator};
 
 const PRESETS: [Preset; 3] = [Preset::Study, Preset::Sb3, Preset::CleanRl];
 
@@ -190,12 +190,12 @@ fn edited_config_files_are_refused_or_read_back_the_same() {
             .to_toml_string()
             .unwrap();
         for (name, valid) in [("resolved", &resolved), ("table", &as_text)] {
-            for i in 0..1500 {
+            for i in 0..rounds(1500) {
                 let edited = m.mutate_with(valid.as_bytes(), TOML_TOKENS);
                 files.check(&edited, &format!("{preset:?} {name}, text edit {i}"));
             }
         }
-        for i in 0..1500 {
+        for i in 0..rounds(1500) {
             let mut edited = table.clone();
             for _ in 0..1 + m.below(3) {
                 edit_table(&mut m, &mut edited);
@@ -212,7 +212,7 @@ fn edited_config_files_are_refused_or_read_back_the_same() {
 fn table_edits_reach_the_checks() {
     let mut m = Mutator::new(0xF4A3_0302);
     let (mut checked, mut accepted) = (0, 0);
-    for i in 0..600 {
+    for i in 0..rounds(600) {
         let mut edited = preset_table(PRESETS[i % 3]);
         edit_table(&mut m, &mut edited);
         let text = toml::to_string(&edited).unwrap();

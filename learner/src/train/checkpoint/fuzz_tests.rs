@@ -10,7 +10,7 @@ use super::*;
 use crate::train::evaluation::EvalSummary;
 use crate::train::evaluator::{EvalRecord, EvalState};
 use candle_core::Device;
-use rng::fuzz::{hex, splice, LargestAllocation, Mutator};
+use rng::fuzz::{hex, rounds, splice, LargestAllocation, Mutator};
 use safetensors::Dtype;
 
 fn layout() -> ParamLayout {
@@ -219,12 +219,12 @@ fn a_damaged_checkpoint_is_refused_or_the_one_written() {
         .collect();
     inputs.extend((0..3000).map(|i| (format!("edit {i}"), m.mutate_with(&valid, HEADER_TOKENS))));
     let header = &valid[8..8 + header_len(&valid)];
-    for i in 0..1500 {
+    for i in 0..rounds(1500) {
         let edited = m.mutate_with(header, HEADER_TOKENS);
         inputs.push((format!("header edit {i}"), with_header(&valid, &edited)));
     }
     let true_len = header_len(&valid) as u64;
-    for i in 0..200 {
+    for i in 0..rounds(200) {
         let lie = match i {
             0 => true_len - 1,
             1 => true_len + 1,
@@ -276,14 +276,14 @@ fn unverifiable_damage_is_refused_or_loads_consistently() {
         safetensors::serialize(views.collect::<Vec<_>>(), None).unwrap()
     };
     let mut m = Mutator::new(0xF4A3_0202);
-    for i in 0..4000 {
+    for i in 0..rounds(4000) {
         let bad = m.mutate_with(&unsealed, HEADER_TOKENS);
         let _ = files.load(&bad, &format!("unsealed edit {i}"));
     }
     // Edits that keep every length, in the tensors' bytes: what a checksum recomputed over
     // damaged data lets through to the checks on values.
     let body = 8 + header_len(&valid);
-    for i in 0..4000 {
+    for i in 0..rounds(4000) {
         let mut bad = valid.clone();
         for _ in 0..1 + m.below(4) {
             let width = [1, 4, 8][m.below(3)];
@@ -348,7 +348,7 @@ fn wrong_tensors_in_a_well_formed_file_are_refused() {
         .chain([OBS_MEAN, OBS_VAR, OBS_COUNT, REWARD_VAR, COUNTERS].map(String::from))
         .collect();
     let mut m = Mutator::new(0xF4A3_0203);
-    for i in 0..3000 {
+    for i in 0..rounds(3000) {
         let mut changed = blobs.clone();
         let at = m.below(changed.len());
         let blob = &mut changed[at];
