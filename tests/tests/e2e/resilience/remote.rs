@@ -175,7 +175,20 @@ fn remote_actor_rejoins_a_restarted_learner_and_resumes_exactly() {
     let (learner, out, err) = spawn_logged(&learner_bin(), &args, &dir, "learner-2");
     wait_for_line(&err, "remote actor says hello", Duration::from_secs(60));
     relay.replay(&before_the_crash);
-    relay.replay(&relay.frames("ppo/"));
+    // Once the actor took its episode, the restarted learner's restore frame is among them.
+    wait_for_line(
+        &actor_err,
+        "continuing the episode in progress",
+        Duration::from_secs(60),
+    );
+    let since_the_restart = relay.frames("ppo/");
+    assert!(
+        since_the_restart
+            .iter()
+            .any(|(key, _)| key.contains("/down/restore/")),
+        "no restore frame was recorded"
+    );
+    relay.replay(&since_the_restart);
     let finished = wait_with_timeout(learner, Duration::from_secs(180), &out, &err);
     assert!(
         finished.status.success(),
