@@ -10,7 +10,7 @@ use crate::{keys, spawn_thread, zenoh_error, BridgeStats, RemoteError};
 use iceoryx2::prelude::*;
 use protocol::ports::{Capacity, DownSender, RunServices, SliceLen, UpReceiver};
 use protocol::transport::*;
-use protocol::{ActorMessage, EventKind, RunNames};
+use protocol::{EventKind, RunNames};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{mpsc, Arc};
 use std::thread::JoinHandle;
@@ -35,6 +35,8 @@ pub struct ActorBridgeOptions {
 struct Addressee {
     learner: Option<u128>,
     welcomes: u64,
+    /// How many times the learner became reachable.
+    reachable: u64,
 }
 
 enum Down {
@@ -287,6 +289,7 @@ impl DownLink<'_> {
                 Down::Learner(reachable) => {
                     if reachable && presence.is_none() {
                         presence = Some(create_node(config, &names.learner_node())?);
+                        self.addressee.lock().expect("addressee").reachable += 1;
                         info!(actor = self.opts.actor_id, "learner reachable");
                     } else if !reachable && presence.is_some() {
                         presence = None;
@@ -373,9 +376,10 @@ impl DownLink<'_> {
 }
 
 /// The actor's control messages and batches → the learner, each frame numbered and addressed
-/// to the learner session that welcomed the bridge. Before a welcome only hellos go out,
-/// addressed to nobody: the learner answers them with its welcome, and the latest hello is sent
-/// again, addressed, as soon as it comes.
+/// to the learner session that welcomed the bridge. While none has (at the start, and after the
+/// learner was unreachable), each goes out addressed to nobody, which earns the bridge a welcome
+/// and nothing else, and is kept: once the welcome comes, what was kept is sent again,
+/// addressed. A batch sent while the link was down is so not lost.
 struct UpLink<'a> {
     opts: &'a ActorBridgeOptions,
     key: &'a RunKey,
@@ -384,6 +388,10 @@ struct UpLink<'a> {
     /// Frames sent: the last one's number.
     sent: u64,
 }
+
+/// The most messages kept for a welcome: the actor sends little before its learner answers
+/// (hellos, one batch and its snapshot, a goodbye).
+const KEPT_FOR_A_WELCOME: usize = 8;
 
 impl UpLink<'_> {
     fn run(
@@ -402,15 +410,15 @@ impl UpLink<'_> {
             .congestion_control(CongestionControl::Block)
             .wait()
             .map_err(|e| zenoh_error("publisher", e))?;
-        let put = |frame: Vec<u8>, what: &str| {
+        let put = |frame: Vec<u8>, kind: Kind| {
             publisher
                 .put(frame)
                 .wait()
-                .map_err(|e| zenoh_error(&format!("{what} put"), e))
+                .map_err(|e| zenoh_error(&format!("{kind:?} put"), e))
         };
-        // The latest hello, until a batch follows it (an admitted actor says no more hellos).
-        let mut unanswered_hello: Option<Vec<u8>> = None;
-        let mut welcomes_seen = 0;
+        // Sent to nobody since the last welcome, oldest first.
+        let mut kept: std::collections::VecDeque<(Kind, Vec<u8>)> = Default::default();
+        let (mut welcomes_seen, mut reachable_seen) = (0, 0);
         // The stop is checked after a last drain: what the actor sent before the bridge is
         // dropped (its goodbye) still goes out.
         loop {
@@ -418,54 +426,49 @@ impl UpLink<'_> {
             if !stopping {
                 crate::wait_for_event(listener, "bridge to-learner wait")?;
             }
-            let (learner, welcomes) = {
+            let (learner, welcomes, reachable) = {
                 let addressee = self.addressee.lock().expect("addressee");
-                (addressee.learner, addressee.welcomes)
+                (addressee.learner, addressee.welcomes, addressee.reachable)
             };
             if welcomes != welcomes_seen {
                 welcomes_seen = welcomes;
-                if let (Some(learner), Some(hello)) = (learner, &unanswered_hello) {
-                    put(self.frame(Kind::Control, learner, &[hello]), "hello")?;
+                if let Some(learner) = learner {
+                    for (kind, body) in kept.drain(..) {
+                        put(self.frame(kind, learner, &[&body]), kind)?;
+                    }
                 }
             }
-            while let Ok(Some(sample)) = control.receive() {
-                let is_hello = matches!(
-                    ActorMessage::decode(sample.payload()),
-                    Ok(ActorMessage::Hello(_))
-                );
-                if is_hello {
-                    unanswered_hello = Some(sample.payload().to_vec());
-                }
-                let to = match learner {
-                    Some(learner) => learner,
-                    None if is_hello => Address::ANYONE,
-                    // Not sent: it would be refused (an earlier learner's) or lost (no link).
-                    None => {
-                        debug!("a control message while no learner welcomed this actor: dropped");
-                        continue;
+            // The learner is back but has not welcomed this bridge: ask again with what is kept
+            // (sent to nobody while the link was down, it was lost).
+            if reachable != reachable_seen {
+                reachable_seen = reachable;
+                if learner.is_none() {
+                    for (kind, body) in &kept {
+                        put(self.frame(*kind, Address::ANYONE, &[body]), *kind)?;
                     }
-                };
-                put(
-                    self.frame(Kind::Control, to, &[sample.payload()]),
-                    "control",
-                )?;
+                }
+            }
+            let mut messages = Vec::new();
+            while let Ok(Some(sample)) = control.receive() {
+                messages.push((Kind::Control, sample.payload().to_vec()));
             }
             while let Ok(Some(sample)) = rollouts.receive() {
-                let Some(learner) = learner else {
-                    debug!("a batch while no learner welcomed this actor: dropped");
-                    continue;
-                };
-                unanswered_hello = None;
-                let frame = self.frame(
-                    Kind::Rollout,
-                    learner,
-                    &[
-                        &encode_rollout_header(sample.user_header()),
-                        &floats_to_bytes(sample.payload()),
-                    ],
-                );
-                drop(sample);
-                put(frame, "rollout")?;
+                let body = [
+                    encode_rollout_header(sample.user_header()),
+                    floats_to_bytes(sample.payload()),
+                ]
+                .concat();
+                messages.push((Kind::Rollout, body));
+            }
+            for (kind, body) in messages {
+                let to = learner.unwrap_or(Address::ANYONE);
+                put(self.frame(kind, to, &[&body]), kind)?;
+                if learner.is_none() {
+                    if kept.len() == KEPT_FOR_A_WELCOME {
+                        kept.pop_front();
+                    }
+                    kept.push_back((kind, body));
+                }
             }
             if stopping {
                 break;

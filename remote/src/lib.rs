@@ -98,10 +98,12 @@ pub(crate) fn spawn_thread(
 }
 
 /// Logs a discarded message, but one sender repeating the same fault (an actor with a wrong
-/// key repeats its hello twice a second) at most every [`DiscardLog::EVERY`], with the count.
+/// key repeats its hello twice a second, a replayer sends a thousand old frames) at most every
+/// [`DiscardLog::EVERY`], with the count. The fault is the reason up to its first `:` (so
+/// "replayed or out of order: number 5, …" and "…: number 6, …" are one fault).
 #[derive(Default)]
 pub(crate) struct DiscardLog {
-    /// (sender key, reason) → (when last logged, discards since).
+    /// (sender key, fault) → (when last logged, discards since).
     seen: std::collections::HashMap<(String, String), (std::time::Instant, u64)>,
 }
 
@@ -112,7 +114,7 @@ impl DiscardLog {
         let now = std::time::Instant::now();
         let entry = self
             .seen
-            .entry((key.to_owned(), reason.to_owned()))
+            .entry((key.to_owned(), fault(reason).to_owned()))
             .or_insert((now - Self::EVERY, 0));
         entry.1 += 1;
         if now.duration_since(entry.0) >= Self::EVERY {
@@ -125,6 +127,10 @@ impl DiscardLog {
             *entry = (now, 0);
         }
     }
+}
+
+fn fault(reason: &str) -> &str {
+    reason.split(':').next().unwrap_or(reason)
 }
 
 /// The shortest secret accepted.

@@ -7,7 +7,7 @@
 //!
 //! - The learner's bridge ([`LearnerSessions`]) hands on an actor's frame only when it is
 //!   addressed to the learner's own session and numbered above every frame it saw from that actor
-//!   session. An actor's hello addressed to nobody (it has not been welcomed yet) is answered with
+//!   session. A frame addressed to nobody (its actor has not been welcomed yet) is answered with
 //!   a welcome and nothing else: admission needs a hello sent after the welcome, which a recording
 //!   cannot hold. A frame addressed to another learner session (one that has ended: the run's
 //!   learner restarted) is discarded, and its sender welcomed, in case it is live and has not yet
@@ -49,8 +49,6 @@ pub enum Stale {
     NotWelcomed,
     #[error("addressed to another actor process")]
     ToAnotherActor,
-    #[error("addressed to nobody, which only an actor's hello before its welcome may be")]
-    Unaddressed,
 }
 
 /// The highest number seen from each sender session.
@@ -77,7 +75,8 @@ impl Numbers {
 pub enum UpVerdict {
     /// Fresh: hand it on.
     Fresh,
-    /// A hello before its sender was welcomed: welcome the sender; nothing else.
+    /// Addressed to nobody, as an actor's frames are before it is welcomed: welcome the
+    /// sender; nothing else (it sends what matters again, addressed).
     Unwelcomed,
     /// Discard it and count it; welcome its sender when `welcome`.
     Stale { why: Stale, welcome: bool },
@@ -113,11 +112,7 @@ impl LearnerSessions {
         }
         match address.to {
             to if to == self.own => UpVerdict::Fresh,
-            Address::ANYONE if frame.kind == Kind::Control => UpVerdict::Unwelcomed,
-            Address::ANYONE => UpVerdict::Stale {
-                why: Stale::Unaddressed,
-                welcome: false,
-            },
+            Address::ANYONE => UpVerdict::Unwelcomed,
             _ => UpVerdict::Stale {
                 why: Stale::ToEndedLearner,
                 welcome: true,
@@ -227,9 +222,9 @@ mod tests {
         }
     }
 
-    /// An actor's frames at the learner: a hello before the welcome only earns a welcome;
-    /// addressed ones are fresh once, in order; copies, late ones and unaddressed non-hellos
-    /// are stale; a frame for an earlier learner process is stale and earns a welcome.
+    /// An actor's frames at the learner: one addressed to nobody only earns a welcome;
+    /// addressed ones are fresh once, in order; copies and late ones are stale; a frame for an
+    /// earlier learner process is stale and earns a welcome.
     #[test]
     fn the_learner_hands_on_each_addressed_frame_once() {
         use Kind::{Control, Rollout};
@@ -251,10 +246,7 @@ mod tests {
             judge(Rollout, LEARNER, 4),
             stale(Stale::Replayed { seq: 4, last: 4 })
         );
-        assert_eq!(
-            judge(Rollout, Address::ANYONE, 5),
-            stale(Stale::Unaddressed)
-        );
+        assert_eq!(judge(Rollout, Address::ANYONE, 5), UpVerdict::Unwelcomed);
         assert_eq!(
             judge(Control, RESTARTED, 6),
             UpVerdict::Stale {

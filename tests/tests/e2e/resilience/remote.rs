@@ -323,9 +323,30 @@ fn replayed_frames_and_forged_tokens_admit_evict_and_train_nothing() {
     for m in &metrics[joined..] {
         assert_eq!(m["system/actor_pids"][1].as_u64(), Some(second_pid), "{m}");
     }
-    for m in &metrics {
-        assert_eq!(m["system/batches_discarded"], 0, "{m}");
-    }
+    // The one batch that may be refused is the departing process's last, in flight when its
+    // goodbye overtook it; a replayed batch reaching the learner would be refused after the
+    // replays began, and be one of many.
+    let refused: Vec<&str> = stderr
+        .lines()
+        .filter(|l| l.contains("batch discarded"))
+        .collect();
+    let first_replay = stderr
+        .lines()
+        .position(|l| l.contains("replayed or out of order"))
+        .expect("replays logged");
+    assert!(
+        refused.len() <= 1
+            && refused
+                .iter()
+                .all(|l| stderr.lines().position(|x| x == *l).unwrap() < first_replay),
+        "batches refused: {refused:#?}"
+    );
+    assert!(
+        metrics.last().unwrap()["system/batches_discarded"]
+            .as_u64()
+            .unwrap()
+            <= 1
+    );
     drop(relay);
     assert_no_leftovers(&run_id);
 }
