@@ -235,7 +235,9 @@ fn restarts_spread_over_windows_do_not_end_the_run() {
         }
         std::thread::sleep(Duration::from_secs(3));
     }
-    let finished = wait_with_timeout(child, Duration::from_secs(180), &out, &err);
+    // A hang guard, not a timing: 1M steps take 20 s on an idle 2-core machine, minutes on a
+    // loaded one.
+    let finished = wait_with_timeout(child, Duration::from_secs(600), &out, &err);
     assert!(
         finished.status.success(),
         "learner failed:\n{}",
