@@ -4,6 +4,8 @@
 //!
 //! - [`pendulum`]: the swing-up cart-pole (`InvertedPendulumSwingupBulletEnv-v0`).
 //! - [`ant`]: the quadruped (`AntBulletEnv-v0`).
+//! - [`walker`]: the planar walkers (`HopperBulletEnv-v0`, `Walker2DBulletEnv-v0`,
+//!   `HalfCheetahBulletEnv-v0`), one family with the Ant.
 //! - [`physics`]: the rapier world both are built on, and Bullet's joint-limit behaviour.
 //!
 //! The actor steps them; the learner's tools (eval, render, bench) run them in-process.
@@ -14,6 +16,7 @@ pub mod ant;
 pub mod pendulum;
 pub mod physics;
 pub mod velocity_terms;
+pub mod walker;
 
 use protocol::EnvId;
 use rng::Rng;
@@ -59,5 +62,8 @@ pub fn make(id: EnvId) -> Box<dyn Env> {
     match id {
         EnvId::PendulumSwingup => Box::new(pendulum::PendulumSwingup::new()),
         EnvId::Ant => Box::new(ant::Ant::new()),
+        EnvId::Hopper => Box::new(walker::Walker::new(&walker::HOPPER)),
+        EnvId::Walker2d => Box::new(walker::Walker::new(&walker::WALKER2D)),
+        EnvId::HalfCheetah => Box::new(walker::Walker::new(&walker::HALF_CHEETAH)),
     }
 }

@@ -65,6 +65,38 @@ pub fn bullet_limit_softness(penetration: Real, erp: Real, dt: Real) -> SpringCo
     }
 }
 
+/// PyBullet quirk: Bullet's contact threshold (the gap below which a contact point exists and
+/// joins the solve) is per shape, `gContactBreakingThreshold` scaled by the shape's bounding
+/// sphere, so each link of a robot has its own (measured per link, `tools/pybullet-check/
+/// walker_model.py`). rapier has one prediction distance per world: set it to the largest
+/// threshold, store each collider's own with [`contact_threshold_user_data`] and turn on
+/// [`World::per_collider_contact_thresholds`]; this hook then drops the solver contacts of a
+/// pair that are further apart than the larger of its two colliders' thresholds (a collider
+/// without one, the floor, has 0). Only colliders with `ActiveHooks::MODIFY_SOLVER_CONTACTS`
+/// are seen.
+pub struct PerColliderContactThresholds;
+
+/// A collider's `user_data` carrying its contact threshold (m) for
+/// [`PerColliderContactThresholds`].
+pub fn contact_threshold_user_data(threshold: Real) -> u128 {
+    threshold.to_bits() as u128
+}
+
+impl PhysicsHooks for PerColliderContactThresholds {
+    fn modify_solver_contacts(&self, context: &mut ContactModificationContext) {
+        let threshold_of = |h: ColliderHandle| {
+            context
+                .colliders
+                .get(h)
+                .map_or(0.0, |c| Real::from_bits(c.user_data as u32))
+        };
+        let threshold = threshold_of(context.collider1).max(threshold_of(context.collider2));
+        if let ModifiableContacts::Rigid(manifold) = &mut context.contacts {
+            manifold.solver_contacts.retain(|c| c.dist <= threshold);
+        }
+    }
+}
+
 /// Moves every link body of `multibody` to its link pose (call after `forward_kinematics`).
 ///
 /// NOTE: `Multibody::update_rigid_bodies` moves the bodies without flagging a position change,
@@ -125,6 +157,10 @@ pub struct World {
     pub multibody_joints: MultibodyJointSet,
     pub soft_bodies: SoftBodySet,
     pub ccd_solver: CCDSolver,
+    /// Keep only the solver contacts within each collider's own contact threshold
+    /// ([`PerColliderContactThresholds`]); off, every contact within the prediction distance
+    /// counts.
+    pub per_collider_contact_thresholds: bool,
     drag_k: Real,
     drag_bodies: Vec<DragBody>,
     /// Mass properties of drag parts, in their body's local frame (see `DragBody::parts`).
@@ -156,6 +192,7 @@ impl World {
             multibody_joints: MultibodyJointSet::new(),
             soft_bodies: SoftBodySet::new(),
             ccd_solver: CCDSolver::new(),
+            per_collider_contact_thresholds: false,
             drag_k: BULLET_DRAG,
             drag_bodies: Vec::new(),
             drag_parts: Vec::new(),
@@ -379,7 +416,11 @@ impl World {
                 &mut self.multibody_joints,
                 &mut self.soft_bodies,
                 &mut self.ccd_solver,
-                &(),
+                if self.per_collider_contact_thresholds {
+                    &PerColliderContactThresholds as &dyn PhysicsHooks
+                } else {
+                    &()
+                },
                 &(),
             );
             if !self.is_finite() {

@@ -7,8 +7,9 @@
 //! end of the actions or of the episode (terminated or truncated), whichever comes first.
 //!
 //! Forced states: `pendulum-swingup` takes `x,xdot,theta,thetadot` (`PendulumSwingup::set_state`);
-//! `ant` takes the 8 joint angles in action order, the torso at its reset pose, everything at
-//! rest (`Ant::reset_with_joints`).
+//! `ant` and the planar walkers (`hopper`, `walker2d`, `half-cheetah`) take their joint angles
+//! in action order, the torso at its reset pose, everything at rest (`Ant::reset_with_joints`,
+//! `Walker::reset_with_joints`).
 //!
 //! `--actions -` reads the actions from stdin instead, one line at a time, and writes (and
 //! flushes) each step's line before it reads the next action: a policy outside this program
@@ -26,6 +27,7 @@
 
 use envs::ant::{Ant, AntConfig, FullState};
 use envs::pendulum::PendulumSwingup;
+use envs::walker::Walker;
 use envs::{Env, StepResult};
 use protocol::EnvId;
 use serde_json::{json, Value};
@@ -37,11 +39,12 @@ use thiserror::Error;
 /// gets a message naming it).
 #[derive(Debug, Clone, PartialEq, clap::Args)]
 pub struct TrajectoryArgs {
-    /// The environment: pendulum-swingup or ant.
+    /// The environment: pendulum-swingup, ant, half-cheetah, hopper or walker2d.
     #[arg(long)]
     pub env: String,
-    /// The forced start, comma-separated: pendulum-swingup x,xdot,theta,thetadot; ant the 8
-    /// joint angles in action order (torso at its reset pose, at rest).
+    /// The forced start, comma-separated: pendulum-swingup x,xdot,theta,thetadot; the walkers
+    /// (ant, half-cheetah, hopper, walker2d) their joint angles in action order (torso at its
+    /// reset pose, at rest).
     #[arg(
         long,
         allow_hyphen_values = true,
@@ -158,6 +161,8 @@ fn state_layout(env: EnvId) -> (usize, &'static str) {
             envs::ant::ACT_DIM,
             "the 8 joint angles in action order, rad",
         ),
+        EnvId::Hopper => (3, "the 3 joint angles in action order, rad"),
+        EnvId::Walker2d | EnvId::HalfCheetah => (6, "the 6 joint angles in action order, rad"),
     }
 }
 
@@ -294,6 +299,7 @@ fn ant_state(a: &Ant) -> Value {
 enum Forced {
     Pendulum(Box<PendulumSwingup>),
     Ant(Box<Ant>),
+    Walker(Box<Walker>),
 }
 
 impl Forced {
@@ -316,6 +322,11 @@ impl Forced {
                 a.reset_with_joints(&q, obs);
                 Forced::Ant(a)
             }
+            EnvId::Hopper | EnvId::Walker2d | EnvId::HalfCheetah => {
+                let mut w = Box::new(Walker::of(env).expect("a planar walker"));
+                w.reset_with_joints(state, obs);
+                Forced::Walker(w)
+            }
         }
     }
 
@@ -323,6 +334,7 @@ impl Forced {
         match self {
             Forced::Pendulum(p) => p.as_mut(),
             Forced::Ant(a) => a.as_mut(),
+            Forced::Walker(w) => w.as_mut(),
         }
     }
 
@@ -334,6 +346,10 @@ impl Forced {
                 json!({ "x": x, "xdot": xdot, "theta": theta, "thetadot": thetadot })
             }
             Forced::Ant(a) => ant_state(a),
+            Forced::Walker(w) => {
+                let full = w.full_state();
+                json!({ "root": full.root, "root_vel": full.root_vel, "q": full.q, "qd": full.qd })
+            }
         }
     }
 
@@ -342,6 +358,7 @@ impl Forced {
         match self {
             Forced::Pendulum(_) => None,
             Forced::Ant(a) => Some(a.reward_terms()),
+            Forced::Walker(w) => Some(w.reward_terms()),
         }
     }
 }

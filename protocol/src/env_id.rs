@@ -13,17 +13,35 @@ pub enum EnvId {
     /// AntBulletEnv-v0 re-created in rapier3d.
     #[serde(rename = "ant")]
     Ant = 2,
+    /// HopperBulletEnv-v0 re-created in rapier3d.
+    #[serde(rename = "hopper")]
+    Hopper = 3,
+    /// Walker2DBulletEnv-v0 re-created in rapier3d.
+    #[serde(rename = "walker2d")]
+    Walker2d = 4,
+    /// HalfCheetahBulletEnv-v0 re-created in rapier3d.
+    #[serde(rename = "half-cheetah")]
+    HalfCheetah = 5,
 }
 
 impl EnvId {
     /// Every environment, in the order help texts and reports list them.
-    pub const ALL: [EnvId; 2] = [EnvId::PendulumSwingup, EnvId::Ant];
+    pub const ALL: [EnvId; 5] = [
+        EnvId::PendulumSwingup,
+        EnvId::Ant,
+        EnvId::HalfCheetah,
+        EnvId::Hopper,
+        EnvId::Walker2d,
+    ];
 
     /// The `--env` name.
     pub fn name(self) -> &'static str {
         match self {
             EnvId::PendulumSwingup => "pendulum-swingup",
             EnvId::Ant => "ant",
+            EnvId::Hopper => "hopper",
+            EnvId::Walker2d => "walker2d",
+            EnvId::HalfCheetah => "half-cheetah",
         }
     }
 
@@ -49,6 +67,9 @@ impl EnvId {
         match self {
             EnvId::PendulumSwingup => 5,
             EnvId::Ant => 28,
+            EnvId::Hopper => 15,
+            EnvId::Walker2d => 22,
+            EnvId::HalfCheetah => 26,
         }
     }
 
@@ -57,6 +78,9 @@ impl EnvId {
         match self {
             EnvId::PendulumSwingup => 1,
             EnvId::Ant => 8,
+            EnvId::Hopper => 3,
+            EnvId::Walker2d => 6,
+            EnvId::HalfCheetah => 6,
         }
     }
 

@@ -2,6 +2,7 @@
 
     python check.py trajectories [--learner PATH] [--steps N]
     python check.py statistics [--learner PATH] [--episodes N]
+    python check.py walker-statistics ENV [--learner PATH] [--episodes N]
     python check.py transfer RUN_DIR... [--learner PATH] [--episodes N] [--seed S] [--no-verify]
 
 trajectories: both engines open-loop from the same forced states under the same action
@@ -12,6 +13,9 @@ and > 0.1 (for the Ant, θ is the largest joint-angle difference). Our side runs
 statistics: the Ant's episode statistics (return, length, falls, each reward term summed over
 the episode) under fixed open-loop policies in both engines, mean ± SE, and whether the means
 agree within 2 combined SE (ant_statistics.py).
+
+walker-statistics: the same for a planar walker, half-cheetah, hopper or walker2d
+(walker_statistics.py).
 
 transfer: trained runs' deterministic policies in PyBullet (numpy forward, policy_np.py) and in
 ours (`learner eval`), side by side, with a check of the numpy forward against ours
@@ -164,6 +168,12 @@ def main():
                    help="K solver iterations per physics substep in both engines (default: the env's 5)")
     s.add_argument("--policies", nargs="+", metavar="POLICY",
                    help="only these (zero, uniform-random, constant, trot; default: all)")
+    w = sub.add_parser("walker-statistics", help="a planar walker's episode statistics under open-loop policies")
+    learner_flag(w)
+    w.add_argument("env", choices=["half-cheetah", "hopper", "walker2d"])
+    w.add_argument("--episodes", type=int, default=100, help="per policy per engine")
+    w.add_argument("--policies", nargs="+", metavar="POLICY",
+                   help="only these (zero, uniform-random, constant; default: all)")
     r = sub.add_parser("transfer", help="trained policies evaluated in PyBullet and in ours")
     learner_flag(r)
     r.add_argument("run_dirs", nargs="+", metavar="RUN_DIR",
@@ -186,6 +196,10 @@ def main():
         import ant_statistics
 
         ant_statistics.statistics(args)
+    elif args.command == "walker-statistics":
+        import walker_statistics
+
+        walker_statistics.statistics(args)
     elif args.command == "onestep":
         import onestep
 

@@ -31,9 +31,15 @@ def make(env_name):
     if env_name == "pendulum-swingup":
         module = importlib.import_module("pybullet_envs.gym_pendulum_envs")
         return module.InvertedPendulumSwingupBulletEnv()
-    if env_name == "ant":
+    walkers = {
+        "ant": "AntBulletEnv",
+        "half-cheetah": "HalfCheetahBulletEnv",
+        "hopper": "HopperBulletEnv",
+        "walker2d": "Walker2DBulletEnv",
+    }
+    if env_name in walkers:
         module = importlib.import_module("pybullet_envs.gym_locomotion_envs")
-        return module.AntBulletEnv()
+        return getattr(module, walkers[env_name])()
     raise ValueError(f"unknown environment {env_name!r}")
 
 

@@ -3,16 +3,16 @@
 
 use rapier3d::prelude::*;
 
-/// Env step length (s).
-pub const DT: Real = 0.0165;
-/// Physics substeps per env step (Bullet's `numSubSteps`).
-pub const SUBSTEPS: usize = 4;
-/// One physics substep (s).
-pub const SUBSTEP_DT: Real = DT / SUBSTEPS as Real;
+pub use crate::walker::spec::{
+    AT_LIMIT, DT, ELECTRICITY_COST, JOINTS_AT_LIMIT_COST, MAX_STEPS, OBS_CLIP, STALL_TORQUE_COST,
+    SUBSTEPS, SUBSTEP_DT, TARGET,
+};
+pub(super) use crate::walker::spec::{
+    CONTACT_ERP, FLOOR_FRICTION, FLOOR_RESTITUTION, GRAVITY, SOLVER_ITERATIONS,
+};
+
 /// Joint torque per unit action (N·m): `power 2.5 × power_coef 100`.
 pub const TORQUE_GAIN: Real = 250.0;
-/// Episode length (steps).
-pub const MAX_STEPS: u32 = 1000;
 /// Observation length.
 pub const OBS_DIM: usize = 28;
 /// Action length.
@@ -21,21 +21,10 @@ pub const ACT_DIM: usize = 8;
 pub const INITIAL_Z: Real = 0.75;
 /// Alive while the torso is above this height (the torso radius is 0.25).
 pub const ALIVE_Z: Real = 0.26;
-/// The walk target (m).
-pub const TARGET: [f64; 2] = [1000.0, 0.0];
-/// Observation entries are clipped to ±this.
-pub const OBS_CLIP: f32 = 5.0;
-/// A joint whose scaled position exceeds this in magnitude counts as at its limit.
-pub const AT_LIMIT: f32 = 0.99;
-/// Reward coefficients (PyBullet's `WalkerBaseBulletEnv`).
-pub const ELECTRICITY_COST: f32 = -2.0;
-pub const STALL_TORQUE_COST: f32 = -0.1;
-pub const JOINTS_AT_LIMIT_COST: f32 = -0.1;
 /// Positions averaged into x̄, ȳ: the 21 ant link frames (PyBullet's `parts`, read at the link
 /// COM, which for the 8 massless joint links is the joint position) and the floor's origin.
 pub const NUM_PARTS: usize = 22;
 
-pub(super) const GRAVITY: Real = -9.8;
 pub(super) const TORSO_RADIUS: Real = 0.25;
 pub(super) const LEG_RADIUS: Real = 0.08;
 /// Masses and principal inertias (about the COM, axes aligned with the link frame, which at zero
@@ -46,21 +35,16 @@ pub(super) const SEGMENT_MASS: Real = 7.831_550_4;
 pub(super) const SEGMENT_INERTIA: [Real; 3] = [0.163_940_45, 0.163_940_45, 0.252_698_03];
 pub(super) const FOOT_MASS: Real = 13.518_44;
 pub(super) const FOOT_INERTIA: [Real; 3] = [0.526_317_95, 0.526_317_95, 0.922_858_9];
-/// Ant geoms' friction and restitution; the floor's. Both combine as the product.
+/// Ant geoms' friction and restitution (the floor's: `walker::spec`). Both combine as the
+/// product.
 pub(super) const ANT_FRICTION: Real = 1.5;
 pub(super) const ANT_RESTITUTION: Real = 0.0;
-pub(super) const FLOOR_FRICTION: Real = 0.8;
-pub(super) const FLOOR_RESTITUTION: Real = 0.5;
-/// PyBullet's `setDefaultContactERP(0.9)`.
-pub(super) const CONTACT_ERP: Real = 0.9;
 /// Bullet's contact threshold for a foot on the floor (m): a foot–floor contact point exists,
 /// and joins the solve, while the gap is below it. Measured in PyBullet 3.2.7 (a foot is
 /// in contact at a gap of 0.00936 m and not at 0.00938); Bullet derives it from the shape, as
 /// `gContactBreakingThreshold` (0.02) times the foot compound's bounding-sphere "angular motion
 /// disc", so it is not a round number.
 pub(super) const CONTACT_THRESHOLD: Real = 0.009_37;
-/// Bullet's solver iterations per physics step (`numSolverIterations`).
-pub(super) const SOLVER_ITERATIONS: usize = 5;
 /// The hip range (rad), ±40°.
 pub(super) const HIP_LIMIT: Real = 0.698_131_7;
 /// Spatial axis of a revolute joint's angle in its coordinates (its free angular axis).
@@ -188,6 +172,5 @@ pub(super) fn foot_com(d: Vector) -> Vector {
 
 /// PyBullet's `current_relative_position` position: `2·(q − mid)/(hi − lo)`.
 pub fn scaled_position(j: usize, q: Real) -> f32 {
-    let [lo, hi] = joint_range(j);
-    2.0 * (q - 0.5 * (lo + hi)) / (hi - lo)
+    crate::walker::spec::scaled_position(joint_range(j), q)
 }

@@ -9,16 +9,18 @@ use std::fmt;
 
 /// Env steps per second of Stable-Baselines3's PPO with the study's hyperparameters and PyBullet
 /// on the 2-core machine of `shared/reference/PYBULLET.md` (an Intel Xeon). Not measured by this
-/// bench: quoted.
-pub fn sb3_train_steps_per_s(env: EnvId) -> f64 {
+/// bench: quoted; none for the planar walkers (not measured there).
+pub fn sb3_train_steps_per_s(env: EnvId) -> Option<f64> {
     match env {
-        EnvId::PendulumSwingup => 1_100.0,
-        EnvId::Ant => 720.0,
+        EnvId::PendulumSwingup => Some(1_100.0),
+        EnvId::Ant => Some(720.0),
+        EnvId::Hopper | EnvId::Walker2d | EnvId::HalfCheetah => None,
     }
 }
 
-/// Env steps per second on one core of the machine of `shared/specs/ENVS.md` (an Intel Xeon):
-/// (JSON name, label, figure). Not measured by this bench: quoted
+/// Env steps per second on one core of the machine of `shared/specs/ENVS.md` (an Intel Xeon;
+/// the planar walkers': PyBullet on the 2-core AMD EPYC this project's docs measure on, random
+/// actions): (JSON name, label, figure). Not measured by this bench: quoted
 /// (`tools/pybullet-check/speed.py` measures PyBullet's on the bench's machine).
 fn env_references(env: EnvId) -> &'static [(&'static str, &'static str, f64)] {
     match env {
@@ -27,6 +29,8 @@ fn env_references(env: EnvId) -> &'static [(&'static str, &'static str, f64)] {
             ("pybullet", "PyBullet", 2_400.0),
             ("mujoco", "MuJoCo Ant-v5", 5_000.0),
         ],
+        EnvId::Hopper => &[("pybullet", "PyBullet", 2_500.0)],
+        EnvId::Walker2d | EnvId::HalfCheetah => &[("pybullet", "PyBullet", 1_750.0)],
     }
 }
 
@@ -151,8 +155,9 @@ pub struct TrainThroughput {
     /// The whole `train` call, start-up and shutdown included, as a user waits for it.
     pub wall_s: f64,
     pub steps_per_s: f64,
-    pub reference_sb3_steps_per_s: f64,
-    pub speedup_vs_sb3: f64,
+    /// `None` where no SB3 figure is quoted for the env.
+    pub reference_sb3_steps_per_s: Option<f64>,
+    pub speedup_vs_sb3: Option<f64>,
 }
 
 impl TrainThroughput {
@@ -174,7 +179,7 @@ impl TrainThroughput {
             wall_s,
             steps_per_s,
             reference_sb3_steps_per_s: sb3_train_steps_per_s(env),
-            speedup_vs_sb3: steps_per_s / sb3_train_steps_per_s(env),
+            speedup_vs_sb3: sb3_train_steps_per_s(env).map(|sb3| steps_per_s / sb3),
         }
     }
 }
@@ -422,11 +427,12 @@ impl BenchReport {
                 }
                 _ => "the default command; ".to_string(),
             };
-            let sb3 = format!(
-                "SB3 {} steps/s quoted ({:.1}x)",
-                si(r.reference_sb3_steps_per_s),
-                r.speedup_vs_sb3
-            );
+            let sb3 = match (r.reference_sb3_steps_per_s, r.speedup_vs_sb3) {
+                (Some(sb3), Some(speedup)) => {
+                    format!("SB3 {} steps/s quoted ({speedup:.1}x)", si(sb3))
+                }
+                _ => "no SB3 figure quoted".to_string(),
+            };
             row(
                 f,
                 &format!(

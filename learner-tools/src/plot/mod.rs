@@ -177,6 +177,36 @@ pub fn references(env: EnvId) -> &'static [Reference] {
                 label: "rl-zoo3 PPO",
             },
         ],
+        EnvId::HalfCheetah => &[
+            Reference {
+                value: 3000.0,
+                label: "PyBullet solved",
+            },
+            Reference {
+                value: 2925.0,
+                label: "rl-zoo3 PPO",
+            },
+        ],
+        EnvId::Hopper => &[
+            Reference {
+                value: 2500.0,
+                label: "PyBullet solved",
+            },
+            Reference {
+                value: 2575.0,
+                label: "rl-zoo3 PPO",
+            },
+        ],
+        EnvId::Walker2d => &[
+            Reference {
+                value: 2500.0,
+                label: "PyBullet solved",
+            },
+            Reference {
+                value: 2110.0,
+                label: "rl-zoo3 PPO",
+            },
+        ],
     }
 }
 

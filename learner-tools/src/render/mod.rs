@@ -73,6 +73,15 @@ pub fn film_strip(env: EnvId, episode: &[Snapshot], frames: usize) -> Image {
     let w = panel_width(picks.len());
     let width = (picks.len() * w + GAP * picks.len().saturating_sub(1)).max(1);
     let (panels, below): (Vec<Image>, Option<Image>) = match env {
+        EnvId::HalfCheetah | EnvId::Hopper | EnvId::Walker2d => {
+            // Planar: the Ant's camera shows them from the side; no map (they walk a line).
+            let trail: Vec<V3> = episode.iter().map(|s| on_floor(torso(s))).collect();
+            let panels = picks
+                .iter()
+                .map(|&i| ant_side_view(&episode[i], &trail[..=i], w, w))
+                .collect();
+            (panels, None)
+        }
         EnvId::Ant => {
             let trail: Vec<V3> = episode.iter().map(|s| on_floor(torso(s))).collect();
             let panels = picks

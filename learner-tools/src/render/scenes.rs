@@ -33,9 +33,12 @@ const LEG_COLORS: [Rgb; 4] = [
 /// Rail, cart, pole.
 const PENDULUM_COLORS: [Rgb; 3] = [[110, 110, 122], [50, 90, 170], [225, 125, 40]];
 
-/// The Ant's torso centre: its first segment (see `Ant::segments`).
+/// The torso centre: the middle of the first segment (see `Env::segments`).
 pub fn torso(s: &Snapshot) -> V3 {
-    s.segments.first().map_or([0.0; 3], |t| t.a)
+    // The Ant's torso is a sphere (a == b), a planar walker's a capsule.
+    s.segments
+        .first()
+        .map_or([0.0; 3], |t| [0, 1, 2].map(|i| 0.5 * (t.a[i] + t.b[i])))
 }
 
 /// Torso first, then three segments per leg in action order.

@@ -134,6 +134,18 @@ pub fn references(env: EnvId) -> Vec<Reference> {
             of(2866.0, "rl-zoo3 PPO, 2M steps"),
             of(2111.0, "PyBullet's shipped policy (2111 ± 108)"),
         ],
+        EnvId::HalfCheetah => vec![
+            of(3000.0, "PyBullet solved"),
+            of(2925.0, "rl-zoo3 PPO, 2M steps"),
+        ],
+        EnvId::Hopper => vec![
+            of(2500.0, "PyBullet solved"),
+            of(2575.0, "rl-zoo3 PPO, 2M steps"),
+        ],
+        EnvId::Walker2d => vec![
+            of(2500.0, "PyBullet solved"),
+            of(2110.0, "rl-zoo3 PPO, 2M steps"),
+        ],
     }
 }
 

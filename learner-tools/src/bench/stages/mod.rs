@@ -412,7 +412,9 @@ mod tests {
             "forward",
         ] {
             let keys: Vec<&String> = json[stage].as_object().unwrap().keys().collect();
-            assert_eq!(keys, ["ant", "pendulum-swingup"], "{stage}");
+            let mut every_env: Vec<&str> = EnvId::ALL.map(EnvId::name).to_vec();
+            every_env.sort_unstable();
+            assert_eq!(keys, every_env, "{stage}");
         }
         fn all_finite(key: &str, value: &Value) {
             match value {

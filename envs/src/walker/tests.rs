@@ -1,0 +1,176 @@
+//! The planar walkers: the spec against the measured model, the episode bookkeeping, and
+//! behaviour PyBullet shows under fixed policies (`docs/fidelity.md` has the statistics).
+
+use super::*;
+use crate::Env;
+
+const ROBOTS: [&RobotSpec; 3] = [&HOPPER, &WALKER2D, &HALF_CHEETAH];
+
+fn capsule_volume(c: &Capsule) -> f32 {
+    let (a, b, r) = c.segment();
+    let length = Vector::from_array(a).distance(Vector::from_array(b));
+    std::f32::consts::PI * r * r * (length + 4.0 / 3.0 * r)
+}
+
+/// Invariant: every transcribed capsule has the volume whose mass at MJCF density 1000 is the
+/// mass Bullet reports for its link (HalfCheetah's feet: the MJCF's explicit 10 kg), so a wrong
+/// end point, radius or length shows here.
+#[test]
+fn capsules_give_the_measured_masses() {
+    for spec in ROBOTS {
+        for i in 0..=spec.limbs.len() {
+            let body = spec.body(i);
+            let volume: f32 = body.capsules.iter().map(capsule_volume).sum();
+            let expected = if body.mass == 10.0 {
+                10.0
+            } else {
+                1000.0 * volume
+            };
+            assert!(
+                (body.mass - expected).abs() < 1e-3 * body.mass,
+                "{} {}: mass {} against {expected} from its capsules",
+                spec.env,
+                body.name,
+                body.mass
+            );
+        }
+    }
+}
+
+/// Invariant: the specs' dimensions are the env ids' (what the protocol checks batches against).
+#[test]
+fn dimensions_match_the_env_ids() {
+    for spec in ROBOTS {
+        assert_eq!(spec.act_dim(), spec.env.act_dim(), "{}", spec.env);
+        assert_eq!(spec.obs_dim(), spec.env.obs_dim(), "{}", spec.env);
+        assert_eq!(spec_of(spec.env).map(|s| s.env), Some(spec.env));
+    }
+}
+
+fn episode(
+    env: &mut Walker,
+    seed: u64,
+    action: impl Fn(u32) -> Vec<f32>,
+) -> (Vec<Vec<f32>>, f32, u32, bool) {
+    let dim = env.spec().obs_dim();
+    let mut rng = rng::Rng::new(seed);
+    let mut obs = vec![0.0; dim];
+    env.reset(&mut rng, &mut obs);
+    let mut observations = vec![obs.clone()];
+    let mut ret = 0.0;
+    for t in 0..MAX_STEPS {
+        let r = env.step(&action(t), &mut obs);
+        observations.push(obs.clone());
+        ret += r.reward;
+        if r.terminated || r.truncated {
+            return (observations, ret, t + 1, r.terminated);
+        }
+    }
+    unreachable!("the time limit truncates");
+}
+
+/// Invariant: a reset starts at the reset height with the drawn joint angles and no contact
+/// flag; replaying the same seed and actions in a new env gives the same bits.
+#[test]
+fn resets_and_replays_are_exact() {
+    for spec in ROBOTS {
+        let mut env = Walker::new(spec);
+        let n = spec.act_dim();
+        let wiggle = |t: u32| {
+            (0..n)
+                .map(|j| ((t as f32) * 0.1 + j as f32).sin())
+                .collect()
+        };
+        let (first, ret, len, _) = episode(&mut env, 7, wiggle);
+        let start = &first[0];
+        assert_eq!(start[0], 0.0, "{}: obs[0] at reset", spec.env);
+        assert!(start[8 + 2 * n..].iter().all(|&c| c == 0.0));
+        let state = env.full_state();
+        assert_eq!(state.q.len(), n);
+        let mut again = Walker::new(spec);
+        let (second, ret2, len2, _) = episode(&mut again, 7, wiggle);
+        assert_eq!((first, ret, len), (second, ret2, len2), "{}", spec.env);
+    }
+}
+
+/// Invariant (PyBullet's behaviour under zero torque, ENVS facts): the hopper and the walker
+/// fall within a few dozen steps; the cheetah's episode runs the full 1000 steps (its alive
+/// goes −1 when a knee touches, which ends nothing) with a cost for it.
+#[test]
+fn zero_torque_falls_or_stands_as_in_pybullet() {
+    for (spec, falls) in [(&HOPPER, true), (&WALKER2D, true), (&HALF_CHEETAH, false)] {
+        let n = spec.act_dim();
+        let mut env = Walker::new(spec);
+        let (_, ret, len, terminated) = episode(&mut env, 3, |_| vec![0.0; n]);
+        if falls {
+            assert!(
+                terminated && len < 100,
+                "{}: {len} steps, return {ret}",
+                spec.env
+            );
+        } else {
+            assert!(!terminated && len == MAX_STEPS, "{}: {len} steps", spec.env);
+            assert!(ret < 0.0, "{}: return {ret} with knees down", spec.env);
+        }
+    }
+}
+
+/// Invariant: a non-finite action ends the episode as non-finite without stepping, and the
+/// observation stays the last finite one.
+#[test]
+fn a_nan_action_ends_the_episode_cleanly() {
+    let mut env = Walker::new(&HOPPER);
+    let mut obs = vec![0.0; HOPPER.obs_dim()];
+    env.reset(&mut rng::Rng::new(1), &mut obs);
+    let before = obs.clone();
+    let r = env.step(&[f32::NAN, 0.0, 0.0], &mut obs);
+    assert!(r.terminated && r.non_finite && r.reward == 0.0);
+    assert_eq!(obs, before);
+}
+
+/// Invariant: a joint held against its limit stops there (Bullet's limit row: no further than
+/// the split-impulse threshold past it) and counts as at its limit in the reward.
+#[test]
+fn joints_driven_into_a_limit_stop_there() {
+    let mut env = Walker::new(&HALF_CHEETAH);
+    let mut obs = vec![0.0; HALF_CHEETAH.obs_dim()];
+    env.reset_with_joints(&[0.0; 6], &mut obs);
+    let mut r = None;
+    for _ in 0..60 {
+        r = Some(env.step(&[1.0, 0.0, 0.0, 0.0, 0.0, 0.0], &mut obs));
+    }
+    let q = env.full_state().q;
+    let [_, hi] = HALF_CHEETAH.limbs[0].range;
+    assert!(
+        q[0] > hi - 0.02 && q[0] < hi + crate::physics::BULLET_SPLIT_THRESHOLD,
+        "bthigh at {}",
+        q[0]
+    );
+    assert!(
+        env.reward_terms()[3] <= -0.1,
+        "{:?} {:?}",
+        env.reward_terms(),
+        r
+    );
+}
+
+/// Invariant: each link keeps Bullet's own contact threshold: the cheetah's back foot (5.5 mm)
+/// hovering 10 mm above the floor, inside the world's prediction distance (the torso's 16.8 mm),
+/// has no contact; at 3 mm it has one.
+#[test]
+fn each_link_keeps_its_own_contact_threshold() {
+    let touches_at = |gap: f32| {
+        let mut env = Walker::new(&HALF_CHEETAH);
+        let foot = 3;
+        // The back foot's lowest point at the zero pose, then the root lowered to leave `gap`.
+        let (a, b, r) = HALF_CHEETAH.limbs[foot - 1].body.capsules[0].segment();
+        let lowest = a[2].min(b[2]) - r;
+        env.sim.world.gravity = Vector::ZERO;
+        env.sim
+            .set_state([0.0, gap - lowest, 0.0], [0.0; 3], &[0.0; 6], &[0.0; 6]);
+        env.sim.advance(&HALF_CHEETAH, &[0.0; 6]);
+        env.sim.touches_floor(foot)
+    };
+    assert!(touches_at(0.003));
+    assert!(!touches_at(0.010));
+}

@@ -1,0 +1,150 @@
+"""`check.py walker-statistics ENV`: episode statistics of a planar walker (half-cheetah, hopper,
+walker2d) in both engines under open-loop policies, as `statistics` does for the Ant.
+
+Episode i of a policy, in both engines: PyBullet's own reset, `env.seed(i); env.reset()` (each
+joint U(-0.1, 0.1), the root at rest at its anchor); ours from the same joint angles through
+`learner trajectory --env ENV --state q0,...`; the same action sequence; the episode ends where
+the env ends it (Hopper and Walker2D at a fall; HalfCheetah never: its `_isDone` is false) or
+after 1000 steps. Per episode: the return, the length, whether it ended early, and each reward
+term summed (PyBullet's `env.rewards`, ours the trajectory's `terms`). Prints the same two
+tables as `statistics`.
+"""
+
+import json
+import os
+import subprocess
+import tempfile
+from concurrent.futures import ProcessPoolExecutor
+
+import numpy as np
+
+import pybullet_shim
+from ant_statistics import MAX_STEPS, QUANTITIES, TERMS, _agree, _episode_record, _mean_se, _num
+
+WALKERS = {"half-cheetah": 6, "hopper": 3, "walker2d": 6}
+POLICIES = {
+    "zero": "a = 0",
+    "uniform-random": "a ~ U(-1, 1) per joint each step, numpy default_rng(episode)",
+    "constant": "a = +0.5 on every joint",
+}
+
+_ENV = None
+
+
+def actions(policy, episode, act_dim):
+    if policy == "zero":
+        a = np.zeros((MAX_STEPS, act_dim))
+    elif policy == "uniform-random":
+        a = np.random.default_rng(episode).uniform(-1.0, 1.0, size=(MAX_STEPS, act_dim))
+    elif policy == "constant":
+        a = np.full((MAX_STEPS, act_dim), 0.5)
+    else:
+        raise ValueError(policy)
+    return a.astype(np.float32)
+
+
+def _pybullet_env(env_name):
+    global _ENV
+    if _ENV is None:
+        _ENV = pybullet_shim.make_connected(env_name)
+    return _ENV
+
+
+def initial_states(env_name, episodes):
+    env = _pybullet_env(env_name)
+    states = []
+    for i in range(episodes):
+        env.seed(i)
+        env.reset()
+        states.append([float(j.current_position()[0]) for j in env.robot.ordered_joints])
+    return states
+
+
+def pybullet_episodes(env_name, policy, episodes):
+    env = _pybullet_env(env_name)
+    out = []
+    for i in episodes:
+        env.seed(i)
+        env.reset()
+        rewards, terms, done = [], [], False
+        for a in actions(policy, i, WALKERS[env_name]):
+            _, r, done, _ = env.step(a)
+            rewards.append(float(r))
+            terms.append(list(env.rewards))
+            if done:
+                break
+        out.append((i, _episode_record(rewards, terms, done)))
+    return out
+
+
+def our_episodes(learner, env_name, policy, episodes, states):
+    out = []
+    fd, path = tempfile.mkstemp(suffix=".txt")
+    os.close(fd)
+    try:
+        for i in episodes:
+            with open(path, "w") as f:
+                for a in actions(policy, i, WALKERS[env_name]):
+                    f.write(",".join(repr(float(v)) for v in a) + "\n")
+            state = ",".join(repr(float(np.float32(q))) for q in states[i])
+            text = subprocess.run(
+                [learner, "trajectory", "--env", env_name, "--state", state, "--actions", path],
+                check=True, capture_output=True, text=True,
+            ).stdout
+            steps = [json.loads(line) for line in text.splitlines()[1:]]
+            out.append((i, _episode_record([s["reward"] for s in steps],
+                                           [s["terms"] for s in steps], steps[-1]["terminated"])))
+    finally:
+        os.unlink(path)
+    return out
+
+
+def statistics(args):
+    env_name, n = args.env, args.episodes
+    if env_name not in WALKERS:
+        raise SystemExit(f"unknown walker {env_name!r}: expected one of {sorted(WALKERS)}")
+    policies = args.policies or list(POLICIES)
+    unknown = [p for p in policies if p not in POLICIES]
+    if unknown:
+        raise SystemExit(f"unknown policies {unknown}: expected some of {list(POLICIES)}")
+    chunks = [list(range(n))[k::2] for k in range(2)]
+    with ProcessPoolExecutor(max_workers=2) as pool:
+        states = pool.submit(initial_states, env_name, n).result()
+        jobs = []
+        for policy in policies:
+            for c in chunks:
+                jobs.append(("PyBullet", policy, pool.submit(pybullet_episodes, env_name, policy, c)))
+                jobs.append(("ours", policy,
+                             pool.submit(our_episodes, args.learner, env_name, policy, c, states)))
+        results = {}
+        for engine, policy, job in jobs:
+            results.setdefault((engine, policy), []).extend(job.result())
+    for key in results:
+        results[key] = [rec for _, rec in sorted(results[key], key=lambda x: x[0])]
+    print(f"{env_name}, {n} episodes per policy per engine, at most {MAX_STEPS} steps. Episode i "
+          f"starts from PyBullet's reset `env.seed(i); env.reset()`, ours from the same joint "
+          f"angles, under the same actions. Mean ± SE over episodes of each quantity summed over "
+          f"an episode; \"fell\": the fraction that ended early. Agree: |Δ| <= 2 combined SE.")
+    print()
+    for policy in policies:
+        print(f"- {policy}: {POLICIES[policy]}")
+    print()
+    print("| policy | quantity | PyBullet | ours | Δ (ours − PyB) | agree (2 SE) | z |")
+    print("|---|---|---|---|---|---|---|")
+    for policy in policies:
+        a, b = results[("PyBullet", policy)], results[("ours", policy)]
+        for q in QUANTITIES:
+            ma, sa = _mean_se([r[q] for r in a])
+            mb, sb = _mean_se([r[q] for r in b])
+            verdict, z = _agree(ma, sa, mb, sb)
+            print(f"| {policy} | {q} | {_num(ma)} ± {_num(sa)} | {_num(mb)} ± {_num(sb)} | "
+                  f"{_num(mb - ma)} | {verdict} | {z:.1f} |")
+    print()
+    print("| policy | engine | steps | " + " | ".join(TERMS) + " |")
+    print("|---|---|---|" + "---|" * len(TERMS))
+    for policy in policies:
+        for engine in ("PyBullet", "ours"):
+            recs = results[(engine, policy)]
+            steps = sum(r["length"] for r in recs)
+            cells = " | ".join(_num(sum(r[t] for r in recs) / steps) for t in TERMS)
+            print(f"| {policy} | {engine} | {steps} | {cells} |")
