@@ -41,7 +41,7 @@ def main():
     parser.add_argument("--steps", type=int, default=20000)
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args()
-    for env_name in ("pendulum-swingup", "ant"):
+    for env_name in ("pendulum-swingup", "ant", "half-cheetah", "hopper", "walker2d"):
         rate = steps_per_second(env_name, args.steps, args.seed)
         print(json.dumps({"env": env_name, "steps_per_s": round(rate, 1), "steps": args.steps}))
 
