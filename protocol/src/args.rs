@@ -21,7 +21,7 @@ pub struct ActorArgs {
     /// This actor's id, 0..N.
     #[arg(long)]
     pub actor_id: u32,
-    /// Environment: pendulum-swingup or ant.
+    /// Environment: pendulum-swingup, ant, half-cheetah, hopper or walker2d.
     #[arg(long, value_parser = EnvId::value_parser(), hide_possible_values = true)]
     pub env: EnvId,
     /// Base seed of the run; the actor's stream is derived from it, its id and incarnation.

@@ -81,7 +81,7 @@ settings! {
         env: EnvId, value {
             flag: "Environment to train on." [value_parser = EnvId::value_parser()],
             aliases: ["env_id"],
-            names: "—", "env", "env_id", "environment to train on: pendulum-swingup or ant",
+            names: "—", "env", "env_id", "environment to train on: pendulum-swingup, ant, half-cheetah, hopper or walker2d",
         }
         /// Seed of the run; every random choice in it derives from this, so a run can be repeated.
         seed: u64, value {

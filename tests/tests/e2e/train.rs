@@ -137,3 +137,48 @@ fn ant_learns_over_shared_memory() {
     );
     assert_no_leftovers(&run_id);
 }
+
+/// `learner --actors 2 --env hopper` learns: after 30 iterations (61k env steps) the mean return
+/// of the last ten is far above a uniformly random policy's (about 20 in this environment, as in
+/// PyBullet: it falls within a dozen steps) and above where it started.
+#[test]
+fn hopper_learns_over_shared_memory() {
+    let run_id = run_id("hopper");
+    let dir = tempfile::tempdir().unwrap();
+    let run_dir = dir.path().join("run");
+    let output = run_learner(
+        &[
+            "--actors",
+            "2",
+            "--env",
+            "hopper",
+            "--seed",
+            "1",
+            "--total-steps",
+            "61440",
+            "--run-id",
+            &run_id,
+            "--run-dir",
+            run_dir.to_str().unwrap(),
+        ],
+        Duration::from_secs(600),
+    );
+    assert!(
+        output.status.success(),
+        "learner failed:\n{}",
+        output.stderr
+    );
+    let metrics = read_metrics(&run_dir);
+    assert_eq!(metrics.len(), 30);
+    let first = mean_recent_return(&metrics[..5], 5).expect("early episodes finished");
+    let last = mean_recent_return(&metrics, 10).expect("episodes finished");
+    assert!(
+        last > 200.0,
+        "mean return of the last iterations is {last:.1} (first {first:.1}); random actions get about 20"
+    );
+    assert!(
+        last > first + 150.0,
+        "return did not improve: {first:.1} -> {last:.1}"
+    );
+    assert_no_leftovers(&run_id);
+}
