@@ -197,6 +197,34 @@ def _agree(ma, sa, mb, sb):
     return ("yes" if z <= 2 else "**NO**"), z
 
 
+
+def print_tables(results, policies):
+    """The two Markdown tables of both statistics checks: per policy and quantity the engines'
+    mean ± SE and whether they agree within 2 combined SE; then each term's per-step mean.
+    `results[(engine, policy)]` is the list of episode records of `_episode_record`."""
+    print("| policy | quantity | PyBullet | ours | Δ (ours − PyB) | agree (2 SE) | z |")
+    print("|---|---|---|---|---|---|---|")
+    for policy in policies:
+        a, b = results[("PyBullet", policy)], results[("ours", policy)]
+        for q in QUANTITIES:
+            ma, sa = _mean_se([r[q] for r in a])
+            mb, sb = _mean_se([r[q] for r in b])
+            verdict, z = _agree(ma, sa, mb, sb)
+            print(f"| {policy} | {q} | {_num(ma)} ± {_num(sa)} | {_num(mb)} ± {_num(sb)} | "
+                  f"{_num(mb - ma)} | {verdict} | {z:.1f} |")
+    print()
+    print("Per-step means (each term's total over all episodes / total steps):")
+    print()
+    print("| policy | engine | steps | " + " | ".join(TERMS) + " |")
+    print("|---|---|---|" + "---|" * len(TERMS))
+    for policy in policies:
+        for engine in ("PyBullet", "ours"):
+            recs = results[(engine, policy)]
+            steps = sum(r["length"] for r in recs)
+            cells = " | ".join(_num(sum(r[t] for r in recs) / steps) for t in TERMS)
+            print(f"| {policy} | {engine} | {steps} | {cells} |")
+
+
 def statistics(args):
     n = args.episodes
     iterations = args.solver_iterations
@@ -237,24 +265,4 @@ def statistics(args):
     for policy in policies:
         print(f"- {policy}: {POLICIES[policy]}")
     print()
-    print("| policy | quantity | PyBullet | ours | Δ (ours − PyB) | agree (2 SE) | z |")
-    print("|---|---|---|---|---|---|---|")
-    for policy in policies:
-        a, b = results[("PyBullet", policy)], results[("ours", policy)]
-        for q in QUANTITIES:
-            ma, sa = _mean_se([r[q] for r in a])
-            mb, sb = _mean_se([r[q] for r in b])
-            verdict, z = _agree(ma, sa, mb, sb)
-            print(f"| {policy} | {q} | {_num(ma)} ± {_num(sa)} | {_num(mb)} ± {_num(sb)} | "
-                  f"{_num(mb - ma)} | {verdict} | {z:.1f} |")
-    print()
-    print("Per-step means (each term's total over all episodes / total steps):")
-    print()
-    print("| policy | engine | steps | " + " | ".join(TERMS) + " |")
-    print("|---|---|---|" + "---|" * len(TERMS))
-    for policy in policies:
-        for engine in ("PyBullet", "ours"):
-            recs = results[(engine, policy)]
-            steps = sum(r["length"] for r in recs)
-            cells = " | ".join(_num(sum(r[t] for r in recs) / steps) for t in TERMS)
-            print(f"| {policy} | {engine} | {steps} | {cells} |")
+    print_tables(results, policies)

@@ -19,7 +19,7 @@ from concurrent.futures import ProcessPoolExecutor
 import numpy as np
 
 import pybullet_shim
-from ant_statistics import MAX_STEPS, QUANTITIES, TERMS, _agree, _episode_record, _mean_se, _num
+from ant_statistics import MAX_STEPS, _episode_record, print_tables
 
 WALKERS = {"half-cheetah": 6, "hopper": 3, "walker2d": 6}
 POLICIES = {
@@ -129,22 +129,4 @@ def statistics(args):
     for policy in policies:
         print(f"- {policy}: {POLICIES[policy]}")
     print()
-    print("| policy | quantity | PyBullet | ours | Δ (ours − PyB) | agree (2 SE) | z |")
-    print("|---|---|---|---|---|---|---|")
-    for policy in policies:
-        a, b = results[("PyBullet", policy)], results[("ours", policy)]
-        for q in QUANTITIES:
-            ma, sa = _mean_se([r[q] for r in a])
-            mb, sb = _mean_se([r[q] for r in b])
-            verdict, z = _agree(ma, sa, mb, sb)
-            print(f"| {policy} | {q} | {_num(ma)} ± {_num(sa)} | {_num(mb)} ± {_num(sb)} | "
-                  f"{_num(mb - ma)} | {verdict} | {z:.1f} |")
-    print()
-    print("| policy | engine | steps | " + " | ".join(TERMS) + " |")
-    print("|---|---|---|" + "---|" * len(TERMS))
-    for policy in policies:
-        for engine in ("PyBullet", "ours"):
-            recs = results[(engine, policy)]
-            steps = sum(r["length"] for r in recs)
-            cells = " | ".join(_num(sum(r[t] for r in recs) / steps) for t in TERMS)
-            print(f"| {policy} | {engine} | {steps} | {cells} |")
+    print_tables(results, policies)

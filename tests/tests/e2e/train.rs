@@ -96,24 +96,24 @@ fn pendulum_learns_with_trpo() {
     assert_no_leftovers(&run_id);
 }
 
-/// `learner --actors 2 --env ant` learns: after 60 iterations (123k env steps) the mean return
-/// of the last ten is far above a uniformly random policy's (about 380 in this environment, as
-/// in PyBullet) and above where it started.
-#[test]
-fn ant_learns_over_shared_memory() {
-    let run_id = run_id("ant");
+/// Trains `env` with 2 actors, seed 1, for `iterations` of 2048 env steps, and checks that the
+/// mean return of the last ten iterations is above `floor` and above the first five's by 150,
+/// and that nothing of the run remains.
+fn assert_walker_learns(env: &str, iterations: u64, floor: f64, random: &str) {
+    let run_id = run_id(env);
     let dir = tempfile::tempdir().unwrap();
     let run_dir = dir.path().join("run");
+    let steps = (iterations * 2048).to_string();
     let output = run_learner(
         &[
             "--actors",
             "2",
             "--env",
-            "ant",
+            env,
             "--seed",
             "1",
             "--total-steps",
-            "122880",
+            &steps,
             "--run-id",
             &run_id,
             "--run-dir",
@@ -127,15 +127,26 @@ fn ant_learns_over_shared_memory() {
         output.stderr
     );
     let metrics = read_metrics(&run_dir);
-    assert_eq!(metrics.len(), 60);
+    assert_eq!(metrics.len() as u64, iterations);
     let first = mean_recent_return(&metrics[..5], 5).expect("early episodes finished");
     let last = mean_recent_return(&metrics, 10).expect("episodes finished");
-    assert!(last > 550.0, "mean return of the last iterations is {last:.1} (first {first:.1}); random actions get about 380");
+    assert!(
+        last > floor,
+        "{env}: mean return of the last iterations is {last:.1} (first {first:.1}); random actions get {random}"
+    );
     assert!(
         last > first + 150.0,
-        "return did not improve: {first:.1} -> {last:.1}"
+        "{env}: return did not improve: {first:.1} -> {last:.1}"
     );
     assert_no_leftovers(&run_id);
+}
+
+/// `learner --actors 2 --env ant` learns: after 60 iterations (123k env steps) the mean return
+/// of the last ten is far above a uniformly random policy's (about 380 in this environment, as
+/// in PyBullet) and above where it started.
+#[test]
+fn ant_learns_over_shared_memory() {
+    assert_walker_learns("ant", 60, 550.0, "about 380");
 }
 
 /// `learner --actors 2 --env hopper` learns: after 30 iterations (61k env steps) the mean return
@@ -143,42 +154,5 @@ fn ant_learns_over_shared_memory() {
 /// PyBullet: it falls within a dozen steps) and above where it started.
 #[test]
 fn hopper_learns_over_shared_memory() {
-    let run_id = run_id("hopper");
-    let dir = tempfile::tempdir().unwrap();
-    let run_dir = dir.path().join("run");
-    let output = run_learner(
-        &[
-            "--actors",
-            "2",
-            "--env",
-            "hopper",
-            "--seed",
-            "1",
-            "--total-steps",
-            "61440",
-            "--run-id",
-            &run_id,
-            "--run-dir",
-            run_dir.to_str().unwrap(),
-        ],
-        Duration::from_secs(600),
-    );
-    assert!(
-        output.status.success(),
-        "learner failed:\n{}",
-        output.stderr
-    );
-    let metrics = read_metrics(&run_dir);
-    assert_eq!(metrics.len(), 30);
-    let first = mean_recent_return(&metrics[..5], 5).expect("early episodes finished");
-    let last = mean_recent_return(&metrics, 10).expect("episodes finished");
-    assert!(
-        last > 200.0,
-        "mean return of the last iterations is {last:.1} (first {first:.1}); random actions get about 20"
-    );
-    assert!(
-        last > first + 150.0,
-        "return did not improve: {first:.1} -> {last:.1}"
-    );
-    assert_no_leftovers(&run_id);
+    assert_walker_learns("hopper", 30, 200.0, "about 20");
 }
