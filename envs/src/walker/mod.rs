@@ -193,15 +193,15 @@ impl Walker {
         }
     }
 
-    /// PyBullet's `alive_bonus` for the state `s`, with `z` the observation's height plus
-    /// `initial_z` as PyBullet computes it.
-    fn alive(&self, s: &State, obs0: f32) -> f32 {
-        let pitch = crate::ant::euler_from_quaternion(s.torso.rotation)[1];
+    /// PyBullet's `alive_bonus`, read as PyBullet reads it off the observation `obs`: the height
+    /// `obs[0] + initial_z` and the pitch `obs[7]`.
+    fn alive(&self, obs: &[f32]) -> f32 {
+        let pitch = obs[7];
         let alive = match self.spec.alive {
             AliveRule::Upright {
                 min_z,
                 max_abs_pitch,
-            } => obs0 + self.spec.initial_z > min_z && pitch.abs() < max_abs_pitch,
+            } => obs[0] + self.spec.initial_z > min_z && pitch.abs() < max_abs_pitch,
             AliveRule::NoKneeContact {
                 max_abs_pitch,
                 forbidden_feet,
@@ -266,7 +266,7 @@ impl Env for Walker {
         let mut o = [0.0f32; MAX_OBS];
         self.write_obs(&s, &mut o);
         // PyBullet: alive from the contacts of the step before, then the contacts updated.
-        let alive = self.alive(&s, o[0]);
+        let alive = self.alive(&o);
         for (flag, &body) in self.feet_contact.iter_mut().zip(self.spec.feet) {
             *flag = self.sim.touches_floor(body) as u8 as f32;
         }
@@ -274,8 +274,6 @@ impl Env for Walker {
         let progress = (potential - self.potential) as f32;
         self.potential = potential;
 
-        let mut scaled = [0.0f32; MAX_LIMBS];
-        scaled_positions(self.spec, &s.q[..n], &mut scaled);
         let mut power = 0.0f32;
         let mut stall = 0.0f32;
         let mut at_limit = 0u32;
@@ -283,7 +281,8 @@ impl Env for Walker {
             // PyBullet multiplies the action by the observation's joint speeds, 0.1·q̇.
             power += (a[j] * 0.1 * s.qd[j]).abs();
             stall += a[j] * a[j];
-            at_limit += (scaled[j].abs() > AT_LIMIT) as u32;
+            // The observation's scaled position (a clip at ±5 leaves the count as it is).
+            at_limit += (o[8 + 2 * j].abs() > AT_LIMIT) as u32;
         }
         let electricity =
             ELECTRICITY_COST * power / n as f32 + STALL_TORQUE_COST * stall / n as f32;
