@@ -131,13 +131,16 @@ fn initial_policy(
         eps: p.norm_eps as f32,
         clip: p.obs_clip as f32,
     };
-    Ok((PolicyRunner::new(model, d)?, norm, rng))
+    let runner = PolicyRunner::new(model, d)?.with_sde_sample_freq(p.sde_sample_freq);
+    Ok((runner, norm, rng))
 }
 
 /// The initial network of a run on `env` as candle tensors, and the RNG after drawing it.
 fn initial_model(spec: &ActorBenchSpec, env: EnvId) -> Result<(ActorCritic, Rng), BenchError> {
     let p = &spec.policy;
-    let layout = ParamLayout::new(env.obs_dim(), env.act_dim(), &p.hidden_sizes);
+    let layout = ParamLayout::new(env.obs_dim(), env.act_dim(), &p.hidden_sizes)
+        .with_activation(p.activation)
+        .with_state_dependent_noise(p.state_dependent_noise);
     let mut rng = Rng::new(spec.seed);
     let flat = initial_params(&layout, p.ortho_init, p.init_log_std, &mut rng);
     let model = ActorCritic::from_flat(&layout, &flat, p.tanh_mean, &Device::Cpu)?;
@@ -304,6 +307,9 @@ mod tests {
             policy: PolicySpec {
                 hidden_sizes: vec![8, 8],
                 tanh_mean: true,
+                activation: protocol::Activation::Tanh,
+                state_dependent_noise: false,
+                sde_sample_freq: 0,
                 ortho_init: false,
                 init_log_std: -0.35,
                 normalize_obs: true,

@@ -143,6 +143,9 @@ pub struct Collector {
     /// `[E, obs_dim]`: each lane's normalized observation, the policy's batched input.
     obs_norm: Vec<f32>,
     action: Vec<f32>,
+    /// gSDE: each lane's noise matrix, drawn from the lane's stream at the start of every
+    /// batch and then every `sde_sample_freq` steps (so not part of a snapshot).
+    noise: Vec<Vec<f32>>,
 }
 
 impl Collector {
@@ -154,6 +157,7 @@ impl Collector {
         Self {
             obs_norm: vec![0.0; lanes.len() * d],
             action: vec![0.0; a],
+            noise: vec![Vec::new(); lanes.len()],
             lanes,
         }
     }
@@ -211,11 +215,25 @@ impl Collector {
                 out.obs[row * d..(row + 1) * d].copy_from_slice(&lane.obs);
                 norm.apply(&lane.obs, &mut self.obs_norm[k * d..(k + 1) * d]);
             }
-            let (means, values) = policy.forward(&self.obs_norm, lanes)?;
+            let (means, values, features) = if policy.state_dependent_noise() {
+                policy.forward_with_features(&self.obs_norm, lanes)?
+            } else {
+                let (means, values) = policy.forward(&self.obs_norm, lanes)?;
+                (means, values, Vec::new())
+            };
+            let width = features.len() / lanes;
             for (k, lane) in self.lanes.iter_mut().enumerate() {
                 let row = k * lane_steps + t;
                 let mean = &means[k * a..(k + 1) * a];
-                out.log_probs[row] = policy.sample(mean, &mut lane.rng, &mut self.action);
+                out.log_probs[row] = if policy.state_dependent_noise() {
+                    if policy.draws_noise_at(t) {
+                        policy.draw_noise(&mut lane.rng, &mut self.noise[k]);
+                    }
+                    let z = &features[k * width..(k + 1) * width];
+                    policy.sample_state_dependent(mean, z, &self.noise[k], &mut self.action)
+                } else {
+                    policy.sample(mean, &mut lane.rng, &mut self.action)
+                };
                 out.values[row] = values[k];
                 out.actions[row * a..(row + 1) * a].copy_from_slice(&self.action);
 

@@ -692,7 +692,8 @@ fn receive_latest_weights(
     params.extend_from_slice(view.value);
     let model =
         ActorCritic::from_flat(&layout.params, &params, header.tanh_mean == 1, &Device::Cpu)?;
-    let runner = PolicyRunner::new(model, layout.params.obs_dim)?;
+    let runner = PolicyRunner::new(model, layout.params.obs_dim)?
+        .with_sde_sample_freq(header.sde_sample_freq);
     let norm = ObsNormalization {
         enabled: header.normalize_obs == 1,
         mean: view.obs_mean.to_vec(),

@@ -9,7 +9,7 @@ use learner::config::{Config, ConfigError, Overrides, CONFIG_FILE_NAME};
 use learner::train::checkpoint::{self, CheckpointError};
 pub use learner::train::evaluation::EpisodeOutcome;
 use learner::train::evaluation::{mean, DeterministicPolicy, EvalSummary};
-use protocol::{EnvId, ParamLayout};
+use protocol::EnvId;
 use std::fmt;
 use std::path::PathBuf;
 use thiserror::Error;
@@ -194,7 +194,7 @@ pub fn run(args: &EvalArgs) -> Result<EvalReport, EvalError> {
     )?;
     let env_id = config.run().env;
     let ppo = config.ppo();
-    let layout = ParamLayout::new(env_id.obs_dim(), env_id.act_dim(), &ppo.hidden_sizes);
+    let layout = ppo.param_layout(env_id);
     let checkpoint_path = run_dir.join(args.checkpoint.file_name());
     let (tensors, stats) =
         checkpoint::load(&checkpoint_path, &layout).map_err(|error| match error {
@@ -257,6 +257,7 @@ mod tests {
     use learner::config::Preset;
     use learner::train::checkpoint::CheckpointStats;
     use model::normalize::RunningMeanStd;
+    use protocol::ParamLayout;
 
     fn args(run_dir: PathBuf) -> EvalArgs {
         EvalArgs {

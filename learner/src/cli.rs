@@ -311,7 +311,7 @@ mod tests {
     /// applied over another, give exactly the changed values.
     #[test]
     fn every_field_is_a_flag() {
-        for preset in [Preset::Study, Preset::Sb3, Preset::CleanRl] {
+        for preset in [Preset::Study, Preset::Sb3, Preset::CleanRl, Preset::Zoo] {
             let changed = changed_table(preset);
             let args: Vec<String> = entries(&changed)
                 .into_iter()
@@ -328,7 +328,7 @@ mod tests {
     /// Every alias the names table lists is also a flag, and sets its field.
     #[test]
     fn every_listed_alias_is_a_flag() {
-        let tables: Vec<_> = [Preset::Study, Preset::Sb3, Preset::CleanRl]
+        let tables: Vec<_> = [Preset::Study, Preset::Sb3, Preset::CleanRl, Preset::Zoo]
             .map(changed_table)
             .into();
         for row in names().iter().filter(|row| !row.aliases.is_empty()) {

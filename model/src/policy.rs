@@ -1,34 +1,58 @@
 //! The one model definition shared by actor and learner, so both agree on the weight layout
 //! ([`protocol::ParamLayout`]) by construction.
 //!
-//! Policy: an MLP with Tanh after every hidden layer and, when `tanh_mean` is set (the study's
-//! Fig. 2.2), after the output too; its output is the mean of a diagonal Gaussian whose log-std
+//! Policy: an MLP with the layout's activation (Tanh in the study's Fig. 2.2) after every hidden
+//! layer and, when `tanh_mean` is set (the study's), a Tanh after the output too; its output is the mean of a diagonal Gaussian whose log-std
 //! is a state-independent parameter. Value: the same shape with a linear scalar output.
 
 use candle_core::{DType, Device, Result, Tensor};
-use protocol::ParamLayout;
+use protocol::{Activation, ParamLayout};
 
 /// ln(2π)/2, the constant of the Gaussian log-density.
 const HALF_LN_TWO_PI: f32 = 0.918_938_5;
 
-/// A stack of linear layers; weights are `[out, in]`.
+/// Added to gSDE's variance Σ_i z_i² σ_ij² before its square root, as SB3's
+/// `StateDependentNoiseDistribution` (its `epsilon`), so a state with all-zero features keeps a
+/// finite log-density.
+pub const GSDE_EPSILON: f32 = 1e-6;
+
+/// A stack of linear layers with `activation` after each but the last; weights are `[out, in]`.
 #[derive(Debug, Clone)]
 pub struct Mlp {
     layers: Vec<(Tensor, Tensor)>,
+    activation: Activation,
 }
 
 impl Mlp {
-    /// `tanh_output`: apply Tanh after the last layer as well as after the hidden ones.
+    /// `tanh_output`: apply Tanh after the last layer too.
     pub fn forward(&self, input: &Tensor, tanh_output: bool) -> Result<Tensor> {
+        Ok(self.forward_with_features(input, tanh_output)?.1)
+    }
+
+    /// The last hidden layer's output (the input if there is none) and the network's output.
+    pub fn forward_with_features(
+        &self,
+        input: &Tensor,
+        tanh_output: bool,
+    ) -> Result<(Tensor, Tensor)> {
         let mut h = input.clone();
         let last = self.layers.len() - 1;
+        let mut features = input.clone();
         for (i, (weight, bias)) in self.layers.iter().enumerate() {
+            if i == last {
+                features = h.clone();
+            }
             h = h.matmul(&weight.t()?)?.broadcast_add(bias)?;
-            if i < last || tanh_output {
+            if i < last {
+                h = match self.activation {
+                    Activation::Tanh => h.tanh()?,
+                    Activation::Relu => h.relu()?,
+                };
+            } else if tanh_output {
                 h = h.tanh()?;
             }
         }
-        Ok(h)
+        Ok((features, h))
     }
 }
 
@@ -37,9 +61,11 @@ impl Mlp {
 #[derive(Debug, Clone)]
 pub struct ActorCritic {
     pub policy: Mlp,
+    /// `[act_dim]`, or gSDE's `[features, act_dim]`.
     pub log_std: Tensor,
     pub value: Mlp,
     pub tanh_mean: bool,
+    pub state_dependent_noise: bool,
 }
 
 impl ActorCritic {
@@ -66,15 +92,19 @@ impl ActorCritic {
         let n_policy_layers = layout.hidden.len() + 1;
         let pairs = |ts: &[Tensor]| ts.chunks(2).map(|c| (c[0].clone(), c[1].clone())).collect();
         let policy_end = 2 * n_policy_layers;
+        let activation = layout.activation;
         Ok(Self {
             policy: Mlp {
                 layers: pairs(&tensors[..policy_end]),
+                activation,
             },
             log_std: tensors[policy_end].clone(),
             value: Mlp {
                 layers: pairs(&tensors[policy_end + 1..]),
+                activation,
             },
             tanh_mean,
+            state_dependent_noise: layout.state_dependent_noise,
         })
     }
 
@@ -92,6 +122,22 @@ impl ActorCritic {
     /// Mean of the action distribution, `[B, act_dim]`.
     pub fn mean(&self, obs: &Tensor) -> Result<Tensor> {
         self.policy.forward(obs, self.tanh_mean)
+    }
+
+    /// The action distribution's mean `[B, act_dim]` and log-std: the state-independent
+    /// `[act_dim]` parameter itself, or gSDE's `[B, act_dim]`, ½ ln(z²·σ² + ε) with the features
+    /// z detached (SB3's `learn_features = False`: the std trains σ, not the network).
+    pub fn distribution(&self, obs: &Tensor) -> Result<(Tensor, Tensor)> {
+        if !self.state_dependent_noise {
+            return Ok((self.mean(obs)?, self.log_std.clone()));
+        }
+        let (features, mean) = self.policy.forward_with_features(obs, self.tanh_mean)?;
+        let variance = features
+            .detach()
+            .sqr()?
+            .matmul(&self.log_std.affine(2.0, 0.0)?.exp()?)?
+            .affine(1.0, f64::from(GSDE_EPSILON))?;
+        Ok((mean, variance.log()?.affine(0.5, 0.0)?))
     }
 
     /// V(s), `[B]`.
@@ -153,6 +199,7 @@ pub fn gaussian_log_prob(mean: &[f32], log_std: &[f32], action: &[f32]) -> f32 {
 struct PlainMlp {
     /// `(weight [out, in] row-major, bias [out])` per layer.
     layers: Vec<(Vec<f32>, Vec<f32>)>,
+    activation: Activation,
     tanh_output: bool,
 }
 
@@ -170,15 +217,23 @@ impl PlainMlp {
             .collect::<Result<_>>()?;
         Ok(Self {
             layers,
+            activation: mlp.activation,
             tanh_output,
         })
     }
 
     /// The output `[rows, out]` of `input` (`[rows, in]`, row-major).
     fn forward(&self, input: &[f32], rows: usize) -> Vec<f32> {
+        self.forward_with_features(input, rows).1
+    }
+
+    /// The last hidden layer's output `[rows, features]` (empty without hidden layers) and the
+    /// output `[rows, out]` of `input`.
+    fn forward_with_features(&self, input: &[f32], rows: usize) -> (Vec<f32>, Vec<f32>) {
         let last = self.layers.len() - 1;
         let parallelism = candle_parallelism();
         let mut h = Vec::new();
+        let mut features = Vec::new();
         for (i, (weight, bias)) in self.layers.iter().enumerate() {
             let (fan_out, fan_in) = (bias.len(), weight.len() / bias.len().max(1));
             let x = if i == 0 { input } else { &h };
@@ -188,12 +243,21 @@ impl PlainMlp {
                     *y += b;
                 }
             }
-            if i < last || self.tanh_output {
+            if i < last {
+                match self.activation {
+                    Activation::Tanh => out.iter_mut().for_each(|y| *y = y.tanh()),
+                    Activation::Relu => out.iter_mut().for_each(|y| *y = y.max(0.0)),
+                }
+            } else if self.tanh_output {
                 out.iter_mut().for_each(|y| *y = y.tanh());
             }
-            h = out;
+            if i == last {
+                features = std::mem::replace(&mut h, out);
+            } else {
+                h = out;
+            }
         }
-        h
+        (features, h)
     }
 }
 
@@ -256,7 +320,12 @@ fn product_as_candle(
 pub struct PolicyRunner {
     policy: PlainMlp,
     value: PlainMlp,
+    /// `[act_dim]`, or gSDE's `[features, act_dim]` row-major.
     log_std: Vec<f32>,
+    /// gSDE's: the noise is the features times a matrix from [`PolicyRunner::draw_noise`].
+    state_dependent_noise: bool,
+    /// gSDE: steps between noise draws per environment; 0, once per batch.
+    sde_sample_freq: u32,
     obs_dim: usize,
 }
 
@@ -265,9 +334,31 @@ impl PolicyRunner {
         Ok(Self {
             policy: PlainMlp::new(&model.policy, model.tanh_mean)?,
             value: PlainMlp::new(&model.value, false)?,
-            log_std: model.log_std.to_vec1::<f32>()?,
+            log_std: model.log_std.flatten_all()?.to_vec1::<f32>()?,
+            state_dependent_noise: model.state_dependent_noise,
+            sde_sample_freq: 0,
             obs_dim,
         })
+    }
+
+    /// The same runner drawing gSDE's noise every `steps` steps per environment (0: once per
+    /// batch); a policy without gSDE ignores it.
+    pub fn with_sde_sample_freq(self, steps: u32) -> Self {
+        Self {
+            sde_sample_freq: steps,
+            ..self
+        }
+    }
+
+    /// Whether the policy explores with gSDE's state-dependent noise.
+    pub fn state_dependent_noise(&self) -> bool {
+        self.state_dependent_noise
+    }
+
+    /// Whether an environment draws a new gSDE noise matrix before its step `step` of a batch.
+    pub fn draws_noise_at(&self, step: usize) -> bool {
+        // A frequency of 0 divides only step 0: one draw per batch.
+        self.state_dependent_noise && step.is_multiple_of(self.sde_sample_freq as usize)
     }
 
     /// The policy means `[rows, act_dim]` and values `[rows]` of `rows` normalized
@@ -280,13 +371,58 @@ impl PolicyRunner {
         ))
     }
 
+    /// [`PolicyRunner::forward`] with the policy's last hidden features `[rows, features]`,
+    /// which gSDE's noise is built from.
+    pub fn forward_with_features(
+        &self,
+        obs: &[f32],
+        rows: usize,
+    ) -> Result<(Vec<f32>, Vec<f32>, Vec<f32>)> {
+        self.check_input(obs, rows)?;
+        let (features, means) = self.policy.forward_with_features(obs, rows);
+        Ok((means, self.value.forward(obs, rows), features))
+    }
+
     /// Sample an action around `mean` with `rng`'s normal draws, one per dimension, into
-    /// `action`; returns its log-probability.
+    /// `action`; returns its log-probability. For a policy without gSDE.
     pub fn sample(&self, mean: &[f32], rng: &mut rng::Rng, action: &mut [f32]) -> f32 {
         for ((a, m), ls) in action.iter_mut().zip(mean).zip(&self.log_std) {
             *a = m + ls.exp() * rng.normal() as f32;
         }
         gaussian_log_prob(mean, &self.log_std, action)
+    }
+
+    /// gSDE's noise matrix θ `[features, act_dim]`, θ_ij ~ N(0, σ_ij²), drawn from `rng` into
+    /// `noise` (resized to fit).
+    pub fn draw_noise(&self, rng: &mut rng::Rng, noise: &mut Vec<f32>) {
+        noise.clear();
+        noise.extend(self.log_std.iter().map(|ls| ls.exp() * rng.normal() as f32));
+    }
+
+    /// gSDE's action `mean + z·θ` for the features `z` of its state and the noise matrix `θ`,
+    /// into `action`; returns its log-probability under N(mean, z²·σ² + ε), the distribution
+    /// the learner trains.
+    pub fn sample_state_dependent(
+        &self,
+        mean: &[f32],
+        features: &[f32],
+        noise: &[f32],
+        action: &mut [f32],
+    ) -> f32 {
+        let act_dim = action.len();
+        let mut log_prob = 0.0;
+        for (j, (a, &m)) in action.iter_mut().zip(mean).enumerate() {
+            let (mut offset, mut variance) = (0.0f32, 0.0f32);
+            for (i, &z) in features.iter().enumerate() {
+                offset += z * noise[i * act_dim + j];
+                variance += z * z * (2.0 * self.log_std[i * act_dim + j]).exp();
+            }
+            *a = m + offset;
+            let std = (variance + GSDE_EPSILON).sqrt();
+            let standardized = offset / std;
+            log_prob += -0.5 * standardized * standardized - std.ln() - HALF_LN_TWO_PI;
+        }
+        log_prob
     }
 
     /// The deterministic action (the mean), for evaluation.
@@ -329,7 +465,7 @@ mod tests {
 
     /// The plain forward gives candle's bits: means, values, mean actions and single values of
     /// [`PolicyRunner`] against [`ActorCritic`]'s tensors, for both environments' shapes and odd
-    /// ones, batch sizes 1 to 64, Tanh on the mean or not, weights of both initializations
+    /// ones, batch sizes 1 to 64, Tanh or ReLU between layers, Tanh on the mean or not, weights of both initializations
     /// perturbed off their structure, inputs up to the observation clip.
     #[test]
     fn plain_forward_gives_candles_bits() {
@@ -340,6 +476,8 @@ mod tests {
             ParamLayout::new(28, 8, &[64, 64]),
             ParamLayout::new(3, 2, &[7]),
             ParamLayout::new(11, 3, &[33, 17, 9]),
+            ParamLayout::new(28, 8, &[256, 256]).with_activation(Activation::Relu),
+            ParamLayout::new(11, 3, &[33, 17, 9]).with_activation(Activation::Relu),
         ]
         .into_iter()
         .enumerate()

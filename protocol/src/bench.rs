@@ -32,6 +32,15 @@ pub struct PolicySpec {
     pub hidden_sizes: Vec<usize>,
     /// Whether the policy mean goes through a final Tanh.
     pub tanh_mean: bool,
+    /// The nonlinearity after each hidden layer.
+    #[serde(default)]
+    pub activation: crate::Activation,
+    /// gSDE's state-dependent noise.
+    #[serde(default)]
+    pub state_dependent_noise: bool,
+    /// gSDE: steps between noise draws per environment; 0, once per batch.
+    #[serde(default)]
+    pub sde_sample_freq: u32,
     /// Orthogonal initialization with per-layer gains (else PyTorch's default `nn.Linear` one).
     pub ortho_init: bool,
     /// The initial log standard deviation of every action dimension.

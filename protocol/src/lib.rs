@@ -52,14 +52,14 @@ pub use args::{ActorArgs, ActorBenchArgs};
 pub use control::{ActorHello, ActorMessage, GoodbyeReason, RestoreMessage};
 pub use env_id::EnvId;
 pub use error::ProtocolError;
-pub use params::{NetKind, ParamLayout, ParamSpec};
+pub use params::{Activation, NetKind, ParamLayout, ParamSpec};
 pub use rollout::{RolloutHeader, RolloutLayout, RolloutView, RolloutViewMut, MAX_STEPS_PER_ACTOR};
 pub use services::{EventKind, RunNames};
 pub use snapshot::{EpisodeSnapshot, SnapshotError};
 pub use weights::{Command, WeightsHeader, WeightsLayout, MAX_ACTORS, MAX_HIDDEN_LAYERS};
 
 /// Version of every layout in this crate; a peer with another version is refused.
-pub const PROTOCOL_VERSION: u32 = 8;
+pub const PROTOCOL_VERSION: u32 = 9;
 
 /// The longest timeout any process accepts, in seconds (about 31 years): longer ones do not fit
 /// a `Duration` (its conversion panics).

@@ -1,9 +1,41 @@
 //! The parameter layout of the policy and value networks.
 //!
-//! Both networks are MLPs `obs_dim → hidden[0] → … → out` with a Tanh after every hidden layer
-//! (the study's Fig. 2.2). The policy's output is the mean of a diagonal Gaussian and carries a
+//! Both networks are MLPs `obs_dim → hidden[0] → … → out` with the layout's [`Activation`] after
+//! every hidden layer (a Tanh in the study's Fig. 2.2). The policy's output is the mean of a diagonal Gaussian and carries a
 //! state-independent `log_std`; the value network outputs a scalar. Parameters are flattened in
-//! the order [`ParamLayout::specs`] lists them; weights are `[out, in]`, row-major.
+//! the order [`ParamLayout::specs`] lists them; weights are `[out, in]`, row-major. With
+//! state-dependent noise (gSDE) the `log_std` is a matrix, one log σ per pair of the policy's
+//! last hidden feature and action dimension.
+
+use serde::{Deserialize, Serialize};
+
+/// The nonlinearity after every hidden layer of both networks.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum Activation {
+    /// tanh (the study's Fig. 2.2, SB3's and CleanRL's default).
+    #[default]
+    Tanh,
+    /// max(0, x) (rl-baselines3-zoo's tuned PyBullet policies).
+    Relu,
+}
+
+impl Activation {
+    /// Its code in the weights header.
+    pub fn code(self) -> u32 {
+        match self {
+            Activation::Tanh => 0,
+            Activation::Relu => 1,
+        }
+    }
+
+    /// The activation a header code names, if any.
+    pub fn from_code(code: u32) -> Option<Self> {
+        [Activation::Tanh, Activation::Relu]
+            .into_iter()
+            .find(|a| a.code() == code)
+    }
+}
 
 /// Which network a parameter belongs to.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -21,7 +53,8 @@ pub struct ParamSpec {
     pub name: String,
     /// The network it belongs to.
     pub net: NetKind,
-    /// Its dimensions: `[out, in]` for a weight, `[out]` for a bias or `log_std`.
+    /// Its dimensions: `[out, in]` for a weight, `[out]` for a bias or a state-independent
+    /// `log_std`, `[features, act_dim]` for gSDE's.
     pub shape: Vec<usize>,
 }
 
@@ -37,7 +70,8 @@ impl ParamSpec {
     }
 }
 
-/// The shapes of both networks, from which every tensor and offset follows.
+/// The shapes of both networks, from which every tensor and offset follows, and the activation
+/// between their layers: all that actor and learner must agree on to run the same networks.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct ParamLayout {
     /// Input width of both networks.
@@ -46,15 +80,50 @@ pub struct ParamLayout {
     pub act_dim: usize,
     /// Widths of the hidden layers, the same in both networks.
     pub hidden: Vec<usize>,
+    /// The nonlinearity after each hidden layer, the same in both networks.
+    pub activation: Activation,
+    /// gSDE (Raffin et al. 2021): the action noise is the policy's last hidden features times a
+    /// random matrix, and `log_std` holds that matrix's log σ per (feature, action) pair.
+    pub state_dependent_noise: bool,
 }
 
 impl ParamLayout {
-    /// The layout of networks `obs_dim → hidden… → act_dim` (policy) and `→ 1` (value).
+    /// The layout of networks `obs_dim → hidden… → act_dim` (policy) and `→ 1` (value), with a
+    /// Tanh between layers.
     pub fn new(obs_dim: usize, act_dim: usize, hidden: &[usize]) -> Self {
         Self {
             obs_dim,
             act_dim,
             hidden: hidden.to_vec(),
+            activation: Activation::Tanh,
+            state_dependent_noise: false,
+        }
+    }
+
+    /// The same layout with `activation` between layers.
+    pub fn with_activation(self, activation: Activation) -> Self {
+        Self { activation, ..self }
+    }
+
+    /// The same layout with gSDE's state-dependent noise, or without.
+    pub fn with_state_dependent_noise(self, state_dependent_noise: bool) -> Self {
+        Self {
+            state_dependent_noise,
+            ..self
+        }
+    }
+
+    /// Width of the policy's last hidden layer: the features gSDE's noise is built from.
+    pub fn features(&self) -> usize {
+        self.hidden.last().copied().unwrap_or(self.obs_dim)
+    }
+
+    /// The shape of `policy.log_std`: `[act_dim]`, or `[features, act_dim]` with gSDE.
+    pub fn log_std_shape(&self) -> Vec<usize> {
+        if self.state_dependent_noise {
+            vec![self.features(), self.act_dim]
+        } else {
+            vec![self.act_dim]
         }
     }
 
@@ -85,7 +154,7 @@ impl ParamLayout {
         specs.push(ParamSpec {
             name: "policy.log_std".into(),
             net: NetKind::Policy,
-            shape: vec![self.act_dim],
+            shape: self.log_std_shape(),
         });
         specs
     }
@@ -132,5 +201,18 @@ mod tests {
         assert_eq!(layout.specs().len(), 6 + 1 + 6);
         assert_eq!(layout.specs()[0].shape, vec![64, 5]);
         assert_eq!(layout.specs()[6].name, "policy.log_std");
+        let gsde = layout.clone().with_state_dependent_noise(true);
+        assert_eq!(gsde.specs()[6].shape, vec![64, 1]);
+        assert_eq!(gsde.policy_len(), mlp(1) + 64);
+        assert_eq!(gsde.value_len(), layout.value_len());
+    }
+
+    /// Each activation's header code reads back as itself; an unknown code names none.
+    #[test]
+    fn activation_codes_round_trip() {
+        for activation in [Activation::Tanh, Activation::Relu] {
+            assert_eq!(Activation::from_code(activation.code()), Some(activation));
+        }
+        assert_eq!(Activation::from_code(2), None);
     }
 }

@@ -5,7 +5,7 @@
 //! normalizer's variance, all of version v.
 
 use crate::error::{expect_eq, expect_finite};
-use crate::{EnvId, ParamLayout, ProtocolError, PROTOCOL_VERSION};
+use crate::{Activation, EnvId, ParamLayout, ProtocolError, PROTOCOL_VERSION};
 use iceoryx2::prelude::ZeroCopySend;
 
 /// Deepest MLP the header can describe.
@@ -61,6 +61,13 @@ pub struct WeightsHeader {
     pub hidden: [u32; MAX_HIDDEN_LAYERS],
     /// 1 when the policy mean goes through a final Tanh.
     pub tanh_mean: u32,
+    /// [`Activation::code`] of the nonlinearity after each hidden layer.
+    pub activation: u32,
+    /// 1 with gSDE's state-dependent noise ([`ParamLayout::state_dependent_noise`]).
+    pub state_dependent_noise: u32,
+    /// With gSDE, each environment draws a new noise matrix every this many of its steps (and
+    /// at the start of every batch); 0: only at the start of every batch.
+    pub sde_sample_freq: u32,
     /// 1 when observations are normalized with the statistics in the payload.
     pub normalize_obs: u32,
     /// Normalized observations are clipped to ±this.
@@ -99,6 +106,9 @@ impl Default for WeightsHeader {
             hidden_layers: 0,
             hidden: [0; MAX_HIDDEN_LAYERS],
             tanh_mean: 0,
+            activation: 0,
+            state_dependent_noise: 0,
+            sde_sample_freq: 0,
             normalize_obs: 0,
             obs_clip: 0.0,
             norm_eps: 0.0,
@@ -155,11 +165,26 @@ impl WeightsHeader {
                 detail: "a hidden layer has size 0".into(),
             });
         }
-        Ok(ParamLayout::new(
-            self.obs_dim as usize,
-            self.act_dim as usize,
-            &hidden,
-        ))
+        let activation =
+            Activation::from_code(self.activation).ok_or_else(|| ProtocolError::Invalid {
+                field: "activation",
+                detail: format!("{} names no activation", self.activation),
+            })?;
+        let state_dependent_noise = match self.state_dependent_noise {
+            0 => false,
+            1 => true,
+            other => {
+                return Err(ProtocolError::Invalid {
+                    field: "state_dependent_noise",
+                    detail: format!("{other} is neither 0 nor 1"),
+                })
+            }
+        };
+        Ok(
+            ParamLayout::new(self.obs_dim as usize, self.act_dim as usize, &hidden)
+                .with_activation(activation)
+                .with_state_dependent_noise(state_dependent_noise),
+        )
     }
 
     /// Check the header against the actor's own run, environment and protocol.
@@ -328,6 +353,9 @@ mod tests {
             hidden_layers: 2,
             hidden: [64, 64, 0, 0],
             tanh_mean: 1,
+            activation: 0,
+            state_dependent_noise: 0,
+            sde_sample_freq: 0,
             normalize_obs: 1,
             obs_clip: 10.0,
             norm_eps: 1e-8,
@@ -425,6 +453,28 @@ mod tests {
             h.param_layout(),
             Err(ProtocolError::Invalid {
                 field: "hidden_layers",
+                ..
+            })
+        ));
+        let mut h = header();
+        h.activation = Activation::Relu.code();
+        assert_eq!(h.param_layout().unwrap().activation, Activation::Relu);
+        h.activation = 7;
+        assert!(matches!(
+            h.validate(9, EnvId::PendulumSwingup),
+            Err(ProtocolError::Invalid {
+                field: "activation",
+                ..
+            })
+        ));
+        let mut h = header();
+        h.state_dependent_noise = 1;
+        assert_eq!(h.param_layout().unwrap().log_std_shape(), vec![64, 1]);
+        h.state_dependent_noise = 2;
+        assert!(matches!(
+            h.validate(9, EnvId::PendulumSwingup),
+            Err(ProtocolError::Invalid {
+                field: "state_dependent_noise",
                 ..
             })
         ));

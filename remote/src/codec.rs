@@ -131,6 +131,9 @@ pub fn encode_weights_header(h: &WeightsHeader) -> Vec<u8> {
         hidden_layers,
         hidden,
         tanh_mean,
+        activation,
+        state_dependent_noise,
+        sde_sample_freq,
         normalize_obs,
         obs_clip,
         norm_eps,
@@ -157,6 +160,9 @@ pub fn encode_weights_header(h: &WeightsHeader) -> Vec<u8> {
     }
     hidden.iter().for_each(|&v| w.u32(v));
     w.u32(tanh_mean);
+    w.u32(activation);
+    w.u32(state_dependent_noise);
+    w.u32(sde_sample_freq);
     w.u32(normalize_obs);
     w.f32(obs_clip);
     w.f32(norm_eps);
@@ -187,6 +193,9 @@ pub fn decode_weights_header(bytes: &[u8]) -> Option<(WeightsHeader, &[u8])> {
         header.hidden[i] = r.u32()?;
     }
     header.tanh_mean = r.u32()?;
+    header.activation = r.u32()?;
+    header.state_dependent_noise = r.u32()?;
+    header.sde_sample_freq = r.u32()?;
     header.normalize_obs = r.u32()?;
     header.obs_clip = r.f32()?;
     header.norm_eps = r.f32()?;
@@ -265,6 +274,9 @@ mod tests {
             envs_per_actor: 2,
             hidden_layers: 2,
             tanh_mean: 1,
+            activation: 1,
+            state_dependent_noise: 1,
+            sde_sample_freq: 4,
             normalize_obs: 1,
             obs_clip: 10.0,
             norm_eps: 1e-8,

@@ -9,7 +9,6 @@ use super::series::{Series, SeriesError};
 use learner::config::{Config, ConfigError, Overrides, ValidConfig, CONFIG_FILE_NAME};
 use learner::train::checkpoint::{self, CheckpointError};
 use learner::train::CHECKPOINT_FILE;
-use protocol::ParamLayout;
 
 /// Why a run directory cannot be continued.
 #[derive(Debug, Error)]
@@ -65,8 +64,7 @@ pub fn classify(dir: &Path, expected: &ValidConfig) -> Result<RunState, StateErr
             differences: differences.join(", "),
         });
     }
-    let env = stored.run().env;
-    let layout = ParamLayout::new(env.obs_dim(), env.act_dim(), &stored.ppo().hidden_sizes);
+    let layout = stored.param_layout();
     let (_, stats) = checkpoint::load(&checkpoint_path, &layout)?;
     let step = stats.global_step;
     let total = expected.run().total_steps;

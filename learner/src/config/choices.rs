@@ -20,6 +20,12 @@ pub enum Preset {
     #[serde(rename = "cleanrl")]
     #[value(name = "cleanrl")]
     CleanRl,
+    /// rl-baselines3-zoo's PPO for the run's environment (`hyperparams/ppo.yml`): its tuned
+    /// PyBullet walkers' entry (gSDE, ReLU 256-256) for the Ant and the planar walkers, its
+    /// untuned entry for the swing-up.
+    #[serde(rename = "zoo")]
+    #[value(name = "zoo")]
+    Zoo,
 }
 
 /// How the advantage Â_t is estimated.

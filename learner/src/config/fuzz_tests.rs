@@ -10,7 +10,7 @@ use super::test_support::preset_table;
 use super::*;
 use rng::fuzz::{hex, rounds, Mutator};
 
-const PRESETS: [Preset; 3] = [Preset::Study, Preset::Sb3, Preset::CleanRl];
+const PRESETS: [Preset; 4] = [Preset::Study, Preset::Sb3, Preset::CleanRl, Preset::Zoo];
 
 /// TOML's punctuation, its special numbers, the edges of its integers, and the config's tables.
 const TOML_TOKENS: &[&str] = &[

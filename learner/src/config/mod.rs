@@ -35,6 +35,7 @@
 use std::io;
 use std::path::{Path, PathBuf};
 
+use protocol::ParamLayout;
 use serde::{Deserialize, Serialize};
 
 mod choices;
@@ -186,6 +187,15 @@ pub enum ConfigError {
     AutoResumeWithoutRunDir,
 }
 
+impl PpoConfig {
+    /// The networks these settings describe on `env`.
+    pub fn param_layout(&self, env: protocol::EnvId) -> ParamLayout {
+        ParamLayout::new(env.obs_dim(), env.act_dim(), &self.hidden_sizes)
+            .with_activation(self.activation)
+            .with_state_dependent_noise(self.state_dependent_noise)
+    }
+}
+
 /// Values computed from a [`Config`] once, at validation, so every part of the run uses the same.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Derived {
@@ -225,6 +235,11 @@ impl ValidConfig {
     /// The `[ppo]` table.
     pub fn ppo(&self) -> &PpoConfig {
         &self.config.ppo
+    }
+
+    /// The networks this run trains on its environment.
+    pub fn param_layout(&self) -> ParamLayout {
+        self.config.ppo.param_layout(self.config.run.env)
     }
 
     /// The `[system]` table.
@@ -269,12 +284,21 @@ impl ValidConfig {
 }
 
 impl Config {
-    /// The config `preset` stands for, with the default run and system settings.
+    /// The config `preset` stands for on the default environment, with the default run and
+    /// system settings.
     pub fn preset(preset: Preset) -> Self {
+        Self::preset_on(preset, RunConfig::default().env)
+    }
+
+    /// The config `preset` stands for on `env`.
+    pub fn preset_on(preset: Preset, env: protocol::EnvId) -> Self {
         Self {
-            run: RunConfig::default(),
-            ppo: PpoConfig::preset(preset),
-            system: SystemConfig::default(),
+            run: RunConfig {
+                env,
+                ..RunConfig::default()
+            },
+            ppo: PpoConfig::preset(preset, env),
+            system: SystemConfig::preset(preset, env),
         }
     }
 
@@ -291,7 +315,13 @@ impl Config {
             Some(path) => ConfigFile::read(path)?.into_parts(),
             None => (None, Overrides::default()),
         };
-        let mut config = Config::preset(preset.or(file_preset).unwrap_or_default());
+        // The zoo's preset depends on the environment, which the command line or the file names.
+        let env = overrides
+            .run
+            .env
+            .or(file_overrides.run.env)
+            .unwrap_or(RunConfig::default().env);
+        let mut config = Config::preset_on(preset.or(file_preset).unwrap_or_default(), env);
         config.apply(&file_overrides);
         config.apply(overrides);
         config.validate()

@@ -1,7 +1,8 @@
 //! The values a run starts from: the run and system defaults, and the PPO hyperparameters of each
-//! [`Preset`]: the study's written out in full, SB3's and CleanRL's as where they differ from it.
+//! [`Preset`]: the study's written out in full, SB3's and CleanRL's as where they differ from it,
+//! rl-baselines3-zoo's per environment as where it differs from SB3's.
 
-use protocol::EnvId;
+use protocol::{Activation, EnvId};
 
 use crate::ppo::trpo::TrpoSettings;
 
@@ -50,13 +51,37 @@ impl Default for SystemConfig {
     }
 }
 
+impl SystemConfig {
+    /// The system settings `preset` asks for on `env`: the defaults, except the zoo's number of
+    /// environments, N·E = 16 for the walkers and 8 for the swing-up with the default 2 actors.
+    pub fn preset(preset: Preset, env: EnvId) -> Self {
+        let defaults = Self::default();
+        match preset {
+            Preset::Zoo => Self {
+                envs_per_actor: zoo_envs(env) / defaults.actors,
+                ..defaults
+            },
+            Preset::Study | Preset::Sb3 | Preset::CleanRl => defaults,
+        }
+    }
+}
+
+/// The zoo's `n_envs` for `env`.
+fn zoo_envs(env: EnvId) -> usize {
+    match env {
+        EnvId::PendulumSwingup => 8,
+        EnvId::Ant | EnvId::Hopper | EnvId::Walker2d | EnvId::HalfCheetah => 16,
+    }
+}
+
 impl PpoConfig {
-    /// The hyperparameters `preset` stands for.
-    pub fn preset(preset: Preset) -> Self {
+    /// The hyperparameters `preset` stands for on `env` (only the zoo's depend on it).
+    pub fn preset(preset: Preset, env: EnvId) -> Self {
         match preset {
             Preset::Study => Self::study(),
             Preset::Sb3 => Self::sb3(),
             Preset::CleanRl => Self::cleanrl(),
+            Preset::Zoo => Self::zoo(env),
         }
     }
 
@@ -87,6 +112,7 @@ impl PpoConfig {
             advantage: AdvantageKind::Gae,
             objective: Objective::Clip,
             clip: 0.2,
+            anneal_clip: false,
             kl_target: 0.01,
             kl_beta_init: 1.0,
             max_kl,
@@ -112,7 +138,10 @@ impl PpoConfig {
             advantage_std: AdvantageStd::Sample,
             advantage_norm_eps: 1e-10,
             hidden_sizes: vec![64, 64],
+            activation: Activation::Tanh,
             tanh_mean: true,
+            state_dependent_noise: false,
+            sde_sample_freq: 0,
             log_std_mode: LogStdMode::Learned,
             init_action_variance: Some(0.5),
             init_log_std: None,
@@ -144,6 +173,53 @@ impl PpoConfig {
             normalize_obs: false,
             normalize_reward: false,
             ..Self::study()
+        }
+    }
+
+    /// rl-baselines3-zoo's `hyperparams/ppo.yml` for `env` over SB3's defaults, with its
+    /// `normalize: true` (VecNormalize's observation and reward scaling, clipped at 10).
+    fn zoo(env: EnvId) -> Self {
+        let normalized = Self {
+            normalize_obs: true,
+            normalize_reward: true,
+            ..Self::sb3()
+        };
+        // n_steps is per environment: N·T = n_envs · n_steps.
+        match env {
+            // Untuned there (`InvertedPendulumSwingupBulletEnv-v0`).
+            EnvId::PendulumSwingup => Self {
+                samples_per_iteration: Some(zoo_envs(env) * 2048),
+                steps_per_actor: None,
+                minibatch_size: Some(64),
+                gae_lambda: 0.95,
+                epochs: 10,
+                ent_coef: 0.0,
+                learning_rate: 2.5e-4,
+                clip: 0.2,
+                ..normalized
+            },
+            // The PyBullet walkers' tuned entry; lin_0.4 for Hopper and Walker2D.
+            EnvId::Ant | EnvId::Hopper | EnvId::Walker2d | EnvId::HalfCheetah => Self {
+                samples_per_iteration: Some(zoo_envs(env) * 512),
+                steps_per_actor: None,
+                minibatch_size: Some(128),
+                gamma: 0.99,
+                gae_lambda: 0.9,
+                epochs: 20,
+                ent_coef: 0.0,
+                vf_coef: 0.5,
+                max_grad_norm: Some(0.5),
+                learning_rate: 3e-5,
+                clip: 0.4,
+                anneal_clip: matches!(env, EnvId::Hopper | EnvId::Walker2d),
+                state_dependent_noise: true,
+                sde_sample_freq: 4,
+                init_log_std: Some(if env == EnvId::Ant { -1.0 } else { -2.0 }),
+                ortho_init: false,
+                activation: Activation::Relu,
+                hidden_sizes: vec![256, 256],
+                ..normalized
+            },
         }
     }
 

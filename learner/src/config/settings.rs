@@ -8,7 +8,7 @@
 use std::path::PathBuf;
 
 use protocol::{
-    EnvId, RunNames, MAX_ACTORS, MAX_HIDDEN_LAYERS, MAX_STEPS_PER_ACTOR, MAX_TIMEOUT_S,
+    Activation, EnvId, RunNames, MAX_ACTORS, MAX_HIDDEN_LAYERS, MAX_STEPS_PER_ACTOR, MAX_TIMEOUT_S,
 };
 
 use super::macros::settings;
@@ -194,6 +194,12 @@ settings! {
             ),
             names: "ε", "clip_range", "clip_coef", "clip range of the probability ratio",
         }
+        /// Decay ε linearly to 0 over the run, as SB3's `lin_` schedules do: each update uses
+        /// ε·(1 − steps collected so far / total_steps), counted after its batch is collected.
+        anneal_clip: bool, switch {
+            flag: "Decay the clip range linearly to 0 over the run (SB3's lin_ schedule).",
+            names: "—", "clip_range = lin_ε", "—", "decay the clip range linearly to 0 over the run (counted after each batch, as SB3)",
+        }
         /// d_targ: the KL that L^KLPEN's β is adapted towards.
         kl_target: f64, value {
             flag: "d_targ: the KL the penalty's β adapts towards (kl-penalty).",
@@ -329,17 +335,36 @@ settings! {
             check: positive(),
             names: "numeric stability (the study)", "— (1e-8)", "— (1e-8)", "added to the advantage std before dividing",
         }
-        /// Widths of the hidden layers of the policy and of the value MLP, each followed by a Tanh.
+        /// Widths of the hidden layers of the policy and of the value MLP, each followed by the activation.
         hidden_sizes: Vec<usize>, value {
             flag: "Hidden layer widths of the policy and value MLPs, comma-separated."
                 [value_delimiter = ',', value_name = "WIDTHS"],
             check: rule(|sizes: &Vec<usize>| usable_hidden_sizes(sizes), format!("1 to {MAX_HIDDEN_LAYERS} layer widths, each 1 to {MAX_HIDDEN_WIDTH}")),
             names: "64, 64", "net_arch", "— (64, 64)", "hidden layer widths of the policy and value MLPs",
         }
+        /// The nonlinearity after each hidden layer of both networks.
+        activation: Activation, value {
+            flag: "Nonlinearity after each hidden layer of both networks." [value_enum],
+            names: "— (tanh)", "activation_fn", "— (Tanh)", "nonlinearity after each hidden layer of both networks",
+        }
         /// Put a Tanh on the policy's mean, keeping it inside the action range (the study).
         tanh_mean: bool, switch {
             flag: "Tanh on the policy mean output.",
             names: "—", "—", "—", "Tanh on the policy mean output (the study's)",
+        }
+        /// gSDE (Raffin et al. 2021, SB3's `use_sde`): the action noise is the policy's last hidden
+        /// features times a random matrix drawn per environment, so it varies smoothly with the
+        /// state; log σ is learned per (feature, action) pair. With objective clip or cpi.
+        state_dependent_noise: bool, switch {
+            flag: "gSDE: state-dependent exploration noise (SB3's use_sde).",
+            aliases: ["use_sde"],
+            names: "—", "use_sde", "—", "gSDE: noise = last hidden features × a random matrix, log σ per (feature, action)",
+        }
+        /// With gSDE, each environment draws a new noise matrix every this many of its steps and
+        /// at the start of every batch; 0 draws one per batch only (SB3's −1).
+        sde_sample_freq: u32, value {
+            flag: "gSDE: draw a new noise matrix every this many steps per environment (0: once per batch).",
+            names: "—", "sde_sample_freq (−1 ≙ 0)", "—", "gSDE: steps between noise matrix draws per environment; 0 once per batch",
         }
         /// Whether the log-std is trained.
         log_std_mode: LogStdMode, value {

@@ -32,6 +32,10 @@ const CONFIGS: &[(&str, Option<&str>, &[&str])] = &[
     ("trpo_sb3_contrib_names", None, &["--objective", "trpo", "--max-kl", "0.02", "--cg-max-steps", "15", "--cg-damping", "0.01", "--line-search-max-iter", "8", "--line-search-shrinking-factor", "0.8", "--line-search-accept-ratio", "0"]),
     ("trpo_file", Some("[ppo]\nobjective = \"trpo\"\ncg_iters = 12\nline_search_steps = 5\nline_search_shrink = 0.7\n"), &[]),
     ("evaluation", Some("[system]\neval_every = 50000\n"), &["--n-eval-episodes", "5"]),
+    ("zoo_hopper", None, &["--preset", "zoo", "--env", "hopper"]),
+    ("zoo_ant_from_file", Some("preset = \"zoo\"\n[run]\nenv = \"ant\"\n"), &[]),
+    ("zoo_swingup", None, &["--preset", "zoo"]),
+    ("zoo_names", None, &["--preset", "sb3", "--use-sde", "--sde-sample-freq", "8", "--activation", "relu", "--anneal-clip", "--clip-range", "0.3"]),
     ("file_limits", Some("[ppo]\nmax_grad_norm = \"off\"\nvalue_clip = 0.3\ntarget_kl = 0.02\nnum_steps = 128\nupdate_epochs = 2\n"), &["--preset", "cleanrl", "--target-kl", "off"]),
 ];
 
@@ -128,6 +132,9 @@ const ERRORS: &[(Option<&str>, &[&str])] = &[
     (None, &["--gamma", "nan"]),
     (None, &["--gamma", "1.5"]),
     (None, &["--gae-lambda", "2"]),
+    (None, &["--use-sde", "--objective", "kl-penalty"]),
+    (None, &["--activation", "sigmoid"]),
+    (None, &["--sde-sample-freq", "-1"]),
     (None, &["--clip", "0"]),
     (None, &["--epochs", "0"]),
     (None, &["--steps-per-actor", "0"]),

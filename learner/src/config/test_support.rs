@@ -36,6 +36,8 @@ const OTHER_VARIANT: &[(&str, &str)] = &[
     ("text", "json"),
     ("auto", "never"),
     ("fused", "candle"),
+    ("tanh", "relu"),
+    ("relu", "tanh"),
 ];
 
 /// A copy of `value` that differs from it and still has a type its field accepts.
@@ -79,6 +81,7 @@ pub fn other_preset(preset: Preset) -> Preset {
     match preset {
         Preset::Study => Preset::Sb3,
         Preset::Sb3 => Preset::CleanRl,
-        Preset::CleanRl => Preset::Study,
+        Preset::CleanRl => Preset::Zoo,
+        Preset::Zoo => Preset::Study,
     }
 }

@@ -176,7 +176,7 @@ fn toml_aliases_set_the_same_fields() {
 /// Every alias the names table lists is accepted in TOML and means its field.
 #[test]
 fn every_listed_alias_works_in_toml() {
-    let tables: Vec<_> = [Preset::Study, Preset::Sb3, Preset::CleanRl]
+    let tables: Vec<_> = [Preset::Study, Preset::Sb3, Preset::CleanRl, Preset::Zoo]
         .map(changed_table)
         .into();
     for row in names().iter().filter(|row| !row.aliases.is_empty()) {
@@ -259,9 +259,15 @@ fn file_preset_is_used_unless_the_command_line_names_one() {
     let dir = tempfile::tempdir().unwrap();
     let path = write_file(&dir, "preset = \"cleanrl\"\n");
     let from_file = Config::resolve(None, Some(&path), &Overrides::default()).unwrap();
-    assert_eq!(from_file.ppo(), &PpoConfig::preset(Preset::CleanRl));
+    assert_eq!(
+        from_file.ppo(),
+        &PpoConfig::preset(Preset::CleanRl, EnvId::PendulumSwingup)
+    );
     let from_cli = Config::resolve(Some(Preset::Sb3), Some(&path), &Overrides::default()).unwrap();
-    assert_eq!(from_cli.ppo(), &PpoConfig::preset(Preset::Sb3));
+    assert_eq!(
+        from_cli.ppo(),
+        &PpoConfig::preset(Preset::Sb3, EnvId::PendulumSwingup)
+    );
 }
 
 /// A layer giving one member of an either-or pair replaces the pair given below it.
@@ -586,7 +592,7 @@ fn missing_file_is_named() {
 #[test]
 fn toml_round_trip_gives_the_same_config() {
     let dir = tempfile::tempdir().unwrap();
-    for preset in [Preset::Study, Preset::Sb3, Preset::CleanRl] {
+    for preset in [Preset::Study, Preset::Sb3, Preset::CleanRl, Preset::Zoo] {
         let mut overrides = Overrides::default();
         overrides.run.run_id = Some("run-1".into());
         overrides.run.run_dir = Some(dir.path().join("run-1"));
@@ -603,7 +609,7 @@ fn toml_round_trip_gives_the_same_config() {
 /// another, gives exactly the changed values.
 #[test]
 fn every_field_of_a_file_is_applied() {
-    for preset in [Preset::Study, Preset::Sb3, Preset::CleanRl] {
+    for preset in [Preset::Study, Preset::Sb3, Preset::CleanRl, Preset::Zoo] {
         let changed = changed_table(preset);
         let mut config = Config::preset(other_preset(preset));
         config.apply(&parse_overrides(&toml::to_string(&changed).unwrap()));

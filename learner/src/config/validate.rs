@@ -1,8 +1,8 @@
 //! The checks across settings and the values derived from them, computed once by
 //! [`Config::validate`]: T from `steps_per_actor` or `samples_per_iteration`, M from
 //! `minibatch_size` or `num_minibatches`, the initial log-std from `init_action_variance` or
-//! `init_log_std`, and the number of iterations; and that TRPO runs on the fused update, which
-//! takes at most two threads.
+//! `init_log_std`, and the number of iterations; that TRPO runs on the fused update, which
+//! takes at most two threads, and gSDE with the clip and CPI objectives.
 
 use super::rules::require;
 use super::{Config, ConfigError, Derived, Objective, PpoConfig, UpdateBackend};
@@ -54,6 +54,13 @@ impl Config {
             "system.update_backend",
             "candle",
             "fused when ppo.objective = trpo: TRPO's Fisher-vector products are written for the fused update only (candle's autograd has no forward mode)",
+        )?;
+        require(
+            !self.ppo.state_dependent_noise
+                || matches!(self.ppo.objective, Objective::Clip | Objective::Cpi),
+            "ppo.state_dependent_noise",
+            true,
+            "false unless ppo.objective is clip or cpi: the KL penalty's and TRPO's closed-form KL are written for a state-independent std",
         )?;
         let threads = self.system.learner_threads;
         require(

@@ -24,9 +24,18 @@ pub fn log_prob(mean: &Tensor, log_std: &Tensor, actions: &Tensor) -> Result<Ten
         .sum(D::Minus1)
 }
 
-/// Entropy of the diagonal Gaussian with the state-independent `log_std` (`[act_dim]`),
-/// `Σ_i ½ + ½ ln 2π + log σ_i`, repeated for each of the `batch` samples. Shape `[batch]`.
+/// Entropy of the diagonal Gaussian, `Σ_i ½ + ½ ln 2π + log σ_i` per sample, shape `[batch]`:
+/// for a state-independent `log_std` (`[act_dim]`) the same for each of the `batch` samples, for
+/// gSDE's per-sample one (`[batch, act_dim]`) row by row.
 pub fn entropy(log_std: &Tensor, batch: usize) -> Result<Tensor> {
+    if let Ok((rows, act_dim)) = log_std.dims2() {
+        if rows != batch {
+            candle_core::bail!("{rows} rows of log-std for a batch of {batch}");
+        }
+        return log_std
+            .sum(D::Minus1)?
+            .affine(1.0, act_dim as f64 * 0.5 * (1.0 + LN_2PI));
+    }
     let act_dim = log_std.dims1()?;
     log_std
         .sum_all()?

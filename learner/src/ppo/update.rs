@@ -233,8 +233,8 @@ impl Learner {
 
                 // Policy: probability ratio r_t(θ) = π_θ(a|s) / π_θold(a|s).
                 let model = self.model(settings.tanh_mean)?;
-                let mean = model.mean(&mb_obs)?;
-                let log_probs = loss::log_prob(&mean, &model.log_std, &mb_actions)?;
+                let (mean, log_std) = model.distribution(&mb_obs)?;
+                let log_probs = loss::log_prob(&mean, &log_std, &mb_actions)?;
                 let log_ratio = log_probs.sub(&mb_old_log_probs)?;
                 let ratio = log_ratio.exp()?;
                 let policy_loss = match settings.objective {
@@ -282,7 +282,7 @@ impl Learner {
                 };
 
                 // Entropy bonus (c2) and the combined loss L = −L_policy + c1·L_VF − c2·S.
-                let entropy = loss::entropy(&model.log_std, chunk.len())?.mean_all()?;
+                let entropy = loss::entropy(&log_std, chunk.len())?.mean_all()?;
                 let total = policy_loss
                     .add(&value_loss.affine(settings.vf_coef, 0.0)?)?
                     .sub(&entropy.affine(settings.ent_coef, 0.0)?)?;
@@ -436,6 +436,82 @@ mod tests {
             assert!(
                 (actor_logp - learner_logp[r]).abs() < 1e-4,
                 "log-prob row {r}"
+            );
+        }
+    }
+
+    /// gSDE: the actor's sampled action is mean + z·θ and the log-probability it reports is the
+    /// learner's `distribution` + `log_prob` of that action; the noise matrices' draws have
+    /// σ's scale (their sample std per element over many draws); draws happen at step 0 and
+    /// every `sde_sample_freq` steps only.
+    #[test]
+    fn state_dependent_noise_agrees_between_actor_and_learner() {
+        let layout = ParamLayout::new(6, 3, &[16, 8])
+            .with_activation(protocol::Activation::Relu)
+            .with_state_dependent_noise(true);
+        let mut rng = Rng::new(4);
+        let mut flat = model::init::initial_params(&layout, true, -1.0, &mut rng);
+        let log_std_start = layout.policy_len() - 8 * 3;
+        for (k, p) in flat[log_std_start..layout.policy_len()]
+            .iter_mut()
+            .enumerate()
+        {
+            *p = -1.5 + 0.1 * k as f32;
+        }
+        let model = ActorCritic::from_flat(&layout, &flat, false, &Device::Cpu).unwrap();
+        let runner = PolicyRunner::new(model.clone(), 6)
+            .unwrap()
+            .with_sde_sample_freq(4);
+        assert!(runner.state_dependent_noise());
+        let drawn: Vec<usize> = (0..10).filter(|&t| runner.draws_noise_at(t)).collect();
+        assert_eq!(drawn, [0, 4, 8]);
+
+        let rows = 12;
+        let obs: Vec<f32> = (0..rows * 6).map(|_| rng.normal() as f32).collect();
+        let (means, _, features) = runner.forward_with_features(&obs, rows).unwrap();
+        let mut noise = Vec::new();
+        let mut actions = vec![0.0f32; rows * 3];
+        let mut actor_logp = Vec::new();
+        for r in 0..rows {
+            runner.draw_noise(&mut rng, &mut noise);
+            let (mean, z) = (&means[r * 3..(r + 1) * 3], &features[r * 8..(r + 1) * 8]);
+            let action = &mut actions[r * 3..(r + 1) * 3];
+            actor_logp.push(runner.sample_state_dependent(mean, z, &noise, action));
+            for j in 0..3 {
+                let offset: f32 = (0..8).map(|i| z[i] * noise[i * 3 + j]).sum();
+                assert!((action[j] - mean[j] - offset).abs() < 1e-5);
+            }
+        }
+        let obs_t = Tensor::from_slice(&obs, (rows, 6), &Device::Cpu).unwrap();
+        let actions_t = Tensor::from_slice(&actions, (rows, 3), &Device::Cpu).unwrap();
+        let (mean_t, log_std_t) = model.distribution(&obs_t).unwrap();
+        assert_eq!(log_std_t.dims(), [rows, 3]);
+        let learner_logp = loss::log_prob(&mean_t, &log_std_t, &actions_t)
+            .unwrap()
+            .to_vec1::<f32>()
+            .unwrap();
+        for r in 0..rows {
+            assert!(
+                (actor_logp[r] - learner_logp[r]).abs() < 1e-4,
+                "row {r}: actor {} learner {}",
+                actor_logp[r],
+                learner_logp[r]
+            );
+        }
+
+        let draws = 4000;
+        let mut sum_sq = [0.0f64; 24];
+        for _ in 0..draws {
+            runner.draw_noise(&mut rng, &mut noise);
+            for (s, &x) in sum_sq.iter_mut().zip(&noise) {
+                *s += f64::from(x) * f64::from(x);
+            }
+        }
+        for (k, s) in sum_sq.iter().enumerate() {
+            let (std, sigma) = ((s / draws as f64).sqrt(), (-1.5 + 0.1 * k as f64).exp());
+            assert!(
+                (std / sigma - 1.0).abs() < 0.05,
+                "element {k}: std {std} vs σ {sigma}"
             );
         }
     }

@@ -119,7 +119,7 @@ pub fn train(
     }
     info!(run_id = %run_id, run_dir = %run_dir.display(), config = %config.to_toml_string()?.replace('\n', "; "), "starting run");
 
-    let layout = ParamLayout::new(env.obs_dim(), env.act_dim(), &config.ppo().hidden_sizes);
+    let layout = config.param_layout();
     let state = match &ctx.resume {
         None => TrainState::fresh(&config, &layout)?,
         Some(resume_dir) => {
@@ -524,6 +524,7 @@ impl Run {
         } else {
             ppo.learning_rate
         };
+        let settings = scheduled_settings(&self.settings, &self.config, state.iteration);
         let layout = RolloutLayout::with_envs(env, steps, self.config.system().envs_per_actor);
         let payloads: Vec<(RolloutLayout, Vec<f32>)> =
             rollouts.into_iter().map(|r| (layout, r.payload)).collect();
@@ -539,12 +540,12 @@ impl Run {
         let stats = match self.config.system().update_backend {
             UpdateBackend::Fused => learner.update_fused_on(
                 &batch,
-                &self.settings,
+                &settings,
                 lr,
                 &mut state.rng,
                 self.update_threads,
             )?,
-            UpdateBackend::Candle => learner.update(&batch, &self.settings, lr, &mut state.rng)?,
+            UpdateBackend::Candle => learner.update(&batch, &settings, lr, &mut state.rng)?,
         };
         // A few of the batch's observations suffice: one overflowing row is a diverged network.
         let probe = &batch.obs[..batch.rows.min(64) * env.obs_dim()];
@@ -639,6 +640,27 @@ pub fn actor_binary() -> Result<PathBuf, String> {
     crate::host::sibling_binary("actor", "PPO_ACTOR_BIN")
 }
 
+/// The update settings of `iteration` (0-based): `base` with its clip range annealed where the
+/// config asks, to ε·(1 − steps collected / total steps) after this iteration's batch (SB3's
+/// progress_remaining, 0 on a last batch that reaches the total).
+fn scheduled_settings(
+    base: &UpdateSettings,
+    config: &ValidConfig,
+    iteration: u64,
+) -> UpdateSettings {
+    if !config.ppo().anneal_clip {
+        return base.clone();
+    }
+    let total = config.run().total_steps;
+    let collected = (iteration + 1)
+        .saturating_mul(config.derived().batch_size as u64)
+        .min(total);
+    UpdateSettings {
+        clip: base.clip * (1.0 - collected as f64 / total as f64),
+        ..base.clone()
+    }
+}
+
 fn mean(values: impl Iterator<Item = f64>) -> Option<f64> {
     let (sum, n) = values.fold((0.0, 0usize), |(s, n), v| (s + v, n + 1));
     (n > 0).then(|| sum / n as f64)
@@ -677,5 +699,39 @@ mod update_threads_tests {
         assert_eq!(fused_update_threads(&system(1, 0), 2), 1);
         assert_eq!(fused_update_threads(&system(2, 1), 1), 2);
         assert_eq!(fused_update_threads(&system(8, 0), 16), 2);
+    }
+}
+
+#[cfg(test)]
+mod clip_schedule_tests {
+    use super::scheduled_settings;
+    use crate::config::{Config, Overrides};
+    use crate::ppo::update::UpdateSettings;
+
+    /// Annealed, iteration i trains with ε·(1 − min((i + 1)·N·T, total)/total): 0.4 → 0.3 →
+    /// … → 0 over four batches, and 0 on a last batch past the total; without the switch ε stays.
+    #[test]
+    fn the_clip_range_decays_after_each_batch_as_sb3s() {
+        let config = |anneal: bool, total: u64| {
+            let mut overrides = Overrides::default();
+            overrides.ppo.clip = Some(0.4);
+            overrides.ppo.anneal_clip = Some(anneal);
+            overrides.ppo.samples_per_iteration = Some(2048);
+            overrides.run.total_steps = Some(total);
+            Config::resolve(None, None, &overrides).unwrap()
+        };
+        let clip_at = |config, iteration| {
+            let base = UpdateSettings::from_config(config);
+            scheduled_settings(&base, config, iteration).clip
+        };
+        let annealed = config(true, 5 * 2048);
+        let clips: Vec<f64> = (0..5).map(|i| clip_at(&annealed, i)).collect();
+        for (clip, expected) in clips.iter().zip([0.32, 0.24, 0.16, 0.08, 0.0]) {
+            assert!((clip - expected).abs() < 1e-12, "{clips:?}");
+        }
+        let ragged = config(true, 3 * 2048 + 100);
+        assert_eq!(clip_at(&ragged, 3), 0.0);
+        let constant = config(false, 5 * 2048);
+        assert!((0..5).all(|i| clip_at(&constant, i) == 0.4));
     }
 }

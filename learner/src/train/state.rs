@@ -204,8 +204,7 @@ impl TrainState {
 pub fn default_fresh() -> (ValidConfig, ParamLayout, TrainState) {
     let config = crate::config::Config::resolve(None, None, &crate::config::Overrides::default())
         .expect("the default configuration is valid");
-    let env = config.run().env;
-    let layout = ParamLayout::new(env.obs_dim(), env.act_dim(), &config.ppo().hidden_sizes);
+    let layout = config.param_layout();
     let state = TrainState::fresh(&config, &layout).expect("a fresh state");
     (config, layout, state)
 }
@@ -252,8 +251,7 @@ mod tests {
     }
 
     fn layout(config: &ValidConfig) -> ParamLayout {
-        let env = config.run().env;
-        ParamLayout::new(env.obs_dim(), env.act_dim(), &config.ppo().hidden_sizes)
+        config.param_layout()
     }
 
     /// A resume with another number of environments (actors × envs per actor) than the run

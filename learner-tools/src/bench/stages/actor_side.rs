@@ -16,6 +16,9 @@ pub(super) fn actor_bench_spec(config: &ValidConfig, sizes: &Sizes) -> ActorBenc
         policy: PolicySpec {
             hidden_sizes: ppo.hidden_sizes.clone(),
             tanh_mean: ppo.tanh_mean,
+            activation: ppo.activation,
+            state_dependent_noise: ppo.state_dependent_noise,
+            sde_sample_freq: ppo.sde_sample_freq,
             ortho_init: ppo.ortho_init,
             init_log_std: config.derived().init_log_std,
             normalize_obs: ppo.normalize_obs,

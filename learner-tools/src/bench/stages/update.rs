@@ -55,9 +55,8 @@ pub(super) fn update_seconds(
     fused_threads: usize,
     updates: usize,
 ) -> Result<f64, BenchError> {
-    let env = config.run().env;
     let ppo = config.ppo();
-    let layout = ParamLayout::new(env.obs_dim(), env.act_dim(), &ppo.hidden_sizes);
+    let layout = config.param_layout();
     let mut rng = Rng::new(SEED);
     let mut learner = learner::train::state::fresh_learner(config, &layout, &mut rng)?;
     let model = learner.model(ppo.tanh_mean)?;

@@ -1,8 +1,8 @@
-//! Forward and backward of one Tanh MLP of the model family (`model::policy::Mlp`) over a slice
+//! Forward and backward of one MLP of the model family (`model::policy::Mlp`) over a slice
 //! of the flat parameter buffer, with every intermediate kept in buffers allocated once, and its
 //! forward-mode derivative along a parameter direction (TRPO's Fisher-vector products).
 
-use protocol::ParamLayout;
+use protocol::{Activation, ParamLayout};
 
 /// One linear layer `y = x·Wᵀ + b`: where its weight (`[out, in]`, row-major) and bias start in
 /// the flat buffer.
@@ -14,12 +14,52 @@ struct Dense {
     fan_out: usize,
 }
 
-/// An MLP `in → hidden… → out` with a Tanh after every hidden layer and, if `tanh_output`, after
-/// the last one.
+/// An MLP `in → hidden… → out` with `activation` after every hidden layer and, if
+/// `tanh_output`, a Tanh after the last one.
 #[derive(Debug, Clone)]
 pub struct Mlp {
     layers: Vec<Dense>,
+    activation: Activation,
     tanh_output: bool,
+}
+
+/// What follows one layer.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum After {
+    Nothing,
+    Tanh,
+    Relu,
+}
+
+impl After {
+    fn apply(self, y: &mut [f32]) {
+        match self {
+            After::Nothing => {}
+            After::Tanh => y.iter_mut().for_each(|v| *v = tanh(*v)),
+            After::Relu => y.iter_mut().for_each(|v| *v = v.max(0.0)),
+        }
+    }
+
+    /// Multiplies `dz` by the derivative at the stored outputs `y`: 1 − y² after a Tanh; after a
+    /// ReLU 1 where y > 0, else 0 (candle's ReLU gradient differs only at a pre-activation of
+    /// exactly 0, where both are subgradients).
+    fn chain(self, dz: &mut [f32], y: &[f32]) {
+        match self {
+            After::Nothing => {}
+            After::Tanh => {
+                for (d, &y) in dz.iter_mut().zip(y) {
+                    *d *= 1.0 - y * y;
+                }
+            }
+            After::Relu => {
+                for (d, &y) in dz.iter_mut().zip(y) {
+                    if y <= 0.0 {
+                        *d = 0.0;
+                    }
+                }
+            }
+        }
+    }
 }
 
 impl Mlp {
@@ -59,6 +99,7 @@ impl Mlp {
             .collect();
         Self {
             layers,
+            activation: layout.activation,
             tanh_output,
         }
     }
@@ -76,8 +117,27 @@ impl Mlp {
             .map_or(&[][..], |o| &o[..rows * self.out_dim()])
     }
 
-    fn tanh_after(&self, layer: usize) -> bool {
-        layer + 1 < self.layers.len() || self.tanh_output
+    fn after(&self, layer: usize) -> After {
+        match (layer + 1 < self.layers.len(), self.activation) {
+            (true, Activation::Tanh) => After::Tanh,
+            (true, Activation::Relu) => After::Relu,
+            (false, _) if self.tanh_output => After::Tanh,
+            (false, _) => After::Nothing,
+        }
+    }
+
+    /// The last hidden layer's output of the last [`Mlp::forward`] of `rows` samples of `input`,
+    /// `[rows, features]` (the input itself for a network without hidden layers).
+    pub fn features<'a>(
+        &self,
+        buffers: &'a MlpBuffers,
+        input: &'a [f32],
+        rows: usize,
+    ) -> &'a [f32] {
+        match self.layers.len().checked_sub(2) {
+            Some(hidden) => &buffers.outputs[hidden][..rows * self.layers[hidden].fan_out],
+            None => &input[..rows * self.layers[0].fan_in],
+        }
     }
 
     /// Buffers for batches of up to `rows` samples.
@@ -118,9 +178,7 @@ impl Mlp {
                 1.0,
                 (y, layer.fan_out, 1),
             );
-            if self.tanh_after(index) {
-                y.iter_mut().for_each(|v| *v = tanh(*v));
-            }
+            self.after(index).apply(y);
         }
     }
 
@@ -141,12 +199,8 @@ impl Mlp {
         for (index, layer) in self.layers.iter().enumerate().rev() {
             let (fan_in, fan_out) = (layer.fan_in, layer.fan_out);
             let dz = &mut buffers.grad_out[..rows * fan_out];
-            if self.tanh_after(index) {
-                // d tanh(z)/dz = 1 − tanh(z)², from the stored output.
-                for (d, &y) in dz.iter_mut().zip(&buffers.outputs[index][..rows * fan_out]) {
-                    *d *= 1.0 - y * y;
-                }
-            }
+            self.after(index)
+                .chain(dz, &buffers.outputs[index][..rows * fan_out]);
             let x = if index == 0 {
                 &input[..rows * fan_in]
             } else {
@@ -198,7 +252,7 @@ impl Mlp {
     /// The output's derivative along the parameter direction `tangent` (indexed like `params`),
     /// J·tangent, `[rows, out]`: forward mode through the activations the last
     /// [`Mlp::forward`] on `input` left in `buffers`, layer by layer ż = ẋ·Wᵀ + x·Ẇᵀ + ḃ and
-    /// ẏ = (1 − y²)·ż after a Tanh, with ẋ = 0 at the input.
+    /// ẏ = (1 − y²)·ż after a Tanh (ż where y > 0 after a ReLU), with ẋ = 0 at the input.
     pub fn jvp<'t>(
         &self,
         params: &[f32],
@@ -240,11 +294,8 @@ impl Mlp {
                     (dz, fan_out, 1),
                 );
             }
-            if self.tanh_after(index) {
-                for (d, &y) in dz.iter_mut().zip(&buffers.outputs[index][..rows * fan_out]) {
-                    *d *= 1.0 - y * y;
-                }
-            }
+            self.after(index)
+                .chain(dz, &buffers.outputs[index][..rows * fan_out]);
             std::mem::swap(current, next);
         }
         let current: &'t Vec<f32> = current;
@@ -255,7 +306,7 @@ impl Mlp {
 /// What one network keeps between its forward and backward pass.
 #[derive(Debug, Clone)]
 pub struct MlpBuffers {
-    /// Each layer's output (after its Tanh, if any), `[rows, fan_out]`.
+    /// Each layer's output (after its activation, if any), `[rows, fan_out]`.
     outputs: Vec<Vec<f32>>,
     /// ∂L/∂ of the current layer's output, then of its pre-activation.
     grad_out: Vec<f32>,

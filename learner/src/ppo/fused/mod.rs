@@ -150,6 +150,9 @@ struct FusedUpdate<'s> {
     policy_buffers: MlpBuffers,
     value_buffers: MlpBuffers,
     scratch: Scratch,
+    /// gSDE: the minibatch's per-row log-std, ½ ln(z²·σ² + ε), and the loss's gradient on it.
+    row_log_std: Vec<f32>,
+    d_row_log_std: Vec<f32>,
     grad: Vec<f32>,
     /// The minibatch's rows of the batch, gathered.
     obs: Vec<f32>,
@@ -169,7 +172,8 @@ impl<'s> FusedUpdate<'s> {
         let (obs_dim, act_dim) = (layout.obs_dim, layout.act_dim);
         let policy_len = layout.policy_len();
         let total = layout.total_len();
-        let log_std = policy_len - act_dim..policy_len;
+        let log_std_len: usize = layout.log_std_shape().iter().product();
+        let log_std = policy_len - log_std_len..policy_len;
         let trained = if settings.log_std_mode == LogStdMode::Fixed {
             vec![0..log_std.start, log_std.end..total]
         } else {
@@ -190,6 +194,8 @@ impl<'s> FusedUpdate<'s> {
             log_std,
             trained,
             scratch: Scratch::new(mb, act_dim),
+            row_log_std: vec![0.0; mb * act_dim],
+            d_row_log_std: vec![0.0; mb * act_dim],
             grad: vec![0.0; total],
             obs: vec![0.0; mb * obs_dim],
             actions: vec![0.0; mb * act_dim],
@@ -319,14 +325,29 @@ impl<'s> FusedUpdate<'s> {
                 self.policy
                     .forward(params, &self.obs, n, &mut self.policy_buffers);
                 let (policy_grad, value_grad) = self.grad.split_at_mut(policy_len);
-                let (log_std_grad, _) = policy_grad[self.log_std.clone()].split_at_mut(act_dim);
+                let log_std_grad = &mut policy_grad[self.log_std.clone()];
+                let per_row = self.layout.state_dependent_noise;
+                if per_row {
+                    let features = self.policy.features(&self.policy_buffers, &self.obs, n);
+                    row_log_std(
+                        features,
+                        &params[self.log_std.clone()],
+                        act_dim,
+                        &mut self.row_log_std[..n * act_dim],
+                    );
+                }
                 let policy_losses = policy_terms(
                     settings,
                     beta,
                     &Minibatch {
                         rows: n,
                         means: self.policy.output(&self.policy_buffers, n),
-                        log_std: &params[self.log_std.clone()],
+                        log_std: if per_row {
+                            &self.row_log_std[..n * act_dim]
+                        } else {
+                            &params[self.log_std.clone()]
+                        },
+                        per_row_log_std: per_row,
                         actions: &self.actions,
                         old_log_probs: &self.old_log_probs,
                         advantages: &self.advantages,
@@ -336,8 +357,23 @@ impl<'s> FusedUpdate<'s> {
                     },
                     &mut self.scratch,
                     &mut self.d_means,
-                    log_std_grad,
+                    if per_row {
+                        &mut self.d_row_log_std[..n * act_dim]
+                    } else {
+                        log_std_grad
+                    },
                 );
+                if per_row {
+                    let features = self.policy.features(&self.policy_buffers, &self.obs, n);
+                    chain_row_log_std(
+                        features,
+                        &params[self.log_std.clone()],
+                        act_dim,
+                        &self.row_log_std[..n * act_dim],
+                        &self.d_row_log_std[..n * act_dim],
+                        log_std_grad,
+                    );
+                }
                 self.policy.backward(
                     params,
                     &self.obs,
@@ -450,5 +486,50 @@ impl<'s> FusedUpdate<'s> {
                 .copy_from_slice(self.policy.output(&self.policy_buffers, n));
         }
         means
+    }
+}
+
+/// gSDE's per-row log-std `[rows, act_dim]`: ½ ln(Σ_i z_ri² σ_ij² + ε) for the features `z`
+/// (`[rows, features]`) and `log_sigma` (`[features, act_dim]`), as the reference's
+/// `ActorCritic::distribution`.
+fn row_log_std(features: &[f32], log_sigma: &[f32], act_dim: usize, out: &mut [f32]) {
+    let width = log_sigma.len() / act_dim.max(1);
+    let rows = out.len() / act_dim.max(1);
+    for r in 0..rows {
+        let z = &features[r * width..(r + 1) * width];
+        for j in 0..act_dim {
+            let variance: f32 = z
+                .iter()
+                .enumerate()
+                .map(|(i, &z)| z * z * (2.0 * log_sigma[i * act_dim + j]).exp())
+                .sum();
+            out[r * act_dim + j] = 0.5 * (variance + model::policy::GSDE_EPSILON).ln();
+        }
+    }
+}
+
+/// The gradient on gSDE's `log_sigma` from the one on each row's log-std (`d_row`): since
+/// ∂ log s_rj / ∂ log σ_ij = z_ri² σ_ij² / s_rj², it is Σ_r d_row_rj · z_ri² σ_ij² / s_rj²; the
+/// features get none (detached, as the reference's).
+fn chain_row_log_std(
+    features: &[f32],
+    log_sigma: &[f32],
+    act_dim: usize,
+    row_log_std: &[f32],
+    d_row: &[f32],
+    grad: &mut [f32],
+) {
+    let width = log_sigma.len() / act_dim.max(1);
+    let rows = d_row.len() / act_dim.max(1);
+    grad.fill(0.0);
+    for r in 0..rows {
+        let z = &features[r * width..(r + 1) * width];
+        for j in 0..act_dim {
+            let k = r * act_dim + j;
+            let scale = d_row[k] * (-2.0 * row_log_std[k]).exp();
+            for (i, &z) in z.iter().enumerate() {
+                grad[i * act_dim + j] += scale * z * z * (2.0 * log_sigma[i * act_dim + j]).exp();
+            }
+        }
     }
 }

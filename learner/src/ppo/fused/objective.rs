@@ -1,6 +1,7 @@
 //! The combined PPO loss of one minibatch, `L = −L_policy + c1·L_VF − c2·S`, and its gradient
 //! with respect to the networks' outputs (means, log-std, values), written out by hand from the
-//! reference's candle expressions in [`crate::ppo::loss`].
+//! reference's candle expressions in [`crate::ppo::loss`]. The log-std is the policy's
+//! state-independent one or, with gSDE, one per row (the caller chains its gradient on to σ).
 //!
 //! Where the reference takes a `minimum`/`maximum` (the clips), the gradient goes where candle's
 //! autograd sends it: to the operand equal to the result, half to each on a tie.
@@ -16,15 +17,18 @@ pub struct Minibatch<'a> {
     pub rows: usize,
     /// μ_θ(s), `[rows, act_dim]`.
     pub means: &'a [f32],
-    /// log σ_θ, `[act_dim]`.
+    /// log σ_θ: `[act_dim]`, or `[rows, act_dim]` where `per_row_log_std`.
     pub log_std: &'a [f32],
+    /// Whether `log_std` (and the gradient written for it) has a row per sample (gSDE).
+    pub per_row_log_std: bool,
     pub actions: &'a [f32],
     pub old_log_probs: &'a [f32],
     /// Â, already normalized where the settings ask for it.
     pub advantages: &'a [f32],
     /// μ_θold(s), `[rows, act_dim]`; read only by the KL penalty.
     pub old_means: &'a [f32],
-    /// log σ_θold; read only by the KL penalty.
+    /// log σ_θold, `[act_dim]`; read only by the KL penalty (never per row: gSDE runs with the
+    /// clip and CPI objectives only).
     pub old_log_std: &'a [f32],
 }
 
@@ -44,7 +48,7 @@ pub struct Scratch {
     ratio: Vec<f32>,
     /// ∂L/∂ log π(a|s) per row.
     grad_log_prob: Vec<f32>,
-    /// σ = exp(log σ) per action dimension.
+    /// σ = exp(log σ) per action dimension (and per row with gSDE).
     sigma: Vec<f32>,
 }
 
@@ -54,7 +58,7 @@ impl Scratch {
             log_ratio: vec![0.0; rows],
             ratio: vec![0.0; rows],
             grad_log_prob: vec![0.0; rows],
-            sigma: vec![0.0; act_dim],
+            sigma: vec![0.0; rows * act_dim],
         }
     }
 }
@@ -77,7 +81,8 @@ fn clamp_with_grad(x: f32, lo: f32, hi: f32) -> (f32, f32) {
 
 /// The policy's terms of the loss of `settings` on `batch`: every term but the value loss
 /// (reported as 0; [`value_loss`] is the rest, computed beside it on the value network's
-/// side), and the gradients with respect to the means and the log-std.
+/// side), and the gradients with respect to the means and the log-std (`[act_dim]`, or
+/// `[rows, act_dim]` where the batch's log-std is per row).
 pub fn policy_terms(
     settings: &UpdateSettings,
     kl_beta: f64,
@@ -87,21 +92,28 @@ pub fn policy_terms(
     grad_log_std: &mut [f32],
 ) -> MinibatchLoss {
     let rows = batch.rows;
-    let act_dim = batch.log_std.len();
+    let per_row = batch.per_row_log_std;
+    let act_dim = if per_row {
+        batch.log_std.len() / rows.max(1)
+    } else {
+        batch.log_std.len()
+    };
+    // Where row i's log σ_j (and its σ and gradient) lies.
+    let at = |i: usize, j: usize| if per_row { i * act_dim + j } else { j };
     let inv_rows = 1.0 / rows as f32;
 
     // Policy: log π_θ(a|s) and the ratio r = π_θ / π_θold.
     for (sigma, log_std) in scratch.sigma.iter_mut().zip(batch.log_std) {
         *sigma = log_std.exp();
     }
-    let sigma = &scratch.sigma[..act_dim];
+    let sigma = &scratch.sigma[..batch.log_std.len()];
     let half_ln_2pi = (-0.5 * LN_2PI) as f32;
     for i in 0..rows {
         let mut log_prob = 0.0f32;
-        for (j, (&sigma, &log_std)) in sigma.iter().zip(batch.log_std).enumerate() {
+        for j in 0..act_dim {
             let k = i * act_dim + j;
-            let z = (batch.actions[k] - batch.means[k]) / sigma;
-            log_prob += z * z * -0.5 + half_ln_2pi - log_std;
+            let z = (batch.actions[k] - batch.means[k]) / sigma[at(i, j)];
+            log_prob += z * z * -0.5 + half_ln_2pi - batch.log_std[at(i, j)];
         }
         let log_ratio = log_prob - batch.old_log_probs[i];
         scratch.log_ratio[i] = log_ratio;
@@ -139,11 +151,12 @@ pub fn policy_terms(
     grad_log_std.fill(0.0);
     for i in 0..rows {
         let g = scratch.grad_log_prob[i];
-        for (j, (&sigma, d_log_std)) in sigma.iter().zip(grad_log_std.iter_mut()).enumerate() {
+        for j in 0..act_dim {
             let k = i * act_dim + j;
+            let sigma = sigma[at(i, j)];
             let z = (batch.actions[k] - batch.means[k]) / sigma;
             grad_means[k] = g * z / sigma;
-            *d_log_std += g * (z * z - 1.0);
+            grad_log_std[at(i, j)] += g * (z * z - 1.0);
         }
     }
 
@@ -173,13 +186,21 @@ pub fn policy_terms(
         }
     };
 
-    // Entropy of the diagonal Gaussian; its mean over rows has ∂S/∂ log σ_j = 1.
-    let entropy =
-        batch.log_std.iter().sum::<f32>() + (act_dim as f64 * 0.5 * (1.0 + LN_2PI)) as f32;
+    // Entropy of the diagonal Gaussian, its mean over rows: ∂S/∂ log σ_j = 1, or 1/rows for
+    // each row's own.
+    let constant = (act_dim as f64 * 0.5 * (1.0 + LN_2PI)) as f32;
     let ent_coef = settings.ent_coef as f32;
-    for g in grad_log_std.iter_mut() {
-        *g -= ent_coef;
-    }
+    let entropy = if per_row {
+        for g in grad_log_std.iter_mut() {
+            *g -= ent_coef * inv_rows;
+        }
+        batch.log_std.iter().sum::<f32>() * inv_rows + constant
+    } else {
+        for g in grad_log_std.iter_mut() {
+            *g -= ent_coef;
+        }
+        batch.log_std.iter().sum::<f32>() + constant
+    };
 
     let approx_kl = scratch.log_ratio[..rows]
         .iter()

@@ -20,7 +20,7 @@ use candle_core::backprop::GradStore;
 use candle_core::{Device, Tensor, Var};
 use model::init::initial_params;
 use model::policy::ActorCritic;
-use protocol::ParamLayout;
+use protocol::{Activation, ParamLayout};
 use rng::Rng;
 
 pub(super) fn learner(layout: &ParamLayout, seed: u64) -> Learner {
@@ -58,8 +58,8 @@ pub(super) fn batch(learner: &Learner, tanh_mean: bool, rows: usize, seed: u64) 
     let model: ActorCritic = learner.model(tanh_mean).unwrap();
     let obs_t = Tensor::from_slice(&obs, (rows, obs_dim), &Device::Cpu).unwrap();
     let actions_t = Tensor::from_slice(&actions, (rows, act_dim), &Device::Cpu).unwrap();
-    let mean = model.mean(&obs_t).unwrap();
-    let log_probs = loss::log_prob(&mean, &model.log_std, &actions_t)
+    let (mean, log_std) = model.distribution(&obs_t).unwrap();
+    let log_probs = loss::log_prob(&mean, &log_std, &actions_t)
         .unwrap()
         .to_vec1::<f32>()
         .unwrap();
@@ -175,6 +175,18 @@ fn cases() -> Vec<(&'static str, UpdateSettings)> {
     ]
 }
 
+/// The cases a layout runs: with gSDE only the clip and CPI objectives (the others are refused
+/// by the config).
+fn cases_for(layout: &ParamLayout) -> Vec<(&'static str, UpdateSettings)> {
+    cases()
+        .into_iter()
+        .filter(|(_, settings)| {
+            !layout.state_dependent_noise
+                || matches!(settings.objective, Objective::Clip | Objective::Cpi)
+        })
+        .collect()
+}
+
 /// `a` and `b` agree within `rel` of their magnitude, with a floor of `rel · scale` for
 /// elements near zero.
 fn assert_close(a: &[f32], b: &[f32], rel: f64, scale: f64, what: &str) {
@@ -261,8 +273,13 @@ fn one_step_losses_and_gradients_agree() {
     for layout in [
         ParamLayout::new(5, 2, &[16, 16]),
         ParamLayout::new(7, 3, &[12]),
+        ParamLayout::new(5, 2, &[16, 16]).with_activation(Activation::Relu),
+        ParamLayout::new(5, 2, &[16, 16])
+            .with_activation(Activation::Relu)
+            .with_state_dependent_noise(true),
+        ParamLayout::new(7, 3, &[12]).with_state_dependent_noise(true),
     ] {
-        for (name, settings) in cases() {
+        for (name, settings) in cases_for(&layout) {
             let settings = UpdateSettings {
                 epochs: 1,
                 max_grad_norm: None,
@@ -280,12 +297,19 @@ fn one_step_losses_and_gradients_agree() {
 }
 
 /// Whole updates (3 epochs × 4 minibatches) end at the same parameters, moments and statistics
-/// within 1e-4.
+/// within 1e-4, with Tanh or ReLU between layers.
 #[test]
 fn full_updates_agree() {
-    let layout = ParamLayout::new(5, 2, &[16, 16]);
-    for (name, settings) in cases() {
-        let [(fs, fp, fa, fb), (cs, cp, ca, cb)] = run_both(&layout, &settings, 256, 3e-3, |_| {});
+    let tanh = ParamLayout::new(5, 2, &[16, 16]);
+    let relu = tanh.clone().with_activation(Activation::Relu);
+    let gsde = relu.clone().with_state_dependent_noise(true);
+    for (layout, (name, settings)) in cases()
+        .into_iter()
+        .map(|case| (&tanh, case))
+        .chain(cases().into_iter().take(2).map(|case| (&relu, case)))
+        .chain(cases_for(&gsde).into_iter().map(|case| (&gsde, case)))
+    {
+        let [(fs, fp, fa, fb), (cs, cp, ca, cb)] = run_both(layout, &settings, 256, 3e-3, |_| {});
         assert_eq!(cs.minibatch_steps, 12, "{name}");
         assert!(
             cs.clipfrac > 0.0,

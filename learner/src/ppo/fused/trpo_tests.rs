@@ -13,7 +13,7 @@ use crate::ppo::update::{Learner, UpdateSettings};
 use crate::train::batch::TrainingBatch;
 use candle_core::{Device, Tensor};
 use model::policy::ActorCritic;
-use protocol::ParamLayout;
+use protocol::{Activation, ParamLayout};
 use rng::Rng;
 
 fn settings(log_std_mode: LogStdMode, tanh_mean: bool) -> UpdateSettings {
@@ -151,8 +151,8 @@ fn policy_gradient_matches_candle_autograd() {
 }
 
 /// The policy's means in f64, from the flat parameters `params` in the layout's order (each
-/// layer's `[out, in]` weight, then its bias; Tanh after the hidden layers and, if `tanh_mean`,
-/// the output).
+/// layer's `[out, in]` weight, then its bias; the layout's activation after the hidden layers
+/// and, if `tanh_mean`, a Tanh after the output).
 fn means_f64(
     layout: &ParamLayout,
     tanh_mean: bool,
@@ -179,10 +179,11 @@ fn means_f64(
                         + (0..fan_in)
                             .map(|i| weight[o * fan_in + i] * x[i])
                             .sum::<f64>();
-                    if !last || tanh_mean {
-                        z.tanh()
-                    } else {
-                        z
+                    match (last, layout.activation) {
+                        (false, Activation::Tanh) => z.tanh(),
+                        (false, Activation::Relu) => z.max(0.0),
+                        (true, _) if tanh_mean => z.tanh(),
+                        (true, _) => z,
                     }
                 })
                 .collect();
@@ -245,21 +246,27 @@ fn kl_hessian(
 }
 
 /// F·v (the closed form through the JVP and the backward pass) equals the dense KL Hessian's
-/// product H·v for random v, on a tiny net with and without Tanh on the mean; the log-std block
+/// product H·v for random v, on a tiny net with and without Tanh on the mean, Tanh or ReLU
+/// between layers; the log-std block
 /// of H is 2·I and its cross terms with the net 0, as the closed form says; the damping adds
 /// damping·v; a log-std basis vector maps to exactly (2 + damping) times itself.
 #[test]
 fn fisher_product_equals_the_kl_hessian() {
-    let layout = ParamLayout::new(3, 2, &[4, 3]);
-    let (rows, net) = (24, layout.policy_len() - 2);
-    for tanh_mean in [true, false] {
-        let l = learner(&layout, 5);
+    let tanh_layout = ParamLayout::new(3, 2, &[4, 3]);
+    let relu_layout = tanh_layout.clone().with_activation(Activation::Relu);
+    let (rows, net) = (24, tanh_layout.policy_len() - 2);
+    for (layout, tanh_mean) in [
+        (&tanh_layout, true),
+        (&tanh_layout, false),
+        (&relu_layout, false),
+    ] {
+        let l = learner(layout, 5);
         let mut flat = l.flat_params().unwrap();
         flat[net] = -0.3;
         flat[net + 1] = 0.2;
         let b = batch(&l, tanh_mean, rows, 6);
         let theta: Vec<f64> = flat[..net + 2].iter().map(|&x| f64::from(x)).collect();
-        let hessian = kl_hessian(&layout, tanh_mean, &theta, &b.obs, rows);
+        let hessian = kl_hessian(layout, tanh_mean, &theta, &b.obs, rows);
         for j in 0..2 {
             for (i, row) in hessian.iter().enumerate() {
                 let expected = if i == net + j { 2.0 } else { 0.0 };
@@ -268,7 +275,7 @@ fn fisher_product_equals_the_kl_hessian() {
             }
         }
 
-        let policy = Mlp::policy(&layout, tanh_mean);
+        let policy = Mlp::policy(layout, tanh_mean);
         let mut problem = PolicyProblem::new(
             &policy,
             &b,
@@ -290,7 +297,8 @@ fn fisher_product_equals_the_kl_hessian() {
             for (i, (f, h)) in fv.iter().zip(&hv).enumerate() {
                 assert!(
                     (f - h).abs() < 1e-4 * scale,
-                    "tanh {tanh_mean}: (F·v)[{i}] = {f}, (H·v)[{i}] = {h}"
+                    "{:?} tanh {tanh_mean}: (F·v)[{i}] = {f}, (H·v)[{i}] = {h}",
+                    layout.activation
                 );
             }
             let mut damped = vec![0.0; v.len()];

@@ -60,14 +60,15 @@ pub enum CheckpointError {
     /// A sound checkpoint of another network than the one this run's configuration builds.
     #[error(
         "checkpoint {path} holds a network for {}; this run's configuration builds one for {}: \
-         resume with the run's own --env and --hidden-sizes, or start a new run",
+         resume with the run's own --env, --hidden-sizes and --state-dependent-noise, or start a new run",
         describe(.holds),
         describe(.expected)
     )]
     Mismatch {
         path: PathBuf,
-        holds: ParamLayout,
-        expected: ParamLayout,
+        // Boxed: two layouts inline would make every error of the learner this large.
+        holds: Box<ParamLayout>,
+        expected: Box<ParamLayout>,
     },
 }
 
@@ -75,10 +76,15 @@ pub enum CheckpointError {
 pub fn describe(layout: &ParamLayout) -> String {
     let count = |n: usize, what: &str| format!("{n} {what}{}", if n == 1 { "" } else { "s" });
     format!(
-        "{}, {} and hidden sizes {:?}",
+        "{}, {} and hidden sizes {:?}{}",
         count(layout.obs_dim, "observation"),
         count(layout.act_dim, "action"),
-        layout.hidden
+        layout.hidden,
+        if layout.state_dependent_noise {
+            " with gSDE's log-std matrix"
+        } else {
+            ""
+        }
     )
 }
 
@@ -196,8 +202,8 @@ pub fn load(
         if let Some(holds) = schema::stored_layout(&decoded.tensors) {
             return Err(CheckpointError::Mismatch {
                 path: path.to_owned(),
-                holds,
-                expected: layout.clone(),
+                holds: Box::new(holds),
+                expected: Box::new(layout.clone()),
             });
         }
     }

@@ -97,7 +97,8 @@ fn obs_dim_mismatch(mean: usize, var: usize, layout: &ParamLayout) -> String {
 }
 
 /// The layout of the networks the checkpoint's tensors describe, inferred from the policy's
-/// weights; `None` unless every tensor of that layout is there with its shape.
+/// weights and its log-std's shape (a matrix with gSDE); `None` unless every tensor of that
+/// layout is there with its shape. The activation is not in the tensors: it is the default's.
 pub(super) fn stored_layout(tensors: &BTreeMap<String, Stored<'_>>) -> Option<ParamLayout> {
     let mut layers = Vec::new();
     while let Some(weight) = tensors.get(&format!("policy.{}.weight", layers.len())) {
@@ -109,7 +110,10 @@ pub(super) fn stored_layout(tensors: &BTreeMap<String, Stored<'_>>) -> Option<Pa
     let (&(act_dim, _), hidden) = layers.split_last()?;
     let hidden: Vec<usize> = hidden.iter().map(|&(fan_out, _)| fan_out).collect();
     let layout = ParamLayout::new(layers[0].1, act_dim, &hidden);
-    fits(&layout, tensors).then_some(layout)
+    [false, true]
+        .into_iter()
+        .map(|gsde| layout.clone().with_state_dependent_noise(gsde))
+        .find(|layout| fits(layout, tensors))
 }
 
 /// Whether `tensors` hold every parameter of `layout`, with its shape.
