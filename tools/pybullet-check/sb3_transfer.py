@@ -7,6 +7,7 @@ states.
     VENV/bin/python tools/pybullet-check/sb3_transfer.py --env ant --steps 2000000 --seed 1 --save DIR
     VENV/bin/python tools/pybullet-check/sb3_transfer.py --env ant --load DIR --episodes 20
     VENV/bin/python tools/pybullet-check/sb3_transfer.py --env ant --engine ours --steps 2000000 --save DIR
+    VENV/bin/python tools/pybullet-check/sb3_transfer.py --env hopper --hyperparameters zoo --steps 2000000 --save DIR
 
 `--engine ours` trains SB3 in ours instead of PyBullet (evaluation as below), to tell what SB3's
 algorithm does from what PyBullet's simulator does; `--obs-stats per-rollout` has VecNormalize
@@ -19,7 +20,11 @@ VecNormalize on observations and rewards (clip 10); one torch thread. The rest i
 Tanh on the mean (the action is clipped to [−1, 1]), MSE value loss, orthogonal initialization,
 Adam ε 1e-5, where the study preset has a Tanh mean, Huber, PyTorch's default initialization and
 ε 1e-8 (`learner --value-loss mse --tanh-mean false --ortho-init true --adam-eps 1e-5` trains
-ours as SB3 trains here). Episodes are truncated at 1000 steps, as the registered
+ours as SB3 trains here). `--hyperparameters zoo` trains with rl-baselines3-zoo's
+`hyperparams/ppo.yml` entry instead, what `learner --preset zoo` runs: on the walkers and the
+Ant 16 environments of 512 steps, minibatch 128, 20 epochs, lr 3e-5, clip 0.4 (`lin_0.4` for
+Hopper and Walker2D), λ 0.9, gSDE every 4 steps, log σ −2 (Ant −1), ReLU 256-256, no
+orthogonal initialization; on the swing-up 8 of 2048, minibatch 64, lr 2.5e-4. Episodes are truncated at 1000 steps, as the registered
 PyBullet envs are. `--save DIR` keeps the model and its normalizer (`model.zip`,
 `vecnormalize.pkl`), how it was trained (`training.json`) and its training episodes
 (`monitor-*.monitor.csv`); `--load DIR` evaluates a saved one without training.
@@ -44,7 +49,9 @@ import pybullet_shim
 
 MAX_STEPS = 1000
 TRAINING_FILE = "training.json"
-DIMS = {"pendulum-swingup": (5, 1), "ant": (28, 8)}
+DIMS = {"pendulum-swingup": (5, 1), "ant": (28, 8), "hopper": (15, 3), "walker2d": (22, 6),
+        "half-cheetah": (26, 6)}
+WALKERS = ("ant", "hopper", "walker2d", "half-cheetah")
 
 
 def make_env_class(env_name):
@@ -94,8 +101,8 @@ def make_our_env_class(env_name, learner):
             self.proc = None
 
         def start(self):
-            if env_name == "ant":
-                return self.rng.uniform(-0.1, 0.1, 8).tolist()
+            if env_name in WALKERS:
+                return self.rng.uniform(-0.1, 0.1, act_dim).tolist()
             # PyBullet's swing-up reset: the cart at rest at 0, the hinge at rest at
             # 3.1415 + U(−0.1, 0.1) (its literal, not π).
             return [0.0, 0.0, 3.1415 + self.rng.uniform(-0.1, 0.1), 0.0]
@@ -151,7 +158,34 @@ def rollout_obs_stats(rms):
     return stats
 
 
-def train(env_name, steps, seed, save, engine="pybullet", learner=None, obs_stats="per-step"):
+def hyperparameters(env_name, which):
+    """(environments, PPO keyword arguments) of the study's settings or the zoo's."""
+    import torch
+
+    if which == "study":
+        return 2, dict(n_steps=1024, batch_size=64, n_epochs=10, learning_rate=2e-4, gamma=0.99,
+                       gae_lambda=0.95, clip_range=0.2, ent_coef=0.0, vf_coef=0.5,
+                       max_grad_norm=0.5,
+                       policy_kwargs=dict(net_arch=dict(pi=[64, 64], vf=[64, 64]),
+                                          activation_fn=torch.nn.Tanh,
+                                          log_std_init=math.log(math.sqrt(0.5))))
+    if env_name == "pendulum-swingup":
+        return 8, dict(n_steps=2048, batch_size=64, gae_lambda=0.95, gamma=0.99, n_epochs=10,
+                       ent_coef=0.0, learning_rate=2.5e-4, clip_range=0.2)
+    clip = 0.4
+    if env_name in ("hopper", "walker2d"):
+        def clip(progress_remaining):
+            return 0.4 * progress_remaining
+    return 16, dict(n_steps=512, batch_size=128, gamma=0.99, gae_lambda=0.9, n_epochs=20,
+                    ent_coef=0.0, vf_coef=0.5, max_grad_norm=0.5, learning_rate=3e-5,
+                    clip_range=clip, use_sde=True, sde_sample_freq=4,
+                    policy_kwargs=dict(log_std_init=-1.0 if env_name == "ant" else -2.0,
+                                       ortho_init=False, activation_fn=torch.nn.ReLU,
+                                       net_arch=dict(pi=[256, 256], vf=[256, 256])))
+
+
+def train(env_name, steps, seed, save, engine="pybullet", learner=None, obs_stats="per-step",
+          which="study"):
     import torch
     from stable_baselines3 import PPO
     from stable_baselines3.common.monitor import Monitor
@@ -167,8 +201,9 @@ def train(env_name, steps, seed, save, engine="pybullet", learner=None, obs_stat
         # The training curve (episode returns, lengths, wall time) when the model is kept.
         return lambda: Monitor(bullet(), os.path.join(save, f"monitor-{i}") if save else None)
 
-    venv = VecNormalize(DummyVecEnv([monitored(0), monitored(1)]), norm_obs=True, norm_reward=True,
-                        clip_obs=10.0, clip_reward=10.0, gamma=0.99)
+    envs, kwargs = hyperparameters(env_name, which)
+    venv = VecNormalize(DummyVecEnv([monitored(i) for i in range(envs)]), norm_obs=True,
+                        norm_reward=True, clip_obs=10.0, clip_reward=10.0, gamma=0.99)
     venv.seed(seed)
     callback = None
     if obs_stats == "per-rollout":
@@ -184,12 +219,7 @@ def train(env_name, steps, seed, save, engine="pybullet", learner=None, obs_stat
                 venv.obs_rms.flush()
 
         callback = Flush()
-    model = PPO("MlpPolicy", venv, n_steps=1024, batch_size=64, n_epochs=10, learning_rate=2e-4,
-                gamma=0.99, gae_lambda=0.95, clip_range=0.2, ent_coef=0.0, vf_coef=0.5,
-                max_grad_norm=0.5, seed=seed, verbose=0,
-                policy_kwargs=dict(net_arch=dict(pi=[64, 64], vf=[64, 64]),
-                                   activation_fn=torch.nn.Tanh,
-                                   log_std_init=math.log(math.sqrt(0.5))))
+    model = PPO("MlpPolicy", venv, seed=seed, verbose=0, **kwargs)
     start = time.time()
     model.learn(steps, callback=callback)
     seconds = time.time() - start
@@ -208,7 +238,7 @@ def train(env_name, steps, seed, save, engine="pybullet", learner=None, obs_stat
         venv.save(os.path.join(save, "vecnormalize.pkl"))
         with open(os.path.join(save, TRAINING_FILE), "w") as f:
             json.dump({"env": env_name, "engine": engine, "steps": steps, "seed": seed,
-                       "seconds": seconds}, f)
+                       "seconds": seconds, "hyperparameters": which}, f)
     return model, venv
 
 
@@ -278,6 +308,8 @@ def main():
     parser.add_argument("--obs-stats", choices=["per-step", "per-rollout"], default="per-step",
                         help="when VecNormalize updates its observation statistics (per-rollout: "
                              "as ours does)")
+    parser.add_argument("--hyperparameters", choices=["study", "zoo"], default="study",
+                        help="the study's settings or rl-baselines3-zoo's for the env")
     parser.add_argument("--save", metavar="DIR", help="keep the trained model and normalizer")
     parser.add_argument("--load", metavar="DIR", help="evaluate a saved model, train nothing")
     args = parser.parse_args()
@@ -285,7 +317,7 @@ def main():
         model, venv, training = load(args.env, args.load)
     else:
         model, venv = train(args.env, args.steps, args.seed, args.save, args.engine, args.learner,
-                            args.obs_stats)
+                            args.obs_stats, args.hyperparameters)
         training = {"env": args.env, "steps": args.steps, "seed": args.seed}
     act = actor(model, venv)
     env = make_env_class(args.env)()

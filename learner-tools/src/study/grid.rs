@@ -18,6 +18,7 @@
 //! name = "clip"                      # its run directories' name
 //! label = "PPO-clip, ε = 0.2"        # its name in tables and legends
 //! paper_score = 0.82                 # optional: the PPO paper's Table 1 score
+//! preset = "zoo"                     # optional: the preset it starts from on each env (study)
 //! config.ppo = { objective = "clip" }
 //! ```
 //!
@@ -117,6 +118,7 @@ struct SettingFile {
     /// `"<grid>/<setting>"`: this setting's runs are that grid's setting's, in its runs
     /// directory beside this grid's (the configs must be the same).
     runs_of: Option<String>,
+    preset: Option<Preset>,
     #[serde(default)]
     config: Overrides,
 }
@@ -145,6 +147,8 @@ pub struct Setting {
     pub paper_score: Option<f64>,
     /// Another grid's setting whose runs this setting shares: (grid, setting).
     pub runs_of: Option<(String, String)>,
+    /// The preset its runs start from on their environment, under the grid's common overrides.
+    pub preset: Preset,
     /// Layered over the grid's common overrides.
     overrides: Overrides,
 }
@@ -264,6 +268,7 @@ impl Grid {
                 label: s.label,
                 paper_score: s.paper_score,
                 runs_of,
+                preset: s.preset.unwrap_or(Preset::Study),
                 overrides: s.config,
             });
         }
@@ -328,9 +333,10 @@ impl Grid {
         Ok(grid)
     }
 
-    /// The config of one run: the study preset, the grid's environment, seed and budget, the
-    /// grid's common overrides, the setting's, then what the study needs of every child (no
-    /// progress bar, text logs into the run's log file). `run_dir` is where it trains.
+    /// The config of one run: the setting's preset (the study's unless it names one) on the
+    /// grid's environment, its seed and budget, the grid's common overrides, the setting's, then
+    /// what the study needs of every child (no progress bar, text logs into the run's log
+    /// file). `run_dir` is where it trains.
     pub fn config(
         &self,
         env: &GridEnv,
@@ -338,8 +344,7 @@ impl Grid {
         seed: u64,
         run_dir: Option<PathBuf>,
     ) -> Result<ValidConfig, ConfigError> {
-        let mut config = Config::preset(Preset::Study);
-        config.run.env = env.name;
+        let mut config = Config::preset_on(setting.preset, env.name);
         config.run.seed = seed;
         config.run.total_steps = env.total_steps;
         if env.eval_every.is_some() {
@@ -654,6 +659,37 @@ config.ppo = { objective = "cpi" }
                 .objective,
             Objective::Clip
         );
+    }
+
+    /// A setting that names a preset starts from it on each of the grid's envs (the zoo's
+    /// differ by env), under the setting's own overrides; an unknown preset is refused.
+    #[test]
+    fn a_setting_starts_from_its_preset_on_each_env() {
+        let text = GOOD
+            .replace(
+                "total_steps = 8192\n",
+                "total_steps = 8192\n[[env]]\nname = \"hopper\"\ntotal_steps = 16384\n",
+            )
+            .replace(
+                "config.ppo = { objective = \"cpi\" }",
+                "preset = \"zoo\"\nconfig.ppo = { epochs = 5 }",
+            );
+        let grid = parse(&text).unwrap();
+        let zoo = &grid.settings[1];
+        let swingup = grid.config(&grid.envs[0], zoo, 1, None).unwrap();
+        let hopper = grid.config(&grid.envs[1], zoo, 1, None).unwrap();
+        assert_eq!(swingup.ppo().learning_rate, 2.5e-4);
+        assert!(!swingup.ppo().state_dependent_noise);
+        assert_eq!(hopper.ppo().learning_rate, 3e-5);
+        assert!(hopper.ppo().state_dependent_noise && hopper.ppo().anneal_clip);
+        assert_eq!(hopper.system().envs_per_actor, 8);
+        assert_eq!(hopper.ppo().epochs, 5, "the setting's override");
+        let study = grid
+            .config(&grid.envs[1], &grid.settings[0], 1, None)
+            .unwrap();
+        assert_eq!(study.ppo().learning_rate, 2e-4);
+        let message = error(&text.replace("preset = \"zoo\"", "preset = \"tuned\""));
+        assert!(message.contains("tuned"), "{message}");
     }
 
     /// The grid's common overrides apply under each setting's own.
