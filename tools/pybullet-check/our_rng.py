@@ -46,6 +46,10 @@ class Rng:
 THETA0 = 3.1415
 
 
+# The walkers' joints, each drawn U(−0.1, 0.1) at reset in order.
+JOINTS = {"ant": 8, "hopper": 3, "walker2d": 6, "half-cheetah": 6}
+
+
 def eval_initial_states(env, seed, episodes):
     """The initial states `learner eval --seed seed` starts its episodes from, in the form
     `learner trajectory --state` takes (f32 values, as our envs hold them)."""
@@ -58,5 +62,6 @@ def eval_initial_states(env, seed, episodes):
             theta = float(np.float32(THETA0 + rng.uniform_range(-0.1, 0.1)))
             states.append([0.0, 0.0, theta, 0.0])
         else:
-            states.append([float(np.float32(rng.uniform_range(-0.1, 0.1))) for _ in range(8)])
+            joints = JOINTS[env]
+            states.append([float(np.float32(rng.uniform_range(-0.1, 0.1))) for _ in range(joints)])
     return states

@@ -6,8 +6,9 @@ What eval does (learner-tools/src/eval.rs, model/src/policy.rs, model/src/normal
   `clip((x - mean) / sqrt(var + eps), -clip, clip)`, every operation in f32, with the
   checkpoint's f64 `obs_norm.mean` / `obs_norm.var` rounded to f32 and `eps = norm_eps`,
   `clip = obs_clip` from config.toml (both rounded to f32);
-- the policy MLP: `h = h @ W.T + b` per layer (`policy.{i}.weight` is `[out, in]`), Tanh after
-  every hidden layer and, with `tanh_mean`, after the output layer too; f32 throughout;
+- the policy MLP: `h = h @ W.T + b` per layer (`policy.{i}.weight` is `[out, in]`), the
+  config's `activation` (tanh, or relu: max(h, 0)) after every hidden layer and, with
+  `tanh_mean`, a Tanh after the output layer too; f32 throughout;
 - the action is that mean (no noise); the env clips it to [-1, 1].
 """
 
@@ -30,6 +31,10 @@ class Policy:
         self.env = run["env"]
         self.seed = run.get("seed")
         self.tanh_mean = bool(ppo["tanh_mean"])
+        # Configs from before the setting existed are Tanh's.
+        self.activation = ppo.get("activation", "tanh")
+        if self.activation not in ("tanh", "relu"):
+            raise ValueError(f"{run_dir}: unknown activation {self.activation!r}")
         self.normalize = bool(ppo["normalize_obs"])
         self.eps = np.float32(ppo["norm_eps"])
         self.clip = np.float32(ppo["obs_clip"])
@@ -66,10 +71,15 @@ class Policy:
         h = np.asarray(x, dtype=np.float32)
         last = len(self.layers) - 1
         for i, (wt, b) in enumerate(self.layers):
-            h = h @ wt + b
-            if i < last or self.tanh_mean:
-                h = np.tanh(h)
+            h = self.after(i, last, h @ wt + b)
         return h.astype(np.float32)
+
+    def after(self, layer, last, h):
+        """What follows layer `layer` of `last + 1`: the activation, or on the output the
+        optional Tanh."""
+        if layer < last:
+            return np.tanh(h) if self.activation == "tanh" else np.maximum(h, 0)
+        return np.tanh(h) if self.tanh_mean else h
 
     def action(self, obs):
         """The deterministic action for one raw observation, clipped to [-1, 1] as our env and
@@ -81,7 +91,5 @@ class Policy:
         h = np.asarray(x, dtype=np.float64)
         last = len(self.layers) - 1
         for i, (wt, b) in enumerate(self.layers):
-            h = h @ wt.astype(np.float64) + b.astype(np.float64)
-            if i < last or self.tanh_mean:
-                h = np.tanh(h)
+            h = self.after(i, last, h @ wt.astype(np.float64) + b.astype(np.float64))
         return h

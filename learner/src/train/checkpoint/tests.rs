@@ -457,10 +457,26 @@ fn another_network_is_a_mismatch_not_corruption() {
         format!(
             "checkpoint {} holds a network for 5 observations, 1 action and hidden sizes \
              [64, 64]; this run's configuration builds one for 28 observations, 8 actions \
-             and hidden sizes [64, 64]: resume with the run's own --env and \
-             --hidden-sizes, or start a new run",
+             and hidden sizes [64, 64]: resume with the run's own --env, \
+             --hidden-sizes and --state-dependent-noise, or start a new run",
             path.display()
         )
+    );
+    let gsde = pendulum.clone().with_state_dependent_noise(true);
+    let message = load_error(&path, &gsde).to_string();
+    assert!(
+        message.ends_with(
+            "builds one for 5 observations, 1 action and hidden sizes [64, 64] with gSDE's \
+             log-std matrix: resume with the run's own --env, --hidden-sizes and \
+             --state-dependent-noise, or start a new run"
+        ),
+        "{message}"
+    );
+    let (_gsde_dir, gsde_path) = saved(&gsde);
+    let message = load_error(&gsde_path, &pendulum).to_string();
+    assert!(
+        message.contains("holds a network for 5 observations, 1 action and hidden sizes [64, 64] with gSDE's log-std matrix; this run's"),
+        "{message}"
     );
     let message = load_error(&path, &ParamLayout::new(5, 1, &[32, 32])).to_string();
     assert!(
