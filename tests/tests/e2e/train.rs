@@ -96,6 +96,54 @@ fn pendulum_learns_with_trpo() {
     assert_no_leftovers(&run_id);
 }
 
+/// gSDE (`--use-sde`, a noise matrix per actor environment drawn every 4 steps, the learner's
+/// state-dependent Gaussian) with ReLU layers learns the swing-up over shared memory: from a
+/// random policy's return (about −900) to the last ten iterations' mean above −400 within 300k
+/// env steps, and the noise's log σ trains (the entropy moves).
+#[test]
+fn pendulum_learns_with_gsde() {
+    let run_id = run_id("gsde");
+    let dir = tempfile::tempdir().unwrap();
+    let run_dir = dir.path().join("run");
+    let output = run_learner(
+        &[
+            "--actors",
+            "2",
+            "--env",
+            "pendulum-swingup",
+            "--use-sde",
+            "--sde-sample-freq",
+            "4",
+            "--init-log-std",
+            "-2",
+            "--activation",
+            "relu",
+            "--seed",
+            "1",
+            "--total-steps",
+            "300000",
+            "--run-id",
+            &run_id,
+            "--run-dir",
+            run_dir.to_str().unwrap(),
+            "--progress",
+            "never",
+        ],
+        Duration::from_secs(600),
+    );
+    assert!(
+        output.status.success(),
+        "learner failed:\n{}",
+        output.stderr
+    );
+    let metrics = read_metrics(&run_dir);
+    let entropy = |m: &serde_json::Value| m["losses/entropy"].as_f64().unwrap();
+    let (first, last) = (entropy(&metrics[0]), entropy(&metrics[metrics.len() - 1]));
+    assert!((first - last).abs() > 0.1, "entropy {first} -> {last}");
+    assert_swingup_learned(&metrics, -400.0, 300.0);
+    assert_no_leftovers(&run_id);
+}
+
 /// Trains `env` with 2 actors, seed 1, for `iterations` of 2048 env steps, and checks that the
 /// mean return of the last ten iterations is above `floor` and above the first five's by 150,
 /// and that nothing of the run remains.
