@@ -50,36 +50,12 @@ fn pendulum_learns_over_shared_memory() {
 /// search, and the steps it takes stay within 1.5·δ.
 #[test]
 fn pendulum_learns_with_trpo() {
-    let run_id = run_id("trpo");
-    let dir = tempfile::tempdir().unwrap();
-    let run_dir = dir.path().join("run");
-    let output = run_learner(
-        &[
-            "--actors",
-            "2",
-            "--env",
-            "pendulum-swingup",
-            "--objective",
-            "trpo",
-            "--seed",
-            "1",
-            "--total-steps",
-            "200000",
-            "--run-id",
-            &run_id,
-            "--run-dir",
-            run_dir.to_str().unwrap(),
-            "--progress",
-            "never",
-        ],
-        Duration::from_secs(300),
+    let (run_id, metrics) = train_two_actors(
+        "trpo",
+        "pendulum-swingup",
+        200_000,
+        &["--objective", "trpo"],
     );
-    assert!(
-        output.status.success(),
-        "learner failed:\n{}",
-        output.stderr
-    );
-    let metrics = read_metrics(&run_dir);
     assert_eq!(metrics.len(), 98);
     for m in &metrics {
         let kl = m["losses/approx_kl"].as_f64().unwrap();
@@ -102,41 +78,16 @@ fn pendulum_learns_with_trpo() {
 /// env steps, and the noise's log σ trains (the entropy moves).
 #[test]
 fn pendulum_learns_with_gsde() {
-    let run_id = run_id("gsde");
-    let dir = tempfile::tempdir().unwrap();
-    let run_dir = dir.path().join("run");
-    let output = run_learner(
-        &[
-            "--actors",
-            "2",
-            "--env",
-            "pendulum-swingup",
-            "--use-sde",
-            "--sde-sample-freq",
-            "4",
-            "--init-log-std",
-            "-2",
-            "--activation",
-            "relu",
-            "--seed",
-            "1",
-            "--total-steps",
-            "300000",
-            "--run-id",
-            &run_id,
-            "--run-dir",
-            run_dir.to_str().unwrap(),
-            "--progress",
-            "never",
-        ],
-        Duration::from_secs(600),
-    );
-    assert!(
-        output.status.success(),
-        "learner failed:\n{}",
-        output.stderr
-    );
-    let metrics = read_metrics(&run_dir);
+    let gsde = [
+        "--use-sde",
+        "--sde-sample-freq",
+        "4",
+        "--init-log-std",
+        "-2",
+        "--activation",
+        "relu",
+    ];
+    let (run_id, metrics) = train_two_actors("gsde", "pendulum-swingup", 300_000, &gsde);
     let entropy = |m: &serde_json::Value| m["losses/entropy"].as_f64().unwrap();
     let (first, last) = (entropy(&metrics[0]), entropy(&metrics[metrics.len() - 1]));
     assert!((first - last).abs() > 0.1, "entropy {first} -> {last}");
@@ -148,33 +99,7 @@ fn pendulum_learns_with_gsde() {
 /// mean return of the last ten iterations is above `floor` and above the first five's by 150,
 /// and that nothing of the run remains.
 fn assert_walker_learns(env: &str, iterations: u64, floor: f64, random: &str) {
-    let run_id = run_id(env);
-    let dir = tempfile::tempdir().unwrap();
-    let run_dir = dir.path().join("run");
-    let steps = (iterations * 2048).to_string();
-    let output = run_learner(
-        &[
-            "--actors",
-            "2",
-            "--env",
-            env,
-            "--seed",
-            "1",
-            "--total-steps",
-            &steps,
-            "--run-id",
-            &run_id,
-            "--run-dir",
-            run_dir.to_str().unwrap(),
-        ],
-        Duration::from_secs(900),
-    );
-    assert!(
-        output.status.success(),
-        "learner failed:\n{}",
-        output.stderr
-    );
-    let metrics = read_metrics(&run_dir);
+    let (run_id, metrics) = train_two_actors(env, env, iterations * 2048, &[]);
     assert_eq!(metrics.len() as u64, iterations);
     let first = mean_recent_return(&metrics[..5], 5).expect("early episodes finished");
     let last = mean_recent_return(&metrics, 10).expect("episodes finished");
@@ -203,4 +128,44 @@ fn ant_learns_over_shared_memory() {
 #[test]
 fn hopper_learns_over_shared_memory() {
     assert_walker_learns("hopper", 30, 200.0, "about 20");
+}
+
+/// Trains `env` with 2 actors, seed 1, for `steps` env steps with `extra` flags, in a run
+/// directory of its own under a run id named after `test`; the run must succeed. Returns its
+/// run id and metrics.
+fn train_two_actors(
+    test: &str,
+    env: &str,
+    steps: u64,
+    extra: &[&str],
+) -> (String, Vec<serde_json::Value>) {
+    let run_id = run_id(test);
+    let dir = tempfile::tempdir().unwrap();
+    let run_dir = dir.path().join("run");
+    let steps = steps.to_string();
+    let mut args = vec![
+        "--actors",
+        "2",
+        "--env",
+        env,
+        "--seed",
+        "1",
+        "--total-steps",
+        &steps,
+        "--run-id",
+        &run_id,
+        "--run-dir",
+        run_dir.to_str().unwrap(),
+        "--progress",
+        "never",
+    ];
+    args.extend_from_slice(extra);
+    let output = run_learner(&args, Duration::from_secs(900));
+    assert!(
+        output.status.success(),
+        "learner failed:\n{}",
+        output.stderr
+    );
+    let metrics = read_metrics(&run_dir);
+    (run_id, metrics)
 }
