@@ -322,6 +322,9 @@ pub struct PolicyRunner {
     value: PlainMlp,
     /// `[act_dim]`, or gSDE's `[features, act_dim]` row-major.
     log_std: Vec<f32>,
+    /// gSDE: σ² = exp(2 log σ) per (feature, action), computed once per policy version rather
+    /// than at every step; empty without gSDE.
+    sde_variance: Vec<f32>,
     /// gSDE's: the noise is the features times a matrix from [`PolicyRunner::draw_noise`].
     state_dependent_noise: bool,
     /// gSDE: steps between noise draws per environment; 0, once per batch.
@@ -331,10 +334,17 @@ pub struct PolicyRunner {
 
 impl PolicyRunner {
     pub fn new(model: ActorCritic, obs_dim: usize) -> Result<Self> {
+        let log_std = model.log_std.flatten_all()?.to_vec1::<f32>()?;
+        let sde_variance = if model.state_dependent_noise {
+            log_std.iter().map(|ls| (2.0 * ls).exp()).collect()
+        } else {
+            Vec::new()
+        };
         Ok(Self {
             policy: PlainMlp::new(&model.policy, model.tanh_mean)?,
             value: PlainMlp::new(&model.value, false)?,
-            log_std: model.log_std.flatten_all()?.to_vec1::<f32>()?,
+            log_std,
+            sde_variance,
             state_dependent_noise: model.state_dependent_noise,
             sde_sample_freq: 0,
             obs_dim,
@@ -415,7 +425,7 @@ impl PolicyRunner {
             let (mut offset, mut variance) = (0.0f32, 0.0f32);
             for (i, &z) in features.iter().enumerate() {
                 offset += z * noise[i * act_dim + j];
-                variance += z * z * (2.0 * self.log_std[i * act_dim + j]).exp();
+                variance += z * z * self.sde_variance[i * act_dim + j];
             }
             *a = m + offset;
             let std = (variance + GSDE_EPSILON).sqrt();

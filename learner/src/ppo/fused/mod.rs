@@ -150,7 +150,9 @@ struct FusedUpdate<'s> {
     policy_buffers: MlpBuffers,
     value_buffers: MlpBuffers,
     scratch: Scratch,
-    /// gSDE: the minibatch's per-row log-std, ½ ln(z²·σ² + ε), and the loss's gradient on it.
+    /// gSDE: σ² of the noise matrix at this step's parameters, the minibatch's per-row log-std
+    /// ½ ln(z²·σ² + ε), and the loss's gradient on it.
+    sigma_sq: Vec<f32>,
     row_log_std: Vec<f32>,
     d_row_log_std: Vec<f32>,
     grad: Vec<f32>,
@@ -194,6 +196,7 @@ impl<'s> FusedUpdate<'s> {
             log_std,
             trained,
             scratch: Scratch::new(mb, act_dim),
+            sigma_sq: vec![0.0; log_std_len],
             row_log_std: vec![0.0; mb * act_dim],
             d_row_log_std: vec![0.0; mb * act_dim],
             grad: vec![0.0; total],
@@ -327,11 +330,14 @@ impl<'s> FusedUpdate<'s> {
                 let (policy_grad, value_grad) = self.grad.split_at_mut(policy_len);
                 let log_std_grad = &mut policy_grad[self.log_std.clone()];
                 let per_row = self.layout.state_dependent_noise;
+                let features = self.policy.features(&self.policy_buffers, &self.obs, n);
                 if per_row {
-                    let features = self.policy.features(&self.policy_buffers, &self.obs, n);
+                    for (s, &ls) in self.sigma_sq.iter_mut().zip(&params[self.log_std.clone()]) {
+                        *s = (2.0 * ls).exp();
+                    }
                     row_log_std(
                         features,
-                        &params[self.log_std.clone()],
+                        &self.sigma_sq,
                         act_dim,
                         &mut self.row_log_std[..n * act_dim],
                     );
@@ -364,10 +370,9 @@ impl<'s> FusedUpdate<'s> {
                     },
                 );
                 if per_row {
-                    let features = self.policy.features(&self.policy_buffers, &self.obs, n);
                     chain_row_log_std(
                         features,
-                        &params[self.log_std.clone()],
+                        &self.sigma_sq,
                         act_dim,
                         &self.row_log_std[..n * act_dim],
                         &self.d_row_log_std[..n * act_dim],
@@ -490,10 +495,10 @@ impl<'s> FusedUpdate<'s> {
 }
 
 /// gSDE's per-row log-std `[rows, act_dim]`: ½ ln(Σ_i z_ri² σ_ij² + ε) for the features `z`
-/// (`[rows, features]`) and `log_sigma` (`[features, act_dim]`), as the reference's
+/// (`[rows, features]`) and `sigma_sq` (σ², `[features, act_dim]`), as the reference's
 /// `ActorCritic::distribution`.
-fn row_log_std(features: &[f32], log_sigma: &[f32], act_dim: usize, out: &mut [f32]) {
-    let width = log_sigma.len() / act_dim.max(1);
+fn row_log_std(features: &[f32], sigma_sq: &[f32], act_dim: usize, out: &mut [f32]) {
+    let width = sigma_sq.len() / act_dim.max(1);
     let rows = out.len() / act_dim.max(1);
     for r in 0..rows {
         let z = &features[r * width..(r + 1) * width];
@@ -501,25 +506,25 @@ fn row_log_std(features: &[f32], log_sigma: &[f32], act_dim: usize, out: &mut [f
             let variance: f32 = z
                 .iter()
                 .enumerate()
-                .map(|(i, &z)| z * z * (2.0 * log_sigma[i * act_dim + j]).exp())
+                .map(|(i, &z)| z * z * sigma_sq[i * act_dim + j])
                 .sum();
             out[r * act_dim + j] = 0.5 * (variance + model::policy::GSDE_EPSILON).ln();
         }
     }
 }
 
-/// The gradient on gSDE's `log_sigma` from the one on each row's log-std (`d_row`): since
-/// ∂ log s_rj / ∂ log σ_ij = z_ri² σ_ij² / s_rj², it is Σ_r d_row_rj · z_ri² σ_ij² / s_rj²; the
-/// features get none (detached, as the reference's).
+/// The gradient on gSDE's log σ from the one on each row's log-std (`d_row`): since
+/// ∂ log s_rj / ∂ log σ_ij = z_ri² σ_ij² / s_rj², it is Σ_r d_row_rj · z_ri² σ_ij² / s_rj²
+/// (`sigma_sq` holds σ²); the features get none (detached, as the reference's).
 fn chain_row_log_std(
     features: &[f32],
-    log_sigma: &[f32],
+    sigma_sq: &[f32],
     act_dim: usize,
     row_log_std: &[f32],
     d_row: &[f32],
     grad: &mut [f32],
 ) {
-    let width = log_sigma.len() / act_dim.max(1);
+    let width = sigma_sq.len() / act_dim.max(1);
     let rows = d_row.len() / act_dim.max(1);
     grad.fill(0.0);
     for r in 0..rows {
@@ -528,7 +533,7 @@ fn chain_row_log_std(
             let k = r * act_dim + j;
             let scale = d_row[k] * (-2.0 * row_log_std[k]).exp();
             for (i, &z) in z.iter().enumerate() {
-                grad[i * act_dim + j] += scale * z * z * (2.0 * log_sigma[i * act_dim + j]).exp();
+                grad[i * act_dim + j] += scale * z * z * sigma_sq[i * act_dim + j];
             }
         }
     }
