@@ -21,13 +21,14 @@
 //! `check.py onestep` measures the engines' one-step difference on the states a policy visits in
 //! PyBullet.
 //!
-//! `--solver-iterations K` (ant only) runs the Ant with K PGS iterations per substep instead of
-//! its 5, as `check.py statistics --solver-iterations K` sets PyBullet's `numSolverIterations`:
-//! to tell what the solvers' unconverged residue does from what the model does.
+//! `--solver-iterations K` (the Ant and the planar walkers) runs the env with K PGS iterations
+//! per substep instead of its 5, as `check.py statistics --solver-iterations K` sets PyBullet's
+//! `numSolverIterations`: to tell what the solvers' unconverged residue does from what the model
+//! does.
 
 use envs::ant::{Ant, AntConfig, FullState};
 use envs::pendulum::PendulumSwingup;
-use envs::walker::Walker;
+use envs::walker::{spec_of, Walker, SOLVER_ITERATIONS};
 use envs::{Env, StepResult};
 use protocol::EnvId;
 use serde_json::{json, Value};
@@ -60,8 +61,9 @@ pub struct TrajectoryArgs {
     /// `torso_angvel`, `q`, `qd` and the `action` taken there), printing the state after it.
     #[arg(long, value_name = "FILE", conflicts_with_all = ["state", "actions"])]
     pub from_states: Option<PathBuf>,
-    /// Ant only: K PGS iterations per physics substep instead of the environment's 5
-    /// (PyBullet's `numSolverIterations`), to compare the engines' solvers at another count.
+    /// The Ant and the planar walkers: K PGS iterations per physics substep instead of the
+    /// environment's 5 (PyBullet's `numSolverIterations`), to compare the engines' solvers at
+    /// another count.
     #[arg(long, value_name = "K")]
     pub solver_iterations: Option<usize>,
 }
@@ -117,7 +119,10 @@ pub enum TrajectoryError {
     #[error("--from-states is implemented for ant only, not {env}")]
     FromStatesEnv { env: EnvId },
     /// `--solver-iterations` is given for an env without a PGS solver of its own to set.
-    #[error("--solver-iterations is implemented for ant only, not {env}")]
+    #[error(
+        "--solver-iterations needs an env with a contact solver (ant, hopper, walker2d, \
+         half-cheetah), not {env}"
+    )]
     SolverIterationsEnv { env: EnvId },
     /// `--solver-iterations` is outside the range a run can use.
     #[error("--solver-iterations must be between 1 and {MAX_SOLVER_ITERATIONS}, got {got}")]
@@ -133,20 +138,30 @@ pub enum TrajectoryError {
 /// Beyond this a run only gets slower: both engines' statistics stop moving by 50.
 const MAX_SOLVER_ITERATIONS: usize = 1000;
 
-/// The Ant's simulator settings for `--solver-iterations` (`None`: the environment's own).
-fn ant_config(env: EnvId, solver_iterations: Option<usize>) -> Result<AntConfig, TrajectoryError> {
-    let mut config = AntConfig::default();
+/// `--solver-iterations` checked against `env` and the range (`None`: the environment's own).
+fn checked_solver_iterations(
+    env: EnvId,
+    solver_iterations: Option<usize>,
+) -> Result<Option<usize>, TrajectoryError> {
     let Some(iterations) = solver_iterations else {
-        return Ok(config);
+        return Ok(None);
     };
-    if env != EnvId::Ant {
+    if env == EnvId::PendulumSwingup {
         return Err(TrajectoryError::SolverIterationsEnv { env });
     }
     if !(1..=MAX_SOLVER_ITERATIONS).contains(&iterations) {
         return Err(TrajectoryError::SolverIterationsRange { got: iterations });
     }
-    config.pgs_iterations = iterations;
-    Ok(config)
+    Ok(Some(iterations))
+}
+
+/// The Ant's simulator settings with `solver_iterations` (`None`: the environment's own).
+fn ant_config(solver_iterations: Option<usize>) -> AntConfig {
+    let mut config = AntConfig::default();
+    if let Some(iterations) = solver_iterations {
+        config.pgs_iterations = iterations;
+    }
+    config
 }
 
 fn known_envs() -> String {
@@ -303,9 +318,10 @@ enum Forced {
 }
 
 impl Forced {
-    /// Builds `env` (the Ant with `ant_config`) and forces `state` (already checked by
-    /// [`parse_state`]); writes the observation of the forced state.
-    fn new(env: EnvId, state: &[f32], ant_config: AntConfig, obs: &mut [f32]) -> Self {
+    /// Builds `env` (with `solver_iterations` PGS iterations where it has a contact solver,
+    /// `None`: its own) and forces `state` (already checked by [`parse_state`]); writes the
+    /// observation of the forced state.
+    fn new(env: EnvId, state: &[f32], solver_iterations: Option<usize>, obs: &mut [f32]) -> Self {
         match env {
             EnvId::PendulumSwingup => {
                 let mut p = Box::new(PendulumSwingup::new());
@@ -316,14 +332,16 @@ impl Forced {
                 Forced::Pendulum(p)
             }
             EnvId::Ant => {
-                let mut a = Box::new(Ant::with_config(ant_config));
+                let mut a = Box::new(Ant::with_config(ant_config(solver_iterations)));
                 let mut q = [0.0; envs::ant::ACT_DIM];
                 q.copy_from_slice(state);
                 a.reset_with_joints(&q, obs);
                 Forced::Ant(a)
             }
             EnvId::Hopper | EnvId::Walker2d | EnvId::HalfCheetah => {
-                let mut w = Box::new(Walker::of(env).expect("a planar walker"));
+                let spec = spec_of(env).expect("a planar walker");
+                let iterations = solver_iterations.unwrap_or(SOLVER_ITERATIONS);
+                let mut w = Box::new(Walker::with_solver_iterations(spec, iterations));
                 w.reset_with_joints(state, obs);
                 Forced::Walker(w)
             }
@@ -440,7 +458,7 @@ pub fn parse_state_lines(text: &str, path: &Path) -> Result<Vec<AntStateAction>,
 fn run_from_states(
     env: EnvId,
     path: &Path,
-    ant_config: AntConfig,
+    solver_iterations: Option<usize>,
     out: &mut impl Write,
 ) -> Result<(), TrajectoryError> {
     if env != EnvId::Ant {
@@ -452,7 +470,7 @@ fn run_from_states(
     })?;
     let lines = parse_state_lines(&text, path)?;
     let mut obs = vec![0.0f32; env.obs_dim()];
-    let mut ant = Box::new(Ant::with_config(ant_config));
+    let mut ant = Box::new(Ant::with_config(ant_config(solver_iterations)));
     for (i, line) in lines.iter().enumerate() {
         ant.reset_to_state(&line.full_state(), &mut obs);
         let r = ant.step(&line.action, &mut obs);
@@ -479,9 +497,9 @@ pub fn run(
     let env = EnvId::from_name(&args.env).ok_or_else(|| TrajectoryError::UnknownEnv {
         name: args.env.clone(),
     })?;
-    let ant_config = ant_config(env, args.solver_iterations)?;
+    let solver_iterations = checked_solver_iterations(env, args.solver_iterations)?;
     if let Some(path) = &args.from_states {
-        return run_from_states(env, path, ant_config, out);
+        return run_from_states(env, path, solver_iterations, out);
     }
     let (Some(state_text), Some(actions_path)) = (&args.state, &args.actions) else {
         return Err(TrajectoryError::MissingStart);
@@ -504,7 +522,7 @@ pub fn run(
     };
 
     let mut obs = vec![0.0f32; env.obs_dim()];
-    let mut forced = Forced::new(env, &state, ant_config, &mut obs);
+    let mut forced = Forced::new(env, &state, solver_iterations, &mut obs);
     let first = json!({ "step": 0, "state": forced.state(), "obs": obs });
     writeln!(out, "{first}")?;
     let mut step = 0;
@@ -685,6 +703,27 @@ mod tests {
         };
         let own = with(None);
         assert_eq!(own.len(), 61);
+        assert_eq!(with(Some(5)), own);
+        for other in [1, 50] {
+            let q = |out: &[Value]| out.last().unwrap()["state"]["q"].clone();
+            assert_ne!(q(&with(Some(other))), q(&own), "{other} iterations");
+        }
+    }
+
+    /// Invariant: `--solver-iterations` sets a planar walker's PGS iterations too (the Hopper
+    /// pushing from its reset pose until it falls onto the floor and its joints into their stops).
+    #[test]
+    fn solver_iterations_set_a_walkers_solver() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("actions.txt");
+        std::fs::write(&path, "0.5,0.5,0.5\n".repeat(30)).unwrap();
+        let with = |iterations| {
+            lines(&TrajectoryArgs {
+                solver_iterations: iterations,
+                ..args("hopper", "0,0,0", &path)
+            })
+        };
+        let own = with(None);
         assert_eq!(with(Some(5)), own);
         for other in [1, 50] {
             let q = |out: &[Value]| out.last().unwrap()["state"]["q"].clone();
@@ -886,7 +925,8 @@ mod tests {
                     solver_iterations: Some(5),
                     ..args("pendulum-swingup", "0,0,0,0", &good)
                 },
-                "--solver-iterations is implemented for ant only, not pendulum-swingup",
+                "--solver-iterations needs an env with a contact solver (ant, hopper, walker2d, \
+                 half-cheetah), not pendulum-swingup",
             ),
             (
                 TrajectoryArgs {

@@ -172,6 +172,8 @@ def main():
     learner_flag(w)
     w.add_argument("env", choices=["half-cheetah", "hopper", "walker2d"])
     w.add_argument("--episodes", type=int, default=100, help="per policy per engine")
+    w.add_argument("--solver-iterations", type=int, metavar="K",
+                   help="K solver iterations per physics substep in both engines (default: the env's 5)")
     w.add_argument("--policies", nargs="+", metavar="POLICY",
                    help="only these (zero, uniform-random, constant; default: all)")
     r = sub.add_parser("transfer", help="trained policies evaluated in PyBullet and in ours")

@@ -7,7 +7,8 @@ joint U(-0.1, 0.1), the root at rest at its anchor); ours from the same joint an
 the env ends it (Hopper and Walker2D at a fall; HalfCheetah never: its `_isDone` is false) or
 after 1000 steps. Per episode: the return, the length, whether it ended early, and each reward
 term summed (PyBullet's `env.rewards`, ours the trajectory's `terms`). Prints the same two
-tables as `statistics`.
+tables as `statistics`. `--solver-iterations K` runs both engines with K solver iterations per
+physics substep, as `statistics` does for the Ant.
 """
 
 import json
@@ -19,7 +20,7 @@ from concurrent.futures import ProcessPoolExecutor
 import numpy as np
 
 import pybullet_shim
-from ant_statistics import MAX_STEPS, _episode_record, print_tables
+from ant_statistics import MAX_STEPS, PYBULLET_SOLVER_ITERATIONS, _episode_record, print_tables
 
 WALKERS = {"half-cheetah": 6, "hopper": 3, "walker2d": 6}
 POLICIES = {
@@ -43,10 +44,13 @@ def actions(policy, episode, act_dim):
     return a.astype(np.float32)
 
 
-def _pybullet_env(env_name):
+def _pybullet_env(env_name, solver_iterations=None):
+    """This process's PyBullet walker; with `solver_iterations`, the count its next resets apply."""
     global _ENV
     if _ENV is None:
         _ENV = pybullet_shim.make_connected(env_name)
+    _ENV.unwrapped.scene.cpp_world.numSolverIterations = (solver_iterations
+                                                          or PYBULLET_SOLVER_ITERATIONS)
     return _ENV
 
 
@@ -60,8 +64,8 @@ def initial_states(env_name, episodes):
     return states
 
 
-def pybullet_episodes(env_name, policy, episodes):
-    env = _pybullet_env(env_name)
+def pybullet_episodes(env_name, policy, episodes, solver_iterations=None):
+    env = _pybullet_env(env_name, solver_iterations)
     out = []
     for i in episodes:
         env.seed(i)
@@ -77,7 +81,8 @@ def pybullet_episodes(env_name, policy, episodes):
     return out
 
 
-def our_episodes(learner, env_name, policy, episodes, states):
+def our_episodes(learner, env_name, policy, episodes, states, solver_iterations=None):
+    extra = [] if solver_iterations is None else ["--solver-iterations", str(solver_iterations)]
     out = []
     fd, path = tempfile.mkstemp(suffix=".txt")
     os.close(fd)
@@ -88,7 +93,8 @@ def our_episodes(learner, env_name, policy, episodes, states):
                     f.write(",".join(repr(float(v)) for v in a) + "\n")
             state = ",".join(repr(float(np.float32(q))) for q in states[i])
             text = subprocess.run(
-                [learner, "trajectory", "--env", env_name, "--state", state, "--actions", path],
+                [learner, "trajectory", "--env", env_name, "--state", state, "--actions", path]
+                + extra,
                 check=True, capture_output=True, text=True,
             ).stdout
             steps = [json.loads(line) for line in text.splitlines()[1:]]
@@ -100,31 +106,37 @@ def our_episodes(learner, env_name, policy, episodes, states):
 
 
 def statistics(args):
-    env_name, n = args.env, args.episodes
+    env_name, n, iterations = args.env, args.episodes, args.solver_iterations
     if env_name not in WALKERS:
         raise SystemExit(f"unknown walker {env_name!r}: expected one of {sorted(WALKERS)}")
     policies = args.policies or list(POLICIES)
     unknown = [p for p in policies if p not in POLICIES]
     if unknown:
         raise SystemExit(f"unknown policies {unknown}: expected some of {list(POLICIES)}")
+    if iterations is not None and iterations < 1:
+        raise SystemExit(f"--solver-iterations must be at least 1, got {iterations}")
     chunks = [list(range(n))[k::2] for k in range(2)]
     with ProcessPoolExecutor(max_workers=2) as pool:
         states = pool.submit(initial_states, env_name, n).result()
         jobs = []
         for policy in policies:
             for c in chunks:
-                jobs.append(("PyBullet", policy, pool.submit(pybullet_episodes, env_name, policy, c)))
+                jobs.append(("PyBullet", policy, pool.submit(pybullet_episodes, env_name, policy, c, iterations)))
                 jobs.append(("ours", policy,
-                             pool.submit(our_episodes, args.learner, env_name, policy, c, states)))
+                             pool.submit(our_episodes, args.learner, env_name, policy, c, states,
+                                         iterations)))
         results = {}
         for engine, policy, job in jobs:
             results.setdefault((engine, policy), []).extend(job.result())
     for key in results:
         results[key] = [rec for _, rec in sorted(results[key], key=lambda x: x[0])]
+    solver = (f"{iterations} in both engines" if iterations
+              else f"{PYBULLET_SOLVER_ITERATIONS} in both engines (the env's own)")
     print(f"{env_name}, {n} episodes per policy per engine, at most {MAX_STEPS} steps. Episode i "
           f"starts from PyBullet's reset `env.seed(i); env.reset()`, ours from the same joint "
           f"angles, under the same actions. Mean ± SE over episodes of each quantity summed over "
-          f"an episode; \"fell\": the fraction that ended early. Agree: |Δ| <= 2 combined SE.")
+          f"an episode; \"fell\": the fraction that ended early. Agree: |Δ| <= 2 combined SE. Solver "
+          f"iterations per physics substep: {solver}.")
     print()
     for policy in policies:
         print(f"- {policy}: {POLICIES[policy]}")

@@ -29,7 +29,7 @@ pub mod spec;
 mod tests;
 
 pub use robots::{spec_of, HALF_CHEETAH, HOPPER, WALKER2D};
-pub use spec::{AliveRule, BodySpec, Capsule, LimbSpec, RobotSpec};
+pub use spec::{AliveRule, BodySpec, Capsule, LimbSpec, RobotSpec, SOLVER_ITERATIONS};
 
 use super::{Env, StepResult};
 use protocol::EnvId;
@@ -57,6 +57,8 @@ pub struct FullState {
 /// One planar walker. Owns its rapier world.
 pub struct Walker {
     spec: &'static RobotSpec,
+    /// PGS iterations per substep; every reset's fresh world keeps them.
+    solver_iterations: usize,
     sim: Sim,
     steps: u32,
     /// Φ of the last state.
@@ -74,9 +76,17 @@ pub struct Walker {
 impl Walker {
     /// The walker of `spec`, at its zero pose.
     pub fn new(spec: &'static RobotSpec) -> Self {
+        Self::with_solver_iterations(spec, SOLVER_ITERATIONS)
+    }
+
+    /// The walker of `spec` with `iterations` PGS iterations per physics substep instead of
+    /// Bullet's 5: how the engines' unconverged solver residue is told from the model.
+    pub fn with_solver_iterations(spec: &'static RobotSpec, iterations: usize) -> Self {
+        assert!(iterations >= 1, "a solver needs at least one iteration");
         Self {
             spec,
-            sim: build_sim(spec),
+            solver_iterations: iterations,
+            sim: build_sim(spec, iterations),
             steps: 0,
             potential: 0.0,
             feet_contact: [0.0; MAX_LIMBS],
@@ -132,7 +142,7 @@ impl Walker {
             "{} has {n} joints",
             self.spec.env
         );
-        *self = Self::new(self.spec);
+        *self = Self::with_solver_iterations(self.spec, self.solver_iterations);
         self.sim
             .set_state(state.root, state.root_vel, &state.q, &state.qd);
         let s = self.sim.state(self.spec);

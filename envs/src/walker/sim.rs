@@ -4,7 +4,7 @@
 
 use super::spec::{
     scaled_position, RobotSpec, CONTACT_ERP, DT, FLOOR_FRICTION, FLOOR_RESTITUTION, GRAVITY,
-    SOLVER_ITERATIONS, SUBSTEPS, SUBSTEP_DT, TARGET,
+    SUBSTEPS, SUBSTEP_DT, TARGET,
 };
 use crate::physics::{
     bullet_limit_softness, contact_threshold_user_data, erp_softness, World, BULLET_LIMIT_ERP,
@@ -70,10 +70,11 @@ fn vector(v: [Real; 3]) -> Vector {
     Vector::from_array(v)
 }
 
-/// Builds the robot at the zero pose (root at its anchor, every joint at 0), at rest.
-pub(super) fn build_sim(spec: &RobotSpec) -> Sim {
+/// Builds the robot at the zero pose (root at its anchor, every joint at 0), at rest, its solver
+/// running `solver_iterations` PGS iterations per substep (Bullet's `numSolverIterations`).
+pub(super) fn build_sim(spec: &RobotSpec, solver_iterations: usize) -> Sim {
     let mut world = World::new(Vector::new(0.0, 0.0, GRAVITY), SUBSTEP_DT);
-    world.params.num_internal_pgs_iterations = SOLVER_ITERATIONS;
+    world.params.num_internal_pgs_iterations = solver_iterations;
     world.params.num_internal_stabilization_iterations = 0;
     // Bullet's multibody contacts are not warm-started and are recomputed every substep.
     world.params.warmstart_coefficient = 0.0;

@@ -31,7 +31,7 @@ pub(crate) const FLOOR_RESTITUTION: Real = 0.5;
 /// PyBullet's `setDefaultContactERP(0.9)`.
 pub(crate) const CONTACT_ERP: Real = 0.9;
 /// Bullet's solver iterations per physics step (`numSolverIterations`).
-pub(crate) const SOLVER_ITERATIONS: usize = 5;
+pub const SOLVER_ITERATIONS: usize = 5;
 
 /// PyBullet's `current_relative_position` position: `2·(q − mid)/(hi − lo)`.
 pub fn scaled_position(range: [Real; 2], q: Real) -> f32 {
