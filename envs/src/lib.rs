@@ -61,6 +61,9 @@ pub struct Segment {
 pub fn make(id: EnvId) -> Box<dyn Env> {
     match id {
         EnvId::PendulumSwingup => Box::new(pendulum::PendulumSwingup::new()),
+        EnvId::InvertedPendulum => Box::new(pendulum::PendulumSwingup::with_task(
+            pendulum::PendulumTask::Balance,
+        )),
         EnvId::Ant => Box::new(ant::Ant::new()),
         EnvId::Hopper => Box::new(walker::Walker::new(&walker::HOPPER)),
         EnvId::Walker2d => Box::new(walker::Walker::new(&walker::WALKER2D)),

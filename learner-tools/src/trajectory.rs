@@ -27,7 +27,7 @@
 //! does.
 
 use envs::ant::{Ant, AntConfig, FullState};
-use envs::pendulum::PendulumSwingup;
+use envs::pendulum::{PendulumSwingup, PendulumTask};
 use envs::walker::{spec_of, Walker, SOLVER_ITERATIONS};
 use envs::{Env, StepResult};
 use protocol::EnvId;
@@ -146,7 +146,7 @@ fn checked_solver_iterations(
     let Some(iterations) = solver_iterations else {
         return Ok(None);
     };
-    if env == EnvId::PendulumSwingup {
+    if matches!(env, EnvId::PendulumSwingup | EnvId::InvertedPendulum) {
         return Err(TrajectoryError::SolverIterationsEnv { env });
     }
     if !(1..=MAX_SOLVER_ITERATIONS).contains(&iterations) {
@@ -171,7 +171,7 @@ fn known_envs() -> String {
 /// What `--state` holds for each env.
 fn state_layout(env: EnvId) -> (usize, &'static str) {
     match env {
-        EnvId::PendulumSwingup => (4, "x, xdot, theta, thetadot"),
+        EnvId::PendulumSwingup | EnvId::InvertedPendulum => (4, "x, xdot, theta, thetadot"),
         EnvId::Ant => (
             envs::ant::ACT_DIM,
             "the 8 joint angles in action order, rad",
@@ -323,8 +323,13 @@ impl Forced {
     /// observation of the forced state.
     fn new(env: EnvId, state: &[f32], solver_iterations: Option<usize>, obs: &mut [f32]) -> Self {
         match env {
-            EnvId::PendulumSwingup => {
-                let mut p = Box::new(PendulumSwingup::new());
+            EnvId::PendulumSwingup | EnvId::InvertedPendulum => {
+                let task = if env == EnvId::PendulumSwingup {
+                    PendulumTask::Swingup
+                } else {
+                    PendulumTask::Balance
+                };
+                let mut p = Box::new(PendulumSwingup::with_task(task));
                 p.set_state(state[0], state[1], state[2], state[3]);
                 let (x, xd, theta, thetad) = p.joint_state();
                 let values = [x, xd, theta.cos(), theta.sin(), thetad];
@@ -903,7 +908,10 @@ mod tests {
         let bad_num = dir.path().join("num.txt");
         std::fs::write(&bad_num, "0\nnan\n").unwrap();
         let cases = [
-            (args("cartpole", "0,0,0,0", &good), "pendulum-swingup, ant"),
+            (
+                args("cartpole", "0,0,0,0", &good),
+                "pendulum-swingup, inverted-pendulum, ant",
+            ),
             (args("pendulum-swingup", "0,0,0", &good), "needs 4"),
             (args("pendulum-swingup", "0,0,inf,0", &good), "\"inf\""),
             (args("pendulum-swingup", "0,0,x,0", &good), "\"x\""),

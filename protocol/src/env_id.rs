@@ -22,12 +22,17 @@ pub enum EnvId {
     /// HalfCheetahBulletEnv-v0 re-created in rapier3d.
     #[serde(rename = "half-cheetah")]
     HalfCheetah = 5,
+    /// InvertedPendulumBulletEnv-v0 re-created in rapier3d: the swing-up's cart-pole started
+    /// upright, ended when the pole leans past 0.2 rad.
+    #[serde(rename = "inverted-pendulum")]
+    InvertedPendulum = 6,
 }
 
 impl EnvId {
     /// Every environment, in the order help texts and reports list them.
-    pub const ALL: [EnvId; 5] = [
+    pub const ALL: [EnvId; 6] = [
         EnvId::PendulumSwingup,
+        EnvId::InvertedPendulum,
         EnvId::Ant,
         EnvId::HalfCheetah,
         EnvId::Hopper,
@@ -42,6 +47,7 @@ impl EnvId {
             EnvId::Hopper => "hopper",
             EnvId::Walker2d => "walker2d",
             EnvId::HalfCheetah => "half-cheetah",
+            EnvId::InvertedPendulum => "inverted-pendulum",
         }
     }
 
@@ -65,7 +71,7 @@ impl EnvId {
     /// Length of an observation vector.
     pub fn obs_dim(self) -> usize {
         match self {
-            EnvId::PendulumSwingup => 5,
+            EnvId::PendulumSwingup | EnvId::InvertedPendulum => 5,
             EnvId::Ant => 28,
             EnvId::Hopper => 15,
             EnvId::Walker2d => 22,
@@ -76,7 +82,7 @@ impl EnvId {
     /// Length of an action vector.
     pub fn act_dim(self) -> usize {
         match self {
-            EnvId::PendulumSwingup => 1,
+            EnvId::PendulumSwingup | EnvId::InvertedPendulum => 1,
             EnvId::Ant => 8,
             EnvId::Hopper => 3,
             EnvId::Walker2d => 6,

@@ -2,7 +2,8 @@
 
     python check.py trajectories [--learner PATH] [--steps N]
     python check.py statistics [--learner PATH] [--episodes N]
-    python check.py walker-statistics ENV [--learner PATH] [--episodes N]
+    python check.py walker-statistics ENV [--learner PATH] [--episodes N] [--solver-iterations K]
+    python check.py pendulum-statistics [--learner PATH] [--episodes N]
     python check.py transfer RUN_DIR... [--learner PATH] [--episodes N] [--seed S] [--no-verify]
 
 trajectories: both engines open-loop from the same forced states under the same action
@@ -16,6 +17,9 @@ agree within 2 combined SE (ant_statistics.py).
 
 walker-statistics: the same for a planar walker, half-cheetah, hopper or walker2d
 (walker_statistics.py).
+
+pendulum-statistics: the same for the balance pendulum, inverted-pendulum
+(pendulum_statistics.py).
 
 transfer: trained runs' deterministic policies in PyBullet (numpy forward, policy_np.py) and in
 ours (`learner eval`), side by side, with a check of the numpy forward against ours
@@ -176,6 +180,12 @@ def main():
                    help="K solver iterations per physics substep in both engines (default: the env's 5)")
     w.add_argument("--policies", nargs="+", metavar="POLICY",
                    help="only these (zero, uniform-random, constant; default: all)")
+    q = sub.add_parser("pendulum-statistics",
+                       help="the balance pendulum's episode statistics under open-loop policies")
+    learner_flag(q)
+    q.add_argument("--episodes", type=int, default=100, help="per policy per engine")
+    q.add_argument("--policies", nargs="+", metavar="POLICY",
+                   help="only these (zero, uniform-random, constant; default: all)")
     r = sub.add_parser("transfer", help="trained policies evaluated in PyBullet and in ours")
     learner_flag(r)
     r.add_argument("run_dirs", nargs="+", metavar="RUN_DIR",
@@ -202,6 +212,10 @@ def main():
         import walker_statistics
 
         walker_statistics.statistics(args)
+    elif args.command == "pendulum-statistics":
+        import pendulum_statistics
+
+        pendulum_statistics.statistics(args)
     elif args.command == "onestep":
         import onestep
 

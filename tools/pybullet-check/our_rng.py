@@ -58,8 +58,9 @@ def eval_initial_states(env, seed, episodes):
     rng = Rng(seed)
     states = []
     for _ in range(episodes):
-        if env == "pendulum-swingup":
-            theta = float(np.float32(THETA0 + rng.uniform_range(-0.1, 0.1)))
+        if env in ("pendulum-swingup", "inverted-pendulum"):
+            center = THETA0 if env == "pendulum-swingup" else 0.0
+            theta = float(np.float32(center + rng.uniform_range(-0.1, 0.1)))
             states.append([0.0, 0.0, theta, 0.0])
         else:
             joints = JOINTS[env]

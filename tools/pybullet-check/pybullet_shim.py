@@ -31,6 +31,9 @@ def make(env_name):
     if env_name == "pendulum-swingup":
         module = importlib.import_module("pybullet_envs.gym_pendulum_envs")
         return module.InvertedPendulumSwingupBulletEnv()
+    if env_name == "inverted-pendulum":
+        module = importlib.import_module("pybullet_envs.gym_pendulum_envs")
+        return module.InvertedPendulumBulletEnv()
     walkers = {
         "ant": "AntBulletEnv",
         "half-cheetah": "HalfCheetahBulletEnv",

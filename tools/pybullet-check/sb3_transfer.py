@@ -30,7 +30,7 @@ PyBullet envs are. `--save DIR` keeps the model and its normalizer (`model.zip`,
 (`monitor-*.monitor.csv`); `--load DIR` evaluates a saved one without training.
 
 Evaluation: episode i starts from PyBullet's `env.seed(10000 + i); env.reset()`; ours from the
-same state through `learner trajectory --state … --actions -` (the swing-up's x, ẋ, θ, θ̇; the
+same state through `learner trajectory --state … --actions -` (the pendulums' x, ẋ, θ, θ̇; the
 Ant's 8 joint angles, at rest, as PyBullet's reset leaves it), closed loop: the SB3 policy (its
 VecNormalize statistics frozen) reads each of our observations and writes the next action to
 the trajectory's stdin. Prints each episode's return in both engines and a JSON summary line.
@@ -49,7 +49,7 @@ import pybullet_shim
 
 MAX_STEPS = 1000
 TRAINING_FILE = "training.json"
-DIMS = {"pendulum-swingup": (5, 1), "ant": (28, 8), "hopper": (15, 3), "walker2d": (22, 6),
+DIMS = {"pendulum-swingup": (5, 1), "inverted-pendulum": (5, 1), "ant": (28, 8), "hopper": (15, 3), "walker2d": (22, 6),
         "half-cheetah": (26, 6)}
 WALKERS = ("ant", "hopper", "walker2d", "half-cheetah")
 
@@ -169,7 +169,7 @@ def hyperparameters(env_name, which):
                        policy_kwargs=dict(net_arch=dict(pi=[64, 64], vf=[64, 64]),
                                           activation_fn=torch.nn.Tanh,
                                           log_std_init=math.log(math.sqrt(0.5))))
-    if env_name == "pendulum-swingup":
+    if env_name in ("pendulum-swingup", "inverted-pendulum"):
         return 8, dict(n_steps=2048, batch_size=64, gae_lambda=0.95, gamma=0.99, n_epochs=10,
                        ent_coef=0.0, learning_rate=2.5e-4, clip_range=0.2)
     clip = 0.4
@@ -274,7 +274,7 @@ def actor(model, venv):
 def start_state(env_name, env):
     """What `learner trajectory --state` needs of PyBullet's state just after reset."""
     robot = env.robot
-    if env_name == "pendulum-swingup":
+    if env_name in ("pendulum-swingup", "inverted-pendulum"):
         return list(robot.slider.current_position()) + list(robot.j1.current_position())
     return [float(j.current_position()[0]) for j in robot.ordered_joints]
 

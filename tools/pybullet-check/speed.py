@@ -3,7 +3,7 @@
 `learner bench` quotes beside our simulators. Run it on the machine whose bench you read: the
 quote in the bench is from the machine it was first measured on.
 
-    VENV/bin/python tools/pybullet-check/speed.py [--steps 20000] [--seed 0]
+    VENV/bin/python tools/pybullet-check/speed.py [--steps 20000] [--seed 0] [--envs ENV ...]
 
 Episodes that end are reset (the reset is counted in the time, as an env's user pays it).
 Prints one JSON line per environment, the best of three timed passes.
@@ -15,6 +15,9 @@ import time
 import numpy as np
 
 import pybullet_shim
+
+
+ENVS = ["pendulum-swingup", "inverted-pendulum", "ant", "half-cheetah", "hopper", "walker2d"]
 
 
 def steps_per_second(env_name, steps, seed):
@@ -40,8 +43,10 @@ def main():
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--steps", type=int, default=20000)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--envs", nargs="+", metavar="ENV", choices=ENVS, default=ENVS,
+                        help="only these (default: all)")
     args = parser.parse_args()
-    for env_name in ("pendulum-swingup", "ant", "half-cheetah", "hopper", "walker2d"):
+    for env_name in args.envs:
         rate = steps_per_second(env_name, args.steps, args.seed)
         print(json.dumps({"env": env_name, "steps_per_s": round(rate, 1), "steps": args.steps}))
 

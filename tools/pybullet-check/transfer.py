@@ -27,7 +27,7 @@ from policy_np import Policy
 
 MAX_STEPS = 1000
 # PyBullet's "solved" thresholds (the `reward_threshold` of the registered envs).
-SOLVED = {"pendulum-swingup": 800.0, "ant": 2500.0, "hopper": 2500.0, "walker2d": 2500.0,
+SOLVED = {"pendulum-swingup": 800.0, "inverted-pendulum": 950.0, "ant": 2500.0, "hopper": 2500.0, "walker2d": 2500.0,
           "half-cheetah": 3000.0}
 EPISODE_LINE = re.compile(r"^episode\s+(\d+): return\s+(-?[\d.]+(?:e[+-]?\d+)?|-?inf|NaN)\s+"
                           r"length\s+(\d+)")

@@ -1,9 +1,14 @@
 //! `pendulum-swingup`: PyBullet's `InvertedPendulumSwingupBulletEnv-v0` re-created in rapier3d
-//! (`shared/specs/ENVS.md`, "Common engine facts" and "pendulum-swingup").
+//! (`shared/specs/ENVS.md`, "Common engine facts" and "pendulum-swingup"), and
+//! `inverted-pendulum`, its `InvertedPendulumBulletEnv-v0`: the same robot
+//! (`inverted_pendulum.xml`) and physics, another task ([`PendulumTask`]).
 //!
 //! A cart slides along x on a prismatic joint from a static rail (soft limits ±1 m); a pole hangs
 //! from a revolute joint about y at the cart origin. The action pushes the cart with `100·a` N.
-//! Observation `[x, ẋ, cos θ, sin θ, θ̇]`, reward `cos θ`, 1000 steps, never terminated.
+//! Observation `[x, ẋ, cos θ, sin θ, θ̇]`, 1000 steps. The swing-up starts hanging, θ = 3.1415 +
+//! U(−0.1, 0.1), is rewarded `cos θ` and never terminated; the balance task starts upright,
+//! θ = U(−0.1, 0.1), is rewarded 1 per step and ends after the step that leaves |θ| > 0.2
+//! (`gym_pendulum_envs.py`).
 //!
 //! NOTE: multibody joints, not impulse joints. The rail, cart and pole are one rapier multibody
 //! (reduced coordinates, as Bullet's `btMultiBody` that PyBullet builds this robot from): x and
@@ -40,6 +45,34 @@ pub const MAX_STEPS: u32 = 1000;
 pub const THETA0: f64 = 3.1415;
 /// Observation length.
 pub const OBS_DIM: usize = 5;
+/// The balance task ends once |θ| exceeds this (rad; PyBullet's `np.abs(theta) > .2`).
+pub const BALANCE_LIMIT: f64 = 0.2;
+
+/// Which of PyBullet's two tasks on the one cart-pole robot.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum PendulumTask {
+    /// `InvertedPendulumSwingupBulletEnv-v0`: swing up from hanging and hold.
+    Swingup,
+    /// `InvertedPendulumBulletEnv-v0`: keep an upright pole within 0.2 rad.
+    Balance,
+}
+
+impl PendulumTask {
+    pub fn env_id(self) -> EnvId {
+        match self {
+            PendulumTask::Swingup => EnvId::PendulumSwingup,
+            PendulumTask::Balance => EnvId::InvertedPendulum,
+        }
+    }
+
+    /// The hinge angle a reset draws its U(−0.1, 0.1) around.
+    fn reset_center(self) -> f64 {
+        match self {
+            PendulumTask::Swingup => THETA0,
+            PendulumTask::Balance => 0.0,
+        }
+    }
+}
 
 const GRAVITY: Real = -9.8;
 const CART_MASS: Real = 10.471976;
@@ -68,7 +101,8 @@ const POLE_LINK: usize = 2;
 /// Spatial axis of the hinge angle in the revolute joint's coordinates (its free angular axis).
 const HINGE_AXIS: usize = 3;
 
-/// The swing-up cart-pole. Owns its rapier world. This code allocates nothing per step (rapier's
+/// The cart-pole of both pendulum tasks (the swing-up unless built with [`Self::with_task`]).
+/// Owns its rapier world. This code allocates nothing per step (rapier's
 /// multibody solve itself still makes ~17 small allocations per step, which cannot be avoided
 /// from outside).
 pub struct PendulumSwingup {
@@ -85,6 +119,7 @@ pub struct PendulumSwingup {
     poisoned: bool,
     /// Test hook: the slider is a fixed joint (the cart held still); the hinge is the only DoF.
     hold_cart: bool,
+    task: PendulumTask,
 }
 
 impl Default for PendulumSwingup {
@@ -95,10 +130,19 @@ impl Default for PendulumSwingup {
 
 impl PendulumSwingup {
     pub fn new() -> Self {
-        Self::build(false)
+        Self::with_task(PendulumTask::Swingup)
     }
 
-    fn build(hold_cart: bool) -> Self {
+    /// The cart-pole set up for `task`; its physics are the same for both.
+    pub fn with_task(task: PendulumTask) -> Self {
+        Self::build(false, task)
+    }
+
+    pub fn task(&self) -> PendulumTask {
+        self.task
+    }
+
+    fn build(hold_cart: bool, task: PendulumTask) -> Self {
         let mut world = World::new(Vector::new(0.0, 0.0, GRAVITY), DT);
         // The only constraint rows are the slider limits. No unbiased (stabilization) pass, so a
         // limit's correction velocity stays in the velocity, as in Bullet's combined-rhs row.
@@ -180,8 +224,9 @@ impl PendulumSwingup {
             steps: 0,
             poisoned: false,
             hold_cart,
+            task,
         };
-        env.set_state(0.0, 0.0, THETA0 as Real, 0.0);
+        env.set_state(0.0, 0.0, task.reset_center() as Real, 0.0);
         env
     }
 
@@ -268,13 +313,13 @@ impl PendulumSwingup {
 
 impl Env for PendulumSwingup {
     fn id(&self) -> EnvId {
-        EnvId::PendulumSwingup
+        self.task.env_id()
     }
 
     fn reset(&mut self, rng: &mut Rng, obs: &mut [f32]) {
         // A fresh world per episode: see the NOTE in `Ant::reset`.
-        *self = Self::build(self.hold_cart);
-        let theta = (THETA0 + rng.uniform_range(-0.1, 0.1)) as Real;
+        *self = Self::build(self.hold_cart, self.task);
+        let theta = (self.task.reset_center() + rng.uniform_range(-0.1, 0.1)) as Real;
         self.set_state(0.0, 0.0, theta, 0.0);
         self.steps = 0;
         Self::write_obs(self.joint_state(), obs);
@@ -315,9 +360,15 @@ impl Env for PendulumSwingup {
         }
         self.steps += 1;
         Self::write_obs(after, obs);
+        let (reward, terminated) = match self.task {
+            PendulumTask::Swingup => (theta.cos(), false),
+            // PyBullet compares the f64 joint position; the f32 angle widened is that value's
+            // nearest f32, which decides the same except within 1e-8 rad of the bound.
+            PendulumTask::Balance => (1.0, (theta as f64).abs() > BALANCE_LIMIT),
+        };
         StepResult {
-            reward: theta.cos(),
-            terminated: false,
+            reward,
+            terminated,
             truncated: self.steps >= MAX_STEPS,
             non_finite: false,
         }

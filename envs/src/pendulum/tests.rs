@@ -275,7 +275,7 @@ fn soft_limit_rest_position() {
 /// the amplitudes by −3.5% and −8%, and no drag leaves 1.57.
 #[test]
 fn free_swing_drag_decay() {
-    let mut env = PendulumSwingup::build(true);
+    let mut env = PendulumSwingup::build(true, PendulumTask::Swingup);
     env.set_state(0.0, 0.0, FRAC_PI_2, 0.0);
     let mut obs = [0.0f32; 5];
     let mut thetas = vec![];
@@ -408,7 +408,7 @@ fn print_reference_numbers() {
         traj.iter().map(|(_, r)| *r as f64).sum::<f64>(),
         traj[999].0[0]
     );
-    let mut env = PendulumSwingup::build(true);
+    let mut env = PendulumSwingup::build(true, PendulumTask::Swingup);
     env.set_state(0.0, 0.0, FRAC_PI_2, 0.0);
     let mut obs = [0.0f32; 5];
     let mut th = vec![];
@@ -573,4 +573,70 @@ fn forced_state_steps_the_same_in_a_fresh_and_a_used_env() {
         env.joint_state()
     };
     assert_eq!(step_from(false), step_from(true));
+}
+
+/// Invariant: the balance task (`inverted-pendulum`) resets upright, θ = U(−0.1, 0.1) with
+/// x = ẋ = θ̇ = 0, covering that range, and names itself.
+#[test]
+fn balance_resets_upright() {
+    let mut env = PendulumSwingup::with_task(PendulumTask::Balance);
+    assert_eq!(env.id(), EnvId::InvertedPendulum);
+    let mut obs = [0.0f32; 5];
+    let (mut lo, mut hi) = (f32::MAX, f32::MIN);
+    for seed in 0..500 {
+        env.reset(&mut Rng::new(seed), &mut obs);
+        let (x, xd, theta, thetad) = env.joint_state();
+        assert_eq!((x, xd, thetad), (0.0, 0.0, 0.0));
+        assert!(theta.abs() <= 0.1, "seed {seed}: θ = {theta}");
+        assert_eq!(obs, [0.0, 0.0, theta.cos(), theta.sin(), 0.0]);
+        lo = lo.min(theta);
+        hi = hi.max(theta);
+    }
+    assert!(lo < -0.09 && hi > 0.09, "θ ranged over [{lo}, {hi}]");
+}
+
+/// Invariant: the balance task pays 1 per step and ends with the first step whose |θ| exceeds
+/// 0.2, not before; an unpushed pole falls within a few dozen steps.
+#[test]
+fn balance_ends_when_the_pole_leans_past_its_bound() {
+    let mut env = PendulumSwingup::with_task(PendulumTask::Balance);
+    let mut obs = [0.0f32; 5];
+    for seed in 0..20 {
+        env.reset(&mut Rng::new(seed), &mut obs);
+        let mut steps = 0;
+        loop {
+            let r = env.step(&[0.0], &mut obs);
+            steps += 1;
+            let theta = env.joint_state().2;
+            assert_eq!(r.reward, 1.0);
+            assert_eq!(
+                r.terminated,
+                theta.abs() > 0.2,
+                "seed {seed} step {steps}: θ {theta}"
+            );
+            if r.terminated {
+                break;
+            }
+            assert!(steps < 200, "seed {seed}: still up after {steps} steps");
+        }
+        assert!(steps >= 5, "seed {seed}: fell after {steps} steps");
+    }
+}
+
+/// Invariant: the two tasks share one physics: from the same forced state under the same
+/// pushes, the balance pendulum moves exactly as the swing-up does.
+#[test]
+fn both_tasks_step_the_same_physics() {
+    let mut swingup = PendulumSwingup::new();
+    let mut balance = PendulumSwingup::with_task(PendulumTask::Balance);
+    let (mut a, mut b) = ([0.0f32; 5], [0.0f32; 5]);
+    swingup.set_state(0.1, 0.0, 0.05, 0.0);
+    balance.set_state(0.1, 0.0, 0.05, 0.0);
+    let mut rng = Rng::new(3);
+    for _ in 0..15 {
+        let push = rng.uniform_range(-1.0, 1.0) as f32;
+        swingup.step(&[push], &mut a);
+        balance.step(&[push], &mut b);
+        assert_eq!(a, b);
+    }
 }

@@ -9,22 +9,24 @@ use std::fmt;
 
 /// Env steps per second of Stable-Baselines3's PPO with the study's hyperparameters and PyBullet
 /// on the 2-core machine of `shared/reference/PYBULLET.md` (an Intel Xeon). Not measured by this
-/// bench: quoted; none for the planar walkers (not measured there).
+/// bench: quoted; none for the planar walkers and the balance pendulum (not measured there).
 pub fn sb3_train_steps_per_s(env: EnvId) -> Option<f64> {
     match env {
         EnvId::PendulumSwingup => Some(1_100.0),
         EnvId::Ant => Some(720.0),
-        EnvId::Hopper | EnvId::Walker2d | EnvId::HalfCheetah => None,
+        EnvId::Hopper | EnvId::Walker2d | EnvId::HalfCheetah | EnvId::InvertedPendulum => None,
     }
 }
 
 /// Env steps per second on one core of the machine of `shared/specs/ENVS.md` (an Intel Xeon;
 /// the planar walkers': PyBullet on the 2-core AMD EPYC this project's docs measure on, random
 /// actions): (JSON name, label, figure). Not measured by this bench: quoted
-/// (`tools/pybullet-check/speed.py` measures PyBullet's on the bench's machine).
+/// (`tools/pybullet-check/speed.py` measures PyBullet's on the bench's machine); none for the
+/// balance pendulum, measured only beside ours (docs/fidelity.md).
 fn env_references(env: EnvId) -> &'static [(&'static str, &'static str, f64)] {
     match env {
         EnvId::PendulumSwingup => &[("pybullet", "PyBullet", 33_000.0)],
+        EnvId::InvertedPendulum => &[],
         EnvId::Ant => &[
             ("pybullet", "PyBullet", 2_400.0),
             ("mujoco", "MuJoCo Ant-v5", 5_000.0),
@@ -273,10 +275,14 @@ impl BenchReport {
                     )
                 })
                 .collect();
-            let quoted = format!(
-                "reference, quoted from another machine: {}",
-                quoted.join(", ")
-            );
+            let quoted = if quoted.is_empty() {
+                "no quoted reference (tools/pybullet-check/speed.py measures PyBullet's)".into()
+            } else {
+                format!(
+                    "reference, quoted from another machine: {}",
+                    quoted.join(", ")
+                )
+            };
             row(
                 f,
                 env.name(),

@@ -157,6 +157,16 @@ pub struct Reference {
 /// "solved" threshold and the zoo's PPO result.
 pub fn references(env: EnvId) -> &'static [Reference] {
     match env {
+        EnvId::InvertedPendulum => &[
+            Reference {
+                value: 950.0,
+                label: "PyBullet solved",
+            },
+            Reference {
+                value: 1000.0,
+                label: "the maximum",
+            },
+        ],
         EnvId::PendulumSwingup => &[
             Reference {
                 value: 800.0,

@@ -91,7 +91,7 @@ pub fn film_strip(env: EnvId, episode: &[Snapshot], frames: usize) -> Image {
             let map = TopView::fit(&trail, width, MAP_HEIGHT).draw(episode, &picks, &trail);
             (panels, Some(map))
         }
-        EnvId::PendulumSwingup => {
+        EnvId::PendulumSwingup | EnvId::InvertedPendulum => {
             let panels = picks
                 .iter()
                 .map(|&i| pendulum_view(episode, i, w, w * 3 / 4))

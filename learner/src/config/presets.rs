@@ -69,7 +69,7 @@ impl SystemConfig {
 /// The zoo's `n_envs` for `env`.
 fn zoo_envs(env: EnvId) -> usize {
     match env {
-        EnvId::PendulumSwingup => 8,
+        EnvId::PendulumSwingup | EnvId::InvertedPendulum => 8,
         EnvId::Ant | EnvId::Hopper | EnvId::Walker2d | EnvId::HalfCheetah => 16,
     }
 }
@@ -186,8 +186,9 @@ impl PpoConfig {
         };
         // n_steps is per environment: N·T = n_envs · n_steps.
         match env {
-            // Untuned there (`InvertedPendulumSwingupBulletEnv-v0`).
-            EnvId::PendulumSwingup => Self {
+            // Untuned there (`InvertedPendulumSwingupBulletEnv-v0`). The zoo has no entry for
+            // `InvertedPendulumBulletEnv-v0`; its two other PyBullet pendulums share this one.
+            EnvId::PendulumSwingup | EnvId::InvertedPendulum => Self {
                 samples_per_iteration: Some(zoo_envs(env) * 2048),
                 steps_per_actor: None,
                 minibatch_size: Some(64),

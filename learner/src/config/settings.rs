@@ -29,6 +29,19 @@ fn step_count(text: &str) -> Result<u64, String> {
     }
 }
 
+/// `--sde-sample-freq`: a step count, with SB3's spelling of "once per rollout" (−1) pointed at
+/// ours (0) rather than refused as a number out of range.
+fn sde_sample_freq(text: &str) -> Result<u32, String> {
+    match text.parse::<i64>() {
+        Ok(-1) => Err("SB3's -1 (one noise matrix per rollout) is 0 here".into()),
+        Ok(steps) if (0..=i64::from(u32::MAX)).contains(&steps) => Ok(steps as u32),
+        _ => Err(format!(
+            "must be a whole number of steps from 0 (one noise matrix per batch) to {}",
+            u32::MAX
+        )),
+    }
+}
+
 /// The widest hidden layer: a 4096-wide layer's weights are 64 MB of f32, and the learner keeps
 /// four copies (parameters, gradient, two Adam moments); wider ones run out of memory before the
 /// first iteration (an abort, not an error).
@@ -363,7 +376,8 @@ settings! {
         /// With gSDE, each environment draws a new noise matrix every this many of its steps and
         /// at the start of every batch; 0 draws one per batch only (SB3's −1).
         sde_sample_freq: u32, value {
-            flag: "gSDE: draw a new noise matrix every this many steps per environment (0: once per batch).",
+            flag: "gSDE: draw a new noise matrix every this many steps per environment (0: once per batch)."
+                [value_parser = sde_sample_freq, value_name = "STEPS"],
             names: "—", "sde_sample_freq (−1 ≙ 0)", "—", "gSDE: steps between noise matrix draws per environment; 0 once per batch",
         }
         /// Whether the log-std is trained.

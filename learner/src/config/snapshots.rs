@@ -135,6 +135,7 @@ const ERRORS: &[(Option<&str>, &[&str])] = &[
     (None, &["--use-sde", "--objective", "kl-penalty"]),
     (None, &["--activation", "sigmoid"]),
     (None, &["--sde-sample-freq", "-1"]),
+    (None, &["--sde-sample-freq", "4294967296"]),
     (None, &["--clip", "0"]),
     (None, &["--epochs", "0"]),
     (None, &["--steps-per-actor", "0"]),

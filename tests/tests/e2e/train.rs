@@ -130,6 +130,36 @@ fn hopper_learns_over_shared_memory() {
     assert_walker_learns("hopper", 30, 200.0, "about 20");
 }
 
+/// `learner --actors 2 --env inverted-pendulum` learns to balance: its first iterations' episodes
+/// end early (a random policy's last about 29 steps, as in PyBullet), and after 20 iterations
+/// (41k env steps) the deterministic policy's final evaluation holds the pole for at least 500
+/// of the 1000 steps in every one of its 10 episodes.
+#[test]
+fn inverted_pendulum_learns_to_balance() {
+    let (run_id, metrics) = train_two_actors(
+        "balance",
+        "inverted-pendulum",
+        40_960,
+        &["--eval-every", "40960"],
+    );
+    assert_eq!(metrics.len(), 20);
+    let first = mean_recent_return(&metrics[..2], 2).expect("early episodes ended");
+    assert!(
+        first < 200.0,
+        "the untrained policy already balances: {first:.1}"
+    );
+    let last = &metrics[metrics.len() - 1];
+    let returns = last["eval/episodic_returns"]
+        .as_array()
+        .unwrap_or_else(|| panic!("no final evaluation: {last}"));
+    assert_eq!(returns.len(), 10, "{last}");
+    for r in returns {
+        let r = r.as_f64().unwrap();
+        assert!(r >= 500.0, "an evaluation episode scored {r}: {last}");
+    }
+    assert_no_leftovers(&run_id);
+}
+
 /// Trains `env` with 2 actors, seed 1, for `steps` env steps with `extra` flags, in a run
 /// directory of its own under a run id named after `test`; the run must succeed. Returns its
 /// run id and metrics.
