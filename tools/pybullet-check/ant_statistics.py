@@ -197,21 +197,27 @@ def _agree(ma, sa, mb, sb):
     return ("yes" if z <= 2 else "**NO**"), z
 
 
-
-def print_tables(results, policies):
-    """The two Markdown tables of both statistics checks: per policy and quantity the engines'
-    mean ± SE and whether they agree within 2 combined SE; then each term's per-step mean.
-    `results[(engine, policy)]` is the list of episode records of `_episode_record`."""
+def print_agreement_table(results, policies, quantities):
+    """Per policy and quantity the engines' mean ± SE and whether they agree within 2 combined
+    SE, as a Markdown table. `results[(engine, policy)]` is a list of episode records (dicts
+    holding every one of `quantities`)."""
     print("| policy | quantity | PyBullet | ours | Δ (ours − PyB) | agree (2 SE) | z |")
     print("|---|---|---|---|---|---|---|")
     for policy in policies:
         a, b = results[("PyBullet", policy)], results[("ours", policy)]
-        for q in QUANTITIES:
+        for q in quantities:
             ma, sa = _mean_se([r[q] for r in a])
             mb, sb = _mean_se([r[q] for r in b])
             verdict, z = _agree(ma, sa, mb, sb)
             print(f"| {policy} | {q} | {_num(ma)} ± {_num(sa)} | {_num(mb)} ± {_num(sb)} | "
                   f"{_num(mb - ma)} | {verdict} | {z:.1f} |")
+
+
+def print_tables(results, policies):
+    """The two Markdown tables of both statistics checks: the agreement table over `QUANTITIES`,
+    then each term's per-step mean. `results[(engine, policy)]` is the list of episode records
+    of `_episode_record`."""
+    print_agreement_table(results, policies, QUANTITIES)
     print()
     print("Per-step means (each term's total over all episodes / total steps):")
     print()

@@ -6,7 +6,7 @@ Episode i of a policy, in both engines: PyBullet's own reset, `env.seed(i); env.
 hinge at U(-0.1, 0.1), everything else at rest); ours from the same angle through
 `learner trajectory --env inverted-pendulum --state 0,0,theta0,0`; the same action sequence; the
 episode ends after the step that leaves |theta| > 0.2, or after 1000 steps. Per episode: the
-return (1 per step), the length, whether it ended early, and the final |theta|.
+return (1 per step), the length, whether it ended early, and the final |theta| (`final abs(θ)`).
 """
 
 import json
@@ -18,7 +18,7 @@ from concurrent.futures import ProcessPoolExecutor
 import numpy as np
 
 import pybullet_shim
-from ant_statistics import MAX_STEPS, _agree, _mean_se, _num
+from ant_statistics import MAX_STEPS, print_agreement_table
 
 ENV = "inverted-pendulum"
 POLICIES = {
@@ -26,7 +26,7 @@ POLICIES = {
     "uniform-random": "a ~ U(-1, 1) each step, numpy default_rng(episode)",
     "constant": "a = +0.5",
 }
-QUANTITIES = ["return", "length", "fell", "final |theta|"]
+QUANTITIES = ["return", "length", "fell", "final abs(θ)"]
 
 _ENV = None
 
@@ -62,7 +62,7 @@ def initial_angles(episodes):
 
 def _record(rewards, final_theta, terminated):
     return {"return": float(np.sum(rewards)), "length": len(rewards),
-            "fell": float(bool(terminated)), "final |theta|": abs(float(final_theta))}
+            "fell": float(bool(terminated)), "final abs(θ)": abs(float(final_theta))}
 
 
 def pybullet_episodes(policy, episodes):
@@ -131,13 +131,4 @@ def statistics(args):
     for policy in policies:
         print(f"- {policy}: {POLICIES[policy]}")
     print()
-    print("| policy | quantity | PyBullet | ours | Δ (ours − PyB) | agree (2 SE) | z |")
-    print("|---|---|---|---|---|---|---|")
-    for policy in policies:
-        a, b = results[("PyBullet", policy)], results[("ours", policy)]
-        for q in QUANTITIES:
-            ma, sa = _mean_se([r[q] for r in a])
-            mb, sb = _mean_se([r[q] for r in b])
-            verdict, z = _agree(ma, sa, mb, sb)
-            print(f"| {policy} | {q} | {_num(ma)} ± {_num(sa)} | {_num(mb)} ± {_num(sb)} | "
-                  f"{_num(mb - ma)} | {verdict} | {z:.1f} |")
+    print_agreement_table(results, policies, QUANTITIES)
