@@ -3,6 +3,8 @@
 //! `losses/` the update's terms and diagnostics, `system/` the processes and their timings.
 //! Every reader and writer of the file spells a name through these.
 
+/// This iteration's clip range ε (annealed or not).
+pub const CLIP_RANGE: &str = "charts/clip_range";
 /// Episodes that ended in the iteration.
 pub const EPISODES: &str = "charts/episodes";
 /// Mean length of those episodes; null when none ended.
@@ -75,7 +77,8 @@ pub const UPDATE_S: &str = "system/update_s";
 pub const WALL_S: &str = "system/wall_s";
 
 /// Every name a line can hold, in the order of the line (sorted).
-pub const ALL: [&str; 35] = [
+pub const ALL: [&str; 36] = [
+    CLIP_RANGE,
     EPISODES,
     EPISODIC_LENGTH,
     EPISODIC_RETURN,

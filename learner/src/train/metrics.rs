@@ -24,6 +24,8 @@ pub struct IterationMetrics {
     pub update_s: f64,
     pub policy_lag: f64,
     pub learning_rate: f64,
+    /// The clip range ε this iteration's update used (`anneal_clip` lowers it).
+    pub clip_range: f64,
     pub stats: crate::ppo::update::UpdateStats,
     pub batches_consumed: u64,
     pub batches_discarded: u64,
@@ -59,6 +61,7 @@ impl Serialize for IterationMetrics {
         use metric_names as name;
         let s = &self.stats;
         let mut line = serializer.serialize_map(None)?;
+        line.serialize_entry(name::CLIP_RANGE, &self.clip_range)?;
         line.serialize_entry(name::EPISODES, &self.episodes)?;
         line.serialize_entry(name::EPISODIC_LENGTH, &self.episodic_length)?;
         line.serialize_entry(name::EPISODIC_RETURN, &self.episodic_return)?;
@@ -418,6 +421,7 @@ mod tests {
             update_s: 0.25,
             policy_lag: 1.0,
             learning_rate: 3e-4,
+            clip_range: 0.2,
             stats: crate::ppo::update::UpdateStats {
                 policy_loss: -0.0125,
                 value_loss: 2.5,
@@ -455,7 +459,7 @@ mod tests {
         assert_eq!(
             serde_json::to_string(&full).unwrap(),
             concat!(
-                r#"{"charts/episodes":4,"charts/episodic_length":200.0,"#,
+                r#"{"charts/clip_range":0.2,"charts/episodes":4,"charts/episodic_length":200.0,"#,
                 r#""charts/episodic_return":-123.25,"charts/learning_rate":0.0003,"#,
                 r#""charts/sps":4096.5,"eval/episodic_return":850.5,"#,
                 r#""eval/episodic_return_std":12.25,"eval/episodic_returns":[838.25,862.75],"#,
@@ -476,7 +480,7 @@ mod tests {
         assert_eq!(
             serde_json::to_string(&IterationMetrics::default()).unwrap(),
             concat!(
-                r#"{"charts/episodes":0,"charts/episodic_length":null,"#,
+                r#"{"charts/clip_range":0.0,"charts/episodes":0,"charts/episodic_length":null,"#,
                 r#""charts/episodic_return":null,"charts/learning_rate":0.0,"charts/sps":0.0,"#,
                 r#""global_step":0,"iteration":0,"losses/approx_kl":0.0,"losses/clipfrac":0.0,"#,
                 r#""losses/entropy":0.0,"losses/epochs_run":0,"losses/explained_variance":0.0,"#,
@@ -511,7 +515,7 @@ mod tests {
         let text = serde_json::to_string(&metrics).unwrap();
         let value: serde_json::Value = serde_json::from_str(&text).unwrap();
         let object = value.as_object().unwrap();
-        assert_eq!(object.len(), 27);
+        assert_eq!(object.len(), 28);
         let keys: Vec<&str> = text
             .split(',')
             .filter_map(|field| field.trim_start_matches('{').split('"').nth(1))
@@ -573,7 +577,7 @@ mod tests {
         let text = serde_json::to_string(&metrics).unwrap();
         let value: serde_json::Value = serde_json::from_str(&text).unwrap();
         let object = value.as_object().unwrap();
-        assert_eq!(object.len(), 30);
+        assert_eq!(object.len(), 31);
         assert_eq!(object["losses/trpo_backtracks"], 2);
         assert_eq!(object["losses/trpo_rejected"], 1);
         assert_eq!(object["losses/surrogate_improvement"], 0.0);
@@ -597,7 +601,7 @@ mod tests {
             ..Default::default()
         };
         let scalars = metrics.scalars();
-        assert_eq!(scalars.len(), 27 - 2);
+        assert_eq!(scalars.len(), 28 - 2);
         let get = |name: &str| scalars.iter().find(|(n, _)| n == name).map(|(_, v)| *v);
         assert_eq!(get("global_step"), Some(4096.0));
         assert_eq!(get("charts/episodic_length"), Some(12.5));
@@ -621,7 +625,7 @@ mod tests {
         let text = serde_json::to_string(&metrics).unwrap();
         let value: serde_json::Value = serde_json::from_str(&text).unwrap();
         let object = value.as_object().unwrap();
-        assert_eq!(object.len(), 30);
+        assert_eq!(object.len(), 31);
         assert_eq!(object["eval/episodic_return"], 850.5);
         assert_eq!(object["eval/episodic_return_std"], 12.25);
         assert_eq!(

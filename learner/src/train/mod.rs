@@ -582,6 +582,7 @@ impl Run {
             update_s,
             policy_lag: 0.0,
             learning_rate: lr,
+            clip_range: settings.clip,
             stats,
             batches_consumed: state.counters.consumed,
             batches_discarded: state.counters.discarded,
