@@ -60,10 +60,10 @@ pub struct Segment {
 /// Build the environment named by `id`.
 pub fn make(id: EnvId) -> Box<dyn Env> {
     match id {
-        EnvId::PendulumSwingup => Box::new(pendulum::PendulumSwingup::new()),
-        EnvId::InvertedPendulum => Box::new(pendulum::PendulumSwingup::with_task(
-            pendulum::PendulumTask::Balance,
-        )),
+        EnvId::PendulumSwingup | EnvId::InvertedPendulum => {
+            let task = pendulum::PendulumTask::of(id).expect("a cart-pole env");
+            Box::new(pendulum::PendulumSwingup::with_task(task))
+        }
         EnvId::Ant => Box::new(ant::Ant::new()),
         EnvId::Hopper => Box::new(walker::Walker::new(&walker::HOPPER)),
         EnvId::Walker2d => Box::new(walker::Walker::new(&walker::WALKER2D)),

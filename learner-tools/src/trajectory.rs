@@ -324,11 +324,7 @@ impl Forced {
     fn new(env: EnvId, state: &[f32], solver_iterations: Option<usize>, obs: &mut [f32]) -> Self {
         match env {
             EnvId::PendulumSwingup | EnvId::InvertedPendulum => {
-                let task = if env == EnvId::PendulumSwingup {
-                    PendulumTask::Swingup
-                } else {
-                    PendulumTask::Balance
-                };
+                let task = PendulumTask::of(env).expect("a cart-pole env");
                 let mut p = Box::new(PendulumSwingup::with_task(task));
                 p.set_state(state[0], state[1], state[2], state[3]);
                 let (x, xd, theta, thetad) = p.joint_state();

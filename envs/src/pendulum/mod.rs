@@ -58,6 +58,15 @@ pub enum PendulumTask {
 }
 
 impl PendulumTask {
+    /// The task `env` names, or `None` when it is not a cart-pole env.
+    pub fn of(env: EnvId) -> Option<Self> {
+        match env {
+            EnvId::PendulumSwingup => Some(PendulumTask::Swingup),
+            EnvId::InvertedPendulum => Some(PendulumTask::Balance),
+            _ => None,
+        }
+    }
+
     pub fn env_id(self) -> EnvId {
         match self {
             PendulumTask::Swingup => EnvId::PendulumSwingup,
