@@ -11,14 +11,19 @@
 //!
 //! `D` is not `∂c/∂q̇` (that would give `D·q̇ = 2·c`; measured on the Ant, it does not), so it is
 //! rebuilt term for term as rapier builds it and applied to `a_e` as one recursion over the links,
-//! never assembled. Trees of revolute and fixed joints on a fixed or free root only (rapier's
-//! terms for a joint with linear velocity differ; the pendulum's slider has its own closed form,
-//! `pendulum::explicit_velocity_terms_force`).
+//! never assembled. Trees of revolute and fixed joints on a fixed or free root, or on a link
+//! jointed to the fixed world by world-fixed slides and a hinge (the walkers' planar root), only
+//! (rapier's terms for a joint with linear velocity deeper in the tree differ; the pendulum's
+//! slider has its own closed form, `pendulum::explicit_velocity_terms_force`).
 //!
 //! rapier falls back to `M·a = Q − c` by itself when its implicit result gains more energy than
-//! the forces supply; with the correction added that fallback would be off by `M⁻¹·dt·D·a_e`.
-//! Measured on the Ant (12 000 substeps of random and bang-bang torques, contacts included): it
-//! never happened, so it is not predicted here.
+//! the forces supply (`Multibody::free_velocity_energy_guard`); with the correction added that
+//! fallback would be off by `M⁻¹·dt·D·a_e`. The corrected solve's result is `a_e`, so whether the
+//! guard trips on it is known before rapier steps; where it would, no correction is added, and
+//! rapier's own solve is what it is without one (its fallback, Bullet's explicit step, wherever
+//! that trips the guard too). On the Ant it never tripped (12 000 substeps of random and bang-bang
+//! torques, contacts included); on the planar walkers it trips whenever a torque drives a joint
+//! into its limit (the unconstrained `a_e` is then in the thousands).
 //!
 //! The products skip each link's zero Jacobian columns (the DoFs that do not move it) and
 //! otherwise add in nalgebra's order for the same dense products, so the result is the dense
@@ -71,8 +76,13 @@ pub struct ExplicitVelocityTerms {
     inertia_times_angular: DMatrix<f64>,
     /// `Q − c(q̇)`, then the correction `dt·D·a_e`.
     forces: DVector<f64>,
+    /// `Q`, the applied generalized forces (for rapier's energy test).
+    applied: DVector<f64>,
+    /// `Q − c(q̇)`, kept for rapier's energy test.
+    free_forces: DVector<f64>,
     velocity: DVector<f64>,
     explicit: DVector<f64>,
+    corrected: bool,
     /// Per link, rapier's `coriolis_v·a_e`, `coriolis_w·a_e` and `J_w·a_e`.
     coriolis_v: Vec<V3>,
     coriolis_w: Vec<V3>,
@@ -89,8 +99,11 @@ impl ExplicitVelocityTerms {
             factor: DMatrix::zeros(ndofs, ndofs),
             inertia_times_angular: DMatrix::zeros(3, ndofs),
             forces: DVector::zeros(ndofs),
+            applied: DVector::zeros(ndofs),
+            free_forces: DVector::zeros(ndofs),
             velocity: DVector::zeros(ndofs),
             explicit: DVector::zeros(ndofs),
+            corrected: false,
             coriolis_v: Vec::new(),
             coriolis_w: Vec::new(),
             ang_jacobian_times: Vec::new(),
@@ -100,6 +113,12 @@ impl ExplicitVelocityTerms {
     /// Bullet's generalized acceleration `M⁻¹·(Q − c)` of the last [`Self::apply`].
     pub fn explicit_acceleration(&self) -> &DVector<f64> {
         &self.explicit
+    }
+
+    /// Whether the last [`Self::apply`] added the correction (false where rapier's energy test
+    /// would have rejected the corrected solve).
+    pub fn corrected(&self) -> bool {
+        self.corrected
     }
 
     /// Adds the correction to the bodies' user forces. Call it once every other force of the
@@ -112,12 +131,15 @@ impl ExplicitVelocityTerms {
         gravity: Vector,
         dt: Real,
     ) {
+        self.corrected = false;
         if multibody.ndofs() == 0 {
             return;
         }
         self.load(multibody, bodies);
         self.assemble(multibody, bodies, v3(gravity));
+        self.applied.copy_from(&self.forces);
         self.subtract_velocity_terms();
+        self.free_forces.copy_from(&self.forces);
         let mut factor = std::mem::take(&mut self.factor);
         factor.copy_from(&self.mass_matrix);
         let Some(cholesky) = factor.cholesky() else {
@@ -129,7 +151,43 @@ impl ExplicitVelocityTerms {
         self.factor = cholesky.unpack_dirty();
         self.linearized_terms_times_explicit();
         self.forces *= dt as f64;
-        self.apply_generalized_force(multibody, bodies);
+        self.corrected = !self.corrected_solve_trips_energy_guard(dt as f64);
+        if self.corrected {
+            self.apply_generalized_force(multibody, bodies);
+        }
+    }
+
+    /// Whether rapier's energy test rejects its implicit solve once the correction `F =
+    /// self.forces` is added, so that it would re-solve with `M` alone and return `a_e + M⁻¹·F`.
+    /// The corrected solve returns `a_e` (`M·a_e = Q − c`), so with rapier's generalized forces
+    /// `Q − c + F` and applied forces `Q + F` the test's excess is `dt·v·(M·a_e) + ½dt²·a_e·(M·a_e)
+    /// − dt·v·(Q − c + F) − ½dt²·a_e·(Q + F) − (0.01·½·vᵀ·M·v + 1e-8)`; it runs only while
+    /// `dt·max|v| ≥ 1e-3`. The mass matrix is `M` itself: these multibodies have no joint damping
+    /// or armature.
+    fn corrected_solve_trips_energy_guard(&self, dt: f64) -> bool {
+        let v = &self.velocity;
+        if dt * v.amax() < 1.0e-3 {
+            return false;
+        }
+        let (a, f) = (&self.explicit, &self.forces);
+        let m_a = &self.free_forces;
+        let mut m_v = DVector::zeros(v.len());
+        for r in 0..v.len() {
+            for c in 0..v.len() {
+                // The lower triangle holds M (the factorization read only that).
+                let m = if r >= c {
+                    self.mass_matrix[(r, c)]
+                } else {
+                    self.mass_matrix[(c, r)]
+                };
+                m_v[r] += m * v[c];
+            }
+        }
+        let energy_delta = dt * v.dot(m_a) + 0.5 * dt * dt * a.dot(m_a);
+        let work = dt * (v.dot(&self.free_forces) + v.dot(f))
+            + 0.5 * dt * dt * (a.dot(&self.applied) + a.dot(f));
+        let margin = 1.0e-2 * 0.5 * v.dot(&m_v) + 1.0e-8;
+        energy_delta - work - margin > 0.0
     }
 
     /// Reads the links' frames, mass properties, Jacobians and the generalized velocity.
@@ -309,10 +367,10 @@ impl ExplicitVelocityTerms {
         }
     }
 
-    /// Applies `self.forces` as a generalized force: on a free root, a force at its COM and a
-    /// torque (its generalized force is `(F, τ + s × F)`, `s` the COM's offset from the root
-    /// frame); on each revolute DoF, a torque pair about its axis on the link and its parent,
-    /// which acts on that DoF alone.
+    /// Applies `self.forces` as a generalized force: on a free root, or a link jointed to the
+    /// world by slides and hinges, a force at its COM and a torque (its generalized force is
+    /// `(F, τ + s × F)`, `s` the COM's offset from the joint frame); on each revolute DoF, a
+    /// torque pair about its axis on the link and its parent, which acts on that DoF alone.
     fn apply_generalized_force(&self, multibody: &Multibody, bodies: &mut RigidBodySet) {
         let f = &self.forces;
         for (i, mb_link) in multibody.links().enumerate() {
@@ -323,6 +381,28 @@ impl ExplicitVelocityTerms {
                 (None, 6) => {
                     let linear = V3::new(f[k], f[k + 1], f[k + 2]);
                     let angular = V3::new(f[k + 3], f[k + 4], f[k + 5]);
+                    let torque = angular - (link.com - link.anchor).cross(&linear);
+                    let rb = &mut bodies[handle];
+                    rb.add_force(to_vector(linear), false);
+                    rb.add_torque(to_vector(torque), false);
+                }
+                (parent, dofs)
+                    if (2..6).contains(&dofs) && parent.is_none_or(|p| self.links[p].dofs == 0) =>
+                {
+                    // Jointed to the fixed world by slides and hinges (the walkers' planar root,
+                    // on the anchor link): a slide's Jacobian column is its axis, a hinge's
+                    // angular column its axis; the force at the COM and the torque as above.
+                    let j = &self.jacobians[i];
+                    let (mut linear, mut angular) = (V3::zeros(), V3::zeros());
+                    for d in k..k + dofs {
+                        let lin = V3::new(j[(0, d)], j[(1, d)], j[(2, d)]);
+                        let ang = V3::new(j[(3, d)], j[(4, d)], j[(5, d)]);
+                        if ang == V3::zeros() {
+                            linear += lin * f[d];
+                        } else {
+                            angular += ang * f[d];
+                        }
+                    }
                     let torque = angular - (link.com - link.anchor).cross(&linear);
                     let rb = &mut bodies[handle];
                     rb.add_force(to_vector(linear), false);

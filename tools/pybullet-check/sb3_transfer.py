@@ -27,7 +27,9 @@ Hopper and Walker2D), λ 0.9, gSDE every 4 steps, log σ −2 (Ant −1), ReLU 2
 orthogonal initialization; on the swing-up 8 of 2048, minibatch 64, lr 2.5e-4. Episodes are truncated at 1000 steps, as the registered
 PyBullet envs are. `--save DIR` keeps the model and its normalizer (`model.zip`,
 `vecnormalize.pkl`), how it was trained (`training.json`) and its training episodes
-(`monitor-*.monitor.csv`); `--load DIR` evaluates a saved one without training.
+(`monitor-*.monitor.csv`); `--load DIR` evaluates a saved one without training. `--shipped` evaluates the policy PyBullet ships
+for the env instead of training one (`pybullet_envs/examples/enjoy_TF_*_2017may.py`: a ReLU 128-64
+MLP on the raw observation, trained in PyBullet by its authors).
 
 Evaluation: episode i starts from PyBullet's `env.seed(10000 + i); env.reset()`; ours from the
 same state through `learner trajectory --state … --actions -` (the pendulums' x, ẋ, θ, θ̇; the
@@ -37,6 +39,7 @@ the trajectory's stdin. Prints each episode's return in both engines and a JSON 
 """
 
 import argparse
+import importlib
 import json
 import math
 import os
@@ -260,6 +263,36 @@ def load(env_name, directory):
     return PPO.load(os.path.join(directory, "model.zip")), venv, training
 
 
+SHIPPED = {"pendulum-swingup": "InvertedPendulumSwingupBulletEnv", "inverted-pendulum":
+           "InvertedPendulumBulletEnv", "ant": "AntBulletEnv", "hopper": "HopperBulletEnv",
+           "walker2d": "Walker2DBulletEnv", "half-cheetah": "HalfCheetahBulletEnv"}
+
+
+def shipped_actor(env_name):
+    """PyBullet's shipped policy for `env_name`, read from its example file's weight arrays (the
+    module's own `SmallReactivePolicy.act`: ReLU, ReLU, linear; no observation normalization)."""
+    pybullet_shim._bare_package("pybullet_envs")
+    module = importlib.import_module(
+        f"pybullet_envs.examples.enjoy_TF_{SHIPPED[env_name]}_v0_2017may")
+    layers = [(module.weights_dense1_w, module.weights_dense1_b),
+              (module.weights_dense2_w, module.weights_dense2_b),
+              (module.weights_final_w, module.weights_final_b)]
+    obs_dim, act_dim = DIMS[env_name]
+    if layers[0][0].shape[0] != obs_dim or layers[-1][0].shape[1] != act_dim:
+        raise SystemExit(f"the shipped {SHIPPED[env_name]} policy maps "
+                         f"{layers[0][0].shape[0]} -> {layers[-1][0].shape[1]}, "
+                         f"not {obs_dim} -> {act_dim}")
+
+    def act(obs):
+        x = np.asarray(obs, np.float64)
+        for w, b in layers[:-1]:
+            x = np.maximum(x @ w + b, 0.0)
+        w, b = layers[-1]
+        return np.clip(x @ w + b, -1.0, 1.0).astype(np.float32)
+
+    return act
+
+
 def actor(model, venv):
     venv.training = False
 
@@ -312,14 +345,20 @@ def main():
                         help="the study's settings or rl-baselines3-zoo's for the env")
     parser.add_argument("--save", metavar="DIR", help="keep the trained model and normalizer")
     parser.add_argument("--load", metavar="DIR", help="evaluate a saved model, train nothing")
+    parser.add_argument("--shipped", action="store_true",
+                        help="evaluate PyBullet's shipped policy for the env, train nothing")
     args = parser.parse_args()
-    if args.load:
+    if args.shipped:
+        act = shipped_actor(args.env)
+        training = {"env": args.env, "steps": None, "seed": None, "policy": "shipped"}
+    elif args.load:
         model, venv, training = load(args.env, args.load)
     else:
         model, venv = train(args.env, args.steps, args.seed, args.save, args.engine, args.learner,
                             args.obs_stats, args.hyperparameters)
         training = {"env": args.env, "steps": args.steps, "seed": args.seed}
-    act = actor(model, venv)
+    if not args.shipped:
+        act = actor(model, venv)
     env = make_env_class(args.env)()
     pyb, ours = [], []
     for i in range(args.episodes):

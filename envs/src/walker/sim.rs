@@ -9,10 +9,12 @@ use super::spec::{
 use crate::physics::{
     bullet_limit_softness, contact_threshold_user_data, erp_softness, World, BULLET_LIMIT_ERP,
 };
+use crate::velocity_terms::ExplicitVelocityTerms;
 use rapier3d::prelude::*;
 
-/// Spatial axis of a revolute joint's angle in its coordinates (its free angular axis).
-const HINGE_AXIS: usize = 3;
+/// Spatial axis of a limb hinge's angle in its coordinates: the frames' y (see
+/// [`hinge_frame_rotation`]).
+const HINGE_AXIS: usize = 4;
 /// The planar root's free axes: slide x, slide z, hinge y (Bullet's `ignorex`, `ignorez`,
 /// `ignorey`), one generic multibody joint.
 const ROOT_FREE_AXES: [usize; 3] = [0, 2, 4];
@@ -34,6 +36,8 @@ pub(super) struct Sim {
     pub(super) root_dof: usize,
     /// Each limb's hinge axis in its body's frame.
     pub(super) axes: Vec<Vector>,
+    /// Bullet's explicit velocity-product terms on top of rapier's semi-implicit ones.
+    pub(super) explicit_terms: ExplicitVelocityTerms,
 }
 
 /// The joint state and torso kinematics an observation and a reward are made of.
@@ -63,6 +67,22 @@ impl State {
         let dx = TARGET[0] - self.mean_xy[0];
         let dy = TARGET[1] - self.mean_xy[1];
         -(dx * dx + dy * dy).sqrt() / DT as f64
+    }
+}
+
+/// The hinge frames' rotation that puts their y exactly on `axis` (every walker hinge turns
+/// about ±y): none for +y, a half turn about z (quaternion entries 0 and 1) for −y.
+///
+/// NOTE: rapier's revolute builder turns its frames' x onto the axis by a quarter turn, whose
+/// √½ entries leave an f32 residue (6e-8) that tilts the hinge out of the plane. The planar
+/// root locks y, so the tilt leaves that direction a near-zero (not zero) effective mass; a
+/// floor contact's friction row along it (rapier's first tangent of a vertical normal is ±y)
+/// then takes the whole friction cone and leaves none along x: the feet slid without friction.
+fn hinge_frame_rotation(axis: [Real; 3]) -> Rotation {
+    match axis {
+        [0.0, 1.0, 0.0] => Rotation::IDENTITY,
+        [0.0, -1.0, 0.0] => Rotation::from_xyzw(0.0, 0.0, 1.0, 0.0),
+        _ => panic!("a planar walker's hinge turns about ±y, not {axis:?}"),
     }
 }
 
@@ -126,13 +146,15 @@ pub(super) fn build_sim(spec: &RobotSpec, solver_iterations: usize) -> Sim {
             let limb = &spec.limbs[i - 1];
             let axis = vector(limb.axis);
             axes.push(axis);
-            RevoluteJointBuilder::new(axis)
-                .local_anchor1(origin(i) - origin(limb.parent))
-                .local_anchor2(Vector::ZERO)
-                .limits(limb.range)
-                .softness(erp_softness(0.0, SUBSTEP_DT))
-                .build()
-                .into()
+            let turn = hinge_frame_rotation(limb.axis);
+            GenericJointBuilder::new(
+                JointAxesMask::LIN_AXES | JointAxesMask::ANG_X | JointAxesMask::ANG_Z,
+            )
+            .local_frame1(Pose::from_parts(origin(i) - origin(limb.parent), turn))
+            .local_frame2(Pose::from_parts(Vector::ZERO, turn))
+            .limits(JointAxis::AngY, limb.range)
+            .softness(erp_softness(0.0, SUBSTEP_DT))
+            .build()
         };
         let parent = if i == 0 {
             anchor
@@ -185,6 +207,7 @@ pub(super) fn build_sim(spec: &RobotSpec, solver_iterations: usize) -> Sim {
         hinge_dofs,
         root_dof,
         axes,
+        explicit_terms: ExplicitVelocityTerms::new(3 + n),
     }
 }
 
@@ -240,7 +263,7 @@ fn build_body(
 }
 
 impl Sim {
-    fn mb(&self) -> &Multibody {
+    pub(super) fn mb(&self) -> &Multibody {
         self.world
             .multibody_joints
             .get_multibody(self.multibody)
@@ -341,6 +364,8 @@ impl Sim {
     pub(super) fn advance(&mut self, spec: &RobotSpec, torques: &[Real]) -> bool {
         let (multibody, links, bodies, axes) =
             (self.multibody, &self.links, &self.bodies, &self.axes);
+        let (gravity, dt) = (self.world.gravity, self.world.params.dt);
+        let explicit_terms = &mut self.explicit_terms;
         self.world.step_with(SUBSTEPS, |rigid_bodies, multibodies| {
             if let Some(mb) = multibodies.get_multibody_mut(multibody) {
                 for (limb, &link) in spec.limbs.iter().zip(&links[1..]) {
@@ -361,6 +386,10 @@ impl Sim {
                 let world_axis = *rigid_bodies[child].rotation() * axes[j];
                 rigid_bodies[child].add_torque(torques[j] * world_axis, false);
                 rigid_bodies[parent].add_torque(-torques[j] * world_axis, false);
+            }
+            // Last: the correction reads every other force of the substep off the bodies.
+            if let Some(mb) = multibodies.get_multibody(multibody) {
+                explicit_terms.apply(mb, rigid_bodies, gravity, dt);
             }
         })
     }

@@ -174,3 +174,84 @@ fn each_link_keeps_its_own_contact_threshold() {
     assert!(touches_at(0.003));
     assert!(!touches_at(0.010));
 }
+
+/// Regression: a foot sliding on the floor is braked by friction along x. With hinges tilted
+/// out of the plane by f32 residue (rapier's revolute frames), the friction row along the locked
+/// y took the whole friction cone and the foot slid on as if on ice (`sim::hinge_frame_rotation`).
+#[test]
+fn a_sliding_foot_is_braked_by_friction() {
+    let mut env = Walker::new(&HOPPER);
+    let mut obs = vec![0.0; HOPPER.obs_dim()];
+    env.reset_to_state(
+        &FullState {
+            root: [0.0; 3],
+            root_vel: [2.0, 0.0, 0.0],
+            q: vec![0.0; 3],
+            qd: vec![0.0; 3],
+        },
+        &mut obs,
+    );
+    let foot = env.sim.bodies[3];
+    let mut landed_at = None;
+    let mut slowest = f32::INFINITY;
+    for step in 0..20 {
+        env.step(&[0.0; 3], &mut obs);
+        if landed_at.is_none() && env.sim.touches_floor(3) {
+            landed_at = Some(step);
+        }
+        if landed_at.is_some() {
+            slowest = slowest.min(env.sim.world.body_velocity(foot).0.x.abs());
+        }
+    }
+    let landed_at = landed_at.expect("the Hopper lands within 20 steps");
+    assert!(landed_at < 10, "landed only at step {landed_at}");
+    // μ = 0.64 stops the 2 m/s foot within a few steps of landing (before the Hopper topples and
+    // drags it on); a frictionless foot keeps sliding at about 2 m/s.
+    assert!(slowest < 0.1, "the foot never slowed below {slowest} m/s");
+}
+
+/// Invariant: every substep's free generalized acceleration is Bullet's explicit `M⁻¹·(Q − c)`
+/// wherever the correction was added, and the correction is skipped (rapier's energy test would
+/// reject it) when a torque drives a joint into its limit, which bang-bang torques do.
+#[test]
+fn free_acceleration_is_bullets_explicit_one() {
+    for spec in ROBOTS {
+        let mut env = Walker::new(spec);
+        let mut obs = vec![0.0; spec.obs_dim()];
+        let mut rng = rng::Rng::new(7);
+        env.reset(&mut rng, &mut obs);
+        let (mut corrected, mut skipped) = (0, 0);
+        for step in 0..200u32 {
+            let sign = if (step / 8) % 2 == 0 { 1.0 } else { -1.0 };
+            let action: Vec<f32> = (0..spec.act_dim())
+                .map(|j| if j % 2 == 0 { sign } else { -sign })
+                .collect();
+            if env.step(&action, &mut obs).terminated {
+                env.reset(&mut rng, &mut obs);
+                continue;
+            }
+            let terms = &env.sim.explicit_terms;
+            if !terms.corrected() {
+                skipped += 1;
+                continue;
+            }
+            corrected += 1;
+            let explicit = terms.explicit_acceleration();
+            let rapier = env.sim.mb().generalized_acceleration();
+            let scale = explicit.amax().max(1.0);
+            for (k, (&r, &e)) in rapier.iter().zip(explicit.iter()).enumerate() {
+                assert!(
+                    (r as f64 - e).abs() <= 1e-3 * scale,
+                    "{} step {step} DoF {k}: rapier {r}, Bullet's explicit {e}",
+                    spec.env
+                );
+            }
+        }
+        assert!(
+            corrected > 20,
+            "{}: corrected in {corrected} steps",
+            spec.env
+        );
+        assert!(skipped > 0, "{}: the energy test never applied", spec.env);
+    }
+}
