@@ -38,6 +38,11 @@ pub(super) struct Sim {
     pub(super) axes: Vec<Vector>,
     /// Bullet's explicit velocity-product terms on top of rapier's semi-implicit ones.
     pub(super) explicit_terms: ExplicitVelocityTerms,
+    /// Each body's pose as PyBullet's `getLinkState` reports it after a step: Bullet caches a
+    /// link's world transform when a substep starts, so after the step it is the pose before the
+    /// last substep (the planar walkers' torso is a link, unlike the Ant's base). After a reset
+    /// or a forced state, the current poses.
+    pub(super) reported_poses: [Pose; MAX_LIMBS + 1],
 }
 
 /// The joint state and torso kinematics an observation and a reward are made of.
@@ -197,7 +202,7 @@ pub(super) fn build_sim(spec: &RobotSpec, solver_iterations: usize) -> Sim {
         world.add_drag_body(h);
     }
     world.finalize_mass_properties();
-    Sim {
+    let mut sim = Sim {
         world,
         floor_collider,
         multibody,
@@ -208,7 +213,10 @@ pub(super) fn build_sim(spec: &RobotSpec, solver_iterations: usize) -> Sim {
         root_dof,
         axes,
         explicit_terms: ExplicitVelocityTerms::new(3 + n),
-    }
+        reported_poses: [Pose::IDENTITY; MAX_LIMBS + 1],
+    };
+    sim.report_current_poses();
+    sim
 }
 
 /// Only robot–floor pairs are tested: Bullet's self-collision never fires on these models
@@ -290,6 +298,17 @@ impl Sim {
         [v[self.root_dof], v[self.root_dof + 1], v[self.root_dof + 2]]
     }
 
+    /// The bodies' current poses become the reported ones.
+    fn report_current_poses(&mut self) {
+        for (reported, &handle) in self.reported_poses.iter_mut().zip(&self.bodies) {
+            *reported = *self.world.bodies[handle].position();
+        }
+    }
+
+    /// The torso pose, COMs and part positions as PyBullet's observation reads them, one substep
+    /// old ([`Self::reported_poses`]); the joint states and the torso's velocity are current, as
+    /// PyBullet's (measured: the velocity one substep old, or turned by the older frame, parts
+    /// from PyBullet's by up to 0.01 in the observation where the current one agrees to 1e-3).
     pub(super) fn state(&self, spec: &RobotSpec) -> State {
         let n = spec.limbs.len();
         let mut q = [0.0; MAX_LIMBS];
@@ -299,8 +318,15 @@ impl Sim {
         for (qdj, &dof) in qd.iter_mut().zip(&self.hinge_dofs) {
             *qdj = v[dof];
         }
-        let torso = self.pose(0);
-        let com_of = |i: usize| self.world.bodies[self.bodies[i]].center_of_mass();
+        let torso = self.reported_poses[0];
+        let com_of = |i: usize| {
+            let local = self.world.bodies[self.bodies[i]]
+                .mass_properties()
+                .local_mprops
+                .local_com;
+            self.reported_poses[i] * local
+        };
+        let part_origin = |i: usize| self.reported_poses[i].translation;
         // The three root joint links sit at the torso's frame origin, each limb's joint link at
         // its body's frame origin; the floor's origin (0, 0, 0) is the last part.
         let mut sum = [0.0f64; 2];
@@ -311,7 +337,7 @@ impl Sim {
         add(torso.translation, 3.0);
         add(com_of(0), 1.0);
         for i in 1..=n {
-            add(self.pose(i).translation, 1.0);
+            add(part_origin(i), 1.0);
             add(com_of(i), 1.0);
         }
         let parts = spec.num_parts() as f64;
@@ -346,6 +372,7 @@ impl Sim {
         }
         self.world
             .set_multibody_state(self.multibody, &positions[..3 + n], &velocities[..3 + n]);
+        self.report_current_poses();
     }
 
     /// Whether body `i` touches the floor (a solver contact within its threshold, speculative
@@ -365,33 +392,44 @@ impl Sim {
         let (multibody, links, bodies, axes) =
             (self.multibody, &self.links, &self.bodies, &self.axes);
         let (gravity, dt) = (self.world.gravity, self.world.params.dt);
-        let explicit_terms = &mut self.explicit_terms;
-        self.world.step_with(SUBSTEPS, |rigid_bodies, multibodies| {
-            if let Some(mb) = multibodies.get_multibody_mut(multibody) {
-                for (limb, &link) in spec.limbs.iter().zip(&links[1..]) {
-                    if let Some(link) = mb.link_mut(link) {
-                        let q = link.joint.coords()[HINGE_AXIS];
-                        let [lo, hi] = limb.range;
-                        link.joint.data.softness = bullet_limit_softness(
-                            (lo - q).max(q - hi),
-                            BULLET_LIMIT_ERP,
-                            SUBSTEP_DT,
-                        );
-                    }
+        for substep in 0..SUBSTEPS {
+            if substep == SUBSTEPS - 1 {
+                for (reported, &handle) in self.reported_poses.iter_mut().zip(bodies) {
+                    *reported = *self.world.bodies[handle].position();
                 }
             }
-            for (j, limb) in spec.limbs.iter().enumerate() {
-                let (parent, child) = (bodies[limb.parent], bodies[j + 1]);
-                // The axis is fixed in both frames; the torque pair acts on the hinge only.
-                let world_axis = *rigid_bodies[child].rotation() * axes[j];
-                rigid_bodies[child].add_torque(torques[j] * world_axis, false);
-                rigid_bodies[parent].add_torque(-torques[j] * world_axis, false);
+            let explicit_terms = &mut self.explicit_terms;
+            let finite = self.world.step_with(1, |rigid_bodies, multibodies| {
+                if let Some(mb) = multibodies.get_multibody_mut(multibody) {
+                    for (limb, &link) in spec.limbs.iter().zip(&links[1..]) {
+                        if let Some(link) = mb.link_mut(link) {
+                            let q = link.joint.coords()[HINGE_AXIS];
+                            let [lo, hi] = limb.range;
+                            link.joint.data.softness = bullet_limit_softness(
+                                (lo - q).max(q - hi),
+                                BULLET_LIMIT_ERP,
+                                SUBSTEP_DT,
+                            );
+                        }
+                    }
+                }
+                for (j, limb) in spec.limbs.iter().enumerate() {
+                    let (parent, child) = (bodies[limb.parent], bodies[j + 1]);
+                    // The axis is fixed in both frames; the torque pair acts on the hinge only.
+                    let world_axis = *rigid_bodies[child].rotation() * axes[j];
+                    rigid_bodies[child].add_torque(torques[j] * world_axis, false);
+                    rigid_bodies[parent].add_torque(-torques[j] * world_axis, false);
+                }
+                // Last: the correction reads every other force of the substep off the bodies.
+                if let Some(mb) = multibodies.get_multibody(multibody) {
+                    explicit_terms.apply(mb, rigid_bodies, gravity, dt);
+                }
+            });
+            if !finite {
+                return false;
             }
-            // Last: the correction reads every other force of the substep off the bodies.
-            if let Some(mb) = multibodies.get_multibody(multibody) {
-                explicit_terms.apply(mb, rigid_bodies, gravity, dt);
-            }
-        })
+        }
+        true
     }
 }
 

@@ -255,3 +255,32 @@ fn free_acceleration_is_bullets_explicit_one() {
         assert!(skipped > 0, "{}: the energy test never applied", spec.env);
     }
 }
+
+/// PyBullet quirk: its observation reads the torso's pose through `getLinkState`, whose cached
+/// link transforms are from the start of the last substep, so the observed pitch trails the
+/// state by one substep of rotation (the joints, read by `getJointState`, do not).
+#[test]
+fn the_observed_pose_trails_the_state_by_one_substep() {
+    let mut env = Walker::new(&HOPPER);
+    let mut obs = vec![0.0; HOPPER.obs_dim()];
+    env.reset_to_state(
+        &FullState {
+            root: [0.0; 3],
+            root_vel: [0.0, 0.0, 2.0],
+            q: vec![-0.2, -0.2, 0.0],
+            qd: vec![0.0; 3],
+        },
+        &mut obs,
+    );
+    assert_eq!(obs[7], 0.0, "a forced state is observed as it is");
+    env.step(&[0.0; 3], &mut obs);
+    let state = env.full_state();
+    let one_substep_back = state.root[2] - state.root_vel[2] * spec::SUBSTEP_DT;
+    assert!(
+        (obs[7] - one_substep_back).abs() < 2e-3 * state.root[2].abs(),
+        "observed pitch {}, state's {} one substep back, {} now",
+        obs[7],
+        one_substep_back,
+        state.root[2]
+    );
+}
