@@ -171,22 +171,18 @@ impl ExplicitVelocityTerms {
         }
         let (a, f) = (&self.explicit, &self.forces);
         let m_a = &self.free_forces;
-        let mut m_v = DVector::zeros(v.len());
+        // vᵀ·M·v from the lower triangle, which holds M (the factorization read only that).
+        let mut v_m_v = 0.0;
         for r in 0..v.len() {
-            for c in 0..v.len() {
-                // The lower triangle holds M (the factorization read only that).
-                let m = if r >= c {
-                    self.mass_matrix[(r, c)]
-                } else {
-                    self.mass_matrix[(c, r)]
-                };
-                m_v[r] += m * v[c];
+            v_m_v += self.mass_matrix[(r, r)] * v[r] * v[r];
+            for c in 0..r {
+                v_m_v += 2.0 * self.mass_matrix[(r, c)] * v[r] * v[c];
             }
         }
         let energy_delta = dt * v.dot(m_a) + 0.5 * dt * dt * a.dot(m_a);
         let work = dt * (v.dot(&self.free_forces) + v.dot(f))
             + 0.5 * dt * dt * (a.dot(&self.applied) + a.dot(f));
-        let margin = 1.0e-2 * 0.5 * v.dot(&m_v) + 1.0e-8;
+        let margin = 1.0e-2 * 0.5 * v_m_v + 1.0e-8;
         energy_delta - work - margin > 0.0
     }
 

@@ -91,6 +91,13 @@ fn hinge_frame_rotation(axis: [Real; 3]) -> Rotation {
     }
 }
 
+/// Each of `handles`' current pose into `out`, in order.
+fn copy_poses(out: &mut [Pose], handles: &[RigidBodyHandle], set: &RigidBodySet) {
+    for (pose, &handle) in out.iter_mut().zip(handles) {
+        *pose = *set[handle].position();
+    }
+}
+
 fn vector(v: [Real; 3]) -> Vector {
     Vector::from_array(v)
 }
@@ -300,9 +307,7 @@ impl Sim {
 
     /// The bodies' current poses become the reported ones.
     fn report_current_poses(&mut self) {
-        for (reported, &handle) in self.reported_poses.iter_mut().zip(&self.bodies) {
-            *reported = *self.world.bodies[handle].position();
-        }
+        copy_poses(&mut self.reported_poses, &self.bodies, &self.world.bodies);
     }
 
     /// The torso pose, COMs and part positions as PyBullet's observation reads them, one substep
@@ -394,9 +399,7 @@ impl Sim {
         let (gravity, dt) = (self.world.gravity, self.world.params.dt);
         for substep in 0..SUBSTEPS {
             if substep == SUBSTEPS - 1 {
-                for (reported, &handle) in self.reported_poses.iter_mut().zip(bodies) {
-                    *reported = *self.world.bodies[handle].position();
-                }
+                copy_poses(&mut self.reported_poses, bodies, &self.world.bodies);
             }
             let explicit_terms = &mut self.explicit_terms;
             let finite = self.world.step_with(1, |rigid_bodies, multibodies| {

@@ -175,22 +175,27 @@ fn each_link_keeps_its_own_contact_threshold() {
     assert!(!touches_at(0.010));
 }
 
+/// A Hopper forced to the root's origin with root velocities `root_vel`, hinge angles `q` and
+/// joints at rest, and its first observation.
+fn hopper_at(root_vel: [Real; 3], q: [Real; 3]) -> (Walker, Vec<f32>) {
+    let mut env = Walker::new(&HOPPER);
+    let mut obs = vec![0.0; HOPPER.obs_dim()];
+    let state = FullState {
+        root: [0.0; 3],
+        root_vel,
+        q: q.to_vec(),
+        qd: vec![0.0; 3],
+    };
+    env.reset_to_state(&state, &mut obs);
+    (env, obs)
+}
+
 /// Regression: a foot sliding on the floor is braked by friction along x. With hinges tilted
 /// out of the plane by f32 residue (rapier's revolute frames), the friction row along the locked
 /// y took the whole friction cone and the foot slid on as if on ice (`sim::hinge_frame_rotation`).
 #[test]
 fn a_sliding_foot_is_braked_by_friction() {
-    let mut env = Walker::new(&HOPPER);
-    let mut obs = vec![0.0; HOPPER.obs_dim()];
-    env.reset_to_state(
-        &FullState {
-            root: [0.0; 3],
-            root_vel: [2.0, 0.0, 0.0],
-            q: vec![0.0; 3],
-            qd: vec![0.0; 3],
-        },
-        &mut obs,
-    );
+    let (mut env, mut obs) = hopper_at([2.0, 0.0, 0.0], [0.0; 3]);
     let foot = env.sim.bodies[3];
     let mut landed_at = None;
     let mut slowest = f32::INFINITY;
@@ -261,17 +266,7 @@ fn free_acceleration_is_bullets_explicit_one() {
 /// state by one substep of rotation (the joints, read by `getJointState`, do not).
 #[test]
 fn the_observed_pose_trails_the_state_by_one_substep() {
-    let mut env = Walker::new(&HOPPER);
-    let mut obs = vec![0.0; HOPPER.obs_dim()];
-    env.reset_to_state(
-        &FullState {
-            root: [0.0; 3],
-            root_vel: [0.0, 0.0, 2.0],
-            q: vec![-0.2, -0.2, 0.0],
-            qd: vec![0.0; 3],
-        },
-        &mut obs,
-    );
+    let (mut env, mut obs) = hopper_at([0.0, 0.0, 2.0], [-0.2, -0.2, 0.0]);
     assert_eq!(obs[7], 0.0, "a forced state is observed as it is");
     env.step(&[0.0; 3], &mut obs);
     let state = env.full_state();
