@@ -13,6 +13,7 @@
 //! `model`, `actor` or `learner`: an environment knows nothing of the agent.
 
 pub mod ant;
+pub mod bullet_manifold;
 pub mod pendulum;
 pub mod physics;
 pub mod velocity_terms;

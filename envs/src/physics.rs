@@ -69,32 +69,31 @@ pub fn bullet_limit_softness(penetration: Real, erp: Real, dt: Real) -> SpringCo
 /// joins the solve) is per shape, `gContactBreakingThreshold` scaled by the shape's bounding
 /// sphere, so each link of a robot has its own (measured per link, `tools/pybullet-check/
 /// walker_model.py`). rapier has one prediction distance per world: set it to the largest
-/// threshold, store each collider's own with [`contact_threshold_user_data`] and turn on
-/// [`World::per_collider_contact_thresholds`]; this hook then drops the solver contacts of a
-/// pair that are further apart than the larger of its two colliders' thresholds (a collider
-/// without one, the floor, has 0). Only colliders with `ActiveHooks::MODIFY_SOLVER_CONTACTS`
-/// are seen.
-pub struct PerColliderContactThresholds;
-
-/// A collider's `user_data` carrying its contact threshold (m) for
-/// [`PerColliderContactThresholds`].
+/// threshold, store each collider's own with this in its `user_data`, and a contact hook
+/// ([`crate::bullet_manifold::BulletManifolds`]) keeps each pair to the larger of its two
+/// colliders' thresholds (a collider without one, the floor, has 0). Only colliders with
+/// `ActiveHooks::MODIFY_SOLVER_CONTACTS` are seen by the hook.
 pub fn contact_threshold_user_data(threshold: Real) -> u128 {
     threshold.to_bits() as u128
 }
 
-impl PhysicsHooks for PerColliderContactThresholds {
-    fn modify_solver_contacts(&self, context: &mut ContactModificationContext) {
-        let threshold_of = |h: ColliderHandle| {
-            context
-                .colliders
-                .get(h)
-                .map_or(0.0, |c| Real::from_bits(c.user_data as u32))
-        };
-        let threshold = threshold_of(context.collider1).max(threshold_of(context.collider2));
-        if let ModifiableContacts::Rigid(manifold) = &mut context.contacts {
-            manifold.solver_contacts.retain(|c| c.dist <= threshold);
-        }
-    }
+/// The contact threshold stored in collider `h`'s `user_data` ([`contact_threshold_user_data`];
+/// 0 for a collider without one).
+pub(crate) fn collider_contact_threshold(colliders: &ColliderSet, h: ColliderHandle) -> Real {
+    colliders
+        .get(h)
+        .map_or(0.0, |c| Real::from_bits(c.user_data as u32))
+}
+
+/// Which contacts of the colliders with `ActiveHooks::MODIFY_SOLVER_CONTACTS` the solver sees.
+#[derive(Debug, Default)]
+pub enum ContactModel {
+    /// rapier's: every point within the world's prediction distance.
+    #[default]
+    Rapier,
+    /// Bullet's persistent manifolds for a capsule on a plane, every other pair rapier's points
+    /// within its threshold ([`crate::bullet_manifold`], [`contact_threshold_user_data`]).
+    BulletManifolds(crate::bullet_manifold::BulletManifolds),
 }
 
 /// Moves every link body of `multibody` to its link pose (call after `forward_kinematics`).
@@ -157,10 +156,8 @@ pub struct World {
     pub multibody_joints: MultibodyJointSet,
     pub soft_bodies: SoftBodySet,
     pub ccd_solver: CCDSolver,
-    /// Keep only the solver contacts within each collider's own contact threshold
-    /// ([`PerColliderContactThresholds`]); off, every contact within the prediction distance
-    /// counts.
-    pub per_collider_contact_thresholds: bool,
+    /// The contacts the solver sees ([`ContactModel`]; rapier's own unless set).
+    pub contact_model: ContactModel,
     drag_k: Real,
     drag_bodies: Vec<DragBody>,
     /// Mass properties of drag parts, in their body's local frame (see `DragBody::parts`).
@@ -192,7 +189,7 @@ impl World {
             multibody_joints: MultibodyJointSet::new(),
             soft_bodies: SoftBodySet::new(),
             ccd_solver: CCDSolver::new(),
-            per_collider_contact_thresholds: false,
+            contact_model: ContactModel::Rapier,
             drag_k: BULLET_DRAG,
             drag_bodies: Vec::new(),
             drag_parts: Vec::new(),
@@ -404,6 +401,9 @@ impl World {
         for _ in 0..substeps {
             self.apply_drag();
             controls(&mut self.bodies, &mut self.multibody_joints);
+            if let ContactModel::BulletManifolds(manifolds) = &mut self.contact_model {
+                manifolds.begin_substep();
+            }
             self.pipeline.step(
                 self.gravity,
                 &self.params,
@@ -416,10 +416,9 @@ impl World {
                 &mut self.multibody_joints,
                 &mut self.soft_bodies,
                 &mut self.ccd_solver,
-                if self.per_collider_contact_thresholds {
-                    &PerColliderContactThresholds as &dyn PhysicsHooks
-                } else {
-                    &()
+                match &self.contact_model {
+                    ContactModel::Rapier => &() as &dyn PhysicsHooks,
+                    ContactModel::BulletManifolds(manifolds) => manifolds,
                 },
                 &(),
             );

@@ -16,10 +16,10 @@
 //! (`tools/pybullet-check/sb3_transfer.py`) drives the env closed loop through a pipe, reading
 //! each observation before it chooses the next action.
 //!
-//! `--from-states FILE` (ant only) instead steps a fresh ant once from each line's full state
-//! under that line's action (`Ant::reset_to_state`) and prints one line per input line: how
-//! `check.py onestep` measures the engines' one-step difference on the states a policy visits in
-//! PyBullet.
+//! `--from-states FILE` (the Ant and the planar walkers) instead steps a fresh env once from each
+//! line's full state under that line's action (`Ant::reset_to_state`, `Walker::reset_to_state`)
+//! and prints one line per input line: how `check.py onestep` measures the engines' one-step
+//! difference on the states a policy visits in PyBullet.
 //!
 //! `--solver-iterations K` (the Ant and the planar walkers) runs the env with K PGS iterations
 //! per substep instead of its 5, as `check.py statistics --solver-iterations K` sets PyBullet's
@@ -28,7 +28,7 @@
 
 use envs::ant::{Ant, AntConfig, FullState};
 use envs::pendulum::{PendulumSwingup, PendulumTask};
-use envs::walker::{spec_of, Walker, SOLVER_ITERATIONS};
+use envs::walker::{spec_of, FullState as WalkerState, Walker, SOLVER_ITERATIONS};
 use envs::{Env, StepResult};
 use protocol::EnvId;
 use serde_json::{json, Value};
@@ -56,9 +56,10 @@ pub struct TrajectoryArgs {
     /// as they come, writing each step's line before reading the next (closed loop).
     #[arg(long, value_name = "FILE", required_unless_present = "from_states")]
     pub actions: Option<PathBuf>,
-    /// Instead of one open-loop run: one step from each full state of this JSON-lines file
-    /// (ant only; each line the fields `torso_pos`, `torso_quat_xyzw`, `torso_vel`,
-    /// `torso_angvel`, `q`, `qd` and the `action` taken there), printing the state after it.
+    /// Instead of one open-loop run: one step from each full state of this JSON-lines file,
+    /// printing the state after it. Each line holds the `action` taken there and the state's
+    /// fields as a line's `state` prints them: the Ant's `torso_pos`, `torso_quat_xyzw`,
+    /// `torso_vel`, `torso_angvel`, `q`, `qd`; a planar walker's `root`, `root_vel`, `q`, `qd`.
     #[arg(long, value_name = "FILE", conflicts_with_all = ["state", "actions"])]
     pub from_states: Option<PathBuf>,
     /// The Ant and the planar walkers: K PGS iterations per physics substep instead of the
@@ -108,7 +109,7 @@ pub enum TrajectoryError {
         path: PathBuf,
         source: std::io::Error,
     },
-    /// A line of the states file is not a full ant state with its action.
+    /// A line of the states file is not a full state of the env with its action.
     #[error("{path} line {line}: {problem}")]
     StateLine {
         path: PathBuf,
@@ -116,7 +117,7 @@ pub enum TrajectoryError {
         problem: String,
     },
     /// `--from-states` is given for an env that has no full-state forcing.
-    #[error("--from-states is implemented for ant only, not {env}")]
+    #[error("--from-states needs the ant or a planar walker (hopper, walker2d, half-cheetah), not {env}")]
     FromStatesEnv { env: EnvId },
     /// `--solver-iterations` is given for an env without a PGS solver of its own to set.
     #[error(
@@ -310,6 +311,12 @@ fn ant_state(a: &Ant) -> Value {
     })
 }
 
+/// A planar walker's full state as JSON fields.
+fn walker_state(w: &Walker) -> Value {
+    let full = w.full_state();
+    json!({ "root": full.root, "root_vel": full.root_vel, "q": full.q, "qd": full.qd })
+}
+
 /// One of our envs, forced to a state, with what a line reports of it.
 enum Forced {
     Pendulum(Box<PendulumSwingup>),
@@ -365,10 +372,7 @@ impl Forced {
                 json!({ "x": x, "xdot": xdot, "theta": theta, "thetadot": thetadot })
             }
             Forced::Ant(a) => ant_state(a),
-            Forced::Walker(w) => {
-                let full = w.full_state();
-                json!({ "root": full.root, "root_vel": full.root_vel, "q": full.q, "qd": full.qd })
-            }
+            Forced::Walker(w) => walker_state(w),
         }
     }
 
@@ -434,8 +438,53 @@ impl AntStateAction {
     }
 }
 
-/// Parses a `--from-states` file's text (blank lines skipped).
-pub fn parse_state_lines(text: &str, path: &Path) -> Result<Vec<AntStateAction>, TrajectoryError> {
+/// One full planar-walker state and the action taken in it: a line of a walker's
+/// `--from-states` file.
+#[derive(Debug, Clone, PartialEq, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct WalkerStateAction {
+    pub root: [f32; 3],
+    pub root_vel: [f32; 3],
+    pub q: Vec<f32>,
+    pub qd: Vec<f32>,
+    pub action: Vec<f32>,
+}
+
+impl WalkerStateAction {
+    fn full_state(&self) -> WalkerState {
+        WalkerState {
+            root: self.root,
+            root_vel: self.root_vel,
+            q: self.q.clone(),
+            qd: self.qd.clone(),
+        }
+    }
+
+    /// Every value finite and `joints` values in each of `q`, `qd` and `action`, or what is
+    /// wrong.
+    fn check(&self, joints: usize) -> Result<(), String> {
+        for (name, values) in [("q", &self.q), ("qd", &self.qd), ("action", &self.action)] {
+            if values.len() != joints {
+                return Err(format!(
+                    "{name} needs {joints} values, got {}",
+                    values.len()
+                ));
+            }
+        }
+        let arrays: [&[f32]; 5] = [&self.root, &self.root_vel, &self.q, &self.qd, &self.action];
+        if !arrays.iter().all(|a| a.iter().all(|v| v.is_finite())) {
+            return Err("a value is not a finite number".into());
+        }
+        Ok(())
+    }
+}
+
+/// Parses a `--from-states` file's text (blank lines skipped), each line checked by `check`.
+fn parse_lines<T: serde::de::DeserializeOwned>(
+    text: &str,
+    path: &Path,
+    check: impl Fn(&T) -> Result<(), String>,
+) -> Result<Vec<T>, TrajectoryError> {
     let mut lines = Vec::new();
     for (i, line) in text.lines().enumerate() {
         if line.trim().is_empty() {
@@ -446,15 +495,19 @@ pub fn parse_state_lines(text: &str, path: &Path) -> Result<Vec<AntStateAction>,
             line: i + 1,
             problem,
         };
-        let parsed: AntStateAction =
-            serde_json::from_str(line).map_err(|e| problem(e.to_string()))?;
-        parsed.check().map_err(problem)?;
+        let parsed: T = serde_json::from_str(line).map_err(|e| problem(e.to_string()))?;
+        check(&parsed).map_err(problem)?;
         lines.push(parsed);
     }
     Ok(lines)
 }
 
-/// `--from-states`: one step of a fresh ant from each line's state under its action; one JSON
+/// Parses an Ant's `--from-states` file's text (blank lines skipped).
+pub fn parse_state_lines(text: &str, path: &Path) -> Result<Vec<AntStateAction>, TrajectoryError> {
+    parse_lines(text, path, AntStateAction::check)
+}
+
+/// `--from-states`: one step of a fresh env from each line's state under its action; one JSON
 /// line per input line, its `state` the state after the step.
 fn run_from_states(
     env: EnvId,
@@ -462,28 +515,45 @@ fn run_from_states(
     solver_iterations: Option<usize>,
     out: &mut impl Write,
 ) -> Result<(), TrajectoryError> {
-    if env != EnvId::Ant {
+    let walker_spec = spec_of(env);
+    if env != EnvId::Ant && walker_spec.is_none() {
         return Err(TrajectoryError::FromStatesEnv { env });
     }
     let text = std::fs::read_to_string(path).map_err(|source| TrajectoryError::StatesFile {
         path: path.to_owned(),
         source,
     })?;
-    let lines = parse_state_lines(&text, path)?;
     let mut obs = vec![0.0f32; env.obs_dim()];
-    let mut ant = Box::new(Ant::with_config(ant_config(solver_iterations)));
-    for (i, line) in lines.iter().enumerate() {
-        ant.reset_to_state(&line.full_state(), &mut obs);
-        let r = ant.step(&line.action, &mut obs);
+    let mut write = |i: usize, state: Value, obs: &[f32], r: StepResult, terms: [f32; 5]| {
         let record = json!({
             "line": i + 1,
-            "state": ant_state(&ant),
+            "state": state,
             "obs": obs,
             "reward": r.reward,
-            "terms": ant.reward_terms(),
+            "terms": terms,
             "terminated": r.terminated,
         });
-        writeln!(out, "{record}")?;
+        writeln!(out, "{record}")
+    };
+    if let Some(spec) = walker_spec {
+        let lines = parse_lines(&text, path, |line: &WalkerStateAction| {
+            line.check(spec.act_dim())
+        })?;
+        let iterations = solver_iterations.unwrap_or(SOLVER_ITERATIONS);
+        let mut walker = Box::new(Walker::with_solver_iterations(spec, iterations));
+        for (i, line) in lines.iter().enumerate() {
+            walker.reset_to_state(&line.full_state(), &mut obs);
+            let r = walker.step(&line.action, &mut obs);
+            write(i, walker_state(&walker), &obs, r, walker.reward_terms())?;
+        }
+    } else {
+        let lines = parse_state_lines(&text, path)?;
+        let mut ant = Box::new(Ant::with_config(ant_config(solver_iterations)));
+        for (i, line) in lines.iter().enumerate() {
+            ant.reset_to_state(&line.full_state(), &mut obs);
+            let r = ant.step(&line.action, &mut obs);
+            write(i, ant_state(&ant), &obs, r, ant.reward_terms())?;
+        }
     }
     out.flush()?;
     Ok(())
@@ -742,24 +812,20 @@ mod tests {
 
     /// A `--from-states` line: `state`'s fields (as `learner trajectory` prints them) and `action`.
     fn state_line(state: &Value, action: &[f32]) -> String {
-        let mut line = serde_json::Map::new();
-        for key in [
-            "torso_pos",
-            "torso_quat_xyzw",
-            "torso_vel",
-            "torso_angvel",
-            "q",
-            "qd",
-        ] {
-            line.insert(key.into(), state[key].clone());
-        }
+        let mut line = state.as_object().expect("a state is an object").clone();
+        // Printed for reading, not a field of the state: the quaternion holds it.
+        line.remove("torso_rpy");
         line.insert("action".into(), json!(action));
         Value::Object(line).to_string()
     }
 
     fn from_states(path: &Path) -> TrajectoryArgs {
+        walker_from_states("ant", path)
+    }
+
+    fn walker_from_states(env: &str, path: &Path) -> TrajectoryArgs {
         TrajectoryArgs {
-            env: "ant".into(),
+            env: env.into(),
             state: None,
             actions: None,
             from_states: Some(path.to_owned()),
@@ -874,7 +940,7 @@ mod tests {
         let message = run(&pendulum, &mut std::io::empty(), &mut Vec::new())
             .unwrap_err()
             .to_string();
-        assert!(message.contains("ant only"), "{message}");
+        assert!(message.contains("the ant or a planar walker"), "{message}");
         let missing = TrajectoryArgs {
             from_states: None,
             ..from_states(&path)
@@ -891,6 +957,93 @@ mod tests {
         .unwrap_err()
         .to_string();
         assert!(message.contains("cannot read the states file"), "{message}");
+    }
+
+    /// Invariant: a planar walker's `--from-states` steps each line's full state once: fed the
+    /// states of a Hopper's open-loop run (a stance and a fall under small torques), it
+    /// reproduces the run's next states; a wrong joint count is refused.
+    #[test]
+    fn walker_from_states_steps_each_state_once() {
+        let dir = tempfile::tempdir().unwrap();
+        let actions_path = dir.path().join("actions.txt");
+        let actions: Vec<[f32; 3]> = (0..80)
+            .map(|t| {
+                let t = t as f32;
+                [
+                    0.1 * (0.7 * t).sin(),
+                    0.1 * (1.3 * t + 1.0).cos(),
+                    0.1 * (0.4 * t).sin(),
+                ]
+            })
+            .collect();
+        let text: String = actions
+            .iter()
+            .map(|a| format!("{},{},{}\n", a[0], a[1], a[2]))
+            .collect();
+        std::fs::write(&actions_path, text).unwrap();
+        let run = lines(&args("hopper", "0.05,-0.03,0.02", &actions_path));
+        let steps = run.len() - 1;
+        assert!(steps > 10, "the hopper falls after {steps} steps");
+
+        let states_path = dir.path().join("states.jsonl");
+        let states: String = (0..steps)
+            .map(|t| state_line(&run[t]["state"], &actions[t]) + "\n")
+            .collect();
+        std::fs::write(&states_path, states).unwrap();
+        let stepped = lines(&walker_from_states("hopper", &states_path));
+        assert_eq!(stepped.len(), steps);
+        let per_step: Vec<f64> = stepped
+            .iter()
+            .enumerate()
+            .map(|(t, line)| {
+                assert_eq!(line["line"], t + 1);
+                ["root", "root_vel", "q", "qd"]
+                    .iter()
+                    .flat_map(|key| {
+                        let got = floats(&line["state"][*key]);
+                        let want = floats(&run[t + 1]["state"][*key]);
+                        got.into_iter()
+                            .zip(want)
+                            .map(|(g, w)| (g - w).abs() / (1.0 + w.abs()))
+                            .collect::<Vec<_>>()
+                    })
+                    .fold(0.0, f64::max)
+            })
+            .collect();
+        // Until the foot lands a fresh world reproduces the run to the last bit (nothing is
+        // warm-started, and the pose a step reports is taken within that step); after, the run's
+        // contact manifolds keep points from earlier substeps that a fresh world has not found
+        // yet (Bullet's, `envs::bullet_manifold`), which moves some steps, rarely by much.
+        assert!(per_step[..5].iter().all(|&d| d == 0.0), "{per_step:?}");
+        let mut sorted = per_step.clone();
+        sorted.sort_by(f64::total_cmp);
+        assert!(
+            sorted[steps / 2] < 1e-3 && sorted[steps - 1] < 0.5,
+            "{per_step:?}"
+        );
+        assert_eq!(
+            stepped[steps - 1]["terminated"],
+            run[steps]["terminated"],
+            "the fall is the same step's"
+        );
+
+        let short = state_line(&run[3]["state"], &actions[3]).replace(
+            &format!("\"action\":{}", json!(actions[3])),
+            "\"action\":[0.0,0.0]",
+        );
+        let bad_path = dir.path().join("bad.jsonl");
+        std::fs::write(&bad_path, short).unwrap();
+        let message = run_error(&walker_from_states("hopper", &bad_path));
+        assert!(
+            message.contains("line 1: action needs 3 values, got 2"),
+            "{message}"
+        );
+    }
+
+    fn run_error(args: &TrajectoryArgs) -> String {
+        run(args, &mut std::io::empty(), &mut Vec::new())
+            .unwrap_err()
+            .to_string()
     }
 
     /// Invariant: bad input is refused with an error naming the problem.

@@ -201,6 +201,8 @@ def main():
     o.add_argument("--episodes", type=int, default=3, help="PyBullet episodes per run")
     o.add_argument("--steps", type=int, default=1000, help="at most, per episode")
     o.add_argument("--seed", type=int, default=0, help="PyBullet episode i: env.seed(seed + i)")
+    o.add_argument("--worst", type=int, default=0, metavar="N",
+                   help="also list the N states with the largest joint-speed error")
     args = parser.parse_args()
     if args.command == "trajectories":
         trajectories(args)

@@ -16,11 +16,10 @@
 //!
 //! The planar root is Bullet's: slide x, slide z and a hinge about y, all at the torso's frame
 //! origin (`RobotSpec::root_anchor`), one generic rapier multibody joint on a fixed anchor. The
-//! solver settings, contact ERP, drag and joint-limit behaviour are the Ant's (`docs/fidelity.md`
-//! says why for the Ant); the contact threshold is Bullet's per link
-//! (`physics::PerColliderContactThresholds`). Not yet reproduced: Bullet's explicit
-//! velocity-product terms (`crate::velocity_terms` covers revolute joints on a fixed or free root,
-//! not the planar root's slides), so these use rapier's semi-implicit ones.
+//! solver settings, contact ERP, drag, joint-limit behaviour and Bullet's explicit velocity-product
+//! terms (`crate::velocity_terms`) are the Ant's (`docs/fidelity.md` says why for the Ant); the
+//! contact threshold is Bullet's per link, and a capsule's floor contacts are Bullet's persistent
+//! manifold's (`crate::bullet_manifold`).
 
 pub mod robots;
 mod sim;

@@ -6,8 +6,10 @@ use super::spec::{
     scaled_position, RobotSpec, CONTACT_ERP, DT, FLOOR_FRICTION, FLOOR_RESTITUTION, GRAVITY,
     SUBSTEPS, SUBSTEP_DT, TARGET,
 };
+use crate::bullet_manifold::BulletManifolds;
 use crate::physics::{
-    bullet_limit_softness, contact_threshold_user_data, erp_softness, World, BULLET_LIMIT_ERP,
+    bullet_limit_softness, contact_threshold_user_data, erp_softness, ContactModel, World,
+    BULLET_LIMIT_ERP,
 };
 use crate::velocity_terms::ExplicitVelocityTerms;
 use rapier3d::prelude::*;
@@ -114,7 +116,8 @@ pub(super) fn build_sim(spec: &RobotSpec, solver_iterations: usize) -> Sim {
     world.params.static_contact_softness = erp_softness(CONTACT_ERP, SUBSTEP_DT);
     world.params.contact_softness = erp_softness(CONTACT_ERP, SUBSTEP_DT);
     world.params.normalized_prediction_distance = spec.max_contact_threshold();
-    world.per_collider_contact_thresholds = true;
+    // Each link's threshold, and Bullet's one new point per substep on a capsule's lowest end.
+    world.contact_model = ContactModel::BulletManifolds(BulletManifolds::default());
 
     // The floor on its own fixed body: rapier never collides links of one multibody, and the
     // root's anchor body is one.

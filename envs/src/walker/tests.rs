@@ -175,6 +175,62 @@ fn each_link_keeps_its_own_contact_threshold() {
     assert!(!touches_at(0.010));
 }
 
+/// Invariant: a foot resting tilted on the floor, both ends within its contact threshold, has
+/// Bullet's one contact point at its lower end (the deepest point, the only one Bullet's
+/// convex–plane test finds), not rapier's one per end (`crate::bullet_manifold`).
+#[test]
+fn a_tilted_foot_touches_with_its_lower_end_only() {
+    let mut env = Walker::new(&HOPPER);
+    env.sim.world.gravity = Vector::ZERO;
+    let foot = 3;
+    let collider = env.sim.colliders[foot][0];
+    // The foot turned by 5 mrad: its lower end 1 mm above the floor, the other about 3 mm.
+    let q = [0.0, 0.0, 0.005];
+    let end_gaps = |env: &Walker| {
+        // The body's pose: a collider follows a forced body only in the next step.
+        let c = &env.sim.world.colliders[collider];
+        let capsule = c.shape().as_capsule().expect("a capsule foot");
+        let body = env.sim.world.bodies[env.sim.bodies[foot]].position();
+        let pose = *body * *c.position_wrt_parent().expect("attached to the foot");
+        let (a, b) = (pose * capsule.segment.a, pose * capsule.segment.b);
+        let gaps = (a.z - capsule.radius, b.z - capsule.radius);
+        (gaps.0.min(gaps.1), gaps.0.max(gaps.1))
+    };
+    env.sim.set_state([0.0; 3], [0.0; 3], &q, &[0.0; 3]);
+    let (lower, _) = end_gaps(&env);
+    env.sim
+        .set_state([0.0, 0.001 - lower, 0.0], [0.0; 3], &q, &[0.0; 3]);
+    let (lower, upper) = end_gaps(&env);
+    let threshold = HOPPER.limbs[2].body.contact_threshold;
+    assert!((lower - 0.001).abs() < 1e-5 && upper > 0.0025 && upper < threshold);
+    env.sim.advance(&HOPPER, &[0.0; 3]);
+
+    let pair = env
+        .sim
+        .world
+        .narrow_phase
+        .contact_pair(collider, env.sim.floor_collider)
+        .expect("the foot is near the floor");
+    let manifold = &pair.manifolds()[0];
+    let within = manifold
+        .points
+        .iter()
+        .filter(|p| p.dist <= threshold)
+        .count();
+    assert_eq!(within, 2, "rapier has a point at each end");
+    let solved: Vec<Real> = manifold
+        .data
+        .solver_contacts
+        .iter()
+        .map(|c| c.dist)
+        .collect();
+    assert_eq!(solved.len(), 1, "Bullet's one point: {solved:?}");
+    assert!(
+        (solved[0] - 0.001).abs() < 1e-4,
+        "at the lower end: {solved:?}"
+    );
+}
+
 /// A Hopper forced to the root's origin with root velocities `root_vel`, hinge angles `q` and
 /// joints at rest, and its first observation.
 fn hopper_at(root_vel: [Real; 3], q: [Real; 3]) -> (Walker, Vec<f32>) {
