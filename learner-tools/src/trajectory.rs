@@ -833,6 +833,28 @@ mod tests {
         }
     }
 
+    /// Per `--from-states` line, the largest difference over `keys` between the state it
+    /// stepped to and the open-loop run's next state, relative to 1 + |value|.
+    fn step_differences(stepped: &[Value], run: &[Value], keys: &[&str]) -> Vec<f64> {
+        stepped
+            .iter()
+            .enumerate()
+            .map(|(t, line)| {
+                assert_eq!(line["line"], t + 1);
+                keys.iter()
+                    .flat_map(|key| {
+                        let got = floats(&line["state"][*key]);
+                        let want = floats(&run[t + 1]["state"][*key]);
+                        got.into_iter()
+                            .zip(want)
+                            .map(|(g, w)| (g - w).abs() / (1.0 + w.abs()))
+                            .collect::<Vec<_>>()
+                    })
+                    .fold(0.0, f64::max)
+            })
+            .collect()
+    }
+
     /// Invariant: `--from-states` steps each line's full state once under its action: fed the
     /// states of an open-loop run (landing and walking on random actions, so contacts, limits and
     /// velocities all matter), it reproduces that run's next states, and another action gives
@@ -867,25 +889,11 @@ mod tests {
         std::fs::write(&states_path, states).unwrap();
         let stepped = lines(&from_states(&states_path));
         assert_eq!(stepped.len(), 60);
-        // Per step, the largest difference relative to 1 + |value|.
-        let mut per_step: Vec<f64> = stepped
-            .iter()
-            .enumerate()
-            .map(|(t, line)| {
-                assert_eq!(line["line"], t + 1);
-                ["torso_pos", "torso_vel", "torso_angvel", "q", "qd"]
-                    .iter()
-                    .flat_map(|key| {
-                        let got = floats(&line["state"][*key]);
-                        let want = floats(&run[t + 1]["state"][*key]);
-                        got.into_iter()
-                            .zip(want)
-                            .map(|(g, w)| (g - w).abs() / (1.0 + w.abs()))
-                            .collect::<Vec<_>>()
-                    })
-                    .fold(0.0, f64::max)
-            })
-            .collect();
+        let mut per_step = step_differences(
+            &stepped,
+            &run,
+            &["torso_pos", "torso_vel", "torso_angvel", "q", "qd"],
+        );
         // In the air (the first steps) a fresh world reproduces the run to f32 rounding; once
         // the feet touch, to ~1e-4 (rapier's contact manifolds keep their points' order from
         // step to step, a fresh world starts it anew), rarely more where a contact or a joint
@@ -992,24 +1000,7 @@ mod tests {
         std::fs::write(&states_path, states).unwrap();
         let stepped = lines(&walker_from_states("hopper", &states_path));
         assert_eq!(stepped.len(), steps);
-        let per_step: Vec<f64> = stepped
-            .iter()
-            .enumerate()
-            .map(|(t, line)| {
-                assert_eq!(line["line"], t + 1);
-                ["root", "root_vel", "q", "qd"]
-                    .iter()
-                    .flat_map(|key| {
-                        let got = floats(&line["state"][*key]);
-                        let want = floats(&run[t + 1]["state"][*key]);
-                        got.into_iter()
-                            .zip(want)
-                            .map(|(g, w)| (g - w).abs() / (1.0 + w.abs()))
-                            .collect::<Vec<_>>()
-                    })
-                    .fold(0.0, f64::max)
-            })
-            .collect();
+        let per_step = step_differences(&stepped, &run, &["root", "root_vel", "q", "qd"]);
         // Until the foot lands a fresh world reproduces the run to the last bit (nothing is
         // warm-started, and the pose a step reports is taken within that step); after, the run's
         // contact manifolds keep points from earlier substeps that a fresh world has not found
