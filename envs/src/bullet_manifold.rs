@@ -81,22 +81,6 @@ impl BulletManifolds {
         let current = state.substep;
         state.pairs.retain(|pair| pair.refreshed_at + 1 >= current);
     }
-
-    /// Points of the manifold of `capsule` on `plane` (for tests): the points on the capsule,
-    /// world frame at `capsule_pose`.
-    pub fn points_on_capsule(&self, capsule: ColliderHandle, capsule_pose: &Pose) -> Vec<Vector> {
-        let state = self.state.lock().unwrap_or_else(|e| e.into_inner());
-        state
-            .pairs
-            .iter()
-            .filter(|pair| pair.capsule == capsule)
-            .flat_map(|pair| {
-                pair.points
-                    .iter()
-                    .map(|p| *capsule_pose * p.local_on_capsule)
-            })
-            .collect()
-    }
 }
 
 /// `btPersistentManifold::sortCachedPoints`: which of the four points `new` replaces, the one

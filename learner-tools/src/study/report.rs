@@ -405,9 +405,13 @@ fn aggregate_section(out: &mut String, chapter: &Chapter, boot: &Bootstrap) {
             )
         })
         .collect();
+    let heading = match grid.envs.len() {
+        2 => "both environments".to_owned(),
+        n => format!("the {n} environments"),
+    };
     let _ = writeln!(
         out,
-        "\n## Over both environments\n\nEach run's score normalized per environment ({}), then \
+        "\n## Over {heading}\n\nEach run's score normalized per environment ({}), then \
          the IQM of all runs of the setting pooled over the environments, with its stratified \
          bootstrap interval (each environment's runs resampled on their own); and the \
          probability of improvement over the baseline, averaged over the environments, with \
