@@ -168,15 +168,13 @@ impl PairManifold {
             }
         }
         // `refreshContactPoints`, from the last point to the first, removal swapping the last
-        // point into the gap (the solver's order is the manifold's).
-        for p in self.points.iter_mut() {
-            p.distance = n.dot(*capsule_pose * p.local_on_capsule - p.on_plane);
-        }
+        // (already refreshed) point into the gap: the solver's order is the manifold's.
         let mut i = self.points.len();
         while i > 0 {
             i -= 1;
-            let p = self.points[i];
+            let p = &mut self.points[i];
             let on_capsule = *capsule_pose * p.local_on_capsule;
+            p.distance = n.dot(on_capsule - p.on_plane);
             let sideways = p.on_plane - (on_capsule - n * p.distance);
             if p.distance > threshold || sideways.length_squared() > threshold * threshold {
                 self.points.swap_remove(i);
@@ -195,23 +193,18 @@ impl PhysicsHooks for BulletManifolds {
             return;
         };
         let (c1, c2) = (&context.colliders[h1], &context.colliders[h2]);
-        let (capsule_handle, capsule_collider, plane_collider, capsule_is_first) =
+        let (capsule_handle, capsule_collider, shape, plane_handle, plane_collider, halfspace) =
             match (c1.shape().as_capsule(), c2.shape().as_halfspace()) {
-                (Some(_), Some(_)) => (h1, c1, c2, true),
+                (Some(shape), Some(halfspace)) => (h1, c1, shape, h2, c2, halfspace),
                 _ => match (c2.shape().as_capsule(), c1.shape().as_halfspace()) {
-                    (Some(_), Some(_)) => (h2, c2, c1, false),
+                    (Some(shape), Some(halfspace)) => (h2, c2, shape, h1, c1, halfspace),
                     _ => {
                         manifold.solver_contacts.retain(|c| c.dist <= threshold);
                         return;
                     }
                 },
             };
-        let (Some(shape), Some(halfspace)) = (
-            capsule_collider.shape().as_capsule(),
-            plane_collider.shape().as_halfspace(),
-        ) else {
-            return;
-        };
+        let capsule_is_first = capsule_handle == h1;
         let capsule_pose = *capsule_collider.position();
         let capsule = WorldCapsule {
             from: capsule_pose * shape.segment.a,
@@ -224,7 +217,6 @@ impl PhysicsHooks for BulletManifolds {
             normal,
             offset: normal.dot(plane_pose.translation),
         };
-        let plane_handle = if capsule_is_first { h2 } else { h1 };
 
         let mut state = self.state.lock().unwrap_or_else(|e| e.into_inner());
         let substep = state.substep;
