@@ -2,7 +2,9 @@
 //! (`shared/specs/ENVS.md`). Gymnasium conventions: `reset` writes the first observation,
 //! `step` writes the next one and returns the reward and the two end flags.
 //!
-//! - [`pendulum`]: the swing-up cart-pole (`InvertedPendulumSwingupBulletEnv-v0`).
+//! - [`pendulum`]: the cart-poles: the swing-up (`InvertedPendulumSwingupBulletEnv-v0`), the
+//!   balance (`InvertedPendulumBulletEnv-v0`) and the double pendulum
+//!   (`InvertedDoublePendulumBulletEnv-v0`, [`pendulum::double`]).
 //! - [`ant`]: the quadruped (`AntBulletEnv-v0`).
 //! - [`walker`]: the planar walkers (`HopperBulletEnv-v0`, `Walker2DBulletEnv-v0`,
 //!   `HalfCheetahBulletEnv-v0`), one family with the Ant.
@@ -65,6 +67,7 @@ pub fn make(id: EnvId) -> Box<dyn Env> {
             let task = pendulum::PendulumTask::of(id).expect("a cart-pole env");
             Box::new(pendulum::PendulumSwingup::with_task(task))
         }
+        EnvId::InvertedDoublePendulum => Box::new(pendulum::double::DoublePendulum::new()),
         EnvId::Ant => Box::new(ant::Ant::new()),
         EnvId::Hopper => Box::new(walker::Walker::new(&walker::HOPPER)),
         EnvId::Walker2d => Box::new(walker::Walker::new(&walker::WALKER2D)),

@@ -12,9 +12,10 @@
 //! `D` is not `∂c/∂q̇` (that would give `D·q̇ = 2·c`; measured on the Ant, it does not), so it is
 //! rebuilt term for term as rapier builds it and applied to `a_e` as one recursion over the links,
 //! never assembled. Trees of revolute and fixed joints on a fixed or free root, or on a link
-//! jointed to the fixed world by world-fixed slides and a hinge (the walkers' planar root), only
-//! (rapier's terms for a joint with linear velocity deeper in the tree differ; the pendulum's
-//! slider has its own closed form, `pendulum::explicit_velocity_terms_force`).
+//! jointed to the fixed world by world-fixed slides and hinges (the walkers' planar root, the
+//! double pendulum's cart), only (rapier's terms for a joint with linear velocity deeper in the
+//! tree differ; the pendulum's slider has its own closed form,
+//! `pendulum::explicit_velocity_terms_force`).
 //!
 //! rapier falls back to `M·a = Q − c` by itself when its implicit result gains more energy than
 //! the forces supply (`Multibody::free_velocity_energy_guard`); with the correction added that
@@ -383,11 +384,12 @@ impl ExplicitVelocityTerms {
                     rb.add_torque(to_vector(torque), false);
                 }
                 (parent, dofs)
-                    if (2..6).contains(&dofs) && parent.is_none_or(|p| self.links[p].dofs == 0) =>
+                    if (1..6).contains(&dofs) && parent.is_none_or(|p| self.links[p].dofs == 0) =>
                 {
-                    // Jointed to the fixed world by slides and hinges (the walkers' planar root,
-                    // on the anchor link): a slide's Jacobian column is its axis, a hinge's
-                    // angular column its axis; the force at the COM and the torque as above.
+                    // Jointed to the fixed world by slides and hinges (the walkers' planar root
+                    // on the anchor link, the double pendulum's cart on its rail): a slide's
+                    // Jacobian column is its axis, a hinge's angular column its axis; the force
+                    // at the COM and the torque as above.
                     let j = &self.jacobians[i];
                     let (mut linear, mut angular) = (V3::zeros(), V3::zeros());
                     for d in k..k + dofs {

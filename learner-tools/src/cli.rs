@@ -149,6 +149,7 @@ mod tests {
                 actions: Some("a.txt".into()),
                 from_states: None,
                 solver_iterations: None,
+                through_ends: false,
             })
         );
         assert_eq!(

@@ -4,9 +4,12 @@
 //!
 //! The first line (`"step": 0`) is the forced state read back, with its observation; every later
 //! line is the state, observation, reward and end flags after that step. The run stops at the
-//! end of the actions or of the episode (terminated or truncated), whichever comes first.
+//! end of the actions or of the episode (terminated or truncated), whichever comes first
+//! (`--through-ends`: the end of the actions).
 //!
-//! Forced states: `pendulum-swingup` takes `x,xdot,theta,thetadot` (`PendulumSwingup::set_state`);
+//! Forced states: `pendulum-swingup` and `inverted-pendulum` take `x,xdot,theta,thetadot`
+//! (`PendulumSwingup::set_state`), `inverted-double-pendulum`
+//! `x,xdot,theta,thetadot,gamma,gammadot` (`DoublePendulum::set_state`);
 //! `ant` and the planar walkers (`hopper`, `walker2d`, `half-cheetah`) take their joint angles
 //! in action order, the torso at its reset pose, everything at rest (`Ant::reset_with_joints`,
 //! `Walker::reset_with_joints`).
@@ -27,6 +30,7 @@
 //! does.
 
 use envs::ant::{Ant, AntConfig, FullState};
+use envs::pendulum::double::DoublePendulum;
 use envs::pendulum::{PendulumSwingup, PendulumTask};
 use envs::walker::{spec_of, FullState as WalkerState, Walker, SOLVER_ITERATIONS};
 use envs::{Env, StepResult};
@@ -40,10 +44,11 @@ use thiserror::Error;
 /// gets a message naming it).
 #[derive(Debug, Clone, PartialEq, clap::Args)]
 pub struct TrajectoryArgs {
-    /// The environment: pendulum-swingup, ant, half-cheetah, hopper or walker2d.
+    /// The environment (one of `learner names`' envs).
     #[arg(long)]
     pub env: String,
-    /// The forced start, comma-separated: pendulum-swingup x,xdot,theta,thetadot; the walkers
+    /// The forced start, comma-separated: pendulum-swingup and inverted-pendulum
+    /// x,xdot,theta,thetadot; inverted-double-pendulum x,xdot,theta,thetadot,gamma,gammadot; the walkers
     /// (ant, half-cheetah, hopper, walker2d) their joint angles in action order (torso at its
     /// reset pose, at rest).
     #[arg(
@@ -67,6 +72,10 @@ pub struct TrajectoryArgs {
     /// another count.
     #[arg(long, value_name = "K")]
     pub solver_iterations: Option<usize>,
+    /// Keep stepping past the episode's end (a fall, the time limit) until the actions run
+    /// out: the physics beyond the task's end, for comparing engines over long forcings.
+    #[arg(long, conflicts_with = "from_states")]
+    pub through_ends: bool,
 }
 
 /// Why a trajectory could not be run; each message names the input at fault.
@@ -147,7 +156,10 @@ fn checked_solver_iterations(
     let Some(iterations) = solver_iterations else {
         return Ok(None);
     };
-    if matches!(env, EnvId::PendulumSwingup | EnvId::InvertedPendulum) {
+    if matches!(
+        env,
+        EnvId::PendulumSwingup | EnvId::InvertedPendulum | EnvId::InvertedDoublePendulum
+    ) {
         return Err(TrajectoryError::SolverIterationsEnv { env });
     }
     if !(1..=MAX_SOLVER_ITERATIONS).contains(&iterations) {
@@ -173,6 +185,7 @@ fn known_envs() -> String {
 fn state_layout(env: EnvId) -> (usize, &'static str) {
     match env {
         EnvId::PendulumSwingup | EnvId::InvertedPendulum => (4, "x, xdot, theta, thetadot"),
+        EnvId::InvertedDoublePendulum => (6, "x, xdot, theta, thetadot, gamma, gammadot"),
         EnvId::Ant => (
             envs::ant::ACT_DIM,
             "the 8 joint angles in action order, rad",
@@ -320,6 +333,7 @@ fn walker_state(w: &Walker) -> Value {
 /// One of our envs, forced to a state, with what a line reports of it.
 enum Forced {
     Pendulum(Box<PendulumSwingup>),
+    DoublePendulum(Box<DoublePendulum>),
     Ant(Box<Ant>),
     Walker(Box<Walker>),
 }
@@ -338,6 +352,14 @@ impl Forced {
                 let values = [x, xd, theta.cos(), theta.sin(), thetad];
                 obs.copy_from_slice(&values);
                 Forced::Pendulum(p)
+            }
+            EnvId::InvertedDoublePendulum => {
+                let mut p = Box::new(DoublePendulum::new());
+                let mut joints = [0.0; 6];
+                joints.copy_from_slice(state);
+                p.set_state(joints);
+                p.write_obs(obs);
+                Forced::DoublePendulum(p)
             }
             EnvId::Ant => {
                 let mut a = Box::new(Ant::with_config(ant_config(solver_iterations)));
@@ -359,6 +381,7 @@ impl Forced {
     fn env(&mut self) -> &mut dyn Env {
         match self {
             Forced::Pendulum(p) => p.as_mut(),
+            Forced::DoublePendulum(p) => p.as_mut(),
             Forced::Ant(a) => a.as_mut(),
             Forced::Walker(w) => w.as_mut(),
         }
@@ -371,6 +394,14 @@ impl Forced {
                 let (x, xdot, theta, thetadot) = p.joint_state();
                 json!({ "x": x, "xdot": xdot, "theta": theta, "thetadot": thetadot })
             }
+            Forced::DoublePendulum(p) => {
+                let [x, xdot, theta, thetadot, gamma, gammadot] = p.joint_state();
+                json!({
+                    "x": x, "xdot": xdot, "theta": theta, "thetadot": thetadot,
+                    "gamma": gamma, "gammadot": gammadot,
+                    "pole2_com_reported": p.reported_pole2_com(),
+                })
+            }
             Forced::Ant(a) => ant_state(a),
             Forced::Walker(w) => walker_state(w),
         }
@@ -379,7 +410,7 @@ impl Forced {
     /// The reward terms where the env has several (the Ant's five), else none.
     fn terms(&self) -> Option<[f32; 5]> {
         match self {
-            Forced::Pendulum(_) => None,
+            Forced::Pendulum(_) | Forced::DoublePendulum(_) => None,
             Forced::Ant(a) => Some(a.reward_terms()),
             Forced::Walker(w) => Some(w.reward_terms()),
         }
@@ -619,7 +650,7 @@ pub fn run(
             line["terms"] = json!(terms);
         }
         writeln!(out, "{line}")?;
-        if r.terminated || r.truncated {
+        if r.non_finite || ((r.terminated || r.truncated) && !args.through_ends) {
             break;
         }
     }
@@ -640,6 +671,7 @@ mod tests {
             actions: Some(actions.to_owned()),
             from_states: None,
             solver_iterations: None,
+            through_ends: false,
         }
     }
 
@@ -830,6 +862,7 @@ mod tests {
             actions: None,
             from_states: Some(path.to_owned()),
             solver_iterations: None,
+            through_ends: false,
         }
     }
 
@@ -1050,7 +1083,7 @@ mod tests {
         let cases = [
             (
                 args("cartpole", "0,0,0,0", &good),
-                "pendulum-swingup, inverted-pendulum, ant",
+                "pendulum-swingup, inverted-pendulum, inverted-double-pendulum, ant",
             ),
             (args("pendulum-swingup", "0,0,0", &good), "needs 4"),
             (args("pendulum-swingup", "0,0,inf,0", &good), "\"inf\""),

@@ -26,13 +26,18 @@ pub enum EnvId {
     /// upright, ended when the pole leans past 0.2 rad.
     #[serde(rename = "inverted-pendulum")]
     InvertedPendulum = 6,
+    /// InvertedDoublePendulumBulletEnv-v0 re-created in rapier3d: a second pole on the first's
+    /// tip, balanced upright on the swing-up's cart.
+    #[serde(rename = "inverted-double-pendulum")]
+    InvertedDoublePendulum = 7,
 }
 
 impl EnvId {
     /// Every environment, in the order help texts and reports list them.
-    pub const ALL: [EnvId; 6] = [
+    pub const ALL: [EnvId; 7] = [
         EnvId::PendulumSwingup,
         EnvId::InvertedPendulum,
+        EnvId::InvertedDoublePendulum,
         EnvId::Ant,
         EnvId::HalfCheetah,
         EnvId::Hopper,
@@ -48,6 +53,7 @@ impl EnvId {
             EnvId::Walker2d => "walker2d",
             EnvId::HalfCheetah => "half-cheetah",
             EnvId::InvertedPendulum => "inverted-pendulum",
+            EnvId::InvertedDoublePendulum => "inverted-double-pendulum",
         }
     }
 
@@ -72,6 +78,7 @@ impl EnvId {
     pub fn obs_dim(self) -> usize {
         match self {
             EnvId::PendulumSwingup | EnvId::InvertedPendulum => 5,
+            EnvId::InvertedDoublePendulum => 9,
             EnvId::Ant => 28,
             EnvId::Hopper => 15,
             EnvId::Walker2d => 22,
@@ -82,7 +89,7 @@ impl EnvId {
     /// Length of an action vector.
     pub fn act_dim(self) -> usize {
         match self {
-            EnvId::PendulumSwingup | EnvId::InvertedPendulum => 1,
+            EnvId::PendulumSwingup | EnvId::InvertedPendulum | EnvId::InvertedDoublePendulum => 1,
             EnvId::Ant => 8,
             EnvId::Hopper => 3,
             EnvId::Walker2d => 6,

@@ -3,7 +3,7 @@
     python check.py trajectories [--learner PATH] [--steps N]
     python check.py statistics [--learner PATH] [--episodes N]
     python check.py walker-statistics ENV [--learner PATH] [--episodes N] [--solver-iterations K]
-    python check.py pendulum-statistics [--learner PATH] [--episodes N]
+    python check.py pendulum-statistics [ENV] [--learner PATH] [--episodes N]
     python check.py transfer RUN_DIR... [--learner PATH] [--episodes N] [--seed S] [--no-verify]
 
 trajectories: both engines open-loop from the same forced states under the same action
@@ -18,8 +18,8 @@ agree within 2 combined SE (ant_statistics.py).
 walker-statistics: the same for a planar walker, half-cheetah, hopper or walker2d
 (walker_statistics.py).
 
-pendulum-statistics: the same for the balance pendulum, inverted-pendulum
-(pendulum_statistics.py).
+pendulum-statistics: the same for a balance pendulum, inverted-pendulum (the default) or
+inverted-double-pendulum (pendulum_statistics.py).
 
 transfer: trained runs' deterministic policies in PyBullet (numpy forward, policy_np.py) and in
 ours (`learner eval`), side by side, with a check of the numpy forward against ours
@@ -39,6 +39,8 @@ import numpy as np
 import pybullet_shim
 
 PENDULUM_VARS = ["x", "xdot", "theta", "thetadot"]
+DOUBLE_PENDULUM_VARS = PENDULUM_VARS + ["gamma", "gammadot"]
+DOUBLE = "inverted-double-pendulum"
 ANT_VARS = ["torso_x", "torso_y", "torso_z", "roll", "pitch", "yaw"] + [
     f"q{j}" for j in range(8)
 ]
@@ -57,7 +59,7 @@ def action_sequences(dim, steps, seed):
     }
 
 
-def ours(learner, env, state, actions):
+def ours(learner, env, state, actions, through_ends=False):
     """Our trajectory: a list of per-step state vectors, step 0 the forced state."""
     with tempfile.NamedTemporaryFile("w", suffix=".txt", delete=False) as f:
         for a in actions:
@@ -66,7 +68,7 @@ def ours(learner, env, state, actions):
     try:
         out = subprocess.run(
             [learner, "trajectory", "--env", env, "--state", ",".join(map(repr, state)),
-             "--actions", path],
+             "--actions", path] + (["--through-ends"] if through_ends else []),
             check=True, capture_output=True, text=True,
         ).stdout
     finally:
@@ -76,6 +78,8 @@ def ours(learner, env, state, actions):
         s = json.loads(line)["state"]
         if env == "pendulum-swingup":
             rows.append([s[k] for k in PENDULUM_VARS])
+        elif env == DOUBLE:
+            rows.append([s[k] for k in DOUBLE_PENDULUM_VARS])
         else:
             rows.append(list(s["torso_pos"]) + list(s["torso_rpy"]) + list(s["q"]))
     return np.array(rows)
@@ -88,19 +92,28 @@ def pybullet_state(env_name, env):
         x, xd = env.robot.slider.current_position()
         th, thd = env.robot.j1.current_position()
         return [x, xd, th, thd]
+    if env_name == DOUBLE:
+        x, xd = env.robot.slider.current_position()
+        th, thd = env.robot.j1.current_position()
+        ga, gad = env.robot.j2.current_position()
+        return [x, xd, th, thd, ga, gad]
     pose = env.robot.robot_body.pose()
     rpy = p.getEulerFromQuaternion(pose.orientation())
     q = [j.current_position()[0] for j in env.robot.ordered_joints]
     return list(pose.xyz()) + list(rpy) + q
 
 
-def theirs(env_name, state, actions):
+def theirs(env_name, state, actions, through_ends=False):
     env = pybullet_shim.make(env_name)
     env.seed(0)
     env.reset()
     if env_name == "pendulum-swingup":
         env.robot.slider.reset_current_position(state[0], state[1])
         env.robot.j1.reset_current_position(state[2], state[3])
+    elif env_name == DOUBLE:
+        env.robot.slider.reset_current_position(state[0], state[1])
+        env.robot.j1.reset_current_position(state[2], state[3])
+        env.robot.j2.reset_current_position(state[4], state[5])
     else:
         for joint, q in zip(env.robot.ordered_joints, state):
             joint.reset_current_position(q, 0.0)
@@ -111,7 +124,7 @@ def theirs(env_name, state, actions):
     for a in actions:
         _, _, done, _ = env.step(np.asarray(a, dtype=np.float32))
         rows.append(pybullet_state(env_name, env))
-        if done:
+        if done and not through_ends:
             break
     env.close()
     return np.array(rows)
@@ -131,22 +144,38 @@ def cases(steps):
     ant = [("reset-like", [float(v) for v in rng.uniform(-0.1, 0.1, 8)])]
     for name, state in pend:
         for seq, acts in action_sequences(1, steps, 1).items():
-            yield "pendulum-swingup", f"{name}/{seq}", state, acts
+            yield "pendulum-swingup", f"{name}/{seq}", state, acts, False
+    # The double pendulum's episodes end within ~50 steps of a fall; "hanging" runs the
+    # physics through the ends (the task would end it at once) for the swing-up's 400 steps.
+    double = [
+        ("upright", [0.0, 0.0, 0.05, 0.0, -0.03, 0.0], False),
+        ("swinging", [0.2, -0.5, 0.3, 1.0, -0.6, -1.5], False),
+        ("hanging", [0.0, 0.0, 3.1415 + 0.05, 0.0, 0.02, 0.0], True),
+    ]
+    for name, state, through in double:
+        for seq, acts in action_sequences(1, steps, 3).items():
+            yield DOUBLE, f"{name}/{seq}", state, acts, through
     for name, state in ant:
         for seq, acts in action_sequences(8, steps, 2).items():
-            yield "ant", f"{name}/{seq}", state, acts
+            yield "ant", f"{name}/{seq}", state, acts, False
 
 
 def trajectories(args):
     print(f"| env | case | steps | first |Δθ|>0.01 | first |Δθ|>0.1 | max |Δ| per variable |")
     print("|---|---|---|---|---|---|")
-    for env, name, state, acts in cases(args.steps):
-        a = ours(args.learner, env, state, acts)
-        b = theirs(env, state, acts)
+    for env, name, state, acts, through in cases(args.steps):
+        if args.env and env != args.env:
+            continue
+        a = ours(args.learner, env, state, acts, through)
+        b = theirs(env, state, acts, through)
         n = min(len(a), len(b))
         d = np.abs(a[:n] - b[:n])
-        names = PENDULUM_VARS if env == "pendulum-swingup" else ANT_VARS
-        theta = d[:, 2] if env == "pendulum-swingup" else d[:, 6:].max(axis=1)
+        if env == "pendulum-swingup":
+            names, theta = PENDULUM_VARS, d[:, 2]
+        elif env == DOUBLE:
+            names, theta = DOUBLE_PENDULUM_VARS, np.maximum(d[:, 2], d[:, 4])
+        else:
+            names, theta = ANT_VARS, d[:, 6:].max(axis=1)
         maxes = ", ".join(f"{k} {v:.3g}" for k, v in zip(names, d.max(axis=0)))
         ends = "" if len(a) == len(b) else f" (ours {len(a) - 1}, PyBullet {len(b) - 1})"
         print(f"| {env} | {name} | {n - 1}{ends} | {first_above(theta, 0.01)} | "
@@ -165,6 +194,7 @@ def main():
     t = sub.add_parser("trajectories", help="both engines open-loop from forced states")
     learner_flag(t)
     t.add_argument("--steps", type=int, default=400)
+    t.add_argument("--env", help="only this env's cases (pendulum-swingup, inverted-double-pendulum, ant)")
     s = sub.add_parser("statistics", help="Ant episode statistics under open-loop policies")
     learner_flag(s)
     s.add_argument("--episodes", type=int, default=100, help="per policy per engine")
@@ -181,8 +211,10 @@ def main():
     w.add_argument("--policies", nargs="+", metavar="POLICY",
                    help="only these (zero, uniform-random, constant; default: all)")
     q = sub.add_parser("pendulum-statistics",
-                       help="the balance pendulum's episode statistics under open-loop policies")
+                       help="a balance pendulum's episode statistics under open-loop policies")
     learner_flag(q)
+    q.add_argument("env", nargs="?", default="inverted-pendulum",
+                   choices=["inverted-pendulum", "inverted-double-pendulum"])
     q.add_argument("--episodes", type=int, default=100, help="per policy per engine")
     q.add_argument("--policies", nargs="+", metavar="POLICY",
                    help="only these (zero, uniform-random, constant; default: all)")

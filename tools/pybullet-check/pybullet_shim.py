@@ -34,6 +34,12 @@ def make(env_name):
     if env_name == "inverted-pendulum":
         module = importlib.import_module("pybullet_envs.gym_pendulum_envs")
         return module.InvertedPendulumBulletEnv()
+    if env_name == "inverted-double-pendulum":
+        module = importlib.import_module("pybullet_envs.gym_pendulum_envs")
+        return module.InvertedDoublePendulumBulletEnv()
+    if env_name == "reacher":
+        module = importlib.import_module("pybullet_envs.gym_manipulator_envs")
+        return module.ReacherBulletEnv()
     walkers = {
         "ant": "AntBulletEnv",
         "half-cheetah": "HalfCheetahBulletEnv",

@@ -24,7 +24,7 @@ ours as SB3 trains here). `--hyperparameters zoo` trains with rl-baselines3-zoo'
 `hyperparams/ppo.yml` entry instead, what `learner --preset zoo` runs: on the walkers and the
 Ant 16 environments of 512 steps, minibatch 128, 20 epochs, lr 3e-5, clip 0.4 (`lin_0.4` for
 Hopper and Walker2D), λ 0.9, gSDE every 4 steps, log σ −2 (Ant −1), ReLU 256-256, no
-orthogonal initialization; on the swing-up 8 of 2048, minibatch 64, lr 2.5e-4. Episodes are truncated at 1000 steps, as the registered
+orthogonal initialization; on the pendulums 8 of 2048, minibatch 64, lr 2.5e-4. Episodes are truncated at 1000 steps, as the registered
 PyBullet envs are. `--save DIR` keeps the model and its normalizer (`model.zip`,
 `vecnormalize.pkl`), how it was trained (`training.json`) and its training episodes
 (`monitor-*.monitor.csv`); `--load DIR` evaluates a saved one without training. `--shipped` evaluates the policy PyBullet ships
@@ -32,8 +32,8 @@ for the env instead of training one (`pybullet_envs/examples/enjoy_TF_*_2017may.
 MLP on the raw observation, trained in PyBullet by its authors).
 
 Evaluation: episode i starts from PyBullet's `env.seed(10000 + i); env.reset()`; ours from the
-same state through `learner trajectory --state … --actions -` (the pendulums' x, ẋ, θ, θ̇; the
-Ant's 8 joint angles, at rest, as PyBullet's reset leaves it), closed loop: the SB3 policy (its
+same state through `learner trajectory --state … --actions -` (the pendulums' x, ẋ, θ, θ̇, and
+the double's γ, γ̇; the Ant's 8 joint angles, at rest, as PyBullet's reset leaves it), closed loop: the SB3 policy (its
 VecNormalize statistics frozen) reads each of our observations and writes the next action to
 the trajectory's stdin. Prints each episode's return in both engines and a JSON summary line.
 """
@@ -52,9 +52,11 @@ import pybullet_shim
 
 MAX_STEPS = 1000
 TRAINING_FILE = "training.json"
-DIMS = {"pendulum-swingup": (5, 1), "inverted-pendulum": (5, 1), "ant": (28, 8), "hopper": (15, 3), "walker2d": (22, 6),
+DIMS = {"pendulum-swingup": (5, 1), "inverted-pendulum": (5, 1),
+        "inverted-double-pendulum": (9, 1), "ant": (28, 8), "hopper": (15, 3), "walker2d": (22, 6),
         "half-cheetah": (26, 6)}
 WALKERS = ("ant", "hopper", "walker2d", "half-cheetah")
+PENDULUMS = ("pendulum-swingup", "inverted-pendulum", "inverted-double-pendulum")
 
 
 def make_env_class(env_name):
@@ -106,6 +108,11 @@ def make_our_env_class(env_name, learner):
         def start(self):
             if env_name in WALKERS:
                 return self.rng.uniform(-0.1, 0.1, act_dim).tolist()
+            if env_name == "inverted-double-pendulum":
+                theta, gamma = self.rng.uniform(-0.1, 0.1, 2)
+                return [0.0, 0.0, theta, 0.0, gamma, 0.0]
+            if env_name == "inverted-pendulum":
+                return [0.0, 0.0, self.rng.uniform(-0.1, 0.1), 0.0]
             # PyBullet's swing-up reset: the cart at rest at 0, the hinge at rest at
             # 3.1415 + U(−0.1, 0.1) (its literal, not π).
             return [0.0, 0.0, 3.1415 + self.rng.uniform(-0.1, 0.1), 0.0]
@@ -172,7 +179,7 @@ def hyperparameters(env_name, which):
                        policy_kwargs=dict(net_arch=dict(pi=[64, 64], vf=[64, 64]),
                                           activation_fn=torch.nn.Tanh,
                                           log_std_init=math.log(math.sqrt(0.5))))
-    if env_name in ("pendulum-swingup", "inverted-pendulum"):
+    if env_name in PENDULUMS:
         return 8, dict(n_steps=2048, batch_size=64, gae_lambda=0.95, gamma=0.99, n_epochs=10,
                        ent_coef=0.0, learning_rate=2.5e-4, clip_range=0.2)
     clip = 0.4
@@ -264,7 +271,8 @@ def load(env_name, directory):
 
 
 SHIPPED = {"pendulum-swingup": "InvertedPendulumSwingupBulletEnv", "inverted-pendulum":
-           "InvertedPendulumBulletEnv", "ant": "AntBulletEnv", "hopper": "HopperBulletEnv",
+           "InvertedPendulumBulletEnv", "inverted-double-pendulum":
+           "InvertedDoublePendulumBulletEnv", "ant": "AntBulletEnv", "hopper": "HopperBulletEnv",
            "walker2d": "Walker2DBulletEnv", "half-cheetah": "HalfCheetahBulletEnv"}
 
 
@@ -309,6 +317,9 @@ def start_state(env_name, env):
     robot = env.robot
     if env_name in ("pendulum-swingup", "inverted-pendulum"):
         return list(robot.slider.current_position()) + list(robot.j1.current_position())
+    if env_name == "inverted-double-pendulum":
+        return (list(robot.slider.current_position()) + list(robot.j1.current_position())
+                + list(robot.j2.current_position()))
     return [float(j.current_position()[0]) for j in robot.ordered_joints]
 
 

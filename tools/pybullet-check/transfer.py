@@ -27,7 +27,7 @@ from policy_np import Policy
 
 MAX_STEPS = 1000
 # PyBullet's "solved" thresholds (the `reward_threshold` of the registered envs).
-SOLVED = {"pendulum-swingup": 800.0, "inverted-pendulum": 950.0, "ant": 2500.0, "hopper": 2500.0, "walker2d": 2500.0,
+SOLVED = {"pendulum-swingup": 800.0, "inverted-pendulum": 950.0, "inverted-double-pendulum": 9100.0, "ant": 2500.0, "hopper": 2500.0, "walker2d": 2500.0,
           "half-cheetah": 3000.0}
 EPISODE_LINE = re.compile(r"^episode\s+(\d+): return\s+(-?[\d.]+(?:e[+-]?\d+)?|-?inf|NaN)\s+"
                           r"length\s+(\d+)")
@@ -151,8 +151,8 @@ def transfer(args):
     print(f"Deterministic policy (the Gaussian mean, clipped to [-1, 1]), {args.episodes} episodes "
           f"per engine; PyBullet episode i from env.seed({args.seed} + i), ours `learner eval "
           f"--seed {args.seed}`. Columns per engine: mean ± std (population) of the return, "
-          f"median, min, fraction of episodes below PyBullet's solved threshold (swing-up 800, "
-          f"Ant 2500), mean length (in brackets the fraction of episodes that ended early: "
+          f"median, min, fraction of episodes below PyBullet's solved threshold (the "
+          f"registered env's: swing-up 800, double pendulum 9100, Ant 2500, ...), mean length (in brackets the fraction of episodes that ended early: "
           f"the Ant fell).")
     print()
     print("| run | env | seed | steps | PyBullet: mean ± std | median | min | below solved "

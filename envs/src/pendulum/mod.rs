@@ -26,6 +26,8 @@
 //!
 //! So impulse joints are neither as accurate nor faster.
 
+pub mod double;
+
 use super::physics::World;
 use super::{Env, StepResult};
 use protocol::EnvId;
@@ -157,27 +159,6 @@ impl PendulumSwingup {
         // limit's correction velocity stays in the velocity, as in Bullet's combined-rhs row.
         world.params.num_internal_stabilization_iterations = 0;
 
-        // No colliders at all: nothing collides, and the mass properties are set explicitly.
-        let rail = world.bodies.insert(RigidBodyBuilder::fixed());
-        let cart = world.bodies.insert(
-            RigidBodyBuilder::dynamic()
-                .can_sleep(false)
-                .additional_mass_properties(MassProperties::new(
-                    Vector::ZERO,
-                    CART_MASS,
-                    Vector::from_array(CART_INERTIA),
-                )),
-        );
-        let pole = world.bodies.insert(
-            RigidBodyBuilder::dynamic()
-                .can_sleep(false)
-                .additional_mass_properties(MassProperties::new(
-                    Vector::from_array(POLE_COM),
-                    POLE_MASS,
-                    Vector::from_array(POLE_INERTIA),
-                )),
-        );
-
         // Natural frequency 0: ERP 0 and CFM 0, a pure velocity stop.
         let limit_stop = SpringCoefficients::new(0.0, 1.0);
         // erp = dt·ω / (dt·ω + 2ζ) and cfm_coeff ≈ 0.8 / ζ² at erp 0.2: a large ζ keeps the
@@ -195,10 +176,17 @@ impl PendulumSwingup {
                 .build()
                 .into()
         };
-        world
-            .multibody_joints
-            .insert(rail, cart, slider, true)
-            .expect("a new rail-cart joint is valid");
+        let (_, cart) = insert_rail_and_cart(&mut world, slider);
+        let pole = world.bodies.insert(
+            RigidBodyBuilder::dynamic()
+                .can_sleep(false)
+                .additional_mass_properties(MassProperties::new(
+                    Vector::from_array(POLE_COM),
+                    POLE_MASS,
+                    Vector::from_array(POLE_INERTIA),
+                )),
+        );
+
         // Revolute about +y: a positive angle turns the pole's z axis towards +x.
         let hinge = RevoluteJointBuilder::new(Vector::Y).build();
         world
@@ -386,9 +374,6 @@ impl Env for PendulumSwingup {
     /// The rail, the cart and the pole, in that order (ENVS.md's capsules; the rail, which has
     /// no geometry in the simulation, spans the cart's travel).
     fn segments(&self) -> Vec<super::Segment> {
-        const RAIL_RADIUS: Real = 0.02;
-        const CART_HALF_LENGTH: Real = 0.1;
-        const CART_RADIUS: Real = 0.1;
         const POLE_TIP: [Real; 3] = [0.001, 0.0, 0.6];
         const POLE_RADIUS: Real = 0.049;
         let mb = self.multibody();
@@ -396,23 +381,56 @@ impl Env for PendulumSwingup {
             let handle = mb.link(link).expect("pendulum link").rigid_body_handle();
             *self.world.bodies[handle].position()
         };
-        let (rail, cart, pole) = (pose(0), pose(CART_LINK), pose(POLE_LINK));
-        let capsule = |pose: Pose, a: [Real; 3], b: [Real; 3], radius: Real| super::Segment {
-            a: (pose * Vector::from_array(a)).to_array(),
-            b: (pose * Vector::from_array(b)).to_array(),
-            radius,
-        };
-        vec![
-            capsule(rail, [-X_LIMIT, 0.0, 0.0], [X_LIMIT, 0.0, 0.0], RAIL_RADIUS),
-            capsule(
-                cart,
-                [-CART_HALF_LENGTH, 0.0, 0.0],
-                [CART_HALF_LENGTH, 0.0, 0.0],
-                CART_RADIUS,
-            ),
-            capsule(pole, [0.0; 3], POLE_TIP, POLE_RADIUS),
-        ]
+        let pole = pose(POLE_LINK);
+        let mut segments = rail_and_cart_segments(pose(0), pose(CART_LINK)).to_vec();
+        segments.push(super::Segment {
+            a: (pole * Vector::ZERO).to_array(),
+            b: (pole * Vector::from_array(POLE_TIP)).to_array(),
+            radius: POLE_RADIUS,
+        });
+        segments
     }
+}
+
+/// Inserts the rail (the multibody's fixed root) and the cart jointed to it by `slider`, with
+/// the cart's measured mass properties; returns their handles. Both cart-poles start so.
+fn insert_rail_and_cart(
+    world: &mut World,
+    slider: GenericJoint,
+) -> (RigidBodyHandle, RigidBodyHandle) {
+    // No colliders at all: nothing collides, and the mass properties are set explicitly.
+    let rail = world.bodies.insert(RigidBodyBuilder::fixed());
+    let cart = world.bodies.insert(
+        RigidBodyBuilder::dynamic()
+            .can_sleep(false)
+            .additional_mass_properties(MassProperties::new(
+                Vector::ZERO,
+                CART_MASS,
+                Vector::from_array(CART_INERTIA),
+            )),
+    );
+    world
+        .multibody_joints
+        .insert(rail, cart, slider, true)
+        .expect("a new rail-cart joint is valid");
+    (rail, cart)
+}
+
+/// The rail and the cart as capsules at their poses (ENVS.md's; the rail, which has no geometry
+/// in the simulation, spans the cart's travel).
+fn rail_and_cart_segments(rail: Pose, cart: Pose) -> [super::Segment; 2] {
+    const RAIL_RADIUS: Real = 0.02;
+    const CART_HALF_LENGTH: Real = 0.1;
+    const CART_RADIUS: Real = 0.1;
+    let capsule = |pose: Pose, half: Real, radius: Real| super::Segment {
+        a: (pose * Vector::new(-half, 0.0, 0.0)).to_array(),
+        b: (pose * Vector::new(half, 0.0, 0.0)).to_array(),
+        radius,
+    };
+    [
+        capsule(rail, X_LIMIT, RAIL_RADIUS),
+        capsule(cart, CART_HALF_LENGTH, CART_RADIUS),
+    ]
 }
 
 /// The extra cart force that makes rapier's step integrate the cart-pole's velocity-product

@@ -157,6 +157,16 @@ pub struct Reference {
 /// "solved" threshold and the zoo's PPO result.
 pub fn references(env: EnvId) -> &'static [Reference] {
     match env {
+        EnvId::InvertedDoublePendulum => &[
+            Reference {
+                value: 9100.0,
+                label: "PyBullet solved",
+            },
+            Reference {
+                value: 7703.0,
+                label: "SB2-zoo PPO2",
+            },
+        ],
         EnvId::InvertedPendulum => &[
             Reference {
                 value: 950.0,

@@ -91,10 +91,16 @@ pub fn film_strip(env: EnvId, episode: &[Snapshot], frames: usize) -> Image {
             let map = TopView::fit(&trail, width, MAP_HEIGHT).draw(episode, &picks, &trail);
             (panels, Some(map))
         }
-        EnvId::PendulumSwingup | EnvId::InvertedPendulum => {
+        EnvId::PendulumSwingup | EnvId::InvertedPendulum | EnvId::InvertedDoublePendulum => {
+            // The double pendulum stands twice as tall: a square panel, the rail lower in it.
+            let (h, rail_at) = if env == EnvId::InvertedDoublePendulum {
+                (w, 0.68)
+            } else {
+                (w * 3 / 4, 0.55)
+            };
             let panels = picks
                 .iter()
-                .map(|&i| pendulum_view(episode, i, w, w * 3 / 4))
+                .map(|&i| pendulum_view(episode, i, w, h, rail_at))
                 .collect();
             let plot = pendulum_plot(episode, &picks, width, PLOT_HEIGHT);
             (panels, Some(plot))

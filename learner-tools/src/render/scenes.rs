@@ -254,9 +254,15 @@ impl TopView {
     }
 }
 
-/// The pendulum from the side (looking along +y), the rail's travel limits marked, the pole
-/// tip's path over the last steps fading in.
-pub fn pendulum_view(episode: &[Snapshot], index: usize, w: usize, h: usize) -> Image {
+/// The pendulum from the side (looking along +y), the rail's travel limits marked, the top
+/// pole's tip path over the last steps fading in; the rail `rail_at` of the height down.
+pub fn pendulum_view(
+    episode: &[Snapshot],
+    index: usize,
+    w: usize,
+    h: usize,
+    rail_at: f32,
+) -> Image {
     const TIP_PATH_STEPS: usize = 30;
     const VIEW_WIDTH: f32 = 2.9;
     let camera = Camera::orthographic(
@@ -264,7 +270,7 @@ pub fn pendulum_view(episode: &[Snapshot], index: usize, w: usize, h: usize) -> 
         [1.0, 0.0, 0.0],
         [0.0, 0.0, 1.0],
         w as f32 / VIEW_WIDTH,
-        [w as f32 / 2.0, h as f32 * 0.55],
+        [w as f32 / 2.0, h as f32 * rail_at],
     );
     let mut image = Image::new(w, h, HAZE);
     for limit in [-1.0, 1.0] {
@@ -278,7 +284,7 @@ pub fn pendulum_view(episode: &[Snapshot], index: usize, w: usize, h: usize) -> 
     let s = &episode[index];
     let tips: Vec<V3> = episode[index.saturating_sub(TIP_PATH_STEPS)..=index]
         .iter()
-        .filter_map(|s| s.segments.get(2).map(|pole| pole.b))
+        .filter_map(|s| s.segments.last().map(|pole| pole.b))
         .collect();
     for (k, pair) in tips.windows(2).enumerate() {
         let color = mix(HAZE, TRAIL, (k + 1) as f32 / tips.len() as f32);
@@ -313,7 +319,7 @@ pub fn pendulum_plot(episode: &[Snapshot], picks: &[usize], w: usize, h: usize) 
         image.draw_line([x, 0.0], [x, h as f32], 1.0, FLOOR);
     }
     let curve = |s: &Snapshot| -> Option<(f32, f32)> {
-        let (cart, pole) = (s.segments.get(1)?, s.segments.get(2)?);
+        let (cart, pole) = (s.segments.get(1)?, s.segments.last()?);
         let up = dot(sub(pole.b, pole.a), [0.0, 0.0, 1.0])
             / dot(sub(pole.b, pole.a), sub(pole.b, pole.a)).sqrt();
         Some((up, (cart.a[0] + cart.b[0]) / 2.0))

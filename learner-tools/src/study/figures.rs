@@ -124,6 +124,10 @@ pub fn references(env: EnvId) -> Vec<Reference> {
         label: label.into(),
     };
     match env {
+        EnvId::InvertedDoublePendulum => vec![
+            of(9100.0, "PyBullet solved"),
+            of(7703.0, "SB2-zoo PPO2 (one agent's episode spread ±2889)"),
+        ],
         EnvId::InvertedPendulum => vec![
             of(950.0, "PyBullet solved"),
             of(1000.0, "the maximum (1000 steps balanced)"),

@@ -16,6 +16,7 @@ pub fn solved_threshold(env: EnvId) -> f64 {
     match env {
         EnvId::PendulumSwingup => 800.0,
         EnvId::InvertedPendulum => 950.0,
+        EnvId::InvertedDoublePendulum => 9100.0,
         EnvId::Ant | EnvId::Hopper | EnvId::Walker2d => 2500.0,
         EnvId::HalfCheetah => 3000.0,
     }
@@ -23,12 +24,13 @@ pub fn solved_threshold(env: EnvId) -> f64 {
 
 /// The mean return of a uniformly random policy, the normalized score's 0 (ENVS.md, "Reference
 /// behaviour": swing-up −904 over 10 episodes, Ant 382 over 100 episodes; the planar walkers and
-/// the balance pendulum in PyBullet 3.2.7 over 100 episodes, `check.py walker-statistics` and
-/// `pendulum-statistics`, docs/fidelity.md).
+/// the balance and double pendulums in PyBullet 3.2.7 over 100 episodes, `check.py
+/// walker-statistics` and `pendulum-statistics`, docs/fidelity.md).
 pub fn random_return(env: EnvId) -> f64 {
     match env {
         EnvId::PendulumSwingup => -904.0,
         EnvId::InvertedPendulum => 29.1,
+        EnvId::InvertedDoublePendulum => 291.0,
         EnvId::Ant => 382.0,
         EnvId::HalfCheetah => -1249.8,
         EnvId::Hopper => 19.9,
@@ -38,13 +40,16 @@ pub fn random_return(env: EnvId) -> f64 {
 
 /// The published PPO result each environment's normalized scores call 1 across environments:
 /// the swing-up's SB2-zoo PPO2 (867) and the walkers' rl-zoo3 PPO at 2M steps (Ant 2866,
-/// HalfCheetah 2925, Hopper 2575, Walker2D 2110) (ENVS.md, SUITE.md, EXPERIMENTS.md). Each is one trained agent's mean over its evaluation episodes.
+/// HalfCheetah 2925, Hopper 2575, Walker2D 2110), the double pendulum's SB2-zoo PPO2 (7703)
+/// (ENVS.md, SUITE.md, EXPERIMENTS.md). Each is one trained agent's mean over its evaluation
+/// episodes.
 /// The balance pendulum has no published PyBullet PPO result; its 1 is the most an episode can
 /// score, 1000 steps balanced.
 pub fn published_reference(env: EnvId) -> (f64, &'static str) {
     match env {
         EnvId::PendulumSwingup => (867.0, "SB2-zoo PPO2"),
         EnvId::InvertedPendulum => (1000.0, "the maximum return"),
+        EnvId::InvertedDoublePendulum => (7703.0, "SB2-zoo PPO2"),
         EnvId::Ant => (2866.0, "rl-zoo3 PPO"),
         EnvId::HalfCheetah => (2925.0, "rl-zoo3 PPO"),
         EnvId::Hopper => (2575.0, "rl-zoo3 PPO"),

@@ -69,7 +69,7 @@ impl SystemConfig {
 /// The zoo's `n_envs` for `env`.
 fn zoo_envs(env: EnvId) -> usize {
     match env {
-        EnvId::PendulumSwingup | EnvId::InvertedPendulum => 8,
+        EnvId::PendulumSwingup | EnvId::InvertedPendulum | EnvId::InvertedDoublePendulum => 8,
         EnvId::Ant | EnvId::Hopper | EnvId::Walker2d | EnvId::HalfCheetah => 16,
     }
 }
@@ -186,19 +186,22 @@ impl PpoConfig {
         };
         // n_steps is per environment: N·T = n_envs · n_steps.
         match env {
-            // Untuned there (`InvertedPendulumSwingupBulletEnv-v0`). The zoo has no entry for
-            // `InvertedPendulumBulletEnv-v0`; its two other PyBullet pendulums share this one.
-            EnvId::PendulumSwingup | EnvId::InvertedPendulum => Self {
-                samples_per_iteration: Some(zoo_envs(env) * 2048),
-                steps_per_actor: None,
-                minibatch_size: Some(64),
-                gae_lambda: 0.95,
-                epochs: 10,
-                ent_coef: 0.0,
-                learning_rate: 2.5e-4,
-                clip: 0.2,
-                ..normalized
-            },
+            // Untuned there (`InvertedPendulumSwingupBulletEnv-v0` and
+            // `InvertedDoublePendulumBulletEnv-v0` share this entry). The zoo has none for
+            // `InvertedPendulumBulletEnv-v0`; it gets its two siblings' one.
+            EnvId::PendulumSwingup | EnvId::InvertedPendulum | EnvId::InvertedDoublePendulum => {
+                Self {
+                    samples_per_iteration: Some(zoo_envs(env) * 2048),
+                    steps_per_actor: None,
+                    minibatch_size: Some(64),
+                    gae_lambda: 0.95,
+                    epochs: 10,
+                    ent_coef: 0.0,
+                    learning_rate: 2.5e-4,
+                    clip: 0.2,
+                    ..normalized
+                }
+            }
             // The PyBullet walkers' tuned entry; lin_0.4 for Hopper and Walker2D.
             EnvId::Ant | EnvId::Hopper | EnvId::Walker2d | EnvId::HalfCheetah => Self {
                 samples_per_iteration: Some(zoo_envs(env) * 512),

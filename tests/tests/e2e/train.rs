@@ -160,6 +160,36 @@ fn inverted_pendulum_learns_to_balance() {
     assert_no_leftovers(&run_id);
 }
 
+/// `learner --actors 2 --env inverted-double-pendulum` learns to hold both poles up: its first
+/// iterations' episodes end within about 35 steps (a random policy's 291 return, as in
+/// PyBullet), and after 30 iterations (61k env steps) every one of the deterministic policy's 10
+/// final evaluation episodes scores at least 900, three times a random policy's.
+#[test]
+fn inverted_double_pendulum_learns_to_balance() {
+    let (run_id, metrics) = train_two_actors(
+        "double",
+        "inverted-double-pendulum",
+        61_440,
+        &["--eval-every", "61440"],
+    );
+    assert_eq!(metrics.len(), 30);
+    let first = mean_recent_return(&metrics[..2], 2).expect("early episodes ended");
+    assert!(
+        first < 500.0,
+        "the untrained policy already balances: {first:.1}"
+    );
+    let last = &metrics[metrics.len() - 1];
+    let returns = last["eval/episodic_returns"]
+        .as_array()
+        .unwrap_or_else(|| panic!("no final evaluation: {last}"));
+    assert_eq!(returns.len(), 10, "{last}");
+    for r in returns {
+        let r = r.as_f64().unwrap();
+        assert!(r >= 900.0, "an evaluation episode scored {r}: {last}");
+    }
+    assert_no_leftovers(&run_id);
+}
+
 /// Trains `env` with 2 actors, seed 1, for `steps` env steps with `extra` flags, in a run
 /// directory of its own under a run id named after `test`; the run must succeed. Returns its
 /// run id and metrics.
