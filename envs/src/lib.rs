@@ -8,7 +8,8 @@
 //! - [`ant`]: the quadruped (`AntBulletEnv-v0`).
 //! - [`walker`]: the planar walkers (`HopperBulletEnv-v0`, `Walker2DBulletEnv-v0`,
 //!   `HalfCheetahBulletEnv-v0`), one family with the Ant.
-//! - [`physics`]: the rapier world both are built on, and Bullet's joint-limit behaviour.
+//! - [`reacher`]: the two-link arm (`ReacherBulletEnv-v0`).
+//! - [`physics`]: the rapier world they are built on, and Bullet's joint-limit behaviour.
 //!
 //! The actor steps them; the learner's tools (eval, render, bench) run them in-process.
 //! May depend on: `protocol` (the environment ids and dimensions), `rng`, rapier3d. Never on
@@ -18,6 +19,7 @@ pub mod ant;
 pub mod bullet_manifold;
 pub mod pendulum;
 pub mod physics;
+pub mod reacher;
 pub mod velocity_terms;
 pub mod walker;
 
@@ -68,6 +70,7 @@ pub fn make(id: EnvId) -> Box<dyn Env> {
             Box::new(pendulum::PendulumSwingup::with_task(task))
         }
         EnvId::InvertedDoublePendulum => Box::new(pendulum::double::DoublePendulum::new()),
+        EnvId::Reacher => Box::new(reacher::Reacher::new()),
         EnvId::Ant => Box::new(ant::Ant::new()),
         EnvId::Hopper => Box::new(walker::Walker::new(&walker::HOPPER)),
         EnvId::Walker2d => Box::new(walker::Walker::new(&walker::WALKER2D)),

@@ -313,6 +313,42 @@ impl World {
         }
     }
 
+    /// Bullet's `btMultiBody::m_maxCoordinateVelocity` after a step: each generalized velocity
+    /// of the multibody is clamped to ±`max`, and the coordinates are moved back by what the
+    /// clamped part carried them in the step's position update (`q += q̇·dt`), as if the clamp
+    /// had come before it, where Bullet applies it. Returns whether anything was clamped; a
+    /// multibody within the bound is left untouched. Coordinates as [`Self::set_multibody_state`]
+    /// sets them (at most one free angular DoF per joint).
+    pub fn clamp_coordinate_velocities(&mut self, index: MultibodyIndex, max: Real) -> bool {
+        let Some(mb) = self.multibody_joints.get_multibody(index) else {
+            return false;
+        };
+        if mb.generalized_velocity().iter().all(|v| v.abs() <= max) {
+            return false;
+        }
+        let ndofs = mb.ndofs();
+        assert!(ndofs <= MAX_DOFS, "more than {MAX_DOFS} DoFs");
+        let mut positions: [Real; MAX_DOFS] = [0.0; MAX_DOFS];
+        let mut velocities: [Real; MAX_DOFS] = [0.0; MAX_DOFS];
+        for link in mb.links() {
+            let joint = link.joint();
+            let locked = joint.data.locked_axes.bits();
+            let mut dof = link.assembly_id();
+            for (axis, &q) in joint.coords().iter().enumerate() {
+                if locked & (1 << axis) != 0 {
+                    continue;
+                }
+                let v = mb.generalized_velocity()[dof];
+                let clamped = v.clamp(-max, max);
+                positions[dof] = q - (v - clamped) * self.params.dt;
+                velocities[dof] = clamped;
+                dof += 1;
+            }
+        }
+        self.set_multibody_state(index, &positions[..ndofs], &velocities[..ndofs]);
+        true
+    }
+
     /// The world-frame COM linear velocity and angular velocity of a body, current after the
     /// last step also for multibody links.
     pub fn body_velocity(&self, handle: RigidBodyHandle) -> (Vector, Vector) {

@@ -26,6 +26,16 @@
 //! torques, contacts included); on the planar walkers it trips whenever a torque drives a joint
 //! into its limit (the unconstrained `a_e` is then in the thousands).
 //!
+//! Where nothing constrains the multibody in the substep (no contact, no joint past a limit),
+//! its owner may let the correction pass the guard instead ([`ExplicitVelocityTerms::
+//! set_guard_bypass`]): an armature `r` on every DoF (rapier's `Multibody::armature_mut`, added
+//! to the mass matrix's diagonal) with the generalized force `r·a_e` added to the correction
+//! leaves the result `a_e` and the guard's energy-minus-work unchanged, but raises the kinetic
+//! energy its margin is a hundredth of, so the excess falls by `0.005·r·|v|²`; `r` is chosen to
+//! make it negative. The armature also changes the mass every constraint of the multibody is
+//! solved against, hence only where none acts. Reacher, the light two-link arm, needs it: its
+//! fast swings trip the guard on about a quarter of its random-policy steps.
+//!
 //! The products skip each link's zero Jacobian columns (the DoFs that do not move it) and
 //! otherwise add in nalgebra's order for the same dense products, so the result is the dense
 //! one's bit for bit (a skipped column adds only zeros) at about half the cost; no allocation
@@ -84,6 +94,10 @@ pub struct ExplicitVelocityTerms {
     velocity: DVector<f64>,
     explicit: DVector<f64>,
     corrected: bool,
+    /// Whether the owner allows the guard bypass this substep (nothing constrains the multibody).
+    bypass_guard: bool,
+    /// The bypass's armature this substep (0: none).
+    guard_armature: f64,
     /// Per link, rapier's `coriolis_v·a_e`, `coriolis_w·a_e` and `J_w·a_e`.
     coriolis_v: Vec<V3>,
     coriolis_w: Vec<V3>,
@@ -105,6 +119,8 @@ impl ExplicitVelocityTerms {
             velocity: DVector::zeros(ndofs),
             explicit: DVector::zeros(ndofs),
             corrected: false,
+            bypass_guard: false,
+            guard_armature: 0.0,
             coriolis_v: Vec::new(),
             coriolis_w: Vec::new(),
             ang_jacobian_times: Vec::new(),
@@ -122,6 +138,19 @@ impl ExplicitVelocityTerms {
         self.corrected
     }
 
+    /// Allows (or forbids) the guard bypass for the following [`Self::apply`] calls: allow it
+    /// only for a substep in which no contact and no joint limit acts on the multibody, and
+    /// then call [`Self::set_guard_armature`] after each `apply`.
+    pub fn set_guard_bypass(&mut self, allowed: bool) {
+        self.bypass_guard = allowed;
+    }
+
+    /// Sets the bypass's armature of the last [`Self::apply`] on every DoF of the multibody (0
+    /// where it needs none).
+    pub fn set_guard_armature(&self, multibody: &mut Multibody) {
+        multibody.armature_mut().fill(self.guard_armature as Real);
+    }
+
     /// Adds the correction to the bodies' user forces. Call it once every other force of the
     /// substep is on the bodies (drag, joint torques) and the link poses and Jacobians are
     /// current, before rapier steps; `gravity` and `dt` are the world's.
@@ -133,6 +162,7 @@ impl ExplicitVelocityTerms {
         dt: Real,
     ) {
         self.corrected = false;
+        self.guard_armature = 0.0;
         if multibody.ndofs() == 0 {
             return;
         }
@@ -152,23 +182,39 @@ impl ExplicitVelocityTerms {
         self.factor = cholesky.unpack_dirty();
         self.linearized_terms_times_explicit();
         self.forces *= dt as f64;
-        self.corrected = !self.corrected_solve_trips_energy_guard(dt as f64);
+        let excess = self.corrected_solve_excess(dt as f64);
+        self.corrected = excess <= 0.0 || (self.bypass_guard && self.add_guard_armature(excess));
         if self.corrected {
             self.apply_generalized_force(multibody, bodies);
         }
     }
 
-    /// Whether rapier's energy test rejects its implicit solve once the correction `F =
-    /// self.forces` is added, so that it would re-solve with `M` alone and return `a_e + M⁻¹·F`.
+    /// Chooses the bypass's armature for a guard excess of `excess` > 0 (four times what cancels
+    /// it, against the f32 arithmetic of rapier's own test) and adds the force `r·a_e` that
+    /// keeps the result to the correction. False, adding nothing, at rest (where the test does
+    /// not run anyway).
+    fn add_guard_armature(&mut self, excess: f64) -> bool {
+        let speed_squared = self.velocity.norm_squared();
+        if speed_squared <= 0.0 {
+            return false;
+        }
+        self.guard_armature = 4.0 * excess / (0.005 * speed_squared);
+        self.forces.axpy(self.guard_armature, &self.explicit, 1.0);
+        true
+    }
+
+    /// rapier's energy test's excess (positive: it rejects its implicit solve) once the
+    /// correction `F = self.forces` is added, so that it would re-solve with `M` alone and return
+    /// `a_e + M⁻¹·F`; 0 where the test does not run.
     /// The corrected solve returns `a_e` (`M·a_e = Q − c`), so with rapier's generalized forces
     /// `Q − c + F` and applied forces `Q + F` the test's excess is `dt·v·(M·a_e) + ½dt²·a_e·(M·a_e)
     /// − dt·v·(Q − c + F) − ½dt²·a_e·(Q + F) − (0.01·½·vᵀ·M·v + 1e-8)`; it runs only while
     /// `dt·max|v| ≥ 1e-3`. The mass matrix is `M` itself: these multibodies have no joint damping
     /// or armature.
-    fn corrected_solve_trips_energy_guard(&self, dt: f64) -> bool {
+    fn corrected_solve_excess(&self, dt: f64) -> f64 {
         let v = &self.velocity;
         if dt * v.amax() < 1.0e-3 {
-            return false;
+            return 0.0;
         }
         let (a, f) = (&self.explicit, &self.forces);
         let m_a = &self.free_forces;
@@ -184,7 +230,7 @@ impl ExplicitVelocityTerms {
         let work = dt * (v.dot(&self.free_forces) + v.dot(f))
             + 0.5 * dt * dt * (a.dot(&self.applied) + a.dot(f));
         let margin = 1.0e-2 * 0.5 * v_m_v + 1.0e-8;
-        energy_delta - work - margin > 0.0
+        energy_delta - work - margin
     }
 
     /// Reads the links' frames, mass properties, Jacobians and the generalized velocity.

@@ -9,7 +9,8 @@
 //!
 //! Forced states: `pendulum-swingup` and `inverted-pendulum` take `x,xdot,theta,thetadot`
 //! (`PendulumSwingup::set_state`), `inverted-double-pendulum`
-//! `x,xdot,theta,thetadot,gamma,gammadot` (`DoublePendulum::set_state`);
+//! `x,xdot,theta,thetadot,gamma,gammadot` (`DoublePendulum::set_state`), `reacher`
+//! `theta,thetadot,gamma,gammadot,target_x,target_y` (`Reacher::set_state`);
 //! `ant` and the planar walkers (`hopper`, `walker2d`, `half-cheetah`) take their joint angles
 //! in action order, the torso at its reset pose, everything at rest (`Ant::reset_with_joints`,
 //! `Walker::reset_with_joints`).
@@ -32,6 +33,7 @@
 use envs::ant::{Ant, AntConfig, FullState};
 use envs::pendulum::double::DoublePendulum;
 use envs::pendulum::{PendulumSwingup, PendulumTask};
+use envs::reacher::Reacher;
 use envs::walker::{spec_of, FullState as WalkerState, Walker, SOLVER_ITERATIONS};
 use envs::{Env, StepResult};
 use protocol::EnvId;
@@ -48,7 +50,8 @@ pub struct TrajectoryArgs {
     #[arg(long)]
     pub env: String,
     /// The forced start, comma-separated: pendulum-swingup and inverted-pendulum
-    /// x,xdot,theta,thetadot; inverted-double-pendulum x,xdot,theta,thetadot,gamma,gammadot; the walkers
+    /// x,xdot,theta,thetadot; inverted-double-pendulum x,xdot,theta,thetadot,gamma,gammadot;
+    /// reacher theta,thetadot,gamma,gammadot,target_x,target_y; the walkers
     /// (ant, half-cheetah, hopper, walker2d) their joint angles in action order (torso at its
     /// reset pose, at rest).
     #[arg(
@@ -158,7 +161,10 @@ fn checked_solver_iterations(
     };
     if matches!(
         env,
-        EnvId::PendulumSwingup | EnvId::InvertedPendulum | EnvId::InvertedDoublePendulum
+        EnvId::PendulumSwingup
+            | EnvId::InvertedPendulum
+            | EnvId::InvertedDoublePendulum
+            | EnvId::Reacher
     ) {
         return Err(TrajectoryError::SolverIterationsEnv { env });
     }
@@ -186,6 +192,7 @@ fn state_layout(env: EnvId) -> (usize, &'static str) {
     match env {
         EnvId::PendulumSwingup | EnvId::InvertedPendulum => (4, "x, xdot, theta, thetadot"),
         EnvId::InvertedDoublePendulum => (6, "x, xdot, theta, thetadot, gamma, gammadot"),
+        EnvId::Reacher => (6, "theta, thetadot, gamma, gammadot, target_x, target_y"),
         EnvId::Ant => (
             envs::ant::ACT_DIM,
             "the 8 joint angles in action order, rad",
@@ -334,6 +341,7 @@ fn walker_state(w: &Walker) -> Value {
 enum Forced {
     Pendulum(Box<PendulumSwingup>),
     DoublePendulum(Box<DoublePendulum>),
+    Reacher(Box<Reacher>),
     Ant(Box<Ant>),
     Walker(Box<Walker>),
 }
@@ -361,6 +369,14 @@ impl Forced {
                 p.write_obs(obs);
                 Forced::DoublePendulum(p)
             }
+            EnvId::Reacher => {
+                let mut r = Box::new(Reacher::new());
+                let mut full = [0.0; 6];
+                full.copy_from_slice(state);
+                r.set_state(full);
+                r.write_obs(obs);
+                Forced::Reacher(r)
+            }
             EnvId::Ant => {
                 let mut a = Box::new(Ant::with_config(ant_config(solver_iterations)));
                 let mut q = [0.0; envs::ant::ACT_DIM];
@@ -382,6 +398,7 @@ impl Forced {
         match self {
             Forced::Pendulum(p) => p.as_mut(),
             Forced::DoublePendulum(p) => p.as_mut(),
+            Forced::Reacher(r) => r.as_mut(),
             Forced::Ant(a) => a.as_mut(),
             Forced::Walker(w) => w.as_mut(),
         }
@@ -402,17 +419,27 @@ impl Forced {
                     "pole2_com_reported": p.reported_pole2_com(),
                 })
             }
+            Forced::Reacher(r) => {
+                let [theta, thetadot, gamma, gammadot] = r.joint_state();
+                json!({
+                    "theta": theta, "thetadot": thetadot, "gamma": gamma, "gammadot": gammadot,
+                    "target": r.target(), "fingertip": r.fingertip(),
+                    "fingertip_reported": r.reported_fingertip(),
+                })
+            }
             Forced::Ant(a) => ant_state(a),
             Forced::Walker(w) => walker_state(w),
         }
     }
 
-    /// The reward terms where the env has several (the Ant's five), else none.
-    fn terms(&self) -> Option<[f32; 5]> {
+    /// The reward terms where the env has several (the walkers' five, Reacher's progress,
+    /// electricity and stuck joint), else none.
+    fn terms(&self) -> Option<Value> {
         match self {
             Forced::Pendulum(_) | Forced::DoublePendulum(_) => None,
-            Forced::Ant(a) => Some(a.reward_terms()),
-            Forced::Walker(w) => Some(w.reward_terms()),
+            Forced::Reacher(r) => Some(json!(r.reward_terms())),
+            Forced::Ant(a) => Some(json!(a.reward_terms())),
+            Forced::Walker(w) => Some(json!(w.reward_terms())),
         }
     }
 }
@@ -647,7 +674,7 @@ pub fn run(
             "truncated": r.truncated,
         });
         if let Some(terms) = forced.terms() {
-            line["terms"] = json!(terms);
+            line["terms"] = terms;
         }
         writeln!(out, "{line}")?;
         if r.non_finite || ((r.terminated || r.truncated) && !args.through_ends) {

@@ -30,11 +30,15 @@ pub enum EnvId {
     /// tip, balanced upright on the swing-up's cart.
     #[serde(rename = "inverted-double-pendulum")]
     InvertedDoublePendulum = 7,
+    /// ReacherBulletEnv-v0 re-created in rapier3d: a two-link arm in a plane brings its
+    /// fingertip to a target; 150-step episodes.
+    #[serde(rename = "reacher")]
+    Reacher = 8,
 }
 
 impl EnvId {
     /// Every environment, in the order help texts and reports list them.
-    pub const ALL: [EnvId; 7] = [
+    pub const ALL: [EnvId; 8] = [
         EnvId::PendulumSwingup,
         EnvId::InvertedPendulum,
         EnvId::InvertedDoublePendulum,
@@ -42,6 +46,7 @@ impl EnvId {
         EnvId::HalfCheetah,
         EnvId::Hopper,
         EnvId::Walker2d,
+        EnvId::Reacher,
     ];
 
     /// The `--env` name.
@@ -54,6 +59,7 @@ impl EnvId {
             EnvId::HalfCheetah => "half-cheetah",
             EnvId::InvertedPendulum => "inverted-pendulum",
             EnvId::InvertedDoublePendulum => "inverted-double-pendulum",
+            EnvId::Reacher => "reacher",
         }
     }
 
@@ -78,7 +84,7 @@ impl EnvId {
     pub fn obs_dim(self) -> usize {
         match self {
             EnvId::PendulumSwingup | EnvId::InvertedPendulum => 5,
-            EnvId::InvertedDoublePendulum => 9,
+            EnvId::InvertedDoublePendulum | EnvId::Reacher => 9,
             EnvId::Ant => 28,
             EnvId::Hopper => 15,
             EnvId::Walker2d => 22,
@@ -90,6 +96,7 @@ impl EnvId {
     pub fn act_dim(self) -> usize {
         match self {
             EnvId::PendulumSwingup | EnvId::InvertedPendulum | EnvId::InvertedDoublePendulum => 1,
+            EnvId::Reacher => 2,
             EnvId::Ant => 8,
             EnvId::Hopper => 3,
             EnvId::Walker2d => 6,
@@ -97,9 +104,12 @@ impl EnvId {
         }
     }
 
-    /// Steps after which an episode is truncated.
+    /// Steps after which an episode is truncated (the registered PyBullet time limit).
     pub fn max_episode_steps(self) -> u32 {
-        1000
+        match self {
+            EnvId::Reacher => 150,
+            _ => 1000,
+        }
     }
 }
 

@@ -4,7 +4,8 @@
     python check.py statistics [--learner PATH] [--episodes N]
     python check.py walker-statistics ENV [--learner PATH] [--episodes N] [--solver-iterations K]
     python check.py pendulum-statistics [ENV] [--learner PATH] [--episodes N]
-    python check.py transfer RUN_DIR... [--learner PATH] [--episodes N] [--seed S] [--no-verify]
+    python check.py reacher-statistics [--learner PATH] [--episodes N]
+    python check.py transfer RUN_DIR... [--learner PATH] [--episodes N] [--seed S] [--no-verify] [--paired]
 
 trajectories: both engines open-loop from the same forced states under the same action
 sequences; prints, per case, each state variable's max |Δ| and the first steps where |Δθ| > 0.01
@@ -20,6 +21,9 @@ walker-statistics: the same for a planar walker, half-cheetah, hopper or walker2
 
 pendulum-statistics: the same for a balance pendulum, inverted-pendulum (the default) or
 inverted-double-pendulum (pendulum_statistics.py).
+
+reacher-statistics: the same for Reacher, its three reward terms summed and the final distance
+to the target (reacher_statistics.py).
 
 transfer: trained runs' deterministic policies in PyBullet (numpy forward, policy_np.py) and in
 ours (`learner eval`), side by side, with a check of the numpy forward against ours
@@ -41,6 +45,8 @@ import pybullet_shim
 PENDULUM_VARS = ["x", "xdot", "theta", "thetadot"]
 DOUBLE_PENDULUM_VARS = PENDULUM_VARS + ["gamma", "gammadot"]
 DOUBLE = "inverted-double-pendulum"
+REACHER = "reacher"
+REACHER_VARS = ["theta", "thetadot", "gamma", "gammadot"]
 ANT_VARS = ["torso_x", "torso_y", "torso_z", "roll", "pitch", "yaw"] + [
     f"q{j}" for j in range(8)
 ]
@@ -80,6 +86,8 @@ def ours(learner, env, state, actions, through_ends=False):
             rows.append([s[k] for k in PENDULUM_VARS])
         elif env == DOUBLE:
             rows.append([s[k] for k in DOUBLE_PENDULUM_VARS])
+        elif env == REACHER:
+            rows.append([s[k] for k in REACHER_VARS])
         else:
             rows.append(list(s["torso_pos"]) + list(s["torso_rpy"]) + list(s["q"]))
     return np.array(rows)
@@ -97,6 +105,10 @@ def pybullet_state(env_name, env):
         th, thd = env.robot.j1.current_position()
         ga, gad = env.robot.j2.current_position()
         return [x, xd, th, thd, ga, gad]
+    if env_name == REACHER:
+        th, thd = env.robot.central_joint.current_position()
+        ga, gad = env.robot.elbow_joint.current_position()
+        return [th, thd, ga, gad]
     pose = env.robot.robot_body.pose()
     rpy = p.getEulerFromQuaternion(pose.orientation())
     q = [j.current_position()[0] for j in env.robot.ordered_joints]
@@ -114,6 +126,11 @@ def theirs(env_name, state, actions, through_ends=False):
         env.robot.slider.reset_current_position(state[0], state[1])
         env.robot.j1.reset_current_position(state[2], state[3])
         env.robot.j2.reset_current_position(state[4], state[5])
+    elif env_name == REACHER:
+        env.robot.central_joint.reset_current_position(state[0], state[1])
+        env.robot.elbow_joint.reset_current_position(state[2], state[3])
+        env.robot.jdict["target_x"].reset_current_position(state[4], 0.0)
+        env.robot.jdict["target_y"].reset_current_position(state[5], 0.0)
     else:
         for joint, q in zip(env.robot.ordered_joints, state):
             joint.reset_current_position(q, 0.0)
@@ -155,6 +172,14 @@ def cases(steps):
     for name, state, through in double:
         for seq, acts in action_sequences(1, steps, 3).items():
             yield DOUBLE, f"{name}/{seq}", state, acts, through
+    # Reacher's episodes are truncated after 150 steps: the arm is run through that end.
+    reacher = [
+        ("at-rest", [1.0, 0.0, -2.0, 0.0, 0.1, -0.15]),
+        ("spinning", [-0.5, 5.0, 0.5, -8.0, -0.2, 0.2]),
+    ]
+    for name, state in reacher:
+        for seq, acts in action_sequences(2, steps, 4).items():
+            yield REACHER, f"{name}/{seq}", state, acts, True
     for name, state in ant:
         for seq, acts in action_sequences(8, steps, 2).items():
             yield "ant", f"{name}/{seq}", state, acts, False
@@ -174,6 +199,8 @@ def trajectories(args):
             names, theta = PENDULUM_VARS, d[:, 2]
         elif env == DOUBLE:
             names, theta = DOUBLE_PENDULUM_VARS, np.maximum(d[:, 2], d[:, 4])
+        elif env == REACHER:
+            names, theta = REACHER_VARS, np.maximum(d[:, 0], d[:, 2])
         else:
             names, theta = ANT_VARS, d[:, 6:].max(axis=1)
         maxes = ", ".join(f"{k} {v:.3g}" for k, v in zip(names, d.max(axis=0)))
@@ -194,7 +221,7 @@ def main():
     t = sub.add_parser("trajectories", help="both engines open-loop from forced states")
     learner_flag(t)
     t.add_argument("--steps", type=int, default=400)
-    t.add_argument("--env", help="only this env's cases (pendulum-swingup, inverted-double-pendulum, ant)")
+    t.add_argument("--env", help="only this env's cases (pendulum-swingup, inverted-double-pendulum, reacher, ant)")
     s = sub.add_parser("statistics", help="Ant episode statistics under open-loop policies")
     learner_flag(s)
     s.add_argument("--episodes", type=int, default=100, help="per policy per engine")
@@ -218,6 +245,11 @@ def main():
     q.add_argument("--episodes", type=int, default=100, help="per policy per engine")
     q.add_argument("--policies", nargs="+", metavar="POLICY",
                    help="only these (zero, uniform-random, constant; default: all)")
+    e = sub.add_parser("reacher-statistics", help="Reacher's episode statistics under open-loop policies")
+    learner_flag(e)
+    e.add_argument("--episodes", type=int, default=100, help="per policy per engine")
+    e.add_argument("--policies", nargs="+", metavar="POLICY",
+                   help="only these (zero, uniform-random, constant; default: all)")
     r = sub.add_parser("transfer", help="trained policies evaluated in PyBullet and in ours")
     learner_flag(r)
     r.add_argument("run_dirs", nargs="+", metavar="RUN_DIR",
@@ -225,6 +257,8 @@ def main():
     r.add_argument("--episodes", type=int, default=50, help="per run per engine")
     r.add_argument("--seed", type=int, default=0,
                    help="PyBullet episode i: env.seed(seed + i); ours: learner eval --seed")
+    r.add_argument("--paired", action="store_true",
+                   help="ours from PyBullet's own start states, closed loop, instead of learner eval's")
     r.add_argument("--no-verify", dest="verify", action="store_false",
                    help="skip the replay of eval's episode 1 with the numpy policy")
     o = sub.add_parser("onestep", help="ours stepped once from each state a policy visits in PyBullet")
@@ -250,6 +284,10 @@ def main():
         import pendulum_statistics
 
         pendulum_statistics.statistics(args)
+    elif args.command == "reacher-statistics":
+        import reacher_statistics
+
+        reacher_statistics.statistics(args)
     elif args.command == "onestep":
         import onestep
 

@@ -1,7 +1,8 @@
 """A Python port of our `rng::Rng` (rng/src/lib.rs), just the draws env resets use.
 
 `learner eval --seed S` runs its episodes one after another from `Rng::new(S)`; each reset takes
-one `uniform_range(-0.1, 0.1)` (pendulum: θ = 3.1415 + u), two (the double pendulum: θ then γ) or eight (Ant: the joint angles in
+one `uniform_range(-0.1, 0.1)` (pendulum: θ = 3.1415 + u), two (the double pendulum: θ then γ), four (Reacher: the target's x and y in
+U(-0.27, 0.27), then θ and γ in U(-3.14, 3.14)) or eight (Ant: the joint angles in
 action order). With this port `transfer` rebuilds eval's initial states exactly, to replay an
 episode of ours under the numpy policy.
 """
@@ -66,6 +67,10 @@ def eval_initial_states(env, seed, episodes):
             theta = float(np.float32(rng.uniform_range(-0.1, 0.1)))
             gamma = float(np.float32(rng.uniform_range(-0.1, 0.1)))
             states.append([0.0, 0.0, theta, 0.0, gamma, 0.0])
+        elif env == "reacher":
+            tx, ty = (float(np.float32(rng.uniform_range(-0.27, 0.27))) for _ in range(2))
+            theta, gamma = (float(np.float32(rng.uniform_range(-3.14, 3.14))) for _ in range(2))
+            states.append([theta, 0.0, gamma, 0.0, tx, ty])
         else:
             joints = JOINTS[env]
             states.append([float(np.float32(rng.uniform_range(-0.1, 0.1))) for _ in range(joints)])

@@ -24,8 +24,9 @@ ours as SB3 trains here). `--hyperparameters zoo` trains with rl-baselines3-zoo'
 `hyperparams/ppo.yml` entry instead, what `learner --preset zoo` runs: on the walkers and the
 Ant 16 environments of 512 steps, minibatch 128, 20 epochs, lr 3e-5, clip 0.4 (`lin_0.4` for
 Hopper and Walker2D), λ 0.9, gSDE every 4 steps, log σ −2 (Ant −1), ReLU 256-256, no
-orthogonal initialization; on the pendulums 8 of 2048, minibatch 64, lr 2.5e-4. Episodes are truncated at 1000 steps, as the registered
-PyBullet envs are. `--save DIR` keeps the model and its normalizer (`model.zip`,
+orthogonal initialization; on Reacher the same with 8 environments, minibatch 64, `lin_0.4`
+and log σ −2.7; on the pendulums 8 of 2048, minibatch 64, lr 2.5e-4. Episodes are truncated at
+the registered PyBullet time limit (1000 steps; Reacher 150). `--save DIR` keeps the model and its normalizer (`model.zip`,
 `vecnormalize.pkl`), how it was trained (`training.json`) and its training episodes
 (`monitor-*.monitor.csv`); `--load DIR` evaluates a saved one without training. `--shipped` evaluates the policy PyBullet ships
 for the env instead of training one (`pybullet_envs/examples/enjoy_TF_*_2017may.py`: a ReLU 128-64
@@ -33,7 +34,7 @@ MLP on the raw observation, trained in PyBullet by its authors).
 
 Evaluation: episode i starts from PyBullet's `env.seed(10000 + i); env.reset()`; ours from the
 same state through `learner trajectory --state … --actions -` (the pendulums' x, ẋ, θ, θ̇, and
-the double's γ, γ̇; the Ant's 8 joint angles, at rest, as PyBullet's reset leaves it), closed loop: the SB3 policy (its
+the double's γ, γ̇; Reacher's θ, θ̇, γ, γ̇ and target; the Ant's 8 joint angles, at rest, as PyBullet's reset leaves it), closed loop: the SB3 policy (its
 VecNormalize statistics frozen) reads each of our observations and writes the next action to
 the trajectory's stdin. Prints each episode's return in both engines and a JSON summary line.
 """
@@ -51,12 +52,18 @@ import numpy as np
 import pybullet_shim
 
 MAX_STEPS = 1000
+# The registered time limits where not 1000 steps.
+EPISODE_STEPS = {"reacher": 150}
 TRAINING_FILE = "training.json"
 DIMS = {"pendulum-swingup": (5, 1), "inverted-pendulum": (5, 1),
         "inverted-double-pendulum": (9, 1), "ant": (28, 8), "hopper": (15, 3), "walker2d": (22, 6),
-        "half-cheetah": (26, 6)}
+        "half-cheetah": (26, 6), "reacher": (9, 2)}
 WALKERS = ("ant", "hopper", "walker2d", "half-cheetah")
 PENDULUMS = ("pendulum-swingup", "inverted-pendulum", "inverted-double-pendulum")
+
+
+def episode_steps(env_name):
+    return EPISODE_STEPS.get(env_name, MAX_STEPS)
 
 
 def make_env_class(env_name):
@@ -66,7 +73,7 @@ def make_env_class(env_name):
     obs_dim, act_dim = DIMS[env_name]
 
     class Bullet(gymnasium.Env):
-        """A PyBullet env under gymnasium's API, truncated at 1000 steps."""
+        """A PyBullet env under gymnasium's API, truncated at its registered time limit."""
 
         def __init__(self):
             self.env = pybullet_shim.make_connected(env_name)
@@ -83,7 +90,8 @@ def make_env_class(env_name):
         def step(self, a):
             obs, r, done, _ = self.env.step(np.clip(a, -1, 1))
             self.t += 1
-            return np.asarray(obs, np.float32), float(r), bool(done), self.t >= MAX_STEPS, {}
+            return (np.asarray(obs, np.float32), float(r), bool(done), self.t >= episode_steps(env_name),
+                    {})
 
     return Bullet
 
@@ -113,6 +121,11 @@ def make_our_env_class(env_name, learner):
                 return [0.0, 0.0, theta, 0.0, gamma, 0.0]
             if env_name == "inverted-pendulum":
                 return [0.0, 0.0, self.rng.uniform(-0.1, 0.1), 0.0]
+            if env_name == "reacher":
+                # PyBullet's order: the target's x and y, then the shoulder and the elbow.
+                tx, ty = self.rng.uniform(-0.27, 0.27, 2)
+                theta, gamma = self.rng.uniform(-3.14, 3.14, 2)
+                return [theta, 0.0, gamma, 0.0, tx, ty]
             # PyBullet's swing-up reset: the cart at rest at 0, the hinge at rest at
             # 3.1415 + U(−0.1, 0.1) (its literal, not π).
             return [0.0, 0.0, 3.1415 + self.rng.uniform(-0.1, 0.1), 0.0]
@@ -183,13 +196,17 @@ def hyperparameters(env_name, which):
         return 8, dict(n_steps=2048, batch_size=64, gae_lambda=0.95, gamma=0.99, n_epochs=10,
                        ent_coef=0.0, learning_rate=2.5e-4, clip_range=0.2)
     clip = 0.4
-    if env_name in ("hopper", "walker2d"):
+    if env_name in ("hopper", "walker2d", "reacher"):
         def clip(progress_remaining):
             return 0.4 * progress_remaining
-    return 16, dict(n_steps=512, batch_size=128, gamma=0.99, gae_lambda=0.9, n_epochs=20,
+    # Reacher's entry is the walkers' with 8 environments, minibatch 64 and log σ −2.7.
+    reacher = env_name == "reacher"
+    log_std = {"ant": -1.0, "reacher": -2.7}.get(env_name, -2.0)
+    return 8 if reacher else 16, dict(n_steps=512, batch_size=64 if reacher else 128, gamma=0.99,
+                    gae_lambda=0.9, n_epochs=20,
                     ent_coef=0.0, vf_coef=0.5, max_grad_norm=0.5, learning_rate=3e-5,
                     clip_range=clip, use_sde=True, sde_sample_freq=4,
-                    policy_kwargs=dict(log_std_init=-1.0 if env_name == "ant" else -2.0,
+                    policy_kwargs=dict(log_std_init=log_std,
                                        ortho_init=False, activation_fn=torch.nn.ReLU,
                                        net_arch=dict(pi=[256, 256], vf=[256, 256])))
 
@@ -320,6 +337,11 @@ def start_state(env_name, env):
     if env_name == "inverted-double-pendulum":
         return (list(robot.slider.current_position()) + list(robot.j1.current_position())
                 + list(robot.j2.current_position()))
+    if env_name == "reacher":
+        return (list(robot.central_joint.current_position())
+                + list(robot.elbow_joint.current_position())
+                + [float(robot.jdict["target_x"].current_position()[0]),
+                   float(robot.jdict["target_y"].current_position()[0])])
     return [float(j.current_position()[0]) for j in robot.ordered_joints]
 
 
@@ -329,7 +351,7 @@ def our_return(learner, env_name, start, act):
     try:
         obs, _ = env.reset(options={"state": start})
         total = 0.0
-        for _ in range(MAX_STEPS):
+        for _ in range(episode_steps(env_name)):
             obs, r, terminated, truncated, _ = env.step(act(obs))
             total += r
             if terminated or truncated:
@@ -376,7 +398,7 @@ def main():
         obs, _ = env.reset(seed=10_000 + i)
         start = start_state(args.env, env.env)
         total = 0.0
-        for _ in range(MAX_STEPS):
+        for _ in range(episode_steps(args.env)):
             obs, r, terminated, truncated, _ = env.step(act(obs))
             total += r
             if terminated or truncated:

@@ -17,7 +17,8 @@ import numpy as np
 import pybullet_shim
 
 
-ENVS = ["pendulum-swingup", "inverted-pendulum", "inverted-double-pendulum", "ant", "half-cheetah", "hopper", "walker2d"]
+ENVS = ["pendulum-swingup", "inverted-pendulum", "inverted-double-pendulum", "reacher", "ant", "half-cheetah",
+        "hopper", "walker2d"]
 
 
 def steps_per_second(env_name, steps, seed):

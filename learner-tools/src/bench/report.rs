@@ -9,7 +9,8 @@ use std::fmt;
 
 /// Env steps per second of Stable-Baselines3's PPO with the study's hyperparameters and PyBullet
 /// on the 2-core machine of `shared/reference/PYBULLET.md` (an Intel Xeon). Not measured by this
-/// bench: quoted; none for the planar walkers and the other pendulums (not measured there).
+/// bench: quoted; none for the planar walkers, the other pendulums and Reacher (not measured
+/// there).
 pub fn sb3_train_steps_per_s(env: EnvId) -> Option<f64> {
     match env {
         EnvId::PendulumSwingup => Some(1_100.0),
@@ -18,7 +19,8 @@ pub fn sb3_train_steps_per_s(env: EnvId) -> Option<f64> {
         | EnvId::Walker2d
         | EnvId::HalfCheetah
         | EnvId::InvertedPendulum
-        | EnvId::InvertedDoublePendulum => None,
+        | EnvId::InvertedDoublePendulum
+        | EnvId::Reacher => None,
     }
 }
 
@@ -26,11 +28,11 @@ pub fn sb3_train_steps_per_s(env: EnvId) -> Option<f64> {
 /// the planar walkers': PyBullet on the 2-core AMD EPYC this project's docs measure on, random
 /// actions): (JSON name, label, figure). Not measured by this bench: quoted
 /// (`tools/pybullet-check/speed.py` measures PyBullet's on the bench's machine); none for the
-/// balance and double pendulums, measured only beside ours (docs/fidelity.md).
+/// balance and double pendulums and Reacher, measured only beside ours (docs/fidelity.md).
 fn env_references(env: EnvId) -> &'static [(&'static str, &'static str, f64)] {
     match env {
         EnvId::PendulumSwingup => &[("pybullet", "PyBullet", 33_000.0)],
-        EnvId::InvertedPendulum | EnvId::InvertedDoublePendulum => &[],
+        EnvId::InvertedPendulum | EnvId::InvertedDoublePendulum | EnvId::Reacher => &[],
         EnvId::Ant => &[
             ("pybullet", "PyBullet", 2_400.0),
             ("mujoco", "MuJoCo Ant-v5", 5_000.0),

@@ -157,6 +157,16 @@ pub struct Reference {
 /// "solved" threshold and the zoo's PPO result.
 pub fn references(env: EnvId) -> &'static [Reference] {
     match env {
+        EnvId::Reacher => &[
+            Reference {
+                value: 18.0,
+                label: "PyBullet solved",
+            },
+            Reference {
+                value: 17.09,
+                label: "rl-zoo3 PPO",
+            },
+        ],
         EnvId::InvertedDoublePendulum => &[
             Reference {
                 value: 9100.0,

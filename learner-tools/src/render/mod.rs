@@ -8,6 +8,8 @@
 //!   frame's pose at true scale, so the distance walked reads left to right.
 //! - Pendulum: a fixed side view of the rail, the cart and the pole, with the tip's recent path;
 //!   below the frames the reward cos θ and the cart's x over the whole episode.
+//! - Reacher: the arena from above, the arm, the target and the fingertip's recent path; below
+//!   the frames the fingertip's distance to the target over the whole episode.
 //!
 //! The files, each using only those listed after it:
 //! - this one: the strip's layout ([`film_strip`]) and [`write_png`];
@@ -30,7 +32,8 @@ use camera::{on_floor, V3};
 use protocol::EnvId;
 use raster::Rgb;
 use scenes::{
-    ant_side_view, pendulum_plot, pendulum_view, torso, TopView, MAP_HEIGHT, PLOT_HEIGHT,
+    ant_side_view, pendulum_plot, pendulum_view, reacher_plot, reacher_view, torso, TopView,
+    MAP_HEIGHT, PLOT_HEIGHT,
 };
 use std::io;
 use std::path::Path;
@@ -103,6 +106,11 @@ pub fn film_strip(env: EnvId, episode: &[Snapshot], frames: usize) -> Image {
                 .map(|&i| pendulum_view(episode, i, w, h, rail_at))
                 .collect();
             let plot = pendulum_plot(episode, &picks, width, PLOT_HEIGHT);
+            (panels, Some(plot))
+        }
+        EnvId::Reacher => {
+            let panels = picks.iter().map(|&i| reacher_view(episode, i, w)).collect();
+            let plot = reacher_plot(episode, &picks, width, PLOT_HEIGHT);
             (panels, Some(plot))
         }
     };

@@ -32,6 +32,10 @@ const LEG_COLORS: [Rgb; 4] = [
 ];
 /// Rail, cart, pole.
 const PENDULUM_COLORS: [Rgb; 3] = [[110, 110, 122], [50, 90, 170], [225, 125, 40]];
+/// Reacher's first link, second link, fingertip, target.
+const REACHER_COLORS: [Rgb; 4] = [[50, 90, 170], [225, 125, 40], [60, 60, 70], START_LINE];
+/// Half the side of Reacher's arena (its MJCF's walls), m.
+const REACHER_ARENA: f32 = 0.3;
 
 /// The torso centre: the middle of the first segment (see `Env::segments`).
 pub fn torso(s: &Snapshot) -> V3 {
@@ -360,6 +364,92 @@ pub fn pendulum_plot(episode: &[Snapshot], picks: &[usize], w: usize, h: usize) 
     image
 }
 
+/// Reacher from above: the arena's walls, the fingertip's path over the last steps fading in,
+/// the arm and the target (red), labelled with the fingertip's distance to it.
+pub fn reacher_view(episode: &[Snapshot], index: usize, w: usize) -> Image {
+    const TIP_PATH_STEPS: usize = 30;
+    let camera = Camera::orthographic(
+        [0.0, 0.0, 0.0],
+        [1.0, 0.0, 0.0],
+        [0.0, 1.0, 0.0],
+        w as f32 / (2.4 * REACHER_ARENA),
+        [w as f32 / 2.0, w as f32 / 2.0],
+    );
+    let mut image = Image::new(w, w, HAZE);
+    let r = REACHER_ARENA;
+    let walls = [
+        [-r, -r, 0.0],
+        [r, -r, 0.0],
+        [r, r, 0.0],
+        [-r, r, 0.0],
+        [-r, -r, 0.0],
+    ];
+    camera.draw_path(&mut image, &walls, 2.0, GRID);
+    let s = &episode[index];
+    let tips: Vec<V3> = episode[index.saturating_sub(TIP_PATH_STEPS)..=index]
+        .iter()
+        .filter_map(|s| s.segments.get(2).map(|tip| tip.a))
+        .collect();
+    for (k, pair) in tips.windows(2).enumerate() {
+        let color = mix(HAZE, TRAIL, (k + 1) as f32 / tips.len() as f32);
+        camera.draw_path(&mut image, pair, 2.0, color);
+    }
+    camera.draw_bodies(&mut image, &s.segments, |i| {
+        REACHER_COLORS[i % REACHER_COLORS.len()]
+    });
+    let mut label = step_label(s);
+    if let Some(d) = reacher_distance(s) {
+        label.push(format!("D {:.3}", d));
+    }
+    draw_label(&mut image, &label);
+    image
+}
+
+/// The fingertip's distance to the target (m), from the snapshot's last two segments.
+fn reacher_distance(s: &Snapshot) -> Option<f32> {
+    let (tip, target) = (s.segments.get(2)?, s.segments.get(3)?);
+    let d = sub(tip.a, target.a);
+    Some(dot(d, d).sqrt())
+}
+
+/// Reacher's whole episode as one curve: the fingertip's distance to the target over time, the
+/// frames' steps marked, so how fast it reached and whether it stayed read at a glance.
+pub fn reacher_plot(episode: &[Snapshot], picks: &[usize], w: usize, h: usize) -> Image {
+    const LEFT: f32 = 8.0;
+    let mut image = Image::new(w, h, HAZE);
+    let last_step = episode.last().map_or(1, |s| s.step.max(1)) as f32;
+    let to_x = |step: u32| LEFT + (w as f32 - 2.0 * LEFT) * step as f32 / last_step;
+    let top = episode
+        .iter()
+        .filter_map(reacher_distance)
+        .fold(0.05_f32, f32::max);
+    let to_y = |d: f32| (h as f32 - 6.0) * (1.0 - d / top) + 3.0;
+    let right = w as f32 - LEFT;
+    image.draw_line([LEFT, to_y(0.0)], [right, to_y(0.0)], 1.0, GRID);
+    for &i in picks {
+        let x = to_x(episode[i].step);
+        image.draw_line([x, 0.0], [x, h as f32], 1.0, FLOOR);
+    }
+    let points: Vec<(u32, f32)> = episode
+        .iter()
+        .filter_map(|s| reacher_distance(s).map(|d| (s.step, d)))
+        .collect();
+    for pair in points.windows(2) {
+        image.draw_line(
+            [to_x(pair[0].0), to_y(pair[0].1)],
+            [to_x(pair[1].0), to_y(pair[1].1)],
+            1.5,
+            REACHER_COLORS[1],
+        );
+    }
+    let text = format!("DIST TO TARGET  TOP {:.2} M", top);
+    let width = text.len() as i64 * 8;
+    let (x, y) = (w as i64 - width - 6, 6);
+    image.fill_rect(x - 4, y - 3, width + 8, 16, [255, 255, 255], 0.8);
+    draw_text(&mut image, x, y, &text, 2, INK);
+    image
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -407,6 +497,32 @@ mod tests {
         assert!(dist(pole.a, [0.0; 3]) < 1e-6);
         assert!((dist(pole.a, pole.b) - 0.6).abs() < 1e-3);
         assert!(pole.b[2] < -0.55, "hanging down: {pole:?}");
+    }
+
+    /// After reset Reacher has its two 0.1 m links end to end from the origin, the fingertip
+    /// 0.11 m out along the second, and the target within the reset range, all in one plane.
+    #[test]
+    fn reacher_segments_after_reset() {
+        let mut env = envs::make(EnvId::Reacher);
+        let mut obs = vec![0.0; EnvId::Reacher.obs_dim()];
+        env.reset(&mut rng::Rng::new(3), &mut obs);
+        let [link0, link1, tip, target] = env.segments().try_into().expect("four segments");
+        assert!(dist([link0.a[0], link0.a[1], 0.0], [0.0; 3]) < 1e-6);
+        assert!((dist(link0.a, link0.b) - 0.1).abs() < 1e-5);
+        assert!(dist(link0.b, link1.a) < 1e-5);
+        assert!((dist(link1.a, tip.a) - 0.11).abs() < 1e-5);
+        assert!(target.a[0].abs() <= 0.27 && target.a[1].abs() <= 0.27);
+        let d = reacher_distance(&Snapshot {
+            step: 0,
+            episode_return: 0.0,
+            segments: env.segments(),
+        })
+        .unwrap();
+        let reported = (obs[2] * obs[2] + obs[3] * obs[3]).sqrt();
+        assert!(
+            (d - reported).abs() < 1e-5,
+            "{d} against the observation's {reported}"
+        );
     }
 
     fn dist(a: V3, b: V3) -> f32 {

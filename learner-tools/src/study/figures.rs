@@ -124,6 +124,13 @@ pub fn references(env: EnvId) -> Vec<Reference> {
         label: label.into(),
     };
     match env {
+        EnvId::Reacher => vec![
+            of(18.0, "PyBullet solved"),
+            of(
+                17.09,
+                "rl-zoo3 PPO at 1M steps (one agent's episode spread ±11.05)",
+            ),
+        ],
         EnvId::InvertedDoublePendulum => vec![
             of(9100.0, "PyBullet solved"),
             of(7703.0, "SB2-zoo PPO2 (one agent's episode spread ±2889)"),

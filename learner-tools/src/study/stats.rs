@@ -19,13 +19,14 @@ pub fn solved_threshold(env: EnvId) -> f64 {
         EnvId::InvertedDoublePendulum => 9100.0,
         EnvId::Ant | EnvId::Hopper | EnvId::Walker2d => 2500.0,
         EnvId::HalfCheetah => 3000.0,
+        EnvId::Reacher => 18.0,
     }
 }
 
 /// The mean return of a uniformly random policy, the normalized score's 0 (ENVS.md, "Reference
 /// behaviour": swing-up −904 over 10 episodes, Ant 382 over 100 episodes; the planar walkers and
-/// the balance and double pendulums in PyBullet 3.2.7 over 100 episodes, `check.py
-/// walker-statistics` and `pendulum-statistics`, docs/fidelity.md).
+/// the balance and double pendulums and Reacher in PyBullet 3.2.7 over 100 episodes, `check.py
+/// walker-statistics`, `pendulum-statistics` and `reacher-statistics`, docs/fidelity.md).
 pub fn random_return(env: EnvId) -> f64 {
     match env {
         EnvId::PendulumSwingup => -904.0,
@@ -35,6 +36,7 @@ pub fn random_return(env: EnvId) -> f64 {
         EnvId::HalfCheetah => -1249.8,
         EnvId::Hopper => 19.9,
         EnvId::Walker2d => 16.9,
+        EnvId::Reacher => -9.57,
     }
 }
 
@@ -54,6 +56,7 @@ pub fn published_reference(env: EnvId) -> (f64, &'static str) {
         EnvId::HalfCheetah => (2925.0, "rl-zoo3 PPO"),
         EnvId::Hopper => (2575.0, "rl-zoo3 PPO"),
         EnvId::Walker2d => (2110.0, "rl-zoo3 PPO"),
+        EnvId::Reacher => (17.09, "rl-zoo3 PPO at 1M steps"),
     }
 }
 

@@ -53,7 +53,7 @@ impl Default for SystemConfig {
 
 impl SystemConfig {
     /// The system settings `preset` asks for on `env`: the defaults, except the zoo's number of
-    /// environments, N·E = 16 for the walkers and 8 for the swing-up with the default 2 actors.
+    /// environments, N·E = 16 for the walkers and 8 for the pendulums and Reacher with the default 2 actors.
     pub fn preset(preset: Preset, env: EnvId) -> Self {
         let defaults = Self::default();
         match preset {
@@ -69,7 +69,10 @@ impl SystemConfig {
 /// The zoo's `n_envs` for `env`.
 fn zoo_envs(env: EnvId) -> usize {
     match env {
-        EnvId::PendulumSwingup | EnvId::InvertedPendulum | EnvId::InvertedDoublePendulum => 8,
+        EnvId::PendulumSwingup
+        | EnvId::InvertedPendulum
+        | EnvId::InvertedDoublePendulum
+        | EnvId::Reacher => 8,
         EnvId::Ant | EnvId::Hopper | EnvId::Walker2d | EnvId::HalfCheetah => 16,
     }
 }
@@ -202,28 +205,35 @@ impl PpoConfig {
                     ..normalized
                 }
             }
-            // The PyBullet walkers' tuned entry; lin_0.4 for Hopper and Walker2D.
-            EnvId::Ant | EnvId::Hopper | EnvId::Walker2d | EnvId::HalfCheetah => Self {
-                samples_per_iteration: Some(zoo_envs(env) * 512),
-                steps_per_actor: None,
-                minibatch_size: Some(128),
-                gamma: 0.99,
-                gae_lambda: 0.9,
-                epochs: 20,
-                ent_coef: 0.0,
-                vf_coef: 0.5,
-                max_grad_norm: Some(0.5),
-                learning_rate: 3e-5,
-                clip: 0.4,
-                anneal_clip: matches!(env, EnvId::Hopper | EnvId::Walker2d),
-                state_dependent_noise: true,
-                sde_sample_freq: 4,
-                init_log_std: Some(if env == EnvId::Ant { -1.0 } else { -2.0 }),
-                ortho_init: false,
-                activation: Activation::Relu,
-                hidden_sizes: vec![256, 256],
-                ..normalized
-            },
+            // The PyBullet walkers' tuned entry, lin_0.4 for Hopper and Walker2D; Reacher's is
+            // the same but for its batch, schedule and initial log-std.
+            EnvId::Ant | EnvId::Hopper | EnvId::Walker2d | EnvId::HalfCheetah | EnvId::Reacher => {
+                Self {
+                    samples_per_iteration: Some(zoo_envs(env) * 512),
+                    steps_per_actor: None,
+                    minibatch_size: Some(if env == EnvId::Reacher { 64 } else { 128 }),
+                    gamma: 0.99,
+                    gae_lambda: 0.9,
+                    epochs: 20,
+                    ent_coef: 0.0,
+                    vf_coef: 0.5,
+                    max_grad_norm: Some(0.5),
+                    learning_rate: 3e-5,
+                    clip: 0.4,
+                    anneal_clip: matches!(env, EnvId::Hopper | EnvId::Walker2d | EnvId::Reacher),
+                    state_dependent_noise: true,
+                    sde_sample_freq: 4,
+                    init_log_std: Some(match env {
+                        EnvId::Ant => -1.0,
+                        EnvId::Reacher => -2.7,
+                        _ => -2.0,
+                    }),
+                    ortho_init: false,
+                    activation: Activation::Relu,
+                    hidden_sizes: vec![256, 256],
+                    ..normalized
+                }
+            }
         }
     }
 

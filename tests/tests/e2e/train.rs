@@ -190,6 +190,41 @@ fn inverted_double_pendulum_learns_to_balance() {
     assert_no_leftovers(&run_id);
 }
 
+/// `learner --actors 2 --env reacher` learns to reach: its first iterations' 150-step episodes
+/// score about what a random policy does (−9.6, as in PyBullet), and after 60 iterations (123k
+/// env steps, about 2 s) the deterministic policy's 10 final evaluation episodes average at
+/// least 5, 15 above a random policy.
+#[test]
+fn reacher_learns_to_reach() {
+    const STEPS: u64 = 60 * 2048;
+    let (run_id, metrics) = train_two_actors(
+        "reacher",
+        "reacher",
+        STEPS,
+        &["--eval-every", &STEPS.to_string()],
+    );
+    assert_eq!(metrics.len(), 60);
+    let first = mean_recent_return(&metrics[..2], 2).expect("early episodes ended");
+    assert!(
+        first < -5.0,
+        "the untrained policy already reaches: {first:.1}"
+    );
+    let last = &metrics[metrics.len() - 1];
+    let returns: Vec<f64> = last["eval/episodic_returns"]
+        .as_array()
+        .unwrap_or_else(|| panic!("no final evaluation: {last}"))
+        .iter()
+        .map(|r| r.as_f64().unwrap())
+        .collect();
+    assert_eq!(returns.len(), 10, "{last}");
+    let mean = returns.iter().sum::<f64>() / returns.len() as f64;
+    assert!(
+        mean >= 5.0,
+        "the evaluation episodes average {mean:.1}: {returns:?}"
+    );
+    assert_no_leftovers(&run_id);
+}
+
 /// Trains `env` with 2 actors, seed 1, for `steps` env steps with `extra` flags, in a run
 /// directory of its own under a run id named after `test`; the run must succeed. Returns its
 /// run id and metrics.
