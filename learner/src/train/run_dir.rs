@@ -6,6 +6,7 @@
 use super::{tensorboard, BEST_CHECKPOINT_FILE, CHECKPOINT_FILE, METRICS_FILE};
 use crate::config::ValidConfig;
 use crate::error::LearnerError;
+use protocol::services::MAX_RUN_ID_LEN;
 use protocol::EnvId;
 use std::path::{Path, PathBuf};
 
@@ -23,7 +24,18 @@ pub fn default_run_id(env: EnvId) -> String {
     let secs = std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)
         .map_or(0, |d| d.as_secs());
-    format!("{}-{}-{}", env.name(), secs, std::process::id())
+    run_id_of(env, secs, std::process::id())
+}
+
+/// `<env>-<secs>-<pid>`, the environment's name cut short where the whole would pass
+/// [`MAX_RUN_ID_LEN`] (`inverted-double-pendulum` with a 10-digit time and a 7-digit pid): the
+/// time and pid keep it unique.
+fn run_id_of(env: EnvId, secs: u64, pid: u32) -> String {
+    let suffix = format!("-{secs}-{pid}");
+    let room = MAX_RUN_ID_LEN.saturating_sub(suffix.len());
+    let name = env.name();
+    let name = name[..name.len().min(room)].trim_end_matches('-');
+    format!("{name}{suffix}")
 }
 
 /// What a fresh start does with the files of an earlier run that left no checkpoint to resume
@@ -469,5 +481,30 @@ mod prepare_run_dir_tests {
             .filter(|name| name.starts_with("metrics.jsonl.stale-"))
             .collect();
         assert_eq!(stale.len(), 3, "{stale:?}");
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use protocol::services::RunNames;
+
+    /// Every environment's default run id is a valid one, also at the longest time and pid
+    /// (Linux's pid limit is 2^22); only the name is cut, and only where it must be.
+    #[test]
+    fn default_run_ids_are_valid_for_every_environment() {
+        for env in EnvId::ALL {
+            let id = run_id_of(env, 9_999_999_999, 4_194_304);
+            assert!(RunNames::new(&id).is_ok(), "{id}");
+            assert!(id.ends_with("-9999999999-4194304"), "{id}");
+            let name = id.trim_end_matches("-9999999999-4194304");
+            assert!(env.name().starts_with(name) && !name.is_empty(), "{id}");
+            let short = run_id_of(env, 1, 2);
+            assert_eq!(short, format!("{}-1-2", env.name()));
+        }
+        assert_eq!(
+            run_id_of(EnvId::InvertedDoublePendulum, 1_798_155_935, 7284),
+            "inverted-double-pendu-1798155935-7284"
+        );
     }
 }
