@@ -409,6 +409,7 @@ impl Env for Reacher {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::velocity_terms::assert_stepped_explicitly;
 
     fn env_at(state: FullState) -> Reacher {
         let mut env = Reacher::new();
@@ -497,12 +498,7 @@ mod tests {
             .into_iter()
             .enumerate()
         {
-            let acceleration = ((v1 - v0) / DT) as f64;
-            assert!(
-                (acceleration - explicit[dof]).abs() < 1e-3 * explicit[dof].abs().max(1.0),
-                "DoF {dof}: stepped {acceleration}, explicit {}",
-                explicit[dof]
-            );
+            assert_stepped_explicitly(dof, (v0, v1), &explicit, DT, 1.0);
         }
     }
 
@@ -532,18 +528,12 @@ mod tests {
                     let explicit = env.explicit_terms.explicit_acceleration();
                     let crossed = after[2].abs() > ELBOW_LIMIT;
                     for (dof, k) in [(0, 1), (1, 3)] {
-                        let stepped = ((after[k] - before[k]) / DT) as f64;
                         // A step ending past the limit is still free (Bullet's limit acts from
                         // the next one); only the speed bound changes the free result.
                         if crossed || after[k].abs() == MAX_JOINT_SPEED {
                             continue;
                         }
-                        let tolerance = 1e-3 * explicit[dof].abs().max(100.0);
-                        assert!(
-                            (stepped - explicit[dof]).abs() < tolerance,
-                            "step {inside} DoF {dof}: stepped {stepped}, explicit {}",
-                            explicit[dof]
-                        );
+                        assert_stepped_explicitly(dof, (before[k], after[k]), explicit, DT, 100.0);
                     }
                 } else {
                     past += 1;

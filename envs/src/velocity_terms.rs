@@ -503,3 +503,22 @@ fn add_transpose_times(
         y[c] += alpha * dot;
     }
 }
+
+/// Test support: asserts that a step took DoF `dof`'s velocity from `v0` to `v1` at Bullet's
+/// explicit acceleration `explicit[dof]`, within a thousandth of it (of `floor` where it is
+/// smaller).
+#[cfg(test)]
+pub(crate) fn assert_stepped_explicitly(
+    dof: usize,
+    (v0, v1): (Real, Real),
+    explicit: &DVector<f64>,
+    dt: Real,
+    floor: f64,
+) {
+    let stepped = ((v1 - v0) / dt) as f64;
+    assert!(
+        (stepped - explicit[dof]).abs() < 1e-3 * explicit[dof].abs().max(floor),
+        "DoF {dof}: stepped {stepped}, explicit {}",
+        explicit[dof]
+    );
+}

@@ -322,6 +322,7 @@ impl Env for DoublePendulum {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::velocity_terms::assert_stepped_explicitly;
 
     fn env_at(state: JointState) -> DoublePendulum {
         let mut env = DoublePendulum::new();
@@ -416,12 +417,7 @@ mod tests {
         .into_iter()
         .enumerate()
         {
-            let acceleration = ((v1 - v0) / DT) as f64;
-            assert!(
-                (acceleration - explicit[dof]).abs() < 1e-3 * explicit[dof].abs().max(1.0),
-                "DoF {dof}: stepped {acceleration}, explicit {}",
-                explicit[dof]
-            );
+            assert_stepped_explicitly(dof, (v0, v1), &explicit, DT, 1.0);
         }
     }
 

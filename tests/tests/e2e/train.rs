@@ -148,14 +148,9 @@ fn inverted_pendulum_learns_to_balance() {
         first < 200.0,
         "the untrained policy already balances: {first:.1}"
     );
-    let last = &metrics[metrics.len() - 1];
-    let returns = last["eval/episodic_returns"]
-        .as_array()
-        .unwrap_or_else(|| panic!("no final evaluation: {last}"));
-    assert_eq!(returns.len(), 10, "{last}");
-    for r in returns {
-        let r = r.as_f64().unwrap();
-        assert!(r >= 500.0, "an evaluation episode scored {r}: {last}");
+    let returns = final_evaluation(&metrics);
+    for r in &returns {
+        assert!(*r >= 500.0, "an evaluation episode scored {r}: {returns:?}");
     }
     assert_no_leftovers(&run_id);
 }
@@ -178,14 +173,9 @@ fn inverted_double_pendulum_learns_to_balance() {
         first < 500.0,
         "the untrained policy already balances: {first:.1}"
     );
-    let last = &metrics[metrics.len() - 1];
-    let returns = last["eval/episodic_returns"]
-        .as_array()
-        .unwrap_or_else(|| panic!("no final evaluation: {last}"));
-    assert_eq!(returns.len(), 10, "{last}");
-    for r in returns {
-        let r = r.as_f64().unwrap();
-        assert!(r >= 900.0, "an evaluation episode scored {r}: {last}");
+    let returns = final_evaluation(&metrics);
+    for r in &returns {
+        assert!(*r >= 900.0, "an evaluation episode scored {r}: {returns:?}");
     }
     assert_no_leftovers(&run_id);
 }
@@ -209,20 +199,26 @@ fn reacher_learns_to_reach() {
         first < -5.0,
         "the untrained policy already reaches: {first:.1}"
     );
-    let last = &metrics[metrics.len() - 1];
-    let returns: Vec<f64> = last["eval/episodic_returns"]
-        .as_array()
-        .unwrap_or_else(|| panic!("no final evaluation: {last}"))
-        .iter()
-        .map(|r| r.as_f64().unwrap())
-        .collect();
-    assert_eq!(returns.len(), 10, "{last}");
+    let returns = final_evaluation(&metrics);
     let mean = returns.iter().sum::<f64>() / returns.len() as f64;
     assert!(
         mean >= 5.0,
         "the evaluation episodes average {mean:.1}: {returns:?}"
     );
     assert_no_leftovers(&run_id);
+}
+
+/// The returns of the 10 episodes the last iteration's evaluation ran.
+fn final_evaluation(metrics: &[serde_json::Value]) -> Vec<f64> {
+    let last = metrics.last().expect("the run logged iterations");
+    let returns: Vec<f64> = last["eval/episodic_returns"]
+        .as_array()
+        .unwrap_or_else(|| panic!("no final evaluation: {last}"))
+        .iter()
+        .map(|r| r.as_f64().expect("a return is a number"))
+        .collect();
+    assert_eq!(returns.len(), 10, "{last}");
+    returns
 }
 
 /// Trains `env` with 2 actors, seed 1, for `steps` env steps with `extra` flags, in a run
