@@ -39,6 +39,17 @@ pub struct StepResult {
     pub non_finite: bool,
 }
 
+impl StepResult {
+    /// A step that went (or would have gone) non-finite: no reward, the episode ended as
+    /// terminated.
+    pub const NON_FINITE: StepResult = StepResult {
+        reward: 0.0,
+        terminated: true,
+        truncated: false,
+        non_finite: true,
+    };
+}
+
 /// One simulated environment. Each actor owns one.
 pub trait Env: Send {
     fn id(&self) -> EnvId;

@@ -272,15 +272,6 @@ impl Reacher {
             *o = if v.is_finite() { v as f32 } else { 0.0 };
         }
     }
-
-    fn non_finite_result() -> StepResult {
-        StepResult {
-            reward: 0.0,
-            terminated: true,
-            truncated: false,
-            non_finite: true,
-        }
-    }
 }
 
 impl Env for Reacher {
@@ -304,13 +295,13 @@ impl Env for Reacher {
     fn step(&mut self, action: &[f32], obs: &mut [f32]) -> StepResult {
         if self.poisoned {
             obs[..OBS_DIM].fill(0.0);
-            return Self::non_finite_result();
+            return StepResult::NON_FINITE;
         }
         let a = [action[0], action[1]];
         if !a.iter().all(|v| v.is_finite()) {
             // As the pendulums: end the episode without stepping; the state stays intact.
             self.write_obs(obs);
-            return Self::non_finite_result();
+            return StepResult::NON_FINITE;
         }
         let torques = a.map(|v| TORQUE_GAIN * v.clamp(-1.0, 1.0));
         let before = self.fingertip();
@@ -352,7 +343,7 @@ impl Env for Reacher {
         if !(finite && after.iter().all(|v| v.is_finite())) {
             self.poisoned = true;
             obs[..OBS_DIM].fill(0.0);
-            return Self::non_finite_result();
+            return StepResult::NON_FINITE;
         }
         self.reported_fingertip = before;
         self.steps += 1;

@@ -224,12 +224,7 @@ impl Ant {
     fn non_finite_result(&mut self, obs: &mut [f32]) -> StepResult {
         obs[..OBS_DIM].copy_from_slice(&self.last_obs);
         self.terms = [0.0; 5];
-        StepResult {
-            reward: 0.0,
-            terminated: true,
-            truncated: false,
-            non_finite: true,
-        }
+        StepResult::NON_FINITE
     }
 }
 

@@ -216,15 +216,6 @@ impl DoublePendulum {
         let distance_penalty = 0.01 * x * x + (height - TARGET_HEIGHT).powi(2);
         (ALIVE_BONUS - distance_penalty, height <= END_HEIGHT)
     }
-
-    fn non_finite_result() -> StepResult {
-        StepResult {
-            reward: 0.0,
-            terminated: true,
-            truncated: false,
-            non_finite: true,
-        }
-    }
 }
 
 impl Env for DoublePendulum {
@@ -245,13 +236,13 @@ impl Env for DoublePendulum {
     fn step(&mut self, action: &[f32], obs: &mut [f32]) -> StepResult {
         if self.poisoned {
             obs[..OBS_DIM].fill(0.0);
-            return Self::non_finite_result();
+            return StepResult::NON_FINITE;
         }
         let a = action[0];
         if !a.is_finite() {
             // As the swing-up: end the episode without stepping; the state stays intact.
             self.write_obs(obs);
-            return Self::non_finite_result();
+            return StepResult::NON_FINITE;
         }
         let force = FORCE_GAIN * a.clamp(-1.0, 1.0);
         let before = self.pole2_com();
@@ -280,7 +271,7 @@ impl Env for DoublePendulum {
         if !(finite && after.iter().all(|v| v.is_finite())) {
             self.poisoned = true;
             self.write_obs(obs);
-            return Self::non_finite_result();
+            return StepResult::NON_FINITE;
         }
         self.reported_com = before;
         self.steps += 1;

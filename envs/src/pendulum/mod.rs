@@ -297,15 +297,6 @@ impl PendulumSwingup {
             .data
             .softness = softness;
     }
-
-    fn non_finite_result() -> StepResult {
-        StepResult {
-            reward: 0.0,
-            terminated: true,
-            truncated: false,
-            non_finite: true,
-        }
-    }
 }
 
 impl Env for PendulumSwingup {
@@ -325,7 +316,7 @@ impl Env for PendulumSwingup {
     fn step(&mut self, action: &[f32], obs: &mut [f32]) -> StepResult {
         if self.poisoned {
             obs[..OBS_DIM].fill(0.0);
-            return Self::non_finite_result();
+            return StepResult::NON_FINITE;
         }
         let before = self.joint_state();
         let a = action[0];
@@ -333,7 +324,7 @@ impl Env for PendulumSwingup {
             // A NaN force would make the state non-finite (or be silently zeroed inside rapier):
             // end the episode the same way, without stepping; the state stays intact.
             Self::write_obs(before, obs);
-            return Self::non_finite_result();
+            return StepResult::NON_FINITE;
         }
         let force = FORCE_GAIN * a.clamp(-1.0, 1.0);
         self.update_limit_softness(before.0);
@@ -353,7 +344,7 @@ impl Env for PendulumSwingup {
             self.poisoned = true;
             // The last finite observation (zeros where even that was not finite).
             Self::write_obs(before, obs);
-            return Self::non_finite_result();
+            return StepResult::NON_FINITE;
         }
         self.steps += 1;
         Self::write_obs(after, obs);

@@ -230,12 +230,7 @@ impl Walker {
         let dim = self.spec.obs_dim();
         obs[..dim].copy_from_slice(&self.last_obs[..dim]);
         self.terms = [0.0; 5];
-        StepResult {
-            reward: 0.0,
-            terminated: true,
-            truncated: false,
-            non_finite: true,
-        }
+        StepResult::NON_FINITE
     }
 }
 
