@@ -363,9 +363,10 @@ pub async fn run(
         .unwrap_or_else(|| PathBuf::from("runs/study").join(&grid.name));
     let runs = plan(&grid, &runs_dir)?;
     let chosen: Vec<RunSpec> = selected(&grid, &runs, args)?.into_iter().cloned().collect();
+    let assets = Assets::new(&args.out, &grid.name);
     let states = chosen
         .iter()
-        .map(|run| classify(&run.dir, &run.config))
+        .map(|run| standing(run, &assets))
         .collect::<Result<Vec<_>, _>>()?;
     if !args.aggregate_only {
         let outcome = runner::train(&chosen, &states, &mut stop, out).await?;
@@ -376,15 +377,28 @@ pub async fn run(
             });
         }
     }
-    let written = write_chapter(
-        &grid,
-        &runs,
-        &command(args),
-        &Assets::new(&args.out, &grid.name),
-    )?;
+    let written = write_chapter(&grid, &runs, &command(args), &assets)?;
     Ok(StudySummary {
         outcome: Outcome::Complete,
         written,
+    })
+}
+
+/// Where `run` stands: as its directory says, unless that holds no checkpoint (never trained
+/// here, or lost with the machine it trained on) and the raw data committed beside the chapter
+/// reaches the budget with the config the grid gives the run: then it is finished, so a fresh
+/// checkout continues a study without retraining what its chapter already holds. Raw data of
+/// another config is refused here, before anything trains, as the chapter would refuse it.
+fn standing(run: &RunSpec, assets: &Assets) -> Result<RunState, StudyError> {
+    let state = classify(&run.dir, &run.config)?;
+    if state != RunState::Fresh {
+        return Ok(state);
+    }
+    Ok(match raw::RawRun::read(assets, run)? {
+        Some(raw) if raw.series.steps() >= run.config.run().total_steps => RunState::Committed {
+            step: raw.series.steps(),
+        },
+        _ => RunState::Fresh,
     })
 }
 

@@ -101,16 +101,31 @@ pub async fn train(
     stop: &mut watch::Receiver<bool>,
     out: &mut dyn Write,
 ) -> Result<Outcome, StudyError> {
-    let exe = learner::host::sibling_binary("learner", "PPO_LEARNER_BIN").map_err(|detail| {
-        StudyError::Spawn {
-            binary: "the learner binary".into(),
-            source: std::io::Error::new(std::io::ErrorKind::NotFound, detail),
-        }
-    })?;
+    // Found when a run first needs it: a study with nothing left to train needs no binary.
+    let learner_binary = || {
+        learner::host::sibling_binary("learner", "PPO_LEARNER_BIN").map_err(|detail| {
+            StudyError::Spawn {
+                binary: "the learner binary".into(),
+                source: std::io::Error::new(std::io::ErrorKind::NotFound, detail),
+            }
+        })
+    };
+    let mut found_binary = None;
     let mut progress = Vec::with_capacity(runs.len());
     for (run, state) in runs.iter().zip(states) {
         let series = match state {
             RunState::Fresh => Series::default(),
+            // Its wall time is another session's, on another machine maybe: left out of the
+            // rates, and its steps out of what is left.
+            RunState::Committed { .. } => {
+                progress.push(Progress {
+                    env: run.env,
+                    budget: 0,
+                    done: 0,
+                    wall_s: 0.0,
+                });
+                continue;
+            }
             _ => Series::read(&run.dir)?,
         };
         progress.push(Progress::of(run, &series));
@@ -128,6 +143,18 @@ pub async fn train(
                     k,
                     run,
                     &format!("finished at {} steps, skipped", steps(step)),
+                );
+                continue;
+            }
+            RunState::Committed { step } => {
+                say(
+                    out,
+                    k,
+                    run,
+                    &format!(
+                        "finished at {} steps by its raw data beside the chapter (no run directory), skipped",
+                        steps(step)
+                    ),
                 );
                 continue;
             }
@@ -160,9 +187,14 @@ pub async fn train(
             path: run.dir.join(SESSIONS_FILE),
             source,
         };
+        let exe = match found_binary.take() {
+            Some(path) => path,
+            None => learner_binary()?,
+        };
         Session::here().append(&run.dir).map_err(io)?;
         let started = Instant::now();
         let stopped = run_child(&exe, &args, run, stop).await?;
+        found_binary = Some(exe);
         let series = Series::read(&run.dir)?;
         let before = progress[k].done;
         progress[k] = Progress::of(run, &series);

@@ -1,5 +1,7 @@
 //! Where each run of a grid stands, read from its directory: finished (skipped), interrupted
-//! (resumed from its checkpoint) or not started (trained from scratch).
+//! (resumed from its checkpoint) or not started (trained from scratch). A run with no
+//! checkpoint whose raw data is committed beside the chapter is finished too (`study::standing`
+//! decides that, as it knows where the chapter is).
 
 use std::path::{Path, PathBuf};
 
@@ -40,6 +42,9 @@ pub enum RunState {
     Interrupted { step: u64 },
     /// The checkpoint and the metrics reach the budget.
     Finished { step: u64 },
+    /// No checkpoint, but the raw data committed beside the chapter reaches the budget with the
+    /// config the grid gives the run: skipped, the chapter reads the raw data.
+    Committed { step: u64 },
 }
 
 /// Where the run in `dir` stands, for `expected`, the config the grid gives it.

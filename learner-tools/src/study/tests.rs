@@ -169,12 +169,19 @@ fn study_args(grid: &Path, root: &Path) -> StudyArgs {
 }
 
 fn run_study(args: &StudyArgs) -> Result<StudySummary, StudyError> {
-    let (_stop, stop_rx) = watch::channel(false);
+    run_study_saying(args, false).0
+}
+
+/// The study `args` asks for, with a stop already requested if `stopped`, and its progress lines.
+fn run_study_saying(args: &StudyArgs, stopped: bool) -> (Result<StudySummary, StudyError>, String) {
+    let (_stop, stop_rx) = watch::channel(stopped);
     let runtime = tokio::runtime::Builder::new_current_thread()
         .enable_all()
         .build()
         .unwrap();
-    runtime.block_on(run(args, stop_rx, &mut std::io::sink()))
+    let mut said = Vec::new();
+    let result = runtime.block_on(run(args, stop_rx, &mut said));
+    (result, String::from_utf8(said).unwrap())
 }
 
 fn aggregate_only(grid: &Path, root: &Path) -> StudySummary {
@@ -288,6 +295,55 @@ fn re_aggregation_is_byte_identical_from_the_raw_data_alone() {
         ),
         "{csv}"
     );
+}
+
+/// A checkout without the run directories continues a study from the raw data committed
+/// beside its chapter: every run the raw data holds is finished (skipped, and no learner binary
+/// is looked for) and the chapter comes out the same; a run whose raw data is gone is the one
+/// left to train.
+#[test]
+fn committed_raw_data_is_finished_without_the_run_directories() {
+    let root = tempfile::tempdir().unwrap();
+    let (grid, _) = finished_grid(root.path());
+    let first = aggregate_only(&grid, root.path());
+    let chapter = std::fs::read(&first.written[0]).unwrap();
+    std::fs::remove_dir_all(root.path().join("runs")).unwrap();
+    let mut args = study_args(&grid, root.path());
+    args.aggregate_only = false;
+
+    let (summary, said) = run_study_saying(&args, false);
+    assert_eq!(summary.unwrap().outcome, Outcome::Complete);
+    let skipped = "steps by its raw data beside the chapter (no run directory), skipped";
+    let expected: Vec<String> = [
+        "clip-0.2 seed 1",
+        "clip-0.1 seed 1",
+        "clip-0.2 seed 2",
+        "clip-0.1 seed 2",
+    ]
+    .iter()
+    .enumerate()
+    .map(|(k, run)| {
+        format!(
+            "[{}/4] pendulum-swingup {run}: finished at 41.0k {skipped}",
+            k + 1
+        )
+    })
+    .collect();
+    assert_eq!(said.lines().collect::<Vec<_>>(), expected);
+    assert_eq!(std::fs::read(&first.written[0]).unwrap(), chapter);
+
+    let raw = root.path().join("out/tiny/raw/pendulum-swingup/clip-0.1");
+    std::fs::remove_file(raw.join("seed-2.csv")).unwrap();
+    let (summary, said) = run_study_saying(&args, true);
+    assert_eq!(
+        summary.unwrap().outcome,
+        Outcome::Stopped {
+            finished: 3,
+            total: 4
+        }
+    );
+    assert_eq!(said.lines().count(), 3, "{said}");
+    assert!(!root.path().join("runs").exists(), "nothing was started");
 }
 
 /// Over two environments: each run's score normalized to the published references (swing-up
