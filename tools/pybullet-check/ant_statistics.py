@@ -21,16 +21,13 @@ the env's 5 (PyBullet: the scene's `numSolverIterations`, which every reset appl
 converge is the solvers' unconverged residue, not the model. `--policies` picks a subset.
 """
 
-import json
 import math
-import os
-import subprocess
-import tempfile
-from concurrent.futures import ProcessPoolExecutor
+from functools import partial
 
 import numpy as np
 
 import pybullet_shim
+from engine_pairs import both_engines, chosen_policies, trajectory
 
 MAX_STEPS = 1000
 TERMS = ["alive", "progress", "electricity", "joints_at_limit", "feet_collision"]
@@ -142,25 +139,11 @@ def pybullet_episodes(policy, episodes, solver_iterations=None):
 def our_episodes(learner, policy, episodes, states, solver_iterations=None):
     extra = [] if solver_iterations is None else ["--solver-iterations", str(solver_iterations)]
     out = []
-    fd, path = tempfile.mkstemp(suffix=".txt")
-    os.close(fd)
-    try:
-        for i in episodes:
-            with open(path, "w") as f:
-                for a in actions(policy, i):
-                    f.write(",".join(repr(float(v)) for v in a) + "\n")
-            state = ",".join(repr(float(np.float32(q))) for q in states[i])
-            text = subprocess.run(
-                [learner, "trajectory", "--env", "ant", "--state", state, "--actions", path]
-                + extra,
-                check=True, capture_output=True, text=True,
-            ).stdout
-            steps = [json.loads(l) for l in text.splitlines()[1:]]
-            last = steps[-1]
-            out.append((i, _episode_record([s["reward"] for s in steps],
-                                           [s["terms"] for s in steps], last["terminated"])))
-    finally:
-        os.unlink(path)
+    for i in episodes:
+        state = ",".join(repr(float(np.float32(q))) for q in states[i])
+        steps = trajectory(learner, "ant", state, actions(policy, i), extra)
+        out.append((i, _episode_record([s["reward"] for s in steps],
+                                       [s["terms"] for s in steps], steps[-1]["terminated"])))
     return out
 
 
@@ -234,27 +217,12 @@ def print_tables(results, policies):
 def statistics(args):
     n = args.episodes
     iterations = args.solver_iterations
-    policies = args.policies or list(POLICIES)
-    unknown = [p for p in policies if p not in POLICIES]
-    if unknown:
-        raise SystemExit(f"unknown policies {unknown}: expected some of {list(POLICIES)}")
+    policies = chosen_policies(args.policies, POLICIES)
     if iterations is not None and iterations < 1:
         raise SystemExit(f"--solver-iterations must be at least 1, got {iterations}")
-    chunks = [list(range(n))[k::2] for k in range(2)]
-    with ProcessPoolExecutor(max_workers=2) as pool:
-        states = pool.submit(initial_states, n).result()
-        jobs = []
-        for policy in policies:
-            for c in chunks:
-                jobs.append(("PyBullet", policy,
-                             pool.submit(pybullet_episodes, policy, c, iterations)))
-                jobs.append(("ours", policy, pool.submit(our_episodes, args.learner, policy, c,
-                                                         states, iterations)))
-        results = {}
-        for engine, policy, job in jobs:
-            results.setdefault((engine, policy), []).extend(job.result())
-    for key in results:
-        results[key] = [rec for _, rec in sorted(results[key], key=lambda x: x[0])]
+    results = both_engines(n, policies, initial_states,
+                           partial(pybullet_episodes, solver_iterations=iterations),
+                           partial(our_episodes, args.learner, solver_iterations=iterations))
 
     solver = (f"{iterations} in both engines" if iterations
               else f"{PYBULLET_SOLVER_ITERATIONS} in both engines (the env's own)")

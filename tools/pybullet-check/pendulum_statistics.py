@@ -12,16 +12,13 @@ steps. Per episode: the return, the length, whether it ended early, the final |t
 PyBullet's `-dist_penalty` term; its alive bonus is 10 per step, the length's).
 """
 
-import json
-import os
-import subprocess
-import tempfile
-from concurrent.futures import ProcessPoolExecutor
+from functools import partial
 
 import numpy as np
 
 import pybullet_shim
 from ant_statistics import MAX_STEPS, print_agreement_table
+from engine_pairs import both_engines, chosen_policies, trajectory
 
 ENVS = {
     "inverted-pendulum": "InvertedPendulumBulletEnv-v0",
@@ -107,51 +104,25 @@ def pybullet_episodes(env_name, policy, episodes):
 
 def our_episodes(env_name, learner, policy, episodes, angles):
     out = []
-    fd, path = tempfile.mkstemp(suffix=".txt")
-    os.close(fd)
-    try:
-        for i in episodes:
-            with open(path, "w") as f:
-                for a in actions(policy, i):
-                    f.write(repr(float(a[0])) + "\n")
-            hinges = [repr(float(np.float32(v))) for v in angles[i]]
-            state = ",".join(["0", "0", hinges[0], "0"] + ([hinges[1], "0"] if env_name == DOUBLE else []))
-            text = subprocess.run(
-                [learner, "trajectory", "--env", env_name, "--state", state, "--actions", path],
-                check=True, capture_output=True, text=True,
-            ).stdout
-            steps = [json.loads(line) for line in text.splitlines()[1:]]
-            rewards = [s["reward"] for s in steps]
-            # The alive bonus is 10 per step; the rest of each reward is the distance term.
-            distance = sum(r - 10.0 for r in rewards) if env_name == DOUBLE else 0.0
-            out.append((i, _record(env_name, rewards, distance, steps[-1]["state"]["theta"],
-                                   steps[-1]["terminated"])))
-    finally:
-        os.unlink(path)
+    for i in episodes:
+        hinges = [repr(float(np.float32(v))) for v in angles[i]]
+        state = ",".join(["0", "0", hinges[0], "0"] + ([hinges[1], "0"] if env_name == DOUBLE else []))
+        steps = trajectory(learner, env_name, state, actions(policy, i))
+        rewards = [s["reward"] for s in steps]
+        # The alive bonus is 10 per step; the rest of each reward is the distance term.
+        distance = sum(r - 10.0 for r in rewards) if env_name == DOUBLE else 0.0
+        out.append((i, _record(env_name, rewards, distance, steps[-1]["state"]["theta"],
+                               steps[-1]["terminated"])))
     return out
 
 
 def statistics(args):
     env_name = args.env
     n = args.episodes
-    policies = args.policies or list(POLICIES)
-    unknown = [p for p in policies if p not in POLICIES]
-    if unknown:
-        raise SystemExit(f"unknown policies {unknown}: expected some of {list(POLICIES)}")
-    chunks = [list(range(n))[k::2] for k in range(2)]
-    with ProcessPoolExecutor(max_workers=2) as pool:
-        angles = pool.submit(initial_angles, env_name, n).result()
-        jobs = []
-        for policy in policies:
-            for c in chunks:
-                jobs.append(("PyBullet", policy, pool.submit(pybullet_episodes, env_name, policy, c)))
-                jobs.append(("ours", policy,
-                             pool.submit(our_episodes, env_name, args.learner, policy, c, angles)))
-        results = {}
-        for engine, policy, job in jobs:
-            results.setdefault((engine, policy), []).extend(job.result())
-    for key in results:
-        results[key] = [rec for _, rec in sorted(results[key], key=lambda x: x[0])]
+    policies = chosen_policies(args.policies, POLICIES)
+    results = both_engines(n, policies, partial(initial_angles, env_name),
+                           partial(pybullet_episodes, env_name),
+                           partial(our_episodes, env_name, args.learner))
     print(f"{env_name} ({ENVS[env_name]} / ours), {n} episodes per policy per engine, at "
           f"most {MAX_STEPS} steps. Episode i starts from PyBullet's reset `env.seed(i); "
           f"env.reset()`, ours from the same hinge angles, under the same actions. Mean ± SE over "

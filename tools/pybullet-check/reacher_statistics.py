@@ -9,16 +9,13 @@ term summed (PyBullet's `env.rewards`: progress, electricity, stuck joint) and t
 |d| of the observation's fingertip-to-target vector.
 """
 
-import json
-import os
-import subprocess
-import tempfile
-from concurrent.futures import ProcessPoolExecutor
+from functools import partial
 
 import numpy as np
 
 import pybullet_shim
 from ant_statistics import print_agreement_table
+from engine_pairs import both_engines, chosen_policies, trajectory
 
 ENV = "reacher"
 STEPS = 150
@@ -95,48 +92,22 @@ def pybullet_episodes(policy, episodes):
 
 def our_episodes(learner, policy, episodes, states):
     out = []
-    fd, path = tempfile.mkstemp(suffix=".txt")
-    os.close(fd)
-    try:
-        for i in episodes:
-            with open(path, "w") as f:
-                for a in actions(policy, i):
-                    f.write(",".join(repr(float(v)) for v in a) + "\n")
-            theta, gamma, tx, ty = (repr(float(np.float32(v))) for v in states[i])
-            state = ",".join([theta, "0", gamma, "0", tx, ty])
-            text = subprocess.run(
-                [learner, "trajectory", "--env", ENV, "--state", state, "--actions", path],
-                check=True, capture_output=True, text=True,
-            ).stdout
-            steps = [json.loads(line) for line in text.splitlines()[1:]]
-            if len(steps) != STEPS:
-                raise SystemExit(f"episode {i}: ours ran {len(steps)} steps, expected {STEPS}")
-            out.append((i, _record([s["reward"] for s in steps], [s["terms"] for s in steps],
-                                   steps[-1]["obs"])))
-    finally:
-        os.unlink(path)
+    for i in episodes:
+        theta, gamma, tx, ty = (repr(float(np.float32(v))) for v in states[i])
+        state = ",".join([theta, "0", gamma, "0", tx, ty])
+        steps = trajectory(learner, ENV, state, actions(policy, i))
+        if len(steps) != STEPS:
+            raise SystemExit(f"episode {i}: ours ran {len(steps)} steps, expected {STEPS}")
+        out.append((i, _record([s["reward"] for s in steps], [s["terms"] for s in steps],
+                               steps[-1]["obs"])))
     return out
 
 
 def statistics(args):
     n = args.episodes
-    policies = args.policies or list(POLICIES)
-    unknown = [p for p in policies if p not in POLICIES]
-    if unknown:
-        raise SystemExit(f"unknown policies {unknown}: expected some of {list(POLICIES)}")
-    chunks = [list(range(n))[k::2] for k in range(2)]
-    with ProcessPoolExecutor(max_workers=2) as pool:
-        states = pool.submit(initial_states, n).result()
-        jobs = []
-        for policy in policies:
-            for c in chunks:
-                jobs.append(("PyBullet", policy, pool.submit(pybullet_episodes, policy, c)))
-                jobs.append(("ours", policy, pool.submit(our_episodes, args.learner, policy, c, states)))
-        results = {}
-        for engine, policy, job in jobs:
-            results.setdefault((engine, policy), []).extend(job.result())
-    for key in results:
-        results[key] = [rec for _, rec in sorted(results[key], key=lambda x: x[0])]
+    policies = chosen_policies(args.policies, POLICIES)
+    results = both_engines(n, policies, initial_states, pybullet_episodes,
+                           partial(our_episodes, args.learner))
     print(f"reacher (ReacherBulletEnv-v0 / ours), {n} episodes per policy per engine, {STEPS} "
           f"steps each. Episode i starts from PyBullet's reset `env.seed(i); env.reset()`, ours "
           f"from the same target and hinge angles, under the same actions. Mean ± SE over "

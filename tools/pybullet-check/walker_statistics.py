@@ -11,16 +11,13 @@ tables as `statistics`. `--solver-iterations K` runs both engines with K solver 
 physics substep, as `statistics` does for the Ant.
 """
 
-import json
-import os
-import subprocess
-import tempfile
-from concurrent.futures import ProcessPoolExecutor
+from functools import partial
 
 import numpy as np
 
 import pybullet_shim
 from ant_statistics import MAX_STEPS, PYBULLET_SOLVER_ITERATIONS, _episode_record, print_tables
+from engine_pairs import both_engines, chosen_policies, trajectory
 
 WALKERS = {"half-cheetah": 6, "hopper": 3, "walker2d": 6}
 POLICIES = {
@@ -84,24 +81,11 @@ def pybullet_episodes(env_name, policy, episodes, solver_iterations=None):
 def our_episodes(learner, env_name, policy, episodes, states, solver_iterations=None):
     extra = [] if solver_iterations is None else ["--solver-iterations", str(solver_iterations)]
     out = []
-    fd, path = tempfile.mkstemp(suffix=".txt")
-    os.close(fd)
-    try:
-        for i in episodes:
-            with open(path, "w") as f:
-                for a in actions(policy, i, WALKERS[env_name]):
-                    f.write(",".join(repr(float(v)) for v in a) + "\n")
-            state = ",".join(repr(float(np.float32(q))) for q in states[i])
-            text = subprocess.run(
-                [learner, "trajectory", "--env", env_name, "--state", state, "--actions", path]
-                + extra,
-                check=True, capture_output=True, text=True,
-            ).stdout
-            steps = [json.loads(line) for line in text.splitlines()[1:]]
-            out.append((i, _episode_record([s["reward"] for s in steps],
-                                           [s["terms"] for s in steps], steps[-1]["terminated"])))
-    finally:
-        os.unlink(path)
+    for i in episodes:
+        state = ",".join(repr(float(np.float32(q))) for q in states[i])
+        steps = trajectory(learner, env_name, state, actions(policy, i, WALKERS[env_name]), extra)
+        out.append((i, _episode_record([s["reward"] for s in steps],
+                                       [s["terms"] for s in steps], steps[-1]["terminated"])))
     return out
 
 
@@ -109,27 +93,13 @@ def statistics(args):
     env_name, n, iterations = args.env, args.episodes, args.solver_iterations
     if env_name not in WALKERS:
         raise SystemExit(f"unknown walker {env_name!r}: expected one of {sorted(WALKERS)}")
-    policies = args.policies or list(POLICIES)
-    unknown = [p for p in policies if p not in POLICIES]
-    if unknown:
-        raise SystemExit(f"unknown policies {unknown}: expected some of {list(POLICIES)}")
+    policies = chosen_policies(args.policies, POLICIES)
     if iterations is not None and iterations < 1:
         raise SystemExit(f"--solver-iterations must be at least 1, got {iterations}")
-    chunks = [list(range(n))[k::2] for k in range(2)]
-    with ProcessPoolExecutor(max_workers=2) as pool:
-        states = pool.submit(initial_states, env_name, n).result()
-        jobs = []
-        for policy in policies:
-            for c in chunks:
-                jobs.append(("PyBullet", policy, pool.submit(pybullet_episodes, env_name, policy, c, iterations)))
-                jobs.append(("ours", policy,
-                             pool.submit(our_episodes, args.learner, env_name, policy, c, states,
-                                         iterations)))
-        results = {}
-        for engine, policy, job in jobs:
-            results.setdefault((engine, policy), []).extend(job.result())
-    for key in results:
-        results[key] = [rec for _, rec in sorted(results[key], key=lambda x: x[0])]
+    results = both_engines(
+        n, policies, partial(initial_states, env_name),
+        partial(pybullet_episodes, env_name, solver_iterations=iterations),
+        partial(our_episodes, args.learner, env_name, solver_iterations=iterations))
     solver = (f"{iterations} in both engines" if iterations
               else f"{PYBULLET_SOLVER_ITERATIONS} in both engines (the env's own)")
     print(f"{env_name}, {n} episodes per policy per engine, at most {MAX_STEPS} steps. Episode i "
