@@ -55,7 +55,10 @@ pub trait Env: Send {
     fn id(&self) -> EnvId;
     /// Start a new episode; writes the first observation into `obs` (length `obs_dim`).
     fn reset(&mut self, rng: &mut Rng, obs: &mut [f32]);
-    /// Apply `action` (length `act_dim`, clipped to [-1, 1] inside) and advance one env step.
+    /// Apply `action` (length `act_dim`, the policy's raw sample) and advance one env step. The
+    /// torque or force is the action clipped to [-1, 1]; so is the action in the Ant's and the
+    /// walkers' electricity cost, while Reacher's cost reads the raw action, as PyBullet's env
+    /// does (SB3 clips before its env steps; PyBullet's walkers would read the raw one too).
     fn step(&mut self, action: &[f32], obs: &mut [f32]) -> StepResult;
     /// The bodies' shapes at their current poses, in world coordinates, for rendering; an env
     /// without a picture returns none.
