@@ -34,7 +34,8 @@
 //! energy its margin is a hundredth of, so the excess falls by `0.005·r·|v|²`; `r` is chosen to
 //! make it negative. The armature also changes the mass every constraint of the multibody is
 //! solved against, hence only where none acts. Reacher, the light two-link arm, needs it: its
-//! fast swings trip the guard on about a quarter of its random-policy steps.
+//! fast swings trip the guard on about a quarter of its random-policy steps. The double
+//! pendulum uses it too (its pair's fast swings trip the guard, while the cart is mid-rail).
 //!
 //! The products skip each link's zero Jacobian columns (the DoFs that do not move it) and
 //! otherwise add in nalgebra's order for the same dense products, so the result is the dense

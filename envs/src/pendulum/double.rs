@@ -20,7 +20,9 @@
 //!
 //! The multibody is the swing-up's with one more revolute link; its velocity-product terms are
 //! integrated explicitly as Bullet does by the walkers' general correction
-//! ([`ExplicitVelocityTerms`]), and the slider limit is Bullet's ([`bullet_limit_softness`]).
+//! ([`ExplicitVelocityTerms`]), past rapier's energy guard while the cart is inside the rail's
+//! limits (its bypass, as Reacher's: in fast swings of the pair the guard would reject Bullet's
+//! step), and the slider limit is Bullet's ([`bullet_limit_softness`]).
 
 use super::{insert_rail_and_cart, CART_LINK, DT, GRAVITY, MAX_STEPS, X_LIMIT};
 use crate::physics::{bullet_limit_softness, World, BULLET_LIMIT_ERP};
@@ -259,12 +261,18 @@ impl Env for DoublePendulum {
                     let penetration = link.joint.coords()[0].abs() - X_LIMIT;
                     link.joint.data.softness =
                         bullet_limit_softness(penetration, BULLET_LIMIT_ERP, dt);
+                    // Nothing else constrains the cart and poles: while the cart is inside the
+                    // rail's limits the explicit step may pass rapier's energy guard.
+                    explicit_terms.set_guard_bypass(penetration <= 0.0);
                 }
             }
             bodies[cart].add_force(Vector::new(force, 0.0, 0.0), false);
             // Last: the correction reads every other force of the substep off the bodies.
             if let Some(mb) = multibodies.get_multibody(multibody) {
                 explicit_terms.apply(mb, bodies, gravity, dt);
+            }
+            if let Some(mb) = multibodies.get_multibody_mut(multibody) {
+                explicit_terms.set_guard_armature(mb);
             }
         });
         let after = self.joint_state();
@@ -436,6 +444,49 @@ mod tests {
             }
         }
         assert!(steps > 1000, "only {steps} steps");
+    }
+
+    /// Swung from hanging through the episode's ends (fidelity.md's "hanging" trajectories),
+    /// rapier's energy guard would reject the explicit step on dozens of steps; with the bypass
+    /// every step that starts with the cart inside the rail's limits is Bullet's, and only steps
+    /// that start past them (where the limit acts) may be left alone.
+    #[test]
+    fn swings_through_the_ends_keep_bullets_explicit_step_inside_the_rail() {
+        let (mut inside, mut past, mut past_uncorrected) = (0, 0, 0);
+        let sequences: [fn(usize) -> f32; 2] = [
+            |t| if (t / 25) % 2 == 0 { 1.0 } else { -1.0 },
+            |t| 0.8 * (2.0 * std::f32::consts::PI * t as f32 / 60.0).sin(),
+        ];
+        for action in sequences {
+            let mut env = env_at([0.0, 0.0, std::f32::consts::PI + 0.05, 0.0, 0.02, 0.0]);
+            let mut obs = [0.0; OBS_DIM];
+            for t in 0..400 {
+                let before = env.joint_state();
+                env.step(&[action(t)], &mut obs);
+                let after = env.joint_state();
+                if before[0].abs() > X_LIMIT {
+                    past += 1;
+                    past_uncorrected += usize::from(!env.explicit_terms.corrected());
+                    continue;
+                }
+                inside += 1;
+                assert!(env.explicit_terms.corrected(), "step {t} left uncorrected");
+                if after[0].abs() <= X_LIMIT {
+                    let explicit = env.explicit_terms.explicit_acceleration();
+                    for (dof, k) in [(0, 1), (1, 3), (2, 5)] {
+                        assert_stepped_explicitly(dof, (before[k], after[k]), explicit, DT, 10.0);
+                    }
+                }
+            }
+        }
+        assert!(
+            inside > 700 && past > 0,
+            "{inside} steps inside, {past} past"
+        );
+        assert!(
+            past_uncorrected > 0,
+            "the guard never tripped past the limit"
+        );
     }
 
     #[test]
