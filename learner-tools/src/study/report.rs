@@ -197,7 +197,9 @@ fn how_to_read(out: &mut String, chapter: &Chapter, comparisons: usize) {
          return reached the environment's threshold (or of the training return, for runs that \
          did not evaluate), and the median env steps and wall seconds (start-up included) to \
          it with the runs that never reached it counted as never (+∞): \"—\" where half or more \
-         never did. Train last-{LAST_ITERATIONS}: the IQM over seeds, with its interval, of each run's mean \
+         never did; a run that evaluates every E env steps cannot be solved before its \
+         {SOLVED_WINDOW}th evaluation, at {SOLVED_WINDOW}·E steps, so a median at that floor \
+         says the runs were solved by then, not when. Train last-{LAST_ITERATIONS}: the IQM over seeds, with its interval, of each run's mean \
          training (stochastic) return over its last {LAST_ITERATIONS} iterations in which \
          episodes ended. Steps/s: env steps per \
          wall second of the whole run, the mean over seeds.",
