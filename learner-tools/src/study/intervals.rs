@@ -10,7 +10,8 @@
 //!   [`summarize`] (one setting on one env), [`aggregate_iqm`] (across a grid's envs),
 //!   [`probability_of_improvement`], [`performance_profile`].
 //! - [`mann_whitney`] and [`holm`]: the test behind a sentence "A beats B", and the correction
-//!   over all such sentences of a chapter.
+//!   over all such sentences of a chapter; [`stratified_permutation_p`]: the test behind "A beats
+//!   B on average over tasks".
 //! - [`time_to_threshold`], [`kaplan_meier`], [`kaplan_meier_median`]: times to a threshold with
 //!   the runs that never reached it censored, never dropped.
 //!
@@ -307,6 +308,65 @@ pub fn probability_of_improvement<S: AsRef<[f64]>>(
             .sum();
         sum / tasks as f64
     })
+}
+
+/// Label permutations of [`stratified_permutation_p`] unless a caller asks for more: at 10,000 a
+/// p near 0.05 is within 0.0022 (one Monte-Carlo standard deviation), and the smallest p it can
+/// give, 1/10,001, survives a Holm adjustment over any grid's settings.
+pub const PERMUTATIONS: usize = 10_000;
+
+/// The two-sided p of the null "on every task, X's and Y's runs are exchangeable" against the
+/// statistic [`probability_of_improvement`] estimates (P(X > Y) averaged over tasks): within
+/// each task the two settings' runs are pooled and relabelled at random, `permutations` times,
+/// and p = (1 + #{|T* − ½| ≥ |T − ½|}) / (1 + permutations) (never 0: the observed labelling is
+/// one of the permutations). The stratified analogue of [`mann_whitney`] for a claim about an
+/// average over tasks: no task's runs move to another task, and a task with few runs weighs as
+/// much as any other, as in the statistic. Seeded, so a chapter reproduces it bit for bit.
+/// None under the same conditions as [`probability_of_improvement`].
+pub fn stratified_permutation_p<S: AsRef<[f64]>>(
+    x: &[S],
+    y: &[S],
+    permutations: usize,
+    seed: u64,
+) -> Option<f64> {
+    if x.len() != y.len() || x.is_empty() || permutations == 0 {
+        return None;
+    }
+    if x.iter().chain(y).any(|s| s.as_ref().is_empty()) {
+        return None;
+    }
+    let statistic = |pools: &[Vec<f64>], sizes: &[usize]| -> f64 {
+        let sum: f64 = pools
+            .iter()
+            .zip(sizes)
+            .map(|(pool, &n)| {
+                let (a, b) = pool.split_at(n);
+                probability_greater(a, b)
+            })
+            .sum();
+        sum / pools.len() as f64
+    };
+    let sizes: Vec<usize> = x.iter().map(|s| s.as_ref().len()).collect();
+    let mut pools: Vec<Vec<f64>> = x
+        .iter()
+        .zip(y)
+        .map(|(a, b)| [a.as_ref(), b.as_ref()].concat())
+        .collect();
+    let observed = (statistic(&pools, &sizes) - 0.5).abs();
+    // P(X > Y) of a task is a multiple of 1/(2·n·m), so equal distances can differ only by
+    // rounding in the average; the tolerance counts them as equal, which errs towards a larger p.
+    let tolerance = 1e-12;
+    let mut rng = Rng::new(seed);
+    let mut as_extreme = 0usize;
+    for _ in 0..permutations {
+        for pool in &mut pools {
+            rng.shuffle(pool);
+        }
+        if (statistic(&pools, &sizes) - 0.5).abs() >= observed - tolerance {
+            as_extreme += 1;
+        }
+    }
+    Some((1 + as_extreme) as f64 / (1 + permutations) as f64)
 }
 
 /// One threshold of a performance profile.
@@ -891,6 +951,40 @@ mod tests {
             let u = mann_whitney(&a, &b).unwrap().u;
             assert_eq!(u / 54.0, probability_greater(&a, &b), "{a:?} {b:?}");
         }
+    }
+
+    /// The stratified permutation test against exact nulls: one task of [1, 2, 3] vs [4, 5, 6]
+    /// is the exact Mann–Whitney's 0.1 (2 of the 20 labellings as extreme); two such tasks
+    /// separated the same way have 2 of 400 labellings as extreme (0.005), and two separated
+    /// in opposite directions average to ½, the least extreme (p 1); identical samples give 1.
+    /// Monte Carlo, so held to within four of its standard deviations.
+    #[test]
+    fn stratified_permutation_p_matches_exact_nulls() {
+        let near = |p: f64, exact: f64, permutations: usize| {
+            let sd = (exact * (1.0 - exact) / permutations as f64).sqrt();
+            assert!((p - exact).abs() <= 4.0 * sd + 1e-9, "{p} against {exact}");
+        };
+        let (low, high) = (vec![1.0, 2.0, 3.0], vec![4.0, 5.0, 6.0]);
+        let p = stratified_permutation_p(&[&low], &[&high], 40_000, 1).unwrap();
+        near(p, 0.1, 40_000);
+        let p = stratified_permutation_p(&[&high, &high], &[&low, &low], 40_000, 2).unwrap();
+        near(p, 0.005, 40_000);
+        let p = stratified_permutation_p(&[&high, &low], &[&low, &high], 1000, 3).unwrap();
+        assert_eq!(p, 1.0);
+        let x = vec![3.0, 1.0, 4.0, 1.5];
+        assert_eq!(stratified_permutation_p(&[&x], &[&x], 1000, 4), Some(1.0));
+        // The same seed, the same p bit for bit; a mild difference is far from significant.
+        let a = [vec![1.0, 2.5, 3.0], vec![0.5, 4.0, 2.0, 7.0]];
+        let b = [vec![2.0, 2.5, 6.0, 5.0], vec![3.0, 1.0]];
+        let once = stratified_permutation_p(&a, &b, 5000, 7).unwrap();
+        assert_eq!(once, stratified_permutation_p(&a, &b, 5000, 7).unwrap());
+        assert!(once > 0.05 && once < 1.0, "{once}");
+        assert_eq!(stratified_permutation_p(&a, &b[..1], 100, 7), None);
+        assert_eq!(
+            stratified_permutation_p(&[&x], &[&Vec::new()], 100, 7),
+            None
+        );
+        assert_eq!(stratified_permutation_p::<Vec<f64>>(&[], &[], 100, 7), None);
     }
 
     /// The performance profile by hand: runs 1, 2, 3 and 4, 5 pooled; a score must exceed τ.

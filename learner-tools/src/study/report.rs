@@ -417,8 +417,13 @@ fn aggregate_section(out: &mut String, chapter: &Chapter, boot: &Bootstrap) {
          the IQM of all runs of the setting pooled over the environments, with its stratified \
          bootstrap interval (each environment's runs resampled on their own); and the \
          probability of improvement over the baseline, averaged over the environments, with \
-         its interval. Only settings with runs on every environment are aggregated.\n",
-        references.join("; ")
+         its interval. **p (Holm)**: the two-sided stratified permutation test of that average \
+         (each environment's runs of the two settings relabelled at random within it, {} times, \
+         seeded), Holm-adjusted over this table's comparisons, a family of its own: the claim \
+         about the average over environments is the one this table tests. Only settings with \
+         runs on every environment are aggregated.\n",
+        references.join("; "),
+        intervals::PERMUTATIONS
     );
     table_head(
         out,
@@ -426,6 +431,7 @@ fn aggregate_section(out: &mut String, chapter: &Chapter, boot: &Bootstrap) {
             "setting".into(),
             "aggregate IQM [95% CI]".into(),
             "P(> baseline) [95% CI]".into(),
+            "p (Holm)".into(),
         ],
     );
     let normalized = |index: usize| -> Option<Vec<Vec<f64>>> {
@@ -447,10 +453,25 @@ fn aggregate_section(out: &mut String, chapter: &Chapter, boot: &Bootstrap) {
             .collect()
     };
     let baseline = normalized(grid.baseline);
+    // The tests first, so that each p can be adjusted over all of the table's comparisons.
+    let raw_p: Vec<Option<f64>> = (0..grid.settings.len())
+        .map(|index| {
+            let base = baseline.as_ref()?;
+            let strata = normalized(index).filter(|_| index != grid.baseline)?;
+            let seed = boot.stream(2_500_000 + index as u64).seed;
+            intervals::stratified_permutation_p(&strata, base, intervals::PERMUTATIONS, seed)
+        })
+        .collect();
+    let tested: Vec<f64> = raw_p.iter().flatten().copied().collect();
+    let mut adjusted = intervals::holm(&tested).into_iter();
+    let adjusted_p: Vec<Option<f64>> = raw_p
+        .iter()
+        .map(|p| p.map(|_| adjusted.next().expect("one adjusted p per test")))
+        .collect();
     for (index, setting) in grid.settings.iter().enumerate() {
         let mut row = vec![setting.label.clone()];
         let Some(strata) = normalized(index) else {
-            row.extend(["—".to_string(), "—".into()]);
+            row.extend(["—".to_string(), "—".into(), "—".into()]);
             table_row(out, &row);
             continue;
         };
@@ -466,6 +487,10 @@ fn aggregate_section(out: &mut String, chapter: &Chapter, boot: &Bootstrap) {
                     .map_or("—".into(), |i| interval(&i, |v| format!("{v:.2}")))
             }
             (None, false) => "—".into(),
+        });
+        row.push(match (raw_p[index], adjusted_p[index]) {
+            (Some(p), Some(adjusted)) => format!("{} ({})", p_value(p), p_value(adjusted)),
+            _ => "—".into(),
         });
         table_row(out, &row);
     }
