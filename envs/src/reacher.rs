@@ -400,7 +400,7 @@ impl Env for Reacher {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::velocity_terms::assert_stepped_explicitly;
+    use crate::velocity_terms::{assert_stepped_explicitly, GuardCoverage};
 
     fn env_at(state: FullState) -> Reacher {
         let mut env = Reacher::new();
@@ -501,7 +501,7 @@ mod tests {
         let mut env = Reacher::new();
         let mut rng = Rng::new(3);
         let mut obs = [0.0; OBS_DIM];
-        let (mut inside, mut past, mut past_uncorrected) = (0, 0, 0);
+        let mut coverage = GuardCoverage::default();
         for _ in 0..50 {
             env.reset(&mut rng, &mut obs);
             for _ in 0..MAX_STEPS {
@@ -510,12 +510,7 @@ mod tests {
                 let action = [0, 1].map(|_| rng.uniform_range(-1.0, 1.0) as f32);
                 env.step(&action, &mut obs);
                 let after = env.joint_state();
-                if elbow_inside {
-                    inside += 1;
-                    assert!(
-                        env.explicit_terms.corrected(),
-                        "step {inside} left uncorrected"
-                    );
+                if coverage.record(elbow_inside, &env.explicit_terms) {
                     let explicit = env.explicit_terms.explicit_acceleration();
                     let crossed = after[2].abs() > ELBOW_LIMIT;
                     for (dof, k) in [(0, 1), (1, 3)] {
@@ -526,20 +521,10 @@ mod tests {
                         }
                         assert_stepped_explicitly(dof, (before[k], after[k]), explicit, DT, 100.0);
                     }
-                } else {
-                    past += 1;
-                    past_uncorrected += usize::from(!env.explicit_terms.corrected());
                 }
             }
         }
-        assert!(
-            inside > 5000 && past > 0,
-            "{inside} steps inside, {past} past"
-        );
-        assert!(
-            past_uncorrected > 0,
-            "the guard never tripped past the limit"
-        );
+        coverage.assert_covered(5000);
     }
 
     /// A steady push spins the light arm up to Bullet's 100 rad/s bound within the episode, and

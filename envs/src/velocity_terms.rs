@@ -523,3 +523,49 @@ pub(crate) fn assert_stepped_explicitly(
         explicit[dof]
     );
 }
+
+/// Test support: the guard bypass's coverage over a sequence of steps. Every step that starts
+/// inside the env's limits must have been corrected (Bullet's explicit step, the bypass
+/// working); steps that start past them are counted, and some of them must be left alone
+/// (the limit acts there and the bypass stays off), or the sequence never tested that side.
+#[cfg(test)]
+#[derive(Debug, Default)]
+pub(crate) struct GuardCoverage {
+    inside: usize,
+    past: usize,
+    past_uncorrected: usize,
+}
+
+#[cfg(test)]
+impl GuardCoverage {
+    /// Records the step just taken; `inside`: it started inside the limits. Returns `inside`,
+    /// so the caller goes on to check the explicit step only where it must hold.
+    pub(crate) fn record(&mut self, inside: bool, terms: &ExplicitVelocityTerms) -> bool {
+        if inside {
+            self.inside += 1;
+            assert!(
+                terms.corrected(),
+                "step {} inside the limits left uncorrected",
+                self.inside
+            );
+        } else {
+            self.past += 1;
+            self.past_uncorrected += usize::from(!terms.corrected());
+        }
+        inside
+    }
+
+    /// At least `min_inside` steps inside, some past the limits, and the guard tripped there.
+    pub(crate) fn assert_covered(&self, min_inside: usize) {
+        assert!(
+            self.inside > min_inside && self.past > 0,
+            "{} steps inside, {} past",
+            self.inside,
+            self.past
+        );
+        assert!(
+            self.past_uncorrected > 0,
+            "the guard never tripped past the limit"
+        );
+    }
+}

@@ -321,7 +321,7 @@ impl Env for DoublePendulum {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::velocity_terms::assert_stepped_explicitly;
+    use crate::velocity_terms::{assert_stepped_explicitly, GuardCoverage};
 
     fn env_at(state: JointState) -> DoublePendulum {
         let mut env = DoublePendulum::new();
@@ -452,7 +452,7 @@ mod tests {
     /// that start past them (where the limit acts) may be left alone.
     #[test]
     fn swings_through_the_ends_keep_bullets_explicit_step_inside_the_rail() {
-        let (mut inside, mut past, mut past_uncorrected) = (0, 0, 0);
+        let mut coverage = GuardCoverage::default();
         let sequences: [fn(usize) -> f32; 2] = [
             |t| if (t / 25) % 2 == 0 { 1.0 } else { -1.0 },
             |t| 0.8 * (2.0 * std::f32::consts::PI * t as f32 / 60.0).sin(),
@@ -464,14 +464,8 @@ mod tests {
                 let before = env.joint_state();
                 env.step(&[action(t)], &mut obs);
                 let after = env.joint_state();
-                if before[0].abs() > X_LIMIT {
-                    past += 1;
-                    past_uncorrected += usize::from(!env.explicit_terms.corrected());
-                    continue;
-                }
-                inside += 1;
-                assert!(env.explicit_terms.corrected(), "step {t} left uncorrected");
-                if after[0].abs() <= X_LIMIT {
+                let inside = before[0].abs() <= X_LIMIT;
+                if coverage.record(inside, &env.explicit_terms) && after[0].abs() <= X_LIMIT {
                     let explicit = env.explicit_terms.explicit_acceleration();
                     for (dof, k) in [(0, 1), (1, 3), (2, 5)] {
                         assert_stepped_explicitly(dof, (before[k], after[k]), explicit, DT, 10.0);
@@ -479,14 +473,7 @@ mod tests {
                 }
             }
         }
-        assert!(
-            inside > 700 && past > 0,
-            "{inside} steps inside, {past} past"
-        );
-        assert!(
-            past_uncorrected > 0,
-            "the guard never tripped past the limit"
-        );
+        coverage.assert_covered(700);
     }
 
     #[test]
