@@ -378,6 +378,16 @@ fn two_environments_are_aggregated_on_the_references_scale() {
         chapter.contains("| PPO-clip, ε = 0.1 | -0.26 [-0.26, -0.26] | 0.00 [0.00, 0.00] |"),
         "{chapter}"
     );
+    // Its test: on each env the 2 v 2 labelling it has is 1 of C(4, 2) = 6, and both envs as
+    // extreme in the same direction is 2/36 = 0.056 (the one comparison: Holm leaves it).
+    let row = chapter
+        .lines()
+        .find(|l| l.starts_with("| PPO-clip, ε = 0.1 | -0.26"))
+        .unwrap();
+    let test = row.split('|').nth(4).unwrap().trim();
+    let p: f64 = test.split(' ').next().unwrap().parse().unwrap();
+    assert!((p - 2.0 / 36.0).abs() < 0.01, "{row}");
+    assert_eq!(test, format!("{p:.3} ({p:.3})"), "{row}");
     // Table 1: ε = 0.2 is the best on both (1.00 each); ε = 0.1 is 0 on the swing-up, and on
     // the Ant (−900 − 382)/(860 − 382) = −2.68: the average −1.34, the same in every resample.
     assert!(chapter.contains("| PPO-clip, ε = 0.1 | 0.00 [0.00, 0.00] | -2.68 [-2.68, -2.68] | -1.34 [-1.34, -1.34] | 0.76 |"), "{chapter}");
