@@ -329,12 +329,11 @@ pub fn stratified_permutation_p<S: AsRef<[f64]>>(
     permutations: usize,
     seed: u64,
 ) -> Option<f64> {
-    if x.len() != y.len() || x.is_empty() || permutations == 0 {
+    if x.len() != y.len() || permutations == 0 {
         return None;
     }
-    if x.iter().chain(y).any(|s| s.as_ref().is_empty()) {
-        return None;
-    }
+    observed(x)?;
+    observed(y)?;
     let statistic = |pools: &[Vec<f64>], sizes: &[usize]| -> f64 {
         let sum: f64 = pools
             .iter()

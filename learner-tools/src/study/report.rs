@@ -452,14 +452,15 @@ fn aggregate_section(out: &mut String, chapter: &Chapter, boot: &Bootstrap) {
             })
             .collect()
     };
-    let baseline = normalized(grid.baseline);
+    let all: Vec<Option<Vec<Vec<f64>>>> = (0..grid.settings.len()).map(normalized).collect();
+    let baseline = &all[grid.baseline];
     // The tests first, so that each p can be adjusted over all of the table's comparisons.
     let raw_p: Vec<Option<f64>> = (0..grid.settings.len())
         .map(|index| {
             let base = baseline.as_ref()?;
-            let strata = normalized(index).filter(|_| index != grid.baseline)?;
+            let strata = all[index].as_ref().filter(|_| index != grid.baseline)?;
             let seed = boot.stream(2_500_000 + index as u64).seed;
-            intervals::stratified_permutation_p(&strata, base, intervals::PERMUTATIONS, seed)
+            intervals::stratified_permutation_p(strata, base, intervals::PERMUTATIONS, seed)
         })
         .collect();
     let tested: Vec<f64> = raw_p.iter().flatten().copied().collect();
@@ -470,20 +471,20 @@ fn aggregate_section(out: &mut String, chapter: &Chapter, boot: &Bootstrap) {
         .collect();
     for (index, setting) in grid.settings.iter().enumerate() {
         let mut row = vec![setting.label.clone()];
-        let Some(strata) = normalized(index) else {
+        let Some(strata) = &all[index] else {
             row.extend(["—".to_string(), "—".into(), "—".into()]);
             table_row(out, &row);
             continue;
         };
         let stream = boot.stream(2_000_000 + index as u64);
         row.push(
-            intervals::aggregate_iqm(&strata, &stream)
+            intervals::aggregate_iqm(strata, &stream)
                 .map_or("—".into(), |i| interval(&i, |v| format!("{v:.2}"))),
         );
-        row.push(match (&baseline, index == grid.baseline) {
+        row.push(match (baseline, index == grid.baseline) {
             (_, true) => "baseline".into(),
             (Some(base), false) => {
-                intervals::probability_of_improvement(&strata, base, &stream.stream(1))
+                intervals::probability_of_improvement(strata, base, &stream.stream(1))
                     .map_or("—".into(), |i| interval(&i, |v| format!("{v:.2}")))
             }
             (None, false) => "—".into(),
