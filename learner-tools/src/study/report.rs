@@ -413,6 +413,21 @@ fn aggregate_section(out: &mut String, chapter: &Chapter, boot: &Bootstrap) {
         .envs
         .iter()
         .partition(|e| started.iter().all(|&setting| has_run(e.name, setting)));
+    if trained.is_empty() {
+        // Settings that each finished runs on some environment, none on one they all share:
+        // there is nothing to pool yet, and a table of dashes would look like a result.
+        let _ = writeln!(
+            out,
+            "\n## Over the environments\n\nNot yet: no environment has finished runs of every \
+             setting that has any (each of {} still lacks one), so nothing is aggregated.",
+            untrained
+                .iter()
+                .map(|e| e.name.name())
+                .collect::<Vec<_>>()
+                .join(", ")
+        );
+        return;
+    }
     let references: Vec<String> = trained
         .iter()
         .map(|e| {

@@ -426,6 +426,39 @@ fn an_environment_without_finished_runs_is_left_out_of_the_aggregate() {
     assert!((p - 2.0 / 36.0).abs() < 0.01, "{test}");
 }
 
+/// Settings that finished runs on different environments only share none to pool: the section
+/// says so instead of a table over "the 0 environments".
+#[test]
+fn settings_that_share_no_environment_are_not_aggregated() {
+    let root = tempfile::tempdir().unwrap();
+    let two = GRID.replace(
+        "[[setting]]\nname = \"clip-0.2\"",
+        "[[env]]\nname = \"ant\"\ntotal_steps = 40960\neval_every = 2048\n\n[[setting]]\nname = \"clip-0.2\"",
+    );
+    let path = root.path().join("tiny.toml");
+    std::fs::write(&path, &two).unwrap();
+    let grid = Grid::load(&path).unwrap();
+    for run in plan(&grid, &root.path().join("runs")).unwrap() {
+        let setting_0_on_the_swing_up = run.setting == 0 && run.env == EnvId::PendulumSwingup;
+        let setting_1_on_the_ant = run.setting == 1 && run.env == EnvId::Ant;
+        if setting_0_on_the_swing_up || setting_1_on_the_ant {
+            fabricate_finished(&run);
+        }
+    }
+    let summary = aggregate_only(&path, root.path());
+    let chapter = std::fs::read_to_string(&summary.written[0]).unwrap();
+    let section = chapter
+        .split("## Over the environments")
+        .nth(1)
+        .unwrap_or_else(|| panic!("{chapter}"));
+    assert!(
+        section.contains("no environment has finished runs of every setting that has any (each of pendulum-swingup, ant still lacks one)"),
+        "{section}"
+    );
+    assert!(!chapter.contains("0 environments"), "{chapter}");
+    assert!(!section.contains("aggregate IQM"), "{section}");
+}
+
 /// The aggregate row of ε = 0.1 in the two-environment chapter these tests fabricate (IQM and P
 /// as derived in `two_environments_are_aggregated_on_the_references_scale`): its test's cell
 /// and raw p.
