@@ -346,19 +346,25 @@ fn committed_raw_data_is_finished_without_the_run_directories() {
     assert!(!root.path().join("runs").exists(), "nothing was started");
 }
 
+/// The tests' grid over the swing-up and the Ant, written to `root`.
+fn swing_up_and_ant_grid(root: &Path) -> (PathBuf, Grid) {
+    let two = GRID.replace(
+        "[[setting]]\nname = \"clip-0.2\"",
+        "[[env]]\nname = \"ant\"\ntotal_steps = 40960\neval_every = 2048\n\n[[setting]]\nname = \"clip-0.2\"",
+    );
+    let path = root.join("tiny.toml");
+    std::fs::write(&path, &two).unwrap();
+    let grid = Grid::load(&path).unwrap();
+    (path, grid)
+}
+
 /// Over two environments: each run's score normalized to the published references (swing-up
 /// random −904 → 0, 867 → 1; Ant 382 → 0, 2866 → 1), the setting's runs pooled for the IQM; and
 /// the Table 1 average over the environments with its interval.
 #[test]
 fn two_environments_are_aggregated_on_the_references_scale() {
     let root = tempfile::tempdir().unwrap();
-    let two = GRID.replace(
-        "[[setting]]\nname = \"clip-0.2\"",
-        "[[env]]\nname = \"ant\"\ntotal_steps = 40960\neval_every = 2048\n\n[[setting]]\nname = \"clip-0.2\"",
-    );
-    let path = root.path().join("tiny.toml");
-    std::fs::write(&path, &two).unwrap();
-    let grid = Grid::load(&path).unwrap();
+    let (path, grid) = swing_up_and_ant_grid(root.path());
     for run in plan(&grid, &root.path().join("runs")).unwrap() {
         fabricate_finished(&run);
     }
@@ -431,13 +437,7 @@ fn an_environment_without_finished_runs_is_left_out_of_the_aggregate() {
 #[test]
 fn settings_that_share_no_environment_are_not_aggregated() {
     let root = tempfile::tempdir().unwrap();
-    let two = GRID.replace(
-        "[[setting]]\nname = \"clip-0.2\"",
-        "[[env]]\nname = \"ant\"\ntotal_steps = 40960\neval_every = 2048\n\n[[setting]]\nname = \"clip-0.2\"",
-    );
-    let path = root.path().join("tiny.toml");
-    std::fs::write(&path, &two).unwrap();
-    let grid = Grid::load(&path).unwrap();
+    let (path, grid) = swing_up_and_ant_grid(root.path());
     for run in plan(&grid, &root.path().join("runs")).unwrap() {
         let setting_0_on_the_swing_up = run.setting == 0 && run.env == EnvId::PendulumSwingup;
         let setting_1_on_the_ant = run.setting == 1 && run.env == EnvId::Ant;
