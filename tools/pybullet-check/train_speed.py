@@ -59,9 +59,9 @@ def main():
     parser.add_argument("--hyperparameters", choices=["study", "zoo"], default="study")
     parser.add_argument("--learner", default="target/release/learner")
     args = parser.parse_args()
+    sb3_steps = args.sb3_steps or args.steps
     for env_name in args.envs:
         rate_ours = ours(args.learner, env_name, args.steps, args.hyperparameters)
-        sb3_steps = args.sb3_steps or args.steps
         rate_sb3 = sb3(env_name, sb3_steps, args.hyperparameters)
         print(json.dumps({"env": env_name, "hyperparameters": args.hyperparameters,
                           "steps": args.steps, "sb3_steps": sb3_steps,

@@ -413,18 +413,19 @@ fn aggregate_section(out: &mut String, chapter: &Chapter, boot: &Bootstrap) {
         .envs
         .iter()
         .partition(|e| started.iter().all(|&setting| has_run(e.name, setting)));
+    let untrained_names = untrained
+        .iter()
+        .map(|e| e.name.name())
+        .collect::<Vec<_>>()
+        .join(", ");
     if trained.is_empty() {
         // Settings that each finished runs on some environment, none on one they all share:
         // there is nothing to pool yet, and a table of dashes would look like a result.
         let _ = writeln!(
             out,
             "\n## Over the environments\n\nNot yet: no environment has finished runs of every \
-             setting that has any (each of {} still lacks one), so nothing is aggregated.",
-            untrained
-                .iter()
-                .map(|e| e.name.name())
-                .collect::<Vec<_>>()
-                .join(", ")
+             setting that has any (each of {untrained_names} still lacks one), so nothing is \
+             aggregated."
         );
         return;
     }
@@ -444,16 +445,11 @@ fn aggregate_section(out: &mut String, chapter: &Chapter, boot: &Bootstrap) {
         (2, true) => "both environments".to_owned(),
         (n, true) => format!("the {n} environments"),
         (n, false) => format!(
-            "the {} with finished runs of every setting (not yet {})",
+            "the {} with finished runs of every setting (not yet {untrained_names})",
             match n {
                 1 => "one environment".to_owned(),
                 n => format!("{n} environments"),
             },
-            untrained
-                .iter()
-                .map(|e| e.name.name())
-                .collect::<Vec<_>>()
-                .join(", ")
         ),
     };
     let _ = writeln!(
